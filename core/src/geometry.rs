@@ -1,0 +1,194 @@
+//! Geometry and angle conventions, written once: compass degrees at the edges, compass
+//! radians inside, the paper's leader frame (eq. 1-3), angle wrapping.
+//!
+//! Inside shoal every heading and bearing is a *compass angle in radians*: 0 = north,
+//! increasing clockwise (the NED convention of Fossen's guidance texts). Positions are
+//! local metres east/north of the mission origin. Files and the wire carry compass
+//! degrees; convert with [`deg_to_rad`] / [`rad_to_compass_deg`] at the edges only.
+//!
+//! The paper measures `theta` counter-clockwise from east. Its eq. 2-3 in compass terms
+//! give `Fx` along the leader's frame direction and `Fy` to starboard (right of it), so
+//! eq. 6 `theta + atan(ey / delta)` becomes `bearing - atan(ey / delta)`: a follower to
+//! starboard of its slot (`ey > 0`) turns to port.
+
+use std::f64::consts::{PI, TAU};
+
+/// A point in local metres: east, north.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct Point {
+    pub e: f64,
+    pub n: f64,
+}
+
+impl Point {
+    pub const fn new(e: f64, n: f64) -> Self {
+        Self { e, n }
+    }
+
+    pub fn distance(self, other: Point) -> f64 {
+        (other.e - self.e).hypot(other.n - self.n)
+    }
+
+    /// The point `dist` metres from `self` along compass angle `course` (radians).
+    pub fn advance(self, course: f64, dist: f64) -> Point {
+        Point::new(self.e + dist * course.sin(), self.n + dist * course.cos())
+    }
+}
+
+/// Wraps an angle to (-pi, pi].
+pub fn wrap_pi(a: f64) -> f64 {
+    let w = a.rem_euclid(TAU);
+    if w > PI {
+        w - TAU
+    } else {
+        w
+    }
+}
+
+/// Wraps an angle to [0, 2 pi).
+pub fn wrap_2pi(a: f64) -> f64 {
+    let w = a.rem_euclid(TAU);
+    // rem_euclid can return TAU itself for tiny negative inputs.
+    if w >= TAU {
+        0.0
+    } else {
+        w
+    }
+}
+
+pub fn deg_to_rad(d: f64) -> f64 {
+    d.to_radians()
+}
+
+/// Compass degrees in [0, 360) from compass radians.
+pub fn rad_to_compass_deg(a: f64) -> f64 {
+    let d = wrap_2pi(a).to_degrees();
+    if d >= 360.0 {
+        0.0
+    } else {
+        d
+    }
+}
+
+/// Compass bearing (radians) from `from` to `to`: eq. 1 of the paper, written with
+/// `atan2` so a northbound leg (`Me == Le`) is no division by zero.
+pub fn bearing(from: Point, to: Point) -> f64 {
+    wrap_2pi((to.e - from.e).atan2(to.n - from.n))
+}
+
+/// The follower's position in the leader frame (eq. 2-3): origin at the leader, x along
+/// the frame angle `theta` (compass radians), y to starboard. Returns `(Fx, Fy)`.
+pub fn to_leader_frame(leader: Point, theta: f64, p: Point) -> (f64, f64) {
+    let de = p.e - leader.e;
+    let dn = p.n - leader.n;
+    let (s, c) = theta.sin_cos();
+    (de * s + dn * c, de * c - dn * s)
+}
+
+/// The inverse of [`to_leader_frame`]: the earth point at frame coordinates `(x, y)`.
+pub fn from_leader_frame(leader: Point, theta: f64, x: f64, y: f64) -> Point {
+    let (s, c) = theta.sin_cos();
+    Point::new(leader.e + x * s + y * c, leader.n + x * c - y * s)
+}
+
+/// Formation errors `(ex, ey) = (Fx - Dx, Fy - Dy)` of a follower at `p`.
+pub fn formation_error(leader: Point, theta: f64, offset: (f64, f64), p: Point) -> (f64, f64) {
+    let (fx, fy) = to_leader_frame(leader, theta, p);
+    (fx - offset.0, fy - offset.1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const EPS: f64 = 1e-9;
+
+    /// The paper's eq. 2-3 with `theta_math` counter-clockwise from east, as printed.
+    fn paper_eq(leader: Point, theta_math: f64, p: Point) -> (f64, f64) {
+        let (de, dn) = (p.e - leader.e, p.n - leader.n);
+        (
+            de * theta_math.cos() + dn * theta_math.sin(),
+            de * theta_math.sin() - dn * theta_math.cos(),
+        )
+    }
+
+    #[test]
+    fn eq1_bearing_uses_atan2_on_every_quadrant_and_northbound_leg() {
+        let o = Point::new(0.0, 0.0);
+        assert!((bearing(o, Point::new(0.0, 100.0)) - 0.0).abs() < EPS);
+        assert!((bearing(o, Point::new(100.0, 0.0)) - PI / 2.0).abs() < EPS);
+        assert!((bearing(o, Point::new(0.0, -100.0)) - PI).abs() < EPS);
+        assert!((bearing(o, Point::new(-100.0, 0.0)) - 3.0 * PI / 2.0).abs() < EPS);
+        // Me == Le: eq. 1 as printed would divide by zero.
+        let b = bearing(Point::new(300.0, 0.0), Point::new(300.0, 400.0));
+        assert!(b.is_finite() && b.abs() < EPS);
+    }
+
+    #[test]
+    fn eq2_eq3_worked_numbers_match_the_paper_printed_form() {
+        // Leader at (10, 20) heading east to M = (110, 20): theta_math = 0, compass 90 deg.
+        let l = Point::new(10.0, 20.0);
+        let m = Point::new(110.0, 20.0);
+        let theta = bearing(l, m);
+        assert!((rad_to_compass_deg(theta) - 90.0).abs() < EPS);
+        // Follower 20 m behind and 30 m to the north: port of an eastbound leader.
+        let f = Point::new(-10.0, 50.0);
+        let (fx, fy) = to_leader_frame(l, theta, f);
+        assert!((fx - -20.0).abs() < EPS, "Fx = {fx}");
+        assert!((fy - -30.0).abs() < EPS, "Fy = {fy} (port is negative)");
+        let (px, py) = paper_eq(l, 0.0, f);
+        assert!((fx - px).abs() < EPS && (fy - py).abs() < EPS);
+
+        // A leg at 30 deg math (60 deg compass): same numbers as the printed equations.
+        let theta_math = 30f64.to_radians();
+        let f = Point::new(37.0, -4.0);
+        let (fx, fy) = to_leader_frame(l, deg_to_rad(60.0), f);
+        let (px, py) = paper_eq(l, theta_math, f);
+        assert!((fx - px).abs() < 1e-9 && (fy - py).abs() < 1e-9);
+        // Worked by hand: de = 27, dn = -24; Fx = 27 cos30 - 24 sin30 = 11.3827,
+        // Fy = 27 sin30 + 24 cos30 = 34.2846.
+        assert!((fx - 11.382686).abs() < 1e-6, "Fx = {fx}");
+        assert!((fy - 34.284610).abs() < 1e-6, "Fy = {fy}");
+    }
+
+    #[test]
+    fn fy_is_positive_to_starboard() {
+        // Northbound leader: starboard is east.
+        let l = Point::new(0.0, 0.0);
+        let (_, fy) = to_leader_frame(l, 0.0, Point::new(5.0, 0.0));
+        assert!(fy > 0.0);
+        // Eastbound leader: starboard is south.
+        let (_, fy) = to_leader_frame(l, PI / 2.0, Point::new(0.0, -5.0));
+        assert!(fy > 0.0);
+    }
+
+    #[test]
+    fn frame_round_trip_and_formation_error() {
+        let l = Point::new(-3.0, 8.0);
+        for deg in [0.0, 45.0, 90.0, 181.0, 300.0] {
+            let th = deg_to_rad(deg);
+            let p = from_leader_frame(l, th, -20.0, -30.0);
+            let (x, y) = to_leader_frame(l, th, p);
+            assert!((x + 20.0).abs() < EPS && (y + 30.0).abs() < EPS);
+            let (ex, ey) = formation_error(l, th, (-20.0, -30.0), p);
+            assert!(ex.abs() < EPS && ey.abs() < EPS);
+        }
+    }
+
+    #[test]
+    fn wrapping() {
+        assert!((wrap_pi(3.0 * PI / 2.0) + PI / 2.0).abs() < EPS);
+        assert!((wrap_pi(-3.0 * PI / 2.0) - PI / 2.0).abs() < EPS);
+        assert!((wrap_pi(PI) - PI).abs() < EPS);
+        assert!((wrap_2pi(-0.1) - (TAU - 0.1)).abs() < EPS);
+        assert_eq!(rad_to_compass_deg(TAU), 0.0);
+        assert!((rad_to_compass_deg(-PI / 2.0) - 270.0).abs() < EPS);
+        assert!(rad_to_compass_deg(-1e-18) < 360.0);
+    }
+
+    #[test]
+    fn advance_moves_along_compass_course() {
+        let p = Point::new(0.0, 0.0).advance(PI / 2.0, 10.0);
+        assert!((p.e - 10.0).abs() < EPS && p.n.abs() < EPS);
+    }
+}

@@ -1,0 +1,14 @@
+//! shoal-core: the mission file (schema, defaults, validation), geometry and angle
+//! conventions, vehicle states and messages, waypoint tracking, and the run record
+//! (metrics, trace and summary) shared by `shoal sim` and the multi-process runtime.
+
+pub mod geometry;
+pub mod mission;
+pub mod record;
+pub mod state;
+mod toml_read;
+pub mod waypoint;
+
+pub use geometry::Point;
+pub use mission::{Mission, MissionError};
+pub use toml_read::FieldError;

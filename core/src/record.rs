@@ -1,0 +1,290 @@
+//! The run record: what a run logs (true navigation, estimate ages, link events), and
+//! the metrics, trace and summary computed from it. `shoal sim` and the multi-process
+//! runtime both fill a [`RunLog`] and hand it here, so their run folders agree.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use serde::Serialize;
+
+use crate::geometry::{formation_error, from_leader_frame, rad_to_compass_deg, Point};
+use crate::mission::{Mission, Role};
+use crate::waypoint::WaypointTracker;
+
+/// One vehicle at one control tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    pub pos: Point,
+    /// Compass radians.
+    pub heading: f64,
+    pub speed_mps: f64,
+    /// Age of the leader state the vehicle's agent is using (followers; `None` before
+    /// the first fix and for the top leader).
+    pub estimate_age_s: Option<f64>,
+}
+
+/// Why a frame did not reach an agent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DropReason {
+    Range,
+    Burst,
+    Outage,
+    /// Still travelling through the water when the mission ended.
+    InFlight,
+}
+
+impl DropReason {
+    pub fn name(self) -> &'static str {
+        match self {
+            DropReason::Range => "range",
+            DropReason::Burst => "burst",
+            DropReason::Outage => "outage",
+            DropReason::InFlight => "in-flight",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LinkEventKind {
+    /// A state frame left `src` (logged once per transmission, `dst` = `src`).
+    Tx,
+    Rx,
+    Drop(DropReason),
+}
+
+/// A frame event on a directed link.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkEvent {
+    pub t_s: f64,
+    pub src: u16,
+    pub dst: u16,
+    pub seq: u32,
+    pub bytes: u32,
+    pub kind: LinkEventKind,
+}
+
+/// Everything a run records. `samples` holds, for each control tick `k` in `0..=N`,
+/// one sample per vehicle in mission order (so `samples[k * n + i]`).
+#[derive(Debug, Clone, Default)]
+pub struct RunLog {
+    pub vehicles: usize,
+    pub samples: Vec<Sample>,
+    pub events: Vec<LinkEvent>,
+}
+
+impl RunLog {
+    pub fn new(vehicles: usize) -> Self {
+        Self {
+            vehicles,
+            samples: Vec::new(),
+            events: Vec::new(),
+        }
+    }
+
+    pub fn ticks(&self) -> usize {
+        self.samples.len().checked_div(self.vehicles).unwrap_or(0)
+    }
+
+    pub fn sample(&self, tick: usize, vehicle: usize) -> &Sample {
+        &self.samples[tick * self.vehicles + vehicle]
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FollowerMetrics {
+    pub leader: String,
+    pub rms_ex_m: f64,
+    pub rms_ey_m: f64,
+    pub rms_error_m: f64,
+    pub max_error_m: f64,
+    pub p95_error_m: f64,
+    pub final_error_m: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct LinkCount {
+    pub sent: u64,
+    pub delivered: u64,
+    pub lost: u64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    pub mission: String,
+    pub seed: u64,
+    pub duration_s: f64,
+    pub followers: BTreeMap<String, FollowerMetrics>,
+    pub links: BTreeMap<String, LinkCount>,
+}
+
+/// One follower's true errors and desired positions over time.
+#[derive(Debug, Clone, Default)]
+pub struct FollowerSeries {
+    pub vehicle: usize,
+    pub t_s: Vec<f64>,
+    pub ex: Vec<f64>,
+    pub ey: Vec<f64>,
+    pub desired: Vec<Point>,
+}
+
+/// What a run folder is made of.
+#[derive(Debug, Clone)]
+pub struct Report {
+    pub summary: Summary,
+    pub series: Vec<FollowerSeries>,
+}
+
+fn round4(x: f64) -> f64 {
+    (x * 1e4).round() / 1e4
+}
+
+/// Computes every follower's true errors (against the true state of its leader, in the
+/// true frame: the top leader's true bearing to its current waypoint) and the summary.
+pub fn analyse(mission: &Mission, log: &RunLog) -> Report {
+    let n = mission.vehicles.len();
+    let ticks = log.ticks();
+    // The true frame angle of every top leader at every tick, from its true track.
+    let mut frame: Vec<Vec<f64>> = vec![Vec::new(); n];
+    for (i, v) in mission.vehicles.iter().enumerate() {
+        if let Role::Leader(spec) = &v.role {
+            let mut tr = WaypointTracker::new(spec, v.start.pos);
+            frame[i] = (0..ticks)
+                .map(|k| {
+                    let p = log.sample(k, i).pos;
+                    tr.update(p);
+                    tr.course(p)
+                })
+                .collect();
+        }
+    }
+    let mut series = Vec::new();
+    let mut followers = BTreeMap::new();
+    let mut links = BTreeMap::new();
+    for (i, v) in mission.vehicles.iter().enumerate() {
+        let Role::Follower(f) = &v.role else { continue };
+        let top = mission.top_leader(i);
+        let mut s = FollowerSeries {
+            vehicle: i,
+            ..Default::default()
+        };
+        for k in 0..ticks {
+            let lp = log.sample(k, f.leader_index).pos;
+            let th = frame[top][k];
+            let (ex, ey) = formation_error(lp, th, f.offset, log.sample(k, i).pos);
+            s.t_s.push(mission.tick_time(k as u64));
+            s.ex.push(ex);
+            s.ey.push(ey);
+            s.desired
+                .push(from_leader_frame(lp, th, f.offset.0, f.offset.1));
+        }
+        followers.insert(v.id.clone(), metrics(mission, &s, &f.leader));
+        links.insert(
+            format!("{}->{}", f.leader, v.id),
+            count_link(log, f.leader_index as u16, i as u16),
+        );
+        series.push(s);
+    }
+    Report {
+        summary: Summary {
+            mission: mission.name.clone(),
+            seed: mission.seed,
+            duration_s: mission.duration_s,
+            followers,
+            links,
+        },
+        series,
+    }
+}
+
+fn metrics(mission: &Mission, s: &FollowerSeries, leader: &str) -> FollowerMetrics {
+    let settle = mission.metrics.settle_s;
+    let (mut sx, mut sy, mut count) = (0.0, 0.0, 0usize);
+    let mut errs = Vec::new();
+    for k in 0..s.t_s.len() {
+        if s.t_s[k] + 1e-9 >= settle {
+            sx += s.ex[k] * s.ex[k];
+            sy += s.ey[k] * s.ey[k];
+            count += 1;
+            errs.push(s.ex[k].hypot(s.ey[k]));
+        }
+    }
+    let c = count.max(1) as f64;
+    errs.sort_by(f64::total_cmp);
+    let p95 = if errs.is_empty() {
+        0.0
+    } else {
+        // Nearest-rank percentile.
+        errs[((0.95 * errs.len() as f64).ceil() as usize).clamp(1, errs.len()) - 1]
+    };
+    let last = s.t_s.len().checked_sub(1);
+    FollowerMetrics {
+        leader: leader.to_string(),
+        rms_ex_m: round4((sx / c).sqrt()),
+        rms_ey_m: round4((sy / c).sqrt()),
+        rms_error_m: round4(((sx + sy) / c).sqrt()),
+        max_error_m: round4(errs.last().copied().unwrap_or(0.0)),
+        p95_error_m: round4(p95),
+        final_error_m: round4(last.map_or(0.0, |k| s.ex[k].hypot(s.ey[k]))),
+    }
+}
+
+/// State frames on the directed link `src -> dst`: every transmission of `src` counts
+/// as sent; each is either delivered to `dst` or lost, so `delivered + lost = sent`.
+fn count_link(log: &RunLog, src: u16, dst: u16) -> LinkCount {
+    let mut c = LinkCount::default();
+    for e in log.events.iter().filter(|e| e.src == src) {
+        match e.kind {
+            LinkEventKind::Tx => c.sent += 1,
+            LinkEventKind::Rx if e.dst == dst => c.delivered += 1,
+            LinkEventKind::Drop(_) if e.dst == dst => c.lost += 1,
+            _ => {}
+        }
+    }
+    c
+}
+
+/// The run's `trace.csv`: a row per vehicle per control tick, in time then mission order.
+pub fn trace_csv(mission: &Mission, log: &RunLog, report: &Report) -> String {
+    let n = mission.vehicles.len();
+    let ticks = log.ticks();
+    let mut errs: Vec<Option<&FollowerSeries>> = vec![None; n];
+    for s in &report.series {
+        errs[s.vehicle] = Some(s);
+    }
+    let mut out = String::with_capacity(ticks * n * 64 + 80);
+    out.push_str("t_s,id,e_m,n_m,heading_deg,speed_mps,ex_m,ey_m,estimate_age_s\n");
+    for k in 0..ticks {
+        let t = mission.tick_time(k as u64);
+        for (i, v) in mission.vehicles.iter().enumerate() {
+            let s = log.sample(k, i);
+            let _ = write!(
+                out,
+                "{t:.3},{},{:.3},{:.3},{:.2},{:.3},",
+                v.id,
+                s.pos.e,
+                s.pos.n,
+                rad_to_compass_deg(s.heading),
+                s.speed_mps
+            );
+            match errs[i] {
+                Some(fs) => {
+                    let _ = write!(out, "{:.3},{:.3},", fs.ex[k], fs.ey[k]);
+                    if let Some(a) = s.estimate_age_s {
+                        let _ = write!(out, "{a:.3}");
+                    }
+                }
+                None => out.push_str(",,"),
+            }
+            out.push('\n');
+        }
+    }
+    out
+}
+
+/// The summary as pretty JSON with a trailing newline.
+pub fn summary_json(summary: &Summary) -> String {
+    let mut s = serde_json::to_string_pretty(summary).expect("summary serialises");
+    s.push('\n');
+    s
+}

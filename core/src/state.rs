@@ -1,0 +1,41 @@
+//! Vehicle states and the messages between the parts: navigation, setpoints, and the
+//! state a vehicle broadcasts to its followers. Angles are compass radians inside.
+
+use crate::geometry::Point;
+
+/// A vehicle's navigation solution at `t_s` (from the simulated world or an autopilot).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Nav {
+    pub t_s: f64,
+    pub pos: Point,
+    /// Compass radians.
+    pub heading: f64,
+    /// Surge speed through the water (m/s).
+    pub speed_mps: f64,
+}
+
+/// What the agent asks of its vehicle's autopilot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Setpoint {
+    pub t_s: f64,
+    /// Compass radians.
+    pub heading: f64,
+    pub speed_mps: f64,
+}
+
+/// The state a vehicle broadcasts: what a follower needs to place its slot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SharedState {
+    /// Index of the sender in the mission's vehicle list.
+    pub src: u16,
+    pub seq: u32,
+    /// Time of fix: the mission time at which the state was true.
+    pub t_fix_s: f64,
+    pub pos: Point,
+    /// Compass radians.
+    pub heading: f64,
+    /// Commanded speed (the `u_l` of eq. 7 for its followers).
+    pub speed_mps: f64,
+    /// The leader-frame angle (compass radians) that its followers place their slots in.
+    pub frame_angle: f64,
+}

@@ -1,0 +1,209 @@
+//! Data-driven mission validation cases: a mission string in, the reported fields out.
+
+use shoal_core::mission::{ChannelKind, Guidance, PredictorKind, Role, EXAMPLE};
+use shoal_core::Mission;
+
+const BASE: &str = r#"
+name = "t"
+duration_s = 100.0
+[[vehicle]]
+id = "auv1"
+role = "leader"
+start = { e = 0.0, n = 0.0, heading_deg = 90.0 }
+speed_mps = 1.5
+waypoints = [[300.0, 0.0], [300.0, 400.0]]
+[[vehicle]]
+id = "auv2"
+role = "follower"
+leader = "auv1"
+start = { e = -40.0, n = 0.0, heading_deg = 90.0 }
+offset = { x = -20.0, y = -30.0 }
+"#;
+
+fn errors(text: &str) -> Vec<String> {
+    match Mission::parse(text) {
+        Ok(_) => Vec::new(),
+        Err(e) => e.errors.iter().map(|e| e.to_string()).collect(),
+    }
+}
+
+fn assert_error(text: &str, expected: &str) {
+    let errs = errors(text);
+    assert!(
+        errs.iter().any(|e| e.contains(expected)),
+        "expected an error containing {expected:?}, got {errs:#?}"
+    );
+}
+
+#[test]
+fn minimal_mission_gets_documented_defaults() {
+    let m = Mission::parse(BASE).unwrap();
+    assert_eq!(m.seed, 1);
+    assert_eq!(m.sim.dt_s, 0.05);
+    assert_eq!(m.sim.control_period_s, 0.1);
+    assert_eq!(m.channel.kind, ChannelKind::Acoustic);
+    assert_eq!(m.channel.period_s, 20.0);
+    assert_eq!(m.channel.loss_rate, 0.03);
+    assert_eq!(m.channel.mean_burst, 3.0);
+    assert!((m.channel.sound_speed_mps - 1465.9).abs() < 0.1, "{}", m.channel.sound_speed_mps);
+    let Role::Follower(f) = &m.vehicles[1].role else { panic!() };
+    assert_eq!(f.leader_index, 0);
+    assert_eq!(f.predictor, PredictorKind::DeadReckoning);
+    assert!(matches!(f.guidance, Guidance::Paper { lookahead_m, .. } if lookahead_m == 10.0));
+    assert_eq!(m.steps_per_control(), 2);
+    assert_eq!(m.control_ticks(), 1000);
+    assert_eq!(m.period_ticks(), 200);
+}
+
+#[test]
+fn the_printed_example_is_a_valid_mission_of_defaults() {
+    let m = Mission::parse(EXAMPLE).unwrap();
+    assert_eq!(m.vehicles.len(), 2);
+    assert_eq!(m.vehicles[0].model, Default::default());
+    assert_eq!(m.channel.outages.len(), 1);
+}
+
+#[test]
+fn unknown_leader_is_named() {
+    assert_error(
+        &BASE.replace("leader = \"auv1\"", "leader = \"auv9\""),
+        "vehicle[1].leader: no vehicle \"auv9\"",
+    );
+}
+
+#[test]
+fn misspelt_keys_are_reported_everywhere_at_once() {
+    let text = BASE
+        .replace("duration_s = 100.0", "duration_s = 100.0\nsede = 3")
+        .replace("offset = { x", "ofset = { x");
+    let errs = errors(&text);
+    assert!(errs.iter().any(|e| e.starts_with("sede: unknown key")), "{errs:?}");
+    assert!(errs.iter().any(|e| e.starts_with("vehicle[1].ofset: unknown key")), "{errs:?}");
+    assert!(errs.iter().any(|e| e.starts_with("vehicle[1].offset: missing")), "{errs:?}");
+    assert_error(
+        &format!("{BASE}[sim]\ndt = 0.1\n"),
+        "sim.dt: unknown key (expected one of: dt_s, control_period_s, current)",
+    );
+}
+
+#[test]
+fn leader_cycle_is_reported() {
+    let text = format!(
+        "{}\n[[vehicle]]\nid = \"auv3\"\nrole = \"follower\"\nleader = \"auv4\"\nstart = {{ e = 0.0, n = 0.0, heading_deg = 0.0 }}\noffset = {{ x = 1.0, y = 1.0 }}\n[[vehicle]]\nid = \"auv4\"\nrole = \"follower\"\nleader = \"auv3\"\nstart = {{ e = 0.0, n = 0.0, heading_deg = 0.0 }}\noffset = {{ x = 1.0, y = 1.0 }}\n",
+        BASE
+    );
+    let errs = errors(&text);
+    assert_eq!(
+        errs,
+        vec!["vehicle[2].leader: leader cycle: auv3 -> auv4 -> auv3".to_string()]
+    );
+    assert_error(
+        &BASE.replace("leader = \"auv1\"", "leader = \"auv2\""),
+        "vehicle[1].leader: a vehicle cannot lead itself",
+    );
+}
+
+#[test]
+fn non_positive_periods_and_steps() {
+    assert_error(
+        &format!("{BASE}[channel]\nperiod_s = -20.0\n"),
+        "channel.period_s: must be positive, found -20",
+    );
+    assert_error(&format!("{BASE}[sim]\ndt_s = 0.0\n"), "sim.dt_s: must be positive");
+    assert_error(
+        &format!("{BASE}[sim]\ncontrol_period_s = 0.075\n"),
+        "sim.control_period_s: must be a whole multiple of sim.dt_s",
+    );
+    assert_error(&BASE.replace("duration_s = 100.0", "duration_s = 0"), "duration_s: must be positive");
+}
+
+#[test]
+fn roles_and_their_fields() {
+    assert_error(
+        &BASE.replace("leader = \"auv1\"\n", ""),
+        "vehicle[1].leader: missing: a follower needs a leader",
+    );
+    assert_error(
+        &BASE.replace("waypoints = [[300.0, 0.0], [300.0, 400.0]]", "waypoints = []"),
+        "vehicle[0].waypoints: a leader needs at least one waypoint",
+    );
+    assert_error(
+        &BASE.replace("waypoints = [[300.0, 0.0], [300.0, 400.0]]\n", ""),
+        "vehicle[0].waypoints: missing",
+    );
+    assert_error(
+        &BASE.replace("waypoints = [[300.0, 0.0], [300.0, 400.0]]", "waypoints = [[300.0, 0.0], [1.0]]"),
+        "vehicle[0].waypoints[1]: expected [east, north]",
+    );
+    assert_error(
+        &BASE.replace("role = \"leader\"", "role = \"boss\""),
+        "vehicle[0].role: unknown role \"boss\"",
+    );
+    assert_error(
+        &BASE.replace("speed_mps = 1.5", "speed_mps = 1.5\noffset = { x = 1.0, y = 2.0 }"),
+        "vehicle[0].offset: only a follower has this field",
+    );
+}
+
+#[test]
+fn duplicate_ids_and_bad_ids() {
+    assert_error(
+        &BASE.replace("id = \"auv2\"", "id = \"auv1\""),
+        "vehicle[1].id: duplicate id \"auv1\" (also vehicle[0])",
+    );
+    assert_error(&BASE.replace("id = \"auv2\"", "id = \"auv 2\""), "vehicle[1].id: \"auv 2\" must be");
+}
+
+#[test]
+fn unknown_law_and_predictor_names() {
+    let text = BASE.replace(
+        "offset = { x = -20.0, y = -30.0 }",
+        "offset = { x = -20.0, y = -30.0 }\nguidance = { law = \"pure-pursuit\" }\npredictor = \"kalman\"",
+    );
+    let errs = errors(&text);
+    assert!(errs.iter().any(|e| e.starts_with("vehicle[1].guidance.law: unknown law \"pure-pursuit\"")), "{errs:?}");
+    assert!(errs.iter().any(|e| e.starts_with("vehicle[1].predictor: unknown predictor \"kalman\"")), "{errs:?}");
+    let improved = BASE.replace(
+        "offset = { x = -20.0, y = -30.0 }",
+        "offset = { x = -20.0, y = -30.0 }\nguidance = { law = \"paper-improved\", lookahead_m = 3.0 }",
+    );
+    assert_error(&improved, "vehicle[1].guidance.lookahead_m: unknown key");
+}
+
+#[test]
+fn wrong_types_name_what_was_expected() {
+    assert_error(
+        &BASE.replace("offset = { x = -20.0", "offset = { x = \"behind\""),
+        "vehicle[1].offset.x: expected a number, found a string",
+    );
+    assert_error(&BASE.replace("name = \"t\"", "name = 3"), "name: expected a string, found an integer");
+    assert_error("name = [", "not valid TOML");
+}
+
+#[test]
+fn unreachable_burst_loss_says_why() {
+    assert_error(
+        &format!("{BASE}[channel]\nloss_rate = 0.8\nmean_burst = 2.0\n"),
+        "channel.mean_burst: loss_rate 0.8 needs bursts of at least 4.000 frames",
+    );
+    assert_error(&format!("{BASE}[channel]\nloss_rate = 1.0\n"), "channel.loss_rate: expected 0 <= loss_rate < 1");
+    assert_error(&format!("{BASE}[channel]\nmean_burst = 0.5\n"), "channel.mean_burst: expected at least 1");
+}
+
+#[test]
+fn outages_must_be_ordered_intervals() {
+    assert_error(
+        &format!("{BASE}[[channel.outage]]\nfrom_s = 100.0\nto_s = 60.0\n"),
+        "channel.outage[0].to_s: must be after from_s (100)",
+    );
+}
+
+#[test]
+fn every_error_is_reported_not_only_the_first() {
+    let text = BASE
+        .replace("leader = \"auv1\"", "leader = \"auv9\"")
+        .replace("speed_mps = 1.5", "speed_mps = -1.0")
+        + "[channel]\nperiod_s = 0\n";
+    let errs = errors(&text);
+    assert_eq!(errs.len(), 3, "{errs:#?}");
+}

@@ -1,0 +1,2 @@
+mod plots;
+fn main() {}

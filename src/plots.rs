@@ -1,0 +1,538 @@
+//! Run-folder plots (SVG, via plotters): the trajectory map and the formation errors over time.
+//!
+//! Both plots are rendered into an in-memory string first and written with one
+//! `std::fs::write`, so a failed render never leaves a half-written file and every I/O
+//! error carries the target path. Text is emitted as native SVG `<text>` elements: the
+//! plotters SVG backend never rasterises glyphs, and without the `ttf`/`ab_glyph`
+//! features plotters sizes labels with a built-in width estimate, so no font crate is
+//! needed.
+
+// The run-folder writer in main.rs is being wired up separately; until it calls these
+// functions the binary sees them as unused. Drop this once main.rs uses the module.
+#![allow(dead_code)]
+
+use std::path::Path;
+
+use anyhow::Context;
+use plotters::coord::ranged1d::ValueFormatter;
+use plotters::coord::types::RangedCoordf64;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+/// One vehicle's track in local metres (east, north). `desired` is the follower's desired track (its slot), empty for a leader.
+pub struct Track {
+    pub id: String,
+    pub points: Vec<(f64, f64)>,
+    pub desired: Vec<(f64, f64)>,
+}
+
+/// One follower's formation errors against time: t in seconds, ex/ey in metres (same length).
+pub struct ErrorSeries {
+    pub id: String,
+    pub t: Vec<f64>,
+    pub ex: Vec<f64>,
+    pub ey: Vec<f64>,
+}
+
+/// Fixed colour cycle (Tableau 10): a constant table rather than a generated palette keeps
+/// the output byte-stable and the colours distinguishable for the handful of vehicles a
+/// formation has.
+const COLOURS: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
+const FONT: &str = "sans-serif";
+const TITLE_SIZE: u32 = 24;
+const LABEL_SIZE: u32 = 16;
+/// Outer margin of each chart, in pixels.
+const MARGIN_PX: u32 = 12;
+/// Fraction of the data span added on each side so lines do not touch the frame.
+const PAD_FRACTION: f64 = 0.05;
+
+/// A polyline in plot coordinates.
+type Pts = Vec<(f64, f64)>;
+
+fn colour(i: usize) -> RGBColor {
+    COLOURS[i % COLOURS.len()]
+}
+
+/// Renders the trajectory map (800x800, equal metres per pixel on both axes) to `path`.
+pub fn trajectory_svg(path: &Path, title: &str, tracks: &[Track]) -> anyhow::Result<()> {
+    let svg = render_trajectory(title, tracks)
+        .with_context(|| format!("rendering trajectory plot {}", path.display()))?;
+    std::fs::write(path, svg).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Renders the formation errors (900x600, ex over ey sharing the time axis) to `path`.
+pub fn errors_svg(path: &Path, title: &str, series: &[ErrorSeries]) -> anyhow::Result<()> {
+    let svg = render_errors(title, series)
+        .with_context(|| format!("rendering error plot {}", path.display()))?;
+    std::fs::write(path, svg).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Plotters reports errors generic over the backend; flattening them to text keeps the
+/// `anyhow` conversion independent of plotters' exact error bounds.
+fn plot_err<E: std::fmt::Display>(e: E) -> anyhow::Error {
+    anyhow::anyhow!("plotters: {e}")
+}
+
+/// Points with a NaN or infinite coordinate would map to nonsense pixels; a logged run
+/// may contain them (e.g. before a fix), so they are dropped rather than trusted.
+fn finite_points(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    points
+        .iter()
+        .copied()
+        .filter(|(x, y)| x.is_finite() && y.is_finite())
+        .collect()
+}
+
+/// Min/max of the finite values, `None` if there are none.
+fn bounds(values: impl IntoIterator<Item = f64>) -> Option<(f64, f64)> {
+    values
+        .into_iter()
+        .filter(|v| v.is_finite())
+        .fold(None, |acc, v| match acc {
+            None => Some((v, v)),
+            Some((lo, hi)) => Some((lo.min(v), hi.max(v))),
+        })
+}
+
+/// Turns raw data bounds into a drawable axis range: a missing or zero-width range
+/// becomes ±1 m around its centre (plotters cannot place ticks on an empty interval),
+/// and a small pad is added so the data does not sit on the frame.
+fn axis_range(b: Option<(f64, f64)>) -> (f64, f64) {
+    let (lo, hi) = b.unwrap_or((0.0, 0.0));
+    let (lo, hi) = if hi - lo > 0.0 {
+        (lo, hi)
+    } else {
+        (lo - 1.0, hi + 1.0)
+    };
+    let pad = (hi - lo) * PAD_FRACTION;
+    let (lo, hi) = (lo - pad, hi + pad);
+    // Extreme magnitudes can overflow the span to infinity; fall back rather than panic.
+    if lo.is_finite() && hi.is_finite() && hi > lo {
+        (lo, hi)
+    } else {
+        (-1.0, 1.0)
+    }
+}
+
+/// Widens whichever range has fewer metres per pixel around its centre so that both axes
+/// end up with the same scale (`px_*` is the pixel extent the range is mapped onto).
+fn equalise(x: (f64, f64), y: (f64, f64), px_x: f64, px_y: f64) -> ((f64, f64), (f64, f64)) {
+    let per_px = ((x.1 - x.0) / px_x).max((y.1 - y.0) / px_y);
+    let widen = |r: (f64, f64), px: f64| {
+        let centre = 0.5 * (r.0 + r.1);
+        let half = 0.5 * per_px * px;
+        (centre - half, centre + half)
+    };
+    (widen(x, px_x), widen(y, px_y))
+}
+
+/// Tick text in plotters' own float style, except that float noise around zero (a key
+/// point of -1e-17) is snapped to zero: the default formatter would print it as "-0.0".
+fn tick_label(v: f64, span: f64) -> String {
+    let v = if v.abs() <= span.abs() * 1e-9 { 0.0 } else { v };
+    <RangedCoordf64 as ValueFormatter<f64>>::format(&v)
+}
+
+fn render_trajectory(title: &str, tracks: &[Track]) -> anyhow::Result<String> {
+    const SIZE: (u32, u32) = (800, 800);
+    const X_LABEL_PX: u32 = 50;
+    const Y_LABEL_PX: u32 = 70;
+
+    let cleaned: Vec<Track> = tracks
+        .iter()
+        .map(|t| Track {
+            id: t.id.clone(),
+            points: finite_points(&t.points),
+            desired: finite_points(&t.desired),
+        })
+        .collect();
+    let all = cleaned
+        .iter()
+        .flat_map(|t| t.points.iter().chain(t.desired.iter()).copied());
+    let xs = bounds(all.clone().map(|(x, _)| x));
+    let ys = bounds(all.map(|(_, y)| y));
+
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        // Titling the area ourselves (instead of ChartBuilder::caption) lets us know the
+        // exact pixel size of the plotting area before choosing the ranges.
+        let area = root.titled(title, (FONT, TITLE_SIZE)).map_err(plot_err)?;
+        let (w, h) = area.dim_in_pixel();
+        // Mirrors ChartBuilder's layout: margins on all sides, label areas left and bottom,
+        // and plotters maps the range onto (extent - 1) pixels.
+        let px_x = f64::from(w.saturating_sub(2 * MARGIN_PX + Y_LABEL_PX).max(2) - 1);
+        let px_y = f64::from(h.saturating_sub(2 * MARGIN_PX + X_LABEL_PX).max(2) - 1);
+        let ((x0, x1), (y0, y1)) = equalise(axis_range(xs), axis_range(ys), px_x, px_y);
+
+        let mut chart = ChartBuilder::on(&area)
+            .margin(MARGIN_PX)
+            .x_label_area_size(X_LABEL_PX)
+            .y_label_area_size(Y_LABEL_PX)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(plot_err)?;
+        chart
+            .configure_mesh()
+            .x_label_formatter(&|v| tick_label(*v, x1 - x0))
+            .y_label_formatter(&|v| tick_label(*v, y1 - y0))
+            .x_desc("east (m)")
+            .y_desc("north (m)")
+            .label_style((FONT, 13))
+            .axis_desc_style((FONT, LABEL_SIZE))
+            .light_line_style(BLACK.mix(0.05))
+            .bold_line_style(BLACK.mix(0.15))
+            .draw()
+            .map_err(plot_err)?;
+
+        let mut labelled = false;
+        for (
+            i,
+            Track {
+                id,
+                points,
+                desired,
+            },
+        ) in cleaned.iter().enumerate()
+        {
+            let c = colour(i);
+            // Desired track first so the actual track is drawn on top of it.
+            if !desired.is_empty() {
+                // Dashed, thinner and half-transparent: clearly the reference, not the vehicle.
+                let style = c.mix(0.7).stroke_width(1);
+                chart
+                    .draw_series(DashedLineSeries::new(desired.iter().copied(), 6, 4, style))
+                    .map_err(plot_err)?
+                    .label(format!("{id} desired"))
+                    .legend(move |(x, y)| {
+                        // Two short strokes stand in for the dash pattern in the legend.
+                        EmptyElement::at((x, y))
+                            + PathElement::new(vec![(0, 0), (8, 0)], style)
+                            + PathElement::new(vec![(12, 0), (20, 0)], style)
+                    });
+                labelled = true;
+            }
+            if !points.is_empty() {
+                let style = c.stroke_width(2);
+                chart
+                    .draw_series(LineSeries::new(points.iter().copied(), style))
+                    .map_err(plot_err)?
+                    .label(id.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+                labelled = true;
+                chart
+                    .draw_series(std::iter::once(Circle::new(points[0], 4, c.filled())))
+                    .map_err(plot_err)?;
+            }
+        }
+        if labelled {
+            draw_legend(&mut chart)?;
+        }
+        root.present().map_err(plot_err)?;
+    }
+    Ok(svg)
+}
+
+type Chart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+fn draw_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> anyhow::Result<()> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .label_font((FONT, 13))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.5))
+        .draw()
+        .map_err(plot_err)
+}
+
+/// One follower's samples for one panel, keeping only instants where both t and the value
+/// are finite; `zip` also tolerates mismatched lengths instead of indexing past the end.
+fn panel_points(t: &[f64], v: &[f64]) -> Pts {
+    finite_points(&t.iter().copied().zip(v.iter().copied()).collect::<Vec<_>>())
+}
+
+fn render_errors(title: &str, series: &[ErrorSeries]) -> anyhow::Result<String> {
+    const SIZE: (u32, u32) = (900, 600);
+
+    let ex: Vec<Pts> = series.iter().map(|s| panel_points(&s.t, &s.ex)).collect();
+    let ey: Vec<Pts> = series.iter().map(|s| panel_points(&s.t, &s.ey)).collect();
+    // One time range for both panels so they line up vertically.
+    let t_range = axis_range(bounds(
+        ex.iter().chain(ey.iter()).flatten().map(|(t, _)| *t),
+    ));
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        let area = root.titled(title, (FONT, TITLE_SIZE)).map_err(plot_err)?;
+        let (_, h) = area.dim_in_pixel();
+        // The bottom panel also carries the "time (s)" description, so it gets that much
+        // extra height to keep the two plotting areas about the same size.
+        let (top, bottom) = area.split_vertically(h.saturating_sub(20) / 2);
+        // The top panel carries the legend, the bottom one names the shared time axis.
+        draw_panel(&top, series, &ex, "ex (m)", t_range, true)?;
+        draw_panel(&bottom, series, &ey, "ey (m)", t_range, false)?;
+        root.present().map_err(plot_err)?;
+    }
+    Ok(svg)
+}
+
+/// Draws one error panel. `top` selects the legend (top panel only; colours match below)
+/// versus the "time (s)" description (bottom panel only), since both panels share the axis.
+fn draw_panel(
+    panel: &DrawingArea<SVGBackend<'_>, Shift>,
+    series: &[ErrorSeries],
+    data: &[Pts],
+    y_desc: &str,
+    t_range: (f64, f64),
+    top: bool,
+) -> anyhow::Result<()> {
+    const Y_LABEL_PX: u32 = 70;
+    // The bottom panel needs room for the axis description under the tick labels.
+    let x_label_px = if top { 25 } else { 45 };
+    let with_legend = top;
+    // Zero is always included: the zero line is the reference the eye compares against.
+    let (v0, v1) = axis_range(bounds(data.iter().flatten().map(|(_, v)| *v).chain([0.0])));
+    let mut chart = ChartBuilder::on(panel)
+        .margin(MARGIN_PX)
+        .x_label_area_size(x_label_px)
+        .y_label_area_size(Y_LABEL_PX)
+        .build_cartesian_2d(t_range.0..t_range.1, v0..v1)
+        .map_err(plot_err)?;
+    let mut mesh = chart.configure_mesh();
+    let t_span = t_range.1 - t_range.0;
+    let t_fmt = |v: &f64| tick_label(*v, t_span);
+    let v_fmt = |v: &f64| tick_label(*v, v1 - v0);
+    mesh.x_label_formatter(&t_fmt)
+        .y_label_formatter(&v_fmt)
+        .y_desc(y_desc)
+        .label_style((FONT, 13))
+        .axis_desc_style((FONT, LABEL_SIZE))
+        .light_line_style(BLACK.mix(0.05))
+        .bold_line_style(BLACK.mix(0.15));
+    if !with_legend {
+        // Only the bottom panel names the shared axis.
+        mesh.x_desc("time (s)");
+    }
+    mesh.draw().map_err(plot_err)?;
+
+    chart
+        .draw_series(LineSeries::new(
+            [(t_range.0, 0.0), (t_range.1, 0.0)],
+            BLACK.mix(0.6).stroke_width(1),
+        ))
+        .map_err(plot_err)?;
+    let mut labelled = false;
+    for (i, (s, points)) in series.iter().zip(data.iter()).enumerate() {
+        if points.is_empty() {
+            continue;
+        }
+        let style = colour(i).stroke_width(2);
+        let anno = chart
+            .draw_series(LineSeries::new(points.iter().copied(), style))
+            .map_err(plot_err)?;
+        // The legend lives in the top panel only; the colours match below.
+        if with_legend {
+            anno.label(s.id.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+            labelled = true;
+        }
+    }
+    if labelled {
+        draw_legend(&mut chart)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::PathBuf;
+
+    /// Removes the directory even when an assertion fails, so reruns start clean.
+    struct TempDir(PathBuf);
+    impl TempDir {
+        fn new(tag: &str) -> Self {
+            let dir =
+                std::env::temp_dir().join(format!("shoal-plots-{tag}-{}", std::process::id()));
+            let _ = std::fs::remove_dir_all(&dir);
+            std::fs::create_dir_all(&dir).expect("create temp dir");
+            TempDir(dir)
+        }
+    }
+    impl Drop for TempDir {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+
+    fn tracks() -> Vec<Track> {
+        let leader: Vec<(f64, f64)> = (0..50)
+            .map(|i| (f64::from(i) * 2.0, (f64::from(i) * 0.1).sin() * 5.0))
+            .collect();
+        let follower: Vec<(f64, f64)> = leader.iter().map(|(x, y)| (x - 8.0, y - 11.0)).collect();
+        let slot: Vec<(f64, f64)> = leader.iter().map(|(x, y)| (x - 10.0, y - 10.0)).collect();
+        vec![
+            Track {
+                id: "leader-a".into(),
+                points: leader,
+                desired: vec![],
+            },
+            Track {
+                id: "follower-b".into(),
+                points: follower,
+                desired: slot,
+            },
+        ]
+    }
+
+    fn errors() -> Vec<ErrorSeries> {
+        let t: Vec<f64> = (0..100).map(|i| f64::from(i) * 0.5).collect();
+        let ex = t.iter().map(|t| 3.0 * (-t / 10.0).exp()).collect();
+        let ey = t
+            .iter()
+            .map(|t| -2.0 * (-t / 8.0).exp() * t.cos())
+            .collect();
+        vec![ErrorSeries {
+            id: "follower-b".into(),
+            t,
+            ex,
+            ey,
+        }]
+    }
+
+    fn read(path: &Path) -> String {
+        std::fs::read_to_string(path).expect("plot file exists")
+    }
+
+    #[test]
+    fn plots_render_labels_series_and_are_deterministic() {
+        let dir = TempDir::new("render");
+        let traj = dir.0.join("trajectory.svg");
+        let errs = dir.0.join("errors.svg");
+        trajectory_svg(&traj, "run 1", &tracks()).unwrap();
+        errors_svg(&errs, "run 1 errors", &errors()).unwrap();
+
+        let t = read(&traj);
+        assert!(t.starts_with("<svg"), "{}", &t[..t.len().min(80)]);
+        for needle in [
+            "east (m)",
+            "north (m)",
+            "run 1",
+            "leader-a",
+            "follower-b",
+            "follower-b desired",
+        ] {
+            assert!(t.contains(needle), "trajectory svg lacks {needle:?}");
+        }
+        assert!(t.contains("width=\"800\"") && t.contains("height=\"800\""));
+
+        let e = read(&errs);
+        assert!(e.starts_with("<svg"));
+        for needle in ["time (s)", "ex (m)", "ey (m)", "follower-b", "run 1 errors"] {
+            assert!(e.contains(needle), "errors svg lacks {needle:?}");
+        }
+        assert!(e.contains("width=\"900\"") && e.contains("height=\"600\""));
+
+        // Second render of the same input must match byte for byte.
+        let traj2 = dir.0.join("trajectory2.svg");
+        let errs2 = dir.0.join("errors2.svg");
+        trajectory_svg(&traj2, "run 1", &tracks()).unwrap();
+        errors_svg(&errs2, "run 1 errors", &errors()).unwrap();
+        assert_eq!(
+            std::fs::read(&traj).unwrap(),
+            std::fs::read(&traj2).unwrap()
+        );
+        assert_eq!(
+            std::fs::read(&errs).unwrap(),
+            std::fs::read(&errs2).unwrap()
+        );
+    }
+
+    #[test]
+    fn plots_survive_empty_and_degenerate_input() {
+        let dir = TempDir::new("degenerate");
+        trajectory_svg(&dir.0.join("t0.svg"), "empty", &[]).unwrap();
+        errors_svg(&dir.0.join("e0.svg"), "empty", &[]).unwrap();
+
+        let still = vec![
+            Track {
+                id: "a".into(),
+                points: vec![(5.0, 5.0)],
+                desired: vec![(5.0, 5.0)],
+            },
+            Track {
+                id: "b".into(),
+                points: vec![],
+                desired: vec![],
+            },
+            Track {
+                id: "c".into(),
+                points: vec![(f64::NAN, 1.0), (5.0, 5.0)],
+                desired: vec![],
+            },
+        ];
+        trajectory_svg(&dir.0.join("t1.svg"), "still", &still).unwrap();
+        assert!(read(&dir.0.join("t1.svg")).contains("east (m)"));
+
+        let flat = vec![
+            ErrorSeries {
+                id: "f".into(),
+                t: vec![1.0],
+                ex: vec![0.0],
+                ey: vec![0.0],
+            },
+            // Mismatched lengths and non-finite samples must not panic either.
+            ErrorSeries {
+                id: "g".into(),
+                t: vec![1.0, 2.0, 3.0],
+                ex: vec![f64::INFINITY],
+                ey: vec![],
+            },
+        ];
+        errors_svg(&dir.0.join("e1.svg"), "flat", &flat).unwrap();
+        assert!(read(&dir.0.join("e1.svg")).contains("time (s)"));
+    }
+
+    #[test]
+    fn missing_directory_is_an_error_naming_the_path() {
+        let dir = TempDir::new("missing");
+        let path = dir.0.join("no-such-dir").join("trajectory.svg");
+        let err = trajectory_svg(&path, "x", &tracks()).unwrap_err();
+        assert!(format!("{err:#}").contains("no-such-dir"), "{err:#}");
+        let err = errors_svg(&path, "x", &errors()).unwrap_err();
+        assert!(format!("{err:#}").contains("no-such-dir"), "{err:#}");
+    }
+
+    #[test]
+    fn equal_scale_on_both_axes() {
+        let ((x0, x1), (y0, y1)) = equalise((0.0, 100.0), (0.0, 10.0), 600.0, 500.0);
+        let (sx, sy) = ((x1 - x0) / 600.0, (y1 - y0) / 500.0);
+        assert!((sx - sy).abs() < 1e-12);
+        assert!(
+            (0.5 * (y0 + y1) - 5.0).abs() < 1e-12,
+            "padded around the centre"
+        );
+        assert_eq!(axis_range(Some((3.0, 3.0))), (2.0 - 0.1, 4.0 + 0.1));
+    }
+
+    #[test]
+    fn tick_labels_hide_negative_zero() {
+        assert_eq!(tick_label(-1.1e-16, 2.2), tick_label(0.0, 2.2));
+        assert!(!tick_label(-1.1e-16, 2.2).starts_with('-'));
+        assert!(tick_label(-0.25, 1.0).starts_with("-0.25"));
+    }
+}
