@@ -7,10 +7,6 @@
 //! features plotters sizes labels with a built-in width estimate, so no font crate is
 //! needed.
 
-// The run-folder writer in main.rs is being wired up separately; until it calls these
-// functions the binary sees them as unused. Drop this once main.rs uses the module.
-#![allow(dead_code)]
-
 use std::path::Path;
 
 use anyhow::Context;

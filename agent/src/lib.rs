@@ -1,1 +1,9 @@
-//! placeholder
+//! shoal-agent: the backseat driver. Guidance laws, leader predictors and the [`Agent`]
+//! state machine: navigation and received states in, setpoints and a broadcast state
+//! out, with time passed in. No I/O, no async runtime, nothing of the simulated world.
+
+pub mod agent;
+pub mod guidance;
+pub mod predictor;
+
+pub use agent::{Agent, FormationView, Output};

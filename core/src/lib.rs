@@ -5,6 +5,7 @@
 pub mod geometry;
 pub mod mission;
 pub mod record;
+pub mod seed;
 pub mod state;
 mod toml_read;
 pub mod waypoint;

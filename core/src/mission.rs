@@ -465,10 +465,17 @@ fn read_sim(o: &Obj, errs: &mut Errors) -> Option<SimConfig> {
         });
     };
     s.allow_only(&["dt_s", "control_period_s", "current"], errs);
-    let dt = positive(s.at("dt_s"), s.f64("dt_s", errs).or(Some(defaults::DT_S)), errs);
-    let cp = positive(s.at("control_period_s"),
+    let dt = positive(
+        s.at("dt_s"),
+        s.f64("dt_s", errs).or(Some(defaults::DT_S)),
+        errs,
+    );
+    let cp = positive(
+        s.at("control_period_s"),
         s.f64("control_period_s", errs)
-            .or(Some(defaults::CONTROL_PERIOD_S)), errs);
+            .or(Some(defaults::CONTROL_PERIOD_S)),
+        errs,
+    );
     if let (Some(dt), Some(cp)) = (dt, cp) {
         let ratio = cp / dt;
         if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-6 {
@@ -502,8 +509,11 @@ fn read_metrics(o: &Obj, errs: &mut Errors) -> Option<MetricsConfig> {
         });
     };
     m.allow_only(&["settle_s"], errs);
-    let settle = non_negative(m.at("settle_s"),
-        m.f64("settle_s", errs).or(Some(defaults::SETTLE_S)), errs);
+    let settle = non_negative(
+        m.at("settle_s"),
+        m.f64("settle_s", errs).or(Some(defaults::SETTLE_S)),
+        errs,
+    );
     Some(MetricsConfig { settle_s: settle? })
 }
 
@@ -539,28 +549,45 @@ fn read_channel(o: &Obj, errs: &mut Errors, duration: Option<f64>) -> Option<Cha
             None
         }
     };
-    let period = positive(c.at("period_s"),
-        c.f64("period_s", errs).or(Some(defaults::PERIOD_S)), errs);
-    let temp = c.f64("water_temp_c", errs).unwrap_or(defaults::WATER_TEMP_C);
+    let period = positive(
+        c.at("period_s"),
+        c.f64("period_s", errs).or(Some(defaults::PERIOD_S)),
+        errs,
+    );
+    let temp = c
+        .f64("water_temp_c", errs)
+        .unwrap_or(defaults::WATER_TEMP_C);
     if !(0.0..=40.0).contains(&temp) {
         errs.push(
             c.at("water_temp_c"),
             format!("expected 0 to 40 °C (Marczak's range), found {temp}"),
         );
     }
-    let sound = positive(c.at("sound_speed_mps"),
+    let sound = positive(
+        c.at("sound_speed_mps"),
         c.f64("sound_speed_mps", errs)
-            .or(Some(marczak_sound_speed(temp))), errs);
-    let modem_delay = non_negative(c.at("modem_delay_s"),
+            .or(Some(marczak_sound_speed(temp))),
+        errs,
+    );
+    let modem_delay = non_negative(
+        c.at("modem_delay_s"),
         c.f64("modem_delay_s", errs)
-            .or(Some(defaults::MODEM_DELAY_S)), errs);
-    let range = positive(c.at("range_m"),
-        c.f64("range_m", errs).or(Some(defaults::RANGE_M)), errs);
+            .or(Some(defaults::MODEM_DELAY_S)),
+        errs,
+    );
+    let range = positive(
+        c.at("range_m"),
+        c.f64("range_m", errs).or(Some(defaults::RANGE_M)),
+        errs,
+    );
     let loss = c.f64("loss_rate", errs).unwrap_or(defaults::LOSS_RATE);
     let burst = c.f64("mean_burst", errs).unwrap_or(defaults::MEAN_BURST);
     let mut loss_ok = true;
     if !(0.0..1.0).contains(&loss) {
-        errs.push(c.at("loss_rate"), format!("expected 0 <= loss_rate < 1, found {loss}"));
+        errs.push(
+            c.at("loss_rate"),
+            format!("expected 0 <= loss_rate < 1, found {loss}"),
+        );
         loss_ok = false;
     }
     if burst < 1.0 {
@@ -647,12 +674,7 @@ fn read_vehicle(v: &Obj, errs: &mut Errors) -> (Option<Vehicle>, Option<String>)
         }
     }
     let role = v.req_str("role", errs);
-    let common = [
-        "id",
-        "role",
-        "start",
-        "model",
-    ];
+    let common = ["id", "role", "start", "model"];
     let leader_keys = ["speed_mps", "waypoints", "arrival_radius_m"];
     let follower_keys = [
         "leader",
@@ -691,8 +713,11 @@ fn read_vehicle(v: &Obj, errs: &mut Errors) -> (Option<Vehicle>, Option<String>)
         let e = s.req_f64("e", errs);
         let n = s.req_f64("n", errs);
         let h = s.req_f64("heading_deg", errs);
-        let sp = non_negative(s.at("speed_mps"),
-            s.f64("speed_mps", errs).or(Some(defaults::START_SPEED_MPS)), errs);
+        let sp = non_negative(
+            s.at("speed_mps"),
+            s.f64("speed_mps", errs).or(Some(defaults::START_SPEED_MPS)),
+            errs,
+        );
         Some(Start {
             pos: Point::new(e?, n?),
             heading: deg_to_rad(h?),
@@ -705,19 +730,24 @@ fn read_vehicle(v: &Obj, errs: &mut Errors) -> (Option<Vehicle>, Option<String>)
     let role = match role {
         Some("leader") => {
             let speed = positive(v.at("speed_mps"), v.req_f64("speed_mps", errs), errs);
-            let radius = positive(v.at("arrival_radius_m"),
+            let radius = positive(
+                v.at("arrival_radius_m"),
                 v.f64("arrival_radius_m", errs)
-                    .or(Some(defaults::ARRIVAL_RADIUS_M)), errs);
+                    .or(Some(defaults::ARRIVAL_RADIUS_M)),
+                errs,
+            );
             let mut wps = Vec::new();
             if !v.has("waypoints") {
-                errs.push(v.at("waypoints"), "missing: a leader needs at least one waypoint");
+                errs.push(
+                    v.at("waypoints"),
+                    "missing: a leader needs at least one waypoint",
+                );
             } else if let Some(a) = v.array("waypoints", errs) {
                 if a.is_empty() {
                     errs.push(v.at("waypoints"), "a leader needs at least one waypoint");
                 }
                 for (i, p) in a.iter().enumerate() {
-                    if let Some(p) = read_point(p, &format!("{}[{i}]", v.at("waypoints")), errs)
-                    {
+                    if let Some(p) = read_point(p, &format!("{}[{i}]", v.at("waypoints")), errs) {
                         wps.push(p);
                     }
                 }
@@ -764,9 +794,12 @@ fn read_vehicle(v: &Obj, errs: &mut Errors) -> (Option<Vehicle>, Option<String>)
                     None
                 }
             };
-            let timeout = positive(v.at("leader_timeout_s"),
+            let timeout = positive(
+                v.at("leader_timeout_s"),
                 v.f64("leader_timeout_s", errs)
-                    .or(Some(defaults::LEADER_TIMEOUT_S)), errs);
+                    .or(Some(defaults::LEADER_TIMEOUT_S)),
+                errs,
+            );
             Some(Role::Follower(FollowerSpec {
                 leader: raw_leader.clone().unwrap_or_default(),
                 leader_index: usize::MAX,
@@ -810,13 +843,19 @@ fn read_guidance(v: &Obj, errs: &mut Errors) -> Option<Guidance> {
         None => Obj::new(join(&v.path, "guidance"), &empty),
     };
     let law = g.str("law", errs).unwrap_or(defaults::LAW);
-    let gain = non_negative(g.at("speed_gain"),
-        g.f64("speed_gain", errs).or(Some(defaults::SPEED_GAIN)), errs);
+    let gain = non_negative(
+        g.at("speed_gain"),
+        g.f64("speed_gain", errs).or(Some(defaults::SPEED_GAIN)),
+        errs,
+    );
     match law {
         "paper" => {
             g.allow_only(&["law", "lookahead_m", "speed_gain"], errs);
-            let la = positive(g.at("lookahead_m"),
-                g.f64("lookahead_m", errs).or(Some(defaults::LOOKAHEAD_M)), errs);
+            let la = positive(
+                g.at("lookahead_m"),
+                g.f64("lookahead_m", errs).or(Some(defaults::LOOKAHEAD_M)),
+                errs,
+            );
             Some(Guidance::Paper {
                 lookahead_m: la?,
                 speed_gain: gain?,

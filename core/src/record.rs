@@ -168,9 +168,8 @@ pub fn analyse(mission: &Mission, log: &RunLog) -> Report {
             vehicle: i,
             ..Default::default()
         };
-        for k in 0..ticks {
+        for (k, &th) in frame[top].iter().enumerate() {
             let lp = log.sample(k, f.leader_index).pos;
-            let th = frame[top][k];
             let (ex, ey) = formation_error(lp, th, f.offset, log.sample(k, i).pos);
             s.t_s.push(mission.tick_time(k as u64));
             s.ex.push(ex);

@@ -19,11 +19,7 @@ impl WaypointTracker {
     /// A tracker for a leader that starts at `start` (its mission start position).
     pub fn new(spec: &LeaderSpec, start: Point) -> Self {
         let n = spec.waypoints.len();
-        let from = if n >= 2 {
-            spec.waypoints[n - 2]
-        } else {
-            start
-        };
+        let from = if n >= 2 { spec.waypoints[n - 2] } else { start };
         let final_course = bearing(from, spec.waypoints[n - 1]);
         Self {
             waypoints: spec.waypoints.clone(),
@@ -120,11 +116,26 @@ mod tests {
     fn resume_picks_the_nearest_leg() {
         let s = spec();
         let o = Point::new(0.0, 0.0);
-        assert_eq!(WaypointTracker::resume(&s, o, Point::new(150.0, 3.0)).index(), 0);
-        assert_eq!(WaypointTracker::resume(&s, o, Point::new(302.0, 150.0)).index(), 1);
+        assert_eq!(
+            WaypointTracker::resume(&s, o, Point::new(150.0, 3.0)).index(),
+            0
+        );
+        assert_eq!(
+            WaypointTracker::resume(&s, o, Point::new(302.0, 150.0)).index(),
+            1
+        );
         // Inside the first waypoint's radius: it is passed.
-        assert_eq!(WaypointTracker::resume(&s, o, Point::new(298.0, 1.0)).index(), 1);
-        assert_eq!(WaypointTracker::resume(&s, o, Point::new(300.0, 399.0)).index(), 2);
-        assert_eq!(WaypointTracker::resume(&s, o, o), WaypointTracker::new(&s, o));
+        assert_eq!(
+            WaypointTracker::resume(&s, o, Point::new(298.0, 1.0)).index(),
+            1
+        );
+        assert_eq!(
+            WaypointTracker::resume(&s, o, Point::new(300.0, 399.0)).index(),
+            2
+        );
+        assert_eq!(
+            WaypointTracker::resume(&s, o, o),
+            WaypointTracker::new(&s, o)
+        );
     }
 }

@@ -45,8 +45,14 @@ fn minimal_mission_gets_documented_defaults() {
     assert_eq!(m.channel.period_s, 20.0);
     assert_eq!(m.channel.loss_rate, 0.03);
     assert_eq!(m.channel.mean_burst, 3.0);
-    assert!((m.channel.sound_speed_mps - 1465.9).abs() < 0.1, "{}", m.channel.sound_speed_mps);
-    let Role::Follower(f) = &m.vehicles[1].role else { panic!() };
+    assert!(
+        (m.channel.sound_speed_mps - 1465.9).abs() < 0.1,
+        "{}",
+        m.channel.sound_speed_mps
+    );
+    let Role::Follower(f) = &m.vehicles[1].role else {
+        panic!()
+    };
     assert_eq!(f.leader_index, 0);
     assert_eq!(f.predictor, PredictorKind::DeadReckoning);
     assert!(matches!(f.guidance, Guidance::Paper { lookahead_m, .. } if lookahead_m == 10.0));
@@ -77,9 +83,20 @@ fn misspelt_keys_are_reported_everywhere_at_once() {
         .replace("duration_s = 100.0", "duration_s = 100.0\nsede = 3")
         .replace("offset = { x", "ofset = { x");
     let errs = errors(&text);
-    assert!(errs.iter().any(|e| e.starts_with("sede: unknown key")), "{errs:?}");
-    assert!(errs.iter().any(|e| e.starts_with("vehicle[1].ofset: unknown key")), "{errs:?}");
-    assert!(errs.iter().any(|e| e.starts_with("vehicle[1].offset: missing")), "{errs:?}");
+    assert!(
+        errs.iter().any(|e| e.starts_with("sede: unknown key")),
+        "{errs:?}"
+    );
+    assert!(
+        errs.iter()
+            .any(|e| e.starts_with("vehicle[1].ofset: unknown key")),
+        "{errs:?}"
+    );
+    assert!(
+        errs.iter()
+            .any(|e| e.starts_with("vehicle[1].offset: missing")),
+        "{errs:?}"
+    );
     assert_error(
         &format!("{BASE}[sim]\ndt = 0.1\n"),
         "sim.dt: unknown key (expected one of: dt_s, control_period_s, current)",
@@ -109,12 +126,18 @@ fn non_positive_periods_and_steps() {
         &format!("{BASE}[channel]\nperiod_s = -20.0\n"),
         "channel.period_s: must be positive, found -20",
     );
-    assert_error(&format!("{BASE}[sim]\ndt_s = 0.0\n"), "sim.dt_s: must be positive");
+    assert_error(
+        &format!("{BASE}[sim]\ndt_s = 0.0\n"),
+        "sim.dt_s: must be positive",
+    );
     assert_error(
         &format!("{BASE}[sim]\ncontrol_period_s = 0.075\n"),
         "sim.control_period_s: must be a whole multiple of sim.dt_s",
     );
-    assert_error(&BASE.replace("duration_s = 100.0", "duration_s = 0"), "duration_s: must be positive");
+    assert_error(
+        &BASE.replace("duration_s = 100.0", "duration_s = 0"),
+        "duration_s: must be positive",
+    );
 }
 
 #[test]
@@ -124,7 +147,10 @@ fn roles_and_their_fields() {
         "vehicle[1].leader: missing: a follower needs a leader",
     );
     assert_error(
-        &BASE.replace("waypoints = [[300.0, 0.0], [300.0, 400.0]]", "waypoints = []"),
+        &BASE.replace(
+            "waypoints = [[300.0, 0.0], [300.0, 400.0]]",
+            "waypoints = []",
+        ),
         "vehicle[0].waypoints: a leader needs at least one waypoint",
     );
     assert_error(
@@ -132,7 +158,10 @@ fn roles_and_their_fields() {
         "vehicle[0].waypoints: missing",
     );
     assert_error(
-        &BASE.replace("waypoints = [[300.0, 0.0], [300.0, 400.0]]", "waypoints = [[300.0, 0.0], [1.0]]"),
+        &BASE.replace(
+            "waypoints = [[300.0, 0.0], [300.0, 400.0]]",
+            "waypoints = [[300.0, 0.0], [1.0]]",
+        ),
         "vehicle[0].waypoints[1]: expected [east, north]",
     );
     assert_error(
@@ -140,7 +169,10 @@ fn roles_and_their_fields() {
         "vehicle[0].role: unknown role \"boss\"",
     );
     assert_error(
-        &BASE.replace("speed_mps = 1.5", "speed_mps = 1.5\noffset = { x = 1.0, y = 2.0 }"),
+        &BASE.replace(
+            "speed_mps = 1.5",
+            "speed_mps = 1.5\noffset = { x = 1.0, y = 2.0 }",
+        ),
         "vehicle[0].offset: only a follower has this field",
     );
 }
@@ -151,7 +183,10 @@ fn duplicate_ids_and_bad_ids() {
         &BASE.replace("id = \"auv2\"", "id = \"auv1\""),
         "vehicle[1].id: duplicate id \"auv1\" (also vehicle[0])",
     );
-    assert_error(&BASE.replace("id = \"auv2\"", "id = \"auv 2\""), "vehicle[1].id: \"auv 2\" must be");
+    assert_error(
+        &BASE.replace("id = \"auv2\"", "id = \"auv 2\""),
+        "vehicle[1].id: \"auv 2\" must be",
+    );
 }
 
 #[test]
@@ -161,8 +196,16 @@ fn unknown_law_and_predictor_names() {
         "offset = { x = -20.0, y = -30.0 }\nguidance = { law = \"pure-pursuit\" }\npredictor = \"kalman\"",
     );
     let errs = errors(&text);
-    assert!(errs.iter().any(|e| e.starts_with("vehicle[1].guidance.law: unknown law \"pure-pursuit\"")), "{errs:?}");
-    assert!(errs.iter().any(|e| e.starts_with("vehicle[1].predictor: unknown predictor \"kalman\"")), "{errs:?}");
+    assert!(
+        errs.iter()
+            .any(|e| e.starts_with("vehicle[1].guidance.law: unknown law \"pure-pursuit\"")),
+        "{errs:?}"
+    );
+    assert!(
+        errs.iter()
+            .any(|e| e.starts_with("vehicle[1].predictor: unknown predictor \"kalman\"")),
+        "{errs:?}"
+    );
     let improved = BASE.replace(
         "offset = { x = -20.0, y = -30.0 }",
         "offset = { x = -20.0, y = -30.0 }\nguidance = { law = \"paper-improved\", lookahead_m = 3.0 }",
@@ -176,7 +219,10 @@ fn wrong_types_name_what_was_expected() {
         &BASE.replace("offset = { x = -20.0", "offset = { x = \"behind\""),
         "vehicle[1].offset.x: expected a number, found a string",
     );
-    assert_error(&BASE.replace("name = \"t\"", "name = 3"), "name: expected a string, found an integer");
+    assert_error(
+        &BASE.replace("name = \"t\"", "name = 3"),
+        "name: expected a string, found an integer",
+    );
     assert_error("name = [", "not valid TOML");
 }
 
@@ -186,8 +232,14 @@ fn unreachable_burst_loss_says_why() {
         &format!("{BASE}[channel]\nloss_rate = 0.8\nmean_burst = 2.0\n"),
         "channel.mean_burst: loss_rate 0.8 needs bursts of at least 4.000 frames",
     );
-    assert_error(&format!("{BASE}[channel]\nloss_rate = 1.0\n"), "channel.loss_rate: expected 0 <= loss_rate < 1");
-    assert_error(&format!("{BASE}[channel]\nmean_burst = 0.5\n"), "channel.mean_burst: expected at least 1");
+    assert_error(
+        &format!("{BASE}[channel]\nloss_rate = 1.0\n"),
+        "channel.loss_rate: expected 0 <= loss_rate < 1",
+    );
+    assert_error(
+        &format!("{BASE}[channel]\nmean_burst = 0.5\n"),
+        "channel.mean_burst: expected at least 1",
+    );
 }
 
 #[test]

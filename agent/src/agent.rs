@@ -1,0 +1,352 @@
+//! The Agent state machine of one vehicle, leader or follower (a follower may lead
+//! another follower). Feed it received leader states with [`Agent::receive`], step it
+//! with its navigation with [`Agent::step`], and ask it for the state it broadcasts
+//! with [`Agent::broadcast`].
+
+use shoal_core::geometry::formation_error;
+use shoal_core::mission::{FollowerSpec, Mission, Role};
+use shoal_core::state::{Nav, Setpoint, SharedState};
+use shoal_core::waypoint::WaypointTracker;
+
+use crate::guidance;
+use crate::predictor::predict;
+
+/// A follower's own view of its formation error (what `shoal/<id>/formation` carries).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FormationView {
+    pub ex: f64,
+    pub ey: f64,
+    pub estimate_age_s: f64,
+}
+
+/// What one control step produces.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Output {
+    pub setpoint: Setpoint,
+    /// `None` for a top leader, and for a follower with no usable leader state (before
+    /// its first fix, or lost after `leader_timeout_s`).
+    pub formation: Option<FormationView>,
+    /// A follower whose last fix is older than `leader_timeout_s`.
+    pub lost: bool,
+}
+
+#[derive(Debug, Clone)]
+enum Kind {
+    Leader {
+        tracker: WaypointTracker,
+        speed_mps: f64,
+    },
+    Follower {
+        spec: FollowerSpec,
+        /// The top leader's mission speed, used while no leader state is usable.
+        top_speed: f64,
+        last: Option<SharedState>,
+        /// Heading held while there is no usable leader state.
+        hold_heading: Option<f64>,
+    },
+}
+
+#[derive(Debug, Clone)]
+pub struct Agent {
+    index: u16,
+    kind: Kind,
+    seq: u32,
+    /// Last commanded speed, broadcast as this vehicle's `u_l` to its own followers.
+    commanded_speed: f64,
+    /// Frame angle this vehicle broadcasts (its own course as a leader, the frame it
+    /// follows as a follower).
+    frame_angle: f64,
+}
+
+impl Agent {
+    /// The agent of vehicle `index` at the start of the mission.
+    pub fn new(mission: &Mission, index: usize) -> Agent {
+        let v = &mission.vehicles[index];
+        let kind = match &v.role {
+            Role::Leader(spec) => Kind::Leader {
+                tracker: WaypointTracker::new(spec, v.start.pos),
+                speed_mps: spec.speed_mps,
+            },
+            Role::Follower(spec) => Kind::Follower {
+                spec: spec.clone(),
+                top_speed: mission.top_leader_speed(index),
+                last: None,
+                hold_heading: None,
+            },
+        };
+        let mut a = Agent {
+            index: index as u16,
+            kind,
+            seq: 0,
+            commanded_speed: mission.top_leader_speed(index),
+            frame_angle: v.start.heading,
+        };
+        if let Kind::Leader { tracker, .. } = &a.kind {
+            a.frame_angle = tracker.course(v.start.pos);
+        }
+        a
+    }
+
+    /// The agent of vehicle `index` built mid-mission at `now` from its navigation, so a
+    /// restarted agent resumes. A leader picks its current waypoint as the end of the leg
+    /// of its plan nearest to where it is (see [`WaypointTracker::resume`]); a follower
+    /// starts without a leader state and holds its heading until the next fix. The
+    /// broadcast sequence number restarts from a value derived from `now`, so it keeps
+    /// increasing across a restart.
+    pub fn resume(mission: &Mission, index: usize, now: f64, nav: &Nav) -> Agent {
+        let mut a = Agent::new(mission, index);
+        let v = &mission.vehicles[index];
+        if let (Kind::Leader { tracker, .. }, Role::Leader(spec)) = (&mut a.kind, &v.role) {
+            *tracker = WaypointTracker::resume(spec, v.start.pos, nav.pos);
+            a.frame_angle = tracker.course(nav.pos);
+        }
+        a.seq = (now.max(0.0) / mission.sim.control_period_s) as u32;
+        a
+    }
+
+    pub fn index(&self) -> usize {
+        self.index as usize
+    }
+
+    pub fn is_leader(&self) -> bool {
+        matches!(self.kind, Kind::Leader { .. })
+    }
+
+    /// The leader this agent follows, if it is a follower.
+    pub fn leader_index(&self) -> Option<usize> {
+        match &self.kind {
+            Kind::Follower { spec, .. } => Some(spec.leader_index),
+            Kind::Leader { .. } => None,
+        }
+    }
+
+    /// Takes a state received from the acoustic link. States from vehicles other than
+    /// its leader, and states not newer than the one it has, are ignored. Returns whether
+    /// the state was taken.
+    pub fn receive(&mut self, state: SharedState) -> bool {
+        let Kind::Follower { spec, last, .. } = &mut self.kind else {
+            return false;
+        };
+        if state.src as usize != spec.leader_index {
+            return false;
+        }
+        if last.is_some_and(|l| state.t_fix_s <= l.t_fix_s) {
+            return false;
+        }
+        *last = Some(state);
+        true
+    }
+
+    /// Age of the leader state in use at `now` (`None` before the first fix).
+    pub fn estimate_age(&self, now: f64) -> Option<f64> {
+        match &self.kind {
+            Kind::Follower { last: Some(s), .. } => Some(now - s.t_fix_s),
+            _ => None,
+        }
+    }
+
+    /// One control step at `now` with the vehicle's own navigation.
+    pub fn step(&mut self, now: f64, nav: &Nav) -> Output {
+        let (heading, speed, formation, lost) = match &mut self.kind {
+            Kind::Leader { tracker, speed_mps } => {
+                tracker.update(nav.pos);
+                let c = tracker.course(nav.pos);
+                self.frame_angle = c;
+                (c, *speed_mps, None, false)
+            }
+            Kind::Follower {
+                spec,
+                top_speed,
+                last,
+                hold_heading,
+            } => {
+                let usable = last.filter(|s| now - s.t_fix_s <= spec.leader_timeout_s);
+                match usable {
+                    Some(s) => {
+                        *hold_heading = None;
+                        let est = predict(spec.predictor, &s, now);
+                        let (ex, ey) =
+                            formation_error(est.pos, est.frame_angle, spec.offset, nav.pos);
+                        let (h, u) = guidance::command(
+                            &spec.guidance,
+                            est.frame_angle,
+                            est.speed_mps,
+                            ex,
+                            ey,
+                        );
+                        self.frame_angle = est.frame_angle;
+                        let view = FormationView {
+                            ex,
+                            ey,
+                            estimate_age_s: est.age_s,
+                        };
+                        (h, u, Some(view), false)
+                    }
+                    None => {
+                        // Before the first fix, or lost: hold the current heading at the
+                        // top leader's mission speed until a fix returns.
+                        let h = *hold_heading.get_or_insert(nav.heading);
+                        (h, *top_speed, None, last.is_some())
+                    }
+                }
+            }
+        };
+        self.commanded_speed = speed;
+        Output {
+            setpoint: Setpoint {
+                t_s: now,
+                heading,
+                speed_mps: speed,
+            },
+            formation,
+            lost,
+        }
+    }
+
+    /// The state this vehicle broadcasts at `now` (its time of fix) from its navigation.
+    /// Each call takes the next sequence number.
+    pub fn broadcast(&mut self, now: f64, nav: &Nav) -> SharedState {
+        if let Kind::Leader { tracker, .. } = &mut self.kind {
+            tracker.update(nav.pos);
+            self.frame_angle = tracker.course(nav.pos);
+        }
+        self.seq = self.seq.wrapping_add(1);
+        SharedState {
+            src: self.index,
+            seq: self.seq,
+            t_fix_s: now,
+            pos: nav.pos,
+            heading: nav.heading,
+            speed_mps: self.commanded_speed,
+            frame_angle: self.frame_angle,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shoal_core::Point;
+
+    const MISSION: &str = r#"
+name = "t"
+duration_s = 100.0
+[[vehicle]]
+id = "auv1"
+role = "leader"
+start = { e = 0.0, n = 0.0, heading_deg = 90.0 }
+speed_mps = 1.5
+waypoints = [[300.0, 0.0], [300.0, 400.0]]
+[[vehicle]]
+id = "auv2"
+role = "follower"
+leader = "auv1"
+start = { e = -20.0, n = 30.0, heading_deg = 90.0 }
+offset = { x = -20.0, y = -30.0 }
+[[vehicle]]
+id = "auv3"
+role = "follower"
+leader = "auv2"
+start = { e = -40.0, n = 60.0, heading_deg = 90.0 }
+offset = { x = -20.0, y = -30.0 }
+leader_timeout_s = 50.0
+"#;
+
+    fn nav(t: f64, e: f64, n: f64, heading_deg: f64) -> Nav {
+        Nav {
+            t_s: t,
+            pos: Point::new(e, n),
+            heading: heading_deg.to_radians(),
+            speed_mps: 1.5,
+        }
+    }
+
+    #[test]
+    fn leader_steers_to_its_waypoints_and_broadcasts_its_frame() {
+        let m = Mission::parse(MISSION).unwrap();
+        let mut a = Agent::new(&m, 0);
+        let out = a.step(0.0, &nav(0.0, 0.0, 0.0, 90.0));
+        assert!((out.setpoint.heading.to_degrees() - 90.0).abs() < 1e-9);
+        assert_eq!(out.setpoint.speed_mps, 1.5);
+        assert!(out.formation.is_none());
+        // Past the first waypoint: heads north, broadcasts a north frame.
+        let s = a.broadcast(200.0, &nav(200.0, 297.0, 0.0, 90.0));
+        assert!(s.frame_angle.abs() < 0.01);
+        assert_eq!((s.src, s.seq, s.t_fix_s, s.speed_mps), (0, 1, 200.0, 1.5));
+    }
+
+    #[test]
+    fn follower_holds_heading_before_first_fix_then_follows() {
+        let m = Mission::parse(MISSION).unwrap();
+        let mut f = Agent::new(&m, 1);
+        let out = f.step(0.0, &nav(0.0, -20.0, 30.0, 80.0));
+        assert!((out.setpoint.heading.to_degrees() - 80.0).abs() < 1e-9);
+        assert_eq!(out.setpoint.speed_mps, 1.5);
+        assert!(out.formation.is_none() && !out.lost);
+
+        let mut l = Agent::new(&m, 0);
+        let s = l.broadcast(0.0, &nav(0.0, 0.0, 0.0, 90.0));
+        assert!(f.receive(s));
+        // Exactly in its slot: no correction.
+        let out = f.step(0.0, &nav(0.0, -20.0, 30.0, 90.0));
+        let v = out.formation.unwrap();
+        assert!(v.ex.abs() < 1e-9 && v.ey.abs() < 1e-9);
+        assert!((out.setpoint.heading.to_degrees() - 90.0).abs() < 1e-9);
+        assert!((out.setpoint.speed_mps - 1.5).abs() < 1e-12);
+        // 10 s later, dead reckoning moves the slot 15 m east: the follower is behind.
+        let out = f.step(10.0, &nav(10.0, -20.0, 30.0, 90.0));
+        let v = out.formation.unwrap();
+        assert!((v.ex + 15.0).abs() < 1e-9 && v.estimate_age_s == 10.0);
+        assert!(out.setpoint.speed_mps > 1.5);
+        // A stale or foreign state is not taken.
+        assert!(!f.receive(s));
+        let mut other = s;
+        other.src = 2;
+        other.t_fix_s = 5.0;
+        assert!(!f.receive(other));
+    }
+
+    #[test]
+    fn a_follower_that_leads_broadcasts_the_frame_it_follows() {
+        let m = Mission::parse(MISSION).unwrap();
+        let mut l = Agent::new(&m, 0);
+        let mut f = Agent::new(&m, 1);
+        let ls = l.broadcast(0.0, &nav(0.0, 0.0, 0.0, 90.0));
+        f.receive(ls);
+        let out = f.step(0.0, &nav(0.0, -25.0, 30.0, 90.0));
+        let fs = f.broadcast(0.0, &nav(0.0, -25.0, 30.0, 90.0));
+        assert_eq!(fs.src, 1);
+        assert_eq!(fs.frame_angle, ls.frame_angle);
+        assert_eq!(fs.speed_mps, out.setpoint.speed_mps);
+        let mut g = Agent::new(&m, 2);
+        assert!(g.receive(fs));
+        assert!(!g.receive(ls), "auv3 follows auv2, not auv1");
+    }
+
+    #[test]
+    fn a_follower_with_an_old_fix_is_lost_and_holds_its_heading() {
+        let m = Mission::parse(MISSION).unwrap();
+        let mut f = Agent::new(&m, 2);
+        let mut s = Agent::new(&m, 1).broadcast(0.0, &nav(0.0, -20.0, 30.0, 90.0));
+        f.receive(s);
+        assert!(!f.step(50.0, &nav(50.0, 0.0, 0.0, 33.0)).lost);
+        let out = f.step(50.1, &nav(50.1, 0.0, 0.0, 33.0));
+        assert!(out.lost && out.formation.is_none());
+        assert!((out.setpoint.heading.to_degrees() - 33.0).abs() < 1e-9);
+        s.t_fix_s = 51.0;
+        f.receive(s);
+        assert!(!f.step(51.0, &nav(51.0, 0.0, 0.0, 33.0)).lost);
+    }
+
+    #[test]
+    fn a_resumed_leader_picks_its_leg_from_where_it_is() {
+        let m = Mission::parse(MISSION).unwrap();
+        let mut a = Agent::resume(&m, 0, 250.0, &nav(250.0, 301.0, 80.0, 0.0));
+        let out = a.step(250.0, &nav(250.0, 301.0, 80.0, 0.0));
+        assert!(
+            out.setpoint.heading.to_degrees() > 359.0 || out.setpoint.heading.to_degrees() < 1.0
+        );
+        let s = a.broadcast(250.0, &nav(250.0, 301.0, 80.0, 0.0));
+        assert!(s.seq > 2000, "sequence keeps increasing across a restart");
+    }
+}

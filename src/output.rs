@@ -1,0 +1,134 @@
+//! The run folder: `summary.json`, `trace.csv`, `trajectory.svg` and `errors.svg`,
+//! written from a run's record by the same code for `shoal sim` and `shoal up`.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use shoal_core::mission::Role;
+use shoal_core::record::{analyse, summary_json, trace_csv, Report, RunLog};
+use shoal_core::Mission;
+
+use crate::plots::{errors_svg, trajectory_svg, ErrorSeries, Track};
+
+/// The files a run writes; a folder holding one of them may be replaced by a new run.
+pub const RUN_FILES: [&str; 4] = ["summary.json", "trace.csv", "trajectory.svg", "errors.svg"];
+
+/// The run folder for `mission`: `--out` if given, else `runs/<name>/`.
+pub fn run_dir(mission: &Mission, out: Option<&Path>) -> PathBuf {
+    out.map(Path::to_path_buf)
+        .unwrap_or_else(|| Path::new("runs").join(&mission.name))
+}
+
+/// Checks, before anything starts, that `dir` may receive a run: it is absent, empty,
+/// or an earlier run folder. Refusing anything else keeps a mistyped `--out` from
+/// wiping an unrelated folder.
+pub fn check_run_dir(dir: &Path) -> Result<()> {
+    if !dir.exists() {
+        return Ok(());
+    }
+    if !dir.is_dir() {
+        bail!("{}: exists and is not a folder", dir.display());
+    }
+    let mut entries =
+        fs::read_dir(dir).with_context(|| format!("{}: cannot read", dir.display()))?;
+    let empty = entries.next().is_none();
+    if empty || RUN_FILES.iter().any(|f| dir.join(f).exists()) {
+        return Ok(());
+    }
+    bail!(
+        "{}: exists and is not a run folder (it holds none of {}); refusing to replace it",
+        dir.display(),
+        RUN_FILES.join(", ")
+    )
+}
+
+/// Replaces the contents of `dir` with the run folder of `log`; returns the report.
+pub fn write_run_dir(dir: &Path, mission: &Mission, log: &RunLog) -> Result<Report> {
+    let report = analyse(mission, log);
+    if dir.exists() {
+        for entry in fs::read_dir(dir).with_context(|| format!("{}: cannot read", dir.display()))? {
+            let p = entry?.path();
+            if p.is_dir() {
+                fs::remove_dir_all(&p)
+            } else {
+                fs::remove_file(&p)
+            }
+            .with_context(|| format!("{}: cannot remove", p.display()))?;
+        }
+    }
+    fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    let write = |name: &str, text: String| {
+        let p = dir.join(name);
+        fs::write(&p, text).with_context(|| format!("{}: cannot write", p.display()))
+    };
+    write("summary.json", summary_json(&report.summary))?;
+    write("trace.csv", trace_csv(mission, log, &report))?;
+
+    let mut tracks: Vec<Track> = mission
+        .vehicles
+        .iter()
+        .enumerate()
+        .map(|(i, v)| Track {
+            id: v.id.clone(),
+            points: (0..log.ticks())
+                .map(|k| {
+                    let p = log.sample(k, i).pos;
+                    (p.e, p.n)
+                })
+                .collect(),
+            desired: Vec::new(),
+        })
+        .collect();
+    let mut errors = Vec::new();
+    for s in &report.series {
+        tracks[s.vehicle].desired = s.desired.iter().map(|p| (p.e, p.n)).collect();
+        errors.push(ErrorSeries {
+            id: mission.vehicles[s.vehicle].id.clone(),
+            t: s.t_s.clone(),
+            ex: s.ex.clone(),
+            ey: s.ey.clone(),
+        });
+    }
+    let title = format!("{} (seed {})", mission.name, mission.seed);
+    trajectory_svg(&dir.join("trajectory.svg"), &title, &tracks)?;
+    errors_svg(&dir.join("errors.svg"), &title, &errors)?;
+    Ok(report)
+}
+
+/// The follower table printed after a run.
+pub fn metrics_table(mission: &Mission, report: &Report) -> String {
+    let mut out = format!(
+        "{:<10} {:<8} {:>9} {:>9} {:>12} {:>12} {:>12} {:>14}\n",
+        "follower",
+        "leader",
+        "rms_ex_m",
+        "rms_ey_m",
+        "rms_error_m",
+        "max_error_m",
+        "p95_error_m",
+        "final_error_m"
+    );
+    for v in &mission.vehicles {
+        let Role::Follower(_) = v.role else { continue };
+        let m = &report.summary.followers[&v.id];
+        out.push_str(&format!(
+            "{:<10} {:<8} {:>9.3} {:>9.3} {:>12.3} {:>12.3} {:>12.3} {:>14.3}\n",
+            v.id,
+            m.leader,
+            m.rms_ex_m,
+            m.rms_ey_m,
+            m.rms_error_m,
+            m.max_error_m,
+            m.p95_error_m,
+            m.final_error_m
+        ));
+    }
+    for (name, l) in &report.summary.links {
+        out.push_str(&format!(
+            "link {name}: sent {}, delivered {}, lost {}\n",
+            l.sent, l.delivered, l.lost
+        ));
+    }
+    out
+}
