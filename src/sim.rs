@@ -18,7 +18,9 @@ use shoal_core::{Mission, Point};
 /// 4. every agent steps and its setpoint goes to its vehicle's autopilot;
 /// 5. the tick is recorded, and the dynamics advance to the next tick.
 ///
-/// The last tick (`t = duration_s`) is recorded only.
+/// The mission covers `[0, duration_s)`: ticks `0..N` with `N = duration_s /
+/// control_period_s`, so a 420 s mission broadcasting every 20 s sends 21 states and its
+/// last sample is at 419.9 s.
 pub fn run(mission: &Mission) -> RunLog {
     let n = mission.vehicles.len();
     let mut agents: Vec<Agent> = (0..n).map(|i| Agent::new(mission, i)).collect();
@@ -34,17 +36,16 @@ pub fn run(mission: &Mission) -> RunLog {
     let current = mission.sim.current;
 
     let mut log = RunLog::new(n);
-    log.samples.reserve((ticks as usize + 1) * n);
+    log.samples.reserve(ticks as usize * n);
     let mut navs: Vec<Nav> = Vec::with_capacity(n);
     let mut positions: Vec<Point> = Vec::with_capacity(n);
     let mut arrived = Vec::new();
 
-    for k in 0..=ticks {
+    for k in 0..ticks {
         let t = mission.tick_time(k);
         navs.clear();
         navs.extend(vehicles.iter().map(|v| v.nav(t)));
-        let last = k == ticks;
-        if !last {
+        {
             positions.clear();
             positions.extend(navs.iter().map(|nv| nv.pos));
             for (i, agent) in agents.iter_mut().enumerate() {
@@ -80,11 +81,9 @@ pub fn run(mission: &Mission) -> RunLog {
                 estimate_age_s: agents[i].estimate_age(t),
             });
         }
-        if !last {
-            for _ in 0..steps {
-                for v in vehicles.iter_mut() {
-                    v.step(current);
-                }
+        for _ in 0..steps {
+            for v in vehicles.iter_mut() {
+                v.step(current);
             }
         }
     }

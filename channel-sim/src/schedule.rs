@@ -22,6 +22,7 @@ impl Schedule {
 
     /// The slot index if vehicle `_vehicle` transmits at control tick `tick`.
     pub fn slot_at(&self, _vehicle: usize, tick: u64) -> Option<u64> {
-        tick.is_multiple_of(self.period_ticks).then_some(tick / self.period_ticks)
+        tick.is_multiple_of(self.period_ticks)
+            .then_some(tick / self.period_ticks)
     }
 }

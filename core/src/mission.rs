@@ -291,7 +291,7 @@ impl Mission {
         (self.sim.control_period_s / self.sim.dt_s).round() as u64
     }
 
-    /// Control ticks in the mission (samples are taken at ticks 0..=this).
+    /// Control ticks in the mission: it covers `[0, duration_s)`, sampled at ticks `0..this`.
     pub fn control_ticks(&self) -> u64 {
         (self.duration_s / self.sim.control_period_s + 1e-9).floor() as u64
     }

@@ -64,7 +64,7 @@ pub struct LinkEvent {
     pub kind: LinkEventKind,
 }
 
-/// Everything a run records. `samples` holds, for each control tick `k` in `0..=N`,
+/// Everything a run records. `samples` holds, for each control tick `k` in `0..N`,
 /// one sample per vehicle in mission order (so `samples[k * n + i]`).
 #[derive(Debug, Clone, Default)]
 pub struct RunLog {
@@ -263,7 +263,7 @@ pub fn trace_csv(mission: &Mission, log: &RunLog, report: &Report) -> String {
                 v.id,
                 s.pos.e,
                 s.pos.n,
-                rad_to_compass_deg(s.heading),
+                heading_2dp(s.heading),
                 s.speed_mps
             );
             match errs[i] {
@@ -279,6 +279,16 @@ pub fn trace_csv(mission: &Mission, log: &RunLog, report: &Report) -> String {
         }
     }
     out
+}
+
+/// A compass heading in degrees rounded to 0.01, in [0, 360) after the rounding too.
+fn heading_2dp(h: f64) -> f64 {
+    let d = (rad_to_compass_deg(h) * 100.0).round() / 100.0;
+    if d >= 360.0 {
+        0.0
+    } else {
+        d
+    }
 }
 
 /// The summary as pretty JSON with a trailing newline.

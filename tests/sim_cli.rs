@@ -1,0 +1,267 @@
+//! `shoal sim` from outside: the real binary on the paper's missions and on bad input.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn shoal(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("shoal runs")
+}
+
+/// A fresh scratch folder for one test, removed when dropped.
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(name: &str) -> Self {
+        let p = std::env::temp_dir().join(format!("shoal-test-{name}-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&p);
+        fs::create_dir_all(&p).unwrap();
+        Scratch(p)
+    }
+    fn path(&self, rel: &str) -> PathBuf {
+        self.0.join(rel)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = fs::remove_dir_all(&self.0);
+    }
+}
+
+fn sim(mission: &str, out: &Path) -> serde_json::Value {
+    let o = shoal(&["sim", mission, "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(
+        o.status.success(),
+        "{mission}: {:?}\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_str(&fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
+
+fn follower<'a>(summary: &'a serde_json::Value, id: &str, key: &str) -> f64 {
+    summary["followers"][id][key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("followers.{id}.{key} in {summary}"))
+}
+
+#[test]
+fn every_paper_config_writes_the_four_files_with_the_interface_fields() {
+    let s = Scratch::new("paper");
+    let mut configs: Vec<_> =
+        fs::read_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+            .collect();
+    configs.sort();
+    assert_eq!(configs.len(), 5, "{configs:?}");
+    for cfg in configs {
+        let stem = cfg.file_stem().unwrap().to_str().unwrap().to_string();
+        let out = s.path(&stem);
+        let summary = sim(cfg.to_str().unwrap(), &out);
+        for f in ["summary.json", "trace.csv", "trajectory.svg", "errors.svg"] {
+            assert!(out.join(f).is_file(), "{stem}: {f}");
+        }
+        for key in ["mission", "seed", "duration_s", "followers", "links"] {
+            assert!(summary.get(key).is_some(), "{stem}: summary.{key}");
+        }
+        let m = &summary["followers"]["auv2"];
+        assert_eq!(m["leader"], "auv1");
+        for key in [
+            "rms_ex_m",
+            "rms_ey_m",
+            "rms_error_m",
+            "max_error_m",
+            "p95_error_m",
+            "final_error_m",
+        ] {
+            assert!(m[key].as_f64().is_some_and(|x| x >= 0.0), "{stem}: {key}");
+        }
+        let l = &summary["links"]["auv1->auv2"];
+        let (sent, delivered, lost) = (
+            l["sent"].as_u64().unwrap(),
+            l["delivered"].as_u64().unwrap(),
+            l["lost"].as_u64().unwrap(),
+        );
+        assert_eq!(delivered + lost, sent, "{stem}: {l}");
+        let trace = fs::read_to_string(out.join("trace.csv")).unwrap();
+        let mut lines = trace.lines();
+        assert_eq!(
+            lines.next(),
+            Some("t_s,id,e_m,n_m,heading_deg,speed_mps,ex_m,ey_m,estimate_age_s")
+        );
+        let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+        let duration = summary["duration_s"].as_f64().unwrap();
+        assert_eq!(rows.len(), 2 * (duration / 0.1).round() as usize, "{stem}");
+        for r in &rows {
+            assert_eq!(r.len(), 9);
+            let h: f64 = r[4].parse().unwrap();
+            assert!((0.0..360.0).contains(&h), "{stem}: heading {h}");
+            if r[1] == "auv1" {
+                assert_eq!(&r[6..], &["", "", ""], "top leader has no errors");
+            }
+        }
+        let svg = fs::read_to_string(out.join("trajectory.svg")).unwrap();
+        assert!(svg.contains("<svg") && svg.contains("east (m)") && svg.contains("north (m)"));
+    }
+}
+
+#[test]
+fn paper_fig2_reproduces_the_shape_of_the_result() {
+    let s = Scratch::new("fig2");
+    let ideal = sim("configs/paper/fig2-ideal.toml", &s.path("ideal"));
+    let constrained = sim(
+        "configs/paper/fig2-constrained.toml",
+        &s.path("constrained"),
+    );
+    assert!(follower(&ideal, "auv2", "final_error_m") < 0.5, "{ideal}");
+    assert!(
+        follower(&constrained, "auv2", "final_error_m") < 2.0,
+        "{constrained}"
+    );
+    assert!(
+        follower(&constrained, "auv2", "rms_error_m") > follower(&ideal, "auv2", "rms_error_m"),
+        "constraints hurt"
+    );
+    // The paper's windows: 2 updates lost at 60 and 80 s, 3 at 200, 220 and 240 s.
+    let l = &constrained["links"]["auv1->auv2"];
+    assert_eq!(
+        (l["sent"].as_u64(), l["lost"].as_u64()),
+        (Some(21), Some(5)),
+        "{l}"
+    );
+    assert_eq!(ideal["links"]["auv1->auv2"]["lost"].as_u64(), Some(0));
+    // With an ideal channel every age is 0; constrained ages reach 100 s (fix at 180 s,
+    // next at 260 s... the last one before 260 s is the 180 s fix).
+    let trace = fs::read_to_string(s.path("constrained/trace.csv")).unwrap();
+    let max_age = trace
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.rsplit(',').next().and_then(|a| a.parse::<f64>().ok()))
+        .fold(0.0, f64::max);
+    assert!((max_age - 80.0).abs() < 0.2, "max estimate age {max_age}");
+    let ideal_trace = fs::read_to_string(s.path("ideal/trace.csv")).unwrap();
+    assert!(ideal_trace
+        .lines()
+        .skip(1)
+        .filter(|l| l.contains(",auv2,"))
+        .all(|l| l.ends_with(",0.000")));
+}
+
+#[test]
+fn two_runs_are_byte_identical() {
+    let s = Scratch::new("det");
+    for cfg in [
+        "configs/paper/fig2-constrained.toml",
+        "configs/paper/lake.toml",
+    ] {
+        sim(cfg, &s.path("a"));
+        sim(cfg, &s.path("b"));
+        for f in ["summary.json", "trace.csv", "trajectory.svg", "errors.svg"] {
+            assert_eq!(
+                fs::read(s.path("a").join(f)).unwrap(),
+                fs::read(s.path("b").join(f)).unwrap(),
+                "{cfg}: {f}"
+            );
+        }
+    }
+}
+
+#[test]
+fn invalid_missions_exit_2_name_the_field_and_touch_nothing() {
+    let s = Scratch::new("bad");
+    let good = fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper/fig2-constrained.toml"),
+    )
+    .unwrap();
+    let cases = [
+        ("unknown-leader", good.replace("leader = \"auv1\"", "leader = \"auv9\""), "vehicle[1].leader: no vehicle \"auv9\""),
+        (
+            "cycle",
+            good.replace("leader = \"auv1\"", "leader = \"auv3\"")
+                + "\n[[vehicle]]\nid = \"auv3\"\nrole = \"follower\"\nleader = \"auv2\"\nstart = { e = 0.0, n = 0.0, heading_deg = 0.0 }\noffset = { x = 1.0, y = 1.0 }\n",
+            "vehicle[1].leader: leader cycle: auv2 -> auv3 -> auv2",
+        ),
+        ("negative-period", good.replace("period_s = 20.0", "period_s = -20.0"), "channel.period_s: must be positive"),
+        ("misspelt", good.replace("arrival_radius_m", "arival_radius_m"), "vehicle[0].arival_radius_m: unknown key"),
+    ];
+    // An existing run folder must be left untouched by a bad run.
+    let existing = s.path("existing");
+    sim("configs/paper/fig2-constrained.toml", &existing);
+    let before = fs::read(existing.join("summary.json")).unwrap();
+    for (name, text, expected) in cases {
+        let file = s.path(&format!("{name}.toml"));
+        fs::write(&file, &text).unwrap();
+        for out in [s.path(&format!("{name}-out")), existing.clone()] {
+            let o = shoal(&[
+                "sim",
+                file.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ]);
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(o.status.code(), Some(2), "{name}: {err}");
+            assert!(
+                err.contains(&format!("{}: {expected}", file.display())),
+                "{name}: {err}"
+            );
+            assert!(o.stdout.is_empty());
+        }
+        assert!(
+            !s.path(&format!("{name}-out")).exists(),
+            "{name}: no run folder"
+        );
+        assert_eq!(fs::read(existing.join("summary.json")).unwrap(), before);
+    }
+    let o = shoal(&["sim", "no/such/mission.toml"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no/such/mission.toml: cannot read"));
+    let o = shoal(&["sim", "configs/paper/fig2-ideal.toml", "--bogus"]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn a_folder_that_is_not_a_run_folder_is_not_replaced() {
+    let s = Scratch::new("notrun");
+    let dir = s.path("mine");
+    fs::create_dir_all(&dir).unwrap();
+    fs::write(dir.join("thesis.tex"), "keep me").unwrap();
+    let o = shoal(&[
+        "sim",
+        "configs/paper/fig2-ideal.toml",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert_eq!(
+        fs::read_to_string(dir.join("thesis.tex")).unwrap(),
+        "keep me"
+    );
+    // A previous run folder is replaced whole.
+    let run = s.path("run");
+    sim("configs/paper/fig2-ideal.toml", &run);
+    fs::write(run.join("stale.txt"), "old").unwrap();
+    sim("configs/paper/fig2-ideal.toml", &run);
+    assert!(!run.join("stale.txt").exists());
+}
+
+#[test]
+fn the_example_is_a_runnable_mission() {
+    let s = Scratch::new("example");
+    let o = shoal(&["--example"]);
+    assert!(o.status.success());
+    let file = s.path("example.toml");
+    fs::write(&file, &o.stdout).unwrap();
+    sim(file.to_str().unwrap(), &s.path("out"));
+}
