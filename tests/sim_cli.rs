@@ -44,7 +44,7 @@ fn sim(mission: &str, out: &Path) -> serde_json::Value {
     serde_json::from_str(&fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
 }
 
-fn follower<'a>(summary: &'a serde_json::Value, id: &str, key: &str) -> f64 {
+fn follower(summary: &serde_json::Value, id: &str, key: &str) -> f64 {
     summary["followers"][id][key]
         .as_f64()
         .unwrap_or_else(|| panic!("followers.{id}.{key} in {summary}"))
@@ -137,8 +137,8 @@ fn paper_fig2_reproduces_the_shape_of_the_result() {
         "{l}"
     );
     assert_eq!(ideal["links"]["auv1->auv2"]["lost"].as_u64(), Some(0));
-    // With an ideal channel every age is 0; constrained ages reach 100 s (fix at 180 s,
-    // next at 260 s... the last one before 260 s is the 180 s fix).
+    // The 180 s fix is the one in use until 260 s: constrained ages reach 80 s. With an
+    // ideal channel every age is 0.
     let trace = fs::read_to_string(s.path("constrained/trace.csv")).unwrap();
     let max_age = trace
         .lines()
@@ -264,4 +264,48 @@ fn the_example_is_a_runnable_mission() {
     let file = s.path("example.toml");
     fs::write(&file, &o.stdout).unwrap();
     sim(file.to_str().unwrap(), &s.path("out"));
+}
+
+/// README's paper table must be what the current code produces (regenerate it with
+/// scripts/paper-results.sh when behaviour changes).
+#[test]
+fn readme_paper_table_matches_the_current_code() {
+    let s = Scratch::new("readme");
+    let readme =
+        fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).unwrap();
+    let mut checked = 0;
+    for cfg in [
+        "fig2-ideal",
+        "fig2-constrained",
+        "fig6-original",
+        "fig6-improved",
+        "lake",
+    ] {
+        let summary = sim(&format!("configs/paper/{cfg}.toml"), &s.path(cfg));
+        let m = &summary["followers"]["auv2"];
+        let l = &summary["links"]["auv1->auv2"];
+        let f = |k: &str| format!("{:.3}", m[k].as_f64().unwrap());
+        let expected = format!(
+            "| {} | {} | {} | {} | {} | {} | {}/{}/{} |",
+            f("rms_ex_m"),
+            f("rms_ey_m"),
+            f("rms_error_m"),
+            f("max_error_m"),
+            f("p95_error_m"),
+            f("final_error_m"),
+            l["sent"],
+            l["delivered"],
+            l["lost"]
+        );
+        let row = readme
+            .lines()
+            .find(|r| r.starts_with(&format!("| {cfg} ")))
+            .unwrap_or_else(|| panic!("README has no row for {cfg}"));
+        assert!(
+            row.ends_with(&expected),
+            "README row for {cfg}:\n{row}\nthe code gives:\n{expected}"
+        );
+        checked += 1;
+    }
+    assert_eq!(checked, 5);
 }
