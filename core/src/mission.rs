@@ -32,6 +32,17 @@ pub mod defaults {
     pub const KA: f64 = 5.0;
     pub const PREDICTOR: &str = "dead-reckoning";
     pub const LEADER_TIMEOUT_S: f64 = 120.0;
+    /// The UWM2000's payload rate (Table I of the paper).
+    pub const BIT_RATE_BPS: f64 = 6600.0;
+    /// Acquisition preamble before every frame (an assumption; LinkQuest does not publish it).
+    pub const PREAMBLE_S: f64 = 0.1;
+    pub const BIT_ERROR_RATE: f64 = 0.0;
+    pub const MAC: &str = "tdma";
+    pub const GUARD_S: f64 = 0.5;
+    /// Frames whose time of fix is older than this are replays.
+    pub const MAX_AGE_S: f64 = 60.0;
+    /// Frames stamped further than this in the future are replays (clock skew allowance).
+    pub const CLOCK_SKEW_S: f64 = 1.0;
     // Vehicle model (frontseat) defaults.
     pub const NOMOTO_T_S: f64 = 1.0;
     pub const NOMOTO_K_PER_S: f64 = 0.25;
@@ -61,7 +72,50 @@ pub struct Mission {
     pub sim: SimConfig,
     pub metrics: MetricsConfig,
     pub channel: ChannelConfig,
+    pub mac: MacConfig,
+    pub link: LinkConfig,
     pub vehicles: Vec<Vehicle>,
+}
+
+/// The largest fleet the frame codec addresses (5-bit source ids).
+pub const MAX_VEHICLES: usize = 32;
+/// Positions the codec carries: |e|, |n| below this (20-bit signed at 0.1 m).
+pub const MAX_COORD_M: f64 = 52_000.0;
+/// Times of fix the codec carries (24 bits at 0.01 s).
+pub const MAX_DURATION_S: f64 = 167_000.0;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MacKind {
+    /// Fixed slots per vehicle in a cycle of `channel.period_s`.
+    Tdma,
+    /// The paper's scheme: each follower, in its slot, asks its leader, who answers with its state.
+    Poll,
+}
+
+impl MacKind {
+    pub fn name(&self) -> &'static str {
+        match self {
+            MacKind::Tdma => "tdma",
+            MacKind::Poll => "poll",
+        }
+    }
+}
+
+/// Medium access: who transmits when, in a cycle of `channel.period_s`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MacConfig {
+    pub kind: MacKind,
+    /// Silence kept between the end of one slot's reception and the next slot.
+    pub guard_s: f64,
+}
+
+/// The link layer's integrity and replay settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinkConfig {
+    /// The fleet key file, relative to the mission file's folder. `None`: no tags.
+    pub key_file: Option<String>,
+    pub max_age_s: f64,
+    pub clock_skew_s: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -94,19 +148,33 @@ pub struct ChannelConfig {
     pub range_m: f64,
     pub loss_rate: f64,
     pub mean_burst: f64,
+    pub bit_rate_bps: f64,
+    pub preamble_s: f64,
+    /// Probability that each bit of a received frame is flipped.
+    pub bit_error_rate: f64,
     pub outages: Vec<Outage>,
 }
 
-/// Every transmission that starts inside `[from_s, to_s)` is lost.
+impl ChannelConfig {
+    /// Time on the water of a frame of `bytes` bytes.
+    pub fn airtime_s(&self, bytes: usize) -> f64 {
+        self.preamble_s + (8 * bytes) as f64 / self.bit_rate_bps
+    }
+}
+
+/// Every transmission that starts inside `[from_s, to_s)` is lost: on one directed
+/// link if `link` is set (`"src->dst"`), else on all.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Outage {
     pub from_s: f64,
     pub to_s: f64,
+    /// `(src, dst)` vehicle indices.
+    pub link: Option<(usize, usize)>,
 }
 
 impl Outage {
-    pub fn covers(&self, t_s: f64) -> bool {
-        t_s >= self.from_s && t_s < self.to_s
+    pub fn covers(&self, t_s: f64, src: usize, dst: usize) -> bool {
+        t_s >= self.from_s && t_s < self.to_s && self.link.is_none_or(|l| l == (src, dst))
     }
 }
 
@@ -153,6 +221,8 @@ pub struct Vehicle {
     pub start: Start,
     pub model: VehicleModel,
     pub role: Role,
+    /// Medium-access slot offset within each period (default: spread evenly).
+    pub slot_offset_s: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -342,6 +412,8 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
             "sim",
             "metrics",
             "channel",
+            "mac",
+            "link",
             "vehicle",
         ],
         errs,
@@ -356,7 +428,20 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
     let seed = o.u64("seed", errs).unwrap_or(defaults::SEED);
     let sim = read_sim(o, errs);
     let metrics = read_metrics(o, errs);
-    let channel = read_channel(o, errs, duration_s);
+    if let Some(d) = duration_s {
+        if d > MAX_DURATION_S {
+            errs.push(
+                "duration_s",
+                format!("at most {MAX_DURATION_S} s (the frame codec's time of fix), found {d}"),
+            );
+        }
+    }
+    let (mut channel, outage_links) = match read_channel(o, errs) {
+        Some((c, l)) => (Some(c), l),
+        None => (None, Vec::new()),
+    };
+    let mac = read_mac(o, errs);
+    let link = read_link(o, errs);
 
     if !o.has("vehicle") {
         errs.push("vehicle", "missing (expected at least one [[vehicle]])");
@@ -364,6 +449,15 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
     let vobjs = o.tables("vehicle", errs);
     if o.has("vehicle") && vobjs.is_empty() && errs.0.is_empty() {
         errs.push("vehicle", "expected at least one [[vehicle]]");
+    }
+    if vobjs.len() > MAX_VEHICLES {
+        errs.push(
+            "vehicle",
+            format!(
+                "at most {MAX_VEHICLES} vehicles (5-bit source ids on the wire), found {}",
+                vobjs.len()
+            ),
+        );
     }
     let mut vehicles = Vec::new();
     let mut raw_leaders: Vec<Option<String>> = Vec::new();
@@ -434,6 +528,34 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
         }
     }
 
+    // Outages on one link name two vehicles.
+    if let Some(c) = channel.as_mut() {
+        let find = |id: &str| ids.iter().position(|x| *x == Some(id));
+        for (oi, src, dst) in &outage_links {
+            let path = format!("channel.outage[{oi}].link");
+            match (find(src), find(dst)) {
+                (Some(a), Some(b)) if a != b => c.outages[*oi].link = Some((a, b)),
+                (Some(_), Some(_)) => errs.push(path, "a link joins two different vehicles"),
+                (a, _) => errs.push(
+                    path,
+                    format!("no vehicle \"{}\"", if a.is_none() { src } else { dst }),
+                ),
+            }
+        }
+        for v in &vobjs {
+            if let Some(off) = v.table.get("slot_offset_s").and_then(value_f64) {
+                if !(0.0..c.period_s).contains(&off) {
+                    errs.push(
+                        v.at("slot_offset_s"),
+                        format!(
+                            "expected 0 <= slot_offset_s < channel.period_s ({}), found {off}",
+                            c.period_s
+                        ),
+                    );
+                }
+            }
+        }
+    }
     if !errs.0.is_empty() || !ok_vehicles {
         return None;
     }
@@ -449,7 +571,71 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
         sim: sim?,
         metrics: metrics?,
         channel: channel?,
+        mac: mac?,
+        link: link?,
         vehicles,
+    })
+}
+
+fn read_mac(o: &Obj, errs: &mut Errors) -> Option<MacConfig> {
+    let empty = toml::Table::new();
+    let m = match o.table("mac", errs) {
+        Some(m) => m,
+        None if o.has("mac") => return None,
+        None => Obj::new("mac", &empty),
+    };
+    m.allow_only(&["kind", "guard_s"], errs);
+    let kind = match m.str("kind", errs).unwrap_or(defaults::MAC) {
+        "tdma" => Some(MacKind::Tdma),
+        "poll" => Some(MacKind::Poll),
+        other => {
+            errs.push(
+                m.at("kind"),
+                format!("unknown medium access \"{other}\" (expected \"tdma\" or \"poll\")"),
+            );
+            None
+        }
+    };
+    let guard = non_negative(
+        m.at("guard_s"),
+        m.f64("guard_s", errs).or(Some(defaults::GUARD_S)),
+        errs,
+    );
+    Some(MacConfig {
+        kind: kind?,
+        guard_s: guard?,
+    })
+}
+
+fn read_link(o: &Obj, errs: &mut Errors) -> Option<LinkConfig> {
+    let empty = toml::Table::new();
+    let l = match o.table("link", errs) {
+        Some(l) => l,
+        None if o.has("link") => return None,
+        None => Obj::new("link", &empty),
+    };
+    l.allow_only(&["key_file", "max_age_s", "clock_skew_s"], errs);
+    let key_file = l.str("key_file", errs).map(str::to_string);
+    if key_file.as_deref() == Some("") {
+        errs.push(
+            l.at("key_file"),
+            "expected a file name, found an empty string",
+        );
+    }
+    let max_age = positive(
+        l.at("max_age_s"),
+        l.f64("max_age_s", errs).or(Some(defaults::MAX_AGE_S)),
+        errs,
+    );
+    let skew = non_negative(
+        l.at("clock_skew_s"),
+        l.f64("clock_skew_s", errs).or(Some(defaults::CLOCK_SKEW_S)),
+        errs,
+    );
+    Some(LinkConfig {
+        key_file,
+        max_age_s: max_age?,
+        clock_skew_s: skew?,
     })
 }
 
@@ -517,13 +703,17 @@ fn read_metrics(o: &Obj, errs: &mut Errors) -> Option<MetricsConfig> {
     Some(MetricsConfig { settle_s: settle? })
 }
 
-fn read_channel(o: &Obj, errs: &mut Errors, duration: Option<f64>) -> Option<ChannelConfig> {
+/// The channel, and the outages restricted to one link as `(outage index, src, dst)`.
+type OutageLinks = Vec<(usize, String, String)>;
+
+fn read_channel(o: &Obj, errs: &mut Errors) -> Option<(ChannelConfig, OutageLinks)> {
     let empty = toml::Table::new();
     let c = match o.table("channel", errs) {
         Some(c) => c,
         None if o.has("channel") => return None,
         None => Obj::new("channel", &empty),
     };
+    let before = errs.0.len();
     c.allow_only(
         &[
             "kind",
@@ -534,6 +724,9 @@ fn read_channel(o: &Obj, errs: &mut Errors, duration: Option<f64>) -> Option<Cha
             "range_m",
             "loss_rate",
             "mean_burst",
+            "bit_rate_bps",
+            "preamble_s",
+            "bit_error_rate",
             "outage",
         ],
         errs,
@@ -612,9 +805,40 @@ fn read_channel(o: &Obj, errs: &mut Errors, duration: Option<f64>) -> Option<Cha
             );
         }
     }
+    let bit_rate = positive(
+        c.at("bit_rate_bps"),
+        c.f64("bit_rate_bps", errs).or(Some(defaults::BIT_RATE_BPS)),
+        errs,
+    );
+    let preamble = non_negative(
+        c.at("preamble_s"),
+        c.f64("preamble_s", errs).or(Some(defaults::PREAMBLE_S)),
+        errs,
+    );
+    let ber = c
+        .f64("bit_error_rate", errs)
+        .unwrap_or(defaults::BIT_ERROR_RATE);
+    if !(0.0..=0.5).contains(&ber) {
+        errs.push(
+            c.at("bit_error_rate"),
+            format!("expected 0 to 0.5, found {ber}"),
+        );
+    }
     let mut outages = Vec::new();
-    for t in c.tables("outage", errs) {
-        t.allow_only(&["from_s", "to_s"], errs);
+    let mut outage_links = Vec::new();
+    for (oi, t) in c.tables("outage", errs).into_iter().enumerate() {
+        t.allow_only(&["from_s", "to_s", "link"], errs);
+        if let Some(l) = t.str("link", errs) {
+            match l.split_once("->") {
+                Some((a, b)) if !a.trim().is_empty() && !b.trim().is_empty() => {
+                    outage_links.push((oi, a.trim().to_string(), b.trim().to_string()))
+                }
+                _ => errs.push(
+                    t.at("link"),
+                    format!("expected \"src->dst\", found \"{l}\""),
+                ),
+            }
+        }
         let from = non_negative(t.at("from_s"), t.req_f64("from_s", errs), errs);
         let to = t.req_f64("to_s", errs);
         if let (Some(from), Some(to)) = (from, to) {
@@ -627,22 +851,31 @@ fn read_channel(o: &Obj, errs: &mut Errors, duration: Option<f64>) -> Option<Cha
                 outages.push(Outage {
                     from_s: from,
                     to_s: to,
+                    link: None,
                 });
             }
         }
     }
-    let _ = duration;
-    Some(ChannelConfig {
-        kind: kind?,
-        period_s: period?,
-        water_temp_c: temp,
-        sound_speed_mps: sound?,
-        modem_delay_s: modem_delay?,
-        range_m: range?,
-        loss_rate: loss,
-        mean_burst: burst,
-        outages,
-    })
+    if errs.0.len() > before {
+        return None;
+    }
+    Some((
+        ChannelConfig {
+            kind: kind?,
+            period_s: period?,
+            water_temp_c: temp,
+            sound_speed_mps: sound?,
+            modem_delay_s: modem_delay?,
+            range_m: range?,
+            loss_rate: loss,
+            mean_burst: burst,
+            bit_rate_bps: bit_rate?,
+            preamble_s: preamble?,
+            bit_error_rate: ber,
+            outages,
+        },
+        outage_links,
+    ))
 }
 
 fn read_point(v: &toml::Value, path: &str, errs: &mut Errors) -> Option<Point> {
@@ -674,7 +907,7 @@ fn read_vehicle(v: &Obj, errs: &mut Errors) -> (Option<Vehicle>, Option<String>)
         }
     }
     let role = v.req_str("role", errs);
-    let common = ["id", "role", "start", "model"];
+    let common = ["id", "role", "start", "model", "slot_offset_s"];
     let leader_keys = ["speed_mps", "waypoints", "arrival_radius_m"];
     let follower_keys = [
         "leader",
@@ -724,7 +957,16 @@ fn read_vehicle(v: &Obj, errs: &mut Errors) -> (Option<Vehicle>, Option<String>)
             speed_mps: sp?,
         })
     });
+    if let Some(s) = &start {
+        if s.pos.e.abs() > MAX_COORD_M || s.pos.n.abs() > MAX_COORD_M {
+            errs.push(
+                v.at("start"),
+                format!("within {MAX_COORD_M} m of the origin (the frame codec's range)"),
+            );
+        }
+    }
     let model = read_model(v, errs);
+    let slot_offset_s = v.f64("slot_offset_s", errs);
 
     let mut raw_leader = None;
     let role = match role {
@@ -747,7 +989,14 @@ fn read_vehicle(v: &Obj, errs: &mut Errors) -> (Option<Vehicle>, Option<String>)
                     errs.push(v.at("waypoints"), "a leader needs at least one waypoint");
                 }
                 for (i, p) in a.iter().enumerate() {
-                    if let Some(p) = read_point(p, &format!("{}[{i}]", v.at("waypoints")), errs) {
+                    let path = format!("{}[{i}]", v.at("waypoints"));
+                    if let Some(p) = read_point(p, &path, errs) {
+                        if p.e.abs() > MAX_COORD_M || p.n.abs() > MAX_COORD_M {
+                            errs.push(
+                                path,
+                                format!("within {MAX_COORD_M} m of the origin (the frame codec's range)"),
+                            );
+                        }
                         wps.push(p);
                     }
                 }
@@ -830,6 +1079,7 @@ fn read_vehicle(v: &Obj, errs: &mut Errors) -> (Option<Vehicle>, Option<String>)
             start: start.expect("no errors"),
             model: model.expect("no errors"),
             role: role.expect("no errors"),
+            slot_offset_s,
         }),
         raw_leader,
     )

@@ -27,20 +27,73 @@ pub struct Sample {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum DropReason {
+    /// The receiver is beyond `range_m` of the sender.
     Range,
+    /// Another reception overlapped it at the receiver.
+    Collision,
+    /// The receiver was transmitting while it arrived.
+    HalfDuplex,
+    /// Lost in a Gilbert-Elliott burst.
     Burst,
+    /// Sent inside a scripted outage.
     Outage,
+    /// Its CRC failed (bit errors on the way).
+    Crc,
+    /// Its authentication tag failed (wrong key, another mission or run, forgery).
+    Auth,
+    /// Its time of fix was not newer than the last accepted from its source, in the
+    /// future, or older than `link.max_age_s`.
+    Replay,
+    /// Its CRC held but its length or fields were not a valid frame.
+    Malformed,
     /// Still travelling through the water when the mission ended.
     InFlight,
 }
 
 impl DropReason {
+    pub const ALL: [DropReason; 10] = [
+        DropReason::Range,
+        DropReason::Collision,
+        DropReason::HalfDuplex,
+        DropReason::Burst,
+        DropReason::Outage,
+        DropReason::Crc,
+        DropReason::Auth,
+        DropReason::Replay,
+        DropReason::Malformed,
+        DropReason::InFlight,
+    ];
+
     pub fn name(self) -> &'static str {
         match self {
             DropReason::Range => "range",
+            DropReason::Collision => "collision",
+            DropReason::HalfDuplex => "half-duplex",
             DropReason::Burst => "burst",
             DropReason::Outage => "outage",
+            DropReason::Crc => "crc",
+            DropReason::Auth => "auth",
+            DropReason::Replay => "replay",
+            DropReason::Malformed => "malformed",
             DropReason::InFlight => "in-flight",
+        }
+    }
+}
+
+/// What a frame carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrameKind {
+    /// A vehicle's state: what followers steer by (counted in `links`).
+    State,
+    /// A poll request from a follower to its leader.
+    Request,
+}
+
+impl FrameKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            FrameKind::State => "state",
+            FrameKind::Request => "request",
         }
     }
 }
@@ -53,7 +106,8 @@ pub enum LinkEventKind {
     Drop(DropReason),
 }
 
-/// A frame event on a directed link.
+/// A frame event on a directed link (`Tx` is logged once per transmission, with
+/// `dst == src` for a broadcast and the polled leader for a request; `Rx` means handed to the receiving agent; `Drop` gives the reason).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinkEvent {
     pub t_s: f64,
@@ -61,6 +115,7 @@ pub struct LinkEvent {
     pub dst: u16,
     pub seq: u32,
     pub bytes: u32,
+    pub frame: FrameKind,
     pub kind: LinkEventKind,
 }
 
@@ -107,6 +162,10 @@ pub struct LinkCount {
     pub sent: u64,
     pub delivered: u64,
     pub lost: u64,
+    /// The state frame's size as the codec emits it (before any serial framing).
+    pub frame_bytes: u64,
+    /// Lost state frames by reason.
+    pub drops: BTreeMap<&'static str, u64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -232,11 +291,21 @@ fn metrics(mission: &Mission, s: &FollowerSeries, leader: &str) -> FollowerMetri
 /// as sent; each is either delivered to `dst` or lost, so `delivered + lost = sent`.
 fn count_link(log: &RunLog, src: u16, dst: u16) -> LinkCount {
     let mut c = LinkCount::default();
-    for e in log.events.iter().filter(|e| e.src == src) {
+    for e in log
+        .events
+        .iter()
+        .filter(|e| e.src == src && e.frame == FrameKind::State)
+    {
         match e.kind {
-            LinkEventKind::Tx => c.sent += 1,
+            LinkEventKind::Tx => {
+                c.sent += 1;
+                c.frame_bytes = e.bytes as u64;
+            }
             LinkEventKind::Rx if e.dst == dst => c.delivered += 1,
-            LinkEventKind::Drop(_) if e.dst == dst => c.lost += 1,
+            LinkEventKind::Drop(r) if e.dst == dst => {
+                c.lost += 1;
+                *c.drops.entry(r.name()).or_default() += 1;
+            }
             _ => {}
         }
     }
@@ -289,6 +358,40 @@ fn heading_2dp(h: f64) -> f64 {
     } else {
         d
     }
+}
+
+/// The run's `events.jsonl`: one JSON object per line for every frame event, in the
+/// order they happened (`dst` is null on a broadcast's `tx`; a poll request's `tx`
+/// names the leader it asks).
+pub fn events_jsonl(mission: &Mission, log: &RunLog) -> String {
+    let id = |i: u16| mission.vehicles[i as usize].id.as_str();
+    let mut out = String::with_capacity(log.events.len() * 96);
+    for e in &log.events {
+        let (event, reason) = match e.kind {
+            LinkEventKind::Tx => ("tx", None),
+            LinkEventKind::Rx => ("rx", None),
+            LinkEventKind::Drop(r) => ("drop", Some(r.name())),
+        };
+        let dst = match e.kind {
+            LinkEventKind::Tx if e.dst == e.src => None,
+            _ => Some(id(e.dst)),
+        };
+        let mut obj = serde_json::json!({
+            "t_s": (e.t_s * 1e6).round() / 1e6,
+            "event": event,
+            "src": id(e.src),
+            "dst": dst,
+            "seq": e.seq,
+            "bytes": e.bytes,
+            "kind": e.frame.name(),
+        });
+        if let Some(r) = reason {
+            obj["reason"] = r.into();
+        }
+        out.push_str(&obj.to_string());
+        out.push('\n');
+    }
+    out
 }
 
 /// The summary as pretty JSON with a trailing newline.

@@ -1,0 +1,241 @@
+//! The acoustic frame codec: bounded, bit-packed fields with explicit resolutions (as
+//! DCCL does it), a truncated HMAC-SHA256 tag and a CRC-16.
+//!
+//! Layout, most significant bit first:
+//!
+//! | field | bits | resolution | range |
+//! | --- | --- | --- | --- |
+//! | type | 3 | 0 = state, 1 = poll request | |
+//! | source id | 5 | vehicle index in the mission | 0-31 |
+//! | **state**: seq | 8 | sequence number mod 256 | |
+//! | time of fix | 24 | 0.01 s | 0-167 772.15 s |
+//! | east, north | 20 + 20 | 0.1 m, two's complement | ±52 428.7 m |
+//! | heading | 12 | 360/4096 ° (0.088°) | [0, 360) |
+//! | speed | 10 | 0.01 m/s | 0-10.23 m/s |
+//! | frame angle | 12 | 360/4096 ° | [0, 360) |
+//! | padding | 6 | zero | |
+//! | **request**: target id | 5 | the leader asked | 0-31 |
+//! | seq | 8 | | |
+//! | time sent | 24 | 0.01 s | |
+//! | padding | 3 | zero | |
+//!
+//! then the tag (6 bytes, when a key is set) over the bytes before it, then the CRC-16
+//! (X.25) over everything before it. A state frame is 15 + 6 + 2 = 23 bytes with a key
+//! and 17 without; a request is 6 + 6 + 2 = 14 or 8. Values outside a field's range
+//! saturate at its bounds (the mission validator keeps missions inside them).
+
+use std::f64::consts::TAU;
+use std::io::Cursor;
+
+use bitstream_io::{BigEndian, BitRead, BitReader, BitWrite, BitWriter};
+use shoal_core::geometry::wrap_2pi;
+use shoal_core::state::SharedState;
+use shoal_core::Point;
+
+use crate::key::LinkKey;
+
+pub const TAG_LEN: usize = 6;
+pub const CRC_LEN: usize = 2;
+pub const STATE_BODY_LEN: usize = 15;
+pub const REQUEST_BODY_LEN: usize = 6;
+
+const TYPE_STATE: u8 = 0;
+const TYPE_REQUEST: u8 = 1;
+
+pub const TIME_RES_S: f64 = 0.01;
+pub const POS_RES_M: f64 = 0.1;
+pub const ANGLE_RES_RAD: f64 = TAU / 4096.0;
+pub const SPEED_RES_MPS: f64 = 0.01;
+const TIME_MAX: u32 = (1 << 24) - 1;
+const POS_MAX: i32 = (1 << 19) - 1;
+const SPEED_MAX: u32 = (1 << 10) - 1;
+
+const X25: crc::Crc<u16> = crc::Crc::<u16>::new(&crc::CRC_16_IBM_SDLC);
+
+/// A decoded frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Message {
+    State(SharedState),
+    Request {
+        src: u16,
+        target: u16,
+        seq: u32,
+        t_send_s: f64,
+    },
+}
+
+/// Why bytes are not a frame, in the order they are checked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum DecodeError {
+    #[error("length matches no frame")]
+    Length,
+    #[error("CRC mismatch")]
+    Crc,
+    #[error("authentication tag mismatch")]
+    Auth,
+    #[error("invalid field")]
+    Field,
+}
+
+fn quant_time(t: f64) -> u32 {
+    (t / TIME_RES_S).round().clamp(0.0, TIME_MAX as f64) as u32
+}
+
+fn quant_pos(x: f64) -> i32 {
+    (x / POS_RES_M)
+        .round()
+        .clamp(-(POS_MAX as f64), POS_MAX as f64) as i32
+}
+
+fn quant_angle(a: f64) -> u32 {
+    ((wrap_2pi(a) / ANGLE_RES_RAD).round() as u32) % 4096
+}
+
+/// The codec of one mission: with a link key, frames carry a tag.
+#[derive(Debug, Clone)]
+pub struct Codec {
+    key: Option<LinkKey>,
+}
+
+impl Codec {
+    pub fn new(key: Option<LinkKey>) -> Self {
+        Self { key }
+    }
+
+    pub fn has_key(&self) -> bool {
+        self.key.is_some()
+    }
+
+    /// Size of an encoded state frame.
+    pub fn state_len(&self) -> usize {
+        STATE_BODY_LEN + self.tag_len() + CRC_LEN
+    }
+
+    pub fn request_len(&self) -> usize {
+        REQUEST_BODY_LEN + self.tag_len() + CRC_LEN
+    }
+
+    fn tag_len(&self) -> usize {
+        if self.key.is_some() {
+            TAG_LEN
+        } else {
+            0
+        }
+    }
+
+    fn seal(&self, mut body: Vec<u8>) -> Vec<u8> {
+        if let Some(k) = &self.key {
+            let tag = k.tag(&body);
+            body.extend_from_slice(&tag);
+        }
+        let crc = X25.checksum(&body);
+        body.extend_from_slice(&crc.to_be_bytes());
+        body
+    }
+
+    pub fn encode_state(&self, s: &SharedState) -> Vec<u8> {
+        let mut w = BitWriter::endian(Vec::with_capacity(self.state_len()), BigEndian);
+        // Writes to a Vec cannot fail and every value fits its width by construction.
+        let put = |w: &mut BitWriter<Vec<u8>, BigEndian>, bits: u32, v: u32| {
+            w.write(bits, v).expect("write to Vec");
+        };
+        put(&mut w, 3, TYPE_STATE as u32);
+        put(&mut w, 5, (s.src as u32).min(31));
+        put(&mut w, 8, s.seq & 0xff);
+        put(&mut w, 24, quant_time(s.t_fix_s));
+        w.write_signed(20, quant_pos(s.pos.e))
+            .expect("write to Vec");
+        w.write_signed(20, quant_pos(s.pos.n))
+            .expect("write to Vec");
+        put(&mut w, 12, quant_angle(s.heading));
+        put(
+            &mut w,
+            10,
+            ((s.speed_mps / SPEED_RES_MPS)
+                .round()
+                .clamp(0.0, SPEED_MAX as f64)) as u32,
+        );
+        put(&mut w, 12, quant_angle(s.frame_angle));
+        put(&mut w, 6, 0);
+        debug_assert!(w.byte_aligned());
+        self.seal(w.into_writer())
+    }
+
+    pub fn encode_request(&self, src: u16, target: u16, seq: u32, t_send_s: f64) -> Vec<u8> {
+        let mut w = BitWriter::endian(Vec::with_capacity(self.request_len()), BigEndian);
+        let put = |w: &mut BitWriter<Vec<u8>, BigEndian>, bits: u32, v: u32| {
+            w.write(bits, v).expect("write to Vec");
+        };
+        put(&mut w, 3, TYPE_REQUEST as u32);
+        put(&mut w, 5, (src as u32).min(31));
+        put(&mut w, 5, (target as u32).min(31));
+        put(&mut w, 8, seq & 0xff);
+        put(&mut w, 24, quant_time(t_send_s));
+        put(&mut w, 3, 0);
+        debug_assert!(w.byte_aligned());
+        self.seal(w.into_writer())
+    }
+
+    /// Checks integrity (length, CRC, tag) and decodes. Never panics, whatever the bytes.
+    pub fn decode(&self, bytes: &[u8]) -> Result<Message, DecodeError> {
+        let n = bytes.len();
+        if n != self.state_len() && n != self.request_len() {
+            return Err(DecodeError::Length);
+        }
+        let (signed, crc) = bytes.split_at(n - CRC_LEN);
+        if X25.checksum(signed).to_be_bytes() != crc {
+            return Err(DecodeError::Crc);
+        }
+        let body_len = n - CRC_LEN - self.tag_len();
+        let (body, tag) = signed.split_at(body_len);
+        if let Some(k) = &self.key {
+            if !k.verify(body, tag) {
+                return Err(DecodeError::Auth);
+            }
+        }
+        let mut r = BitReader::endian(Cursor::new(body), BigEndian);
+        parse(&mut r, body_len).ok_or(DecodeError::Field)
+    }
+}
+
+fn parse(r: &mut BitReader<Cursor<&[u8]>, BigEndian>, body_len: usize) -> Option<Message> {
+    let ty: u8 = r.read(3).ok()?;
+    let src: u16 = r.read(5).ok()?;
+    match (ty, body_len) {
+        (TYPE_STATE, STATE_BODY_LEN) => {
+            let seq: u32 = r.read(8).ok()?;
+            let t: u32 = r.read(24).ok()?;
+            let e: i32 = r.read_signed(20).ok()?;
+            let nn: i32 = r.read_signed(20).ok()?;
+            let h: u32 = r.read(12).ok()?;
+            let u: u32 = r.read(10).ok()?;
+            let fa: u32 = r.read(12).ok()?;
+            let pad: u8 = r.read(6).ok()?;
+            if pad != 0 {
+                return None;
+            }
+            Some(Message::State(SharedState {
+                src,
+                seq,
+                t_fix_s: t as f64 * TIME_RES_S,
+                pos: Point::new(e as f64 * POS_RES_M, nn as f64 * POS_RES_M),
+                heading: h as f64 * ANGLE_RES_RAD,
+                speed_mps: u as f64 * SPEED_RES_MPS,
+                frame_angle: fa as f64 * ANGLE_RES_RAD,
+            }))
+        }
+        (TYPE_REQUEST, REQUEST_BODY_LEN) => {
+            let target: u16 = r.read(5).ok()?;
+            let seq: u32 = r.read(8).ok()?;
+            let t: u32 = r.read(24).ok()?;
+            let pad: u8 = r.read(3).ok()?;
+            (pad == 0).then_some(Message::Request {
+                src,
+                target,
+                seq,
+                t_send_s: t as f64 * TIME_RES_S,
+            })
+        }
+        _ => None,
+    }
+}

@@ -1,0 +1,18 @@
+//! shoal-gateway: the acoustic link layer, pure. The bit-packed authenticated frame
+//! codec, keys, replay protection, medium access (poll, TDMA), the newest-only send
+//! queue, and [`GatewayNode`], which composes them for one vehicle. `shoal sim` and the
+//! multi-process gateway drive the same node.
+
+pub mod codec;
+pub mod key;
+pub mod mac;
+pub mod node;
+pub mod queue;
+pub mod receiver;
+
+pub use codec::{Codec, DecodeError, Message};
+pub use key::{FleetKey, KeyError, LinkKey};
+pub use mac::{Due, Mac};
+pub use node::{GatewayNode, Inbound};
+pub use queue::SendQueue;
+pub use receiver::Receiver;

@@ -1,0 +1,75 @@
+//! The receiving side of the link: integrity (through the codec) and replay protection
+//! keyed to mission time, with every drop counted by reason.
+
+use std::collections::BTreeMap;
+
+use shoal_core::mission::Mission;
+use shoal_core::record::DropReason;
+
+use crate::codec::{Codec, DecodeError, Message};
+
+#[derive(Debug, Clone)]
+pub struct Receiver {
+    codec: Codec,
+    max_age_s: f64,
+    clock_skew_s: f64,
+    /// Last accepted time of fix of a state, and time sent of a request, per source.
+    last_state: Vec<Option<f64>>,
+    last_request: Vec<Option<f64>>,
+    pub accepted: u64,
+    pub drops: BTreeMap<DropReason, u64>,
+}
+
+impl Receiver {
+    pub fn new(mission: &Mission, codec: Codec) -> Self {
+        let n = shoal_core::mission::MAX_VEHICLES;
+        Self {
+            codec,
+            max_age_s: mission.link.max_age_s,
+            clock_skew_s: mission.link.clock_skew_s,
+            last_state: vec![None; n],
+            last_request: vec![None; n],
+            accepted: 0,
+            drops: BTreeMap::new(),
+        }
+    }
+
+    /// Accepts or drops the bytes of one frame received at mission time `now`.
+    ///
+    /// A frame is dropped, counted and never returned if its length or CRC is wrong, its
+    /// tag fails, or its time (of fix for a state, of sending for a request) is not newer
+    /// than the last accepted from that source, lies more than `clock_skew_s` in the
+    /// future, or is older than `max_age_s`. The last-accepted table lives in memory only:
+    /// a restarted gateway accepts the next fresh frame (the age bound still stops old
+    /// replays).
+    pub fn accept(&mut self, now: f64, bytes: &[u8]) -> Result<Message, DropReason> {
+        let r = self.check(now, bytes);
+        match r {
+            Ok(_) => self.accepted += 1,
+            Err(reason) => *self.drops.entry(reason).or_default() += 1,
+        }
+        r
+    }
+
+    fn check(&mut self, now: f64, bytes: &[u8]) -> Result<Message, DropReason> {
+        let msg = self.codec.decode(bytes).map_err(|e| match e {
+            DecodeError::Crc => DropReason::Crc,
+            DecodeError::Auth => DropReason::Auth,
+            DecodeError::Length | DecodeError::Field => DropReason::Malformed,
+        })?;
+        let (src, t, table) = match &msg {
+            Message::State(s) => (s.src, s.t_fix_s, &mut self.last_state),
+            Message::Request { src, t_send_s, .. } => (*src, *t_send_s, &mut self.last_request),
+        };
+        let last = &mut table[src as usize];
+        // Quantised times: "newer" means at least one codec tick later.
+        let stale = last.is_some_and(|l| t <= l + 1e-9);
+        let future = t > now + self.clock_skew_s;
+        let old = now - t > self.max_age_s;
+        if stale || future || old {
+            return Err(DropReason::Replay);
+        }
+        *last = Some(t);
+        Ok(msg)
+    }
+}

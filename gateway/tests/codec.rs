@@ -1,0 +1,242 @@
+//! The frame codec and receiver from outside: round trips within each field's stated
+//! resolution, arbitrary bytes never panic, and every integrity and replay drop.
+
+use proptest::prelude::*;
+use shoal_core::record::DropReason;
+use shoal_core::state::SharedState;
+use shoal_core::{Mission, Point};
+use shoal_gateway::codec::{ANGLE_RES_RAD, POS_RES_M, SPEED_RES_MPS, TIME_RES_S};
+use shoal_gateway::{Codec, FleetKey, LinkKey, Message, Receiver};
+
+const MISSION: &str = r#"
+name = "t"
+duration_s = 1000.0
+[link]
+max_age_s = 30.0
+clock_skew_s = 1.0
+[[vehicle]]
+id = "auv1"
+role = "leader"
+start = { e = 0.0, n = 0.0, heading_deg = 0.0 }
+speed_mps = 1.0
+waypoints = [[0.0, 100.0]]
+[[vehicle]]
+id = "auv2"
+role = "follower"
+leader = "auv1"
+start = { e = 0.0, n = 0.0, heading_deg = 0.0 }
+offset = { x = 0.0, y = 0.0 }
+"#;
+
+fn key(mission: &str, epoch: u64) -> LinkKey {
+    let fleet = FleetKey::parse(include_str!("../../configs/keys/test.key")).unwrap();
+    LinkKey::derive(&fleet, mission, epoch)
+}
+
+fn codec() -> Codec {
+    Codec::new(Some(key(MISSION, 0)))
+}
+
+fn state(t: f64) -> SharedState {
+    SharedState {
+        src: 0,
+        seq: 1,
+        t_fix_s: t,
+        pos: Point::new(123.45, -67.89),
+        heading: 1.0,
+        speed_mps: 1.5,
+        frame_angle: 1.2,
+    }
+}
+
+fn ang_diff(a: f64, b: f64) -> f64 {
+    shoal_core::geometry::wrap_pi(a - b).abs()
+}
+
+#[test]
+fn state_frame_is_at_most_24_bytes_with_its_tag() {
+    assert_eq!(codec().encode_state(&state(20.0)).len(), 23);
+    assert_eq!(codec().state_len(), 23);
+    assert_eq!(Codec::new(None).encode_state(&state(20.0)).len(), 17);
+    assert_eq!(codec().encode_request(1, 0, 3, 20.0).len(), 14);
+}
+
+proptest! {
+    #[test]
+    fn state_round_trips_within_resolution(
+        src in 0u16..32, seq in any::<u32>(), t in 0.0f64..167_000.0,
+        e in -52_000.0f64..52_000.0, n in -52_000.0f64..52_000.0,
+        heading in -10.0f64..10.0, speed in 0.0f64..10.0, frame in -10.0f64..10.0,
+        keyed in any::<bool>(),
+    ) {
+        let c = if keyed { codec() } else { Codec::new(None) };
+        let s = SharedState { src, seq, t_fix_s: t, pos: Point::new(e, n), heading, speed_mps: speed, frame_angle: frame };
+        let Ok(Message::State(d)) = c.decode(&c.encode_state(&s)) else { panic!("decodes") };
+        prop_assert_eq!(d.src, src);
+        prop_assert_eq!(d.seq, seq & 0xff);
+        prop_assert!((d.t_fix_s - t).abs() <= TIME_RES_S / 2.0 + 1e-9);
+        prop_assert!((d.pos.e - e).abs() <= POS_RES_M / 2.0 + 1e-9);
+        prop_assert!((d.pos.n - n).abs() <= POS_RES_M / 2.0 + 1e-9);
+        prop_assert!(ang_diff(d.heading, heading) <= ANGLE_RES_RAD / 2.0 + 1e-9);
+        prop_assert!((d.speed_mps - speed).abs() <= SPEED_RES_MPS / 2.0 + 1e-9);
+        prop_assert!(ang_diff(d.frame_angle, frame) <= ANGLE_RES_RAD / 2.0 + 1e-9);
+    }
+
+    #[test]
+    fn request_round_trips(src in 0u16..32, target in 0u16..32, seq in any::<u32>(), t in 0.0f64..167_000.0) {
+        let c = codec();
+        let Ok(Message::Request { src: s, target: g, seq: q, t_send_s }) = c.decode(&c.encode_request(src, target, seq, t)) else { panic!() };
+        prop_assert_eq!((s, g, q), (src, target, seq & 0xff));
+        prop_assert!((t_send_s - t).abs() <= TIME_RES_S / 2.0 + 1e-9);
+    }
+
+    /// Arbitrary bytes never panic the decoder or the receiver. Run 10^6 cases with
+    /// `PROPTEST_CASES=1000000 cargo test --release -p shoal-gateway --test codec random_bytes`.
+    #[test]
+    fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..40), keyed in any::<bool>()) {
+        let c = if keyed { codec() } else { Codec::new(None) };
+        let _ = c.decode(&bytes);
+        let m = Mission::parse(MISSION).unwrap();
+        let _ = Receiver::new(&m, c).accept(10.0, &bytes);
+    }
+
+    /// Frames of the right length with valid CRCs but random bodies never panic either
+    /// (random bytes almost never pass the CRC, so this reaches the field parser).
+    #[test]
+    fn random_bodies_with_valid_crc_never_panic(body in proptest::collection::vec(any::<u8>(), 15..=15)) {
+        let mut b = body.clone();
+        let crc = crc::Crc::<u16>::new(&crc::CRC_16_IBM_SDLC).checksum(&b);
+        b.extend_from_slice(&crc.to_be_bytes());
+        let _ = Codec::new(None).decode(&b);
+    }
+
+    /// One flipped bit anywhere is never accepted as a state.
+    #[test]
+    fn any_single_bit_flip_is_dropped(bit in 0usize..(23 * 8)) {
+        let c = codec();
+        let mut b = c.encode_state(&state(20.0));
+        b[bit / 8] ^= 1 << (bit % 8);
+        prop_assert!(c.decode(&b).is_err());
+    }
+}
+
+fn receiver() -> Receiver {
+    Receiver::new(&Mission::parse(MISSION).unwrap(), codec())
+}
+
+#[test]
+fn each_integrity_and_replay_reason_is_produced_exactly() {
+    let c = codec();
+    let good = c.encode_state(&state(20.0));
+
+    // crc: one flipped bit.
+    let mut r = receiver();
+    let mut flipped = good.clone();
+    flipped[4] ^= 0x08;
+    assert_eq!(r.accept(20.5, &flipped), Err(DropReason::Crc));
+
+    // auth: the same state under a wrong key, another mission, another run's epoch.
+    for other in [
+        Codec::new(Some(LinkKey::derive(
+            &FleetKey::parse(&"ab".repeat(32)).unwrap(),
+            MISSION,
+            0,
+        ))),
+        Codec::new(Some(key(&MISSION.replace("1000.0", "1001.0"), 0))),
+        Codec::new(Some(key(MISSION, 1))),
+    ] {
+        let mut r = receiver();
+        assert_eq!(
+            r.accept(20.5, &other.encode_state(&state(20.0))),
+            Err(DropReason::Auth)
+        );
+        assert_eq!(r.drops.get(&DropReason::Auth), Some(&1));
+        assert_eq!(r.accepted, 0);
+    }
+    // An untagged frame where tags are expected has the wrong length.
+    assert_eq!(
+        receiver().accept(20.5, &Codec::new(None).encode_state(&state(20.0))),
+        Err(DropReason::Malformed)
+    );
+
+    // replay: the same frame twice, an older one, one from the future, one too old.
+    let mut r = receiver();
+    assert!(matches!(r.accept(20.5, &good), Ok(Message::State(_))));
+    assert_eq!(
+        r.accept(20.6, &good),
+        Err(DropReason::Replay),
+        "same frame again"
+    );
+    assert_eq!(
+        r.accept(21.0, &c.encode_state(&state(10.0))),
+        Err(DropReason::Replay),
+        "older"
+    );
+    assert_eq!(
+        r.accept(21.0, &c.encode_state(&state(30.0))),
+        Err(DropReason::Replay),
+        "future"
+    );
+    assert_eq!(
+        r.accept(61.0, &c.encode_state(&state(30.5))),
+        Err(DropReason::Replay),
+        "older than max_age_s"
+    );
+    assert!(matches!(
+        r.accept(31.0, &c.encode_state(&state(30.5))),
+        Ok(Message::State(_))
+    ));
+    assert_eq!(r.drops.get(&DropReason::Replay), Some(&4));
+    assert_eq!(r.accepted, 2);
+
+    // A restarted receiver is not locked out by what it accepted before.
+    let mut fresh = receiver();
+    assert!(fresh.accept(41.0, &c.encode_state(&state(40.0))).is_ok());
+}
+
+#[test]
+fn key_files_are_checked() {
+    assert!(FleetKey::parse("# comment only\n").is_err());
+    assert!(FleetKey::parse("zz").is_err());
+    assert!(FleetKey::parse("00112233").is_err(), "too short");
+    assert!(FleetKey::parse("00112233445566778899aabbccddeeff # ok\n").is_ok());
+}
+
+/// 10^5 random frames in every run; set SHOAL_FUZZ_CASES for a longer one (README).
+#[test]
+fn many_random_frames_never_panic() {
+    let cases: u64 = std::env::var("SHOAL_FUZZ_CASES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(100_000);
+    let c = codec();
+    let mut r = receiver();
+    let mut x: u64 = 0x9e37_79b9_7f4a_7c15;
+    let mut next = || {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        x
+    };
+    let good = c.encode_state(&state(20.0));
+    let mut accepted = 0;
+    for i in 0..cases {
+        let len = (next() % 30) as usize;
+        let mut b: Vec<u8> = (0..len).map(|_| next() as u8).collect();
+        if i % 2 == 0 {
+            // Mutations of a valid frame: flips, truncations, splices.
+            b = good.clone();
+            for _ in 0..1 + next() % 4 {
+                let k = (next() as usize) % b.len();
+                b[k] ^= 1 << (next() % 8);
+            }
+        }
+        if b == good {
+            continue; // two flips of the same bit undo each other
+        }
+        if r.accept(20.5, &b).is_ok() {
+            accepted += 1;
+        }
+    }
+    assert_eq!(accepted, 0, "no corrupted or random frame is ever accepted");
+}
