@@ -16,8 +16,10 @@ import json, sys
 cfg, path = sys.argv[1], sys.argv[2]
 s = json.load(open(path))
 m = s["followers"]["auv2"]; l = s["links"]["auv1->auv2"]
+r = l.get("requests")
+req = f"{r['sent']}/{r['delivered']}/{r['lost']}" if r else "-"
 print(f"| {cfg} | {m['rms_ex_m']:.3f} | {m['rms_ey_m']:.3f} | {m['rms_error_m']:.3f} | "
       f"{m['max_error_m']:.3f} | {m['p95_error_m']:.3f} | {m['final_error_m']:.3f} | "
-      f"{l['sent']}/{l['delivered']}/{l['lost']} |")
+      f"{l['sent']}/{l['delivered']}/{l['lost']} | {req} |")
 PY
 done

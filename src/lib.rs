@@ -1,7 +1,10 @@
 //! The shoal shells: the `shoal` command line (sim, bench), the lockstep simulator that
-//! composes the agent and channel-sim cores, and the run-folder writer.
+//! composes the agent, gateway and channel-sim cores, the mission and key loader, and
+//! the run-folder writer.
 
+pub mod bench;
 pub mod cli;
+pub mod link;
 pub mod output;
 pub mod plots;
 pub mod sim;

@@ -1,4 +1,4 @@
-//! The run folder: `summary.json`, `trace.csv`, `trajectory.svg` and `errors.svg`,
+//! The run folder: `summary.json`, `trace.csv`, `events.jsonl`, `trajectory.svg` and `errors.svg`,
 //! written from a run's record by the same code for `shoal sim` and `shoal up`.
 
 use std::fs;
@@ -6,13 +6,19 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use shoal_core::mission::Role;
-use shoal_core::record::{analyse, summary_json, trace_csv, Report, RunLog};
+use shoal_core::record::{analyse, events_jsonl, summary_json, trace_csv, Report, RunLog};
 use shoal_core::Mission;
 
 use crate::plots::{errors_svg, trajectory_svg, ErrorSeries, Track};
 
 /// The files a run writes; a folder holding one of them may be replaced by a new run.
-pub const RUN_FILES: [&str; 4] = ["summary.json", "trace.csv", "trajectory.svg", "errors.svg"];
+pub const RUN_FILES: [&str; 5] = [
+    "summary.json",
+    "trace.csv",
+    "events.jsonl",
+    "trajectory.svg",
+    "errors.svg",
+];
 
 /// The run folder for `mission`: `--out` if given, else `runs/<name>/`.
 pub fn run_dir(mission: &Mission, out: Option<&Path>) -> PathBuf {
@@ -64,6 +70,7 @@ pub fn write_run_dir(dir: &Path, mission: &Mission, log: &RunLog) -> Result<Repo
     };
     write("summary.json", summary_json(&report.summary))?;
     write("trace.csv", trace_csv(mission, log, &report))?;
+    write("events.jsonl", events_jsonl(mission, log))?;
 
     let mut tracks: Vec<Track> = mission
         .vehicles
@@ -125,10 +132,32 @@ pub fn metrics_table(mission: &Mission, report: &Report) -> String {
         ));
     }
     for (name, l) in &report.summary.links {
+        let drops = |d: &std::collections::BTreeMap<&str, u64>| {
+            if d.is_empty() {
+                String::new()
+            } else {
+                let parts: Vec<String> = d.iter().map(|(r, n)| format!("{r} {n}")).collect();
+                format!(" ({})", parts.join(", "))
+            }
+        };
         out.push_str(&format!(
-            "link {name}: sent {}, delivered {}, lost {}\n",
-            l.sent, l.delivered, l.lost
+            "link {name}: {} state frames of {} bytes sent, {} delivered, {} lost{}",
+            l.sent,
+            l.frame_bytes,
+            l.delivered,
+            l.lost,
+            drops(&l.drops)
         ));
+        if let Some(r) = &l.requests {
+            out.push_str(&format!(
+                "; poll requests: {} sent, {} delivered, {} lost{}",
+                r.sent,
+                r.delivered,
+                r.lost,
+                drops(&r.drops)
+            ));
+        }
+        out.push('\n');
     }
     out
 }

@@ -65,9 +65,31 @@ fn every_paper_config_writes_the_four_files_with_the_interface_fields() {
         let stem = cfg.file_stem().unwrap().to_str().unwrap().to_string();
         let out = s.path(&stem);
         let summary = sim(cfg.to_str().unwrap(), &out);
-        for f in ["summary.json", "trace.csv", "trajectory.svg", "errors.svg"] {
+        for f in [
+            "summary.json",
+            "trace.csv",
+            "events.jsonl",
+            "trajectory.svg",
+            "errors.svg",
+        ] {
             assert!(out.join(f).is_file(), "{stem}: {f}");
         }
+        // Every line of events.jsonl is an object with the interface's fields.
+        let events = fs::read_to_string(out.join("events.jsonl")).unwrap();
+        let mut tx = 0;
+        for line in events.lines() {
+            let e: serde_json::Value = serde_json::from_str(line).unwrap();
+            for key in ["t_s", "event", "src", "dst", "seq", "bytes"] {
+                assert!(e.get(key).is_some(), "{stem}: {key} in {line}");
+            }
+            match e["event"].as_str().unwrap() {
+                "tx" => tx += 1,
+                "rx" => assert!(e.get("reason").is_none()),
+                "drop" => assert!(e["reason"].is_string(), "{line}"),
+                other => panic!("{stem}: event {other}"),
+            }
+        }
+        assert!(tx > 0, "{stem}: no transmissions");
         for key in ["mission", "seed", "duration_s", "followers", "links"] {
             assert!(summary.get(key).is_some(), "{stem}: summary.{key}");
         }
@@ -90,6 +112,15 @@ fn every_paper_config_writes_the_four_files_with_the_interface_fields() {
             l["lost"].as_u64().unwrap(),
         );
         assert_eq!(delivered + lost, sent, "{stem}: {l}");
+        let drops: u64 = l["drops"]
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|v| v.as_u64().unwrap())
+            .sum();
+        assert_eq!(drops, lost, "{stem}: drops by reason add up to lost");
+        // The paper missions carry the test key: the tagged state frame is 23 bytes.
+        assert_eq!(l["frame_bytes"].as_u64(), Some(23), "{stem}: {l}");
         let trace = fs::read_to_string(out.join("trace.csv")).unwrap();
         let mut lines = trace.lines();
         assert_eq!(
@@ -129,13 +160,21 @@ fn paper_fig2_reproduces_the_shape_of_the_result() {
         follower(&constrained, "auv2", "rms_error_m") > follower(&ideal, "auv2", "rms_error_m"),
         "constraints hurt"
     );
-    // The paper's windows: 2 updates lost at 60 and 80 s, 3 at 200, 220 and 240 s.
+    // The paper's windows, with poll: the requests of 60 and 80 s and of 200, 220 and
+    // 240 s are lost in the outages, so the leader answers 16 of 21.
     let l = &constrained["links"]["auv1->auv2"];
     assert_eq!(
         (l["sent"].as_u64(), l["lost"].as_u64()),
+        (Some(16), Some(0)),
+        "{l}"
+    );
+    let r = &l["requests"];
+    assert_eq!(
+        (r["sent"].as_u64(), r["lost"].as_u64()),
         (Some(21), Some(5)),
         "{l}"
     );
+    assert_eq!(r["drops"]["outage"].as_u64(), Some(5), "{l}");
     assert_eq!(ideal["links"]["auv1->auv2"]["lost"].as_u64(), Some(0));
     // The 180 s fix is the one in use until 260 s: constrained ages reach 80 s. With an
     // ideal channel every age is 0.
@@ -285,8 +324,12 @@ fn readme_paper_table_matches_the_current_code() {
         let m = &summary["followers"]["auv2"];
         let l = &summary["links"]["auv1->auv2"];
         let f = |k: &str| format!("{:.3}", m[k].as_f64().unwrap());
+        let requests = match l.get("requests") {
+            Some(r) => format!("{}/{}/{}", r["sent"], r["delivered"], r["lost"]),
+            None => "-".to_string(),
+        };
         let expected = format!(
-            "| {} | {} | {} | {} | {} | {} | {}/{}/{} |",
+            "| {} | {} | {} | {} | {} | {} | {}/{}/{} | {requests} |",
             f("rms_ex_m"),
             f("rms_ey_m"),
             f("rms_error_m"),
@@ -308,4 +351,145 @@ fn readme_paper_table_matches_the_current_code() {
         checked += 1;
     }
     assert_eq!(checked, 5);
+}
+
+fn events(dir: &Path) -> Vec<serde_json::Value> {
+    fs::read_to_string(dir.join("events.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+fn count(events: &[serde_json::Value], event: &str, reason: Option<&str>) -> usize {
+    events
+        .iter()
+        .filter(|e| e["event"] == event && reason.is_none_or(|r| e["reason"] == r))
+        .count()
+}
+
+#[test]
+fn tdma_slots_do_not_collide_and_overlapping_slots_do() {
+    let s = Scratch::new("tdma");
+    let good = sim("configs/tdma-3.toml", &s.path("good"));
+    let ev = events(&s.path("good"));
+    assert_eq!(count(&ev, "drop", Some("collision")), 0);
+    assert_eq!(count(&ev, "drop", Some("half-duplex")), 0);
+    // 30 slots of 20 s per vehicle, each heard by the two others.
+    assert_eq!(count(&ev, "tx", None), 90);
+    for l in ["auv1->auv2", "auv2->auv3"] {
+        assert_eq!(good["links"][l]["sent"].as_u64(), Some(30), "{l}");
+        assert!(good["links"][l]["drops"].get("collision").is_none());
+    }
+    assert!(follower(&good, "auv3", "final_error_m") < 2.0, "{good}");
+
+    let o = shoal(&[
+        "sim",
+        "configs/tdma-3-overlap.toml",
+        "--out",
+        s.path("bad").to_str().unwrap(),
+        "-q",
+    ]);
+    assert!(o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(
+            "warning: configs/tdma-3-overlap.toml: tdma slot of auv1 at 0.00 s leaves 0.10 s"
+        ),
+        "{err}"
+    );
+    let ev = events(&s.path("bad"));
+    assert!(
+        count(&ev, "drop", Some("collision")) > 0,
+        "overlapping slots collide"
+    );
+}
+
+#[test]
+fn corrupted_frames_are_dropped_as_crc_and_never_reach_the_agent() {
+    let s = Scratch::new("crc");
+    let text =
+        fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/tdma-3.toml"))
+            .unwrap()
+            .replace(
+                "mean_burst = 3.0",
+                "mean_burst = 3.0\nbit_error_rate = 0.002",
+            )
+            .replace(
+                "keys/test.key",
+                &format!("{}/configs/keys/test.key", env!("CARGO_MANIFEST_DIR")),
+            );
+    let file = s.path("ber.toml");
+    fs::write(&file, text).unwrap();
+    let summary = sim(file.to_str().unwrap(), &s.path("out"));
+    let ev = events(&s.path("out"));
+    // ~37 % of 23-byte frames take a bit error at 0.2 %; each is a crc drop, not an rx.
+    let crc = count(&ev, "drop", Some("crc"));
+    let rx = count(&ev, "rx", None);
+    assert!(crc > 20 && rx > crc, "crc {crc}, rx {rx}");
+    let l = &summary["links"]["auv1->auv2"];
+    assert_eq!(
+        l["delivered"].as_u64().unwrap() + l["lost"].as_u64().unwrap(),
+        l["sent"].as_u64().unwrap()
+    );
+    assert!(l["drops"]["crc"].as_u64().unwrap() > 0, "{l}");
+}
+
+#[test]
+fn a_bad_key_file_is_bad_input() {
+    let s = Scratch::new("key");
+    let key = s.path("short.key");
+    fs::write(&key, "0011").unwrap();
+    let out = s.path("out");
+    let o = shoal(&[
+        "sim",
+        "configs/tdma-3.toml",
+        "--key",
+        key.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("configs/tdma-3.toml: --key:") && err.contains("at least 16"),
+        "{err}"
+    );
+    assert!(!out.exists());
+    let o = shoal(&[
+        "sim",
+        "configs/tdma-3.toml",
+        "--key",
+        "no/such.key",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(!out.exists());
+}
+
+#[test]
+fn a_mission_without_a_key_runs_untagged_and_says_so() {
+    let s = Scratch::new("nokey");
+    let text =
+        fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/tdma-3.toml"))
+            .unwrap()
+            .replace("key_file = \"keys/test.key\"", "");
+    let file = s.path("nokey.toml");
+    fs::write(&file, text).unwrap();
+    let o = shoal(&[
+        "sim",
+        file.to_str().unwrap(),
+        "--out",
+        s.path("out").to_str().unwrap(),
+        "-q",
+    ]);
+    assert!(o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("frames carry no authentication tag"));
+    let summary: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(s.path("out/summary.json")).unwrap()).unwrap();
+    assert_eq!(
+        summary["links"]["auv1->auv2"]["frame_bytes"].as_u64(),
+        Some(17)
+    );
 }

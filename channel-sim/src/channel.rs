@@ -1,15 +1,19 @@
 //! The acoustic channel: it carries opaque byte frames from a sender to every other
-//! modem, each directed link losing or delivering on its own. Delivery delay is
-//! distance / sound speed + the modem delay; nothing is received beyond range; frames
-//! sent inside an outage are lost; the rest are lost in Gilbert-Elliott bursts drawn
-//! from a seeded stream per directed link, keyed by slot index. The `ideal` kind
-//! delivers everything at once.
+//! modem, each directed link losing or delivering on its own.
+//!
+//! A frame takes `preamble + bits / bit rate` on the water and reaches a receiver after
+//! distance / sound speed + the modem delay. Nothing is received beyond range; frames
+//! sent inside an outage are lost; a modem that is transmitting hears nothing
+//! (half-duplex); receptions that overlap at a receiver are both lost (collision); the
+//! rest are lost in Gilbert-Elliott bursts drawn from a seeded stream per directed link,
+//! keyed by slot index, and may take bit errors. The `ideal` kind delivers everything at
+//! once.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use shoal_core::mission::{ChannelConfig, ChannelKind, Mission};
-use shoal_core::record::{DropReason, LinkEvent, LinkEventKind};
+use shoal_core::record::{DropReason, FrameKind, LinkEvent, LinkEventKind};
 use shoal_core::seed::link_stream;
 use shoal_core::Point;
 
@@ -17,6 +21,9 @@ use shoal_core::Point;
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {
     pub src: u16,
+    /// The vehicle a request is for (`None` for a broadcast state).
+    pub dst: Option<u16>,
+    pub kind: FrameKind,
     pub seq: u32,
     pub t_send_s: f64,
     /// The sender's slot index: with the link, the key of the loss draw.
@@ -93,19 +100,35 @@ impl BurstLoss {
     }
 }
 
+/// One frame arriving at one receiver, decided when its reception ends.
+#[derive(Debug, Clone)]
+struct Reception {
+    dst: u16,
+    start: f64,
+    end: f64,
+    burst: bool,
+    collided: bool,
+    frame: Frame,
+}
+
 #[derive(Debug, Clone)]
 pub struct Channel {
     cfg: ChannelConfig,
+    ideal: bool,
     n: usize,
-    /// `links[src * n + dst]`.
+    /// `links[src * n + dst]`: burst loss, and the bit-error stream.
     links: Vec<BurstLoss>,
-    in_flight: Vec<Delivery>,
+    bit_rngs: Vec<ChaCha8Rng>,
+    receptions: Vec<Reception>,
+    /// Recent transmissions `(src, start, end)`, for half-duplex checks.
+    transmissions: Vec<(u16, f64, f64)>,
 }
 
 impl Channel {
     pub fn new(mission: &Mission) -> Self {
         let n = mission.vehicles.len();
         let mut links = Vec::with_capacity(n * n);
+        let mut bit_rngs = Vec::with_capacity(n * n);
         for s in &mission.vehicles {
             for d in &mission.vehicles {
                 links.push(BurstLoss::new(
@@ -113,122 +136,192 @@ impl Channel {
                     mission.channel.mean_burst,
                     link_stream(mission.seed, "loss", &s.id, &d.id),
                 ));
+                bit_rngs.push(ChaCha8Rng::seed_from_u64(link_stream(
+                    mission.seed,
+                    "bit-errors",
+                    &s.id,
+                    &d.id,
+                )));
             }
         }
         Self {
             cfg: mission.channel.clone(),
+            ideal: mission.channel.kind == ChannelKind::Ideal,
             n,
             links,
-            in_flight: Vec::new(),
+            bit_rngs,
+            receptions: Vec::new(),
+            transmissions: Vec::new(),
         }
     }
 
-    /// Puts `frame` on the water from `positions[frame.src]` to every other vehicle,
-    /// logging the transmission and each link's loss (`events`).
+    /// Time on the water of a frame of `bytes` bytes (0 on an ideal channel).
+    pub fn airtime_s(&self, bytes: usize) -> f64 {
+        if self.ideal {
+            0.0
+        } else {
+            self.cfg.airtime_s(bytes)
+        }
+    }
+
+    /// Puts `frame` on the water from `positions[frame.src]` towards every other vehicle.
+    /// Logs the transmission, and the losses known at once (`range`, `outage`); the
+    /// rest is decided when each reception ends ([`Channel::deliver_until`]).
     pub fn transmit(&mut self, frame: Frame, positions: &[Point], events: &mut Vec<LinkEvent>) {
         let src = frame.src as usize;
-        let ev = |dst: usize, kind| LinkEvent {
-            t_s: frame.t_send_s,
-            src: frame.src,
-            dst: dst as u16,
-            seq: frame.seq,
-            bytes: frame.bytes.len() as u32,
-            kind,
-        };
-        events.push(ev(src, LinkEventKind::Tx));
-        let ideal = self.cfg.kind == ChannelKind::Ideal;
-        let outage = !ideal && self.cfg.outages.iter().any(|o| o.covers(frame.t_send_s));
+        let t = frame.t_send_s;
+        let air = self.airtime_s(frame.bytes.len());
+        events.push(event(
+            &frame,
+            t,
+            frame.dst.unwrap_or(frame.src),
+            LinkEventKind::Tx,
+        ));
+        self.transmissions.push((frame.src, t, t + air));
         for dst in (0..self.n).filter(|&d| d != src) {
+            if self.ideal {
+                self.receptions.push(Reception {
+                    dst: dst as u16,
+                    start: t,
+                    end: t,
+                    burst: false,
+                    collided: false,
+                    frame: frame.clone(),
+                });
+                continue;
+            }
+            // Draw for every slot whatever else happens, so the link's stream stays keyed
+            // by slot index.
+            let burst = self.links[src * self.n + dst].lost(frame.slot);
             let dist = positions[src].distance(positions[dst]);
-            let reason = if ideal {
-                None
+            let drop = if self.cfg.outages.iter().any(|o| o.covers(t, src, dst)) {
+                Some(DropReason::Outage)
+            } else if dist > self.cfg.range_m {
+                Some(DropReason::Range)
             } else {
-                // Draw for every slot, outage or not, so the link's stream stays keyed
-                // by slot index.
-                let burst = self.links[src * self.n + dst].lost(frame.slot);
-                if outage {
-                    Some(DropReason::Outage)
-                } else if dist > self.cfg.range_m {
-                    Some(DropReason::Range)
-                } else if burst {
-                    Some(DropReason::Burst)
-                } else {
-                    None
-                }
+                None
             };
-            match reason {
-                Some(r) => events.push(ev(dst, LinkEventKind::Drop(r))),
-                None => {
-                    let delay = if ideal {
-                        0.0
-                    } else {
-                        dist / self.cfg.sound_speed_mps + self.cfg.modem_delay_s
-                    };
-                    self.in_flight.push(Delivery {
-                        dst: dst as u16,
-                        t_arrive_s: frame.t_send_s + delay,
-                        frame: frame.clone(),
-                    });
+            if let Some(r) = drop {
+                events.push(event(&frame, t, dst as u16, LinkEventKind::Drop(r)));
+                continue;
+            }
+            let start = t + dist / self.cfg.sound_speed_mps + self.cfg.modem_delay_s;
+            let end = start + air;
+            // Receptions that overlap at a receiver are both lost.
+            let mut collided = false;
+            for r in self.receptions.iter_mut().filter(|r| r.dst as usize == dst) {
+                if r.start < end && start < r.end {
+                    r.collided = true;
+                    collided = true;
                 }
             }
+            self.receptions.push(Reception {
+                dst: dst as u16,
+                start,
+                end,
+                burst,
+                collided,
+                frame: frame.clone(),
+            });
         }
     }
 
-    /// Moves every frame that has arrived by `now` into `out`, in arrival order, logging
-    /// each reception.
+    /// Decides every reception that has ended by `now`: a receiver that was transmitting
+    /// meanwhile hears nothing (`half-duplex`), overlapping receptions are lost
+    /// (`collision`), then the link's burst loss; the rest go into `out`, in arrival
+    /// order, with bit errors applied. Deliveries are not logged here: the receiving
+    /// gateway logs `rx` or its own drop reason.
     pub fn deliver_until(
         &mut self,
         now: f64,
         out: &mut Vec<Delivery>,
         events: &mut Vec<LinkEvent>,
     ) {
-        if self.in_flight.is_empty() {
+        if self.receptions.is_empty() {
             return;
         }
-        let start = out.len();
+        let mut done = Vec::new();
         let mut i = 0;
-        while i < self.in_flight.len() {
-            if self.in_flight[i].t_arrive_s <= now + 1e-9 {
-                out.push(self.in_flight.swap_remove(i));
+        while i < self.receptions.len() {
+            if self.receptions[i].end <= now + 1e-9 {
+                done.push(self.receptions.swap_remove(i));
             } else {
                 i += 1;
             }
         }
-        out[start..].sort_by(|a, b| {
-            a.t_arrive_s
-                .total_cmp(&b.t_arrive_s)
+        done.sort_by(|a, b| {
+            a.end
+                .total_cmp(&b.end)
                 .then(a.dst.cmp(&b.dst))
                 .then(a.frame.src.cmp(&b.frame.src))
         });
-        for d in &out[start..] {
-            events.push(LinkEvent {
-                t_s: d.t_arrive_s,
-                src: d.frame.src,
-                dst: d.dst,
-                seq: d.frame.seq,
-                bytes: d.frame.bytes.len() as u32,
-                kind: LinkEventKind::Rx,
-            });
+        for mut r in done {
+            let half_duplex = self
+                .transmissions
+                .iter()
+                .any(|&(s, ts, te)| s == r.dst && ts < r.end && te > r.start && !self.ideal);
+            let reason = if half_duplex {
+                Some(DropReason::HalfDuplex)
+            } else if r.collided {
+                Some(DropReason::Collision)
+            } else if r.burst {
+                Some(DropReason::Burst)
+            } else {
+                None
+            };
+            match reason {
+                Some(reason) => {
+                    events.push(event(&r.frame, r.end, r.dst, LinkEventKind::Drop(reason)))
+                }
+                None => {
+                    if self.cfg.bit_error_rate > 0.0 && !self.ideal {
+                        let rng =
+                            &mut self.bit_rngs[r.frame.src as usize * self.n + r.dst as usize];
+                        for byte in r.frame.bytes.iter_mut() {
+                            for bit in 0..8 {
+                                if rng.random::<f64>() < self.cfg.bit_error_rate {
+                                    *byte ^= 1 << bit;
+                                }
+                            }
+                        }
+                    }
+                    out.push(Delivery {
+                        dst: r.dst,
+                        t_arrive_s: r.end,
+                        frame: r.frame,
+                    });
+                }
+            }
         }
+        // Forget transmissions that can no longer overlap a pending reception.
+        let horizon = self.receptions.iter().map(|r| r.start).fold(now, f64::min);
+        self.transmissions.retain(|&(_, _, te)| te >= horizon);
     }
 
     /// Ends the run: frames still in the water are logged as lost `in-flight`.
     pub fn finish(&mut self, events: &mut Vec<LinkEvent>) {
-        self.in_flight.sort_by(|a, b| {
-            a.t_arrive_s
-                .total_cmp(&b.t_arrive_s)
-                .then(a.dst.cmp(&b.dst))
-        });
-        for d in self.in_flight.drain(..) {
-            events.push(LinkEvent {
-                t_s: d.frame.t_send_s,
-                src: d.frame.src,
-                dst: d.dst,
-                seq: d.frame.seq,
-                bytes: d.frame.bytes.len() as u32,
-                kind: LinkEventKind::Drop(DropReason::InFlight),
-            });
+        self.receptions
+            .sort_by(|a, b| a.end.total_cmp(&b.end).then(a.dst.cmp(&b.dst)));
+        for r in self.receptions.drain(..) {
+            events.push(event(
+                &r.frame,
+                r.frame.t_send_s,
+                r.dst,
+                LinkEventKind::Drop(DropReason::InFlight),
+            ));
         }
+    }
+}
+
+fn event(f: &Frame, t_s: f64, dst: u16, kind: LinkEventKind) -> LinkEvent {
+    LinkEvent {
+        t_s,
+        src: f.src,
+        dst,
+        seq: f.seq,
+        bytes: f.bytes.len() as u32,
+        frame: f.kind,
+        kind,
     }
 }
 
@@ -253,34 +346,51 @@ mod tests {
         Mission::parse(&s).unwrap()
     }
 
-    fn frame(slot: u64, t: f64) -> Frame {
+    fn frame_from(src: u16, slot: u64, t: f64) -> Frame {
         Frame {
-            src: 0,
+            src,
+            dst: None,
+            kind: FrameKind::State,
             seq: slot as u32,
             t_send_s: t,
             slot,
-            bytes: vec![1, 2, 3],
+            bytes: vec![0xA5; 23],
         }
     }
 
+    fn frame(slot: u64, t: f64) -> Frame {
+        frame_from(0, slot, t)
+    }
+
+    fn drops(ev: &[LinkEvent]) -> Vec<(u16, DropReason)> {
+        ev.iter()
+            .filter_map(|e| match e.kind {
+                LinkEventKind::Drop(r) => Some((e.dst, r)),
+                _ => None,
+            })
+            .collect()
+    }
+
     #[test]
-    fn delay_is_distance_over_sound_speed_plus_modem_delay() {
+    fn delay_is_propagation_plus_modem_delay_plus_airtime() {
         let m = mission(
-            "loss_rate = 0.0\nsound_speed_mps = 1500.0\nmodem_delay_s = 0.5",
+            "loss_rate = 0.0\nsound_speed_mps = 1500.0\nmodem_delay_s = 0.5\npreamble_s = 0.1\nbit_rate_bps = 1840.0",
             false,
         );
         let mut c = Channel::new(&m);
+        // 23 bytes = 184 bits at 1840 bit/s = 0.1 s, plus the 0.1 s preamble.
+        assert!((c.airtime_s(23) - 0.2).abs() < 1e-12);
         let mut ev = Vec::new();
         let pos = [Point::new(0.0, 0.0), Point::new(0.0, 750.0)];
         c.transmit(frame(0, 10.0), &pos, &mut ev);
         let mut out = Vec::new();
-        c.deliver_until(10.99, &mut out, &mut ev);
+        c.deliver_until(11.19, &mut out, &mut ev);
         assert!(out.is_empty());
-        c.deliver_until(11.0, &mut out, &mut ev);
+        c.deliver_until(11.2, &mut out, &mut ev);
         assert_eq!(out.len(), 1);
-        assert!((out[0].t_arrive_s - 11.0).abs() < 1e-12);
-        assert_eq!(out[0].frame.bytes, vec![1, 2, 3]);
-        assert_eq!(ev.iter().filter(|e| e.kind == LinkEventKind::Rx).count(), 1);
+        assert!((out[0].t_arrive_s - 11.2).abs() < 1e-12);
+        assert_eq!(out[0].frame.bytes, vec![0xA5; 23]);
+        assert_eq!(ev.len(), 1, "only the tx is logged by the channel");
     }
 
     #[test]
@@ -299,17 +409,113 @@ mod tests {
         let near = [Point::new(0.0, 0.0), Point::new(0.0, 10.0)];
         c.transmit(frame(3, 60.0), &near, &mut ev);
         c.transmit(frame(5, 100.0), &near, &mut ev);
-        let drops: Vec<_> = ev
-            .iter()
-            .filter_map(|e| match e.kind {
-                LinkEventKind::Drop(r) => Some(r),
-                _ => None,
-            })
-            .collect();
-        assert_eq!(drops, vec![DropReason::Range, DropReason::Outage]);
         let mut out = Vec::new();
         c.deliver_until(1000.0, &mut out, &mut ev);
+        assert_eq!(
+            drops(&ev),
+            vec![(1, DropReason::Range), (1, DropReason::Outage)]
+        );
         assert_eq!(out.len(), 1, "the frame at to_s is outside [from_s, to_s)");
+    }
+
+    #[test]
+    fn an_outage_on_one_link_spares_the_others() {
+        let m = {
+            let mut m = mission(
+                "loss_rate = 0.0\n[[channel.outage]]\nfrom_s = 0.0\nto_s = 50.0\nlink = \"a->c\"",
+                true,
+            );
+            m.channel.outages[0].link = Some((0, 2));
+            m
+        };
+        let mut c = Channel::new(&m);
+        let mut ev = Vec::new();
+        c.transmit(frame(0, 0.0), &[Point::new(0.0, 0.0); 3], &mut ev);
+        let mut out = Vec::new();
+        c.deliver_until(10.0, &mut out, &mut ev);
+        assert_eq!(drops(&ev), vec![(2, DropReason::Outage)]);
+        assert_eq!(out.iter().map(|d| d.dst).collect::<Vec<_>>(), vec![1]);
+    }
+
+    #[test]
+    fn overlapping_receptions_collide_and_both_are_lost() {
+        let m = mission("loss_rate = 0.0", true);
+        let mut c = Channel::new(&m);
+        let mut ev = Vec::new();
+        // a and b transmit 0.1 s apart; c, 150 m from both, hears both at once.
+        let pos = [
+            Point::new(0.0, 0.0),
+            Point::new(0.0, 300.0),
+            Point::new(0.0, 150.0),
+        ];
+        c.transmit(frame_from(0, 0, 10.0), &pos, &mut ev);
+        c.transmit(frame_from(1, 0, 10.1), &pos, &mut ev);
+        let mut out = Vec::new();
+        c.deliver_until(20.0, &mut out, &mut ev);
+        let at_c: Vec<_> = drops(&ev).into_iter().filter(|d| d.0 == 2).collect();
+        assert_eq!(
+            at_c,
+            vec![(2, DropReason::Collision), (2, DropReason::Collision)]
+        );
+        // a's frame reaches b at 10.20 s while b transmits (10.1-10.23 s): half-duplex.
+        // b's reaches a at 10.30 s, after a's own frame ended at 10.13 s: heard.
+        assert_eq!(
+            drops(&ev).iter().filter(|d| d.0 == 1).collect::<Vec<_>>(),
+            vec![&(1, DropReason::HalfDuplex)]
+        );
+        assert_eq!(
+            out.iter().map(|d| (d.frame.src, d.dst)).collect::<Vec<_>>(),
+            vec![(1, 0)]
+        );
+    }
+
+    #[test]
+    fn a_transmitting_modem_hears_nothing() {
+        let m = mission("loss_rate = 0.0", false);
+        let mut c = Channel::new(&m);
+        let mut ev = Vec::new();
+        let pos = [Point::new(0.0, 0.0), Point::new(0.0, 1000.0)];
+        // a's frame reaches b from 0.68 to 0.81 s; b transmits from 0.7 s.
+        c.transmit(frame_from(0, 0, 0.0), &pos, &mut ev);
+        c.transmit(frame_from(1, 0, 0.7), &pos, &mut ev);
+        let mut out = Vec::new();
+        c.deliver_until(10.0, &mut out, &mut ev);
+        assert_eq!(drops(&ev), vec![(1, DropReason::HalfDuplex)]);
+        assert_eq!(
+            out.iter().map(|d| d.dst).collect::<Vec<_>>(),
+            vec![0],
+            "a had finished: it hears b"
+        );
+        // Well apart, both arrive.
+        c.transmit(frame_from(0, 1, 20.0), &pos, &mut ev);
+        c.transmit(frame_from(1, 1, 30.0), &pos, &mut ev);
+        c.deliver_until(40.0, &mut out, &mut ev);
+        assert_eq!(out.len(), 3);
+    }
+
+    #[test]
+    fn bit_errors_flip_bits_of_delivered_frames() {
+        let m = mission("loss_rate = 0.0\nbit_error_rate = 0.01", false);
+        let mut c = Channel::new(&m);
+        let mut ev = Vec::new();
+        let mut out = Vec::new();
+        let pos = [Point::new(0.0, 0.0), Point::new(0.0, 10.0)];
+        for k in 0..200 {
+            c.transmit(frame(k, k as f64 * 20.0), &pos, &mut ev);
+            c.deliver_until(k as f64 * 20.0 + 10.0, &mut out, &mut ev);
+        }
+        let flipped: u32 = out
+            .iter()
+            .map(|d| {
+                d.frame
+                    .bytes
+                    .iter()
+                    .map(|b| (b ^ 0xA5).count_ones())
+                    .sum::<u32>()
+            })
+            .sum();
+        // 200 frames x 184 bits x 0.01 = 368 expected; sd ~19.
+        assert!((280..460).contains(&flipped), "{flipped} bits flipped");
     }
 
     #[test]
@@ -324,7 +530,7 @@ mod tests {
         for k in 0..100 {
             c.transmit(
                 frame(k, k as f64),
-                &[Point::new(0.0, 0.0), Point::new(0.0, 1000.0)],
+                &[Point::new(0.0, 0.0), Point::new(0.0, 5000.0)],
                 &mut ev,
             );
             c.deliver_until(k as f64, &mut out, &mut ev);
@@ -334,9 +540,10 @@ mod tests {
 
     #[test]
     fn gilbert_elliott_matches_loss_rate_and_mean_burst() {
-        // 10^5 slots at L = 0.03, B = 3. The loss rate's standard error with bursts is
-        // about sqrt(L (1 - L) / N * (1 + 2 * (1 - p - r) / (p + r))) ~ 0.0014; allow 4
-        // sigma. Bursts: ~1000 of them, mean 3 with sd ~2.4, so se ~0.08; allow 0.3.
+        // 10^5 slots at L = 0.03, B = 3. With bursts the loss rate's standard error is
+        // about sqrt(L (1 - L) / N * (1 + rho) / (1 - rho)) with rho = 1 - p - r ~ 0.656:
+        // ~0.0012; allow 5 sigma (0.006). Bursts: ~1000 of them, geometric with mean 3
+        // and sd ~2.45, so the mean's se is ~0.08; allow 0.3 (about 4 sigma).
         let mut g = BurstLoss::new(0.03, 3.0, 12345);
         let n = 100_000u64;
         let (mut lost, mut bursts, mut run) = (0u64, 0u64, 0u64);
@@ -359,28 +566,43 @@ mod tests {
     }
 
     #[test]
+    fn burst_losses_are_logged_as_burst() {
+        let m = mission("loss_rate = 0.5\nmean_burst = 4.0", false);
+        let mut c = Channel::new(&m);
+        let mut ev = Vec::new();
+        let mut out = Vec::new();
+        let pos = [Point::new(0.0, 0.0), Point::new(0.0, 10.0)];
+        for k in 0..100 {
+            c.transmit(frame(k, k as f64 * 20.0), &pos, &mut ev);
+            c.deliver_until(k as f64 * 20.0 + 10.0, &mut out, &mut ev);
+        }
+        let d = drops(&ev);
+        assert!(d.iter().all(|x| x.1 == DropReason::Burst));
+        assert_eq!(d.len() + out.len(), 100);
+        assert!((30..70).contains(&d.len()), "{}", d.len());
+    }
+
+    #[test]
     fn draws_are_keyed_by_slot_and_link_not_by_other_vehicles() {
         let cfg = "loss_rate = 0.3\nmean_burst = 2.0";
-        let outcomes = |third: bool, slots: &[u64]| -> Vec<bool> {
+        let outcomes = |third: bool| -> Vec<bool> {
             let m = mission(cfg, third);
             let mut c = Channel::new(&m);
             let mut ev = Vec::new();
+            let mut out = Vec::new();
             let pos = vec![Point::new(0.0, 0.0); m.vehicles.len()];
-            for &s in slots {
-                c.transmit(frame(s, s as f64), &pos, &mut ev);
+            let mut got = Vec::new();
+            for s in 0..200u64 {
+                c.transmit(frame(s, s as f64 * 20.0), &pos, &mut ev);
+                out.clear();
+                c.deliver_until(s as f64 * 20.0 + 1.0, &mut out, &mut ev);
+                got.push(out.iter().any(|d| d.dst == 1));
             }
-            ev.iter()
-                .filter(|e| e.dst == 1 && e.kind != LinkEventKind::Tx)
-                .map(|e| matches!(e.kind, LinkEventKind::Drop(_)))
-                .collect::<Vec<_>>()
-                .into_iter()
-                .chain(std::iter::once(false))
-                .collect()
+            got
         };
-        let all: Vec<u64> = (0..200).collect();
         assert_eq!(
-            outcomes(false, &all),
-            outcomes(true, &all),
+            outcomes(false),
+            outcomes(true),
             "adding a vehicle changes nothing on a->b"
         );
         // Skipping slots does not shift later draws.

@@ -1,9 +1,8 @@
 //! shoal-channel-sim: the simulated world. Vehicle dynamics with their autopilot (the
-//! frontseat), the acoustic channel between the modems, and the broadcast schedule.
-//! Pure: time is passed in, nothing here does I/O.
+//! frontseat) and the acoustic channel between the modems. Pure: time is passed in,
+//! nothing here does I/O.
 
 pub mod channel;
-pub mod schedule;
 pub mod vehicle;
 
 pub use channel::{Channel, Delivery, Frame};

@@ -8,7 +8,7 @@ use std::fmt::Write as _;
 use serde::Serialize;
 
 use crate::geometry::{formation_error, from_leader_frame, rad_to_compass_deg, Point};
-use crate::mission::{Mission, Role};
+use crate::mission::{ChannelKind, MacKind, Mission, Role};
 use crate::waypoint::WaypointTracker;
 
 /// One vehicle at one control tick.
@@ -166,6 +166,19 @@ pub struct LinkCount {
     pub frame_bytes: u64,
     /// Lost state frames by reason.
     pub drops: BTreeMap<&'static str, u64>,
+    /// With `poll` medium access: the follower's requests to its leader on the way back
+    /// (a lost request means no answer, so no state frame, is sent).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub requests: Option<FrameCount>,
+}
+
+/// Frames of one kind on one directed link.
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct FrameCount {
+    pub sent: u64,
+    pub delivered: u64,
+    pub lost: u64,
+    pub drops: BTreeMap<&'static str, u64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -237,10 +250,11 @@ pub fn analyse(mission: &Mission, log: &RunLog) -> Report {
                 .push(from_leader_frame(lp, th, f.offset.0, f.offset.1));
         }
         followers.insert(v.id.clone(), metrics(mission, &s, &f.leader));
-        links.insert(
-            format!("{}->{}", f.leader, v.id),
-            count_link(log, f.leader_index as u16, i as u16),
-        );
+        let mut link = count_link(log, f.leader_index as u16, i as u16);
+        if mission.mac.kind == MacKind::Poll && mission.channel.kind == ChannelKind::Acoustic {
+            link.requests = Some(count_requests(log, i as u16, f.leader_index as u16));
+        }
+        links.insert(format!("{}->{}", f.leader, v.id), link);
         series.push(s);
     }
     Report {
@@ -307,6 +321,26 @@ fn count_link(log: &RunLog, src: u16, dst: u16) -> LinkCount {
                 *c.drops.entry(r.name()).or_default() += 1;
             }
             _ => {}
+        }
+    }
+    c
+}
+
+/// Poll requests from `src` to the leader `dst` it asks.
+fn count_requests(log: &RunLog, src: u16, dst: u16) -> FrameCount {
+    let mut c = FrameCount::default();
+    for e in log
+        .events
+        .iter()
+        .filter(|e| e.src == src && e.dst == dst && e.frame == FrameKind::Request)
+    {
+        match e.kind {
+            LinkEventKind::Tx => c.sent += 1,
+            LinkEventKind::Rx => c.delivered += 1,
+            LinkEventKind::Drop(r) => {
+                c.lost += 1;
+                *c.drops.entry(r.name()).or_default() += 1;
+            }
         }
     }
     c

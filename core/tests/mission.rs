@@ -259,3 +259,46 @@ fn every_error_is_reported_not_only_the_first() {
     let errs = errors(&text);
     assert_eq!(errs.len(), 3, "{errs:#?}");
 }
+
+#[test]
+fn link_layer_fields_are_validated() {
+    assert_error(
+        &format!("{BASE}[mac]\nkind = \"aloha\"\n"),
+        "mac.kind: unknown medium access \"aloha\" (expected \"tdma\" or \"poll\")",
+    );
+    assert_error(
+        &format!("{BASE}[[channel.outage]]\nfrom_s = 1.0\nto_s = 2.0\nlink = \"auv1->auv7\"\n"),
+        "channel.outage[0].link: no vehicle \"auv7\"",
+    );
+    assert_error(
+        &format!("{BASE}[[channel.outage]]\nfrom_s = 1.0\nto_s = 2.0\nlink = \"auv1\"\n"),
+        "channel.outage[0].link: expected \"src->dst\"",
+    );
+    assert_error(
+        &BASE.replace("speed_mps = 1.5", "speed_mps = 1.5\nslot_offset_s = 25.0"),
+        "vehicle[0].slot_offset_s: expected 0 <= slot_offset_s < channel.period_s (20)",
+    );
+    assert_error(
+        &format!("{BASE}[link]\nmax_age_s = 0\n"),
+        "link.max_age_s: must be positive",
+    );
+    assert_error(
+        &format!("{BASE}[link]\nkey = \"x\"\n"),
+        "link.key: unknown key",
+    );
+    assert_error(
+        &BASE.replace(
+            "waypoints = [[300.0, 0.0], [300.0, 400.0]]",
+            "waypoints = [[300.0, 0.0], [90000.0, 400.0]]",
+        ),
+        "vehicle[0].waypoints[1]: within 52000 m of the origin",
+    );
+    let m = Mission::parse(&format!(
+        "{BASE}[mac]\nkind = \"poll\"\n[[channel.outage]]\nfrom_s = 1.0\nto_s = 2.0\nlink = \"auv1->auv2\"\n"
+    ))
+    .unwrap();
+    assert_eq!(m.channel.outages[0].link, Some((0, 1)));
+    assert!(m.channel.outages[0].covers(1.5, 0, 1));
+    assert!(!m.channel.outages[0].covers(1.5, 1, 0));
+    assert!((m.channel.airtime_s(23) - (0.1 + 184.0 / 6600.0)).abs() < 1e-12);
+}

@@ -4,7 +4,7 @@
 
 use std::collections::VecDeque;
 
-use shoal_core::mission::Mission;
+use shoal_core::mission::{ChannelKind, Mission};
 use shoal_core::record::DropReason;
 use shoal_core::state::SharedState;
 
@@ -41,8 +41,13 @@ pub struct GatewayNode {
 
 impl GatewayNode {
     pub fn new(mission: &Mission, me: usize, codec: Codec) -> Self {
-        let state_airtime_s = mission.channel.airtime_s(codec.state_len());
-        let request_airtime_s = mission.channel.airtime_s(codec.request_len());
+        // An ideal channel has no medium: frames take no time on it.
+        let air = |bytes| match mission.channel.kind {
+            ChannelKind::Ideal => 0.0,
+            ChannelKind::Acoustic => mission.channel.airtime_s(bytes),
+        };
+        let state_airtime_s = air(codec.state_len());
+        let request_airtime_s = air(codec.request_len());
         Self {
             me: me as u16,
             mac: Mac::new(mission),
