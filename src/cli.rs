@@ -64,6 +64,18 @@ enum Command {
         #[arg(long, default_value_t = 2.0, value_name = "S")]
         seconds: f64,
     },
+    /// Run the whole system as separate processes over Zenoh: an embedded router,
+    /// channel-sim, and one gateway and one agent per vehicle. Writes the run folder of
+    /// `shoal sim` plus logs/<process>.log. Ctrl-C stops every process and exits 130.
+    Up(crate::runtime::up::UpArgs),
+    /// One vehicle's formation controller (the same as the `agent` binary).
+    Agent(crate::runtime::agent::AgentArgs),
+    /// One vehicle's link layer (the same as the `gateway` binary).
+    Gateway(crate::runtime::gateway::GatewayArgs),
+    /// The simulated world: vehicle dynamics and the water (the same as the
+    /// `channel-sim` binary).
+    #[command(name = "channel-sim")]
+    ChannelSim(crate::runtime::channel_sim::ChannelSimArgs),
 }
 
 /// A failure and its exit status.
@@ -87,6 +99,13 @@ pub fn main() -> i32 {
         // clap exits 0 for --help/--version and 2 for usage errors.
         Err(e) => e.exit(),
     };
+    match cli.command {
+        Some(Command::Up(a)) => return crate::runtime::up::main(a),
+        Some(Command::Agent(a)) => return crate::runtime::agent::main(a),
+        Some(Command::Gateway(a)) => return crate::runtime::gateway::main(a),
+        Some(Command::ChannelSim(a)) => return crate::runtime::channel_sim::main(a),
+        _ => {}
+    }
     match run(cli) {
         Ok(()) => 0,
         Err(Failure::BadInput(msg)) => {
@@ -156,6 +175,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
             let (codec, _) = codec_for(&lm, None, 0).map_err(Failure::BadInput)?;
             bench::all(&lm.mission, &codec, seconds);
             Ok(())
+        }
+        Some(Command::Up(_) | Command::Agent(_) | Command::Gateway(_) | Command::ChannelSim(_)) => {
+            unreachable!("dispatched in main")
         }
     }
 }

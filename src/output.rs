@@ -51,7 +51,14 @@ pub fn check_run_dir(dir: &Path) -> Result<()> {
 
 /// Replaces the contents of `dir` with the run folder of `log`; returns the report.
 pub fn write_run_dir(dir: &Path, mission: &Mission, log: &RunLog) -> Result<Report> {
+    clear_run_dir(dir)?;
     let report = analyse(mission, log);
+    write_run_files(dir, mission, log, &report)?;
+    Ok(report)
+}
+
+/// Empties `dir` (creating it if needed), ready for a new run.
+pub fn clear_run_dir(dir: &Path) -> Result<()> {
     if dir.exists() {
         for entry in fs::read_dir(dir).with_context(|| format!("{}: cannot read", dir.display()))? {
             let p = entry?.path();
@@ -63,13 +70,17 @@ pub fn write_run_dir(dir: &Path, mission: &Mission, log: &RunLog) -> Result<Repo
             .with_context(|| format!("{}: cannot remove", p.display()))?;
         }
     }
-    fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))
+}
+
+/// Writes the run's files into `dir` (which exists), leaving anything else there.
+pub fn write_run_files(dir: &Path, mission: &Mission, log: &RunLog, report: &Report) -> Result<()> {
     let write = |name: &str, text: String| {
         let p = dir.join(name);
         fs::write(&p, text).with_context(|| format!("{}: cannot write", p.display()))
     };
     write("summary.json", summary_json(&report.summary))?;
-    write("trace.csv", trace_csv(mission, log, &report))?;
+    write("trace.csv", trace_csv(mission, log, report))?;
     write("events.jsonl", events_jsonl(mission, log))?;
 
     let mut tracks: Vec<Track> = mission
@@ -100,7 +111,7 @@ pub fn write_run_dir(dir: &Path, mission: &Mission, log: &RunLog) -> Result<Repo
     let title = format!("{} (seed {})", mission.name, mission.seed);
     trajectory_svg(&dir.join("trajectory.svg"), &title, &tracks)?;
     errors_svg(&dir.join("errors.svg"), &title, &errors)?;
-    Ok(report)
+    Ok(())
 }
 
 /// The follower table printed after a run.

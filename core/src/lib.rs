@@ -7,7 +7,9 @@ pub mod mission;
 pub mod record;
 pub mod seed;
 pub mod state;
+pub mod time;
 mod toml_read;
+pub mod topics;
 pub mod waypoint;
 
 pub use geometry::Point;

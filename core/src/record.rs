@@ -188,6 +188,26 @@ pub struct Summary {
     pub duration_s: f64,
     pub followers: BTreeMap<String, FollowerMetrics>,
     pub links: BTreeMap<String, LinkCount>,
+    /// Processes that died and were restarted (`shoal up` only), by name.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub restarts: BTreeMap<String, u32>,
+    /// How the multi-process run went (`shoal up` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub runtime: Option<RuntimeStats>,
+}
+
+/// Figures of a multi-process run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RuntimeStats {
+    pub warp: f64,
+    /// The link's overhead beyond the channel model's own delay (propagation and
+    /// airtime): from the end of a reception in the model to its handling by the
+    /// receiving gateway, in wall milliseconds. It includes the tick quantisation.
+    pub link_overhead_p50_ms: f64,
+    pub link_overhead_p99_ms: f64,
+    pub link_overhead_samples: u64,
+    /// Control ticks with no navigation sample recorded (filled from the previous one).
+    pub missing_samples: u64,
 }
 
 /// One follower's true errors and desired positions over time.
@@ -264,6 +284,8 @@ pub fn analyse(mission: &Mission, log: &RunLog) -> Report {
             duration_s: mission.duration_s,
             followers,
             links,
+            restarts: BTreeMap::new(),
+            runtime: None,
         },
         series,
     }
@@ -394,35 +416,70 @@ fn heading_2dp(h: f64) -> f64 {
     }
 }
 
-/// The run's `events.jsonl`: one JSON object per line for every frame event, in the
-/// order they happened (`dst` is null on a broadcast's `tx`; a poll request's `tx`
-/// names the leader it asks).
-pub fn events_jsonl(mission: &Mission, log: &RunLog) -> String {
+/// One frame event as the JSON object of `events.jsonl` (and of the runtime's event
+/// keys): `dst` is null on a broadcast's `tx`; a poll request's `tx` names the leader.
+pub fn event_json(mission: &Mission, e: &LinkEvent) -> serde_json::Value {
     let id = |i: u16| mission.vehicles[i as usize].id.as_str();
+    let (event, reason) = match e.kind {
+        LinkEventKind::Tx => ("tx", None),
+        LinkEventKind::Rx => ("rx", None),
+        LinkEventKind::Drop(r) => ("drop", Some(r.name())),
+    };
+    let dst = match e.kind {
+        LinkEventKind::Tx if e.dst == e.src => None,
+        _ => Some(id(e.dst)),
+    };
+    let mut obj = serde_json::json!({
+        "t_s": (e.t_s * 1e6).round() / 1e6,
+        "event": event,
+        "src": id(e.src),
+        "dst": dst,
+        "seq": e.seq,
+        "bytes": e.bytes,
+        "kind": e.frame.name(),
+    });
+    if let Some(r) = reason {
+        obj["reason"] = r.into();
+    }
+    obj
+}
+
+/// The inverse of [`event_json`]; `None` for an object that is not one.
+pub fn parse_event(mission: &Mission, v: &serde_json::Value) -> Option<LinkEvent> {
+    let idx = |k: &str| -> Option<u16> {
+        let id = v.get(k)?.as_str()?;
+        mission.vehicle_index(id).map(|i| i as u16)
+    };
+    let src = idx("src")?;
+    let kind = match v.get("event")?.as_str()? {
+        "tx" => LinkEventKind::Tx,
+        "rx" => LinkEventKind::Rx,
+        "drop" => {
+            let r = v.get("reason")?.as_str()?;
+            LinkEventKind::Drop(*DropReason::ALL.iter().find(|d| d.name() == r)?)
+        }
+        _ => return None,
+    };
+    Some(LinkEvent {
+        t_s: v.get("t_s")?.as_f64()?,
+        src,
+        dst: idx("dst").unwrap_or(src),
+        seq: v.get("seq")?.as_u64()? as u32,
+        bytes: v.get("bytes")?.as_u64()? as u32,
+        frame: match v.get("kind")?.as_str()? {
+            "request" => FrameKind::Request,
+            _ => FrameKind::State,
+        },
+        kind,
+    })
+}
+
+/// The run's `events.jsonl`: one JSON object per line for every frame event, in the
+/// order they happened.
+pub fn events_jsonl(mission: &Mission, log: &RunLog) -> String {
     let mut out = String::with_capacity(log.events.len() * 96);
     for e in &log.events {
-        let (event, reason) = match e.kind {
-            LinkEventKind::Tx => ("tx", None),
-            LinkEventKind::Rx => ("rx", None),
-            LinkEventKind::Drop(r) => ("drop", Some(r.name())),
-        };
-        let dst = match e.kind {
-            LinkEventKind::Tx if e.dst == e.src => None,
-            _ => Some(id(e.dst)),
-        };
-        let mut obj = serde_json::json!({
-            "t_s": (e.t_s * 1e6).round() / 1e6,
-            "event": event,
-            "src": id(e.src),
-            "dst": dst,
-            "seq": e.seq,
-            "bytes": e.bytes,
-            "kind": e.frame.name(),
-        });
-        if let Some(r) = reason {
-            obj["reason"] = r.into();
-        }
-        out.push_str(&obj.to_string());
+        out.push_str(&event_json(mission, e).to_string());
         out.push('\n');
     }
     out
@@ -433,4 +490,70 @@ pub fn summary_json(summary: &Summary) -> String {
     let mut s = serde_json::to_string_pretty(summary).expect("summary serialises");
     s.push('\n');
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn events_round_trip_through_json() {
+        let m = Mission::parse(crate::mission::EXAMPLE).unwrap();
+        for e in [
+            LinkEvent {
+                t_s: 1.25,
+                src: 0,
+                dst: 0,
+                seq: 3,
+                bytes: 23,
+                frame: FrameKind::State,
+                kind: LinkEventKind::Tx,
+            },
+            LinkEvent {
+                t_s: 2.5,
+                src: 1,
+                dst: 0,
+                seq: 4,
+                bytes: 14,
+                frame: FrameKind::Request,
+                kind: LinkEventKind::Tx,
+            },
+            LinkEvent {
+                t_s: 3.0,
+                src: 0,
+                dst: 1,
+                seq: 3,
+                bytes: 23,
+                frame: FrameKind::State,
+                kind: LinkEventKind::Drop(DropReason::HalfDuplex),
+            },
+            LinkEvent {
+                t_s: 3.5,
+                src: 0,
+                dst: 1,
+                seq: 3,
+                bytes: 23,
+                frame: FrameKind::State,
+                kind: LinkEventKind::Rx,
+            },
+        ] {
+            let v = event_json(&m, &e);
+            assert_eq!(parse_event(&m, &v), Some(e), "{v}");
+        }
+        assert_eq!(
+            event_json(
+                &m,
+                &LinkEvent {
+                    t_s: 0.0,
+                    src: 0,
+                    dst: 0,
+                    seq: 0,
+                    bytes: 1,
+                    frame: FrameKind::State,
+                    kind: LinkEventKind::Tx
+                }
+            )["dst"],
+            serde_json::Value::Null
+        );
+    }
 }

@@ -1,0 +1,213 @@
+//! The `channel-sim` process: the simulated world. Every simulated vehicle's dynamics
+//! and autopilot (driven by its agent's latest setpoint, kept when the agent is silent,
+//! as a real autopilot keeps it) publishing `shoal/<id>/nav`, and the acoustic channel
+//! between the gateways, from the true positions, publishing every frame event.
+
+use std::sync::{Arc, Mutex};
+
+use anyhow::anyhow;
+use clap::Args;
+use shoal_channel_sim::{Channel, Frame, Vehicle};
+use shoal_core::record::{event_json, FrameKind};
+use shoal_core::topics::{self, AcousticMsg, NavMsg, SetpointMsg};
+use shoal_core::Point;
+use tokio::sync::mpsc;
+
+use super::{load, open, put_json, sleep_until, stop_signal, unix_now, Common, Failure};
+
+/// What `--help` says this process is.
+pub const ABOUT: &str = "The simulated world: every vehicle's dynamics and autopilot, and the acoustic channel between the gateways. Exit status: 0 at the end of the mission, 2 for bad input, 1 for other failures, 128+N on signal N.";
+
+#[derive(Args, Debug, Clone)]
+pub struct ChannelSimArgs {
+    #[command(flatten)]
+    pub common: Common,
+}
+
+pub fn interface() -> String {
+    format!(
+        "channel-sim\n\
+         subscribes:\n  shoal/*/setpoint  {{t_s, heading_deg, speed_mps}}: each vehicle's autopilot command\n  \
+         shoal/*/acoustic/tx  frames the gateways put on the water\n\
+         publishes (every control period):\n  shoal/<id>/nav  {{t_s, e_m, n_m, heading_deg, speed_mps}} for every vehicle\n  \
+         shoal/<id>/acoustic/rx  frames delivered to each gateway after the channel's delay\n  \
+         {}  every frame event of the water (tx, and drops with their reason), JSON array per tick\n",
+        topics::CHANNEL_EVENTS
+    )
+}
+
+pub fn main(args: ChannelSimArgs) -> i32 {
+    super::init_tracing();
+    if args.common.interface {
+        print!("{}", interface());
+        return 0;
+    }
+    match super::block_on(run(args)) {
+        Ok(()) => 0,
+        Err(f) => f.exit_code("channel-sim"),
+    }
+}
+
+fn id_of(key: &str) -> Option<&str> {
+    key.split('/').nth(1)
+}
+
+async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
+    let (lm, clock) = load(&args.common)?;
+    let m = &lm.mission;
+    let n = m.vehicles.len();
+    let ids: Vec<String> = m.vehicles.iter().map(|v| v.id.clone()).collect();
+    let session = open(&args.common).await?;
+
+    let setpoints: Arc<Mutex<Vec<Option<SetpointMsg>>>> = Arc::new(Mutex::new(vec![None; n]));
+    let sp = setpoints.clone();
+    let sp_ids = ids.clone();
+    session
+        .declare_subscriber("shoal/*/setpoint")
+        .callback(move |s| {
+            let Some(i) =
+                id_of(s.key_expr().as_str()).and_then(|id| sp_ids.iter().position(|x| x == id))
+            else {
+                return;
+            };
+            if let Some(msg) = s
+                .payload()
+                .try_to_string()
+                .ok()
+                .and_then(|t| serde_json::from_str::<SetpointMsg>(&t).ok())
+            {
+                sp.lock().unwrap()[i] = Some(msg);
+            }
+        })
+        .background()
+        .await
+        .map_err(|e| anyhow!("subscribing to setpoints: {e}"))?;
+    let (tx_in, mut frames) = mpsc::unbounded_channel::<(usize, AcousticMsg)>();
+    let tx_ids = ids.clone();
+    session
+        .declare_subscriber("shoal/*/acoustic/tx")
+        .callback(move |s| {
+            let Some(i) =
+                id_of(s.key_expr().as_str()).and_then(|id| tx_ids.iter().position(|x| x == id))
+            else {
+                return;
+            };
+            if let Some(msg) = s
+                .payload()
+                .try_to_string()
+                .ok()
+                .and_then(|t| serde_json::from_str::<AcousticMsg>(&t).ok())
+            {
+                let _ = tx_in.send((i, msg));
+            }
+        })
+        .background()
+        .await
+        .map_err(|e| anyhow!("subscribing to the gateways' frames: {e}"))?;
+
+    let mut vehicles: Vec<Vehicle> = m
+        .vehicles
+        .iter()
+        .map(|v| Vehicle::new(&v.model, &v.start, m.sim.dt_s))
+        .collect();
+    let mut channel = Channel::new(m);
+    let cp = m.sim.control_period_s;
+    let ticks = m.control_ticks();
+    let steps = m.steps_per_control();
+    let mut events = Vec::new();
+    let mut arrived = Vec::new();
+    let mut positions: Vec<Point> = vec![Point::default(); n];
+    // The world starts at mission time 0 whenever it is started: it is the reference.
+    let mut k = 0u64;
+    let stop = stop_signal(args.common.exit_with_parent);
+    tokio::pin!(stop);
+    tracing::info!("channel-sim: {n} vehicles, {} ticks", ticks);
+    while k < ticks {
+        tokio::select! {
+            _ = sleep_until(&clock, m.tick_time(k)) => {}
+            sig = &mut stop => {
+                tracing::info!("channel-sim: stopping on signal {sig}");
+                let _ = session.close().await;
+                return Err(Failure::Signal(sig));
+            }
+        }
+        // The physics never skips: after a late wake-up it steps every tick up to now.
+        let now_k = ((clock.mission_time(unix_now()) / cp).floor() as u64).min(ticks - 1);
+        while k <= now_k {
+            let t = m.tick_time(k);
+            for (i, v) in vehicles.iter().enumerate() {
+                let nav = v.nav(t);
+                positions[i] = nav.pos;
+                put_json(&session, &topics::nav(&ids[i]), &NavMsg::from(&nav)).await;
+            }
+            while let Ok((src, f)) = frames.try_recv() {
+                let Ok(bytes) = hex::decode(&f.hex) else {
+                    continue;
+                };
+                let frame = Frame {
+                    src: src as u16,
+                    dst: f
+                        .dst
+                        .as_ref()
+                        .and_then(|d| ids.iter().position(|x| x == d))
+                        .map(|d| d as u16),
+                    kind: if f.kind == "request" {
+                        FrameKind::Request
+                    } else {
+                        FrameKind::State
+                    },
+                    seq: f.seq,
+                    // A frame is on the water from its stamp; it cannot start in the past.
+                    t_send_s: f.t_s.min(t),
+                    slot: f.slot,
+                    bytes,
+                };
+                channel.transmit(frame, &positions, &mut events);
+            }
+            arrived.clear();
+            channel.deliver_until(t, &mut arrived, &mut events);
+            for d in &arrived {
+                let msg = AcousticMsg {
+                    t_s: d.t_arrive_s,
+                    src: ids[d.frame.src as usize].clone(),
+                    dst: Some(ids[d.dst as usize].clone()),
+                    kind: d.frame.kind.name().into(),
+                    seq: d.frame.seq,
+                    slot: d.frame.slot,
+                    hex: hex::encode(&d.frame.bytes),
+                };
+                put_json(&session, &topics::acoustic_rx(&ids[d.dst as usize]), &msg).await;
+            }
+            if !events.is_empty() {
+                let batch: Vec<serde_json::Value> =
+                    events.iter().map(|e| event_json(m, e)).collect();
+                put_json(&session, topics::CHANNEL_EVENTS, &batch).await;
+                events.clear();
+            }
+            {
+                let sp = setpoints.lock().unwrap();
+                for (i, v) in vehicles.iter_mut().enumerate() {
+                    if let Some(s) = &sp[i] {
+                        v.command(s.heading_deg.to_radians(), s.speed_mps);
+                    }
+                }
+            }
+            for _ in 0..steps {
+                for v in vehicles.iter_mut() {
+                    v.step(m.sim.current);
+                }
+            }
+            k += 1;
+        }
+    }
+    channel.finish(&mut events);
+    if !events.is_empty() {
+        let batch: Vec<serde_json::Value> = events.iter().map(|e| event_json(m, e)).collect();
+        put_json(&session, topics::CHANNEL_EVENTS, &batch).await;
+    }
+    tracing::info!("channel-sim: mission over");
+    // Give the last messages time to leave before the session closes.
+    tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+    let _ = session.close().await;
+    Ok(())
+}

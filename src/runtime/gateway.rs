@@ -1,0 +1,269 @@
+//! The `gateway` process: one vehicle's link layer between its agent and the water.
+//! It runs the pure `GatewayNode` (medium access, newest-only queue, codec, replay
+//! protection) on every control tick of the mission clock. The link driver is a pair
+//! of channels (frames out, frames in): `sim` bridges them to channel-sim over Zenoh;
+//! a serial UWM2000 driver plugs into the same pair.
+
+use std::collections::BTreeMap;
+
+use anyhow::anyhow;
+use clap::Args;
+use shoal_core::record::{event_json, FrameKind, LinkEvent, LinkEventKind};
+use shoal_core::state::SharedState;
+use shoal_core::topics::{self, AcousticMsg, GatewayStatusMsg, StateMsg};
+use shoal_gateway::{Due, GatewayNode, Inbound};
+use tokio::sync::mpsc;
+
+use super::{
+    load, open, put_json, sleep_until, stop_signal, unix_now, vehicle_index, Common, Failure,
+};
+use crate::link::codec_for;
+
+/// What `--help` says this process is.
+pub const ABOUT: &str = "One vehicle's acoustic link layer: medium access, authenticated frames and replay protection between its agent and the water (`--link sim`: channel-sim over Zenoh). Exit status: 0 at the end of the mission, 2 for bad input, 1 for other failures, 128+N on signal N.";
+
+#[derive(Args, Debug, Clone)]
+pub struct GatewayArgs {
+    #[command(flatten)]
+    pub common: Common,
+    /// The vehicle whose gateway this is.
+    #[arg(long, value_name = "ID")]
+    pub vehicle: String,
+    /// The link: `sim` (to channel-sim over Zenoh). The serial UWM2000 link
+    /// (`serial:PATH[,BAUD]`) is not built yet.
+    #[arg(long, value_name = "LINK", default_value = "sim")]
+    pub link: String,
+    /// The fleet key file (hex); overrides the mission's link.key_file.
+    #[arg(long, value_name = "FILE")]
+    pub key: Option<std::path::PathBuf>,
+}
+
+pub fn interface(id: &str) -> String {
+    format!(
+        "gateway {id} --link sim\n\
+         subscribes:\n  {}  the agent's broadcast state (JSON)\n  {}  frames from the simulated water (JSON, hex bytes)\n\
+         publishes:\n  {}  frames for the simulated water when medium access allows (JSON, hex bytes)\n  \
+         {}  accepted states, to the agent (JSON)\n  {}  one event per frame: rx or drop with its reason (JSON)\n  \
+         {}  {{t_s, link, frames_in, frames_out, drops, last_error}} every mission second\n",
+        topics::state(id),
+        topics::acoustic_rx(id),
+        topics::acoustic_tx(id),
+        topics::received(id),
+        topics::gateway_events(id),
+        topics::gateway_status(id),
+    )
+}
+
+pub fn main(args: GatewayArgs) -> i32 {
+    super::init_tracing();
+    if args.common.interface {
+        print!("{}", interface(&args.vehicle));
+        return 0;
+    }
+    match super::block_on(run(args)) {
+        Ok(()) => 0,
+        Err(f) => f.exit_code("gateway"),
+    }
+}
+
+/// The link driver's boundary: frames to send, and frames received with their time.
+pub struct LinkDriver {
+    pub outgoing: mpsc::UnboundedSender<AcousticMsg>,
+    pub incoming: mpsc::UnboundedReceiver<AcousticMsg>,
+}
+
+async fn sim_link(session: &zenoh::Session, id: &str) -> Result<LinkDriver, Failure> {
+    let (in_tx, incoming) = mpsc::unbounded_channel();
+    session
+        .declare_subscriber(topics::acoustic_rx(id))
+        .callback(move |s| {
+            if let Some(m) = s
+                .payload()
+                .try_to_string()
+                .ok()
+                .and_then(|t| serde_json::from_str::<AcousticMsg>(&t).ok())
+            {
+                let _ = in_tx.send(m);
+            }
+        })
+        .background()
+        .await
+        .map_err(|e| anyhow!("subscribing to the simulated water: {e}"))?;
+    let (outgoing, mut out_rx) = mpsc::unbounded_channel::<AcousticMsg>();
+    let s = session.clone();
+    let key = topics::acoustic_tx(id);
+    tokio::spawn(async move {
+        while let Some(m) = out_rx.recv().await {
+            put_json(&s, &key, &m).await;
+        }
+    });
+    Ok(LinkDriver { outgoing, incoming })
+}
+
+async fn run(args: GatewayArgs) -> Result<(), Failure> {
+    let (lm, clock) = load(&args.common)?;
+    if args.link != "sim" {
+        return Err(Failure::BadInput(format!(
+            "--link: \"{}\": only `sim` is available in this build (the serial UWM2000 link is not built yet)",
+            args.link
+        )));
+    }
+    let m = &lm.mission;
+    let me = vehicle_index(m, &lm.path, &args.vehicle)?;
+    let id = args.vehicle.clone();
+    let epoch_s = clock.epoch_unix_s.floor() as u64;
+    let (codec, warning) =
+        codec_for(&lm, args.key.as_deref(), epoch_s).map_err(Failure::BadInput)?;
+    if let Some(w) = warning {
+        tracing::warn!("{w}");
+    }
+    let session = open(&args.common).await?;
+    let ids: Vec<String> = m.vehicles.iter().map(|v| v.id.clone()).collect();
+
+    let (state_tx, mut states) = mpsc::unbounded_channel::<SharedState>();
+    session
+        .declare_subscriber(topics::state(&id))
+        .callback(move |s| {
+            if let Some(msg) = s
+                .payload()
+                .try_to_string()
+                .ok()
+                .and_then(|t| serde_json::from_str::<StateMsg>(&t).ok())
+            {
+                let _ = state_tx.send(msg.to_state(me as u16));
+            }
+        })
+        .background()
+        .await
+        .map_err(|e| anyhow!("subscribing to the agent's state: {e}"))?;
+    let mut link = sim_link(&session, &id).await?;
+
+    let mut node = GatewayNode::new(m, me, codec);
+    let cp = m.sim.control_period_s;
+    let ticks = m.control_ticks();
+    let status_every = ((1.0 / cp).round() as u64).max(1);
+    let (mut frames_in, mut frames_out) = (0u64, 0u64);
+    let mut k = (clock.mission_time(unix_now()) / cp).ceil().max(0.0) as u64;
+    let stop = stop_signal(args.common.exit_with_parent);
+    tokio::pin!(stop);
+    tracing::info!(
+        "gateway {id}: link sim, started at mission time {:.1} s",
+        m.tick_time(k)
+    );
+    while k < ticks {
+        tokio::select! {
+            _ = sleep_until(&clock, m.tick_time(k)) => {}
+            sig = &mut stop => {
+                tracing::info!("gateway {id}: stopping on signal {sig}");
+                let _ = session.close().await;
+                return Err(Failure::Signal(sig));
+            }
+        }
+        // Medium access counts whole ticks: after a late wake-up every tick up to now is
+        // run in order (quickly), so no slot is skipped.
+        let now_k = ((clock.mission_time(unix_now()) / cp).floor() as u64).min(ticks - 1);
+        while k <= now_k {
+            let t = m.tick_time(k);
+            while let Ok(s) = states.try_recv() {
+                node.queue.offer(s);
+            }
+            while let Ok(f) = link.incoming.try_recv() {
+                frames_in += 1;
+                let Ok(bytes) = hex::decode(&f.hex) else {
+                    continue;
+                };
+                let src = ids.iter().position(|i| *i == f.src).unwrap_or(me) as u16;
+                let result = node.on_frame(k, t, &bytes);
+                let kind = match result {
+                    Ok(Inbound::State(s)) => {
+                        let src_id = &ids[s.src as usize];
+                        put_json(&session, &topics::received(&id), &StateMsg::new(&s, src_id))
+                            .await;
+                        LinkEventKind::Rx
+                    }
+                    Ok(Inbound::Request { .. }) => LinkEventKind::Rx,
+                    Err(r) => {
+                        tracing::debug!(
+                            "gateway {id}: dropped a frame from {}: {}",
+                            f.src,
+                            r.name()
+                        );
+                        LinkEventKind::Drop(r)
+                    }
+                };
+                let ev = LinkEvent {
+                    t_s: f.t_s,
+                    src,
+                    dst: me as u16,
+                    seq: f.seq,
+                    bytes: bytes.len() as u32,
+                    frame: if f.kind == "request" {
+                        FrameKind::Request
+                    } else {
+                        FrameKind::State
+                    },
+                    kind,
+                };
+                let mut ev = event_json(m, &ev);
+                // When the gateway handled it, for the link-overhead figures.
+                ev["handled_s"] = ((clock.mission_time(unix_now()) * 1e6).round() / 1e6).into();
+                put_json(&session, &topics::gateway_events(&id), &ev).await;
+            }
+            if let Some(due) = node.due(k, t) {
+                let out = match due {
+                    Due::State { slot } => node.state_frame(t).map(|(s, b)| AcousticMsg {
+                        t_s: t,
+                        src: id.clone(),
+                        dst: None,
+                        kind: "state".into(),
+                        seq: s.seq,
+                        slot,
+                        hex: hex::encode(b),
+                    }),
+                    Due::Request { target, slot } => {
+                        let (seq, b) = node.request_frame(target, t);
+                        Some(AcousticMsg {
+                            t_s: t,
+                            src: id.clone(),
+                            dst: Some(ids[target as usize].clone()),
+                            kind: "request".into(),
+                            seq,
+                            slot,
+                            hex: hex::encode(b),
+                        })
+                    }
+                };
+                match out {
+                    Some(msg) => {
+                        frames_out += 1;
+                        let _ = link.outgoing.send(msg);
+                    }
+                    None => tracing::debug!(
+                        "gateway {id}: slot at {t:.1} s with no fresh state to send"
+                    ),
+                }
+            }
+            if k.is_multiple_of(status_every) {
+                let drops: BTreeMap<String, u64> = node
+                    .receiver()
+                    .drops
+                    .iter()
+                    .map(|(r, n)| (r.name().to_string(), *n))
+                    .collect();
+                let status = GatewayStatusMsg {
+                    t_s: t,
+                    link: "up".into(),
+                    frames_in,
+                    frames_out,
+                    drops,
+                    last_error: None,
+                };
+                put_json(&session, &topics::gateway_status(&id), &status).await;
+            }
+            k += 1;
+        }
+    }
+    tracing::info!("gateway {id}: mission over; {frames_out} frames out, {frames_in} in");
+    let _ = session.close().await;
+    Ok(())
+}

@@ -1,0 +1,355 @@
+//! `shoal up`: the whole system as separate processes on this host. It runs an
+//! embedded Zenoh router, spawns `channel-sim` and one `gateway` and one `agent` per
+//! vehicle (its own executable, so it works straight after `cargo run`), shows
+//! progress, restarts a dead agent or gateway once, records the telemetry, and writes
+//! the same run folder as `shoal sim` plus `logs/<process>.log`.
+
+use std::collections::BTreeMap;
+use std::fs::{self, File};
+use std::io::{BufRead, BufReader, IsTerminal};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, Context};
+use clap::Args;
+use shoal_core::record::{analyse, RuntimeStats};
+use shoal_core::Mission;
+
+use super::recorder::Recorder;
+use super::{set, unix_now, Failure};
+use crate::link::{codec_for, load_mission};
+use crate::output::{check_run_dir, clear_run_dir, metrics_table, run_dir, write_run_files};
+
+#[derive(Args, Debug, Clone)]
+pub struct UpArgs {
+    /// The mission file (TOML).
+    pub mission: PathBuf,
+    /// Time acceleration: mission seconds per wall second.
+    #[arg(long, default_value_t = 1.0, value_name = "W")]
+    pub warp: f64,
+    /// The run folder to write (default: runs/<mission name>/).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Where the embedded Zenoh router listens (default: a free loopback TCP port).
+    /// Outside clients connect here to read telemetry.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Option<String>,
+    /// The fleet key file (hex), passed to every gateway.
+    #[arg(long, value_name = "FILE")]
+    pub key: Option<PathBuf>,
+}
+
+/// One child process of the run.
+struct Proc {
+    name: String,
+    args: Vec<String>,
+    child: Child,
+    restarts: u32,
+    log: PathBuf,
+}
+
+fn free_loopback_port() -> anyhow::Result<u16> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free loopback port")?;
+    Ok(l.local_addr()?.port())
+}
+
+fn spawn(exe: &Path, args: &[String], log: &Path) -> anyhow::Result<Child> {
+    let f = File::options()
+        .create(true)
+        .append(true)
+        .open(log)
+        .with_context(|| format!("{}: cannot open", log.display()))?;
+    Command::new(exe)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(f.try_clone()?)
+        .stderr(f)
+        .spawn()
+        .with_context(|| format!("starting {}", exe.display()))
+}
+
+fn signal(child: &Child, sig: i32) {
+    // SAFETY: kill(2) with a pid we own; a stale pid at worst gets ESRCH.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, sig);
+    }
+}
+
+/// Asks every child to stop (SIGTERM), then kills what is left after `grace`.
+fn stop_all(procs: &mut [Proc], grace: Duration) {
+    for p in procs.iter_mut() {
+        if matches!(p.child.try_wait(), Ok(None)) {
+            signal(&p.child, libc::SIGTERM);
+        }
+    }
+    let t0 = Instant::now();
+    while t0.elapsed() < grace
+        && procs
+            .iter_mut()
+            .any(|p| matches!(p.child.try_wait(), Ok(None)))
+    {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    for p in procs.iter_mut() {
+        if matches!(p.child.try_wait(), Ok(None)) {
+            let _ = p.child.kill();
+        }
+        let _ = p.child.wait();
+    }
+}
+
+fn last_lines(path: &Path, n: usize) -> String {
+    let Ok(f) = File::open(path) else {
+        return String::new();
+    };
+    let lines: Vec<String> = BufReader::new(f).lines().map_while(Result::ok).collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
+}
+
+pub fn main(args: UpArgs) -> i32 {
+    super::init_tracing();
+    match super::block_on(run(args)) {
+        Ok(()) => 0,
+        Err(f) => f.exit_code("shoal up"),
+    }
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    sorted[((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1]
+}
+
+async fn run(args: UpArgs) -> Result<(), Failure> {
+    // Bad input first: nothing starts on any of these.
+    if !args.warp.is_finite() || args.warp <= 0.0 {
+        return Err(Failure::BadInput(format!(
+            "--warp: must be a positive number, found {}",
+            args.warp
+        )));
+    }
+    let lm = load_mission(&args.mission).map_err(Failure::BadInput)?;
+    let m: &Mission = &lm.mission;
+    codec_for(&lm, args.key.as_deref(), 0).map_err(Failure::BadInput)?;
+    if let Some(l) = &args.listen {
+        if !l.starts_with("tcp/") {
+            return Err(Failure::BadInput(format!(
+                "--listen: \"{l}\": expected a Zenoh TCP endpoint such as tcp/127.0.0.1:7447"
+            )));
+        }
+    }
+    let dir = run_dir(m, args.out.as_deref());
+    check_run_dir(&dir).map_err(|e| Failure::BadInput(format!("{e:#}")))?;
+    let exe = std::env::current_exe().map_err(|e| anyhow!("finding my own executable: {e}"))?;
+
+    let endpoint = match &args.listen {
+        Some(l) => l.clone(),
+        None => format!("tcp/127.0.0.1:{}", free_loopback_port()?),
+    };
+    let mut cfg = zenoh::Config::default();
+    set(&mut cfg, "mode", "\"router\"")?;
+    set(&mut cfg, "listen/endpoints", &format!("[\"{endpoint}\"]"))?;
+    set(&mut cfg, "connect/endpoints", "[]")?;
+    set(&mut cfg, "scouting/multicast/enabled", "false")?;
+    let session = zenoh::open(cfg)
+        .await
+        .map_err(|e| anyhow!("starting the Zenoh router on {endpoint}: {e}"))?;
+    println!("shoal up: zenoh router listening on {endpoint}");
+
+    clear_run_dir(&dir)?;
+    let logs = dir.join("logs");
+    fs::create_dir_all(&logs).with_context(|| format!("{}: cannot create", logs.display()))?;
+    let recorder = Recorder::start(&session, m).await?;
+
+    // Mission time 0 comes a moment after the children start, so all are connected.
+    let epoch = unix_now() + 1.0;
+    let mission_arg = lm.path.display().to_string();
+    let common = |sub: &str| -> Vec<String> {
+        vec![
+            sub.to_string(),
+            "--mission".into(),
+            mission_arg.clone(),
+            "--connect".into(),
+            endpoint.clone(),
+            "--epoch".into(),
+            format!("{epoch:.6}"),
+            "--warp".into(),
+            format!("{}", args.warp),
+            "--exit-with-parent".into(),
+        ]
+    };
+    let mut plan: Vec<(String, Vec<String>)> = vec![("channel-sim".into(), common("channel-sim"))];
+    for v in &m.vehicles {
+        let mut g = common("gateway");
+        g.extend([
+            "--vehicle".into(),
+            v.id.clone(),
+            "--link".into(),
+            "sim".into(),
+        ]);
+        if let Some(k) = &args.key {
+            g.extend(["--key".into(), k.display().to_string()]);
+        }
+        plan.push((format!("gateway-{}", v.id), g));
+        let mut a = common("agent");
+        a.extend(["--vehicle".into(), v.id.clone()]);
+        plan.push((format!("agent-{}", v.id), a));
+    }
+    let mut procs = Vec::new();
+    for (name, a) in plan {
+        let log = logs.join(format!("{name}.log"));
+        let child = spawn(&exe, &a, &log)?;
+        procs.push(Proc {
+            name,
+            args: a,
+            child,
+            restarts: 0,
+            log,
+        });
+    }
+    tracing::info!(
+        "started {} processes; logs in {}",
+        procs.len(),
+        logs.display()
+    );
+
+    let bar = if std::io::stderr().is_terminal() {
+        let b = indicatif::ProgressBar::new(m.duration_s.round() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{msg} [{bar:40}] {pos}/{len} mission s ({elapsed})",
+            )
+            .expect("progress template")
+            .progress_chars("=> "),
+        );
+        b.set_message(m.name.clone());
+        Some(b)
+    } else {
+        None
+    };
+
+    use tokio::signal::unix::{signal as unix_signal, SignalKind};
+    let mut sigint = unix_signal(SignalKind::interrupt()).map_err(|e| anyhow!("{e}"))?;
+    let mut sigterm = unix_signal(SignalKind::terminate()).map_err(|e| anyhow!("{e}"))?;
+    let end_t = m.tick_time(m.control_ticks().saturating_sub(1));
+    let mut restarts: BTreeMap<String, u32> = BTreeMap::new();
+    let mut ended_at: Option<Instant> = None;
+    loop {
+        tokio::select! {
+            _ = tokio::time::sleep(Duration::from_millis(50)) => {}
+            _ = sigint.recv() => {
+                if let Some(b) = &bar { b.abandon(); }
+                eprintln!("shoal up: interrupted; stopping every process");
+                stop_all(&mut procs, Duration::from_secs(3));
+                let _ = session.close().await;
+                return Err(Failure::Signal(2));
+            }
+            _ = sigterm.recv() => {
+                if let Some(b) = &bar { b.abandon(); }
+                stop_all(&mut procs, Duration::from_secs(3));
+                let _ = session.close().await;
+                return Err(Failure::Signal(15));
+            }
+        }
+        let t = super::super::runtime::recorder_time(&recorder);
+        if let Some(b) = &bar {
+            b.set_position(t.max(0.0).round() as u64);
+        }
+        let mission_over =
+            t >= end_t - 1e-6 || super::unix_now() > epoch + (m.duration_s + 5.0) / args.warp;
+        let mut all_done = true;
+        for i in 0..procs.len() {
+            let status = match procs[i].child.try_wait() {
+                Ok(None) => {
+                    all_done = false;
+                    continue;
+                }
+                Ok(Some(s)) => s,
+                Err(e) => return Err(Failure::Other(anyhow!("watching {}: {e}", procs[i].name))),
+            };
+            if mission_over && status.success() {
+                continue;
+            }
+            if mission_over && procs[i].name != "channel-sim" {
+                continue;
+            }
+            let name = procs[i].name.clone();
+            if name == "channel-sim" && !(mission_over && status.success()) {
+                if let Some(b) = &bar {
+                    b.abandon();
+                }
+                let tail = last_lines(&procs[i].log, 10);
+                stop_all(&mut procs, Duration::from_secs(3));
+                let _ = session.close().await;
+                return Err(Failure::Other(anyhow!(
+                    "channel-sim (the simulated world) died ({status}) at mission time {t:.1} s; the run stops.\nlast lines of {}:\n{tail}",
+                    procs[i].log.display()
+                )));
+            }
+            if procs[i].restarts == 0 {
+                tracing::warn!(
+                    "{name} died ({status}) at mission time {t:.1} s; restarting it once"
+                );
+                let child = spawn(&exe, &procs[i].args, &procs[i].log)?;
+                procs[i].child = child;
+                procs[i].restarts = 1;
+                restarts.insert(name, 1);
+                all_done = false;
+            } else {
+                if let Some(b) = &bar {
+                    b.abandon();
+                }
+                let tail = last_lines(&procs[i].log, 10);
+                let log = procs[i].log.display().to_string();
+                stop_all(&mut procs, Duration::from_secs(3));
+                let _ = session.close().await;
+                return Err(Failure::Other(anyhow!(
+                    "{name} died a second time ({status}) at mission time {t:.1} s; the run stops.\nlast lines of {log}:\n{tail}"
+                )));
+            }
+        }
+        if all_done {
+            break;
+        }
+        if mission_over {
+            // Children end on their own at the end of the mission; do not wait forever.
+            let since = *ended_at.get_or_insert_with(Instant::now);
+            if since.elapsed() > Duration::from_secs(5) {
+                tracing::warn!(
+                    "processes still running 5 s after the mission ended; stopping them"
+                );
+                stop_all(&mut procs, Duration::from_secs(2));
+                break;
+            }
+        }
+    }
+    if let Some(b) = &bar {
+        b.finish();
+    }
+    // Let the last telemetry arrive.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let (log, missing, mut overhead) = recorder.into_log();
+    let _ = session.close().await;
+    overhead.sort_by(f64::total_cmp);
+    let mut report = analyse(m, &log);
+    report.summary.restarts = restarts;
+    report.summary.runtime = Some(RuntimeStats {
+        warp: args.warp,
+        link_overhead_p50_ms: (percentile(&overhead, 0.5) / args.warp * 1e3 * 100.0).round()
+            / 100.0,
+        link_overhead_p99_ms: (percentile(&overhead, 0.99) / args.warp * 1e3 * 100.0).round()
+            / 100.0,
+        link_overhead_samples: overhead.len() as u64,
+        missing_samples: missing,
+    });
+    write_run_files(&dir, m, &log, &report)
+        .with_context(|| format!("writing the run folder {}", dir.display()))?;
+    print!("{}", metrics_table(m, &report));
+    if !report.summary.restarts.is_empty() {
+        println!("restarted: {:?}", report.summary.restarts);
+    }
+    println!("{}: wrote {}", m.name, dir.display());
+    Ok(())
+}
