@@ -76,6 +76,8 @@ enum Command {
     /// `channel-sim` binary).
     #[command(name = "channel-sim")]
     ChannelSim(crate::runtime::channel_sim::ChannelSimArgs),
+    /// A standalone Zenoh router for multi-host runs (vehicle hosts, shore station).
+    Router(crate::runtime::router::RouterArgs),
 }
 
 /// A failure and its exit status.
@@ -104,6 +106,7 @@ pub fn main() -> i32 {
         Some(Command::Agent(a)) => return crate::runtime::agent::main(a),
         Some(Command::Gateway(a)) => return crate::runtime::gateway::main(a),
         Some(Command::ChannelSim(a)) => return crate::runtime::channel_sim::main(a),
+        Some(Command::Router(a)) => return crate::runtime::router::main(a),
         _ => {}
     }
     match run(cli) {
@@ -176,7 +179,13 @@ fn run(cli: Cli) -> Result<(), Failure> {
             bench::all(&lm.mission, &codec, seconds);
             Ok(())
         }
-        Some(Command::Up(_) | Command::Agent(_) | Command::Gateway(_) | Command::ChannelSim(_)) => {
+        Some(
+            Command::Up(_)
+            | Command::Agent(_)
+            | Command::Gateway(_)
+            | Command::ChannelSim(_)
+            | Command::Router(_),
+        ) => {
             unreachable!("dispatched in main")
         }
     }

@@ -56,6 +56,10 @@ pub struct Agent {
     /// Frame angle this vehicle broadcasts (its own course as a leader, the frame it
     /// follows as a follower).
     frame_angle: f64,
+    /// A follower's formation reference from its last usable estimate: the frame's
+    /// course and its leader's speed. A follower that leads broadcasts these as the
+    /// motion to dead-reckon it by (see [`Agent::broadcast`]).
+    reference: Option<(f64, f64)>,
 }
 
 impl Agent {
@@ -80,6 +84,7 @@ impl Agent {
             seq: 0,
             commanded_speed: mission.top_leader_speed(index),
             frame_angle: v.start.heading,
+            reference: None,
         };
         if let Kind::Leader { tracker, .. } = &a.kind {
             a.frame_angle = tracker.course(v.start.pos);
@@ -175,6 +180,7 @@ impl Agent {
                             ey,
                         );
                         self.frame_angle = est.frame_angle;
+                        self.reference = Some((est.frame_angle, est.speed_mps));
                         let view = FormationView {
                             ex,
                             ey,
@@ -185,6 +191,7 @@ impl Agent {
                     None => {
                         // Before the first fix, or lost: hold the current heading at the
                         // top leader's mission speed until a fix returns.
+                        self.reference = None;
                         let h = *hold_heading.get_or_insert(nav.heading);
                         (h, *top_speed, None, last.is_some())
                     }
@@ -205,6 +212,13 @@ impl Agent {
 
     /// The state this vehicle broadcasts at `now` (its time of fix) from its navigation.
     /// Each call takes the next sequence number.
+    ///
+    /// Its heading and speed are what its followers dead-reckon it by. A leader sends its
+    /// own heading and commanded speed. A follower that follows sends the formation's
+    /// motion: the frame course and its leader's speed, not its own heading and corrected
+    /// speed, which are transients; dead-reckoning a correction for a whole period would
+    /// overshoot, and the overshoot would grow down a chain. Without a usable leader
+    /// state it sends its own heading and commanded speed.
     pub fn broadcast(&mut self, now: f64, nav: &Nav) -> SharedState {
         if let Kind::Leader { tracker, .. } = &mut self.kind {
             tracker.update(nav.pos);
@@ -216,8 +230,8 @@ impl Agent {
             seq: self.seq,
             t_fix_s: now,
             pos: nav.pos,
-            heading: nav.heading,
-            speed_mps: self.commanded_speed,
+            heading: self.reference.map_or(nav.heading, |r| r.0),
+            speed_mps: self.reference.map_or(self.commanded_speed, |r| r.1),
             frame_angle: self.frame_angle,
         }
     }
@@ -317,7 +331,10 @@ leader_timeout_s = 50.0
         let fs = f.broadcast(0.0, &nav(0.0, -25.0, 30.0, 90.0));
         assert_eq!(fs.src, 1);
         assert_eq!(fs.frame_angle, ls.frame_angle);
-        assert_eq!(fs.speed_mps, out.setpoint.speed_mps);
+        // 5 m behind its slot it commands more speed, but broadcasts the formation's
+        // motion: its leader's course and speed.
+        assert!(out.setpoint.speed_mps > ls.speed_mps);
+        assert_eq!((fs.heading, fs.speed_mps), (ls.frame_angle, ls.speed_mps));
         let mut g = Agent::new(&m, 2);
         assert!(g.receive(fs));
         assert!(!g.receive(ls), "auv3 follows auv2, not auv1");

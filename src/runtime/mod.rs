@@ -7,6 +7,7 @@ pub mod agent;
 pub mod channel_sim;
 pub mod gateway;
 pub mod recorder;
+pub mod router;
 pub mod up;
 
 use std::path::{Path, PathBuf};

@@ -166,9 +166,13 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
     // Mission time 0 comes a moment after the children start, so all are connected.
     let epoch = unix_now() + 1.0;
     let mission_arg = lm.path.display().to_string();
-    let common = |sub: &str| -> Vec<String> {
-        vec![
-            sub.to_string(),
+    // The vehicle comes first, so `pgrep -f "agent --vehicle auv2"` finds a child.
+    let common = |sub: &str, vehicle: Option<&str>| -> Vec<String> {
+        let mut a = vec![sub.to_string()];
+        if let Some(v) = vehicle {
+            a.extend(["--vehicle".to_string(), v.to_string()]);
+        }
+        a.extend([
             "--mission".into(),
             mission_arg.clone(),
             "--connect".into(),
@@ -178,24 +182,19 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
             "--warp".into(),
             format!("{}", args.warp),
             "--exit-with-parent".into(),
-        ]
-    };
-    let mut plan: Vec<(String, Vec<String>)> = vec![("channel-sim".into(), common("channel-sim"))];
-    for v in &m.vehicles {
-        let mut g = common("gateway");
-        g.extend([
-            "--vehicle".into(),
-            v.id.clone(),
-            "--link".into(),
-            "sim".into(),
         ]);
+        a
+    };
+    let mut plan: Vec<(String, Vec<String>)> =
+        vec![("channel-sim".into(), common("channel-sim", None))];
+    for v in &m.vehicles {
+        let mut g = common("gateway", Some(&v.id));
+        g.extend(["--link".into(), "sim".into()]);
         if let Some(k) = &args.key {
             g.extend(["--key".into(), k.display().to_string()]);
         }
         plan.push((format!("gateway-{}", v.id), g));
-        let mut a = common("agent");
-        a.extend(["--vehicle".into(), v.id.clone()]);
-        plan.push((format!("agent-{}", v.id), a));
+        plan.push((format!("agent-{}", v.id), common("agent", Some(&v.id))));
     }
     let mut procs = Vec::new();
     for (name, a) in plan {

@@ -1,0 +1,529 @@
+//! The multi-process runtime from outside: the real `shoal` binary (`shoal up`, its
+//! children, `shoal router`) on loopback, multicast scouting off, a fresh port per run.
+//! Runs one at a time (they share two cores) and checks that no process is left.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+struct Scratch(PathBuf);
+impl Scratch {
+    fn new(name: &str) -> Self {
+        let p = std::env::temp_dir().join(format!("shoal-rt-{name}-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&p);
+        fs::create_dir_all(&p).unwrap();
+        Scratch(p)
+    }
+    fn path(&self, rel: &str) -> PathBuf {
+        self.0.join(rel)
+    }
+}
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = fs::remove_dir_all(&self.0);
+    }
+}
+
+/// `shoal up` on a fresh port, not waited for.
+fn up(mission: &str, out: &Path, port: u16, warp: &str) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args([
+            "up",
+            mission,
+            "--warp",
+            warp,
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
+        .current_dir(root())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Waits for a child, killing it after `limit` (a guard against a hung run, not a
+/// speed assertion).
+fn wait(mut c: Child, limit: Duration) -> Output {
+    let t0 = Instant::now();
+    while c.try_wait().unwrap().is_none() {
+        if t0.elapsed() > limit {
+            let _ = c.kill();
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    c.wait_with_output().unwrap()
+}
+
+/// Pids of the processes of the run on `port` (its children carry `--connect` to it).
+fn run_pids(port: u16, pattern: &str) -> Vec<i32> {
+    let o = Command::new("pgrep")
+        .args(["-f", &format!("{pattern}.*--connect tcp/127.0.0.1:{port} ")])
+        .output()
+        .unwrap();
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .filter_map(|l| l.trim().parse().ok())
+        .collect()
+}
+
+fn kill(pid: i32, sig: &str) {
+    Command::new("kill")
+        .args([sig, &pid.to_string()])
+        .status()
+        .unwrap();
+}
+
+fn wait_for_pid(port: u16, pattern: &str, limit: Duration) -> i32 {
+    let t0 = Instant::now();
+    loop {
+        if let Some(&p) = run_pids(port, pattern).first() {
+            return p;
+        }
+        assert!(t0.elapsed() < limit, "no process matching {pattern}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+fn rms(s: &serde_json::Value, id: &str) -> f64 {
+    s["followers"][id]["rms_error_m"].as_f64().unwrap()
+}
+
+fn assert_no_process_left(port: u16) {
+    // Children exit within moments of their parent; give them a little time.
+    let t0 = Instant::now();
+    while !run_pids(port, "").is_empty() && t0.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert_eq!(
+        run_pids(port, ""),
+        Vec::<i32>::new(),
+        "processes of the run left behind"
+    );
+}
+
+#[test]
+fn up_reproduces_shoal_sim_and_serves_telemetry_to_an_outside_client() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new("fig2");
+    let mission = "configs/paper/fig2-constrained.toml";
+    let sim = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args([
+            "sim",
+            mission,
+            "-q",
+            "--out",
+            s.path("sim").to_str().unwrap(),
+        ])
+        .current_dir(root())
+        .status()
+        .unwrap();
+    assert!(sim.success());
+    let port = free_port();
+    let child = up(mission, &s.path("up"), port, "20");
+
+    // A plain Zenoh client, knowing nothing of shoal, reads auv2's navigation JSON.
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let navs: Vec<serde_json::Value> = rt.block_on(async {
+        let mut c = zenoh::Config::default();
+        c.insert_json5("mode", "\"client\"").unwrap();
+        c.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
+            .unwrap();
+        c.insert_json5("connect/timeout_ms", "10000").unwrap();
+        c.insert_json5("scouting/multicast/enabled", "false")
+            .unwrap();
+        let session = zenoh::open(c).await.unwrap();
+        let sub = session.declare_subscriber("shoal/auv2/nav").await.unwrap();
+        let mut got = Vec::new();
+        while got.len() < 20 {
+            let sample = tokio::time::timeout(Duration::from_secs(20), sub.recv_async())
+                .await
+                .expect("nav within 20 s")
+                .unwrap();
+            got.push(serde_json::from_str(&sample.payload().try_to_string().unwrap()).unwrap());
+        }
+        session.close().await.unwrap();
+        got
+    });
+    for n in &navs {
+        for key in ["t_s", "e_m", "n_m", "heading_deg", "speed_mps"] {
+            assert!(n[key].is_number(), "{key} in {n}");
+        }
+    }
+
+    let o = wait(child, Duration::from_secs(120));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{:?}\n{stdout}\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        stdout.contains(&format!("zenoh router listening on tcp/127.0.0.1:{port}")),
+        "{stdout}"
+    );
+    for f in [
+        "summary.json",
+        "trace.csv",
+        "events.jsonl",
+        "trajectory.svg",
+        "errors.svg",
+    ] {
+        assert!(s.path("up").join(f).is_file(), "{f}");
+    }
+    for p in [
+        "channel-sim",
+        "gateway-auv1",
+        "gateway-auv2",
+        "agent-auv1",
+        "agent-auv2",
+    ] {
+        assert!(s.path(&format!("up/logs/{p}.log")).is_file(), "{p}.log");
+    }
+    let (a, b) = (
+        rms(&summary(&s.path("up")), "auv2"),
+        rms(&summary(&s.path("sim")), "auv2"),
+    );
+    assert!(
+        (a - b).abs() <= (0.2 * b).max(1.0),
+        "shoal up rms {a} against shoal sim {b}"
+    );
+    assert_no_process_left(port);
+}
+
+#[test]
+fn a_chain_of_five_holds_its_formation_over_zenoh() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new("chain");
+    let port = free_port();
+    let o = wait(
+        up("configs/chain-5.toml", &s.path("up"), port, "20"),
+        Duration::from_secs(180),
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sum = summary(&s.path("up"));
+    for id in ["auv2", "auv3", "auv4", "auv5"] {
+        let f = sum["followers"][id]["final_error_m"].as_f64().unwrap();
+        assert!(f < 3.0, "{id}: final error {f} m");
+    }
+    assert_no_process_left(port);
+}
+
+#[test]
+fn a_killed_gateway_is_restarted_and_the_run_completes() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new("killgw");
+    let port = free_port();
+    let child = up(
+        "configs/paper/fig2-constrained.toml",
+        &s.path("up"),
+        port,
+        "20",
+    );
+    let pid = wait_for_pid(port, "gateway --vehicle auv2 ", Duration::from_secs(10));
+    std::thread::sleep(Duration::from_secs(5)); // about 100 s of mission time
+    kill(pid, "-KILL");
+    let o = wait(child, Duration::from_secs(120));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sum = summary(&s.path("up"));
+    assert_eq!(sum["restarts"]["gateway-auv2"].as_u64(), Some(1), "{sum}");
+    // The agent kept steering on its predictor and the formation is kept.
+    assert!(
+        sum["followers"]["auv2"]["final_error_m"].as_f64().unwrap() < 2.0,
+        "{sum}"
+    );
+    let agent_log = fs::read_to_string(s.path("up/logs/agent-auv2.log")).unwrap();
+    assert!(
+        agent_log.contains("mission over"),
+        "the agent was never restarted: {agent_log}"
+    );
+    assert!(!agent_log.contains("resuming"), "{agent_log}");
+    assert_no_process_left(port);
+}
+
+#[test]
+fn a_second_death_stops_the_run_and_names_the_child() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new("twice");
+    let port = free_port();
+    let child = up(
+        "configs/paper/fig2-constrained.toml",
+        &s.path("up"),
+        port,
+        "5",
+    );
+    let first = wait_for_pid(port, "agent --vehicle auv1 ", Duration::from_secs(10));
+    std::thread::sleep(Duration::from_secs(2));
+    kill(first, "-KILL");
+    let t0 = Instant::now();
+    let second = loop {
+        if let Some(&p) = run_pids(port, "agent --vehicle auv1 ")
+            .iter()
+            .find(|&&p| p != first)
+        {
+            break p;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "agent-auv1 was not restarted"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    std::thread::sleep(Duration::from_secs(2));
+    kill(second, "-KILL");
+    let o = wait(child, Duration::from_secs(30));
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("agent-auv1 died a second time"), "{err}");
+    assert!(err.contains("last lines of"), "{err}");
+    assert!(
+        err.contains("resuming mid-mission"),
+        "the restarted agent's log lines: {err}"
+    );
+    assert_no_process_left(port);
+}
+
+#[test]
+fn sigint_stops_every_process_and_exits_130() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new("sigint");
+    let port = free_port();
+    let child = up(
+        "configs/paper/fig2-constrained.toml",
+        &s.path("up"),
+        port,
+        "5",
+    );
+    wait_for_pid(port, "channel-sim", Duration::from_secs(10));
+    std::thread::sleep(Duration::from_secs(2));
+    kill(child.id() as i32, "-INT");
+    let o = wait(child, Duration::from_secs(30));
+    assert_eq!(
+        o.status.code(),
+        Some(130),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert_no_process_left(port);
+}
+
+#[test]
+fn up_rejects_bad_input_before_starting_anything() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new("upbad");
+    let out = s.path("out");
+    for args in [
+        vec!["up", "no/such.toml", "--out", out.to_str().unwrap()],
+        vec![
+            "up",
+            "configs/chain-5.toml",
+            "--warp",
+            "0",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        vec![
+            "up",
+            "configs/chain-5.toml",
+            "--listen",
+            "127.0.0.1:1",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
+            .args(&args)
+            .current_dir(root())
+            .output()
+            .unwrap();
+        assert_eq!(
+            o.status.code(),
+            Some(2),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(!out.exists());
+    }
+    for bin in [env!("CARGO_BIN_EXE_agent"), env!("CARGO_BIN_EXE_gateway")] {
+        let o = Command::new(bin)
+            .args(["--mission", "configs/chain-5.toml", "--vehicle", "auv9"])
+            .current_dir(root())
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2));
+        assert!(String::from_utf8_lossy(&o.stderr).contains("no vehicle \"auv9\""));
+    }
+    let o = Command::new(env!("CARGO_BIN_EXE_gateway"))
+        .args([
+            "--mission",
+            "configs/chain-5.toml",
+            "--vehicle",
+            "auv1",
+            "--link",
+            "carrier-pigeon",
+        ])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn every_binary_has_help_version_and_interface() {
+    for (bin, args) in [
+        (
+            env!("CARGO_BIN_EXE_agent"),
+            vec![
+                "--mission",
+                "configs/chain-5.toml",
+                "--vehicle",
+                "auv2",
+                "--interface",
+            ],
+        ),
+        (
+            env!("CARGO_BIN_EXE_gateway"),
+            vec![
+                "--mission",
+                "configs/chain-5.toml",
+                "--vehicle",
+                "auv2",
+                "--interface",
+            ],
+        ),
+        (
+            env!("CARGO_BIN_EXE_channel-sim"),
+            vec!["--mission", "configs/chain-5.toml", "--interface"],
+        ),
+    ] {
+        let o = Command::new(bin)
+            .args(&args)
+            .current_dir(root())
+            .output()
+            .unwrap();
+        assert!(o.status.success());
+        let out = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            out.contains("subscribes:") && out.contains("publishes"),
+            "{out}"
+        );
+        for flag in ["--help", "--version"] {
+            let o = Command::new(bin).arg(flag).output().unwrap();
+            assert!(o.status.success() && !o.stdout.is_empty(), "{bin} {flag}");
+        }
+    }
+    let o = Command::new(env!("CARGO_BIN_EXE_agent"))
+        .args([
+            "--mission",
+            "configs/chain-5.toml",
+            "--vehicle",
+            "auv2",
+            "--interface",
+        ])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&o.stdout).contains("shoal/auv2/setpoint"));
+}
+
+/// The lake-trial configs keep the vehicle-local keys on the vehicle's host: the shore
+/// gets telemetry, never the states followers steer by, and cannot inject them.
+#[test]
+fn lake_trial_access_control_keeps_state_off_the_ip_link() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let port = free_port();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    rt.block_on(async {
+        // The committed configs, with their endpoints moved onto a loopback port.
+        let mut vehicle =
+            zenoh::Config::from_file(root().join("configs/lake-trial/auv1.json5")).unwrap();
+        vehicle
+            .insert_json5("listen/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
+            .unwrap();
+        let mut shore =
+            zenoh::Config::from_file(root().join("configs/lake-trial/shore.json5")).unwrap();
+        shore.insert_json5("listen/endpoints", "[]").unwrap();
+        shore
+            .insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
+            .unwrap();
+        let mut local = zenoh::Config::default();
+        local.insert_json5("mode", "\"client\"").unwrap();
+        local
+            .insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
+            .unwrap();
+        local
+            .insert_json5("scouting/multicast/enabled", "false")
+            .unwrap();
+
+        let router = zenoh::open(vehicle).await.unwrap();
+        let shore = zenoh::open(shore).await.unwrap();
+        let onboard = zenoh::open(local).await.unwrap();
+        let at_shore = shore.declare_subscriber("shoal/**").await.unwrap();
+        let onboard_sub = onboard
+            .declare_subscriber("shoal/auv1/received")
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+
+        for _ in 0..5 {
+            onboard.put("shoal/auv1/state", "{}").await.unwrap();
+            onboard.put("shoal/auv1/acoustic/tx", "{}").await.unwrap();
+            onboard.put("shoal/auv1/nav", "{\"t_s\":1}").await.unwrap();
+            onboard.put("shoal/auv1/formation", "{}").await.unwrap();
+            shore
+                .put("shoal/auv1/received", "{\"forged\":true}")
+                .await
+                .unwrap();
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        tokio::time::sleep(Duration::from_millis(1000)).await;
+        let mut keys = std::collections::BTreeSet::new();
+        while let Ok(Some(s)) = at_shore.try_recv() {
+            keys.insert(s.key_expr().as_str().to_string());
+        }
+        assert!(
+            keys.contains("shoal/auv1/nav") && keys.contains("shoal/auv1/formation"),
+            "telemetry reaches the shore: {keys:?}"
+        );
+        assert!(!keys.contains("shoal/auv1/state"), "{keys:?}");
+        assert!(!keys.iter().any(|k| k.contains("/acoustic/")), "{keys:?}");
+        assert!(
+            onboard_sub.try_recv().unwrap().is_none(),
+            "the shore injected a state"
+        );
+        onboard.close().await.unwrap();
+        shore.close().await.unwrap();
+        router.close().await.unwrap();
+    });
+}
