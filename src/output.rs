@@ -49,7 +49,7 @@ pub fn check_run_dir(dir: &Path) -> Result<()> {
     )
 }
 
-/// Replaces the contents of `dir` with the run folder of `log`; returns the report.
+/// Replaces the run folder in `dir` with the one of `log`; returns the report.
 pub fn write_run_dir(dir: &Path, mission: &Mission, log: &RunLog) -> Result<Report> {
     clear_run_dir(dir)?;
     let report = analyse(mission, log);
@@ -57,20 +57,22 @@ pub fn write_run_dir(dir: &Path, mission: &Mission, log: &RunLog) -> Result<Repo
     Ok(report)
 }
 
-/// Empties `dir` (creating it if needed), ready for a new run.
+/// Makes `dir` ready for a new run: removes the files an earlier run wrote there (the
+/// run files and `logs/`), creating `dir` if needed. Anything else in it is left
+/// alone: a mistyped `--out` must never wipe unrelated work.
 pub fn clear_run_dir(dir: &Path) -> Result<()> {
-    if dir.exists() {
-        for entry in fs::read_dir(dir).with_context(|| format!("{}: cannot read", dir.display()))? {
-            let p = entry?.path();
-            if p.is_dir() {
-                fs::remove_dir_all(&p)
-            } else {
-                fs::remove_file(&p)
-            }
-            .with_context(|| format!("{}: cannot remove", p.display()))?;
+    fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    for f in RUN_FILES {
+        let p = dir.join(f);
+        if p.exists() {
+            fs::remove_file(&p).with_context(|| format!("{}: cannot remove", p.display()))?;
         }
     }
-    fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))
+    let logs = dir.join("logs");
+    if logs.is_dir() {
+        fs::remove_dir_all(&logs).with_context(|| format!("{}: cannot remove", logs.display()))?;
+    }
+    Ok(())
 }
 
 /// Writes the run's files into `dir` (which exists), leaving anything else there.

@@ -59,7 +59,9 @@ pub fn run(mission: &Mission, codec: &Codec) -> RunLog {
             };
             let (kind, dst, slot, seq, bytes) = match due {
                 Due::State { slot } => {
-                    nodes[i].queue.offer(agents[i].broadcast(t, &navs[i]));
+                    if let Some(s) = agents[i].broadcast(t, &navs[i]) {
+                        nodes[i].queue.offer(s);
+                    }
                     let Some((s, bytes)) = nodes[i].state_frame(t) else {
                         continue;
                     };
@@ -124,6 +126,9 @@ pub fn run(mission: &Mission, codec: &Codec) -> RunLog {
             }
         }
     }
-    channel.finish(&mut log.events);
+    channel.finish(mission.duration_s, &mut log.events);
+    // Receptions are logged when decided (at their end), after the same tick's
+    // transmissions: order the log by time, keeping same-time events as they came.
+    log.events.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
     log
 }

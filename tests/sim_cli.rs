@@ -103,7 +103,7 @@ fn every_paper_config_writes_the_four_files_with_the_interface_fields() {
             "p95_error_m",
             "final_error_m",
         ] {
-            assert!(m[key].as_f64().is_some_and(|x| x >= 0.0), "{stem}: {key}");
+            assert!(m[key].as_f64().is_some_and(f64::is_finite), "{stem}: {key}");
         }
         let l = &summary["links"]["auv1->auv2"];
         let (sent, delivered, lost) = (
@@ -202,7 +202,13 @@ fn two_runs_are_byte_identical() {
     ] {
         sim(cfg, &s.path("a"));
         sim(cfg, &s.path("b"));
-        for f in ["summary.json", "trace.csv", "trajectory.svg", "errors.svg"] {
+        for f in [
+            "summary.json",
+            "trace.csv",
+            "events.jsonl",
+            "trajectory.svg",
+            "errors.svg",
+        ] {
             assert_eq!(
                 fs::read(s.path("a").join(f)).unwrap(),
                 fs::read(s.path("b").join(f)).unwrap(),
@@ -287,12 +293,19 @@ fn a_folder_that_is_not_a_run_folder_is_not_replaced() {
         fs::read_to_string(dir.join("thesis.tex")).unwrap(),
         "keep me"
     );
-    // A previous run folder is replaced whole.
+    // A previous run folder is replaced: its run files and logs go, anything else stays.
     let run = s.path("run");
     sim("configs/paper/fig2-ideal.toml", &run);
-    fs::write(run.join("stale.txt"), "old").unwrap();
+    fs::create_dir_all(run.join("logs")).unwrap();
+    fs::write(run.join("logs/agent-auv1.log"), "old").unwrap();
+    fs::write(run.join("notes.txt"), "mine").unwrap();
+    fs::write(run.join("summary.json"), "stale").unwrap();
     sim("configs/paper/fig2-ideal.toml", &run);
-    assert!(!run.join("stale.txt").exists());
+    assert!(!run.join("logs").exists());
+    assert_eq!(fs::read_to_string(run.join("notes.txt")).unwrap(), "mine");
+    assert!(fs::read_to_string(run.join("summary.json"))
+        .unwrap()
+        .contains("paper-fig2-ideal"));
 }
 
 #[test]
@@ -399,10 +412,16 @@ fn tdma_slots_do_not_collide_and_overlapping_slots_do() {
         "{err}"
     );
     let ev = events(&s.path("bad"));
-    assert!(
-        count(&ev, "drop", Some("collision")) > 0,
+    // The figures README quotes for this mission (a deterministic run).
+    assert_eq!(
+        count(&ev, "drop", Some("collision")),
+        50,
         "overlapping slots collide"
     );
+    assert_eq!(count(&ev, "drop", Some("half-duplex")), 50);
+    // events.jsonl is in time order.
+    let times: Vec<f64> = ev.iter().map(|e| e["t_s"].as_f64().unwrap()).collect();
+    assert!(times.windows(2).all(|w| w[0] <= w[1]));
 }
 
 #[test]

@@ -142,10 +142,18 @@ impl Agent {
         true
     }
 
-    /// Age of the leader state in use at `now` (`None` before the first fix).
+    /// Age of the leader state in use at `now`: `None` before the first fix and once it
+    /// is older than `leader_timeout_s` (lost: no state is in use). Never negative.
     pub fn estimate_age(&self, now: f64) -> Option<f64> {
         match &self.kind {
-            Kind::Follower { last: Some(s), .. } => Some(now - s.t_fix_s),
+            Kind::Follower {
+                last: Some(s),
+                spec,
+                ..
+            } => {
+                let age = (now - s.t_fix_s).max(0.0);
+                (age <= spec.leader_timeout_s).then_some(age)
+            }
             _ => None,
         }
     }
@@ -217,15 +225,19 @@ impl Agent {
     /// own heading and commanded speed. A follower that follows sends the formation's
     /// motion: the frame course and its leader's speed, not its own heading and corrected
     /// speed, which are transients; dead-reckoning a correction for a whole period would
-    /// overshoot, and the overshoot would grow down a chain. Without a usable leader
-    /// state it sends its own heading and commanded speed.
-    pub fn broadcast(&mut self, now: f64, nav: &Nav) -> SharedState {
+    /// overshoot, and the overshoot would grow down a chain. A follower without a usable
+    /// leader state (before its first fix, or lost) has no frame to give and sends
+    /// nothing: `None`.
+    pub fn broadcast(&mut self, now: f64, nav: &Nav) -> Option<SharedState> {
         if let Kind::Leader { tracker, .. } = &mut self.kind {
             tracker.update(nav.pos);
             self.frame_angle = tracker.course(nav.pos);
         }
+        if !self.is_leader() && self.reference.is_none() {
+            return None;
+        }
         self.seq = self.seq.wrapping_add(1);
-        SharedState {
+        Some(SharedState {
             src: self.index,
             seq: self.seq,
             t_fix_s: now,
@@ -233,7 +245,7 @@ impl Agent {
             heading: self.reference.map_or(nav.heading, |r| r.0),
             speed_mps: self.reference.map_or(self.commanded_speed, |r| r.1),
             frame_angle: self.frame_angle,
-        }
+        })
     }
 }
 
@@ -284,7 +296,7 @@ leader_timeout_s = 50.0
         assert_eq!(out.setpoint.speed_mps, 1.5);
         assert!(out.formation.is_none());
         // Past the first waypoint: heads north, broadcasts a north frame.
-        let s = a.broadcast(200.0, &nav(200.0, 297.0, 0.0, 90.0));
+        let s = a.broadcast(200.0, &nav(200.0, 297.0, 0.0, 90.0)).unwrap();
         assert!(s.frame_angle.abs() < 0.01);
         assert_eq!((s.src, s.seq, s.t_fix_s, s.speed_mps), (0, 1, 200.0, 1.5));
     }
@@ -299,7 +311,7 @@ leader_timeout_s = 50.0
         assert!(out.formation.is_none() && !out.lost);
 
         let mut l = Agent::new(&m, 0);
-        let s = l.broadcast(0.0, &nav(0.0, 0.0, 0.0, 90.0));
+        let s = l.broadcast(0.0, &nav(0.0, 0.0, 0.0, 90.0)).unwrap();
         assert!(f.receive(s));
         // Exactly in its slot: no correction.
         let out = f.step(0.0, &nav(0.0, -20.0, 30.0, 90.0));
@@ -325,10 +337,10 @@ leader_timeout_s = 50.0
         let m = Mission::parse(MISSION).unwrap();
         let mut l = Agent::new(&m, 0);
         let mut f = Agent::new(&m, 1);
-        let ls = l.broadcast(0.0, &nav(0.0, 0.0, 0.0, 90.0));
+        let ls = l.broadcast(0.0, &nav(0.0, 0.0, 0.0, 90.0)).unwrap();
         f.receive(ls);
         let out = f.step(0.0, &nav(0.0, -25.0, 30.0, 90.0));
-        let fs = f.broadcast(0.0, &nav(0.0, -25.0, 30.0, 90.0));
+        let fs = f.broadcast(0.0, &nav(0.0, -25.0, 30.0, 90.0)).unwrap();
         assert_eq!(fs.src, 1);
         assert_eq!(fs.frame_angle, ls.frame_angle);
         // 5 m behind its slot it commands more speed, but broadcasts the formation's
@@ -344,11 +356,22 @@ leader_timeout_s = 50.0
     fn a_follower_with_an_old_fix_is_lost_and_holds_its_heading() {
         let m = Mission::parse(MISSION).unwrap();
         let mut f = Agent::new(&m, 2);
-        let mut s = Agent::new(&m, 1).broadcast(0.0, &nav(0.0, -20.0, 30.0, 90.0));
+        // auv2 has no fix yet: it has no frame to give and sends nothing.
+        let mut auv2 = Agent::new(&m, 1);
+        assert_eq!(auv2.broadcast(0.0, &nav(0.0, -20.0, 30.0, 90.0)), None);
+        let ls = Agent::new(&m, 0)
+            .broadcast(0.0, &nav(0.0, 0.0, 0.0, 90.0))
+            .unwrap();
+        auv2.receive(ls);
+        auv2.step(0.0, &nav(0.0, -20.0, 30.0, 90.0));
+        let mut s = auv2.broadcast(0.0, &nav(0.0, -20.0, 30.0, 90.0)).unwrap();
         f.receive(s);
         assert!(!f.step(50.0, &nav(50.0, 0.0, 0.0, 33.0)).lost);
+        assert_eq!(f.estimate_age(50.0), Some(50.0));
         let out = f.step(50.1, &nav(50.1, 0.0, 0.0, 33.0));
         assert!(out.lost && out.formation.is_none());
+        assert_eq!(f.estimate_age(50.1), None, "no state is in use once lost");
+        assert_eq!(f.broadcast(50.1, &nav(50.1, 0.0, 0.0, 33.0)), None);
         assert!((out.setpoint.heading.to_degrees() - 33.0).abs() < 1e-9);
         s.t_fix_s = 51.0;
         f.receive(s);
@@ -363,7 +386,7 @@ leader_timeout_s = 50.0
         assert!(
             out.setpoint.heading.to_degrees() > 359.0 || out.setpoint.heading.to_degrees() < 1.0
         );
-        let s = a.broadcast(250.0, &nav(250.0, 301.0, 80.0, 0.0));
+        let s = a.broadcast(250.0, &nav(250.0, 301.0, 80.0, 0.0)).unwrap();
         assert!(s.seq > 2000, "sequence keeps increasing across a restart");
     }
 }

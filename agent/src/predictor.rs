@@ -30,7 +30,7 @@ pub fn predict(kind: PredictorKind, s: &SharedState, now: f64) -> Estimate {
         pos,
         frame_angle: s.frame_angle,
         speed_mps: s.speed_mps,
-        age_s: now - s.t_fix_s,
+        age_s: age,
     }
 }
 

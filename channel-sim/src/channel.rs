@@ -118,7 +118,7 @@ pub struct Channel {
     n: usize,
     /// `links[src * n + dst]`: burst loss, and the bit-error stream.
     links: Vec<BurstLoss>,
-    bit_rngs: Vec<ChaCha8Rng>,
+    bit_seeds: Vec<u64>,
     receptions: Vec<Reception>,
     /// Recent transmissions `(src, start, end)`, for half-duplex checks.
     transmissions: Vec<(u16, f64, f64)>,
@@ -128,7 +128,7 @@ impl Channel {
     pub fn new(mission: &Mission) -> Self {
         let n = mission.vehicles.len();
         let mut links = Vec::with_capacity(n * n);
-        let mut bit_rngs = Vec::with_capacity(n * n);
+        let mut bit_seeds = Vec::with_capacity(n * n);
         for s in &mission.vehicles {
             for d in &mission.vehicles {
                 links.push(BurstLoss::new(
@@ -136,12 +136,7 @@ impl Channel {
                     mission.channel.mean_burst,
                     link_stream(mission.seed, "loss", &s.id, &d.id),
                 ));
-                bit_rngs.push(ChaCha8Rng::seed_from_u64(link_stream(
-                    mission.seed,
-                    "bit-errors",
-                    &s.id,
-                    &d.id,
-                )));
+                bit_seeds.push(link_stream(mission.seed, "bit-errors", &s.id, &d.id));
             }
         }
         Self {
@@ -149,7 +144,7 @@ impl Channel {
             ideal: mission.channel.kind == ChannelKind::Ideal,
             n,
             links,
-            bit_rngs,
+            bit_seeds,
             receptions: Vec::new(),
             transmissions: Vec::new(),
         }
@@ -275,8 +270,16 @@ impl Channel {
                 }
                 None => {
                     if self.cfg.bit_error_rate > 0.0 && !self.ideal {
-                        let rng =
-                            &mut self.bit_rngs[r.frame.src as usize * self.n + r.dst as usize];
+                        // Keyed by link, frame kind and slot, like the loss draws, so which
+                        // earlier frames were delivered does not change this one's bits.
+                        let base = self.bit_seeds[r.frame.src as usize * self.n + r.dst as usize];
+                        let key = base
+                            ^ r.frame
+                                .slot
+                                .wrapping_add(1)
+                                .wrapping_mul(0x9e37_79b9_7f4a_7c15)
+                            ^ ((r.frame.kind == FrameKind::Request) as u64) << 63;
+                        let rng = &mut ChaCha8Rng::seed_from_u64(key);
                         for byte in r.frame.bytes.iter_mut() {
                             for bit in 0..8 {
                                 if rng.random::<f64>() < self.cfg.bit_error_rate {
@@ -298,14 +301,15 @@ impl Channel {
         self.transmissions.retain(|&(_, _, te)| te >= horizon);
     }
 
-    /// Ends the run: frames still in the water are logged as lost `in-flight`.
-    pub fn finish(&mut self, events: &mut Vec<LinkEvent>) {
+    /// Ends the run at mission time `end`: frames still in the water are logged there as
+    /// lost `in-flight`.
+    pub fn finish(&mut self, end: f64, events: &mut Vec<LinkEvent>) {
         self.receptions
             .sort_by(|a, b| a.end.total_cmp(&b.end).then(a.dst.cmp(&b.dst)));
         for r in self.receptions.drain(..) {
             events.push(event(
                 &r.frame,
-                r.frame.t_send_s,
+                end,
                 r.dst,
                 LinkEventKind::Drop(DropReason::InFlight),
             ));
@@ -624,7 +628,7 @@ mod tests {
             &[Point::new(0.0, 0.0), Point::new(0.0, 1000.0)],
             &mut ev,
         );
-        c.finish(&mut ev);
+        c.finish(100.0, &mut ev);
         assert_eq!(
             ev.last().unwrap().kind,
             LinkEventKind::Drop(DropReason::InFlight)

@@ -83,6 +83,12 @@ pub const MAX_VEHICLES: usize = 32;
 pub const MAX_COORD_M: f64 = 52_000.0;
 /// Times of fix the codec carries (24 bits at 0.01 s).
 pub const MAX_DURATION_S: f64 = 167_000.0;
+/// The codec's time resolution: no control period may be shorter.
+pub const TIME_RES_S: f64 = 0.01;
+/// The codec's top speed (10 bits at 0.01 m/s).
+pub const MAX_SPEED_MPS: f64 = 10.23;
+/// Dynamics steps a run may take (bounds memory and time).
+pub const MAX_STEPS: f64 = 1e8;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MacKind {
@@ -420,8 +426,14 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
     );
     let name = o.req_str("name", errs).map(str::to_string);
     if let Some(n) = &name {
-        if n.is_empty() || n.contains(['/', '\\']) || n == "." || n == ".." {
-            errs.push("name", "must be a non-empty name without path separators");
+        let ok = n
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c));
+        if n.is_empty() || n.len() > 100 || !ok || n == "." || n == ".." {
+            errs.push(
+                "name",
+                format!("\"{n}\" must be 1 to 100 letters, digits, '_', '-' or '.' (it names the run folder)"),
+            );
         }
     }
     let duration_s = positive("duration_s".into(), o.req_f64("duration_s", errs), errs);
@@ -442,6 +454,53 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
     };
     let mac = read_mac(o, errs);
     let link = read_link(o, errs);
+    if let (Some(d), Some(sim)) = (duration_s, &sim) {
+        let cp = sim.control_period_s;
+        if cp < TIME_RES_S - 1e-12 {
+            errs.push(
+                "sim.control_period_s",
+                format!("at least {TIME_RES_S} s (the frame codec's time resolution), found {cp}"),
+            );
+        } else if cp > d {
+            errs.push(
+                "sim.control_period_s",
+                format!("must not exceed duration_s ({d}), found {cp}"),
+            );
+        } else if d / sim.dt_s > MAX_STEPS {
+            errs.push(
+                "sim.dt_s",
+                format!(
+                    "duration_s / dt_s is {:.0} steps; at most {MAX_STEPS:.0}",
+                    d / sim.dt_s
+                ),
+            );
+        }
+        if let Some(mt) = &metrics {
+            if mt.settle_s >= d {
+                errs.push(
+                    "metrics.settle_s",
+                    format!(
+                        "must be less than duration_s ({d}), found {}: no sample would count",
+                        mt.settle_s
+                    ),
+                );
+            }
+        }
+        if let Some(c) = &channel {
+            if c.kind == ChannelKind::Acoustic {
+                let ratio = c.period_s / cp;
+                if (ratio - ratio.round()).abs() > 1e-6 || ratio < 1.0 - 1e-9 {
+                    errs.push(
+                        "channel.period_s",
+                        format!(
+                            "must be a whole multiple of sim.control_period_s ({cp}), found {}",
+                            c.period_s
+                        ),
+                    );
+                }
+            }
+        }
+    }
 
     if !o.has("vehicle") {
         errs.push("vehicle", "missing (expected at least one [[vehicle]])");
@@ -551,6 +610,21 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
                             "expected 0 <= slot_offset_s < channel.period_s ({}), found {off}",
                             c.period_s
                         ),
+                    );
+                }
+            }
+        }
+    }
+    if let Some(mac) = &mac {
+        if mac.kind == MacKind::Poll {
+            for (i, v) in vobjs.iter().enumerate() {
+                if v.has("slot_offset_s")
+                    && raw_leaders[i].is_none()
+                    && v.table.get("role").and_then(|r| r.as_str()) == Some("leader")
+                {
+                    errs.push(
+                        v.at("slot_offset_s"),
+                        "with mac.kind = \"poll\" a leader has no slot: it answers when asked",
                     );
                 }
             }
@@ -750,7 +824,8 @@ fn read_channel(o: &Obj, errs: &mut Errors) -> Option<(ChannelConfig, OutageLink
     let temp = c
         .f64("water_temp_c", errs)
         .unwrap_or(defaults::WATER_TEMP_C);
-    if !(0.0..=40.0).contains(&temp) {
+    // The range matters only where the sound speed comes from the temperature.
+    if !c.has("sound_speed_mps") && !(0.0..=40.0).contains(&temp) {
         errs.push(
             c.at("water_temp_c"),
             format!("expected 0 to 40 °C (Marczak's range), found {temp}"),
@@ -1169,7 +1244,18 @@ fn read_model(v: &Obj, errs: &mut Errors) -> Option<VehicleModel> {
         nomoto_k_per_s: pos("nomoto_k_per_s", d.nomoto_k_per_s, errs)?,
         rudder_max_deg: pos("rudder_max_deg", d.rudder_max_deg, errs)?,
         surge_tau_s: pos("surge_tau_s", d.surge_tau_s, errs)?,
-        speed_max_mps: pos("speed_max_mps", d.speed_max_mps, errs)?,
+        speed_max_mps: match pos("speed_max_mps", d.speed_max_mps, errs)? {
+            v if v > MAX_SPEED_MPS => {
+                errs.push(
+                    m.at("speed_max_mps"),
+                    format!(
+                        "at most {MAX_SPEED_MPS} m/s (the frame codec's speed field), found {v}"
+                    ),
+                );
+                return None;
+            }
+            v => v,
+        },
         heading_kp: pos("heading_kp", d.heading_kp, errs)?,
         heading_ki: nn("heading_ki", d.heading_ki, errs)?,
         heading_kd: nn("heading_kd", d.heading_kd, errs)?,

@@ -18,9 +18,15 @@ pub struct WaypointTracker {
 impl WaypointTracker {
     /// A tracker for a leader that starts at `start` (its mission start position).
     pub fn new(spec: &LeaderSpec, start: Point) -> Self {
-        let n = spec.waypoints.len();
-        let from = if n >= 2 { spec.waypoints[n - 2] } else { start };
-        let final_course = bearing(from, spec.waypoints[n - 1]);
+        // The final leg's course: from the last point before the final waypoint that is
+        // not on top of it (a repeated waypoint would give no direction at all).
+        let last = spec.waypoints[spec.waypoints.len() - 1];
+        let from = std::iter::once(start)
+            .chain(spec.waypoints.iter().copied())
+            .rev()
+            .find(|p| p.distance(last) > 1e-6)
+            .unwrap_or(start);
+        let final_course = bearing(from, last);
         Self {
             waypoints: spec.waypoints.clone(),
             radius: spec.arrival_radius_m,
@@ -35,16 +41,20 @@ impl WaypointTracker {
     /// arrival radius are passed as usual.
     pub fn resume(spec: &LeaderSpec, start: Point, pos: Point) -> Self {
         let mut t = Self::new(spec, start);
-        let mut best = (f64::INFINITY, 0);
+        let mut best = (f64::INFINITY, 0, 0.0);
         let mut from = start;
         for (i, &to) in spec.waypoints.iter().enumerate() {
-            let d = distance_to_segment(pos, from, to);
+            let (d, along) = distance_to_segment(pos, from, to);
             if d < best.0 - 1e-9 {
-                best = (d, i);
+                best = (d, i, along);
             }
             from = to;
         }
         t.index = best.1;
+        // Past the end of the final leg: the plan is done, hold its course.
+        if best.1 + 1 == spec.waypoints.len() && best.2 >= 1.0 {
+            t.index = spec.waypoints.len();
+        }
         t.update(pos);
         t
     }
@@ -76,14 +86,17 @@ impl WaypointTracker {
     }
 }
 
-fn distance_to_segment(p: Point, a: Point, b: Point) -> f64 {
+/// Distance from `p` to the segment `a`-`b`, and where along it `p` projects (0 at `a`,
+/// 1 at `b`, beyond 1 past `b`).
+fn distance_to_segment(p: Point, a: Point, b: Point) -> (f64, f64) {
     let (ax, ay) = (b.e - a.e, b.n - a.n);
     let len2 = ax * ax + ay * ay;
     if len2 == 0.0 {
-        return p.distance(a);
+        return (p.distance(a), 1.0);
     }
-    let s = (((p.e - a.e) * ax + (p.n - a.n) * ay) / len2).clamp(0.0, 1.0);
-    p.distance(Point::new(a.e + s * ax, a.n + s * ay))
+    let along = ((p.e - a.e) * ax + (p.n - a.n) * ay) / len2;
+    let s = along.clamp(0.0, 1.0);
+    (p.distance(Point::new(a.e + s * ax, a.n + s * ay)), along)
 }
 
 #[cfg(test)]
@@ -137,5 +150,22 @@ mod tests {
             WaypointTracker::resume(&s, o, o),
             WaypointTracker::new(&s, o)
         );
+        // Beyond the end of the plan: done, holding the final course (north), not
+        // turning back to the last waypoint.
+        let past = WaypointTracker::resume(&s, o, Point::new(300.0, 600.0));
+        assert_eq!(past.current(), None);
+        assert!(past.course(Point::new(300.0, 600.0)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_repeated_final_waypoint_keeps_the_leg_course() {
+        let s = LeaderSpec {
+            speed_mps: 1.0,
+            waypoints: vec![Point::new(100.0, 0.0), Point::new(100.0, 0.0)],
+            arrival_radius_m: 5.0,
+        };
+        let mut t = WaypointTracker::new(&s, Point::new(0.0, 0.0));
+        t.update(Point::new(100.0, 0.0));
+        assert!((t.course(Point::new(100.0, 0.0)).to_degrees() - 90.0).abs() < 1e-9);
     }
 }

@@ -63,10 +63,62 @@ fn minimal_mission_gets_documented_defaults() {
 
 #[test]
 fn the_printed_example_is_a_valid_mission_of_defaults() {
+    use shoal_core::mission::{defaults as d, MacKind};
     let m = Mission::parse(EXAMPLE).unwrap();
+    // Every value the example writes out is the default `defaults` holds.
+    assert_eq!(m.seed, d::SEED);
+    assert_eq!(
+        (m.sim.dt_s, m.sim.control_period_s, m.sim.current),
+        (d::DT_S, d::CONTROL_PERIOD_S, (0.0, 0.0))
+    );
+    assert_eq!(m.metrics.settle_s, d::SETTLE_S);
+    let c = &m.channel;
+    assert_eq!(c.kind, ChannelKind::Acoustic);
+    assert_eq!(
+        (c.period_s, c.water_temp_c, c.modem_delay_s, c.range_m),
+        (d::PERIOD_S, d::WATER_TEMP_C, d::MODEM_DELAY_S, d::RANGE_M)
+    );
+    assert_eq!((c.loss_rate, c.mean_burst), (d::LOSS_RATE, d::MEAN_BURST));
+    assert_eq!(
+        (c.bit_rate_bps, c.preamble_s, c.bit_error_rate),
+        (d::BIT_RATE_BPS, d::PREAMBLE_S, d::BIT_ERROR_RATE)
+    );
+    assert_eq!(
+        c.sound_speed_mps,
+        shoal_core::mission::marczak_sound_speed(d::WATER_TEMP_C)
+    );
+    assert_eq!(c.outages.len(), 1);
+    assert_eq!((m.mac.kind, m.mac.guard_s), (MacKind::Tdma, d::GUARD_S));
+    assert_eq!(
+        (
+            m.link.key_file.clone(),
+            m.link.max_age_s,
+            m.link.clock_skew_s
+        ),
+        (None, d::MAX_AGE_S, d::CLOCK_SKEW_S)
+    );
     assert_eq!(m.vehicles.len(), 2);
-    assert_eq!(m.vehicles[0].model, Default::default());
-    assert_eq!(m.channel.outages.len(), 1);
+    for v in &m.vehicles {
+        assert_eq!(v.model, Default::default());
+        assert_eq!(v.slot_offset_s, None);
+    }
+    let Role::Leader(l) = &m.vehicles[0].role else {
+        panic!()
+    };
+    assert_eq!(l.arrival_radius_m, d::ARRIVAL_RADIUS_M);
+    assert_eq!(m.vehicles[1].start.speed_mps, d::START_SPEED_MPS);
+    let Role::Follower(f) = &m.vehicles[1].role else {
+        panic!()
+    };
+    assert_eq!(
+        f.guidance,
+        Guidance::Paper {
+            lookahead_m: d::LOOKAHEAD_M,
+            speed_gain: d::SPEED_GAIN
+        }
+    );
+    assert_eq!(f.predictor, PredictorKind::DeadReckoning);
+    assert_eq!(f.leader_timeout_s, d::LEADER_TIMEOUT_S);
 }
 
 #[test]
@@ -301,4 +353,56 @@ fn link_layer_fields_are_validated() {
     assert!(m.channel.outages[0].covers(1.5, 0, 1));
     assert!(!m.channel.outages[0].covers(1.5, 1, 0));
     assert!((m.channel.airtime_s(23) - (0.1 + 184.0 / 6600.0)).abs() < 1e-12);
+}
+
+#[test]
+fn timing_is_checked_against_the_codec_and_the_run() {
+    assert_error(
+        &format!("{BASE}[sim]\ndt_s = 0.001\ncontrol_period_s = 0.005\n"),
+        "sim.control_period_s: at least 0.01 s",
+    );
+    assert_error(
+        &format!("{BASE}[sim]\ndt_s = 1e-300\ncontrol_period_s = 1e-300\n"),
+        "sim.control_period_s: at least 0.01 s",
+    );
+    assert_error(
+        &(BASE.replace("duration_s = 100.0", "duration_s = 160000.0")
+            + "[sim]\ndt_s = 0.001\ncontrol_period_s = 0.01\n"),
+        "sim.dt_s: duration_s / dt_s is 160000000 steps",
+    );
+    assert_error(
+        &format!("{BASE}[metrics]\nsettle_s = 100.0\n"),
+        "metrics.settle_s: must be less than duration_s (100)",
+    );
+    assert_error(
+        &format!("{BASE}[sim]\ncontrol_period_s = 200.0\ndt_s = 200.0\n"),
+        "sim.control_period_s: must not exceed duration_s",
+    );
+    assert_error(
+        &format!("{BASE}[channel]\nperiod_s = 20.05\n"),
+        "channel.period_s: must be a whole multiple of sim.control_period_s",
+    );
+    assert_error(
+        &BASE.replace(
+            "speed_mps = 1.5",
+            "speed_mps = 1.5\nmodel = { speed_max_mps = 12.0 }",
+        ),
+        "vehicle[0].model.speed_max_mps: at most 10.23 m/s",
+    );
+    assert_error(
+        &format!(
+            "{}[mac]\nkind = \"poll\"\n",
+            BASE.replace("speed_mps = 1.5", "speed_mps = 1.5\nslot_offset_s = 1.0")
+        ),
+        "vehicle[0].slot_offset_s: with mac.kind = \"poll\" a leader has no slot",
+    );
+    assert_error(
+        &BASE.replace("name = \"t\"", "name = \"a b\""),
+        "name: \"a b\" must be 1 to 100 letters",
+    );
+    // The temperature range applies only when it sets the sound speed.
+    assert!(Mission::parse(&format!(
+        "{BASE}[channel]\nwater_temp_c = 60.0\nsound_speed_mps = 1500.0\n"
+    ))
+    .is_ok());
 }

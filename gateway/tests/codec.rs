@@ -100,14 +100,36 @@ proptest! {
         let _ = Receiver::new(&m, c).accept(10.0, &bytes);
     }
 
-    /// Frames of the right length with valid CRCs but random bodies never panic either
-    /// (random bytes almost never pass the CRC, so this reaches the field parser).
+    /// Frames of a valid length with valid CRCs but random bodies (state and request
+    /// sizes) never panic either: random bytes almost never pass the CRC, so this is
+    /// what reaches the field parser.
     #[test]
-    fn random_bodies_with_valid_crc_never_panic(body in proptest::collection::vec(any::<u8>(), 15..=15)) {
-        let mut b = body.clone();
+    fn random_bodies_with_valid_crc_never_panic(body in proptest::collection::vec(any::<u8>(), 15..=15), short in any::<bool>()) {
+        let mut b = if short { body[..6].to_vec() } else { body.clone() };
         let crc = crc::Crc::<u16>::new(&crc::CRC_16_IBM_SDLC).checksum(&b);
         b.extend_from_slice(&crc.to_be_bytes());
         let _ = Codec::new(None).decode(&b);
+    }
+
+    /// Valid frames from any source, in any order, at any receive time: the receiver
+    /// never panics, and what it accepts from each source has strictly increasing times
+    /// of fix within the age bounds (the replay rules hold whatever arrives).
+    #[test]
+    fn the_replay_rules_hold_for_any_arrival_order(
+        frames in proptest::collection::vec((0u16..3, 0.0f64..200.0, 0.0f64..200.0), 1..60),
+    ) {
+        let c = codec();
+        let mut r = receiver();
+        let mut last = [f64::NEG_INFINITY; 3];
+        for (src, t_fix, now) in frames {
+            let mut st = state(t_fix);
+            st.src = src;
+            if let Ok(Message::State(d)) = r.accept(now, &c.encode_state(&st)) {
+                prop_assert!(d.t_fix_s > last[src as usize]);
+                prop_assert!(d.t_fix_s <= now + 1.0 + 1e-9 && now - d.t_fix_s <= 30.0 + 1e-9);
+                last[src as usize] = d.t_fix_s;
+            }
+        }
     }
 
     /// One flipped bit anywhere is never accepted as a state.
@@ -224,7 +246,7 @@ fn many_random_frames_never_panic() {
         let len = (next() % 30) as usize;
         let mut b: Vec<u8> = (0..len).map(|_| next() as u8).collect();
         if i % 2 == 0 {
-            // Mutations of a valid frame: flips, truncations, splices.
+            // Mutations of a valid frame: one to four bit flips.
             b = good.clone();
             for _ in 0..1 + next() % 4 {
                 let k = (next() as usize) % b.len();

@@ -173,8 +173,9 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
             };
             put_json(&session, &topics::formation(&id), &f).await;
         }
-        let state = a.broadcast(t, &n);
-        put_json(&session, &topics::state(&id), &StateMsg::new(&state, &id)).await;
+        if let Some(state) = a.broadcast(t, &n) {
+            put_json(&session, &topics::state(&id), &StateMsg::new(&state, &id)).await;
+        }
         k += 1;
     }
     tracing::info!("agent {id}: mission over");

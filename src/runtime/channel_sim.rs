@@ -200,7 +200,7 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
             k += 1;
         }
     }
-    channel.finish(&mut events);
+    channel.finish(m.duration_s, &mut events);
     if !events.is_empty() {
         let batch: Vec<serde_json::Value> = events.iter().map(|e| event_json(m, e)).collect();
         put_json(&session, topics::CHANNEL_EVENTS, &batch).await;
