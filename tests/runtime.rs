@@ -73,23 +73,31 @@ fn wait(mut c: Child, limit: Duration) -> Output {
     c.wait_with_output().unwrap()
 }
 
-/// Pids of the processes of the run on `port` (its children carry `--connect` to it).
+/// Pids of the processes of the run on `port` whose command line contains `pattern`
+/// (its children carry `--connect` to that port), read from /proc.
 fn run_pids(port: u16, pattern: &str) -> Vec<i32> {
-    let o = Command::new("pgrep")
-        .args(["-f", &format!("{pattern}.*--connect tcp/127.0.0.1:{port} ")])
-        .output()
-        .unwrap();
-    String::from_utf8_lossy(&o.stdout)
-        .lines()
-        .filter_map(|l| l.trim().parse().ok())
-        .collect()
+    let connect = format!("--connect tcp/127.0.0.1:{port} ");
+    let mut pids = Vec::new();
+    for entry in fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let Ok(raw) = fs::read(entry.path().join("cmdline")) else {
+            continue;
+        };
+        let cmd = String::from_utf8_lossy(&raw).replace('\0', " ");
+        if cmd.contains(&connect) && cmd.contains(pattern) {
+            pids.push(pid);
+        }
+    }
+    pids
 }
 
-fn kill(pid: i32, sig: &str) {
-    Command::new("kill")
-        .args([sig, &pid.to_string()])
-        .status()
-        .unwrap();
+fn kill(pid: i32, sig: i32) {
+    // SAFETY: kill(2) on a pid this test found; a stale pid at worst gets ESRCH.
+    unsafe {
+        libc::kill(pid, sig);
+    }
 }
 
 fn wait_for_pid(port: u16, pattern: &str, limit: Duration) -> i32 {
@@ -249,7 +257,7 @@ fn a_killed_gateway_is_restarted_and_the_run_completes() {
     );
     let pid = wait_for_pid(port, "gateway --vehicle auv2 ", Duration::from_secs(10));
     std::thread::sleep(Duration::from_secs(5)); // about 100 s of mission time
-    kill(pid, "-KILL");
+    kill(pid, libc::SIGKILL);
     let o = wait(child, Duration::from_secs(120));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let sum = summary(&s.path("up"));
@@ -281,7 +289,7 @@ fn a_second_death_stops_the_run_and_names_the_child() {
     );
     let first = wait_for_pid(port, "agent --vehicle auv1 ", Duration::from_secs(10));
     std::thread::sleep(Duration::from_secs(2));
-    kill(first, "-KILL");
+    kill(first, libc::SIGKILL);
     let t0 = Instant::now();
     let second = loop {
         if let Some(&p) = run_pids(port, "agent --vehicle auv1 ")
@@ -297,7 +305,7 @@ fn a_second_death_stops_the_run_and_names_the_child() {
         std::thread::sleep(Duration::from_millis(100));
     };
     std::thread::sleep(Duration::from_secs(2));
-    kill(second, "-KILL");
+    kill(second, libc::SIGKILL);
     let o = wait(child, Duration::from_secs(30));
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
@@ -321,9 +329,9 @@ fn sigint_stops_every_process_and_exits_130() {
         port,
         "5",
     );
-    wait_for_pid(port, "channel-sim", Duration::from_secs(10));
+    wait_for_pid(port, "channel-sim ", Duration::from_secs(10));
     std::thread::sleep(Duration::from_secs(2));
-    kill(child.id() as i32, "-INT");
+    kill(child.id() as i32, libc::SIGINT);
     let o = wait(child, Duration::from_secs(30));
     assert_eq!(
         o.status.code(),
