@@ -78,6 +78,10 @@ enum Command {
     ChannelSim(crate::runtime::channel_sim::ChannelSimArgs),
     /// A standalone Zenoh router for multi-host runs (vehicle hosts, shore station).
     Router(crate::runtime::router::RouterArgs),
+    /// A UWM2000 modem emulated on a pseudo-terminal (the same as the `uwm2000-emu`
+    /// binary).
+    #[command(name = "uwm2000-emu")]
+    Uwm2000Emu(crate::runtime::emu::EmuArgs),
 }
 
 /// A failure and its exit status.
@@ -107,6 +111,7 @@ pub fn main() -> i32 {
         Some(Command::Gateway(a)) => return crate::runtime::gateway::main(a),
         Some(Command::ChannelSim(a)) => return crate::runtime::channel_sim::main(a),
         Some(Command::Router(a)) => return crate::runtime::router::main(a),
+        Some(Command::Uwm2000Emu(a)) => return crate::runtime::emu::main(a),
         _ => {}
     }
     match run(cli) {
@@ -184,7 +189,8 @@ fn run(cli: Cli) -> Result<(), Failure> {
             | Command::Agent(_)
             | Command::Gateway(_)
             | Command::ChannelSim(_)
-            | Command::Router(_),
+            | Command::Router(_)
+            | Command::Uwm2000Emu(_),
         ) => {
             unreachable!("dispatched in main")
         }

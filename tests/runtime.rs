@@ -3,134 +3,11 @@
 //! Runs one at a time (they share two cores) and checks that no process is left.
 
 use std::fs;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
-use std::sync::Mutex;
+use std::process::Command;
 use std::time::{Duration, Instant};
 
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-struct Scratch(PathBuf);
-impl Scratch {
-    fn new(name: &str) -> Self {
-        let p = std::env::temp_dir().join(format!("shoal-rt-{name}-{}", std::process::id()));
-        let _ = fs::remove_dir_all(&p);
-        fs::create_dir_all(&p).unwrap();
-        Scratch(p)
-    }
-    fn path(&self, rel: &str) -> PathBuf {
-        self.0.join(rel)
-    }
-}
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = fs::remove_dir_all(&self.0);
-    }
-}
-
-/// `shoal up` on a fresh port, not waited for.
-fn up(mission: &str, out: &Path, port: u16, warp: &str) -> Child {
-    Command::new(env!("CARGO_BIN_EXE_shoal"))
-        .args([
-            "up",
-            mission,
-            "--warp",
-            warp,
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
-        .current_dir(root())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
-}
-
-/// Waits for a child, killing it after `limit` (a guard against a hung run, not a
-/// speed assertion).
-fn wait(mut c: Child, limit: Duration) -> Output {
-    let t0 = Instant::now();
-    while c.try_wait().unwrap().is_none() {
-        if t0.elapsed() > limit {
-            let _ = c.kill();
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    c.wait_with_output().unwrap()
-}
-
-/// Pids of the processes of the run on `port` whose command line contains `pattern`
-/// (its children carry `--connect` to that port), read from /proc.
-fn run_pids(port: u16, pattern: &str) -> Vec<i32> {
-    let connect = format!("--connect tcp/127.0.0.1:{port} ");
-    let mut pids = Vec::new();
-    for entry in fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
-            continue;
-        };
-        let Ok(raw) = fs::read(entry.path().join("cmdline")) else {
-            continue;
-        };
-        let cmd = String::from_utf8_lossy(&raw).replace('\0', " ");
-        if cmd.contains(&connect) && cmd.contains(pattern) {
-            pids.push(pid);
-        }
-    }
-    pids
-}
-
-fn kill(pid: i32, sig: i32) {
-    // SAFETY: kill(2) on a pid this test found; a stale pid at worst gets ESRCH.
-    unsafe {
-        libc::kill(pid, sig);
-    }
-}
-
-fn wait_for_pid(port: u16, pattern: &str, limit: Duration) -> i32 {
-    let t0 = Instant::now();
-    loop {
-        if let Some(&p) = run_pids(port, pattern).first() {
-            return p;
-        }
-        assert!(t0.elapsed() < limit, "no process matching {pattern}");
-        std::thread::sleep(Duration::from_millis(100));
-    }
-}
-
-fn summary(dir: &Path) -> serde_json::Value {
-    serde_json::from_str(&fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
-}
-
-fn rms(s: &serde_json::Value, id: &str) -> f64 {
-    s["followers"][id]["rms_error_m"].as_f64().unwrap()
-}
-
-fn assert_no_process_left(port: u16) {
-    // Children exit within moments of their parent; give them a little time.
-    let t0 = Instant::now();
-    while !run_pids(port, "").is_empty() && t0.elapsed() < Duration::from_secs(5) {
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    assert_eq!(
-        run_pids(port, ""),
-        Vec::<i32>::new(),
-        "processes of the run left behind"
-    );
-}
+mod common;
+use common::*;
 
 #[test]
 fn up_reproduces_shoal_sim_and_serves_telemetry_to_an_outside_client() {
@@ -153,20 +30,8 @@ fn up_reproduces_shoal_sim_and_serves_telemetry_to_an_outside_client() {
     let child = up(mission, &s.path("up"), port, "20");
 
     // A plain Zenoh client, knowing nothing of shoal, reads auv2's navigation JSON.
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
-    let navs: Vec<serde_json::Value> = rt.block_on(async {
-        let mut c = zenoh::Config::default();
-        c.insert_json5("mode", "\"client\"").unwrap();
-        c.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
-            .unwrap();
-        c.insert_json5("connect/timeout_ms", "10000").unwrap();
-        c.insert_json5("scouting/multicast/enabled", "false")
-            .unwrap();
-        let session = zenoh::open(c).await.unwrap();
+    let navs: Vec<serde_json::Value> = runtime().block_on(async {
+        let session = client(port).await;
         let sub = session.declare_subscriber("shoal/auv2/nav").await.unwrap();
         let mut got = Vec::new();
         while got.len() < 20 {
@@ -467,12 +332,7 @@ fn every_binary_has_help_version_and_interface() {
 fn lake_trial_access_control_keeps_state_off_the_ip_link() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let port = free_port();
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
-    rt.block_on(async {
+    runtime().block_on(async {
         // The committed configs, with their endpoints moved onto a loopback port.
         let mut vehicle =
             zenoh::Config::from_file(root().join("configs/lake-trial/auv1.json5")).unwrap();

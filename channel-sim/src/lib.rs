@@ -3,6 +3,7 @@
 //! nothing here does I/O.
 
 pub mod channel;
+pub mod modem;
 pub mod vehicle;
 
 pub use channel::{Channel, Delivery, Frame};

@@ -335,9 +335,16 @@ fn count_link(log: &RunLog, src: u16, dst: u16) -> LinkCount {
         match e.kind {
             LinkEventKind::Tx => {
                 c.sent += 1;
+                // On a serial link the water carries the framed bytes; the codec's own
+                // size is what the receiving gateway decoded, so that wins below.
+                if c.frame_bytes == 0 {
+                    c.frame_bytes = e.bytes as u64;
+                }
+            }
+            LinkEventKind::Rx if e.dst == dst => {
+                c.delivered += 1;
                 c.frame_bytes = e.bytes as u64;
             }
-            LinkEventKind::Rx if e.dst == dst => c.delivered += 1,
             LinkEventKind::Drop(r) if e.dst == dst => {
                 c.lost += 1;
                 *c.drops.entry(r.name()).or_default() += 1;
@@ -345,8 +352,29 @@ fn count_link(log: &RunLog, src: u16, dst: u16) -> LinkCount {
             _ => {}
         }
     }
+    account_serial(&mut c.sent, c.delivered, &mut c.lost, &mut c.drops);
     c
 }
+
+/// Frames with no outcome at the receiver: over a serial modem, a frame garbled on the
+/// serial line (or sent while its port was gone) never reaches the gateway as a frame,
+/// so nothing can name it. They are lost with reason `serial`, so that
+/// `delivered + lost = sent` holds on every link.
+fn account_serial(
+    sent: &mut u64,
+    delivered: u64,
+    lost: &mut u64,
+    drops: &mut BTreeMap<&'static str, u64>,
+) {
+    if delivered + *lost < *sent {
+        let n = *sent - delivered - *lost;
+        *lost += n;
+        *drops.entry(SERIAL_LOSS).or_default() += n;
+    }
+}
+
+/// The drop reason of a frame that vanished on a serial line (see `account_serial`).
+pub const SERIAL_LOSS: &str = "serial";
 
 /// Poll requests from `src` to the leader `dst` it asks.
 fn count_requests(log: &RunLog, src: u16, dst: u16) -> FrameCount {
@@ -365,6 +393,7 @@ fn count_requests(log: &RunLog, src: u16, dst: u16) -> FrameCount {
             }
         }
     }
+    account_serial(&mut c.sent, c.delivered, &mut c.lost, &mut c.drops);
     c
 }
 

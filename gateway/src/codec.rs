@@ -91,6 +91,20 @@ fn quant_angle(a: f64) -> u32 {
     ((wrap_2pi(a) / ANGLE_RES_RAD).round() as u32) % 4096
 }
 
+/// What a frame's clear header says: its kind, source and (for a request) the leader
+/// asked. Unauthenticated: for routing and accounting outside the gateway (the modem
+/// emulator labels its packets with it), never for acting on a frame.
+pub fn peek(bytes: &[u8]) -> Option<(shoal_core::record::FrameKind, u16, Option<u16>)> {
+    use shoal_core::record::FrameKind;
+    let b0 = *bytes.first()?;
+    let src = (b0 & 0x1f) as u16;
+    match b0 >> 5 {
+        TYPE_STATE => Some((FrameKind::State, src, None)),
+        TYPE_REQUEST => Some((FrameKind::Request, src, Some((*bytes.get(1)? >> 3) as u16))),
+        _ => None,
+    }
+}
+
 /// The codec of one mission: with a link key, frames carry a tag.
 #[derive(Debug, Clone)]
 pub struct Codec {

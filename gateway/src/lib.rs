@@ -4,6 +4,7 @@
 //! multi-process gateway drive the same node.
 
 pub mod codec;
+pub mod framer;
 pub mod key;
 pub mod mac;
 pub mod node;

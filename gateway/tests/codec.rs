@@ -217,6 +217,24 @@ fn each_integrity_and_replay_reason_is_produced_exactly() {
 }
 
 #[test]
+fn peek_reads_the_clear_header() {
+    use shoal_core::record::FrameKind;
+    let c = codec();
+    let mut st = state(1.0);
+    st.src = 17;
+    assert_eq!(
+        shoal_gateway::codec::peek(&c.encode_state(&st)),
+        Some((FrameKind::State, 17, None))
+    );
+    assert_eq!(
+        shoal_gateway::codec::peek(&c.encode_request(3, 29, 1, 2.0)),
+        Some((FrameKind::Request, 3, Some(29)))
+    );
+    assert_eq!(shoal_gateway::codec::peek(&[]), None);
+    assert_eq!(shoal_gateway::codec::peek(&[0xff]), None);
+}
+
+#[test]
 fn key_files_are_checked() {
     assert!(FleetKey::parse("# comment only\n").is_err());
     assert!(FleetKey::parse("zz").is_err());
@@ -261,4 +279,51 @@ fn many_random_frames_never_panic() {
         }
     }
     assert_eq!(accepted, 0, "no corrupted or random frame is ever accepted");
+}
+
+mod framer {
+    use proptest::prelude::*;
+    use shoal_gateway::framer::{encode, Deframer};
+
+    proptest! {
+        /// Arbitrary byte streams never panic the deframer.
+        #[test]
+        fn arbitrary_streams_never_panic(chunks in proptest::collection::vec(proptest::collection::vec(any::<u8>(), 0..300), 0..8)) {
+            let mut d = Deframer::default();
+            for c in &chunks {
+                let _ = d.push(c);
+            }
+        }
+
+        /// Every intact frame (its bytes and both delimiters unmodified) is recovered, in
+        /// order, whatever garbage (zero bytes included) lies between frames and wherever
+        /// the stream is split: a frame's leading delimiter ends any garbage before it.
+        #[test]
+        fn every_intact_frame_is_recovered(
+            frames in proptest::collection::vec(proptest::collection::vec(any::<u8>(), 1..60), 1..8),
+            garbage in proptest::collection::vec(proptest::collection::vec(any::<u8>(), 0..40), 8),
+            splits in proptest::collection::vec(0usize..2000, 0..6),
+        ) {
+            let mut stream = Vec::new();
+            for (f, g) in frames.iter().zip(garbage.iter()) {
+                stream.extend_from_slice(g);
+                stream.extend(encode(f));
+            }
+            let mut cuts: Vec<usize> = splits.iter().map(|s| s % (stream.len() + 1)).collect();
+            cuts.sort();
+            let mut d = Deframer::default();
+            let mut got = Vec::new();
+            let mut at = 0;
+            for c in cuts.into_iter().chain(std::iter::once(stream.len())) {
+                got.extend(d.push(&stream[at..c]));
+                at = c;
+            }
+            // Garbage may decode into extra frames of its own; the intact frames must all
+            // be there, in order.
+            let mut it = got.iter();
+            for f in &frames {
+                prop_assert!(it.any(|g| g == f), "frame {:?} lost from {:?}", f, got);
+            }
+        }
+    }
 }

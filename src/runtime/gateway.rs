@@ -14,6 +14,7 @@ use shoal_core::topics::{self, AcousticMsg, GatewayStatusMsg, StateMsg};
 use shoal_gateway::{Due, GatewayNode, Inbound};
 use tokio::sync::mpsc;
 
+use super::serial::{self, LinkSpec};
 use super::{
     load, open, put_json, sleep_until, stop_signal, unix_now, vehicle_index, Common, Failure,
 };
@@ -29,10 +30,14 @@ pub struct GatewayArgs {
     /// The vehicle whose gateway this is.
     #[arg(long, value_name = "ID")]
     pub vehicle: String,
-    /// The link: `sim` (to channel-sim over Zenoh). The serial UWM2000 link
-    /// (`serial:PATH[,BAUD]`) is not built yet.
+    /// The link: `sim` (to channel-sim over Zenoh), `serial:PATH[,BAUD]` (a UWM2000 on
+    /// a serial port, 9600 8N1 by default, real time only: --warp 1), or
+    /// `emu:PATH[,BAUD]` (a serial port to uwm2000-emu, which follows the mission clock).
     #[arg(long, value_name = "LINK", default_value = "sim")]
     pub link: String,
+    /// Log every serial byte, timestamped in mission seconds, in hex, both directions.
+    #[arg(long, value_name = "FILE")]
+    pub serial_log: Option<std::path::PathBuf>,
     /// The fleet key file (hex); overrides the mission's link.key_file.
     #[arg(long, value_name = "FILE")]
     pub key: Option<std::path::PathBuf>,
@@ -40,7 +45,7 @@ pub struct GatewayArgs {
 
 pub fn interface(id: &str) -> String {
     format!(
-        "gateway {id} --link sim\n\
+        "gateway {id}\n\
          subscribes:\n  {}  the agent's broadcast state (JSON)\n  {}  frames from the simulated water (JSON, hex bytes)\n\
          publishes:\n  {}  frames for the simulated water when medium access allows (JSON, hex bytes)\n  \
          {}  accepted states, to the agent (JSON)\n  {}  one event per frame: rx or drop with its reason (JSON)\n  \
@@ -102,11 +107,17 @@ async fn sim_link(session: &zenoh::Session, id: &str) -> Result<LinkDriver, Fail
 
 async fn run(args: GatewayArgs) -> Result<(), Failure> {
     let (lm, clock) = load(&args.common)?;
-    if args.link != "sim" {
-        return Err(Failure::BadInput(format!(
-            "--link: \"{}\": only `sim` is available in this build (the serial UWM2000 link is not built yet)",
-            args.link
-        )));
+    let spec = LinkSpec::parse(&args.link).map_err(Failure::BadInput)?;
+    if let LinkSpec::Serial {
+        emulated: false, ..
+    } = spec
+    {
+        if args.common.warp != 1.0 {
+            return Err(Failure::BadInput(format!(
+                "--warp {}: a real modem works in real time; --link serial needs --warp 1 (use --link emu:PATH for uwm2000-emu)",
+                args.common.warp
+            )));
+        }
     }
     let m = &lm.mission;
     let me = vehicle_index(m, &lm.path, &args.vehicle)?;
@@ -136,7 +147,26 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
         .background()
         .await
         .map_err(|e| anyhow!("subscribing to the agent's state: {e}"))?;
-    let mut link = sim_link(&session, &id).await?;
+    let (mut link, serial_state) = match &spec {
+        LinkSpec::Sim => (sim_link(&session, &id).await?, None),
+        LinkSpec::Serial { path, baud, .. } => {
+            let (d, st) = serial::spawn(path.clone(), *baud, clock, args.serial_log.clone())
+                .map_err(|e| anyhow!("starting the serial link: {e}"))?;
+            (d, Some((st, *baud)))
+        }
+    };
+    // What one slot carries on a serial link: its share of the period at the slower of
+    // the serial line (8N1) and the acoustic payload rate.
+    let slot_capacity = serial_state.as_ref().map(|(_, baud)| {
+        let mac = shoal_gateway::Mac::new(m);
+        let slots = (0..m.vehicles.len())
+            .filter(|&i| mac.offset_ticks(i).is_some())
+            .count()
+            .max(1);
+        let rate = (*baud as f64 / 10.0).min(m.channel.bit_rate_bps / 8.0);
+        (m.channel.period_s / slots as f64 * rate) as usize
+    });
+    let mut oversize = 0u64;
 
     let mut node = GatewayNode::new(m, me, codec);
     let cp = m.sim.control_period_s;
@@ -172,7 +202,18 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
                 let Ok(bytes) = hex::decode(&f.hex) else {
                     continue;
                 };
-                let src = ids.iter().position(|i| *i == f.src).unwrap_or(me) as u16;
+                // A serial modem does not say who sent a frame: its clear header does
+                // (for the event log only; acting on it waits for the tag check).
+                let src = ids
+                    .iter()
+                    .position(|i| *i == f.src)
+                    .map(|i| i as u16)
+                    .or_else(|| {
+                        shoal_gateway::codec::peek(&bytes)
+                            .map(|p| p.1)
+                            .filter(|&s| (s as usize) < ids.len())
+                    })
+                    .unwrap_or(me as u16);
                 let result = node.on_frame(k, t, &bytes);
                 let kind = match result {
                     Ok(Inbound::State(s)) => {
@@ -233,7 +274,19 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
                         })
                     }
                 };
+                let fits = |msg: &AcousticMsg| {
+                    slot_capacity.is_none_or(|cap| {
+                        shoal_gateway::framer::encoded_len(msg.hex.len() / 2) <= cap
+                    })
+                };
                 match out {
+                    Some(msg) if !fits(&msg) => {
+                        oversize += 1;
+                        tracing::warn!(
+                            "gateway {id}: a {}-byte frame does not fit its slot; not sent",
+                            msg.hex.len() / 2
+                        );
+                    }
                     Some(msg) => {
                         frames_out += 1;
                         let _ = link.outgoing.send(msg);
@@ -244,19 +297,31 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
                 }
             }
             if k.is_multiple_of(status_every) {
-                let drops: BTreeMap<String, u64> = node
+                let mut drops: BTreeMap<String, u64> = node
                     .receiver()
                     .drops
                     .iter()
                     .map(|(r, n)| (r.name().to_string(), *n))
                     .collect();
+                let (up, last_error) = match &serial_state {
+                    None => (true, None),
+                    Some((st, _)) => {
+                        let s = st.lock().unwrap();
+                        drops.insert("serial-garbage".into(), s.garbage);
+                        drops.insert("unsent".into(), s.unsent);
+                        (s.up, s.last_error.clone())
+                    }
+                };
+                if oversize > 0 {
+                    drops.insert("oversize".into(), oversize);
+                }
                 let status = GatewayStatusMsg {
                     t_s: t,
-                    link: "up".into(),
+                    link: if up { "up" } else { "down" }.into(),
                     frames_in,
                     frames_out,
                     drops,
-                    last_error: None,
+                    last_error,
                 };
                 put_json(&session, &topics::gateway_status(&id), &status).await;
             }

@@ -5,9 +5,11 @@
 
 pub mod agent;
 pub mod channel_sim;
+pub mod emu;
 pub mod gateway;
 pub mod recorder;
 pub mod router;
+pub mod serial;
 pub mod up;
 
 use std::path::{Path, PathBuf};

@@ -38,6 +38,20 @@ pub struct UpArgs {
     /// The fleet key file (hex), passed to every gateway.
     #[arg(long, value_name = "FILE")]
     pub key: Option<PathBuf>,
+    /// How gateways reach the water: `sim` (straight to channel-sim over Zenoh) or
+    /// `emu` (each on a serial port to its own emulated UWM2000: the lake trial's dry run).
+    #[arg(long, default_value = "sim", value_parser = ["sim", "emu"])]
+    pub link: String,
+    /// With --link emu: probability per byte from a modem to its gateway of a garbage byte.
+    #[arg(long, default_value_t = 0.0, value_name = "P")]
+    pub emu_garbage_rate: f64,
+    /// With --link emu: probability per byte from a modem to its gateway of a bit flip.
+    #[arg(long, default_value_t = 0.0, value_name = "P")]
+    pub emu_flip_rate: f64,
+    /// With --link emu: vehicle ID's emulated port vanishes at mission time AT for FOR
+    /// seconds (repeatable), e.g. --emu-vanish auv2:100:30.
+    #[arg(long, value_name = "ID:AT:FOR")]
+    pub emu_vanish: Vec<String>,
 }
 
 /// One child process of the run.
@@ -140,6 +154,35 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
             )));
         }
     }
+    let emu = args.link == "emu";
+    for (name, p) in [
+        ("--emu-garbage-rate", args.emu_garbage_rate),
+        ("--emu-flip-rate", args.emu_flip_rate),
+    ] {
+        if !(0.0..=1.0).contains(&p) {
+            return Err(Failure::BadInput(format!(
+                "{name}: expected a probability, found {p}"
+            )));
+        }
+    }
+    let mut vanish: BTreeMap<String, Vec<String>> = BTreeMap::new();
+    for v in &args.emu_vanish {
+        let parts: Vec<&str> = v.splitn(2, ':').collect();
+        let ok = parts.len() == 2
+            && m.vehicle_index(parts[0]).is_some()
+            && parts[1]
+                .split_once(':')
+                .is_some_and(|(a, b)| a.parse::<f64>().is_ok() && b.parse::<f64>().is_ok());
+        if !ok || !emu {
+            return Err(Failure::BadInput(format!(
+                "--emu-vanish: \"{v}\": expected ID:AT:FOR with a vehicle of the mission and mission seconds, with --link emu"
+            )));
+        }
+        vanish
+            .entry(parts[0].to_string())
+            .or_default()
+            .push(parts[1].to_string());
+    }
     let dir = run_dir(m, args.out.as_deref());
     check_run_dir(&dir).map_err(|e| Failure::BadInput(format!("{e:#}")))?;
     let exe = std::env::current_exe().map_err(|e| anyhow!("finding my own executable: {e}"))?;
@@ -187,9 +230,32 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
     };
     let mut plan: Vec<(String, Vec<String>)> =
         vec![("channel-sim".into(), common("channel-sim", None))];
+    let ttys = dir.join("tty");
+    if emu {
+        fs::create_dir_all(&ttys).with_context(|| format!("{}: cannot create", ttys.display()))?;
+    }
     for v in &m.vehicles {
         let mut g = common("gateway", Some(&v.id));
-        g.extend(["--link".into(), "sim".into()]);
+        if emu {
+            let tty = ttys.join(format!("uwm2000-{}", v.id));
+            let mut e = common("uwm2000-emu", Some(&v.id));
+            e.extend(["--path".into(), tty.display().to_string()]);
+            e.extend(["--garbage-rate".into(), args.emu_garbage_rate.to_string()]);
+            e.extend(["--flip-rate".into(), args.emu_flip_rate.to_string()]);
+            for w in vanish.get(&v.id).into_iter().flatten() {
+                e.extend(["--vanish".into(), w.clone()]);
+            }
+            plan.push((format!("uwm2000-emu-{}", v.id), e));
+            g.extend(["--link".into(), format!("emu:{}", tty.display())]);
+            g.extend([
+                "--serial-log".into(),
+                logs.join(format!("serial-{}.log", v.id))
+                    .display()
+                    .to_string(),
+            ]);
+        } else {
+            g.extend(["--link".into(), "sim".into()]);
+        }
         if let Some(k) = &args.key {
             g.extend(["--key".into(), k.display().to_string()]);
         }

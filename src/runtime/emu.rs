@@ -1,0 +1,347 @@
+//! `uwm2000-emu`: a LinkQuest UWM2000 on a pseudo-terminal, so a gateway's serial side
+//! runs without hardware. It offers a stable path (a symlink it keeps pointing at its
+//! current pseudo-terminal), runs the pure `Modem` on the mission clock (serial pacing
+//! at the baud rate, wake-up latency, bounded buffer, half-duplex, injected noise), and
+//! carries its packets through channel-sim over Zenoh like a gateway's `sim` link. It
+//! can vanish and reappear, on a schedule or on command.
+
+use std::ffi::CStr;
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use anyhow::{anyhow, Context};
+use clap::Args;
+use shoal_channel_sim::modem::{Modem, ModemConfig};
+use shoal_core::seed::link_stream;
+use shoal_core::topics::{self, AcousticMsg};
+use tokio::sync::mpsc;
+
+use super::{load, open, put_json, stop_signal, unix_now, vehicle_index, Common, Failure};
+
+/// What `--help` says this process is.
+pub const ABOUT: &str = "A UWM2000 acoustic modem emulated on a pseudo-terminal: a transparent pipe between a serial port (a stable symlink path) and channel-sim's water, paced at the baud rate in mission time. Exit status: 0 at the end of the mission, 2 for bad input, 1 for other failures, 128+N on signal N.";
+
+#[derive(Args, Debug, Clone)]
+pub struct EmuArgs {
+    #[command(flatten)]
+    pub common: Common,
+    /// The vehicle whose modem this is.
+    #[arg(long, value_name = "ID")]
+    pub vehicle: String,
+    /// The stable serial path to offer (a symlink to the current pseudo-terminal).
+    #[arg(long, value_name = "PATH")]
+    pub path: PathBuf,
+    /// Serial line rate (8N1).
+    #[arg(long, default_value_t = 9600)]
+    pub baud: u32,
+    /// Wake-up latency: from the first byte of a packet to its transmission, at least (s).
+    #[arg(long, default_value_t = 0.05, value_name = "S")]
+    pub wake_latency_s: f64,
+    /// Bytes the modem buffers (the UWM2000 holds about 900 kB).
+    #[arg(long, default_value_t = 900_000, value_name = "BYTES")]
+    pub buffer_bytes: usize,
+    /// Probability per byte to the host of inserting a random garbage byte.
+    #[arg(long, default_value_t = 0.0, value_name = "P")]
+    pub garbage_rate: f64,
+    /// Probability per byte to the host of flipping one of its bits.
+    #[arg(long, default_value_t = 0.0, value_name = "P")]
+    pub flip_rate: f64,
+    /// Vanish at mission time AT for FOR seconds (repeatable), e.g. --vanish 100:30.
+    #[arg(long, value_name = "AT:FOR")]
+    pub vanish: Vec<String>,
+}
+
+pub fn interface(id: &str) -> String {
+    format!(
+        "uwm2000-emu {id}\n\
+         serial: a pseudo-terminal behind the --path symlink (8N1, paced at --baud)\n\
+         subscribes:\n  {}  packets from the water\n  shoal/{id}/emu/command  \"vanish\" or \"appear\"\n\
+         publishes:\n  {}  packets for the water\n  shoal/{id}/emu/status  {{t_s, present, counters}}\n",
+        topics::acoustic_rx(id),
+        topics::acoustic_tx(id),
+    )
+}
+
+pub fn main(args: EmuArgs) -> i32 {
+    super::init_tracing();
+    if args.common.interface {
+        print!("{}", interface(&args.vehicle));
+        return 0;
+    }
+    match super::block_on(run(args)) {
+        Ok(()) => 0,
+        Err(f) => f.exit_code("uwm2000-emu"),
+    }
+}
+
+/// A pseudo-terminal pair; the emulator keeps the slave open too, so the master reads
+/// no EIO while no gateway has the port open.
+struct Pty {
+    master: OwnedFd,
+    _slave: OwnedFd,
+    name: PathBuf,
+}
+
+fn open_pty() -> anyhow::Result<Pty> {
+    let (mut m, mut s) = (0, 0);
+    // SAFETY: openpty writes two fds; null name/termios/winsize are allowed.
+    let r = unsafe {
+        libc::openpty(
+            &mut m,
+            &mut s,
+            std::ptr::null_mut(),
+            std::ptr::null(),
+            std::ptr::null(),
+        )
+    };
+    if r != 0 {
+        return Err(anyhow!("openpty: {}", std::io::Error::last_os_error()));
+    }
+    // SAFETY: both fds were just returned by openpty and are owned here.
+    let (master, slave) = unsafe { (OwnedFd::from_raw_fd(m), OwnedFd::from_raw_fd(s)) };
+    // SAFETY: plain termios and fcntl calls on fds we own.
+    unsafe {
+        let mut t: libc::termios = std::mem::zeroed();
+        if libc::tcgetattr(slave.as_raw_fd(), &mut t) == 0 {
+            libc::cfmakeraw(&mut t);
+            libc::tcsetattr(slave.as_raw_fd(), libc::TCSANOW, &t);
+        }
+        let fl = libc::fcntl(master.as_raw_fd(), libc::F_GETFL);
+        libc::fcntl(master.as_raw_fd(), libc::F_SETFL, fl | libc::O_NONBLOCK);
+    }
+    let mut buf = [0 as libc::c_char; 128];
+    // SAFETY: ptsname_r writes a NUL-terminated name into buf.
+    if unsafe { libc::ptsname_r(master.as_raw_fd(), buf.as_mut_ptr(), buf.len()) } != 0 {
+        return Err(anyhow!("ptsname: {}", std::io::Error::last_os_error()));
+    }
+    // SAFETY: NUL-terminated by ptsname_r.
+    let name = unsafe { CStr::from_ptr(buf.as_ptr()) }
+        .to_string_lossy()
+        .into_owned();
+    Ok(Pty {
+        master,
+        _slave: slave,
+        name: PathBuf::from(name),
+    })
+}
+
+/// Points `link` at `target`, atomically (a temporary symlink renamed over it).
+fn point(link: &Path, target: &Path) -> anyhow::Result<()> {
+    let tmp = link.with_extension("new");
+    let _ = std::fs::remove_file(&tmp);
+    std::os::unix::fs::symlink(target, &tmp)
+        .with_context(|| format!("{}: cannot create a symlink", tmp.display()))?;
+    std::fs::rename(&tmp, link).with_context(|| format!("{}: cannot replace", link.display()))
+}
+
+fn read_master(p: &Pty, out: &mut Vec<u8>) {
+    let mut buf = [0u8; 4096];
+    loop {
+        // SAFETY: reading into a local buffer from a non-blocking fd we own.
+        let n = unsafe { libc::read(p.master.as_raw_fd(), buf.as_mut_ptr().cast(), buf.len()) };
+        if n <= 0 {
+            return;
+        }
+        out.extend_from_slice(&buf[..n as usize]);
+    }
+}
+
+fn write_master(p: &Pty, bytes: &[u8]) -> usize {
+    // SAFETY: writing a local buffer to a non-blocking fd we own.
+    let n = unsafe { libc::write(p.master.as_raw_fd(), bytes.as_ptr().cast(), bytes.len()) };
+    n.max(0) as usize
+}
+
+fn parse_vanish(v: &str) -> Option<(f64, f64)> {
+    let (a, b) = v.split_once(':')?;
+    let (a, b): (f64, f64) = (a.parse().ok()?, b.parse().ok()?);
+    (a >= 0.0 && b > 0.0).then_some((a, b))
+}
+
+async fn run(args: EmuArgs) -> Result<(), Failure> {
+    let (lm, clock) = load(&args.common)?;
+    let m = &lm.mission;
+    let me = vehicle_index(m, &lm.path, &args.vehicle)?;
+    let id = args.vehicle.clone();
+    let mut schedule = Vec::new();
+    for v in &args.vanish {
+        schedule.push(parse_vanish(v).ok_or_else(|| {
+            Failure::BadInput(format!(
+                "--vanish: \"{v}\": expected AT:FOR in mission seconds, e.g. 100:30"
+            ))
+        })?);
+    }
+    for (name, p) in [
+        ("--garbage-rate", args.garbage_rate),
+        ("--flip-rate", args.flip_rate),
+    ] {
+        if !(0.0..=1.0).contains(&p) {
+            return Err(Failure::BadInput(format!(
+                "{name}: expected a probability, found {p}"
+            )));
+        }
+    }
+    if args.baud == 0 || !args.wake_latency_s.is_finite() || args.wake_latency_s < 0.0 {
+        return Err(Failure::BadInput(
+            "--baud must be positive and --wake-latency-s zero or more".into(),
+        ));
+    }
+    let cfg = ModemConfig {
+        baud: args.baud as f64,
+        wake_latency_s: args.wake_latency_s,
+        buffer_bytes: args.buffer_bytes,
+        garbage_rate: args.garbage_rate,
+        flip_rate: args.flip_rate,
+        ..Default::default()
+    };
+    let mut modem = Modem::new(cfg, link_stream(m.seed, "modem-noise", &id, &id));
+    let session = open(&args.common).await?;
+
+    let (rx_tx, mut from_water) = mpsc::unbounded_channel::<AcousticMsg>();
+    session
+        .declare_subscriber(topics::acoustic_rx(&id))
+        .callback(move |s| {
+            if let Some(msg) = s
+                .payload()
+                .try_to_string()
+                .ok()
+                .and_then(|t| serde_json::from_str(&t).ok())
+            {
+                let _ = rx_tx.send(msg);
+            }
+        })
+        .background()
+        .await
+        .map_err(|e| anyhow!("subscribing to the water: {e}"))?;
+    let (cmd_tx, mut commands) = mpsc::unbounded_channel::<String>();
+    session
+        .declare_subscriber(format!("shoal/{id}/emu/command"))
+        .callback(move |s| {
+            if let Ok(t) = s.payload().try_to_string() {
+                let _ = cmd_tx.send(t.trim().trim_matches('"').to_string());
+            }
+        })
+        .background()
+        .await
+        .map_err(|e| anyhow!("subscribing to commands: {e}"))?;
+
+    let mut pty = Some(open_pty()?);
+    point(&args.path, &pty.as_ref().unwrap().name)?;
+    println!("uwm2000-emu {id}: serial port at {}", args.path.display());
+    tracing::info!(
+        "uwm2000-emu {id}: {} -> {}",
+        args.path.display(),
+        pty.as_ref().unwrap().name.display()
+    );
+
+    let ids: Vec<String> = m.vehicles.iter().map(|v| v.id.clone()).collect();
+    let end = m.duration_s;
+    let period = m.channel.period_s;
+    let stop = stop_signal(args.common.exit_with_parent);
+    tokio::pin!(stop);
+    let mut commanded_absent = false;
+    let mut host_bytes = Vec::new();
+    let mut last_status = f64::NEG_INFINITY;
+    loop {
+        tokio::select! {
+            _ = tokio::time::sleep(Duration::from_millis(1)) => {}
+            sig = &mut stop => {
+                let _ = std::fs::remove_file(&args.path);
+                let _ = session.close().await;
+                return Err(Failure::Signal(sig));
+            }
+        }
+        let now = clock.mission_time(unix_now());
+        if now >= end {
+            break;
+        }
+        while let Ok(c) = commands.try_recv() {
+            match c.as_str() {
+                "vanish" => commanded_absent = true,
+                "appear" => commanded_absent = false,
+                other => tracing::warn!("uwm2000-emu {id}: unknown command {other:?}"),
+            }
+        }
+        let scheduled_absent = schedule
+            .iter()
+            .any(|&(at, dur)| now >= at && now < at + dur);
+        let present = !(commanded_absent || scheduled_absent);
+        match (present, pty.is_some()) {
+            (false, true) => {
+                tracing::info!("uwm2000-emu {id}: the port vanishes at mission time {now:.1} s");
+                pty = None;
+                modem.drop_serial();
+                let _ = std::fs::remove_file(&args.path);
+            }
+            (true, false) => {
+                let p = open_pty()?;
+                point(&args.path, &p.name)?;
+                tracing::info!(
+                    "uwm2000-emu {id}: the port is back at {now:.1} s ({})",
+                    p.name.display()
+                );
+                pty = Some(p);
+            }
+            _ => {}
+        }
+        if let Some(p) = &pty {
+            host_bytes.clear();
+            read_master(p, &mut host_bytes);
+            if !host_bytes.is_empty() {
+                modem.from_host(now, &host_bytes);
+            }
+        }
+        if let Some(packet) = modem.poll_transmit(now, |n| m.channel.airtime_s(n)) {
+            // The modem does not parse what it carries; the label is for the run's
+            // accounting only (frame kind and target from the clear header).
+            let peeked = shoal_gateway::framer::Deframer::default()
+                .push(&packet)
+                .first()
+                .and_then(|f| shoal_gateway::codec::peek(f));
+            let (kind, dst) = match peeked {
+                Some((k, _, t)) => (
+                    k.name().to_string(),
+                    t.and_then(|t| ids.get(t as usize).cloned()),
+                ),
+                None => ("state".to_string(), None),
+            };
+            let msg = AcousticMsg {
+                t_s: now,
+                src: id.clone(),
+                dst,
+                kind,
+                seq: modem.counters.packets_out as u32,
+                slot: (now / period).floor().max(0.0) as u64,
+                hex: hex::encode(&packet),
+            };
+            put_json(&session, &topics::acoustic_tx(&id), &msg).await;
+        }
+        while let Ok(msg) = from_water.try_recv() {
+            if let Ok(bytes) = hex::decode(&msg.hex) {
+                modem.from_water(now, &bytes);
+            }
+        }
+        let out = modem.to_host(now);
+        if let (Some(p), false) = (&pty, out.is_empty()) {
+            write_master(p, &out);
+        }
+        if now - last_status >= 1.0 {
+            last_status = now;
+            let c = &modem.counters;
+            let status = serde_json::json!({
+                "t_s": (now * 1e3).round() / 1e3, "present": pty.is_some(),
+                "bytes_from_host": c.bytes_from_host, "bytes_to_host": c.bytes_to_host,
+                "packets_out": c.packets_out, "packets_in": c.packets_in,
+                "overflow_bytes": c.overflow_bytes, "garbage_bytes": c.garbage_bytes, "flipped_bytes": c.flipped_bytes,
+            });
+            put_json(&session, &format!("shoal/{id}/emu/status"), &status).await;
+        }
+    }
+    let _ = me;
+    tracing::info!("uwm2000-emu {id}: mission over; {:?}", modem.counters);
+    let _ = std::fs::remove_file(&args.path);
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let _ = session.close().await;
+    Ok(())
+}

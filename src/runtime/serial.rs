@@ -1,0 +1,235 @@
+//! The gateway's serial link driver, for a UWM2000 (`serial:PATH[,BAUD]`) or its
+//! emulator (`emu:PATH[,BAUD]`): 8N1, no flow control. It owns the port on its own
+//! thread: frames to send are written whole, COBS-framed between zero delimiters;
+//! received bytes are deframed (resynchronising after garbage) into frames. A port
+//! that is absent or vanishes is retried with backoff while the gateway keeps running;
+//! the link state is shared for the status key. Every byte is logged, timestamped, in
+//! hex, both ways.
+
+use std::fs::File;
+use std::io::{Read, Write};
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use shoal_core::time::MissionClock;
+use shoal_core::topics::AcousticMsg;
+use shoal_gateway::framer::{self, Deframer};
+use tokio::sync::mpsc;
+
+use super::gateway::LinkDriver;
+use super::unix_now;
+
+/// A `--link` value.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LinkSpec {
+    Sim,
+    Serial {
+        path: PathBuf,
+        baud: u32,
+        emulated: bool,
+    },
+}
+
+impl LinkSpec {
+    /// Parses `sim`, `serial:PATH[,BAUD]` or `emu:PATH[,BAUD]` (default 9600 baud).
+    pub fn parse(s: &str) -> Result<LinkSpec, String> {
+        if s == "sim" {
+            return Ok(LinkSpec::Sim);
+        }
+        let (emulated, rest) = match s.split_once(':') {
+            Some(("serial", r)) => (false, r),
+            Some(("emu", r)) => (true, r),
+            _ => {
+                return Err(format!(
+                    "--link: \"{s}\": expected sim, serial:PATH[,BAUD] or emu:PATH[,BAUD]"
+                ))
+            }
+        };
+        let (path, baud) = match rest.rsplit_once(',') {
+            Some((p, b)) => (
+                p,
+                b.parse::<u32>().ok().filter(|&b| b > 0).ok_or_else(|| {
+                    format!("--link: \"{s}\": the baud rate \"{b}\" is not a positive integer")
+                })?,
+            ),
+            None => (rest, 9600),
+        };
+        if path.is_empty() {
+            return Err(format!("--link: \"{s}\": no device path"));
+        }
+        Ok(LinkSpec::Serial {
+            path: PathBuf::from(path),
+            baud,
+            emulated,
+        })
+    }
+}
+
+/// What the status key reports about the link.
+#[derive(Debug, Clone, Default)]
+pub struct LinkState {
+    pub up: bool,
+    pub last_error: Option<String>,
+    pub ups: u64,
+    pub downs: u64,
+    /// Frames that could not be written (port down or write failed).
+    pub unsent: u64,
+    pub garbage: u64,
+}
+
+/// Starts the driver thread; frames in and out go through the returned channels.
+pub fn spawn(
+    path: PathBuf,
+    baud: u32,
+    clock: MissionClock,
+    log: Option<PathBuf>,
+) -> std::io::Result<(LinkDriver, Arc<Mutex<LinkState>>)> {
+    let (outgoing, mut out_rx) = mpsc::unbounded_channel::<AcousticMsg>();
+    let (in_tx, incoming) = mpsc::unbounded_channel::<AcousticMsg>();
+    let state = Arc::new(Mutex::new(LinkState::default()));
+    let st = state.clone();
+    let mut log = match log {
+        Some(p) => Some(File::options().create(true).append(true).open(p)?),
+        None => None,
+    };
+    std::thread::Builder::new()
+        .name("serial".into())
+        .spawn(move || {
+            let mut backoff = Duration::from_millis(100);
+            let mut deframer = Deframer::default();
+            let mut buf = [0u8; 512];
+            loop {
+                if out_rx.is_closed() {
+                    return;
+                }
+                let port = serialport::new(path.to_string_lossy(), baud)
+                    .data_bits(serialport::DataBits::Eight)
+                    .parity(serialport::Parity::None)
+                    .stop_bits(serialport::StopBits::One)
+                    .flow_control(serialport::FlowControl::None)
+                    .timeout(Duration::from_millis(5))
+                    .open();
+                let mut port = match port {
+                    Ok(p) => p,
+                    Err(e) => {
+                        {
+                            let mut s = st.lock().unwrap();
+                            if s.up {
+                                s.downs += 1;
+                            }
+                            s.up = false;
+                            s.last_error = Some(format!("{}: {e}", path.display()));
+                        }
+                        // Frames for a port that is not there are lost, and counted.
+                        while out_rx.try_recv().is_ok() {
+                            st.lock().unwrap().unsent += 1;
+                        }
+                        std::thread::sleep(backoff);
+                        backoff = (backoff * 2).min(Duration::from_secs(2));
+                        continue;
+                    }
+                };
+                backoff = Duration::from_millis(100);
+                deframer.reset();
+                {
+                    let mut s = st.lock().unwrap();
+                    s.up = true;
+                    s.ups += 1;
+                    tracing::info!("serial {}: open at {baud} baud", path.display());
+                }
+                let err = 'io: loop {
+                    if out_rx.is_closed() {
+                        return;
+                    }
+                    while let Ok(msg) = out_rx.try_recv() {
+                        let Ok(frame) = hex::decode(&msg.hex) else {
+                            continue;
+                        };
+                        let bytes = framer::encode(&frame);
+                        if let Err(e) = port.write_all(&bytes).and_then(|_| port.flush()) {
+                            st.lock().unwrap().unsent += 1;
+                            break 'io e;
+                        }
+                        if let Some(f) = log.as_mut() {
+                            let _ = writeln!(
+                                f,
+                                "{:.3} tx {}",
+                                clock.mission_time(unix_now()),
+                                hex::encode(&bytes)
+                            );
+                        }
+                    }
+                    match port.read(&mut buf) {
+                        Ok(0) => {}
+                        Ok(n) => {
+                            let now = clock.mission_time(unix_now());
+                            if let Some(f) = log.as_mut() {
+                                let _ = writeln!(f, "{now:.3} rx {}", hex::encode(&buf[..n]));
+                            }
+                            for frame in deframer.push(&buf[..n]) {
+                                let peek = shoal_gateway::codec::peek(&frame);
+                                let _ = in_tx.send(AcousticMsg {
+                                    t_s: now,
+                                    src: String::new(),
+                                    dst: None,
+                                    kind: match peek {
+                                        Some((k, _, _)) => k.name().into(),
+                                        None => "state".into(),
+                                    },
+                                    seq: 0,
+                                    slot: 0,
+                                    hex: hex::encode(&frame),
+                                });
+                            }
+                            st.lock().unwrap().garbage = deframer.garbage;
+                        }
+                        Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
+                        Err(e) => break e,
+                    }
+                };
+                let mut s = st.lock().unwrap();
+                s.up = false;
+                s.downs += 1;
+                s.last_error = Some(format!("{}: {err}", path.display()));
+                tracing::warn!("serial {}: lost ({err}); retrying", path.display());
+            }
+        })?;
+    Ok((LinkDriver { outgoing, incoming }, state))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn link_values_parse_or_say_why_not() {
+        assert_eq!(LinkSpec::parse("sim"), Ok(LinkSpec::Sim));
+        assert_eq!(
+            LinkSpec::parse("serial:/dev/ttyS0"),
+            Ok(LinkSpec::Serial {
+                path: "/dev/ttyS0".into(),
+                baud: 9600,
+                emulated: false
+            })
+        );
+        assert_eq!(
+            LinkSpec::parse("emu:/tmp/x,19200"),
+            Ok(LinkSpec::Serial {
+                path: "/tmp/x".into(),
+                baud: 19200,
+                emulated: true
+            })
+        );
+        for bad in [
+            "serial",
+            "serial:",
+            "serial:/dev/x,fast",
+            "serial:/dev/x,0",
+            "tcp:1.2.3.4",
+            "sim2",
+        ] {
+            assert!(LinkSpec::parse(bad).is_err(), "{bad}");
+        }
+    }
+}

@@ -1,0 +1,213 @@
+//! The UWM2000 serial link from outside: `shoal up --link emu` runs every gateway on a
+//! pseudo-terminal to an emulated modem (no hardware), and the gateway binary's
+//! serial flags. Frame-level checks of the framer are property tests in
+//! gateway/tests/codec.rs.
+
+use std::process::Command;
+use std::time::Duration;
+
+mod common;
+use common::*;
+
+fn drops(link: &serde_json::Value) -> u64 {
+    link["drops"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .sum()
+}
+
+#[test]
+fn the_dry_run_over_emulated_modems_matches_shoal_sim() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new("emu");
+    let mission = "configs/paper/fig2-constrained.toml";
+    assert!(Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args([
+            "sim",
+            mission,
+            "-q",
+            "--out",
+            s.path("sim").to_str().unwrap()
+        ])
+        .current_dir(root())
+        .status()
+        .unwrap()
+        .success());
+    let port = free_port();
+    let o = wait(
+        up_with(mission, &s.path("up"), port, "10", &["--link", "emu"]),
+        Duration::from_secs(150),
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (a, b) = (
+        rms(&summary(&s.path("up")), "auv2"),
+        rms(&summary(&s.path("sim")), "auv2"),
+    );
+    assert!(
+        (a - b).abs() <= (0.2 * b).max(1.0),
+        "--link emu rms {a} against shoal sim {b}"
+    );
+    // The codec's frame size, and the raw serial log of both directions.
+    let sum = summary(&s.path("up"));
+    assert_eq!(sum["links"]["auv1->auv2"]["frame_bytes"].as_u64(), Some(23));
+    let log = std::fs::read_to_string(s.path("up/logs/serial-auv2.log")).unwrap();
+    assert!(
+        log.lines().any(|l| l.contains(" tx 00")) && log.lines().any(|l| l.contains(" rx ")),
+        "{log}"
+    );
+    assert_no_process_left(port);
+}
+
+#[test]
+fn garbage_and_bit_flips_are_dropped_and_counted_and_the_run_completes() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new("noise");
+    let port = free_port();
+    let o = wait(
+        up_with(
+            "configs/paper/fig2-constrained.toml",
+            &s.path("up"),
+            port,
+            "10",
+            &[
+                "--link",
+                "emu",
+                "--emu-garbage-rate",
+                "0.01",
+                "--emu-flip-rate",
+                "0.01",
+            ],
+        ),
+        Duration::from_secs(150),
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sum = summary(&s.path("up"));
+    let link = &sum["links"]["auv1->auv2"];
+    let requests = &link["requests"];
+    let (sent, delivered, lost) = (
+        link["sent"].as_u64().unwrap(),
+        link["delivered"].as_u64().unwrap(),
+        link["lost"].as_u64().unwrap(),
+    );
+    assert_eq!(delivered + lost, sent, "{link}");
+    assert_eq!(drops(link), lost, "{link}");
+    // Integrity failures are dropped with their reason: some frames of ~26 serial bytes
+    // take a flip or a garbage byte at 1 % each.
+    let events = std::fs::read_to_string(s.path("up/events.jsonl")).unwrap();
+    let integrity = events
+        .lines()
+        .filter(|l| l.contains("\"reason\":\"crc\"") || l.contains("\"reason\":\"malformed\""))
+        .count();
+    let serial_lost = link["drops"]["serial"].as_u64().unwrap_or(0)
+        + requests["drops"]["serial"].as_u64().unwrap_or(0);
+    assert!(
+        integrity + serial_lost as usize > 0,
+        "no corruption seen: {link}"
+    );
+    // Nothing corrupted was acted on: the follower still holds its slot.
+    assert!(
+        sum["followers"]["auv2"]["final_error_m"].as_f64().unwrap() < 3.0,
+        "{sum}"
+    );
+    assert_no_process_left(port);
+}
+
+#[test]
+fn a_vanishing_port_takes_the_link_down_and_up_without_a_restart() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new("vanish");
+    let port = free_port();
+    let child = up_with(
+        "configs/paper/fig2-constrained.toml",
+        &s.path("up"),
+        port,
+        "10",
+        &["--link", "emu", "--emu-vanish", "auv2:100:30"],
+    );
+    // Watch the gateway's status key, as a shore station would.
+    let states: Vec<String> = runtime().block_on(async {
+        let session = client(port).await;
+        let sub = session
+            .declare_subscriber("shoal/auv2/gateway/status")
+            .await
+            .unwrap();
+        let mut seen = Vec::new();
+        while let Ok(Ok(sample)) =
+            tokio::time::timeout(Duration::from_secs(15), sub.recv_async()).await
+        {
+            let v: serde_json::Value =
+                serde_json::from_str(&sample.payload().try_to_string().unwrap()).unwrap();
+            let link = v["link"].as_str().unwrap().to_string();
+            if seen.last() != Some(&link) {
+                seen.push(link);
+            }
+            if v["t_s"].as_f64().unwrap() > 200.0 {
+                break;
+            }
+        }
+        session.close().await.unwrap();
+        seen
+    });
+    let o = wait(child, Duration::from_secs(150));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Up (maybe after a moment down at the start, before the emulator's port appears),
+    // then down while the port is gone, then up again.
+    let compact: Vec<&str> = states
+        .iter()
+        .map(String::as_str)
+        .skip_while(|s| *s == "down")
+        .collect();
+    assert_eq!(compact, vec!["up", "down", "up"], "{states:?}");
+    let sum = summary(&s.path("up"));
+    assert!(
+        sum.get("restarts").is_none(),
+        "the gateway recovered by itself: {sum}"
+    );
+    let log = std::fs::read_to_string(s.path("up/logs/gateway-auv2.log")).unwrap();
+    assert!(
+        log.contains("retrying") && log.matches("open at 9600 baud").count() >= 2,
+        "{log}"
+    );
+    assert_no_process_left(port);
+}
+
+#[test]
+fn serial_flags_are_checked_before_anything_starts() {
+    let run = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_gateway"))
+            .args([
+                "--mission",
+                "configs/paper/fig2-constrained.toml",
+                "--vehicle",
+                "auv2",
+            ])
+            .args(args)
+            .current_dir(root())
+            .output()
+            .unwrap()
+    };
+    for bad in ["serial:", "serial:/dev/ttyS0,fast", "usb:/dev/x"] {
+        let o = run(&["--link", bad]);
+        assert_eq!(o.status.code(), Some(2), "{bad}");
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains("--link"),
+            "{bad}"
+        );
+    }
+    let o = run(&["--link", "serial:/dev/ttyS0", "--warp", "10"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("a real modem works in real time"));
+    let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args([
+            "up",
+            "configs/paper/fig2-constrained.toml",
+            "--emu-vanish",
+            "auv2:100:30",
+        ])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "--emu-vanish needs --link emu");
+}
