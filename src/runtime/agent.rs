@@ -13,6 +13,7 @@ use shoal_core::state::{Nav, SharedState};
 use shoal_core::topics::{self, FormationMsg, NavMsg, SetpointMsg, StateMsg};
 use tokio::sync::mpsc;
 
+use super::subscribe_json;
 use super::{
     load, open, put_json, sleep_until, stop_signal, unix_now, vehicle_index, Common, Failure,
 };
@@ -46,15 +47,8 @@ pub fn interface(id: &str) -> String {
 }
 
 pub fn main(args: AgentArgs) -> i32 {
-    super::init_tracing();
-    if args.common.interface {
-        print!("{}", interface(&args.vehicle));
-        return 0;
-    }
-    match super::block_on(run(args)) {
-        Ok(()) => 0,
-        Err(f) => f.exit_code("agent"),
-    }
+    let iface = args.common.interface.then(|| interface(&args.vehicle));
+    super::process_main("agent", iface, run(args))
 }
 
 async fn run(args: AgentArgs) -> Result<(), Failure> {
@@ -66,40 +60,18 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
 
     let nav: Arc<Mutex<Option<Nav>>> = Arc::default();
     let nav_in = nav.clone();
-    session
-        .declare_subscriber(topics::nav(&id))
-        .callback(move |s| {
-            if let Some(n) = s
-                .payload()
-                .try_to_string()
-                .ok()
-                .and_then(|t| serde_json::from_str::<NavMsg>(&t).ok())
-            {
-                *nav_in.lock().unwrap() = Some(n.to_nav());
-            }
-        })
-        .background()
-        .await
-        .map_err(|e| anyhow::anyhow!("subscribing to nav: {e}"))?;
+    subscribe_json(&session, &topics::nav(&id), move |_, n: NavMsg| {
+        *nav_in.lock().unwrap() = Some(n.to_nav());
+    })
+    .await?;
     let (tx, mut rx) = mpsc::unbounded_channel::<SharedState>();
     let ids: Vec<String> = m.vehicles.iter().map(|v| v.id.clone()).collect();
-    session
-        .declare_subscriber(topics::received(&id))
-        .callback(move |s| {
-            let msg = s
-                .payload()
-                .try_to_string()
-                .ok()
-                .and_then(|t| serde_json::from_str::<StateMsg>(&t).ok());
-            if let Some(msg) = msg {
-                if let Some(src) = ids.iter().position(|i| *i == msg.src) {
-                    let _ = tx.send(msg.to_state(src as u16));
-                }
-            }
-        })
-        .background()
-        .await
-        .map_err(|e| anyhow::anyhow!("subscribing to received states: {e}"))?;
+    subscribe_json(&session, &topics::received(&id), move |_, msg: StateMsg| {
+        if let Some(src) = ids.iter().position(|i| *i == msg.src) {
+            let _ = tx.send(msg.to_state(src as u16));
+        }
+    })
+    .await?;
 
     let leader_id = match &m.vehicles[me].role {
         Role::Follower(f) => Some(f.leader.clone()),

@@ -5,7 +5,6 @@
 
 use std::sync::{Arc, Mutex};
 
-use anyhow::anyhow;
 use clap::Args;
 use shoal_channel_sim::{Channel, Frame, Vehicle};
 use shoal_core::record::{event_json, FrameKind};
@@ -13,6 +12,7 @@ use shoal_core::topics::{self, AcousticMsg, NavMsg, SetpointMsg};
 use shoal_core::Point;
 use tokio::sync::mpsc;
 
+use super::{key_vehicle, subscribe_json};
 use super::{load, open, put_json, sleep_until, stop_signal, unix_now, Common, Failure};
 
 /// What `--help` says this process is.
@@ -37,19 +37,8 @@ pub fn interface() -> String {
 }
 
 pub fn main(args: ChannelSimArgs) -> i32 {
-    super::init_tracing();
-    if args.common.interface {
-        print!("{}", interface());
-        return 0;
-    }
-    match super::block_on(run(args)) {
-        Ok(()) => 0,
-        Err(f) => f.exit_code("channel-sim"),
-    }
-}
-
-fn id_of(key: &str) -> Option<&str> {
-    key.split('/').nth(1)
+    let iface = args.common.interface.then(interface);
+    super::process_main("channel-sim", iface, run(args))
 }
 
 async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
@@ -62,48 +51,28 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
     let setpoints: Arc<Mutex<Vec<Option<SetpointMsg>>>> = Arc::new(Mutex::new(vec![None; n]));
     let sp = setpoints.clone();
     let sp_ids = ids.clone();
-    session
-        .declare_subscriber("shoal/*/setpoint")
-        .callback(move |s| {
-            let Some(i) =
-                id_of(s.key_expr().as_str()).and_then(|id| sp_ids.iter().position(|x| x == id))
-            else {
-                return;
-            };
-            if let Some(msg) = s
-                .payload()
-                .try_to_string()
-                .ok()
-                .and_then(|t| serde_json::from_str::<SetpointMsg>(&t).ok())
-            {
+    subscribe_json(
+        &session,
+        "shoal/*/setpoint",
+        move |key, msg: SetpointMsg| {
+            if let Some(i) = key_vehicle(key).and_then(|id| sp_ids.iter().position(|x| x == id)) {
                 sp.lock().unwrap()[i] = Some(msg);
             }
-        })
-        .background()
-        .await
-        .map_err(|e| anyhow!("subscribing to setpoints: {e}"))?;
+        },
+    )
+    .await?;
     let (tx_in, mut frames) = mpsc::unbounded_channel::<(usize, AcousticMsg)>();
     let tx_ids = ids.clone();
-    session
-        .declare_subscriber("shoal/*/acoustic/tx")
-        .callback(move |s| {
-            let Some(i) =
-                id_of(s.key_expr().as_str()).and_then(|id| tx_ids.iter().position(|x| x == id))
-            else {
-                return;
-            };
-            if let Some(msg) = s
-                .payload()
-                .try_to_string()
-                .ok()
-                .and_then(|t| serde_json::from_str::<AcousticMsg>(&t).ok())
-            {
+    subscribe_json(
+        &session,
+        "shoal/*/acoustic/tx",
+        move |key, msg: AcousticMsg| {
+            if let Some(i) = key_vehicle(key).and_then(|id| tx_ids.iter().position(|x| x == id)) {
                 let _ = tx_in.send((i, msg));
             }
-        })
-        .background()
-        .await
-        .map_err(|e| anyhow!("subscribing to the gateways' frames: {e}"))?;
+        },
+    )
+    .await?;
 
     let mut vehicles: Vec<Vehicle> = m
         .vehicles

@@ -17,6 +17,7 @@ use shoal_core::seed::link_stream;
 use shoal_core::topics::{self, AcousticMsg};
 use tokio::sync::mpsc;
 
+use super::subscribe_json;
 use super::{load, open, put_json, stop_signal, unix_now, vehicle_index, Common, Failure};
 
 /// What `--help` says this process is.
@@ -64,15 +65,8 @@ pub fn interface(id: &str) -> String {
 }
 
 pub fn main(args: EmuArgs) -> i32 {
-    super::init_tracing();
-    if args.common.interface {
-        print!("{}", interface(&args.vehicle));
-        return 0;
-    }
-    match super::block_on(run(args)) {
-        Ok(()) => 0,
-        Err(f) => f.exit_code("uwm2000-emu"),
-    }
+    let iface = args.common.interface.then(|| interface(&args.vehicle));
+    super::process_main("uwm2000-emu", iface, run(args))
 }
 
 /// A pseudo-terminal pair; the emulator keeps the slave open too, so the master reads
@@ -199,21 +193,14 @@ async fn run(args: EmuArgs) -> Result<(), Failure> {
     let session = open(&args.common).await?;
 
     let (rx_tx, mut from_water) = mpsc::unbounded_channel::<AcousticMsg>();
-    session
-        .declare_subscriber(topics::acoustic_rx(&id))
-        .callback(move |s| {
-            if let Some(msg) = s
-                .payload()
-                .try_to_string()
-                .ok()
-                .and_then(|t| serde_json::from_str(&t).ok())
-            {
-                let _ = rx_tx.send(msg);
-            }
-        })
-        .background()
-        .await
-        .map_err(|e| anyhow!("subscribing to the water: {e}"))?;
+    subscribe_json(
+        &session,
+        &topics::acoustic_rx(&id),
+        move |_, msg: AcousticMsg| {
+            let _ = rx_tx.send(msg);
+        },
+    )
+    .await?;
     let (cmd_tx, mut commands) = mpsc::unbounded_channel::<String>();
     session
         .declare_subscriber(format!("shoal/{id}/emu/command"))

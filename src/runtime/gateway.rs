@@ -15,6 +15,7 @@ use shoal_gateway::{Due, GatewayNode, Inbound};
 use tokio::sync::mpsc;
 
 use super::serial::{self, LinkSpec};
+use super::subscribe_json;
 use super::{
     load, open, put_json, sleep_until, stop_signal, unix_now, vehicle_index, Common, Failure,
 };
@@ -60,15 +61,8 @@ pub fn interface(id: &str) -> String {
 }
 
 pub fn main(args: GatewayArgs) -> i32 {
-    super::init_tracing();
-    if args.common.interface {
-        print!("{}", interface(&args.vehicle));
-        return 0;
-    }
-    match super::block_on(run(args)) {
-        Ok(()) => 0,
-        Err(f) => f.exit_code("gateway"),
-    }
+    let iface = args.common.interface.then(|| interface(&args.vehicle));
+    super::process_main("gateway", iface, run(args))
 }
 
 /// The link driver's boundary: frames to send, and frames received with their time.
@@ -79,21 +73,14 @@ pub struct LinkDriver {
 
 async fn sim_link(session: &zenoh::Session, id: &str) -> Result<LinkDriver, Failure> {
     let (in_tx, incoming) = mpsc::unbounded_channel();
-    session
-        .declare_subscriber(topics::acoustic_rx(id))
-        .callback(move |s| {
-            if let Some(m) = s
-                .payload()
-                .try_to_string()
-                .ok()
-                .and_then(|t| serde_json::from_str::<AcousticMsg>(&t).ok())
-            {
-                let _ = in_tx.send(m);
-            }
-        })
-        .background()
-        .await
-        .map_err(|e| anyhow!("subscribing to the simulated water: {e}"))?;
+    subscribe_json(
+        session,
+        &topics::acoustic_rx(id),
+        move |_, m: AcousticMsg| {
+            let _ = in_tx.send(m);
+        },
+    )
+    .await?;
     let (outgoing, mut out_rx) = mpsc::unbounded_channel::<AcousticMsg>();
     let s = session.clone();
     let key = topics::acoustic_tx(id);
@@ -132,21 +119,10 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
     let ids: Vec<String> = m.vehicles.iter().map(|v| v.id.clone()).collect();
 
     let (state_tx, mut states) = mpsc::unbounded_channel::<SharedState>();
-    session
-        .declare_subscriber(topics::state(&id))
-        .callback(move |s| {
-            if let Some(msg) = s
-                .payload()
-                .try_to_string()
-                .ok()
-                .and_then(|t| serde_json::from_str::<StateMsg>(&t).ok())
-            {
-                let _ = state_tx.send(msg.to_state(me as u16));
-            }
-        })
-        .background()
-        .await
-        .map_err(|e| anyhow!("subscribing to the agent's state: {e}"))?;
+    subscribe_json(&session, &topics::state(&id), move |_, msg: StateMsg| {
+        let _ = state_tx.send(msg.to_state(me as u16));
+    })
+    .await?;
     let (mut link, serial_state) = match &spec {
         LinkSpec::Sim => (sim_link(&session, &id).await?, None),
         LinkSpec::Serial { path, baud, .. } => {

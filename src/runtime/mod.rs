@@ -226,3 +226,52 @@ pub async fn put_json<T: serde::Serialize>(s: &zenoh::Session, key: &str, v: &T)
 pub fn recorder_time(r: &recorder::Recorder) -> f64 {
     r.latest_t()
 }
+
+/// Subscribes to `key` for the rest of the session, handing each sample's key and its
+/// JSON payload, parsed as `T`, to `f`. Payloads that are not a `T` are skipped (and
+/// logged at debug level): a stray message must not stop a process.
+pub async fn subscribe_json<T, F>(session: &zenoh::Session, key: &str, f: F) -> Result<()>
+where
+    T: serde::de::DeserializeOwned,
+    F: Fn(&str, T) + Send + Sync + 'static,
+{
+    session
+        .declare_subscriber(key)
+        .callback(move |s| {
+            let parsed = s
+                .payload()
+                .try_to_string()
+                .ok()
+                .and_then(|t| serde_json::from_str::<T>(&t).ok());
+            match parsed {
+                Some(v) => f(s.key_expr().as_str(), v),
+                None => tracing::debug!("{}: not the expected JSON payload", s.key_expr()),
+            }
+        })
+        .background()
+        .await
+        .map_err(|e| anyhow!("subscribing to {key}: {e}"))
+}
+
+/// The `main` of a runtime process: tracing, `--interface`, the async body, the exit
+/// status.
+pub fn process_main(
+    program: &str,
+    interface: Option<String>,
+    body: impl std::future::Future<Output = Result<(), Failure>>,
+) -> i32 {
+    init_tracing();
+    if let Some(text) = interface {
+        print!("{text}");
+        return 0;
+    }
+    match block_on(body) {
+        Ok(()) => 0,
+        Err(f) => f.exit_code(program),
+    }
+}
+
+/// The vehicle id in a `shoal/<id>/...` key.
+pub fn key_vehicle(key: &str) -> Option<&str> {
+    key.split('/').nth(1)
+}

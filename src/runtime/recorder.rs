@@ -4,10 +4,11 @@
 
 use std::sync::{Arc, Mutex};
 
-use anyhow::anyhow;
 use shoal_core::record::{parse_event, LinkEvent, RunLog, Sample};
 use shoal_core::topics::{self, FormationMsg, NavMsg};
 use shoal_core::{Mission, Point};
+
+use super::subscribe_json;
 
 #[derive(Default)]
 struct Rec {
@@ -26,11 +27,7 @@ pub struct Recorder {
 }
 
 fn id_index(m: &Mission, key: &str) -> Option<usize> {
-    key.split('/').nth(1).and_then(|id| m.vehicle_index(id))
-}
-
-fn text(s: &zenoh::sample::Sample) -> Option<String> {
-    s.payload().try_to_string().ok().map(|c| c.into_owned())
+    super::key_vehicle(key).and_then(|id| m.vehicle_index(id))
 }
 
 impl Recorder {
@@ -49,73 +46,51 @@ impl Recorder {
         let tick_of = move |t: f64| (t / cp).round() as usize;
 
         let r = rec.clone();
-        session
-            .declare_subscriber("shoal/*/nav")
-            .callback(move |s| {
-                let Some(i) = id_index(&r.mission, s.key_expr().as_str()) else {
-                    return;
-                };
-                let Some(msg) = text(&s).and_then(|t| serde_json::from_str::<NavMsg>(&t).ok())
-                else {
-                    return;
-                };
-                let k = tick_of(msg.t_s);
-                let mut g = r.inner.lock().unwrap();
-                if k < ticks {
-                    g.nav[k * n + i] = Some(msg);
-                }
-                g.latest_t = g.latest_t.max(msg.t_s);
-            })
-            .background()
-            .await
-            .map_err(|e| anyhow!("recorder: {e}"))?;
+        subscribe_json(session, "shoal/*/nav", move |key, msg: NavMsg| {
+            let Some(i) = id_index(&r.mission, key) else {
+                return;
+            };
+            let k = tick_of(msg.t_s);
+            let mut g = r.inner.lock().unwrap();
+            if k < ticks {
+                g.nav[k * n + i] = Some(msg);
+            }
+            g.latest_t = g.latest_t.max(msg.t_s);
+        })
+        .await?;
         let r = rec.clone();
-        session
-            .declare_subscriber("shoal/*/formation")
-            .callback(move |s| {
-                let Some(i) = id_index(&r.mission, s.key_expr().as_str()) else {
-                    return;
-                };
-                let Some(msg) =
-                    text(&s).and_then(|t| serde_json::from_str::<FormationMsg>(&t).ok())
-                else {
+        subscribe_json(
+            session,
+            "shoal/*/formation",
+            move |key, msg: FormationMsg| {
+                let Some(i) = id_index(&r.mission, key) else {
                     return;
                 };
                 let k = tick_of(msg.t_s);
                 if k < ticks {
                     r.inner.lock().unwrap().ages[k * n + i] = Some((msg.t_s, msg.estimate_age_s));
                 }
-            })
-            .background()
-            .await
-            .map_err(|e| anyhow!("recorder: {e}"))?;
+            },
+        )
+        .await?;
         let r = rec.clone();
-        session
-            .declare_subscriber(topics::CHANNEL_EVENTS)
-            .callback(move |s| {
-                let Some(batch) =
-                    text(&s).and_then(|t| serde_json::from_str::<Vec<serde_json::Value>>(&t).ok())
-                else {
-                    return;
-                };
+        subscribe_json(
+            session,
+            topics::CHANNEL_EVENTS,
+            move |_, batch: Vec<serde_json::Value>| {
                 let evs: Vec<LinkEvent> = batch
                     .iter()
                     .filter_map(|v| parse_event(&r.mission, v))
                     .collect();
                 r.inner.lock().unwrap().events.extend(evs);
-            })
-            .background()
-            .await
-            .map_err(|e| anyhow!("recorder: {e}"))?;
+            },
+        )
+        .await?;
         let r = rec.clone();
-        session
-            .declare_subscriber("shoal/*/gateway/events")
-            .callback(move |s| {
-                let Some(v) =
-                    text(&s).and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-                else {
-                    return;
-                };
+        subscribe_json(
+            session,
+            "shoal/*/gateway/events",
+            move |_, v: serde_json::Value| {
                 let Some(e) = parse_event(&r.mission, &v) else {
                     return;
                 };
@@ -125,10 +100,9 @@ impl Recorder {
                     g.overhead.push(h - e.t_s);
                 }
                 g.events.push(e);
-            })
-            .background()
-            .await
-            .map_err(|e| anyhow!("recorder: {e}"))?;
+            },
+        )
+        .await?;
         Ok(rec)
     }
 
