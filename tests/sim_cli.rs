@@ -512,3 +512,21 @@ fn a_mission_without_a_key_runs_untagged_and_says_so() {
         Some(17)
     );
 }
+
+/// Beyond the paper: the `plan` predictor under the same constraints comes within a
+/// few metres of the ideal channel, where dead reckoning is four times worse.
+#[test]
+fn the_plan_predictor_beats_dead_reckoning_under_the_papers_constraints() {
+    let s = Scratch::new("plan");
+    let plan = sim("configs/beyond-paper/fig2-plan.toml", &s.path("plan"));
+    let dr = sim("configs/paper/fig2-constrained.toml", &s.path("dr"));
+    let ideal = sim("configs/paper/fig2-ideal.toml", &s.path("ideal"));
+    let (p, d, i) = (
+        follower(&plan, "auv2", "rms_error_m"),
+        follower(&dr, "auv2", "rms_error_m"),
+        follower(&ideal, "auv2", "rms_error_m"),
+    );
+    assert!(p < d / 3.0, "plan {p} against dead reckoning {d}");
+    assert!(p < i + 2.0, "plan {p} against the ideal channel {i}");
+    assert!(follower(&plan, "auv2", "final_error_m") < 0.5);
+}

@@ -9,7 +9,7 @@ use shoal_core::state::{Nav, Setpoint, SharedState};
 use shoal_core::waypoint::WaypointTracker;
 
 use crate::guidance;
-use crate::predictor::predict;
+use crate::predictor::{predict, LeaderPlan};
 
 /// A follower's own view of its formation error (what `shoal/<id>/formation` carries).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -38,6 +38,8 @@ enum Kind {
     },
     Follower {
         spec: FollowerSpec,
+        /// The leader's waypoint plan, when it is a top leader (for the `plan` predictor).
+        plan: Option<LeaderPlan>,
         /// The top leader's mission speed, used while no leader state is usable.
         top_speed: f64,
         last: Option<SharedState>,
@@ -73,6 +75,13 @@ impl Agent {
             },
             Role::Follower(spec) => Kind::Follower {
                 spec: spec.clone(),
+                plan: match &mission.vehicles[spec.leader_index].role {
+                    Role::Leader(l) => Some(LeaderPlan {
+                        spec: l.clone(),
+                        start: mission.vehicles[spec.leader_index].start.pos,
+                    }),
+                    Role::Follower(_) => None,
+                },
                 top_speed: mission.top_leader_speed(index),
                 last: None,
                 hold_heading: None,
@@ -169,6 +178,7 @@ impl Agent {
             }
             Kind::Follower {
                 spec,
+                plan,
                 top_speed,
                 last,
                 hold_heading,
@@ -177,7 +187,7 @@ impl Agent {
                 match usable {
                     Some(s) => {
                         *hold_heading = None;
-                        let est = predict(spec.predictor, &s, now);
+                        let est = predict(spec.predictor, plan.as_ref(), &s, now);
                         let (ex, ey) =
                             formation_error(est.pos, est.frame_angle, spec.offset, nav.pos);
                         let (h, u) = guidance::command(

@@ -277,6 +277,10 @@ impl Guidance {
 pub enum PredictorKind {
     Hold,
     DeadReckoning,
+    /// shoal's own: advance the leader along its waypoint plan (every vehicle reads the
+    /// same mission file), so a follower anticipates its leader's turns between fixes.
+    /// Only for a follower of a top leader.
+    Plan,
 }
 
 impl PredictorKind {
@@ -284,6 +288,7 @@ impl PredictorKind {
         match self {
             PredictorKind::Hold => "hold",
             PredictorKind::DeadReckoning => "dead-reckoning",
+            PredictorKind::Plan => "plan",
         }
     }
 }
@@ -587,6 +592,22 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
         }
     }
 
+    // The plan predictor follows a waypoint plan: only a top leader has one.
+    for (i, v) in vobjs.iter().enumerate() {
+        if v.table.get("predictor").and_then(|p| p.as_str()) == Some("plan") {
+            if let Some(j) = leader_of[i] {
+                if leader_of[j].is_some() {
+                    errs.push(
+                        v.at("predictor"),
+                        format!(
+                            "\"plan\" follows a leader's waypoint plan, and {} is a follower; use \"dead-reckoning\"",
+                            ids[j].unwrap_or("?")
+                        ),
+                    );
+                }
+            }
+        }
+    }
     // Outages on one link name two vehicles.
     if let Some(c) = channel.as_mut() {
         let find = |id: &str| ids.iter().position(|x| *x == Some(id));
@@ -1108,11 +1129,12 @@ fn read_vehicle(v: &Obj, errs: &mut Errors) -> (Option<Vehicle>, Option<String>)
             let predictor = match v.str("predictor", errs).unwrap_or(defaults::PREDICTOR) {
                 "hold" => Some(PredictorKind::Hold),
                 "dead-reckoning" => Some(PredictorKind::DeadReckoning),
+                "plan" => Some(PredictorKind::Plan),
                 other => {
                     errs.push(
                         v.at("predictor"),
                         format!(
-                            "unknown predictor \"{other}\" (expected \"hold\" or \"dead-reckoning\")"
+                            "unknown predictor \"{other}\" (expected \"hold\", \"dead-reckoning\" or \"plan\")"
                         ),
                     );
                     None

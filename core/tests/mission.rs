@@ -406,3 +406,24 @@ fn timing_is_checked_against_the_codec_and_the_run() {
     ))
     .is_ok());
 }
+
+#[test]
+fn the_plan_predictor_needs_a_leader_with_a_plan() {
+    let ok = BASE.replace(
+        "offset = { x = -20.0, y = -30.0 }",
+        "offset = { x = -20.0, y = -30.0 }\npredictor = \"plan\"",
+    );
+    let m = Mission::parse(&ok).unwrap();
+    let Role::Follower(f) = &m.vehicles[1].role else {
+        panic!()
+    };
+    assert_eq!(f.predictor, PredictorKind::Plan);
+    let chained = format!(
+        "{BASE}[[vehicle]]\nid = \"auv3\"\nrole = \"follower\"\nleader = \"auv2\"\npredictor = \"plan\"\n\
+         start = {{ e = 0.0, n = 0.0, heading_deg = 0.0 }}\noffset = {{ x = 1.0, y = 1.0 }}\n"
+    );
+    assert_error(
+        &chained,
+        "vehicle[2].predictor: \"plan\" follows a leader's waypoint plan, and auv2 is a follower",
+    );
+}
