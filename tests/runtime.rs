@@ -395,3 +395,31 @@ fn lake_trial_access_control_keeps_state_off_the_ip_link() {
         router.close().await.unwrap();
     });
 }
+
+#[test]
+fn the_run_stops_when_the_world_dies() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new("world");
+    let port = free_port();
+    let child = up(
+        "configs/paper/fig2-constrained.toml",
+        &s.path("up"),
+        port,
+        "5",
+    );
+    let pid = wait_for_pid(port, "channel-sim ", Duration::from_secs(10));
+    std::thread::sleep(Duration::from_secs(2));
+    kill(pid, libc::SIGKILL);
+    let o = wait(child, Duration::from_secs(30));
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("channel-sim (the simulated world) died"),
+        "{err}"
+    );
+    assert!(
+        run_pids(port, "channel-sim ").is_empty(),
+        "channel-sim is not restarted"
+    );
+    assert_no_process_left(port);
+}
