@@ -39,7 +39,8 @@ pub fn check_run_dir(dir: &Path) -> Result<()> {
     let mut entries =
         fs::read_dir(dir).with_context(|| format!("{}: cannot read", dir.display()))?;
     let empty = entries.next().is_none();
-    if empty || RUN_FILES.iter().any(|f| dir.join(f).exists()) {
+    // `logs/` marks a `shoal up` run that ended before it wrote its files.
+    if empty || dir.join("logs").is_dir() || RUN_FILES.iter().any(|f| dir.join(f).exists()) {
         return Ok(());
     }
     bail!(
@@ -58,7 +59,7 @@ pub fn write_run_dir(dir: &Path, mission: &Mission, log: &RunLog) -> Result<Repo
 }
 
 /// Makes `dir` ready for a new run: removes the files an earlier run wrote there (the
-/// run files and `logs/`), creating `dir` if needed. Anything else in it is left
+/// run files, `logs/` and `tty/`), creating `dir` if needed. Anything else in it is left
 /// alone: a mistyped `--out` must never wipe unrelated work.
 pub fn clear_run_dir(dir: &Path) -> Result<()> {
     fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
@@ -68,9 +69,11 @@ pub fn clear_run_dir(dir: &Path) -> Result<()> {
             fs::remove_file(&p).with_context(|| format!("{}: cannot remove", p.display()))?;
         }
     }
-    let logs = dir.join("logs");
-    if logs.is_dir() {
-        fs::remove_dir_all(&logs).with_context(|| format!("{}: cannot remove", logs.display()))?;
+    for sub in ["logs", "tty"] {
+        let p = dir.join(sub);
+        if p.is_dir() {
+            fs::remove_dir_all(&p).with_context(|| format!("{}: cannot remove", p.display()))?;
+        }
     }
     Ok(())
 }

@@ -50,7 +50,7 @@ fn up_reproduces_shoal_sim_and_serves_telemetry_to_an_outside_client() {
         }
     }
 
-    let o = wait(child, Duration::from_secs(120));
+    let o = wait_up(child, &s.path("up"), Duration::from_secs(120));
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(
         o.status.success(),
@@ -96,8 +96,9 @@ fn a_chain_of_five_holds_its_formation_over_zenoh() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let s = Scratch::new("chain");
     let port = free_port();
-    let o = wait(
+    let o = wait_up(
         up("configs/chain-5.toml", &s.path("up"), port, "20"),
+        &s.path("up"),
         Duration::from_secs(180),
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -123,7 +124,7 @@ fn a_killed_gateway_is_restarted_and_the_run_completes() {
     let pid = wait_for_pid(port, "gateway --vehicle auv2 ", Duration::from_secs(10));
     std::thread::sleep(Duration::from_secs(5)); // about 100 s of mission time
     kill(pid, libc::SIGKILL);
-    let o = wait(child, Duration::from_secs(120));
+    let o = wait_up(child, &s.path("up"), Duration::from_secs(120));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let sum = summary(&s.path("up"));
     assert_eq!(sum["restarts"]["gateway-auv2"].as_u64(), Some(1), "{sum}");
@@ -169,9 +170,21 @@ fn a_second_death_stops_the_run_and_names_the_child() {
         );
         std::thread::sleep(Duration::from_millis(100));
     };
-    std::thread::sleep(Duration::from_secs(2));
+    // Wait until the restarted agent has resumed (it logs so), however loaded the machine.
+    let log = s.path("up/logs/agent-auv1.log");
+    let t0 = Instant::now();
+    while !fs::read_to_string(&log)
+        .unwrap_or_default()
+        .contains("resuming mid-mission")
+    {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the restarted agent never resumed"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
     kill(second, libc::SIGKILL);
-    let o = wait(child, Duration::from_secs(30));
+    let o = wait_up(child, &s.path("up"), Duration::from_secs(30));
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("agent-auv1 died a second time"), "{err}");
@@ -197,7 +210,7 @@ fn sigint_stops_every_process_and_exits_130() {
     wait_for_pid(port, "channel-sim ", Duration::from_secs(10));
     std::thread::sleep(Duration::from_secs(2));
     kill(child.id() as i32, libc::SIGINT);
-    let o = wait(child, Duration::from_secs(30));
+    let o = wait_up(child, &s.path("up"), Duration::from_secs(30));
     assert_eq!(
         o.status.code(),
         Some(130),
@@ -295,6 +308,18 @@ fn every_binary_has_help_version_and_interface() {
             env!("CARGO_BIN_EXE_channel-sim"),
             vec!["--mission", "configs/chain-5.toml", "--interface"],
         ),
+        (
+            env!("CARGO_BIN_EXE_uwm2000-emu"),
+            vec![
+                "--mission",
+                "configs/chain-5.toml",
+                "--vehicle",
+                "auv2",
+                "--path",
+                "/tmp/x",
+                "--interface",
+            ],
+        ),
     ] {
         let o = Command::new(bin)
             .args(&args)
@@ -312,6 +337,11 @@ fn every_binary_has_help_version_and_interface() {
             assert!(o.status.success() && !o.stdout.is_empty(), "{bin} {flag}");
         }
     }
+    let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(["router", "--help"])
+        .output()
+        .unwrap();
+    assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("--zenoh"));
     let o = Command::new(env!("CARGO_BIN_EXE_agent"))
         .args([
             "--mission",
@@ -364,6 +394,25 @@ fn lake_trial_access_control_keeps_state_off_the_ip_link() {
             .unwrap();
         tokio::time::sleep(Duration::from_millis(1500)).await;
 
+        // A positive control first: the shore's own keys do reach the vehicle, so the
+        // routes are up before anything is judged absent.
+        let onboard_any = onboard.declare_subscriber("shoal/shore/**").await.unwrap();
+        let t0 = std::time::Instant::now();
+        loop {
+            shore.put("shoal/shore/note", "{}").await.unwrap();
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            if onboard_any.try_recv().unwrap().is_some() {
+                break;
+            }
+            assert!(
+                t0.elapsed() < Duration::from_secs(10),
+                "no route from the shore at all"
+            );
+        }
+        let forged_nav = onboard
+            .declare_subscriber("shoal/auv1/setpoint")
+            .await
+            .unwrap();
         for _ in 0..5 {
             onboard.put("shoal/auv1/state", "{}").await.unwrap();
             onboard.put("shoal/auv1/acoustic/tx", "{}").await.unwrap();
@@ -371,6 +420,10 @@ fn lake_trial_access_control_keeps_state_off_the_ip_link() {
             onboard.put("shoal/auv1/formation", "{}").await.unwrap();
             shore
                 .put("shoal/auv1/received", "{\"forged\":true}")
+                .await
+                .unwrap();
+            shore
+                .put("shoal/auv1/setpoint", "{\"forged\":true}")
                 .await
                 .unwrap();
             tokio::time::sleep(Duration::from_millis(100)).await;
@@ -389,6 +442,10 @@ fn lake_trial_access_control_keeps_state_off_the_ip_link() {
         assert!(
             onboard_sub.try_recv().unwrap().is_none(),
             "the shore injected a state"
+        );
+        assert!(
+            forged_nav.try_recv().unwrap().is_none(),
+            "the shore steered the vehicle"
         );
         onboard.close().await.unwrap();
         shore.close().await.unwrap();
@@ -410,7 +467,7 @@ fn the_run_stops_when_the_world_dies() {
     let pid = wait_for_pid(port, "channel-sim ", Duration::from_secs(10));
     std::thread::sleep(Duration::from_secs(2));
     kill(pid, libc::SIGKILL);
-    let o = wait(child, Duration::from_secs(30));
+    let o = wait_up(child, &s.path("up"), Duration::from_secs(30));
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(

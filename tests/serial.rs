@@ -36,8 +36,9 @@ fn the_dry_run_over_emulated_modems_matches_shoal_sim() {
         .unwrap()
         .success());
     let port = free_port();
-    let o = wait(
+    let o = wait_up(
         up_with(mission, &s.path("up"), port, "10", &["--link", "emu"]),
+        &s.path("up"),
         Duration::from_secs(150),
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -65,7 +66,7 @@ fn garbage_and_bit_flips_are_dropped_and_counted_and_the_run_completes() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let s = Scratch::new("noise");
     let port = free_port();
-    let o = wait(
+    let o = wait_up(
         up_with(
             "configs/paper/fig2-constrained.toml",
             &s.path("up"),
@@ -80,6 +81,7 @@ fn garbage_and_bit_flips_are_dropped_and_counted_and_the_run_completes() {
                 "0.01",
             ],
         ),
+        &s.path("up"),
         Duration::from_secs(150),
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -150,7 +152,7 @@ fn a_vanishing_port_takes_the_link_down_and_up_without_a_restart() {
         session.close().await.unwrap();
         seen
     });
-    let o = wait(child, Duration::from_secs(150));
+    let o = wait_up(child, &s.path("up"), Duration::from_secs(150));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // Up (maybe after a moment down at the start, before the emulator's port appears),
     // then down while the port is gone, then up again.

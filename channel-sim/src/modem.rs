@@ -155,6 +155,8 @@ impl Modem {
     pub fn drop_serial(&mut self) {
         self.inbound.clear();
         self.outbound.clear();
+        self.in_free_at = f64::NEG_INFINITY;
+        self.out_free_at = f64::NEG_INFINITY;
     }
 }
 

@@ -90,6 +90,15 @@ impl GatewayNode {
         Some(d)
     }
 
+    /// What [`GatewayNode::due`] would start at `tick` by the schedule or a pending poll
+    /// answer, without taking it (the modem may still be busy then).
+    pub fn peek_due(&self, tick: u64) -> Option<Due> {
+        self.pending
+            .front()
+            .copied()
+            .or_else(|| self.mac.due(self.me as usize, tick))
+    }
+
     /// The state frame to send now: the newest queued state, if it is not stale.
     pub fn state_frame(&mut self, now: f64) -> Option<(SharedState, Vec<u8>)> {
         let s = self.queue.take(now, self.max_age_s)?;

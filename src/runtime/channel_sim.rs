@@ -85,6 +85,7 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
     let steps = m.steps_per_control();
     let mut events = Vec::new();
     let mut arrived = Vec::new();
+    let mut early: std::collections::VecDeque<(usize, AcousticMsg)> = Default::default();
     let mut positions: Vec<Point> = vec![Point::default(); n];
     // The world starts at mission time 0 whenever it is started: it is the reference.
     let mut k = 0u64;
@@ -109,7 +110,16 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
                 positions[i] = nav.pos;
                 put_json(&session, &topics::nav(&ids[i]), &NavMsg::from(&nav)).await;
             }
-            while let Ok((src, f)) = frames.try_recv() {
+            // A frame goes on the water at its own stamp: one stamped after this tick
+            // waits for its tick (as the gateway's clock may run ahead of this one).
+            while let Ok(item) = frames.try_recv() {
+                early.push_back(item);
+            }
+            early
+                .make_contiguous()
+                .sort_by(|a, b| a.1.t_s.total_cmp(&b.1.t_s));
+            while early.front().is_some_and(|(_, f)| f.t_s <= t + 1e-9) {
+                let (src, f) = early.pop_front().expect("checked");
                 let Ok(bytes) = hex::decode(&f.hex) else {
                     continue;
                 };
@@ -126,8 +136,7 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
                         FrameKind::State
                     },
                     seq: f.seq,
-                    // A frame is on the water from its stamp; it cannot start in the past.
-                    t_send_s: f.t_s.min(t),
+                    t_send_s: f.t_s,
                     slot: f.slot,
                     bytes,
                 };

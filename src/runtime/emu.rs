@@ -120,13 +120,34 @@ fn open_pty() -> anyhow::Result<Pty> {
     })
 }
 
-/// Points `link` at `target`, atomically (a temporary symlink renamed over it).
+/// Points `link` at `target`, atomically: a temporary symlink of this process in the
+/// same folder is renamed over it. Anything at `link` that is not a symlink is refused
+/// (the emulator must never replace a real device or file).
 fn point(link: &Path, target: &Path) -> anyhow::Result<()> {
-    let tmp = link.with_extension("new");
+    if let Ok(md) = std::fs::symlink_metadata(link) {
+        if !md.file_type().is_symlink() {
+            return Err(anyhow!(
+                "{}: exists and is not a symlink; refusing to replace it",
+                link.display()
+            ));
+        }
+    }
+    let name = link
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = link.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
     let _ = std::fs::remove_file(&tmp);
     std::os::unix::fs::symlink(target, &tmp)
         .with_context(|| format!("{}: cannot create a symlink", tmp.display()))?;
     std::fs::rename(&tmp, link).with_context(|| format!("{}: cannot replace", link.display()))
+}
+
+/// Removes the stable path if it is our symlink.
+fn unlink(link: &Path) {
+    if std::fs::symlink_metadata(link).is_ok_and(|m| m.file_type().is_symlink()) {
+        let _ = std::fs::remove_file(link);
+    }
 }
 
 fn read_master(p: &Pty, out: &mut Vec<u8>) {
@@ -141,16 +162,18 @@ fn read_master(p: &Pty, out: &mut Vec<u8>) {
     }
 }
 
+/// Writes what the pseudo-terminal takes; returns how many bytes it did not.
 fn write_master(p: &Pty, bytes: &[u8]) -> usize {
     // SAFETY: writing a local buffer to a non-blocking fd we own.
     let n = unsafe { libc::write(p.master.as_raw_fd(), bytes.as_ptr().cast(), bytes.len()) };
-    n.max(0) as usize
+    bytes.len() - (n.max(0) as usize).min(bytes.len())
 }
 
-fn parse_vanish(v: &str) -> Option<(f64, f64)> {
+/// `AT:FOR` in mission seconds (AT >= 0, FOR > 0).
+pub fn parse_vanish(v: &str) -> Option<(f64, f64)> {
     let (a, b) = v.split_once(':')?;
     let (a, b): (f64, f64) = (a.parse().ok()?, b.parse().ok()?);
-    (a >= 0.0 && b > 0.0).then_some((a, b))
+    (a.is_finite() && b.is_finite() && a >= 0.0 && b > 0.0).then_some((a, b))
 }
 
 async fn run(args: EmuArgs) -> Result<(), Failure> {
@@ -190,6 +213,9 @@ async fn run(args: EmuArgs) -> Result<(), Failure> {
         ..Default::default()
     };
     let mut modem = Modem::new(cfg, link_stream(m.seed, "modem-noise", &id, &id));
+    let mut pty = Some(open_pty()?);
+    point(&args.path, &pty.as_ref().unwrap().name)?;
+    println!("uwm2000-emu {id}: serial port at {}", args.path.display());
     let session = open(&args.common).await?;
 
     let (rx_tx, mut from_water) = mpsc::unbounded_channel::<AcousticMsg>();
@@ -213,9 +239,6 @@ async fn run(args: EmuArgs) -> Result<(), Failure> {
         .await
         .map_err(|e| anyhow!("subscribing to commands: {e}"))?;
 
-    let mut pty = Some(open_pty()?);
-    point(&args.path, &pty.as_ref().unwrap().name)?;
-    println!("uwm2000-emu {id}: serial port at {}", args.path.display());
     tracing::info!(
         "uwm2000-emu {id}: {} -> {}",
         args.path.display(),
@@ -234,7 +257,7 @@ async fn run(args: EmuArgs) -> Result<(), Failure> {
         tokio::select! {
             _ = tokio::time::sleep(Duration::from_millis(1)) => {}
             sig = &mut stop => {
-                let _ = std::fs::remove_file(&args.path);
+                unlink(&args.path);
                 let _ = session.close().await;
                 return Err(Failure::Signal(sig));
             }
@@ -257,9 +280,10 @@ async fn run(args: EmuArgs) -> Result<(), Failure> {
         match (present, pty.is_some()) {
             (false, true) => {
                 tracing::info!("uwm2000-emu {id}: the port vanishes at mission time {now:.1} s");
+                // The path goes first, so nothing reopens a pseudo-terminal about to be reused.
+                unlink(&args.path);
                 pty = None;
                 modem.drop_serial();
-                let _ = std::fs::remove_file(&args.path);
             }
             (true, false) => {
                 let p = open_pty()?;
@@ -309,9 +333,12 @@ async fn run(args: EmuArgs) -> Result<(), Failure> {
                 modem.from_water(now, &bytes);
             }
         }
-        let out = modem.to_host(now);
-        if let (Some(p), false) = (&pty, out.is_empty()) {
-            write_master(p, &out);
+        if let Some(p) = &pty {
+            let out = modem.to_host(now);
+            if !out.is_empty() {
+                let lost = write_master(p, &out);
+                modem.counters.overflow_bytes += lost as u64;
+            }
         }
         if now - last_status >= 1.0 {
             last_status = now;
@@ -327,7 +354,7 @@ async fn run(args: EmuArgs) -> Result<(), Failure> {
     }
     let _ = me;
     tracing::info!("uwm2000-emu {id}: mission over; {:?}", modem.counters);
-    let _ = std::fs::remove_file(&args.path);
+    unlink(&args.path);
     tokio::time::sleep(Duration::from_millis(200)).await;
     let _ = session.close().await;
     Ok(())

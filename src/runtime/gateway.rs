@@ -12,6 +12,7 @@ use shoal_core::record::{event_json, FrameKind, LinkEvent, LinkEventKind};
 use shoal_core::state::SharedState;
 use shoal_core::topics::{self, AcousticMsg, GatewayStatusMsg, StateMsg};
 use shoal_gateway::{Due, GatewayNode, Inbound};
+use std::time::Duration;
 use tokio::sync::mpsc;
 
 use super::serial::{self, LinkSpec};
@@ -95,6 +96,18 @@ async fn sim_link(session: &zenoh::Session, id: &str) -> Result<LinkDriver, Fail
 async fn run(args: GatewayArgs) -> Result<(), Failure> {
     let (lm, clock) = load(&args.common)?;
     let spec = LinkSpec::parse(&args.link).map_err(Failure::BadInput)?;
+    if let Some(log) = &args.serial_log {
+        if spec == LinkSpec::Sim {
+            return Err(Failure::BadInput(
+                "--serial-log: only with a serial link (serial:PATH or emu:PATH)".into(),
+            ));
+        }
+        std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(log)
+            .map_err(|e| Failure::BadInput(format!("--serial-log: {}: {e}", log.display())))?;
+    }
     if let LinkSpec::Serial {
         emulated: false, ..
     } = spec
@@ -125,9 +138,19 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
     .await?;
     let (mut link, serial_state) = match &spec {
         LinkSpec::Sim => (sim_link(&session, &id).await?, None),
-        LinkSpec::Serial { path, baud, .. } => {
-            let (d, st) = serial::spawn(path.clone(), *baud, clock, args.serial_log.clone())
-                .map_err(|e| anyhow!("starting the serial link: {e}"))?;
+        LinkSpec::Serial {
+            path,
+            baud,
+            emulated,
+        } => {
+            let (d, st) = serial::spawn(
+                path.clone(),
+                *baud,
+                *emulated,
+                clock,
+                args.serial_log.clone(),
+            )
+            .map_err(|e| anyhow!("starting the serial link: {e}"))?;
             (d, Some((st, *baud)))
         }
     };
@@ -149,11 +172,14 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
     let ticks = m.control_ticks();
     let status_every = ((1.0 / cp).round() as u64).max(1);
     let (mut frames_in, mut frames_out) = (0u64, 0u64);
+    let mut early_states: Vec<SharedState> = Vec::new();
+    let mut early_frames: std::collections::VecDeque<AcousticMsg> = Default::default();
     let mut k = (clock.mission_time(unix_now()) / cp).ceil().max(0.0) as u64;
     let stop = stop_signal(args.common.exit_with_parent);
     tokio::pin!(stop);
     tracing::info!(
-        "gateway {id}: link sim, started at mission time {:.1} s",
+        "gateway {id}: link {}, started at mission time {:.1} s",
+        args.link,
         m.tick_time(k)
     );
     while k < ticks {
@@ -170,10 +196,85 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
         let now_k = ((clock.mission_time(unix_now()) / cp).floor() as u64).min(ticks - 1);
         while k <= now_k {
             let t = m.tick_time(k);
-            while let Ok(s) = states.try_recv() {
-                node.queue.offer(s);
+            // The agent's states up to this tick (a state stamped later waits for its
+            // tick, as in shoal sim, where a tick's broadcast is its time of fix).
+            while let Ok(st) = states.try_recv() {
+                early_states.push(st);
             }
+            // At a live state slot, give the agent a moment to publish this tick's
+            // state: its time of fix is then the slot's scheduled time.
+            if k == now_k
+                && matches!(node.peek_due(k), Some(Due::State { .. }))
+                && !early_states.iter().any(|st| st.t_fix_s >= t - 1e-9)
+            {
+                let wait = Duration::from_secs_f64(cp / clock.warp / 2.0);
+                if let Ok(Some(st)) = tokio::time::timeout(wait, states.recv()).await {
+                    early_states.push(st);
+                }
+                while let Ok(st) = states.try_recv() {
+                    early_states.push(st);
+                }
+            }
+            early_states.retain(|st| {
+                if st.t_fix_s <= t + 1e-9 {
+                    node.queue.offer(*st);
+                    false
+                } else {
+                    true
+                }
+            });
+            if let Some(due) = node.due(k, t) {
+                let out = match due {
+                    Due::State { slot } => node.state_frame(t).map(|(s, b)| AcousticMsg {
+                        t_s: t,
+                        src: id.clone(),
+                        dst: None,
+                        kind: "state".into(),
+                        seq: s.seq,
+                        slot,
+                        hex: hex::encode(b),
+                    }),
+                    Due::Request { target, slot } => {
+                        let (seq, b) = node.request_frame(target, t);
+                        Some(AcousticMsg {
+                            t_s: t,
+                            src: id.clone(),
+                            dst: Some(ids[target as usize].clone()),
+                            kind: "request".into(),
+                            seq,
+                            slot,
+                            hex: hex::encode(b),
+                        })
+                    }
+                };
+                let fits = |msg: &AcousticMsg| {
+                    slot_capacity.is_none_or(|cap| {
+                        shoal_gateway::framer::encoded_len(msg.hex.len() / 2) <= cap
+                    })
+                };
+                match out {
+                    Some(msg) if !fits(&msg) => {
+                        oversize += 1;
+                        tracing::warn!(
+                            "gateway {id}: a {}-byte frame does not fit its slot; not sent",
+                            msg.hex.len() / 2
+                        );
+                    }
+                    Some(msg) => {
+                        frames_out += 1;
+                        let _ = link.outgoing.send(msg);
+                    }
+                    None => tracing::debug!(
+                        "gateway {id}: slot at {t:.1} s with no fresh state to send"
+                    ),
+                }
+            }
+            // Frames whose reception ends by this tick, in order; later ones wait.
             while let Ok(f) = link.incoming.try_recv() {
+                early_frames.push_back(f);
+            }
+            while early_frames.front().is_some_and(|f| f.t_s <= t + 1e-9) {
+                let f = early_frames.pop_front().expect("checked");
                 frames_in += 1;
                 let Ok(bytes) = hex::decode(&f.hex) else {
                     continue;
@@ -225,52 +326,6 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
                 // When the gateway handled it, for the link-overhead figures.
                 ev["handled_s"] = ((clock.mission_time(unix_now()) * 1e6).round() / 1e6).into();
                 put_json(&session, &topics::gateway_events(&id), &ev).await;
-            }
-            if let Some(due) = node.due(k, t) {
-                let out = match due {
-                    Due::State { slot } => node.state_frame(t).map(|(s, b)| AcousticMsg {
-                        t_s: t,
-                        src: id.clone(),
-                        dst: None,
-                        kind: "state".into(),
-                        seq: s.seq,
-                        slot,
-                        hex: hex::encode(b),
-                    }),
-                    Due::Request { target, slot } => {
-                        let (seq, b) = node.request_frame(target, t);
-                        Some(AcousticMsg {
-                            t_s: t,
-                            src: id.clone(),
-                            dst: Some(ids[target as usize].clone()),
-                            kind: "request".into(),
-                            seq,
-                            slot,
-                            hex: hex::encode(b),
-                        })
-                    }
-                };
-                let fits = |msg: &AcousticMsg| {
-                    slot_capacity.is_none_or(|cap| {
-                        shoal_gateway::framer::encoded_len(msg.hex.len() / 2) <= cap
-                    })
-                };
-                match out {
-                    Some(msg) if !fits(&msg) => {
-                        oversize += 1;
-                        tracing::warn!(
-                            "gateway {id}: a {}-byte frame does not fit its slot; not sent",
-                            msg.hex.len() / 2
-                        );
-                    }
-                    Some(msg) => {
-                        frames_out += 1;
-                        let _ = link.outgoing.send(msg);
-                    }
-                    None => tracing::debug!(
-                        "gateway {id}: slot at {t:.1} s with no fresh state to send"
-                    ),
-                }
             }
             if k.is_multiple_of(status_every) {
                 let mut drops: BTreeMap<String, u64> = node

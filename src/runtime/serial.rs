@@ -8,6 +8,7 @@
 
 use std::fs::File;
 use std::io::{Read, Write};
+
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -82,120 +83,154 @@ pub struct LinkState {
 pub fn spawn(
     path: PathBuf,
     baud: u32,
+    emulated: bool,
     clock: MissionClock,
     log: Option<PathBuf>,
 ) -> std::io::Result<(LinkDriver, Arc<Mutex<LinkState>>)> {
-    let (outgoing, mut out_rx) = mpsc::unbounded_channel::<AcousticMsg>();
+    let (outgoing, out_rx) = mpsc::unbounded_channel::<AcousticMsg>();
     let (in_tx, incoming) = mpsc::unbounded_channel::<AcousticMsg>();
     let state = Arc::new(Mutex::new(LinkState::default()));
     let st = state.clone();
-    let mut log = match log {
+    let log = match log {
         Some(p) => Some(File::options().create(true).append(true).open(p)?),
         None => None,
     };
     std::thread::Builder::new()
         .name("serial".into())
-        .spawn(move || {
-            let mut backoff = Duration::from_millis(100);
-            let mut deframer = Deframer::default();
-            let mut buf = [0u8; 512];
-            loop {
-                if out_rx.is_closed() {
-                    return;
-                }
-                let port = serialport::new(path.to_string_lossy(), baud)
-                    .data_bits(serialport::DataBits::Eight)
-                    .parity(serialport::Parity::None)
-                    .stop_bits(serialport::StopBits::One)
-                    .flow_control(serialport::FlowControl::None)
-                    .timeout(Duration::from_millis(5))
-                    .open();
-                let mut port = match port {
-                    Ok(p) => p,
-                    Err(e) => {
-                        {
-                            let mut s = st.lock().unwrap();
-                            if s.up {
-                                s.downs += 1;
-                            }
-                            s.up = false;
-                            s.last_error = Some(format!("{}: {e}", path.display()));
-                        }
-                        // Frames for a port that is not there are lost, and counted.
-                        while out_rx.try_recv().is_ok() {
-                            st.lock().unwrap().unsent += 1;
-                        }
-                        std::thread::sleep(backoff);
-                        backoff = (backoff * 2).min(Duration::from_secs(2));
-                        continue;
-                    }
-                };
-                backoff = Duration::from_millis(100);
-                deframer.reset();
-                {
-                    let mut s = st.lock().unwrap();
-                    s.up = true;
-                    s.ups += 1;
-                    tracing::info!("serial {}: open at {baud} baud", path.display());
-                }
-                let err = 'io: loop {
-                    if out_rx.is_closed() {
-                        return;
-                    }
-                    while let Ok(msg) = out_rx.try_recv() {
-                        let Ok(frame) = hex::decode(&msg.hex) else {
-                            continue;
-                        };
-                        let bytes = framer::encode(&frame);
-                        if let Err(e) = port.write_all(&bytes).and_then(|_| port.flush()) {
-                            st.lock().unwrap().unsent += 1;
-                            break 'io e;
-                        }
-                        if let Some(f) = log.as_mut() {
-                            let _ = writeln!(
-                                f,
-                                "{:.3} tx {}",
-                                clock.mission_time(unix_now()),
-                                hex::encode(&bytes)
-                            );
-                        }
-                    }
-                    match port.read(&mut buf) {
-                        Ok(0) => {}
-                        Ok(n) => {
-                            let now = clock.mission_time(unix_now());
-                            if let Some(f) = log.as_mut() {
-                                let _ = writeln!(f, "{now:.3} rx {}", hex::encode(&buf[..n]));
-                            }
-                            for frame in deframer.push(&buf[..n]) {
-                                let peek = shoal_gateway::codec::peek(&frame);
-                                let _ = in_tx.send(AcousticMsg {
-                                    t_s: now,
-                                    src: String::new(),
-                                    dst: None,
-                                    kind: match peek {
-                                        Some((k, _, _)) => k.name().into(),
-                                        None => "state".into(),
-                                    },
-                                    seq: 0,
-                                    slot: 0,
-                                    hex: hex::encode(&frame),
-                                });
-                            }
-                            st.lock().unwrap().garbage = deframer.garbage;
-                        }
-                        Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
-                        Err(e) => break e,
-                    }
-                };
-                let mut s = st.lock().unwrap();
-                s.up = false;
-                s.downs += 1;
-                s.last_error = Some(format!("{}: {err}", path.display()));
-                tracing::warn!("serial {}: lost ({err}); retrying", path.display());
-            }
-        })?;
+        .spawn(move || drive(path, baud, emulated, clock, log, out_rx, in_tx, st))?;
     Ok((LinkDriver { outgoing, incoming }, state))
+}
+
+fn set_down(st: &Mutex<LinkState>, path: &std::path::Path, err: &dyn std::fmt::Display) {
+    let mut s = st.lock().unwrap();
+    if s.up {
+        s.downs += 1;
+    }
+    s.up = false;
+    s.last_error = Some(format!("{}: {err}", path.display()));
+}
+
+#[allow(clippy::too_many_arguments)]
+fn drive(
+    path: PathBuf,
+    baud: u32,
+    emulated: bool,
+    clock: MissionClock,
+    mut log: Option<File>,
+    mut out_rx: mpsc::UnboundedReceiver<AcousticMsg>,
+    in_tx: mpsc::UnboundedSender<AcousticMsg>,
+    st: Arc<Mutex<LinkState>>,
+) {
+    let mut backoff = Duration::from_millis(100);
+    let mut deframer = Deframer::default();
+    let mut buf = [0u8; 512];
+    // The gateway dropping its sender ends the thread.
+    while !out_rx.is_closed() {
+        let opened = serialport::new(path.to_string_lossy(), baud)
+            .data_bits(serialport::DataBits::Eight)
+            .parity(serialport::Parity::None)
+            .stop_bits(serialport::StopBits::One)
+            .flow_control(serialport::FlowControl::None)
+            // Short: frames to send wait for the next read to time out.
+            .timeout(Duration::from_millis(2))
+            .open_native();
+        let mut port = match opened {
+            Ok(mut p) => {
+                // The emulator keeps its side open across gateway restarts; an exclusive
+                // lock left by a killed gateway would lock the next one out.
+                if emulated {
+                    let _ = p.set_exclusive(false);
+                }
+                // Bytes queued while nobody listened are stale: drop them.
+                let _ = serialport::SerialPort::clear(&p, serialport::ClearBuffer::Input);
+                p
+            }
+            Err(e) => {
+                set_down(&st, &path, &e);
+                // Frames for a port that is not there are lost, and counted.
+                while out_rx.try_recv().is_ok() {
+                    st.lock().unwrap().unsent += 1;
+                }
+                std::thread::sleep(backoff);
+                backoff = (backoff * 2).min(Duration::from_secs(2));
+                continue;
+            }
+        };
+        let up_since = std::time::Instant::now();
+        deframer.reset();
+        {
+            let mut s = st.lock().unwrap();
+            s.up = true;
+            s.ups += 1;
+        }
+        tracing::info!("serial {}: open at {baud} baud", path.display());
+        let err: std::io::Error = 'io: loop {
+            if out_rx.is_closed() {
+                return;
+            }
+            while let Ok(msg) = out_rx.try_recv() {
+                let Ok(frame) = hex::decode(&msg.hex) else {
+                    continue;
+                };
+                let bytes = framer::encode(&frame);
+                match port.write_all(&bytes).and_then(|_| port.flush()) {
+                    Ok(()) => {
+                        if let Some(f) = log.as_mut() {
+                            let now = clock.mission_time(unix_now());
+                            let _ = writeln!(f, "{now:.3} tx {}", hex::encode(&bytes));
+                        }
+                    }
+                    // A slow line is not a lost one: count the frame, keep the port.
+                    Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {
+                        st.lock().unwrap().unsent += 1;
+                    }
+                    Err(e) => {
+                        st.lock().unwrap().unsent += 1;
+                        break 'io e;
+                    }
+                }
+            }
+            match port.read(&mut buf) {
+                Ok(0) => {
+                    break 'io std::io::Error::new(std::io::ErrorKind::UnexpectedEof, "end of file")
+                }
+                Ok(n) => {
+                    let now = clock.mission_time(unix_now());
+                    if let Some(f) = log.as_mut() {
+                        let _ = writeln!(f, "{now:.3} rx {}", hex::encode(&buf[..n]));
+                    }
+                    for frame in deframer.push(&buf[..n]) {
+                        let kind = match shoal_gateway::codec::peek(&frame) {
+                            Some((k, _, _)) => k.name().into(),
+                            None => "state".into(),
+                        };
+                        let _ = in_tx.send(AcousticMsg {
+                            t_s: now,
+                            src: String::new(),
+                            dst: None,
+                            kind,
+                            seq: 0,
+                            slot: 0,
+                            hex: hex::encode(&frame),
+                        });
+                    }
+                    st.lock().unwrap().garbage = deframer.garbage;
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
+                Err(e) => break 'io e,
+            }
+        };
+        set_down(&st, &path, &err);
+        tracing::warn!("serial {}: lost ({err}); retrying", path.display());
+        drop(port);
+        // A port that opens and fails at once must not spin: back off, and forgive only
+        // a link that stayed up a while.
+        if up_since.elapsed() > Duration::from_secs(3) {
+            backoff = Duration::from_millis(100);
+        }
+        std::thread::sleep(backoff);
+        backoff = (backoff * 2).min(Duration::from_secs(2));
+    }
 }
 
 #[cfg(test)]

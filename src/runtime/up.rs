@@ -74,13 +74,35 @@ fn spawn(exe: &Path, args: &[String], log: &Path) -> anyhow::Result<Child> {
         .append(true)
         .open(log)
         .with_context(|| format!("{}: cannot open", log.display()))?;
-    Command::new(exe)
-        .args(args)
+    use std::os::unix::process::CommandExt;
+    let mut cmd = Command::new(exe);
+    cmd.args(args)
         .stdin(Stdio::null())
         .stdout(f.try_clone()?)
         .stderr(f)
-        .spawn()
+        // Its own process group: a terminal's Ctrl-C reaches `shoal up` alone, which
+        // then stops every child in order.
+        .process_group(0);
+    // SAFETY: prctl is async-signal-safe; it only asks the kernel to send SIGTERM to the
+    // child when `shoal up` dies, however it dies, so no child outlives it.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
+    cmd.spawn()
         .with_context(|| format!("starting {}", exe.display()))
+}
+
+/// The children of a run; dropping it stops any that are still running, on every way
+/// out of `run`.
+struct Children(Vec<Proc>);
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        stop_all(&mut self.0, Duration::from_secs(3));
+    }
 }
 
 fn signal(child: &Child, sig: i32) {
@@ -164,15 +186,16 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
                 "{name}: expected a probability, found {p}"
             )));
         }
+        if p > 0.0 && !emu {
+            return Err(Failure::BadInput(format!("{name}: only with --link emu")));
+        }
     }
     let mut vanish: BTreeMap<String, Vec<String>> = BTreeMap::new();
     for v in &args.emu_vanish {
         let parts: Vec<&str> = v.splitn(2, ':').collect();
         let ok = parts.len() == 2
             && m.vehicle_index(parts[0]).is_some()
-            && parts[1]
-                .split_once(':')
-                .is_some_and(|(a, b)| a.parse::<f64>().is_ok() && b.parse::<f64>().is_ok());
+            && super::emu::parse_vanish(parts[1]).is_some();
         if !ok || !emu {
             return Err(Failure::BadInput(format!(
                 "--emu-vanish: \"{v}\": expected ID:AT:FOR with a vehicle of the mission and mission seconds, with --link emu"
@@ -207,7 +230,8 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
     let recorder = Recorder::start(&session, m).await?;
 
     // Mission time 0 comes a moment after the children start, so all are connected.
-    let epoch = unix_now() + 1.0;
+    // Two seconds of wall time for 3N+1 processes to start and connect on two cores.
+    let epoch = unix_now() + 2.0;
     let mission_arg = lm.path.display().to_string();
     // The vehicle comes first, so `pgrep -f "agent --vehicle auv2"` finds a child.
     let common = |sub: &str, vehicle: Option<&str>| -> Vec<String> {
@@ -262,7 +286,8 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
         plan.push((format!("gateway-{}", v.id), g));
         plan.push((format!("agent-{}", v.id), common("agent", Some(&v.id))));
     }
-    let mut procs = Vec::new();
+    let mut children = Children(Vec::new());
+    let procs = &mut children.0;
     for (name, a) in plan {
         let log = logs.join(format!("{name}.log"));
         let child = spawn(&exe, &a, &log)?;
@@ -307,13 +332,13 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
             _ = sigint.recv() => {
                 if let Some(b) = &bar { b.abandon(); }
                 eprintln!("shoal up: interrupted; stopping every process");
-                stop_all(&mut procs, Duration::from_secs(3));
+                stop_all(procs, Duration::from_secs(3));
                 let _ = session.close().await;
                 return Err(Failure::Signal(2));
             }
             _ = sigterm.recv() => {
                 if let Some(b) = &bar { b.abandon(); }
-                stop_all(&mut procs, Duration::from_secs(3));
+                stop_all(procs, Duration::from_secs(3));
                 let _ = session.close().await;
                 return Err(Failure::Signal(15));
             }
@@ -334,10 +359,8 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
                 Ok(Some(s)) => s,
                 Err(e) => return Err(Failure::Other(anyhow!("watching {}: {e}", procs[i].name))),
             };
-            if mission_over && status.success() {
-                continue;
-            }
-            if mission_over && procs[i].name != "channel-sim" {
+            // A child that exited successfully has finished its mission: never restart it.
+            if status.success() || (mission_over && procs[i].name != "channel-sim") {
                 continue;
             }
             let name = procs[i].name.clone();
@@ -346,7 +369,7 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
                     b.abandon();
                 }
                 let tail = last_lines(&procs[i].log, 10);
-                stop_all(&mut procs, Duration::from_secs(3));
+                stop_all(procs, Duration::from_secs(3));
                 let _ = session.close().await;
                 return Err(Failure::Other(anyhow!(
                     "channel-sim (the simulated world) died ({status}) at mission time {t:.1} s; the run stops.\nlast lines of {}:\n{tail}",
@@ -368,7 +391,7 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
                 }
                 let tail = last_lines(&procs[i].log, 10);
                 let log = procs[i].log.display().to_string();
-                stop_all(&mut procs, Duration::from_secs(3));
+                stop_all(procs, Duration::from_secs(3));
                 let _ = session.close().await;
                 return Err(Failure::Other(anyhow!(
                     "{name} died a second time ({status}) at mission time {t:.1} s; the run stops.\nlast lines of {log}:\n{tail}"
@@ -385,7 +408,7 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
                 tracing::warn!(
                     "processes still running 5 s after the mission ended; stopping them"
                 );
-                stop_all(&mut procs, Duration::from_secs(2));
+                stop_all(procs, Duration::from_secs(2));
                 break;
             }
         }
@@ -397,6 +420,15 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
     tokio::time::sleep(Duration::from_millis(300)).await;
     let (log, missing, mut overhead) = recorder.into_log();
     let _ = session.close().await;
+    let _ = fs::remove_dir_all(&ttys);
+    let expected = m.control_ticks() * m.vehicles.len() as u64;
+    if missing * 10 > expected {
+        return Err(Failure::Other(anyhow!(
+            "the recorder missed {missing} of {expected} navigation samples (more than 10 %): \
+             the run is not trustworthy; see {}",
+            logs.display()
+        )));
+    }
     overhead.sort_by(f64::total_cmp);
     let mut report = analyse(m, &log);
     report.summary.restarts = restarts;

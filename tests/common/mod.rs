@@ -1,9 +1,9 @@
 //! Helpers shared by the integration tests that run the real binaries.
 #![allow(dead_code)]
 
-use std::fs;
+use std::fs::{self, File};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, Output};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -59,8 +59,9 @@ pub fn up_with(mission: &str, out: &Path, port: u16, warp: &str, extra: &[&str])
         .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
         .args(extra)
         .current_dir(root())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
+        // Files, not pipes: an undrained pipe would block a chatty run.
+        .stdout(File::create(out.with_extension("stdout")).unwrap())
+        .stderr(File::create(out.with_extension("stderr")).unwrap())
         .spawn()
         .unwrap()
 }
@@ -85,9 +86,10 @@ pub fn runtime() -> tokio::runtime::Runtime {
         .unwrap()
 }
 
-/// Waits for a child, killing it after `limit` (a guard against a hung run, not a
-/// speed assertion).
-pub fn wait(mut c: Child, limit: Duration) -> Output {
+/// Waits for a `shoal up` child started by [`up_with`] for the run folder `out`, killing
+/// it after `limit` (a guard against a hung run, not a speed assertion); its output is
+/// read back from the files it wrote.
+pub fn wait_up(mut c: Child, out: &Path, limit: Duration) -> Output {
     let t0 = Instant::now();
     while c.try_wait().unwrap().is_none() {
         if t0.elapsed() > limit {
@@ -96,7 +98,12 @@ pub fn wait(mut c: Child, limit: Duration) -> Output {
         }
         std::thread::sleep(Duration::from_millis(100));
     }
-    c.wait_with_output().unwrap()
+    let status = c.wait().unwrap();
+    Output {
+        status,
+        stdout: fs::read(out.with_extension("stdout")).unwrap_or_default(),
+        stderr: fs::read(out.with_extension("stderr")).unwrap_or_default(),
+    }
 }
 
 /// Pids of the processes of the run on `port` whose command line contains `pattern`
