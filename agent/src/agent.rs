@@ -118,20 +118,8 @@ impl Agent {
         a
     }
 
-    pub fn index(&self) -> usize {
-        self.index as usize
-    }
-
     pub fn is_leader(&self) -> bool {
         matches!(self.kind, Kind::Leader { .. })
-    }
-
-    /// The leader this agent follows, if it is a follower.
-    pub fn leader_index(&self) -> Option<usize> {
-        match &self.kind {
-            Kind::Follower { spec, .. } => Some(spec.leader_index),
-            Kind::Leader { .. } => None,
-        }
     }
 
     /// Takes a state received from the acoustic link. States from vehicles other than

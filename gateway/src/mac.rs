@@ -17,7 +17,6 @@ pub enum Due {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Mac {
     ideal: bool,
-    kind: MacKind,
     period_ticks: u64,
     /// Per vehicle: its slot's offset in ticks within each period, if it has a slot.
     offsets: Vec<Option<u64>>,
@@ -55,19 +54,10 @@ impl Mac {
         }
         Self {
             ideal: m.channel.kind == ChannelKind::Ideal,
-            kind: m.mac.kind,
             period_ticks: m.period_ticks(),
             offsets,
             poll_target,
         }
-    }
-
-    pub fn kind(&self) -> MacKind {
-        self.kind
-    }
-
-    pub fn period_ticks(&self) -> u64 {
-        self.period_ticks
     }
 
     /// The period index of a tick: the loss key of a poll answer sent at it.

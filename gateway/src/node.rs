@@ -63,10 +63,6 @@ impl GatewayNode {
         }
     }
 
-    pub fn codec(&self) -> &Codec {
-        &self.codec
-    }
-
     pub fn receiver(&self) -> &Receiver {
         &self.receiver
     }

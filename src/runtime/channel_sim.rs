@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex};
 
 use clap::Args;
 use shoal_channel_sim::{Channel, Frame, Vehicle};
-use shoal_core::record::{event_json, FrameKind};
+use shoal_core::record::{event_json, FrameKind, LinkEvent};
 use shoal_core::topics::{self, AcousticMsg, NavMsg, SetpointMsg};
 use shoal_core::Point;
 use tokio::sync::mpsc;
@@ -39,6 +39,20 @@ pub fn interface() -> String {
 pub fn main(args: ChannelSimArgs) -> i32 {
     let iface = args.common.interface.then(interface);
     super::process_main("channel-sim", iface, run(args))
+}
+
+/// Publishes the frame events logged since the last call, as one JSON array.
+async fn publish_events(
+    session: &zenoh::Session,
+    m: &shoal_core::Mission,
+    events: &mut Vec<LinkEvent>,
+) {
+    if events.is_empty() {
+        return;
+    }
+    let batch: Vec<serde_json::Value> = events.iter().map(|e| event_json(m, e)).collect();
+    put_json(session, topics::CHANNEL_EVENTS, &batch).await;
+    events.clear();
 }
 
 async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
@@ -156,12 +170,7 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
                 };
                 put_json(&session, &topics::acoustic_rx(&ids[d.dst as usize]), &msg).await;
             }
-            if !events.is_empty() {
-                let batch: Vec<serde_json::Value> =
-                    events.iter().map(|e| event_json(m, e)).collect();
-                put_json(&session, topics::CHANNEL_EVENTS, &batch).await;
-                events.clear();
-            }
+            publish_events(&session, m, &mut events).await;
             {
                 let sp = setpoints.lock().unwrap();
                 for (i, v) in vehicles.iter_mut().enumerate() {
@@ -179,10 +188,7 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
         }
     }
     channel.finish(m.duration_s, &mut events);
-    if !events.is_empty() {
-        let batch: Vec<serde_json::Value> = events.iter().map(|e| event_json(m, e)).collect();
-        put_json(&session, topics::CHANNEL_EVENTS, &batch).await;
-    }
+    publish_events(&session, m, &mut events).await;
     tracing::info!("channel-sim: mission over");
     // Give the last messages time to leave before the session closes.
     tokio::time::sleep(std::time::Duration::from_millis(200)).await;

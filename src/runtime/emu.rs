@@ -179,7 +179,8 @@ pub fn parse_vanish(v: &str) -> Option<(f64, f64)> {
 async fn run(args: EmuArgs) -> Result<(), Failure> {
     let (lm, clock) = load(&args.common)?;
     let m = &lm.mission;
-    let me = vehicle_index(m, &lm.path, &args.vehicle)?;
+    // Only checked: the modem's identity is its path and its Zenoh keys.
+    vehicle_index(m, &lm.path, &args.vehicle)?;
     let id = args.vehicle.clone();
     let mut schedule = Vec::new();
     for v in &args.vanish {
@@ -352,7 +353,6 @@ async fn run(args: EmuArgs) -> Result<(), Failure> {
             put_json(&session, &format!("shoal/{id}/emu/status"), &status).await;
         }
     }
-    let _ = me;
     tracing::info!("uwm2000-emu {id}: mission over; {:?}", modem.counters);
     unlink(&args.path);
     tokio::time::sleep(Duration::from_millis(200)).await;

@@ -222,11 +222,6 @@ pub async fn put_json<T: serde::Serialize>(s: &zenoh::Session, key: &str, v: &T)
     }
 }
 
-/// The mission time the run has reached, as its recorder has seen it.
-pub fn recorder_time(r: &recorder::Recorder) -> f64 {
-    r.latest_t()
-}
-
 /// Subscribes to `key` for the rest of the session, handing each sample's key and its
 /// JSON payload, parsed as `T`, to `f`. Payloads that are not a `T` are skipped (and
 /// logged at debug level): a stray message must not stop a process.

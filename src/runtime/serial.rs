@@ -72,8 +72,6 @@ impl LinkSpec {
 pub struct LinkState {
     pub up: bool,
     pub last_error: Option<String>,
-    pub ups: u64,
-    pub downs: u64,
     /// Frames that could not be written (port down or write failed).
     pub unsent: u64,
     pub garbage: u64,
@@ -103,9 +101,6 @@ pub fn spawn(
 
 fn set_down(st: &Mutex<LinkState>, path: &std::path::Path, err: &dyn std::fmt::Display) {
     let mut s = st.lock().unwrap();
-    if s.up {
-        s.downs += 1;
-    }
     s.up = false;
     s.last_error = Some(format!("{}: {err}", path.display()));
 }
@@ -161,7 +156,6 @@ fn drive(
         {
             let mut s = st.lock().unwrap();
             s.up = true;
-            s.ups += 1;
         }
         tracing::info!("serial {}: open at {baud} baud", path.display());
         let err: std::io::Error = 'io: loop {

@@ -343,7 +343,7 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
                 return Err(Failure::Signal(15));
             }
         }
-        let t = super::super::runtime::recorder_time(&recorder);
+        let t = recorder.latest_t();
         if let Some(b) = &bar {
             b.set_position(t.max(0.0).round() as u64);
         }
