@@ -4,6 +4,7 @@
 //! the run-folder writer.
 
 pub mod bench;
+pub mod bus;
 pub mod cli;
 pub mod link;
 pub mod output;

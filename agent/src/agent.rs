@@ -28,6 +28,8 @@ pub struct Output {
     pub formation: Option<FormationView>,
     /// A follower whose last fix is older than `leader_timeout_s`.
     pub lost: bool,
+    /// Age of the leader state in use after this step (see [`Agent::estimate_age`]).
+    pub estimate_age_s: Option<f64>,
 }
 
 #[derive(Debug, Clone)]
@@ -52,7 +54,6 @@ enum Kind {
 pub struct Agent {
     index: u16,
     kind: Kind,
-    seq: u32,
     /// Last commanded speed, broadcast as this vehicle's `u_l` to its own followers.
     commanded_speed: f64,
     /// Frame angle this vehicle broadcasts (its own course as a leader, the frame it
@@ -90,7 +91,6 @@ impl Agent {
         let mut a = Agent {
             index: index as u16,
             kind,
-            seq: 0,
             commanded_speed: mission.top_leader_speed(index),
             frame_angle: v.start.heading,
             reference: None,
@@ -104,17 +104,16 @@ impl Agent {
     /// The agent of vehicle `index` built mid-mission at `now` from its navigation, so a
     /// restarted agent resumes. A leader picks its current waypoint as the end of the leg
     /// of its plan nearest to where it is (see [`WaypointTracker::resume`]); a follower
-    /// starts without a leader state and holds its heading until the next fix. The
-    /// broadcast sequence number restarts from a value derived from `now`, so it keeps
-    /// increasing across a restart.
-    pub fn resume(mission: &Mission, index: usize, now: f64, nav: &Nav) -> Agent {
+    /// starts without a leader state and holds its heading until the next fix. (Its
+    /// broadcasts are numbered by their tick, so numbers keep increasing across a
+    /// restart.)
+    pub fn resume(mission: &Mission, index: usize, nav: &Nav) -> Agent {
         let mut a = Agent::new(mission, index);
         let v = &mission.vehicles[index];
         if let (Kind::Leader { tracker, .. }, Role::Leader(spec)) = (&mut a.kind, &v.role) {
             *tracker = WaypointTracker::resume(spec, v.start.pos, nav.pos);
             a.frame_angle = tracker.course(nav.pos);
         }
-        a.seq = (now.max(0.0) / mission.sim.control_period_s) as u32;
         a
     }
 
@@ -155,8 +154,13 @@ impl Agent {
         }
     }
 
-    /// One control step at `now` with the vehicle's own navigation.
-    pub fn step(&mut self, now: f64, nav: &Nav) -> Output {
+    /// One control step at `now` (phase 6 of the tick): first the states its gateway
+    /// accepted this tick, in their order, then the guidance with the vehicle's own
+    /// navigation.
+    pub fn step(&mut self, now: f64, nav: &Nav, accepted: &[SharedState]) -> Output {
+        for s in accepted {
+            self.receive(*s);
+        }
         let (heading, speed, formation, lost) = match &mut self.kind {
             Kind::Leader { tracker, speed_mps } => {
                 tracker.update(nav.pos);
@@ -213,11 +217,14 @@ impl Agent {
             },
             formation,
             lost,
+            estimate_age_s: self.estimate_age(now),
         }
     }
 
-    /// The state this vehicle broadcasts at `now` (its time of fix) from its navigation.
-    /// Each call takes the next sequence number.
+    /// The state this vehicle would broadcast at control tick `tick` (time of fix
+    /// `now`) from its navigation: phase 2 of the tick, before [`Agent::step`]. It
+    /// changes nothing, so asking for it or not never changes the run. Its sequence
+    /// number is the tick: one rule for both runtimes and across restarts.
     ///
     /// Its heading and speed are what its followers dead-reckon it by. A leader sends its
     /// own heading and commanded speed. A follower that follows sends the formation's
@@ -226,23 +233,25 @@ impl Agent {
     /// overshoot, and the overshoot would grow down a chain. A follower without a usable
     /// leader state (before its first fix, or lost) has no frame to give and sends
     /// nothing: `None`.
-    pub fn broadcast(&mut self, now: f64, nav: &Nav) -> Option<SharedState> {
-        if let Kind::Leader { tracker, .. } = &mut self.kind {
-            tracker.update(nav.pos);
-            self.frame_angle = tracker.course(nav.pos);
-        }
-        if !self.is_leader() && self.reference.is_none() {
-            return None;
-        }
-        self.seq = self.seq.wrapping_add(1);
+    pub fn broadcast(&self, tick: u64, now: f64, nav: &Nav) -> Option<SharedState> {
+        let frame_angle = match &self.kind {
+            Kind::Leader { tracker, .. } => {
+                // The waypoint it would switch to at this position, as `step` will.
+                let mut t = tracker.clone();
+                t.update(nav.pos);
+                t.course(nav.pos)
+            }
+            Kind::Follower { .. } if self.reference.is_none() => return None,
+            Kind::Follower { .. } => self.frame_angle,
+        };
         Some(SharedState {
             src: self.index,
-            seq: self.seq,
+            seq: tick as u32,
             t_fix_s: now,
             pos: nav.pos,
             heading: self.reference.map_or(nav.heading, |r| r.0),
             speed_mps: self.reference.map_or(self.commanded_speed, |r| r.1),
-            frame_angle: self.frame_angle,
+            frame_angle,
         })
     }
 }
@@ -289,36 +298,41 @@ leader_timeout_s = 50.0
     fn leader_steers_to_its_waypoints_and_broadcasts_its_frame() {
         let m = Mission::parse(MISSION).unwrap();
         let mut a = Agent::new(&m, 0);
-        let out = a.step(0.0, &nav(0.0, 0.0, 0.0, 90.0));
+        let out = a.step(0.0, &nav(0.0, 0.0, 0.0, 90.0), &[]);
         assert!((out.setpoint.heading.to_degrees() - 90.0).abs() < 1e-9);
         assert_eq!(out.setpoint.speed_mps, 1.5);
         assert!(out.formation.is_none());
         // Past the first waypoint: heads north, broadcasts a north frame.
-        let s = a.broadcast(200.0, &nav(200.0, 297.0, 0.0, 90.0)).unwrap();
+        let s = a
+            .broadcast(2000, 200.0, &nav(200.0, 297.0, 0.0, 90.0))
+            .unwrap();
         assert!(s.frame_angle.abs() < 0.01);
-        assert_eq!((s.src, s.seq, s.t_fix_s, s.speed_mps), (0, 1, 200.0, 1.5));
+        assert_eq!(
+            (s.src, s.seq, s.t_fix_s, s.speed_mps),
+            (0, 2000, 200.0, 1.5)
+        );
     }
 
     #[test]
     fn follower_holds_heading_before_first_fix_then_follows() {
         let m = Mission::parse(MISSION).unwrap();
         let mut f = Agent::new(&m, 1);
-        let out = f.step(0.0, &nav(0.0, -20.0, 30.0, 80.0));
+        let out = f.step(0.0, &nav(0.0, -20.0, 30.0, 80.0), &[]);
         assert!((out.setpoint.heading.to_degrees() - 80.0).abs() < 1e-9);
         assert_eq!(out.setpoint.speed_mps, 1.5);
         assert!(out.formation.is_none() && !out.lost);
 
-        let mut l = Agent::new(&m, 0);
-        let s = l.broadcast(0.0, &nav(0.0, 0.0, 0.0, 90.0)).unwrap();
+        let l = Agent::new(&m, 0);
+        let s = l.broadcast(0, 0.0, &nav(0.0, 0.0, 0.0, 90.0)).unwrap();
         assert!(f.receive(s));
         // Exactly in its slot: no correction.
-        let out = f.step(0.0, &nav(0.0, -20.0, 30.0, 90.0));
+        let out = f.step(0.0, &nav(0.0, -20.0, 30.0, 90.0), &[]);
         let v = out.formation.unwrap();
         assert!(v.ex.abs() < 1e-9 && v.ey.abs() < 1e-9);
         assert!((out.setpoint.heading.to_degrees() - 90.0).abs() < 1e-9);
         assert!((out.setpoint.speed_mps - 1.5).abs() < 1e-12);
         // 10 s later, dead reckoning moves the slot 15 m east: the follower is behind.
-        let out = f.step(10.0, &nav(10.0, -20.0, 30.0, 90.0));
+        let out = f.step(10.0, &nav(10.0, -20.0, 30.0, 90.0), &[]);
         let v = out.formation.unwrap();
         assert!((v.ex + 15.0).abs() < 1e-9 && v.estimate_age_s == 10.0);
         assert!(out.setpoint.speed_mps > 1.5);
@@ -333,12 +347,12 @@ leader_timeout_s = 50.0
     #[test]
     fn a_follower_that_leads_broadcasts_the_frame_it_follows() {
         let m = Mission::parse(MISSION).unwrap();
-        let mut l = Agent::new(&m, 0);
+        let l = Agent::new(&m, 0);
         let mut f = Agent::new(&m, 1);
-        let ls = l.broadcast(0.0, &nav(0.0, 0.0, 0.0, 90.0)).unwrap();
+        let ls = l.broadcast(0, 0.0, &nav(0.0, 0.0, 0.0, 90.0)).unwrap();
         f.receive(ls);
-        let out = f.step(0.0, &nav(0.0, -25.0, 30.0, 90.0));
-        let fs = f.broadcast(0.0, &nav(0.0, -25.0, 30.0, 90.0)).unwrap();
+        let out = f.step(0.0, &nav(0.0, -25.0, 30.0, 90.0), &[]);
+        let fs = f.broadcast(0, 0.0, &nav(0.0, -25.0, 30.0, 90.0)).unwrap();
         assert_eq!(fs.src, 1);
         assert_eq!(fs.frame_angle, ls.frame_angle);
         // 5 m behind its slot it commands more speed, but broadcasts the formation's
@@ -356,35 +370,42 @@ leader_timeout_s = 50.0
         let mut f = Agent::new(&m, 2);
         // auv2 has no fix yet: it has no frame to give and sends nothing.
         let mut auv2 = Agent::new(&m, 1);
-        assert_eq!(auv2.broadcast(0.0, &nav(0.0, -20.0, 30.0, 90.0)), None);
+        assert_eq!(auv2.broadcast(0, 0.0, &nav(0.0, -20.0, 30.0, 90.0)), None);
         let ls = Agent::new(&m, 0)
-            .broadcast(0.0, &nav(0.0, 0.0, 0.0, 90.0))
+            .broadcast(0, 0.0, &nav(0.0, 0.0, 0.0, 90.0))
             .unwrap();
         auv2.receive(ls);
-        auv2.step(0.0, &nav(0.0, -20.0, 30.0, 90.0));
-        let mut s = auv2.broadcast(0.0, &nav(0.0, -20.0, 30.0, 90.0)).unwrap();
+        auv2.step(0.0, &nav(0.0, -20.0, 30.0, 90.0), &[]);
+        let mut s = auv2
+            .broadcast(0, 0.0, &nav(0.0, -20.0, 30.0, 90.0))
+            .unwrap();
         f.receive(s);
-        assert!(!f.step(50.0, &nav(50.0, 0.0, 0.0, 33.0)).lost);
+        assert!(!f.step(50.0, &nav(50.0, 0.0, 0.0, 33.0), &[]).lost);
         assert_eq!(f.estimate_age(50.0), Some(50.0));
-        let out = f.step(50.1, &nav(50.1, 0.0, 0.0, 33.0));
+        let out = f.step(50.1, &nav(50.1, 0.0, 0.0, 33.0), &[]);
         assert!(out.lost && out.formation.is_none());
         assert_eq!(f.estimate_age(50.1), None, "no state is in use once lost");
-        assert_eq!(f.broadcast(50.1, &nav(50.1, 0.0, 0.0, 33.0)), None);
+        assert_eq!(f.broadcast(501, 50.1, &nav(50.1, 0.0, 0.0, 33.0)), None);
         assert!((out.setpoint.heading.to_degrees() - 33.0).abs() < 1e-9);
         s.t_fix_s = 51.0;
         f.receive(s);
-        assert!(!f.step(51.0, &nav(51.0, 0.0, 0.0, 33.0)).lost);
+        assert!(!f.step(51.0, &nav(51.0, 0.0, 0.0, 33.0), &[]).lost);
     }
 
     #[test]
     fn a_resumed_leader_picks_its_leg_from_where_it_is() {
         let m = Mission::parse(MISSION).unwrap();
-        let mut a = Agent::resume(&m, 0, 250.0, &nav(250.0, 301.0, 80.0, 0.0));
-        let out = a.step(250.0, &nav(250.0, 301.0, 80.0, 0.0));
+        let mut a = Agent::resume(&m, 0, &nav(250.0, 301.0, 80.0, 0.0));
+        let out = a.step(250.0, &nav(250.0, 301.0, 80.0, 0.0), &[]);
         assert!(
             out.setpoint.heading.to_degrees() > 359.0 || out.setpoint.heading.to_degrees() < 1.0
         );
-        let s = a.broadcast(250.0, &nav(250.0, 301.0, 80.0, 0.0)).unwrap();
-        assert!(s.seq > 2000, "sequence keeps increasing across a restart");
+        let s = a
+            .broadcast(2500, 250.0, &nav(250.0, 301.0, 80.0, 0.0))
+            .unwrap();
+        assert_eq!(
+            s.seq, 2500,
+            "numbered by its tick, so it keeps increasing across a restart"
+        );
     }
 }

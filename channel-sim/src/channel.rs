@@ -152,11 +152,7 @@ impl Channel {
 
     /// Time on the water of a frame of `bytes` bytes (0 on an ideal channel).
     pub fn airtime_s(&self, bytes: usize) -> f64 {
-        if self.ideal {
-            0.0
-        } else {
-            self.cfg.airtime_s(bytes)
-        }
+        shoal_core::bus::airtime_s(&self.cfg, bytes)
     }
 
     /// Puts `frame` on the water from `positions[frame.src]` towards every other vehicle.

@@ -5,6 +5,8 @@
 pub mod channel;
 pub mod modem;
 pub mod vehicle;
+pub mod world;
 
 pub use channel::{Channel, Delivery, Frame};
 pub use vehicle::Vehicle;
+pub use world::World;

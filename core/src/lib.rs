@@ -2,9 +2,11 @@
 //! conventions, vehicle states and messages, waypoint tracking, and the run record
 //! (metrics, trace and summary) shared by `shoal sim` and the multi-process runtime.
 
+pub mod bus;
 pub mod geometry;
 pub mod mission;
 pub mod record;
+pub mod recorder;
 pub mod seed;
 pub mod state;
 pub mod time;

@@ -80,8 +80,9 @@ impl DropReason {
     }
 }
 
-/// What a frame carries.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// What a frame carries (`"state"` or `"request"` on the bus and in `events.jsonl`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum FrameKind {
     /// A vehicle's state: what followers steer by (counted in `links`).
     State,
@@ -98,7 +99,7 @@ impl FrameKind {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum LinkEventKind {
     /// A state frame left `src` (logged once per transmission, `dst` = `src`).
     Tx,
@@ -117,6 +118,29 @@ pub struct LinkEvent {
     pub bytes: u32,
     pub frame: FrameKind,
     pub kind: LinkEventKind,
+}
+
+impl LinkEvent {
+    /// The key of the canonical total order of a run's events: time (to the
+    /// microsecond that `events.jsonl` prints), then sender, receiver, frame kind,
+    /// sequence number and what happened. Both runtimes sort by it, so the order of
+    /// `events.jsonl` never depends on which process reported an event first.
+    pub fn order_key(&self) -> (i64, u16, u16, FrameKind, u32, LinkEventKind, u32) {
+        (
+            (self.t_s * 1e6).round() as i64,
+            self.src,
+            self.dst,
+            self.frame,
+            self.seq,
+            self.kind,
+            self.bytes,
+        )
+    }
+}
+
+/// Sorts `events` into their canonical order (see [`LinkEvent::order_key`]).
+pub fn sort_events(events: &mut [LinkEvent]) {
+    events.sort_by_key(LinkEvent::order_key);
 }
 
 /// Everything a run records. `samples` holds, for each control tick `k` in `0..N`,

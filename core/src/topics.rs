@@ -9,6 +9,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{deg_to_rad, rad_to_compass_deg, Point};
+use crate::record::FrameKind;
 use crate::state::{Nav, Setpoint, SharedState};
 
 /// `shoal/<id>/nav`: the vehicle's navigation (simulated vehicle or autopilot bridge).
@@ -104,6 +105,17 @@ pub struct SetpointMsg {
     pub speed_mps: f64,
 }
 
+impl SetpointMsg {
+    /// The setpoint as the autopilot takes it (the world applies exactly this).
+    pub fn to_setpoint(&self) -> Setpoint {
+        Setpoint {
+            t_s: self.t_s,
+            heading: deg_to_rad(self.heading_deg),
+            speed_mps: self.speed_mps,
+        }
+    }
+}
+
 impl From<&Setpoint> for SetpointMsg {
     fn from(s: &Setpoint) -> Self {
         SetpointMsg {
@@ -175,8 +187,7 @@ pub struct AcousticMsg {
     pub src: String,
     /// The polled leader of a request; null for a broadcast state.
     pub dst: Option<String>,
-    /// "state" or "request".
-    pub kind: String,
+    pub kind: FrameKind,
     pub seq: u32,
     /// The sender's slot index (the loss key).
     pub slot: u64,

@@ -14,6 +14,6 @@ pub mod receiver;
 pub use codec::{Codec, DecodeError, Message};
 pub use key::{FleetKey, KeyError, LinkKey};
 pub use mac::{Due, Mac};
-pub use node::{GatewayNode, Inbound};
+pub use node::{GatewayNode, Heard, HeardOutput, TxFrame};
 pub use queue::SendQueue;
 pub use receiver::Receiver;

@@ -1,34 +1,73 @@
-//! One vehicle's gateway, pure: medium access, the send queue, the codec and the
-//! receiver, with the modem's half-duplex busy time. `shoal sim` runs one per vehicle in
-//! its loop; the `gateway` process will run the same node between Zenoh and its link.
+//! One vehicle's gateway step, pure: medium access, the newest-only send queue, the
+//! codec, the receiver (integrity and replay checks), the modem's half-duplex busy
+//! time and what one slot can carry. Its two phases of a control tick are
+//! [`GatewayNode::transmit`] (the agent's state and the tick in, frames out) and
+//! [`GatewayNode::hear`] (frames heard in, accepted states and link events out).
+//! `shoal sim` runs one per vehicle; the `gateway` process runs the same node between
+//! Zenoh and its link, and decides nothing of its own.
 
 use std::collections::VecDeque;
 
-use shoal_core::mission::{ChannelKind, Mission};
-use shoal_core::record::DropReason;
+use shoal_core::bus::airtime_s;
+use shoal_core::mission::Mission;
+use shoal_core::record::{DropReason, FrameKind, LinkEvent, LinkEventKind};
 use shoal_core::state::SharedState;
 
-use crate::codec::{Codec, Message};
+use crate::codec::{self, Codec, Message};
+use crate::framer;
 use crate::mac::{Due, Mac};
 use crate::queue::SendQueue;
 use crate::receiver::Receiver;
 
-/// A frame accepted from the water.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Inbound {
-    /// A vehicle's state, for the agent (it keeps the states of its own leader).
-    State(SharedState),
-    /// A poll request; `for_me` if this vehicle is the leader asked.
-    Request { src: u16, for_me: bool },
+/// A frame the gateway puts on the water at its tick (sent at the tick's time).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TxFrame {
+    /// The leader a poll request asks; `None` for a broadcast state.
+    pub dst: Option<u16>,
+    pub kind: FrameKind,
+    pub seq: u32,
+    /// The sender's slot index (the channel's loss key).
+    pub slot: u64,
+    pub bytes: Vec<u8>,
 }
+
+/// A frame heard from the link: its bytes, when its reception ended, and what the link
+/// says of it (channel-sim knows the sender; a serial modem says nothing). Only the
+/// event log uses `src` and `kind`; acting on a frame waits for its tag check.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Heard {
+    pub t_s: f64,
+    pub src: Option<u16>,
+    pub kind: Option<FrameKind>,
+    pub seq: u32,
+    pub bytes: Vec<u8>,
+}
+
+/// What [`GatewayNode::hear`] produced at one tick.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct HeardOutput {
+    /// States accepted from the water, in the order heard, for the agent.
+    pub accepted: Vec<SharedState>,
+    /// `rx` or `drop` (with its reason) for every frame handled.
+    pub events: Vec<LinkEvent>,
+}
+
+/// Frames heard ahead of the gateway's clock wait at most this many (a real-time run's
+/// clocks differ by a tick or two; more is a fault, and the oldest goes).
+const MAX_EARLY_FRAMES: usize = 64;
+
+/// In real time the gateway waits this fraction of a control period for the agent's
+/// state of a slot's tick, so its time of fix is the slot's scheduled time.
+pub const STATE_WAIT_PERIODS: f64 = 0.5;
 
 #[derive(Debug, Clone)]
 pub struct GatewayNode {
     me: u16,
+    vehicles: usize,
     mac: Mac,
     codec: Codec,
     receiver: Receiver,
-    pub queue: SendQueue,
+    queue: SendQueue,
     max_age_s: f64,
     /// Transmissions allowed but not yet made (the modem was busy).
     pending: VecDeque<Due>,
@@ -37,19 +76,21 @@ pub struct GatewayNode {
     request_seq: u32,
     state_airtime_s: f64,
     request_airtime_s: f64,
+    /// What one slot carries on a serial link, in bytes on the line (`None`: no limit).
+    slot_capacity: Option<usize>,
+    /// Frames not sent because they do not fit their slot.
+    pub oversize: u64,
+    /// Frames heard whose reception ends after the gateway's current tick.
+    early: VecDeque<Heard>,
 }
 
 impl GatewayNode {
     pub fn new(mission: &Mission, me: usize, codec: Codec) -> Self {
-        // An ideal channel has no medium: frames take no time on it.
-        let air = |bytes| match mission.channel.kind {
-            ChannelKind::Ideal => 0.0,
-            ChannelKind::Acoustic => mission.channel.airtime_s(bytes),
-        };
-        let state_airtime_s = air(codec.state_len());
-        let request_airtime_s = air(codec.request_len());
+        let state_airtime_s = airtime_s(&mission.channel, codec.state_len());
+        let request_airtime_s = airtime_s(&mission.channel, codec.request_len());
         Self {
             me: me as u16,
+            vehicles: mission.vehicles.len(),
             mac: Mac::new(mission),
             receiver: Receiver::new(mission, codec.clone()),
             codec,
@@ -60,69 +101,153 @@ impl GatewayNode {
             request_seq: 0,
             state_airtime_s,
             request_airtime_s,
+            slot_capacity: None,
+            oversize: 0,
+            early: VecDeque::new(),
         }
+    }
+
+    /// A gateway on a serial modem at `baud` (8N1): a slot carries its share of the
+    /// period at the slower of the serial line and the acoustic payload rate, and a
+    /// frame that does not fit is not sent.
+    pub fn on_serial(mut self, mission: &Mission, baud: u32) -> Self {
+        let slots = (0..mission.vehicles.len())
+            .filter(|&i| self.mac.offset_ticks(i).is_some())
+            .count()
+            .max(1);
+        let rate = (baud as f64 / 10.0).min(mission.channel.bit_rate_bps / 8.0);
+        self.slot_capacity = Some((mission.channel.period_s / slots as f64 * rate) as usize);
+        self
     }
 
     pub fn receiver(&self) -> &Receiver {
         &self.receiver
     }
 
+    /// Whether a state frame would go out at `tick` (by the schedule or a poll answer
+    /// owed): the tick at which the gateway needs its agent's state of that tick.
+    pub fn wants_state(&self, tick: u64) -> bool {
+        matches!(
+            self.pending
+                .front()
+                .copied()
+                .or_else(|| self.mac.due(self.me as usize, tick)),
+            Some(Due::State { .. })
+        )
+    }
+
     /// What this vehicle transmits at control tick `tick` (time `now`), if anything: its
-    /// scheduled slot or a poll answer it owes, once its modem is free. A poll answer
-    /// goes before the vehicle's own request.
-    pub fn due(&mut self, tick: u64, now: f64) -> Option<Due> {
+    /// scheduled slot or a poll answer it owes, once its modem is free (a poll answer
+    /// goes before its own request). `state` is its agent's newest state; it is used
+    /// only when a state frame goes out now, and never if older than `link.max_age_s`.
+    pub fn transmit(&mut self, tick: u64, now: f64, state: Option<SharedState>) -> Option<TxFrame> {
         if let Some(d) = self.mac.due(self.me as usize, tick) {
             self.pending.push_back(d);
         }
         if now + 1e-9 < self.busy_until {
             return None;
         }
-        let d = self.pending.pop_front()?;
-        self.busy_until = now
-            + match d {
-                Due::State { .. } => self.state_airtime_s,
-                Due::Request { .. } => self.request_airtime_s,
-            };
-        Some(d)
-    }
-
-    /// What [`GatewayNode::due`] would start at `tick` by the schedule or a pending poll
-    /// answer, without taking it (the modem may still be busy then).
-    pub fn peek_due(&self, tick: u64) -> Option<Due> {
-        self.pending
-            .front()
-            .copied()
-            .or_else(|| self.mac.due(self.me as usize, tick))
-    }
-
-    /// The state frame to send now: the newest queued state, if it is not stale.
-    pub fn state_frame(&mut self, now: f64) -> Option<(SharedState, Vec<u8>)> {
-        let s = self.queue.take(now, self.max_age_s)?;
-        Some((s, self.codec.encode_state(&s)))
-    }
-
-    /// A poll request to `target`, stamped `now`.
-    pub fn request_frame(&mut self, target: u16, now: f64) -> (u32, Vec<u8>) {
-        self.request_seq = self.request_seq.wrapping_add(1);
-        let b = self
-            .codec
-            .encode_request(self.me, target, self.request_seq, now);
-        (self.request_seq, b)
-    }
-
-    /// Takes the bytes of a frame received at `now`. A request for this vehicle queues
-    /// its answer (a state frame, slot = the current period).
-    pub fn on_frame(&mut self, tick: u64, now: f64, bytes: &[u8]) -> Result<Inbound, DropReason> {
-        match self.receiver.accept(now, bytes)? {
-            Message::State(s) => Ok(Inbound::State(s)),
-            Message::Request { src, target, .. } => {
-                let for_me = target == self.me;
-                if for_me {
-                    let slot = self.mac.slot_of(tick);
-                    self.pending.push_front(Due::State { slot });
+        let due = self.pending.pop_front()?;
+        let frame = match due {
+            Due::State { slot } => {
+                self.busy_until = now + self.state_airtime_s;
+                if let Some(s) = state {
+                    self.queue.offer(s);
                 }
-                Ok(Inbound::Request { src, for_me })
+                let s = self.queue.take(now, self.max_age_s)?;
+                TxFrame {
+                    dst: None,
+                    kind: FrameKind::State,
+                    seq: s.seq,
+                    slot,
+                    bytes: self.codec.encode_state(&s),
+                }
             }
+            Due::Request { target, slot } => {
+                self.busy_until = now + self.request_airtime_s;
+                self.request_seq = self.request_seq.wrapping_add(1);
+                TxFrame {
+                    dst: Some(target),
+                    kind: FrameKind::Request,
+                    seq: self.request_seq,
+                    slot,
+                    bytes: self
+                        .codec
+                        .encode_request(self.me, target, self.request_seq, now),
+                }
+            }
+        };
+        if self
+            .slot_capacity
+            .is_some_and(|cap| framer::encoded_len(frame.bytes.len()) > cap)
+        {
+            self.oversize += 1;
+            return None;
         }
+        Some(frame)
+    }
+
+    /// Takes the frames heard since the last tick and handles, in order of the end of
+    /// their reception, those that ended by `now`; later ones wait for their tick. A
+    /// request for this vehicle queues its answer (a state frame in the current period,
+    /// sent at its next transmit).
+    pub fn hear(
+        &mut self,
+        tick: u64,
+        now: f64,
+        frames: impl IntoIterator<Item = Heard>,
+    ) -> HeardOutput {
+        for f in frames {
+            if self.early.len() == MAX_EARLY_FRAMES {
+                self.early.pop_front();
+            }
+            self.early.push_back(f);
+        }
+        let mut out = HeardOutput::default();
+        if self.early.is_empty() {
+            return out;
+        }
+        self.early
+            .make_contiguous()
+            .sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+        while self.early.front().is_some_and(|f| f.t_s <= now + 1e-9) {
+            let f = self.early.pop_front().expect("checked");
+            let peeked = codec::peek(&f.bytes);
+            let src = f
+                .src
+                .or(peeked.map(|p| p.1))
+                .filter(|&s| (s as usize) < self.vehicles)
+                .unwrap_or(self.me);
+            let frame = f.kind.or(peeked.map(|p| p.0)).unwrap_or(FrameKind::State);
+            let kind = match self.receiver.accept(now, &f.bytes) {
+                Ok(Message::State(s)) => {
+                    out.accepted.push(s);
+                    LinkEventKind::Rx
+                }
+                Ok(Message::Request { target, .. }) => {
+                    if target == self.me {
+                        let slot = self.mac.slot_of(tick);
+                        self.pending.push_front(Due::State { slot });
+                    }
+                    LinkEventKind::Rx
+                }
+                Err(r) => LinkEventKind::Drop(r),
+            };
+            out.events.push(LinkEvent {
+                t_s: f.t_s,
+                src,
+                dst: self.me,
+                seq: f.seq,
+                bytes: f.bytes.len() as u32,
+                frame,
+                kind,
+            });
+        }
+        out
+    }
+
+    /// The receiver's drop counts by reason.
+    pub fn drops(&self) -> impl Iterator<Item = (DropReason, u64)> + '_ {
+        self.receiver.drops.iter().map(|(r, n)| (*r, *n))
     }
 }

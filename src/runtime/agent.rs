@@ -1,22 +1,22 @@
-//! The `agent` process: one vehicle's formation controller (the backseat). It reads
-//! `shoal/<id>/nav`, steps the pure `Agent` every control period on the mission
-//! clock, publishes `setpoint` and `formation`, hands its broadcast state to its
-//! gateway on `shoal/<id>/state` and takes accepted states from `shoal/<id>/received`.
-//! Started mid-mission (a restart), it resumes from where its vehicle is.
-
-use std::sync::{Arc, Mutex};
+//! The `agent` process: one vehicle's formation controller (the backseat), a transport
+//! around the pure `Agent`. Each control tick (on the mission clock, or under
+//! `--lockstep` when the tick's inputs are in) it reads `shoal/<id>/nav`, hands the
+//! state it would broadcast to its gateway on `shoal/<id>/state`, takes the states its
+//! gateway accepted from `shoal/<id>/received`, steps, and publishes `formation` and
+//! `setpoint`. Started mid-mission (a restart), it resumes from where its vehicle is.
 
 use clap::Args;
 use shoal_agent::Agent;
+use shoal_core::bus::{tick_of, Batch};
 use shoal_core::mission::Role;
 use shoal_core::state::{Nav, SharedState};
 use shoal_core::topics::{self, FormationMsg, NavMsg, SetpointMsg, StateMsg};
-use tokio::sync::mpsc;
 
-use super::subscribe_json;
 use super::{
-    load, open, put_json, sleep_until, stop_signal, unix_now, vehicle_index, Common, Failure,
+    load, open, sleep_until, stop_signal, subscribe_json, unix_now, vehicle_index, Bus, Common,
+    Failure, Inbox, LOCKSTEP_RESEND,
 };
+use crate::bus::{state_msg, state_of};
 
 /// What `--help` says this process is.
 pub const ABOUT: &str = "One vehicle's formation controller (the backseat): navigation in, heading and speed setpoints out, leader states through its gateway. Exit status: 0 at the end of the mission, 2 for bad input, 1 for other failures, 128+N on signal N.";
@@ -34,10 +34,10 @@ pub fn interface(id: &str) -> String {
     format!(
         "agent {id}\n\
          subscribes:\n  {}  nav JSON {{t_s, e_m, n_m, heading_deg, speed_mps}} (vehicle or channel-sim)\n  \
-         {}  accepted leader states from its gateway (JSON)\n\
+         {}  {{tick, items: [state]}}: the states its gateway accepted at a tick\n\
          publishes (every control period):\n  {}  {{t_s, heading_deg, speed_mps}} for the autopilot\n  \
          {}  {{t_s, leader, ex_m, ey_m, estimate_age_s, lost}} (followers)\n  \
-         {}  its broadcast state, to its gateway (JSON)\n",
+         {}  {{tick, items: [state]}}: the state it would broadcast now, to its gateway\n",
         topics::nav(id),
         topics::received(id),
         topics::setpoint(id),
@@ -56,101 +56,186 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
     let m = &lm.mission;
     let me = vehicle_index(m, &lm.path, &args.vehicle)?;
     let id = args.vehicle.clone();
-    let session = open(&args.common).await?;
+    let lockstep = args.common.lockstep;
+    let bus = Bus {
+        session: open(&args.common).await?,
+        lockstep,
+    };
+    let cp = m.sim.control_period_s;
 
-    let nav: Arc<Mutex<Option<Nav>>> = Arc::default();
-    let nav_in = nav.clone();
-    subscribe_json(&session, &topics::nav(&id), move |_, n: NavMsg| {
-        *nav_in.lock().unwrap() = Some(n.to_nav());
+    // Inputs, each stamped with its tick: this vehicle's navigation, and the states its
+    // gateway accepted (one batch per tick under --lockstep).
+    let (nav_tx, mut navs) = Inbox::<Nav>::new(1);
+    subscribe_json(&bus.session, &topics::nav(&id), move |_, n: NavMsg| {
+        let _ = nav_tx.send((tick_of(n.t_s, cp), 0, n.to_nav()));
     })
     .await?;
-    let (tx, mut rx) = mpsc::unbounded_channel::<SharedState>();
-    let ids: Vec<String> = m.vehicles.iter().map(|v| v.id.clone()).collect();
-    subscribe_json(&session, &topics::received(&id), move |_, msg: StateMsg| {
-        if let Some(src) = ids.iter().position(|i| *i == msg.src) {
-            let _ = tx.send(msg.to_state(src as u16));
-        }
-    })
+    let (rx_tx, mut received) = Inbox::<Vec<SharedState>>::new(1);
+    let mm = m.clone();
+    subscribe_json(
+        &bus.session,
+        &topics::received(&id),
+        move |_, b: Batch<StateMsg>| {
+            let states = b.items.iter().filter_map(|s| state_of(&mm, s)).collect();
+            let _ = rx_tx.send((b.tick, 0, states));
+        },
+    )
     .await?;
 
     let leader_id = match &m.vehicles[me].role {
         Role::Follower(f) => Some(f.leader.clone()),
         Role::Leader(_) => None,
     };
-    let cp = m.sim.control_period_s;
     let ticks = m.control_ticks();
     let mut agent: Option<Agent> = None;
-    let mut k = (clock.mission_time(unix_now()) / cp).ceil().max(0.0) as u64;
+    let mut k = if lockstep {
+        0
+    } else {
+        (clock.mission_time(unix_now()) / cp).ceil().max(0.0) as u64
+    };
     let stop = stop_signal(args.common.exit_with_parent);
     tokio::pin!(stop);
     tracing::info!(
-        "agent {id}: started at mission time {:.1} s",
-        m.tick_time(k)
+        "agent {id}: started at mission time {:.1} s{}",
+        m.tick_time(k),
+        if lockstep { " (lockstep)" } else { "" }
     );
+    let one = [true];
     let mut waited = false;
+    // The outputs of the tick in progress, published again while an input is late.
+    let mut last_state: Option<Batch<StateMsg>> = None;
+    let mut last_out: Option<(SetpointMsg, Option<FormationMsg>)> = None;
     while k < ticks {
-        tokio::select! {
-            _ = sleep_until(&clock, m.tick_time(k)) => {}
-            sig = &mut stop => {
-                tracing::info!("agent {id}: stopping on signal {sig}");
-                let _ = session.close().await;
-                return Err(Failure::Signal(sig));
+        // Phase 1 in: the navigation of tick k.
+        let nav = if lockstep {
+            let got = tokio::select! {
+                got = navs.wait(k, &one, LOCKSTEP_RESEND) => got,
+                sig = &mut stop => return stopped(&bus, &id, sig).await,
+            };
+            match got {
+                Some(mut v) => v[0].take().expect("complete"),
+                None => {
+                    // A restarted agent joins at the tick the world is at.
+                    if agent.is_none() {
+                        k = k.max(navs.latest().unwrap_or(0));
+                    }
+                    resend(&bus, &id, &last_state, &last_out).await;
+                    continue;
+                }
             }
-        }
-        // Advance by elapsed mission time: a late wake-up skips to the current tick
-        // (the agent acts on the newest navigation, never on a backlog).
-        let now_k = (clock.mission_time(unix_now()) / cp).floor() as u64;
-        if now_k > k {
-            k = now_k.min(ticks - 1);
-        }
-        let t = m.tick_time(k);
-        let Some(n) = *nav.lock().unwrap() else {
-            if !waited {
-                tracing::info!("agent {id}: waiting for {}", topics::nav(&id));
-                waited = true;
+        } else {
+            tokio::select! {
+                _ = sleep_until(&clock, m.tick_time(k)) => {}
+                sig = &mut stop => return stopped(&bus, &id, sig).await,
             }
-            k += 1;
-            continue;
+            // A late wake-up skips to the current tick: the agent acts on the newest
+            // navigation, never on a backlog.
+            let now_k = (clock.mission_time(unix_now()) / cp).floor() as u64;
+            if now_k > k {
+                k = now_k.min(ticks - 1);
+            }
+            match navs.take_upto(k).pop() {
+                Some((_, _, n)) => n,
+                None => {
+                    if !waited {
+                        tracing::info!("agent {id}: waiting for {}", topics::nav(&id));
+                        waited = true;
+                    }
+                    k += 1;
+                    continue;
+                }
+            }
         };
+        let t = m.tick_time(k);
         let a = agent.get_or_insert_with(|| {
-            if t <= cp {
+            if k == 0 {
                 Agent::new(m, me)
             } else {
                 tracing::info!(
                     "agent {id}: resuming mid-mission at {t:.1} s from ({:.1}, {:.1})",
-                    n.pos.e,
-                    n.pos.n
+                    nav.pos.e,
+                    nav.pos.n
                 );
-                Agent::resume(m, me, t, &n)
+                Agent::resume(m, me, &nav)
             }
         });
-        while let Ok(s) = rx.try_recv() {
-            a.receive(s);
+        // Phase 2: the state its gateway sends if its slot is now.
+        let state = Batch::new(
+            k,
+            a.broadcast(k, t, &nav)
+                .map(|s| state_msg(m, &s))
+                .into_iter()
+                .collect(),
+        );
+        if lockstep || !state.items.is_empty() {
+            bus.put(&topics::state(&id), &state).await;
         }
-        let out = a.step(t, &n);
-        put_json(
-            &session,
-            &topics::setpoint(&id),
-            &SetpointMsg::from(&out.setpoint),
-        )
-        .await;
-        if let Some(leader) = &leader_id {
-            let f = FormationMsg {
-                t_s: (t * 1e3).round() / 1e3,
-                leader: leader.clone(),
-                ex_m: out.formation.map(|v| v.ex),
-                ey_m: out.formation.map(|v| v.ey),
-                estimate_age_s: a.estimate_age(t),
-                lost: out.lost,
-            };
-            put_json(&session, &topics::formation(&id), &f).await;
+        last_state = Some(state);
+        // Phase 6 in: the states its gateway accepted at tick k.
+        let accepted: Vec<SharedState> = if lockstep {
+            loop {
+                let got = tokio::select! {
+                    got = received.wait(k, &one, LOCKSTEP_RESEND) => got,
+                    sig = &mut stop => return stopped(&bus, &id, sig).await,
+                };
+                match got {
+                    Some(mut v) => break v[0].take().expect("complete"),
+                    None => resend(&bus, &id, &last_state, &last_out).await,
+                }
+            }
+        } else {
+            received
+                .take_upto(k)
+                .into_iter()
+                .flat_map(|(_, _, v)| v)
+                .collect()
+        };
+        // Phase 6: the step.
+        let out = a.step(t, &nav, &accepted);
+        let formation = leader_id.as_ref().map(|leader| FormationMsg {
+            t_s: (t * 1e3).round() / 1e3,
+            leader: leader.clone(),
+            ex_m: out.formation.map(|v| v.ex),
+            ey_m: out.formation.map(|v| v.ey),
+            estimate_age_s: out.estimate_age_s,
+            lost: out.lost,
+        });
+        // The report first: under --lockstep the world waits for the setpoint, and the
+        // recorder for the report, so both are in before the next tick.
+        if let Some(f) = &formation {
+            bus.put(&topics::formation(&id), f).await;
         }
-        if let Some(state) = a.broadcast(t, &n) {
-            put_json(&session, &topics::state(&id), &StateMsg::new(&state, &id)).await;
-        }
+        let sp = SetpointMsg::from(&out.setpoint);
+        bus.put(&topics::setpoint(&id), &sp).await;
+        last_out = Some((sp, formation));
         k += 1;
     }
     tracing::info!("agent {id}: mission over");
-    let _ = session.close().await;
+    let _ = bus.session.close().await;
     Ok(())
+}
+
+/// Publishes the outputs of the tick in progress again (under --lockstep, when an input
+/// is late: whoever missed them gets them; whoever has them ignores them).
+async fn resend(
+    bus: &Bus,
+    id: &str,
+    state: &Option<Batch<StateMsg>>,
+    out: &Option<(SetpointMsg, Option<FormationMsg>)>,
+) {
+    if let Some(s) = state {
+        bus.put(&topics::state(id), s).await;
+    }
+    if let Some((sp, f)) = out {
+        if let Some(f) = f {
+            bus.put(&topics::formation(id), f).await;
+        }
+        bus.put(&topics::setpoint(id), sp).await;
+    }
+}
+
+async fn stopped(bus: &Bus, id: &str, sig: i32) -> Result<(), Failure> {
+    tracing::info!("agent {id}: stopping on signal {sig}");
+    let _ = bus.session.clone().close().await;
+    Err(Failure::Signal(sig))
 }

@@ -1,19 +1,23 @@
-//! The `channel-sim` process: the simulated world. Every simulated vehicle's dynamics
-//! and autopilot (driven by its agent's latest setpoint, kept when the agent is silent,
-//! as a real autopilot keeps it) publishing `shoal/<id>/nav`, and the acoustic channel
-//! between the gateways, from the true positions, publishing every frame event.
-
-use std::sync::{Arc, Mutex};
+//! The `channel-sim` process: the simulated world, a transport around the pure
+//! `World` (every simulated vehicle's dynamics and autopilot, driven by its agent's
+//! latest setpoint and keeping it when the agent is silent, as a real autopilot does;
+//! and the acoustic channel between the gateways). Each control tick, on the mission
+//! clock or under `--lockstep` once the tick's inputs are in, it publishes every
+//! `shoal/<id>/nav`, puts the gateways' frames on the water, delivers what has arrived,
+//! publishes every frame event, and applies the setpoints.
 
 use clap::Args;
-use shoal_channel_sim::{Channel, Frame, Vehicle};
-use shoal_core::record::{event_json, FrameKind, LinkEvent};
+use shoal_channel_sim::World;
+use shoal_core::bus::{tick_of, Batch, RecordedMsg, RECORDED_KEY};
+use shoal_core::record::event_json;
+use shoal_core::state::Setpoint;
 use shoal_core::topics::{self, AcousticMsg, NavMsg, SetpointMsg};
-use shoal_core::Point;
-use tokio::sync::mpsc;
 
-use super::{key_vehicle, subscribe_json};
-use super::{load, open, put_json, sleep_until, stop_signal, unix_now, Common, Failure};
+use super::{
+    key_vehicle, load, open, sleep_until, stop_signal, subscribe_json, unix_now, Bus, Common,
+    Failure, Inbox, LOCKSTEP_RESEND,
+};
+use crate::bus::{frame_of, rx_msg};
 
 /// What `--help` says this process is.
 pub const ABOUT: &str = "The simulated world: every vehicle's dynamics and autopilot, and the acoustic channel between the gateways. Exit status: 0 at the end of the mission, 2 for bad input, 1 for other failures, 128+N on signal N.";
@@ -28,10 +32,12 @@ pub fn interface() -> String {
     format!(
         "channel-sim\n\
          subscribes:\n  shoal/*/setpoint  {{t_s, heading_deg, speed_mps}}: each vehicle's autopilot command\n  \
-         shoal/*/acoustic/tx  frames the gateways put on the water\n\
+         shoal/*/acoustic/tx  {{tick, items: [frame]}}: frames the gateways put on the water\n  \
+         {}  {{tick}}: how far the recorder has recorded (--lockstep only)\n\
          publishes (every control period):\n  shoal/<id>/nav  {{t_s, e_m, n_m, heading_deg, speed_mps}} for every vehicle\n  \
-         shoal/<id>/acoustic/rx  frames delivered to each gateway after the channel's delay\n  \
-         {}  every frame event of the water (tx, and drops with their reason), JSON array per tick\n",
+         shoal/<id>/acoustic/rx  {{tick, items: [frame]}}: frames delivered to each gateway after the channel's delay\n  \
+         {}  {{tick, items: [event]}}: every frame event of the water (tx, and drops with their reason)\n",
+        RECORDED_KEY,
         topics::CHANNEL_EVENTS
     )
 }
@@ -41,157 +47,217 @@ pub fn main(args: ChannelSimArgs) -> i32 {
     super::process_main("channel-sim", iface, run(args))
 }
 
-/// Publishes the frame events logged since the last call, as one JSON array.
-async fn publish_events(
-    session: &zenoh::Session,
-    m: &shoal_core::Mission,
-    events: &mut Vec<LinkEvent>,
-) {
-    if events.is_empty() {
-        return;
+/// What the world published at the tick in progress, published again while an input is
+/// late under --lockstep (whoever missed it gets it; whoever has it ignores it).
+#[derive(Default)]
+struct Outputs {
+    nav: Vec<(String, NavMsg)>,
+    rx: Vec<(String, Batch<AcousticMsg>)>,
+    events: Option<Batch<serde_json::Value>>,
+}
+
+impl Outputs {
+    async fn publish(&self, bus: &Bus) {
+        for (key, msg) in &self.nav {
+            bus.put(key, msg).await;
+        }
+        for (key, b) in &self.rx {
+            bus.put(key, b).await;
+        }
+        if let Some(e) = &self.events {
+            bus.put(topics::CHANNEL_EVENTS, e).await;
+        }
     }
-    let batch: Vec<serde_json::Value> = events.iter().map(|e| event_json(m, e)).collect();
-    put_json(session, topics::CHANNEL_EVENTS, &batch).await;
-    events.clear();
 }
 
 async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
     let (lm, clock) = load(&args.common)?;
     let m = &lm.mission;
+    let lockstep = args.common.lockstep;
     let n = m.vehicles.len();
-    let ids: Vec<String> = m.vehicles.iter().map(|v| v.id.clone()).collect();
-    let session = open(&args.common).await?;
+    let bus = Bus {
+        session: open(&args.common).await?,
+        lockstep,
+    };
+    let cp = m.sim.control_period_s;
 
-    let setpoints: Arc<Mutex<Vec<Option<SetpointMsg>>>> = Arc::new(Mutex::new(vec![None; n]));
-    let sp = setpoints.clone();
-    let sp_ids = ids.clone();
+    let (sp_tx, mut setpoints) = Inbox::<SetpointMsg>::new(n);
+    let mm = m.clone();
     subscribe_json(
-        &session,
+        &bus.session,
         "shoal/*/setpoint",
         move |key, msg: SetpointMsg| {
-            if let Some(i) = key_vehicle(key).and_then(|id| sp_ids.iter().position(|x| x == id)) {
-                sp.lock().unwrap()[i] = Some(msg);
+            if let Some(i) = key_vehicle(key).and_then(|id| mm.vehicle_index(id)) {
+                let _ = sp_tx.send((tick_of(msg.t_s, cp), i, msg));
             }
         },
     )
     .await?;
-    let (tx_in, mut frames) = mpsc::unbounded_channel::<(usize, AcousticMsg)>();
-    let tx_ids = ids.clone();
+    let (tx_tx, mut frames) = Inbox::<Vec<AcousticMsg>>::new(n);
+    let mm = m.clone();
     subscribe_json(
-        &session,
+        &bus.session,
         "shoal/*/acoustic/tx",
-        move |key, msg: AcousticMsg| {
-            if let Some(i) = key_vehicle(key).and_then(|id| tx_ids.iter().position(|x| x == id)) {
-                let _ = tx_in.send((i, msg));
+        move |key, b: Batch<AcousticMsg>| {
+            if let Some(i) = key_vehicle(key).and_then(|id| mm.vehicle_index(id)) {
+                let _ = tx_tx.send((b.tick, i, b.items));
             }
         },
     )
     .await?;
+    // Under --lockstep the recorder is part of the barrier: the world runs at most two
+    // ticks ahead of what it has recorded.
+    let recorded = std::sync::Arc::new(std::sync::atomic::AtomicI64::new(-1));
+    if lockstep {
+        let r = recorded.clone();
+        subscribe_json(&bus.session, RECORDED_KEY, move |_, msg: RecordedMsg| {
+            r.fetch_max(msg.tick as i64, std::sync::atomic::Ordering::SeqCst);
+        })
+        .await?;
+    }
 
-    let mut vehicles: Vec<Vehicle> = m
-        .vehicles
-        .iter()
-        .map(|v| Vehicle::new(&v.model, &v.start, m.sim.dt_s))
-        .collect();
-    let mut channel = Channel::new(m);
-    let cp = m.sim.control_period_s;
+    let mut world = World::new(m);
     let ticks = m.control_ticks();
-    let steps = m.steps_per_control();
     let mut events = Vec::new();
+    let mut navs = Vec::with_capacity(n);
     let mut arrived = Vec::new();
-    let mut early: std::collections::VecDeque<(usize, AcousticMsg)> = Default::default();
-    let mut positions: Vec<Point> = vec![Point::default(); n];
+    let mut held: Vec<(usize, AcousticMsg)> = Vec::new();
+    let mut latest_sp: Vec<Option<Setpoint>> = vec![None; n];
+    let everyone = vec![true; n];
+    let mut out: Outputs;
     // The world starts at mission time 0 whenever it is started: it is the reference.
     let mut k = 0u64;
     let stop = stop_signal(args.common.exit_with_parent);
     tokio::pin!(stop);
-    tracing::info!("channel-sim: {n} vehicles, {} ticks", ticks);
+    tracing::info!(
+        "channel-sim: {n} vehicles, {ticks} ticks{}",
+        if lockstep { " (lockstep)" } else { "" }
+    );
     while k < ticks {
-        tokio::select! {
-            _ = sleep_until(&clock, m.tick_time(k)) => {}
-            sig = &mut stop => {
-                tracing::info!("channel-sim: stopping on signal {sig}");
-                let _ = session.close().await;
-                return Err(Failure::Signal(sig));
+        let upto = if lockstep {
+            while recorded.load(std::sync::atomic::Ordering::SeqCst) + 2 < k as i64 {
+                tokio::select! {
+                    _ = tokio::time::sleep(std::time::Duration::from_micros(200)) => {}
+                    sig = &mut stop => return stopped(&bus, sig).await,
+                }
             }
-        }
-        // The physics never skips: after a late wake-up it steps every tick up to now.
-        let now_k = ((clock.mission_time(unix_now()) / cp).floor() as u64).min(ticks - 1);
-        while k <= now_k {
+            k
+        } else {
+            tokio::select! {
+                _ = sleep_until(&clock, m.tick_time(k)) => {}
+                sig = &mut stop => return stopped(&bus, sig).await,
+            }
+            // The physics never skips: after a late wake-up it steps every tick up to now.
+            ((clock.mission_time(unix_now()) / cp).floor() as u64).min(ticks - 1)
+        };
+        while k <= upto {
             let t = m.tick_time(k);
-            for (i, v) in vehicles.iter().enumerate() {
-                let nav = v.nav(t);
-                positions[i] = nav.pos;
-                put_json(&session, &topics::nav(&ids[i]), &NavMsg::from(&nav)).await;
+            // Phase 1: navigation.
+            world.nav(t, &mut navs);
+            out = Outputs {
+                nav: navs
+                    .iter()
+                    .zip(&m.vehicles)
+                    .map(|(nv, v)| (topics::nav(&v.id), NavMsg::from(nv)))
+                    .collect(),
+                ..Default::default()
+            };
+            for (key, msg) in &out.nav {
+                bus.put(key, msg).await;
             }
-            // A frame goes on the water at its own stamp: one stamped after this tick
-            // waits for its tick (as the gateway's clock may run ahead of this one).
-            while let Ok(item) = frames.try_recv() {
-                early.push_back(item);
-            }
-            early
-                .make_contiguous()
-                .sort_by(|a, b| a.1.t_s.total_cmp(&b.1.t_s));
-            while early.front().is_some_and(|(_, f)| f.t_s <= t + 1e-9) {
-                let (src, f) = early.pop_front().expect("checked");
-                let Ok(bytes) = hex::decode(&f.hex) else {
-                    continue;
-                };
-                let frame = Frame {
-                    src: src as u16,
-                    dst: f
-                        .dst
-                        .as_ref()
-                        .and_then(|d| ids.iter().position(|x| x == d))
-                        .map(|d| d as u16),
-                    kind: if f.kind == "request" {
-                        FrameKind::Request
-                    } else {
-                        FrameKind::State
-                    },
-                    seq: f.seq,
-                    t_send_s: f.t_s,
-                    slot: f.slot,
-                    bytes,
-                };
-                channel.transmit(frame, &positions, &mut events);
-            }
-            arrived.clear();
-            channel.deliver_until(t, &mut arrived, &mut events);
-            for d in &arrived {
-                let msg = AcousticMsg {
-                    t_s: d.t_arrive_s,
-                    src: ids[d.frame.src as usize].clone(),
-                    dst: Some(ids[d.dst as usize].clone()),
-                    kind: d.frame.kind.name().into(),
-                    seq: d.frame.seq,
-                    slot: d.frame.slot,
-                    hex: hex::encode(&d.frame.bytes),
-                };
-                put_json(&session, &topics::acoustic_rx(&ids[d.dst as usize]), &msg).await;
-            }
-            publish_events(&session, m, &mut events).await;
-            {
-                let sp = setpoints.lock().unwrap();
-                for (i, v) in vehicles.iter_mut().enumerate() {
-                    if let Some(s) = &sp[i] {
-                        v.command(s.heading_deg.to_radians(), s.speed_mps);
+            // Phase 3 in: every gateway's frames of this tick, in mission order (real
+            // time: frames stamped up to now, by stamp; later ones wait for their tick).
+            if lockstep {
+                let got = loop {
+                    let got = tokio::select! {
+                        got = frames.wait(k, &everyone, LOCKSTEP_RESEND) => got,
+                        sig = &mut stop => return stopped(&bus, sig).await,
+                    };
+                    match got {
+                        Some(v) => break v,
+                        None => out.publish(&bus).await,
                     }
+                };
+                held.extend(
+                    got.into_iter()
+                        .enumerate()
+                        .flat_map(|(i, v)| v.into_iter().flatten().map(move |f| (i, f))),
+                );
+            } else {
+                held.extend(
+                    frames
+                        .take_upto(k)
+                        .into_iter()
+                        .flat_map(|(_, i, v)| v.into_iter().map(move |f| (i, f))),
+                );
+                held.sort_by(|a, b| a.1.t_s.total_cmp(&b.1.t_s));
+            }
+            let later = held.iter().position(|(_, f)| f.t_s > t + 1e-9);
+            let now: Vec<_> = held.drain(..later.unwrap_or(held.len())).collect();
+            for (i, f) in now {
+                if let Some(frame) = frame_of(m, i, &f) {
+                    world.transmit(frame, &mut events);
                 }
             }
-            for _ in 0..steps {
-                for v in vehicles.iter_mut() {
-                    v.step(m.sim.current);
+            // Phase 4: deliver.
+            world.deliver(t, &mut arrived, &mut events);
+            for (i, v) in m.vehicles.iter().enumerate() {
+                let items: Vec<AcousticMsg> = arrived
+                    .iter()
+                    .filter(|d| d.dst as usize == i)
+                    .map(|d| rx_msg(m, d))
+                    .collect();
+                if lockstep || !items.is_empty() {
+                    let key = topics::acoustic_rx(&v.id);
+                    let b = Batch::new(k, items);
+                    bus.put(&key, &b).await;
+                    out.rx.push((key, b));
                 }
             }
+            if lockstep || !events.is_empty() {
+                let b = Batch::new(k, events.iter().map(|e| event_json(m, e)).collect());
+                bus.put(topics::CHANNEL_EVENTS, &b).await;
+                out.events = Some(b);
+            }
+            events.clear();
+            // Phase 7 in: every agent's setpoint of this tick (real time: the newest
+            // each has sent; an autopilot keeps its last setpoint).
+            if lockstep {
+                let got = loop {
+                    let got = tokio::select! {
+                        got = setpoints.wait(k, &everyone, LOCKSTEP_RESEND) => got,
+                        sig = &mut stop => return stopped(&bus, sig).await,
+                    };
+                    match got {
+                        Some(v) => break v,
+                        None => out.publish(&bus).await,
+                    }
+                };
+                for (i, s) in got.into_iter().enumerate() {
+                    latest_sp[i] = s.map(|s| s.to_setpoint());
+                }
+            } else {
+                for (_, i, s) in setpoints.take_upto(k) {
+                    latest_sp[i] = Some(s.to_setpoint());
+                }
+            }
+            // Phase 7: the dynamics to the next tick.
+            world.set(&latest_sp);
             k += 1;
         }
     }
-    channel.finish(m.duration_s, &mut events);
-    publish_events(&session, m, &mut events).await;
+    world.finish(&mut events);
+    let b = Batch::new(ticks, events.iter().map(|e| event_json(m, e)).collect());
+    bus.put(topics::CHANNEL_EVENTS, &b).await;
     tracing::info!("channel-sim: mission over");
     // Give the last messages time to leave before the session closes.
     tokio::time::sleep(std::time::Duration::from_millis(200)).await;
-    let _ = session.close().await;
+    let _ = bus.session.close().await;
     Ok(())
+}
+
+async fn stopped(bus: &Bus, sig: i32) -> Result<(), Failure> {
+    tracing::info!("channel-sim: stopping on signal {sig}");
+    let _ = bus.session.clone().close().await;
+    Err(Failure::Signal(sig))
 }

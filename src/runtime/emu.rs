@@ -13,6 +13,8 @@ use std::time::Duration;
 use anyhow::{anyhow, Context};
 use clap::Args;
 use shoal_channel_sim::modem::{Modem, ModemConfig};
+use shoal_core::bus::Batch;
+use shoal_core::record::FrameKind;
 use shoal_core::seed::link_stream;
 use shoal_core::topics::{self, AcousticMsg};
 use tokio::sync::mpsc;
@@ -223,8 +225,10 @@ async fn run(args: EmuArgs) -> Result<(), Failure> {
     subscribe_json(
         &session,
         &topics::acoustic_rx(&id),
-        move |_, msg: AcousticMsg| {
-            let _ = rx_tx.send(msg);
+        move |_, b: Batch<AcousticMsg>| {
+            for msg in b.items {
+                let _ = rx_tx.send(msg);
+            }
         },
     )
     .await?;
@@ -312,11 +316,8 @@ async fn run(args: EmuArgs) -> Result<(), Failure> {
                 .first()
                 .and_then(|f| shoal_gateway::codec::peek(f));
             let (kind, dst) = match peeked {
-                Some((k, _, t)) => (
-                    k.name().to_string(),
-                    t.and_then(|t| ids.get(t as usize).cloned()),
-                ),
-                None => ("state".to_string(), None),
+                Some((k, _, t)) => (k, t.and_then(|t| ids.get(t as usize).cloned())),
+                None => (FrameKind::State, None),
             };
             let msg = AcousticMsg {
                 t_s: now,
@@ -327,7 +328,14 @@ async fn run(args: EmuArgs) -> Result<(), Failure> {
                 slot: (now / period).floor().max(0.0) as u64,
                 hex: hex::encode(&packet),
             };
-            put_json(&session, &topics::acoustic_tx(&id), &msg).await;
+            // Its tick is the first the world runs at or after the packet leaves.
+            let tick = (now / m.sim.control_period_s - 1e-9).ceil().max(0.0) as u64;
+            put_json(
+                &session,
+                &topics::acoustic_tx(&id),
+                &Batch::new(tick, vec![msg]),
+            )
+            .await;
         }
         while let Ok(msg) = from_water.try_recv() {
             if let Ok(bytes) = hex::decode(&msg.hex) {

@@ -1,25 +1,27 @@
-//! The `gateway` process: one vehicle's link layer between its agent and the water.
-//! It runs the pure `GatewayNode` (medium access, newest-only queue, codec, replay
-//! protection) on every control tick of the mission clock. The link driver is a pair
-//! of channels (frames out, frames in): `sim` bridges them to channel-sim over Zenoh;
-//! a serial UWM2000 driver plugs into the same pair.
+//! The `gateway` process: one vehicle's link layer between its agent and the water, a
+//! transport around the pure `GatewayNode` (medium access, newest-only queue, slot
+//! capacity, codec, replay protection), run every control tick of the mission clock or,
+//! under `--lockstep`, when the tick's inputs are in. The water is channel-sim over
+//! Zenoh (`--link sim`) or a serial modem's driver thread (`--link serial:`/`emu:`).
 
 use std::collections::BTreeMap;
+use std::time::Duration;
 
 use anyhow::anyhow;
 use clap::Args;
-use shoal_core::record::{event_json, FrameKind, LinkEvent, LinkEventKind};
+use shoal_core::bus::{tick_of, Batch};
+use shoal_core::record::event_json;
 use shoal_core::state::SharedState;
-use shoal_core::topics::{self, AcousticMsg, GatewayStatusMsg, StateMsg};
-use shoal_gateway::{Due, GatewayNode, Inbound};
-use std::time::Duration;
-use tokio::sync::mpsc;
+use shoal_core::topics::{self, AcousticMsg, GatewayStatusMsg, NavMsg, StateMsg};
+use shoal_gateway::node::STATE_WAIT_PERIODS;
+use shoal_gateway::GatewayNode;
 
-use super::serial::{self, LinkSpec};
-use super::subscribe_json;
+use super::serial::{self, LinkDriver, LinkSpec};
 use super::{
-    load, open, put_json, sleep_until, stop_signal, unix_now, vehicle_index, Common, Failure,
+    load, open, sleep_until, stop_signal, subscribe_json, unix_now, vehicle_index, Bus, Common,
+    Failure, Inbox, LOCKSTEP_RESEND,
 };
+use crate::bus::{heard_of, state_msg, state_of, tx_msg};
 use crate::link::codec_for;
 
 /// What `--help` says this process is.
@@ -48,12 +50,14 @@ pub struct GatewayArgs {
 pub fn interface(id: &str) -> String {
     format!(
         "gateway {id}\n\
-         subscribes:\n  {}  the agent's broadcast state (JSON)\n  {}  frames from the simulated water (JSON, hex bytes)\n\
-         publishes:\n  {}  frames for the simulated water when medium access allows (JSON, hex bytes)\n  \
-         {}  accepted states, to the agent (JSON)\n  {}  one event per frame: rx or drop with its reason (JSON)\n  \
+         subscribes:\n  {}  {{tick, items: [state]}}: the agent's state to broadcast\n  {}  {{tick, items: [frame]}}: frames from the simulated water (hex bytes)\n  \
+         {}  the vehicle's navigation (only to find the tick when it joins a --lockstep run late)\n\
+         publishes:\n  {}  {{tick, items: [frame]}}: frames for the simulated water when medium access allows\n  \
+         {}  {{tick, items: [state]}}: accepted states, to the agent\n  {}  {{tick, items: [event]}}: rx or drop, with its reason, per frame heard\n  \
          {}  {{t_s, link, frames_in, frames_out, drops, last_error}} every mission second\n",
         topics::state(id),
         topics::acoustic_rx(id),
+        topics::nav(id),
         topics::acoustic_tx(id),
         topics::received(id),
         topics::gateway_events(id),
@@ -66,36 +70,18 @@ pub fn main(args: GatewayArgs) -> i32 {
     super::process_main("gateway", iface, run(args))
 }
 
-/// The link driver's boundary: frames to send, and frames received with their time.
-pub struct LinkDriver {
-    pub outgoing: mpsc::UnboundedSender<AcousticMsg>,
-    pub incoming: mpsc::UnboundedReceiver<AcousticMsg>,
-}
-
-async fn sim_link(session: &zenoh::Session, id: &str) -> Result<LinkDriver, Failure> {
-    let (in_tx, incoming) = mpsc::unbounded_channel();
-    subscribe_json(
-        session,
-        &topics::acoustic_rx(id),
-        move |_, m: AcousticMsg| {
-            let _ = in_tx.send(m);
-        },
-    )
-    .await?;
-    let (outgoing, mut out_rx) = mpsc::unbounded_channel::<AcousticMsg>();
-    let s = session.clone();
-    let key = topics::acoustic_tx(id);
-    tokio::spawn(async move {
-        while let Some(m) = out_rx.recv().await {
-            put_json(&s, &key, &m).await;
-        }
-    });
-    Ok(LinkDriver { outgoing, incoming })
+/// Where frames go and come from.
+enum Water {
+    /// channel-sim, over Zenoh: frames heard arrive per tick.
+    Sim(Inbox<Vec<AcousticMsg>>),
+    /// A serial modem's driver thread.
+    Serial(LinkDriver),
 }
 
 async fn run(args: GatewayArgs) -> Result<(), Failure> {
     let (lm, clock) = load(&args.common)?;
     let spec = LinkSpec::parse(&args.link).map_err(Failure::BadInput)?;
+    let lockstep = args.common.lockstep;
     if let Some(log) = &args.serial_log {
         if spec == LinkSpec::Sim {
             return Err(Failure::BadInput(
@@ -107,6 +93,12 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
             .append(true)
             .open(log)
             .map_err(|e| Failure::BadInput(format!("--serial-log: {}: {e}", log.display())))?;
+    }
+    if lockstep && spec != LinkSpec::Sim {
+        return Err(Failure::BadInput(format!(
+            "--link {}: --lockstep needs --link sim (a modem keeps its own time)",
+            args.link
+        )));
     }
     if let LinkSpec::Serial {
         emulated: false, ..
@@ -122,22 +114,58 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
     let m = &lm.mission;
     let me = vehicle_index(m, &lm.path, &args.vehicle)?;
     let id = args.vehicle.clone();
-    let epoch_s = clock.epoch_unix_s.floor() as u64;
+    // The run's epoch keys the frames' tags; a lockstep run has no wall-clock epoch
+    // and keys them as `shoal sim` does.
+    let epoch_s = if lockstep {
+        0
+    } else {
+        clock.epoch_unix_s.floor() as u64
+    };
     let (codec, warning) =
         codec_for(&lm, args.key.as_deref(), epoch_s).map_err(Failure::BadInput)?;
     if let Some(w) = warning {
         tracing::warn!("{w}");
     }
-    let session = open(&args.common).await?;
-    let ids: Vec<String> = m.vehicles.iter().map(|v| v.id.clone()).collect();
+    let bus = Bus {
+        session: open(&args.common).await?,
+        lockstep,
+    };
+    let cp = m.sim.control_period_s;
 
-    let (state_tx, mut states) = mpsc::unbounded_channel::<SharedState>();
-    subscribe_json(&session, &topics::state(&id), move |_, msg: StateMsg| {
-        let _ = state_tx.send(msg.to_state(me as u16));
-    })
+    // The agent's state, by tick.
+    let (st_tx, mut states) = Inbox::<Option<SharedState>>::new(1);
+    let mm = m.clone();
+    subscribe_json(
+        &bus.session,
+        &topics::state(&id),
+        move |_, b: Batch<StateMsg>| {
+            let s = b.items.first().and_then(|s| state_of(&mm, s));
+            let _ = st_tx.send((b.tick, 0, s));
+        },
+    )
     .await?;
-    let (mut link, serial_state) = match &spec {
-        LinkSpec::Sim => (sim_link(&session, &id).await?, None),
+    // The vehicle's navigation, only for the tick a late joiner starts at.
+    let (nav_tx, mut navs) = Inbox::<()>::new(1);
+    if lockstep {
+        subscribe_json(&bus.session, &topics::nav(&id), move |_, n: NavMsg| {
+            let _ = nav_tx.send((tick_of(n.t_s, cp), 0, ()));
+        })
+        .await?;
+    }
+    let mut node = GatewayNode::new(m, me, codec);
+    let (mut water, serial_state) = match &spec {
+        LinkSpec::Sim => {
+            let (tx, inbox) = Inbox::<Vec<AcousticMsg>>::new(1);
+            subscribe_json(
+                &bus.session,
+                &topics::acoustic_rx(&id),
+                move |_, b: Batch<AcousticMsg>| {
+                    let _ = tx.send((b.tick, 0, b.items));
+                },
+            )
+            .await?;
+            (Water::Sim(inbox), None)
+        }
         LinkSpec::Serial {
             path,
             baud,
@@ -151,215 +179,215 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
                 args.serial_log.clone(),
             )
             .map_err(|e| anyhow!("starting the serial link: {e}"))?;
-            (d, Some((st, *baud)))
+            node = node.on_serial(m, *baud);
+            (Water::Serial(d), Some(st))
         }
     };
-    // What one slot carries on a serial link: its share of the period at the slower of
-    // the serial line (8N1) and the acoustic payload rate.
-    let slot_capacity = serial_state.as_ref().map(|(_, baud)| {
-        let mac = shoal_gateway::Mac::new(m);
-        let slots = (0..m.vehicles.len())
-            .filter(|&i| mac.offset_ticks(i).is_some())
-            .count()
-            .max(1);
-        let rate = (*baud as f64 / 10.0).min(m.channel.bit_rate_bps / 8.0);
-        (m.channel.period_s / slots as f64 * rate) as usize
-    });
-    let mut oversize = 0u64;
 
-    let mut node = GatewayNode::new(m, me, codec);
-    let cp = m.sim.control_period_s;
     let ticks = m.control_ticks();
     let status_every = ((1.0 / cp).round() as u64).max(1);
     let (mut frames_in, mut frames_out) = (0u64, 0u64);
-    let mut early_states: Vec<SharedState> = Vec::new();
-    let mut early_frames: std::collections::VecDeque<AcousticMsg> = Default::default();
-    let mut k = (clock.mission_time(unix_now()) / cp).ceil().max(0.0) as u64;
+    let mut k = if lockstep {
+        0
+    } else {
+        (clock.mission_time(unix_now()) / cp).ceil().max(0.0) as u64
+    };
     let stop = stop_signal(args.common.exit_with_parent);
     tokio::pin!(stop);
     tracing::info!(
-        "gateway {id}: link {}, started at mission time {:.1} s",
+        "gateway {id}: link {}, started at mission time {:.1} s{}",
         args.link,
-        m.tick_time(k)
+        m.tick_time(k),
+        if lockstep { " (lockstep)" } else { "" }
     );
+    let one = [true];
+    let mut newest_state: Option<SharedState> = None;
+    // The outputs of the tick in progress, published again while an input is late.
+    let mut last_tx: Option<Batch<AcousticMsg>> = None;
+    let mut last_rx: Option<(Batch<StateMsg>, Batch<serde_json::Value>)> = None;
+    let mut started = false;
     while k < ticks {
-        tokio::select! {
-            _ = sleep_until(&clock, m.tick_time(k)) => {}
-            sig = &mut stop => {
-                tracing::info!("gateway {id}: stopping on signal {sig}");
-                let _ = session.close().await;
-                return Err(Failure::Signal(sig));
+        // Real time: every tick up to now runs in order (quickly after a late wake-up),
+        // so medium access skips no slot. Lockstep: one tick at a time.
+        let upto = if lockstep {
+            k
+        } else {
+            tokio::select! {
+                _ = sleep_until(&clock, m.tick_time(k)) => {}
+                sig = &mut stop => return stopped(&bus, &id, sig).await,
             }
-        }
-        // Medium access counts whole ticks: after a late wake-up every tick up to now is
-        // run in order (quickly), so no slot is skipped.
-        let now_k = ((clock.mission_time(unix_now()) / cp).floor() as u64).min(ticks - 1);
-        while k <= now_k {
+            ((clock.mission_time(unix_now()) / cp).floor() as u64).min(ticks - 1)
+        };
+        while k <= upto {
             let t = m.tick_time(k);
-            // The agent's states up to this tick (a state stamped later waits for its
-            // tick, as in shoal sim, where a tick's broadcast is its time of fix).
-            while let Ok(st) = states.try_recv() {
-                early_states.push(st);
-            }
-            // At a live state slot, give the agent a moment to publish this tick's
-            // state: its time of fix is then the slot's scheduled time.
-            if k == now_k
-                && matches!(node.peek_due(k), Some(Due::State { .. }))
-                && !early_states.iter().any(|st| st.t_fix_s >= t - 1e-9)
-            {
-                let wait = Duration::from_secs_f64(cp / clock.warp / 2.0);
-                if let Ok(Some(st)) = tokio::time::timeout(wait, states.recv()).await {
-                    early_states.push(st);
-                }
-                while let Ok(st) = states.try_recv() {
-                    early_states.push(st);
-                }
-            }
-            early_states.retain(|st| {
-                if st.t_fix_s <= t + 1e-9 {
-                    node.queue.offer(*st);
-                    false
+            // Phase 3 in: the agent's state of this tick, when a state frame goes out.
+            let state = if lockstep {
+                if node.wants_state(k) {
+                    let got = tokio::select! {
+                        got = states.wait(k, &one, LOCKSTEP_RESEND) => got,
+                        sig = &mut stop => return stopped(&bus, &id, sig).await,
+                    };
+                    match got {
+                        Some(mut v) => v[0].take().flatten(),
+                        None => {
+                            if !started {
+                                // A restarted gateway joins at the tick the world is at.
+                                k = k.max(navs.latest().unwrap_or(0));
+                            }
+                            resend(&bus, &id, &last_tx, &last_rx).await;
+                            continue;
+                        }
+                    }
                 } else {
-                    true
+                    None
                 }
-            });
-            if let Some(due) = node.due(k, t) {
-                let out = match due {
-                    Due::State { slot } => node.state_frame(t).map(|(s, b)| AcousticMsg {
-                        t_s: t,
-                        src: id.clone(),
-                        dst: None,
-                        kind: "state".into(),
-                        seq: s.seq,
-                        slot,
-                        hex: hex::encode(b),
-                    }),
-                    Due::Request { target, slot } => {
-                        let (seq, b) = node.request_frame(target, t);
-                        Some(AcousticMsg {
-                            t_s: t,
-                            src: id.clone(),
-                            dst: Some(ids[target as usize].clone()),
-                            kind: "request".into(),
-                            seq,
-                            slot,
-                            hex: hex::encode(b),
-                        })
+            } else {
+                for (_, _, s) in states.take_upto(k) {
+                    newest_state = s.or(newest_state);
+                }
+                let fresh = newest_state.is_some_and(|s| s.t_fix_s >= t - 1e-9);
+                if k == upto && node.wants_state(k) && !fresh {
+                    // Give the agent a moment to publish this tick's state, so its time
+                    // of fix is the slot's scheduled time.
+                    let wait = Duration::from_secs_f64(cp * STATE_WAIT_PERIODS / clock.warp);
+                    if let Some(mut v) = states.wait(k, &one, wait).await {
+                        newest_state = v[0].take().flatten().or(newest_state);
                     }
-                };
-                let fits = |msg: &AcousticMsg| {
-                    slot_capacity.is_none_or(|cap| {
-                        shoal_gateway::framer::encoded_len(msg.hex.len() / 2) <= cap
-                    })
-                };
-                match out {
-                    Some(msg) if !fits(&msg) => {
-                        oversize += 1;
-                        tracing::warn!(
-                            "gateway {id}: a {}-byte frame does not fit its slot; not sent",
-                            msg.hex.len() / 2
-                        );
+                }
+                newest_state
+            };
+            started = true;
+            // Phase 3: transmit.
+            let tx: Vec<AcousticMsg> = node
+                .transmit(k, t, state)
+                .map(|f| tx_msg(m, me, t, &f))
+                .into_iter()
+                .collect();
+            frames_out += tx.len() as u64;
+            match &water {
+                Water::Sim(_) => {
+                    let b = Batch::new(k, tx);
+                    if lockstep || !b.items.is_empty() {
+                        bus.put(&topics::acoustic_tx(&id), &b).await;
                     }
-                    Some(msg) => {
-                        frames_out += 1;
-                        let _ = link.outgoing.send(msg);
+                    last_tx = Some(b);
+                }
+                Water::Serial(d) => {
+                    for f in tx {
+                        let _ = d.outgoing.send(f);
                     }
-                    None => tracing::debug!(
-                        "gateway {id}: slot at {t:.1} s with no fresh state to send"
-                    ),
                 }
             }
-            // Frames whose reception ends by this tick, in order; later ones wait.
-            while let Ok(f) = link.incoming.try_recv() {
-                early_frames.push_back(f);
-            }
-            while early_frames.front().is_some_and(|f| f.t_s <= t + 1e-9) {
-                let f = early_frames.pop_front().expect("checked");
-                frames_in += 1;
-                let Ok(bytes) = hex::decode(&f.hex) else {
-                    continue;
-                };
-                // A serial modem does not say who sent a frame: its clear header does
-                // (for the event log only; acting on it waits for the tag check).
-                let src = ids
-                    .iter()
-                    .position(|i| *i == f.src)
-                    .map(|i| i as u16)
-                    .or_else(|| {
-                        shoal_gateway::codec::peek(&bytes)
-                            .map(|p| p.1)
-                            .filter(|&s| (s as usize) < ids.len())
-                    })
-                    .unwrap_or(me as u16);
-                let result = node.on_frame(k, t, &bytes);
-                let kind = match result {
-                    Ok(Inbound::State(s)) => {
-                        let src_id = &ids[s.src as usize];
-                        put_json(&session, &topics::received(&id), &StateMsg::new(&s, src_id))
-                            .await;
-                        LinkEventKind::Rx
+            // Phase 5 in: the frames heard by this tick.
+            let heard: Vec<AcousticMsg> = match &mut water {
+                Water::Sim(inbox) if lockstep => loop {
+                    let got = tokio::select! {
+                        got = inbox.wait(k, &one, LOCKSTEP_RESEND) => got,
+                        sig = &mut stop => return stopped(&bus, &id, sig).await,
+                    };
+                    match got {
+                        Some(mut v) => break v[0].take().expect("complete"),
+                        None => resend(&bus, &id, &last_tx, &last_rx).await,
                     }
-                    Ok(Inbound::Request { .. }) => LinkEventKind::Rx,
-                    Err(r) => {
-                        tracing::debug!(
-                            "gateway {id}: dropped a frame from {}: {}",
-                            f.src,
-                            r.name()
-                        );
-                        LinkEventKind::Drop(r)
+                },
+                Water::Sim(inbox) => inbox
+                    .take_upto(k)
+                    .into_iter()
+                    .flat_map(|(_, _, v)| v)
+                    .collect(),
+                Water::Serial(d) => std::iter::from_fn(|| d.incoming.try_recv().ok()).collect(),
+            };
+            frames_in += heard.len() as u64;
+            // Phase 5: accept.
+            let out = node.hear(k, t, heard.iter().filter_map(|f| heard_of(m, f)));
+            let handled_s = (clock.mission_time(unix_now()) * 1e6).round() / 1e6;
+            let events: Vec<serde_json::Value> = out
+                .events
+                .iter()
+                .map(|e| {
+                    let mut v = event_json(m, e);
+                    if !lockstep {
+                        // When the gateway handled it, for the link-overhead figures.
+                        v["handled_s"] = handled_s.into();
                     }
-                };
-                let ev = LinkEvent {
-                    t_s: f.t_s,
-                    src,
-                    dst: me as u16,
-                    seq: f.seq,
-                    bytes: bytes.len() as u32,
-                    frame: if f.kind == "request" {
-                        FrameKind::Request
-                    } else {
-                        FrameKind::State
-                    },
-                    kind,
-                };
-                let mut ev = event_json(m, &ev);
-                // When the gateway handled it, for the link-overhead figures.
-                ev["handled_s"] = ((clock.mission_time(unix_now()) * 1e6).round() / 1e6).into();
-                put_json(&session, &topics::gateway_events(&id), &ev).await;
+                    v
+                })
+                .collect();
+            let rx = Batch::new(k, out.accepted.iter().map(|s| state_msg(m, s)).collect());
+            let ev = Batch::new(k, events);
+            // Events first: under --lockstep the recorder has them before the agent's
+            // report of this tick.
+            if lockstep || !ev.items.is_empty() {
+                bus.put(&topics::gateway_events(&id), &ev).await;
             }
+            if lockstep || !rx.items.is_empty() {
+                bus.put(&topics::received(&id), &rx).await;
+            }
+            last_rx = Some((rx, ev));
             if k.is_multiple_of(status_every) {
-                let mut drops: BTreeMap<String, u64> = node
-                    .receiver()
-                    .drops
-                    .iter()
-                    .map(|(r, n)| (r.name().to_string(), *n))
-                    .collect();
-                let (up, last_error) = match &serial_state {
-                    None => (true, None),
-                    Some((st, _)) => {
-                        let s = st.lock().unwrap();
-                        drops.insert("serial-garbage".into(), s.garbage);
-                        drops.insert("unsent".into(), s.unsent);
-                        (s.up, s.last_error.clone())
-                    }
-                };
-                if oversize > 0 {
-                    drops.insert("oversize".into(), oversize);
-                }
-                let status = GatewayStatusMsg {
-                    t_s: t,
-                    link: if up { "up" } else { "down" }.into(),
-                    frames_in,
-                    frames_out,
-                    drops,
-                    last_error,
-                };
-                put_json(&session, &topics::gateway_status(&id), &status).await;
+                let status = status(&node, &serial_state, t, frames_in, frames_out);
+                bus.put(&topics::gateway_status(&id), &status).await;
             }
             k += 1;
         }
     }
     tracing::info!("gateway {id}: mission over; {frames_out} frames out, {frames_in} in");
-    let _ = session.close().await;
+    let _ = bus.session.close().await;
     Ok(())
+}
+
+fn status(
+    node: &GatewayNode,
+    serial_state: &Option<std::sync::Arc<std::sync::Mutex<serial::LinkState>>>,
+    t: f64,
+    frames_in: u64,
+    frames_out: u64,
+) -> GatewayStatusMsg {
+    let mut drops: BTreeMap<String, u64> = node
+        .drops()
+        .map(|(r, n)| (r.name().to_string(), n))
+        .collect();
+    let (up, last_error) = match serial_state {
+        None => (true, None),
+        Some(st) => {
+            let s = st.lock().unwrap();
+            drops.insert("serial-garbage".into(), s.garbage);
+            drops.insert("unsent".into(), s.unsent);
+            (s.up, s.last_error.clone())
+        }
+    };
+    if node.oversize > 0 {
+        drops.insert("oversize".into(), node.oversize);
+    }
+    GatewayStatusMsg {
+        t_s: t,
+        link: if up { "up" } else { "down" }.into(),
+        frames_in,
+        frames_out,
+        drops,
+        last_error,
+    }
+}
+
+/// Publishes the outputs of the tick in progress again (under --lockstep, when an input
+/// is late: whoever missed them gets them; whoever has them ignores them).
+async fn resend(
+    bus: &Bus,
+    id: &str,
+    tx: &Option<Batch<AcousticMsg>>,
+    rx: &Option<(Batch<StateMsg>, Batch<serde_json::Value>)>,
+) {
+    if let Some(b) = tx {
+        bus.put(&topics::acoustic_tx(id), b).await;
+    }
+    if let Some((r, e)) = rx {
+        bus.put(&topics::gateway_events(id), e).await;
+        bus.put(&topics::received(id), r).await;
+    }
+}
+
+async fn stopped(bus: &Bus, id: &str, sig: i32) -> Result<(), Failure> {
+    tracing::info!("gateway {id}: stopping on signal {sig}");
+    let _ = bus.session.clone().close().await;
+    Err(Failure::Signal(sig))
 }

@@ -46,6 +46,11 @@ pub struct Common {
     /// Print the keys this process publishes and subscribes to, and exit.
     #[arg(long)]
     pub interface: bool,
+    /// Advance mission tick k only once every input of tick k has arrived, instead of
+    /// on the clock (`shoal up --lockstep`): the run is then `shoal sim`'s, byte for
+    /// byte. Every process of the run must be given it; --epoch and --warp are ignored.
+    #[arg(long)]
+    pub lockstep: bool,
     /// Exit when the parent process goes away (set by `shoal up`, so no child outlives it).
     #[arg(long, hide = true)]
     pub exit_with_parent: bool,
@@ -219,6 +224,144 @@ pub async fn put_json<T: serde::Serialize>(s: &zenoh::Session, key: &str, v: &T)
     let payload = serde_json::to_string(v).expect("payload serialises");
     if let Err(e) = s.put(key, payload).await {
         tracing::warn!("publishing {key}: {e}");
+    }
+}
+
+/// A process's side of the bus: its session, and how it publishes. Under `--lockstep`
+/// every put blocks rather than drops when the network is congested (a lost message
+/// would stall the barrier) and is sent at once rather than batched (each waits on the
+/// previous one).
+#[derive(Clone)]
+pub struct Bus {
+    pub session: zenoh::Session,
+    pub lockstep: bool,
+}
+
+impl Bus {
+    pub async fn put<T: serde::Serialize>(&self, key: &str, v: &T) {
+        if !self.lockstep {
+            return put_json(&self.session, key, v).await;
+        }
+        let payload = serde_json::to_string(v).expect("payload serialises");
+        let put = self
+            .session
+            .put(key, payload)
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .express(true);
+        if let Err(e) = put.await {
+            tracing::warn!("publishing {key}: {e}");
+        }
+    }
+}
+
+/// How long a lockstep process waits for an input before it publishes its latest
+/// outputs again: a process that was restarted, or subscribed late, missed them, and
+/// every receiver ignores a message it already has.
+pub const LOCKSTEP_RESEND: Duration = Duration::from_millis(500);
+
+/// Tick-stamped messages of one kind from `senders` senders (vehicle indices), as a
+/// lockstep barrier takes them: the first message of each sender for each tick is
+/// kept, repeats and messages of ticks already done are ignored.
+pub struct Inbox<T> {
+    rx: tokio::sync::mpsc::UnboundedReceiver<(u64, usize, T)>,
+    held: std::collections::BTreeMap<u64, Vec<Option<T>>>,
+    senders: usize,
+    /// Ticks below this one are done.
+    floor: u64,
+}
+
+/// What feeds an [`Inbox`]: `(tick, sender, message)`.
+pub type InboxTx<T> = tokio::sync::mpsc::UnboundedSender<(u64, usize, T)>;
+
+impl<T> Inbox<T> {
+    pub fn new(senders: usize) -> (InboxTx<T>, Inbox<T>) {
+        let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+        let inbox = Inbox {
+            rx,
+            held: Default::default(),
+            senders,
+            floor: 0,
+        };
+        (tx, inbox)
+    }
+
+    fn hold(&mut self, (k, i, v): (u64, usize, T)) {
+        if k < self.floor || i >= self.senders {
+            return;
+        }
+        let row = self
+            .held
+            .entry(k)
+            .or_insert_with(|| (0..self.senders).map(|_| None).collect());
+        if row[i].is_none() {
+            row[i] = Some(v);
+        }
+    }
+
+    fn complete(&self, k: u64, need: &[bool]) -> bool {
+        self.held
+            .get(&k)
+            .is_some_and(|row| row.iter().zip(need).all(|(v, &n)| !n || v.is_some()))
+    }
+
+    /// Waits until every sender in `need` has sent its message of tick `k`, and returns
+    /// them (by sender); ticks up to `k` are then done. `None` after `stall` without
+    /// completing (the caller publishes its outputs again and waits on), or when the
+    /// channel has closed.
+    pub async fn wait(&mut self, k: u64, need: &[bool], stall: Duration) -> Option<Vec<Option<T>>> {
+        let deadline = tokio::time::Instant::now() + stall;
+        while !self.complete(k, need) {
+            match tokio::time::timeout_at(deadline, self.rx.recv()).await {
+                Ok(Some(item)) => self.hold(item),
+                Ok(None) | Err(_) => return None,
+            }
+        }
+        Some(self.finish(k))
+    }
+
+    /// The newest tick anything has arrived for (a process that joins a lockstep run
+    /// late starts there).
+    pub fn latest(&mut self) -> Option<u64> {
+        while let Ok(item) = self.rx.try_recv() {
+            self.hold(item);
+        }
+        self.held.keys().next_back().copied()
+    }
+
+    /// Takes what has arrived for tick `k` (real time: no waiting); ticks up to `k` are
+    /// then done.
+    pub fn take(&mut self, k: u64) -> Vec<Option<T>> {
+        while let Ok(item) = self.rx.try_recv() {
+            self.hold(item);
+        }
+        self.finish(k)
+    }
+
+    /// Takes everything that has arrived for ticks up to `k`, oldest first (real time).
+    pub fn take_upto(&mut self, k: u64) -> Vec<(u64, usize, T)> {
+        while let Ok(item) = self.rx.try_recv() {
+            self.hold(item);
+        }
+        let later = self.held.split_off(&(k + 1));
+        let done = std::mem::replace(&mut self.held, later);
+        self.floor = self.floor.max(k + 1);
+        done.into_iter()
+            .flat_map(|(t, row)| {
+                row.into_iter()
+                    .enumerate()
+                    .filter_map(move |(i, v)| v.map(|v| (t, i, v)))
+            })
+            .collect()
+    }
+
+    fn finish(&mut self, k: u64) -> Vec<Option<T>> {
+        let row = self
+            .held
+            .remove(&k)
+            .unwrap_or_else(|| (0..self.senders).map(|_| None).collect());
+        self.held = self.held.split_off(&(k + 1));
+        self.floor = self.floor.max(k + 1);
+        row
     }
 }
 

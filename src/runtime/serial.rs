@@ -18,8 +18,13 @@ use shoal_core::topics::AcousticMsg;
 use shoal_gateway::framer::{self, Deframer};
 use tokio::sync::mpsc;
 
-use super::gateway::LinkDriver;
 use super::unix_now;
+
+/// The serial driver's boundary: frames to send, and frames received with their time.
+pub struct LinkDriver {
+    pub outgoing: mpsc::UnboundedSender<AcousticMsg>,
+    pub incoming: mpsc::UnboundedReceiver<AcousticMsg>,
+}
 
 /// A `--link` value.
 #[derive(Debug, Clone, PartialEq)]
@@ -195,8 +200,8 @@ fn drive(
                     }
                     for frame in deframer.push(&buf[..n]) {
                         let kind = match shoal_gateway::codec::peek(&frame) {
-                            Some((k, _, _)) => k.name().into(),
-                            None => "state".into(),
+                            Some((k, _, _)) => k,
+                            None => shoal_core::record::FrameKind::State,
                         };
                         let _ = in_tx.send(AcousticMsg {
                             t_s: now,

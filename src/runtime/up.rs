@@ -52,6 +52,11 @@ pub struct UpArgs {
     /// seconds (repeatable), e.g. --emu-vanish auv2:100:30.
     #[arg(long, value_name = "ID:AT:FOR")]
     pub emu_vanish: Vec<String>,
+    /// Advance the mission one tick at a time, each once every process has delivered
+    /// its outputs for it (and the recorder has its samples), as fast as they can: the
+    /// run folder is then `shoal sim`'s, byte for byte. Not with --warp or --link emu.
+    #[arg(long, conflicts_with_all = ["warp", "link"])]
+    pub lockstep: bool,
 }
 
 /// One child process of the run.
@@ -62,6 +67,9 @@ struct Proc {
     restarts: u32,
     log: PathBuf,
 }
+
+/// Under --lockstep, a run in which no tick completes for this long is stuck.
+const LOCKSTEP_STALL: Duration = Duration::from_secs(60);
 
 fn free_loopback_port() -> anyhow::Result<u16> {
     let l = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free loopback port")?;
@@ -222,12 +230,16 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
     let session = zenoh::open(cfg)
         .await
         .map_err(|e| anyhow!("starting the Zenoh router on {endpoint}: {e}"))?;
+    let bus = super::Bus {
+        session: session.clone(),
+        lockstep: args.lockstep,
+    };
     println!("shoal up: zenoh router listening on {endpoint}");
 
     clear_run_dir(&dir)?;
     let logs = dir.join("logs");
     fs::create_dir_all(&logs).with_context(|| format!("{}: cannot create", logs.display()))?;
-    let recorder = Recorder::start(&session, m).await?;
+    let recorder = Recorder::start(&bus, m).await?;
 
     // Mission time 0 comes a moment after the children start, so all are connected.
     // Two seconds of wall time for 3N+1 processes to start and connect on two cores.
@@ -250,6 +262,9 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
             format!("{}", args.warp),
             "--exit-with-parent".into(),
         ]);
+        if args.lockstep {
+            a.push("--lockstep".into());
+        }
         a
     };
     let mut plan: Vec<(String, Vec<String>)> =
@@ -326,6 +341,7 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
     let end_t = m.tick_time(m.control_ticks().saturating_sub(1));
     let mut restarts: BTreeMap<String, u32> = BTreeMap::new();
     let mut ended_at: Option<Instant> = None;
+    let mut progress = (0usize, Instant::now());
     loop {
         tokio::select! {
             _ = tokio::time::sleep(Duration::from_millis(50)) => {}
@@ -347,8 +363,28 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
         if let Some(b) = &bar {
             b.set_position(t.max(0.0).round() as u64);
         }
-        let mission_over =
-            t >= end_t - 1e-6 || super::unix_now() > epoch + (m.duration_s + 5.0) / args.warp;
+        let done = recorder.complete_ticks();
+        if done != progress.0 {
+            progress = (done, Instant::now());
+        }
+        if args.lockstep && progress.1.elapsed() > LOCKSTEP_STALL {
+            if let Some(b) = &bar {
+                b.abandon();
+            }
+            stop_all(procs, Duration::from_secs(3));
+            let _ = session.close().await;
+            return Err(Failure::Other(anyhow!(
+                "--lockstep: no tick completed for {} s (stuck at mission time {:.1} s); the run stops; see {}",
+                LOCKSTEP_STALL.as_secs(),
+                m.tick_time(done as u64),
+                logs.display()
+            )));
+        }
+        let mission_over = if args.lockstep {
+            done as u64 >= m.control_ticks()
+        } else {
+            t >= end_t - 1e-6 || super::unix_now() > epoch + (m.duration_s + 5.0) / args.warp
+        };
         let mut all_done = true;
         for i in 0..procs.len() {
             let status = match procs[i].child.try_wait() {
@@ -418,10 +454,16 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
     }
     // Let the last telemetry arrive.
     tokio::time::sleep(Duration::from_millis(300)).await;
-    let (log, missing, mut overhead) = recorder.into_log();
+    let (log, missing, mut overhead) = recorder.into_log(!args.lockstep);
     let _ = session.close().await;
     let _ = fs::remove_dir_all(&ttys);
     let expected = m.control_ticks() * m.vehicles.len() as u64;
+    if args.lockstep && missing > 0 {
+        return Err(Failure::Other(anyhow!(
+            "--lockstep: the recorder is missing {missing} of {expected} navigation samples; see {}",
+            logs.display()
+        )));
+    }
     if missing * 10 > expected {
         return Err(Failure::Other(anyhow!(
             "the recorder missed {missing} of {expected} navigation samples (more than 10 %): \
@@ -431,6 +473,18 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
     }
     overhead.sort_by(f64::total_cmp);
     let mut report = analyse(m, &log);
+    if args.lockstep {
+        // A lockstep run is `shoal sim`'s run: what only a real-time run has (its
+        // timing, its restarts) is not in its record; the restarts are in the log.
+        if !restarts.is_empty() {
+            println!("restarted: {restarts:?}");
+        }
+        write_run_files(&dir, m, &log, &report)
+            .with_context(|| format!("writing the run folder {}", dir.display()))?;
+        print!("{}", metrics_table(m, &report));
+        println!("{}: wrote {}", m.name, dir.display());
+        return Ok(());
+    }
     report.summary.restarts = restarts;
     report.summary.runtime = Some(RuntimeStats {
         warp: args.warp,

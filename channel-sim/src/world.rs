@@ -1,0 +1,84 @@
+//! The world step, pure: every simulated vehicle (its dynamics and autopilot) and the
+//! water between the modems. Its phases of a control tick are [`World::nav`] (each
+//! vehicle's navigation), [`World::transmit`] and [`World::deliver`] (frames on and
+//! off the water) and [`World::set`] (the setpoints of the tick, then the dynamics to
+//! the next tick). `shoal sim` and the `channel-sim` process drive the same world.
+
+use shoal_core::mission::Mission;
+use shoal_core::record::LinkEvent;
+use shoal_core::state::{Nav, Setpoint};
+use shoal_core::Point;
+
+use crate::channel::{Channel, Delivery, Frame};
+use crate::vehicle::Vehicle;
+
+#[derive(Debug, Clone)]
+pub struct World {
+    vehicles: Vec<Vehicle>,
+    channel: Channel,
+    /// Where each vehicle was at the last [`World::nav`]: where frames leave from.
+    positions: Vec<Point>,
+    steps: u64,
+    current: (f64, f64),
+    duration_s: f64,
+}
+
+impl World {
+    pub fn new(m: &Mission) -> Self {
+        World {
+            vehicles: m
+                .vehicles
+                .iter()
+                .map(|v| Vehicle::new(&v.model, &v.start, m.sim.dt_s))
+                .collect(),
+            channel: Channel::new(m),
+            positions: m.vehicles.iter().map(|v| v.start.pos).collect(),
+            steps: m.steps_per_control(),
+            current: m.sim.current,
+            duration_s: m.duration_s,
+        }
+    }
+
+    /// Phase 1: every vehicle's navigation at mission time `t` (in mission order).
+    pub fn nav(&mut self, t: f64, out: &mut Vec<Nav>) {
+        out.clear();
+        out.extend(self.vehicles.iter().map(|v| v.nav(t)));
+        for (p, n) in self.positions.iter_mut().zip(out.iter()) {
+            *p = n.pos;
+        }
+    }
+
+    /// Phase 3 (the world's side): a frame onto the water from where its sender was at
+    /// the last [`World::nav`]. Logs the `tx` and the losses known at once.
+    pub fn transmit(&mut self, frame: Frame, events: &mut Vec<LinkEvent>) {
+        self.channel.transmit(frame, &self.positions, events);
+    }
+
+    /// Phase 4: the frames whose reception ended by `t`, in arrival order; losses in
+    /// the water are logged.
+    pub fn deliver(&mut self, t: f64, out: &mut Vec<Delivery>, events: &mut Vec<LinkEvent>) {
+        out.clear();
+        self.channel.deliver_until(t, out, events);
+    }
+
+    /// Phase 7: each vehicle's setpoint of this tick goes to its autopilot (`None`: the
+    /// autopilot keeps its last one, as a real one does when its backseat is silent),
+    /// then the dynamics advance one control period.
+    pub fn set(&mut self, setpoints: &[Option<Setpoint>]) {
+        for (v, s) in self.vehicles.iter_mut().zip(setpoints) {
+            if let Some(s) = s {
+                v.command(s.heading, s.speed_mps);
+            }
+        }
+        for _ in 0..self.steps {
+            for v in self.vehicles.iter_mut() {
+                v.step(self.current);
+            }
+        }
+    }
+
+    /// The end of the mission: frames still in the water are lost `in-flight`.
+    pub fn finish(&mut self, events: &mut Vec<LinkEvent>) {
+        self.channel.finish(self.duration_s, events);
+    }
+}
