@@ -1,6 +1,6 @@
 //! The Zenoh key expressions and their JSON payloads, written once. The payloads of
-//! INTERFACE.md's keys (`nav`, `setpoint`, `formation`) are fixed; the others are
-//! shoal's own and documented in docs/runtime.md.
+//! `nav`, `setpoint` and `formation` are fixed for outside scripts (docs/interface.md);
+//! the others are shoal's own and documented in docs/runtime.md.
 //!
 //! Which keys may cross between hosts: only telemetry ([`TELEMETRY`]). The state a
 //! follower steers by (`state`, `received`) and the simulated water (`acoustic/*`) stay
@@ -11,55 +11,130 @@ use serde::{Deserialize, Serialize};
 use crate::geometry::{deg_to_rad, rad_to_compass_deg, Point};
 use crate::state::{Nav, Setpoint, SharedState};
 
+// Every per-vehicle key is written once, as its wildcard form `shoal/*/...`: the
+// functions fill in a vehicle id, the shells subscribe to the wildcard itself, and
+// [`TELEMETRY`] / [`VEHICLE_LOCAL`] list these constants, so a key cannot drift
+// between the code, the lists and the lake-trial access control.
+
+/// Every vehicle's `nav`.
+pub const ALL_NAV: &str = "shoal/*/nav";
+/// Every vehicle's `setpoint`.
+pub const ALL_SETPOINT: &str = "shoal/*/setpoint";
+/// Every vehicle's `formation`.
+pub const ALL_FORMATION: &str = "shoal/*/formation";
+/// Every vehicle's `state`.
+pub const ALL_STATE: &str = "shoal/*/state";
+/// Every vehicle's `received`.
+pub const ALL_RECEIVED: &str = "shoal/*/received";
+/// Every vehicle's `acoustic/tx`.
+pub const ALL_ACOUSTIC_TX: &str = "shoal/*/acoustic/tx";
+/// Every vehicle's `acoustic/rx`.
+pub const ALL_ACOUSTIC_RX: &str = "shoal/*/acoustic/rx";
+/// Everything on every vehicle's simulated water (`acoustic/tx`, `acoustic/rx`, and
+/// any acoustic key added later, which then stays vehicle-local without a list edit).
+pub const ALL_ACOUSTIC: &str = "shoal/*/acoustic/**";
+/// Every vehicle's `gateway/status`.
+pub const ALL_GATEWAY_STATUS: &str = "shoal/*/gateway/status";
+/// Every vehicle's `gateway/events`.
+pub const ALL_GATEWAY_EVENTS: &str = "shoal/*/gateway/events";
+/// Every vehicle's `emu/command`.
+pub const ALL_EMU_COMMAND: &str = "shoal/*/emu/command";
+/// Every vehicle's `emu/status`.
+pub const ALL_EMU_STATUS: &str = "shoal/*/emu/status";
+
+/// The key of vehicle `id` from a wildcard form: its single `*` becomes the id.
+fn of_vehicle(all: &str, id: &str) -> String {
+    all.replacen('*', id, 1)
+}
+
 /// `shoal/<id>/nav`: the vehicle's navigation (simulated vehicle or autopilot bridge).
 pub fn nav(id: &str) -> String {
-    format!("shoal/{id}/nav")
+    of_vehicle(ALL_NAV, id)
 }
 /// `shoal/<id>/setpoint`: what the agent asks of the vehicle's autopilot.
 pub fn setpoint(id: &str) -> String {
-    format!("shoal/{id}/setpoint")
+    of_vehicle(ALL_SETPOINT, id)
 }
 /// `shoal/<id>/formation`: a follower's own view of its error.
 pub fn formation(id: &str) -> String {
-    format!("shoal/{id}/formation")
+    of_vehicle(ALL_FORMATION, id)
 }
 /// `shoal/<id>/state`: the agent's broadcast state, to its own gateway (vehicle-local).
 pub fn state(id: &str) -> String {
-    format!("shoal/{id}/state")
+    of_vehicle(ALL_STATE, id)
 }
 /// `shoal/<id>/received`: states the gateway accepted from the water, to its agent (vehicle-local).
 pub fn received(id: &str) -> String {
-    format!("shoal/{id}/received")
+    of_vehicle(ALL_RECEIVED, id)
 }
 /// `shoal/<id>/acoustic/tx`: frames the gateway puts on the simulated water.
 pub fn acoustic_tx(id: &str) -> String {
-    format!("shoal/{id}/acoustic/tx")
+    of_vehicle(ALL_ACOUSTIC_TX, id)
 }
 /// `shoal/<id>/acoustic/rx`: frames the simulated water delivers to this gateway.
 pub fn acoustic_rx(id: &str) -> String {
-    format!("shoal/{id}/acoustic/rx")
+    of_vehicle(ALL_ACOUSTIC_RX, id)
 }
 /// `shoal/<id>/gateway/status`: the gateway's link state and counters.
 pub fn gateway_status(id: &str) -> String {
-    format!("shoal/{id}/gateway/status")
+    of_vehicle(ALL_GATEWAY_STATUS, id)
 }
 /// `shoal/<id>/gateway/events`: what the gateway did with each frame (rx or drop).
 pub fn gateway_events(id: &str) -> String {
-    format!("shoal/{id}/gateway/events")
+    of_vehicle(ALL_GATEWAY_EVENTS, id)
 }
+/// `shoal/<id>/emu/command`: `"vanish"` or `"appear"`, to the vehicle's uwm2000-emu.
+pub fn emu_command(id: &str) -> String {
+    of_vehicle(ALL_EMU_COMMAND, id)
+}
+/// `shoal/<id>/emu/status`: the uwm2000-emu's presence and byte counters.
+pub fn emu_status(id: &str) -> String {
+    of_vehicle(ALL_EMU_STATUS, id)
+}
+
+/// The vehicle id in a `shoal/<id>/...` key; `None` for any other key (such as
+/// [`CHANNEL_EVENTS`]), an empty id, or a wildcard in the id's place.
+pub fn vehicle_of(key: &str) -> Option<&str> {
+    let (id, _rest) = key.strip_prefix("shoal/")?.split_once('/')?;
+    (!id.is_empty() && !id.contains('*')).then_some(id)
+}
+
 /// Frame events of the simulated water (tx, and losses in the channel).
 pub const CHANNEL_EVENTS: &str = "shoal-sim/channel/events";
 
 /// Key expressions that may cross between hosts (shore, other vehicles).
-pub const TELEMETRY: [&str; 5] = [
-    "shoal/*/nav",
-    "shoal/*/setpoint",
-    "shoal/*/formation",
-    "shoal/*/gateway/status",
-    "shoal/*/gateway/events",
+pub const TELEMETRY: [&str; 7] = [
+    ALL_NAV,
+    ALL_SETPOINT,
+    ALL_FORMATION,
+    ALL_GATEWAY_STATUS,
+    ALL_GATEWAY_EVENTS,
+    ALL_EMU_COMMAND,
+    ALL_EMU_STATUS,
 ];
 /// Key expressions that must never leave a vehicle's host.
-pub const VEHICLE_LOCAL: [&str; 3] = ["shoal/*/state", "shoal/*/received", "shoal/*/acoustic/**"];
+pub const VEHICLE_LOCAL: [&str; 3] = [ALL_STATE, ALL_RECEIVED, ALL_ACOUSTIC];
+/// Telemetry that only the vehicle's own host may write: another host may read a
+/// vehicle's navigation and setpoint, but must not steer it or fake where it is.
+pub const VEHICLE_INPUTS: [&str; 2] = [ALL_SETPOINT, ALL_NAV];
+
+/// Whether key expression `pattern` matches every key that `key` matches, for the
+/// `*` (one chunk) and `**` (any number of chunks) of Zenoh key expressions; a `*`
+/// in `key` is matched only by a wildcard in `pattern`.
+pub fn includes(pattern: &str, key: &str) -> bool {
+    fn go(p: &[&str], k: &[&str]) -> bool {
+        match (p.first(), k.first()) {
+            (None, None) => true,
+            (Some(&"**"), _) => go(&p[1..], k) || (!k.is_empty() && go(p, &k[1..])),
+            (Some(&"*"), Some(&c)) => c != "**" && go(&p[1..], &k[1..]),
+            (Some(a), Some(b)) => a == b && go(&p[1..], &k[1..]),
+            _ => false,
+        }
+    }
+    let p: Vec<&str> = pattern.split('/').collect();
+    let k: Vec<&str> = key.split('/').collect();
+    go(&p, &k)
+}
 
 fn r3(x: f64) -> f64 {
     (x * 1e3).round() / 1e3
@@ -194,4 +269,128 @@ pub struct GatewayStatusMsg {
     pub frames_out: u64,
     pub drops: std::collections::BTreeMap<String, u64>,
     pub last_error: Option<String>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every key function of this module with its wildcard form. The source scan in
+    /// `every_key_function_is_listed` keeps this table complete.
+    type KeyFn = fn(&str) -> String;
+    const KEYS: [(&str, KeyFn, &str); 11] = [
+        ("nav", nav, ALL_NAV),
+        ("setpoint", setpoint, ALL_SETPOINT),
+        ("formation", formation, ALL_FORMATION),
+        ("state", state, ALL_STATE),
+        ("received", received, ALL_RECEIVED),
+        ("acoustic_tx", acoustic_tx, ALL_ACOUSTIC_TX),
+        ("acoustic_rx", acoustic_rx, ALL_ACOUSTIC_RX),
+        ("gateway_status", gateway_status, ALL_GATEWAY_STATUS),
+        ("gateway_events", gateway_events, ALL_GATEWAY_EVENTS),
+        ("emu_command", emu_command, ALL_EMU_COMMAND),
+        ("emu_status", emu_status, ALL_EMU_STATUS),
+    ];
+
+    #[test]
+    fn every_key_function_is_listed() {
+        let src = include_str!("topics.rs");
+        let fns: Vec<&str> = src
+            .lines()
+            .filter_map(|l| l.strip_prefix("pub fn "))
+            .filter(|l| l.ends_with("(id: &str) -> String {"))
+            .map(|l| l.split('(').next().unwrap())
+            .collect();
+        let listed: Vec<&str> = KEYS.iter().map(|k| k.0).collect();
+        assert_eq!(fns, listed);
+    }
+
+    #[test]
+    fn key_functions_fill_in_the_wildcard() {
+        assert_eq!(nav("auv2"), "shoal/auv2/nav");
+        assert_eq!(acoustic_tx("auv1"), "shoal/auv1/acoustic/tx");
+        assert_eq!(gateway_events("auv3"), "shoal/auv3/gateway/events");
+        assert_eq!(emu_command("auv1"), "shoal/auv1/emu/command");
+        for (name, f, all) in KEYS {
+            assert_eq!(f("*"), all, "{name}");
+            assert_eq!(all.matches('*').count(), 1, "{name}: one id slot");
+            assert_eq!(vehicle_of(&f("auv7")), Some("auv7"), "{name}");
+        }
+    }
+
+    #[test]
+    fn every_key_is_in_exactly_one_list() {
+        for (name, _, all) in KEYS {
+            let tele = TELEMETRY.iter().filter(|p| includes(p, all)).count();
+            let local = VEHICLE_LOCAL.iter().filter(|p| includes(p, all)).count();
+            assert_eq!((tele + local, tele.min(local)), (1, 0), "{name}: {all}");
+        }
+        // Nor does either list name a key that no function makes.
+        for p in TELEMETRY.iter().chain(&VEHICLE_LOCAL) {
+            assert!(KEYS.iter().any(|k| includes(p, k.2)), "{p} matches no key");
+        }
+        for p in VEHICLE_INPUTS {
+            assert!(TELEMETRY.contains(&p), "{p}");
+        }
+    }
+
+    #[test]
+    fn includes_follows_zenoh_wildcards() {
+        assert!(includes("shoal/*/nav", "shoal/auv1/nav"));
+        assert!(includes("shoal/*/nav", "shoal/*/nav"));
+        assert!(!includes("shoal/auv1/nav", "shoal/*/nav"));
+        assert!(!includes("shoal/*/nav", "shoal/auv1/nav/x"));
+        assert!(!includes("shoal/*/nav", "shoal/**/nav"));
+        assert!(includes("shoal/*/acoustic/**", "shoal/*/acoustic/tx"));
+        assert!(includes("shoal/*/acoustic/**", "shoal/auv1/acoustic"));
+        assert!(includes("shoal/**", "shoal/a/b/c"));
+        assert!(!includes("shoal/*/acoustic/**", "shoal/*/state"));
+        assert!(!includes("shoal/*/state", CHANNEL_EVENTS));
+    }
+
+    #[test]
+    fn vehicle_of_reads_only_vehicle_keys() {
+        assert_eq!(vehicle_of("shoal/auv1/gateway/events"), Some("auv1"));
+        assert_eq!(vehicle_of(CHANNEL_EVENTS), None);
+        assert_eq!(vehicle_of(ALL_NAV), None);
+        assert_eq!(vehicle_of("shoal//nav"), None);
+        assert_eq!(vehicle_of("shoal/auv1"), None);
+        assert_eq!(vehicle_of("other/auv1/nav"), None);
+    }
+
+    #[test]
+    fn outside_payloads_keep_their_field_names() {
+        // Outside scripts parse these by name (docs/interface.md).
+        let nav = serde_json::to_value(NavMsg {
+            t_s: 1.0,
+            e_m: 2.0,
+            n_m: 3.0,
+            heading_deg: 90.0,
+            speed_mps: 1.5,
+        })
+        .unwrap();
+        let keys: Vec<&str> = nav
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(|k| k.as_str())
+            .collect();
+        assert_eq!(keys.len(), 5);
+        for k in ["t_s", "e_m", "n_m", "heading_deg", "speed_mps"] {
+            assert!(keys.contains(&k), "{k}");
+        }
+        let f = serde_json::to_value(FormationMsg {
+            t_s: 1.0,
+            leader: "auv1".into(),
+            ex_m: None,
+            ey_m: Some(0.5),
+            estimate_age_s: None,
+            lost: false,
+        })
+        .unwrap();
+        assert_eq!(f["leader"], "auv1");
+        assert!(f["ex_m"].is_null() && f["estimate_age_s"].is_null());
+        assert_eq!(f["ey_m"], 0.5);
+        assert_eq!(f["lost"], false);
+    }
 }
