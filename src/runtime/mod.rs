@@ -266,7 +266,5 @@ pub fn process_main(
     }
 }
 
-/// The vehicle id in a `shoal/<id>/...` key.
-pub fn key_vehicle(key: &str) -> Option<&str> {
-    key.split('/').nth(1)
-}
+/// The vehicle id in a `shoal/<id>/...` key (the bus vocabulary's own reading).
+pub use shoal_core::topics::vehicle_of as key_vehicle;
