@@ -9,6 +9,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use shoal_core::mission::EXAMPLE;
 
+use crate::error::Failure;
 use crate::link::{codec_for, load_mission};
 use crate::output::{check_run_dir, metrics_table, run_dir, write_run_dir};
 use crate::{bench, sim};
@@ -84,20 +85,6 @@ enum Command {
     Uwm2000Emu(crate::runtime::emu::EmuArgs),
 }
 
-/// A failure and its exit status.
-enum Failure {
-    /// Exit 2: the user's input is wrong; nothing was started.
-    BadInput(String),
-    /// Exit 1.
-    Other(anyhow::Error),
-}
-
-impl From<anyhow::Error> for Failure {
-    fn from(e: anyhow::Error) -> Self {
-        Failure::Other(e)
-    }
-}
-
 /// Runs the command line; returns the process exit status.
 pub fn main() -> i32 {
     let cli = match Cli::try_parse() {
@@ -116,14 +103,7 @@ pub fn main() -> i32 {
     }
     match run(cli) {
         Ok(()) => 0,
-        Err(Failure::BadInput(msg)) => {
-            eprintln!("error: {msg}");
-            2
-        }
-        Err(Failure::Other(e)) => {
-            eprintln!("error: {e:#}");
-            1
-        }
+        Err(f) => f.exit_code_bare(),
     }
 }
 

@@ -5,6 +5,7 @@
 
 pub mod bench;
 pub mod cli;
+pub mod error;
 pub mod link;
 pub mod output;
 pub mod plots;

@@ -51,35 +51,7 @@ pub struct Common {
     pub exit_with_parent: bool,
 }
 
-/// A failure and its exit status, for the runtime's processes.
-pub enum Failure {
-    BadInput(String),
-    Other(anyhow::Error),
-    /// Stopped by a signal: exit 128 + signal number.
-    Signal(i32),
-}
-
-impl From<anyhow::Error> for Failure {
-    fn from(e: anyhow::Error) -> Self {
-        Failure::Other(e)
-    }
-}
-
-impl Failure {
-    pub fn exit_code(self, program: &str) -> i32 {
-        match self {
-            Failure::BadInput(m) => {
-                eprintln!("{program}: error: {m}");
-                2
-            }
-            Failure::Other(e) => {
-                eprintln!("{program}: error: {e:#}");
-                1
-            }
-            Failure::Signal(s) => 128 + s,
-        }
-    }
-}
+pub use crate::error::Failure;
 
 pub fn unix_now() -> f64 {
     SystemTime::now()
