@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 
 mod common;
 use common::*;
+use nix::sys::signal::Signal;
 
 #[test]
 fn up_reproduces_shoal_sim_and_serves_telemetry_to_an_outside_client() {
@@ -123,7 +124,7 @@ fn a_killed_gateway_is_restarted_and_the_run_completes() {
     );
     let pid = wait_for_pid(port, "gateway --vehicle auv2 ", Duration::from_secs(10));
     std::thread::sleep(Duration::from_secs(5)); // about 100 s of mission time
-    kill(pid, libc::SIGKILL);
+    kill(pid, Signal::SIGKILL);
     let o = wait_up(child, &s.path("up"), Duration::from_secs(120));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let sum = summary(&s.path("up"));
@@ -155,7 +156,7 @@ fn a_second_death_stops_the_run_and_names_the_child() {
     );
     let first = wait_for_pid(port, "agent --vehicle auv1 ", Duration::from_secs(10));
     std::thread::sleep(Duration::from_secs(2));
-    kill(first, libc::SIGKILL);
+    kill(first, Signal::SIGKILL);
     let t0 = Instant::now();
     let second = loop {
         if let Some(&p) = run_pids(port, "agent --vehicle auv1 ")
@@ -183,7 +184,7 @@ fn a_second_death_stops_the_run_and_names_the_child() {
         );
         std::thread::sleep(Duration::from_millis(100));
     }
-    kill(second, libc::SIGKILL);
+    kill(second, Signal::SIGKILL);
     let o = wait_up(child, &s.path("up"), Duration::from_secs(30));
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
@@ -209,7 +210,7 @@ fn sigint_stops_every_process_and_exits_130() {
     );
     wait_for_pid(port, "channel-sim ", Duration::from_secs(10));
     std::thread::sleep(Duration::from_secs(2));
-    kill(child.id() as i32, libc::SIGINT);
+    kill(child.id() as i32, Signal::SIGINT);
     let o = wait_up(child, &s.path("up"), Duration::from_secs(30));
     assert_eq!(
         o.status.code(),
@@ -466,7 +467,7 @@ fn the_run_stops_when_the_world_dies() {
     );
     let pid = wait_for_pid(port, "channel-sim ", Duration::from_secs(10));
     std::thread::sleep(Duration::from_secs(2));
-    kill(pid, libc::SIGKILL);
+    kill(pid, Signal::SIGKILL);
     let o = wait_up(child, &s.path("up"), Duration::from_secs(30));
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);

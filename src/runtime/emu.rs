@@ -5,13 +5,15 @@
 //! carries its packets through channel-sim over Zenoh like a gateway's `sim` link. It
 //! can vanish and reappear, on a schedule or on command.
 
-use std::ffi::CStr;
-use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::io::{Read, Write};
+use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::{anyhow, Context};
 use clap::Args;
+use nix::fcntl::{fcntl, FcntlArg, OFlag};
+use serialport::{SerialPort, TTYPort};
 use shoal_channel_sim::modem::{Modem, ModemConfig};
 use shoal_core::seed::link_stream;
 use shoal_core::topics::{self, AcousticMsg};
@@ -72,47 +74,28 @@ pub fn main(args: EmuArgs) -> i32 {
 /// A pseudo-terminal pair; the emulator keeps the slave open too, so the master reads
 /// no EIO while no gateway has the port open.
 struct Pty {
-    master: OwnedFd,
-    _slave: OwnedFd,
+    master: TTYPort,
+    _slave: TTYPort,
     name: PathBuf,
 }
 
 fn open_pty() -> anyhow::Result<Pty> {
-    let (mut m, mut s) = (0, 0);
-    // SAFETY: openpty writes two fds; null name/termios/winsize are allowed.
-    let r = unsafe {
-        libc::openpty(
-            &mut m,
-            &mut s,
-            std::ptr::null_mut(),
-            std::ptr::null(),
-            std::ptr::null(),
-        )
-    };
-    if r != 0 {
-        return Err(anyhow!("openpty: {}", std::io::Error::last_os_error()));
-    }
-    // SAFETY: both fds were just returned by openpty and are owned here.
-    let (master, slave) = unsafe { (OwnedFd::from_raw_fd(m), OwnedFd::from_raw_fd(s)) };
-    // SAFETY: plain termios and fcntl calls on fds we own.
-    unsafe {
-        let mut t: libc::termios = std::mem::zeroed();
-        if libc::tcgetattr(slave.as_raw_fd(), &mut t) == 0 {
-            libc::cfmakeraw(&mut t);
-            libc::tcsetattr(slave.as_raw_fd(), libc::TCSANOW, &t);
-        }
-        let fl = libc::fcntl(master.as_raw_fd(), libc::F_GETFL);
-        libc::fcntl(master.as_raw_fd(), libc::F_SETFL, fl | libc::O_NONBLOCK);
-    }
-    let mut buf = [0 as libc::c_char; 128];
-    // SAFETY: ptsname_r writes a NUL-terminated name into buf.
-    if unsafe { libc::ptsname_r(master.as_raw_fd(), buf.as_mut_ptr(), buf.len()) } != 0 {
-        return Err(anyhow!("ptsname: {}", std::io::Error::last_os_error()));
-    }
-    // SAFETY: NUL-terminated by ptsname_r.
-    let name = unsafe { CStr::from_ptr(buf.as_ptr()) }
-        .to_string_lossy()
-        .into_owned();
+    // serialport makes the slave raw (a modem's line carries bytes, not text lines).
+    let (mut master, slave) = TTYPort::pair().context("creating a pseudo-terminal")?;
+    // It leaves the master blocking; the emulator's loop must never wait on a gateway
+    // that does not read: what the pseudo-terminal does not take is counted as lost.
+    let fd = master.as_raw_fd();
+    let flags = fcntl(fd, FcntlArg::F_GETFL).context("reading the pseudo-terminal's flags")?;
+    fcntl(
+        fd,
+        FcntlArg::F_SETFL(OFlag::from_bits_truncate(flags) | OFlag::O_NONBLOCK),
+    )
+    .context("making the pseudo-terminal non-blocking")?;
+    // A zero timeout: reads and writes take what is there now and return.
+    master.set_timeout(Duration::ZERO)?;
+    let name = slave
+        .name()
+        .ok_or_else(|| anyhow!("the pseudo-terminal has no name"))?;
     Ok(Pty {
         master,
         _slave: slave,
@@ -150,23 +133,18 @@ fn unlink(link: &Path) {
     }
 }
 
-fn read_master(p: &Pty, out: &mut Vec<u8>) {
+fn read_master(p: &mut Pty, out: &mut Vec<u8>) {
     let mut buf = [0u8; 4096];
-    loop {
-        // SAFETY: reading into a local buffer from a non-blocking fd we own.
-        let n = unsafe { libc::read(p.master.as_raw_fd(), buf.as_mut_ptr().cast(), buf.len()) };
-        if n <= 0 {
-            return;
-        }
-        out.extend_from_slice(&buf[..n as usize]);
+    // Nothing to read ends the loop as an error (timed out or would block).
+    while let Ok(n @ 1..) = p.master.read(&mut buf) {
+        out.extend_from_slice(&buf[..n]);
     }
 }
 
 /// Writes what the pseudo-terminal takes; returns how many bytes it did not.
-fn write_master(p: &Pty, bytes: &[u8]) -> usize {
-    // SAFETY: writing a local buffer to a non-blocking fd we own.
-    let n = unsafe { libc::write(p.master.as_raw_fd(), bytes.as_ptr().cast(), bytes.len()) };
-    bytes.len() - (n.max(0) as usize).min(bytes.len())
+fn write_master(p: &mut Pty, bytes: &[u8]) -> usize {
+    let n = p.master.write(bytes).unwrap_or(0);
+    bytes.len() - n.min(bytes.len())
 }
 
 /// `AT:FOR` in mission seconds (AT >= 0, FOR > 0).
@@ -297,7 +275,7 @@ async fn run(args: EmuArgs) -> Result<(), Failure> {
             }
             _ => {}
         }
-        if let Some(p) = &pty {
+        if let Some(p) = &mut pty {
             host_bytes.clear();
             read_master(p, &mut host_bytes);
             if !host_bytes.is_empty() {
@@ -334,7 +312,7 @@ async fn run(args: EmuArgs) -> Result<(), Failure> {
                 modem.from_water(now, &bytes);
             }
         }
-        if let Some(p) = &pty {
+        if let Some(p) = &mut pty {
             let out = modem.to_host(now);
             if !out.is_empty() {
                 let lost = write_master(p, &out);

@@ -13,6 +13,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context};
 use clap::Args;
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
 use shoal_core::record::{analyse, RuntimeStats};
 use shoal_core::Mission;
 
@@ -83,11 +85,14 @@ fn spawn(exe: &Path, args: &[String], log: &Path) -> anyhow::Result<Child> {
         // Its own process group: a terminal's Ctrl-C reaches `shoal up` alone, which
         // then stops every child in order.
         .process_group(0);
-    // SAFETY: prctl is async-signal-safe; it only asks the kernel to send SIGTERM to the
-    // child when `shoal up` dies, however it dies, so no child outlives it.
+    // No child outlives `shoal up`, however it dies: the kernel sends the child SIGTERM
+    // when its parent goes. Elsewhere the children's --exit-with-parent does it, later.
+    #[cfg(target_os = "linux")]
+    // SAFETY: the closure runs in the forked child before exec, where only
+    // async-signal-safe calls are sound; it makes one prctl(2) call and allocates nothing.
     unsafe {
         cmd.pre_exec(|| {
-            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            nix::sys::prctl::set_pdeathsig(Signal::SIGTERM)?;
             Ok(())
         });
     }
@@ -105,18 +110,17 @@ impl Drop for Children {
     }
 }
 
-fn signal(child: &Child, sig: i32) {
-    // SAFETY: kill(2) with a pid we own; a stale pid at worst gets ESRCH.
-    unsafe {
-        libc::kill(child.id() as libc::pid_t, sig);
-    }
+fn terminate(child: &Child) {
+    // Only called on a child not yet reaped, so its pid is still its own; if it has
+    // just exited, kill(2) fails harmlessly and the caller reaps it.
+    let _ = kill(Pid::from_raw(child.id() as i32), Signal::SIGTERM);
 }
 
 /// Asks every child to stop (SIGTERM), then kills what is left after `grace`.
 fn stop_all(procs: &mut [Proc], grace: Duration) {
     for p in procs.iter_mut() {
         if matches!(p.child.try_wait(), Ok(None)) {
-            signal(&p.child, libc::SIGTERM);
+            terminate(&p.child);
         }
     }
     let t0 = Instant::now();

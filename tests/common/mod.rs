@@ -126,11 +126,9 @@ pub fn run_pids(port: u16, pattern: &str) -> Vec<i32> {
     pids
 }
 
-pub fn kill(pid: i32, sig: i32) {
-    // SAFETY: kill(2) on a pid this test found; a stale pid at worst gets ESRCH.
-    unsafe {
-        libc::kill(pid, sig);
-    }
+pub fn kill(pid: i32, sig: nix::sys::signal::Signal) {
+    // A pid this test found; if it has exited since, kill(2) fails harmlessly.
+    let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), sig);
 }
 
 pub fn wait_for_pid(port: u16, pattern: &str, limit: Duration) -> i32 {
