@@ -2,7 +2,12 @@
 //! embedded Zenoh router, spawns `channel-sim` and one `gateway` and one `agent` per
 //! vehicle (its own executable, so it works straight after `cargo run`), shows
 //! progress, restarts a dead agent or gateway once, records the telemetry, and writes
-//! the same run folder as `shoal sim` plus `logs/<process>.log`.
+//! the same run folder as `shoal sim` plus `logs/<process>.log`. Which processes run
+//! is `plan`; what to do when one dies is `supervisor`; this module does the I/O:
+//! spawning, polling, signals, the progress bar and the run folder.
+
+pub mod plan;
+pub mod supervisor;
 
 use std::collections::BTreeMap;
 use std::fs::{self, File};
@@ -18,6 +23,8 @@ use nix::unistd::Pid;
 use shoal_core::record::{analyse, RuntimeStats};
 use shoal_core::Mission;
 
+use self::plan::{plan, LinkPlan, PlanOptions};
+use self::supervisor::{Action, Event, Supervisor};
 use super::recorder::Recorder;
 use super::{set, unix_now, Failure};
 use crate::link::{codec_for, load_mission};
@@ -61,8 +68,9 @@ struct Proc {
     name: String,
     args: Vec<String>,
     child: Child,
-    restarts: u32,
     log: PathBuf,
+    /// Its exit has been handed to the supervisor (until it is restarted).
+    reported: bool,
 }
 
 fn free_loopback_port() -> anyhow::Result<u16> {
@@ -210,6 +218,15 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
             .or_default()
             .push(parts[1].to_string());
     }
+    let link = if emu {
+        LinkPlan::Emu {
+            garbage_rate: args.emu_garbage_rate,
+            flip_rate: args.emu_flip_rate,
+            vanish,
+        }
+    } else {
+        LinkPlan::Sim
+    };
     let dir = run_dir(m, args.out.as_deref());
     check_run_dir(&dir).map_err(|e| Failure::BadInput(format!("{e:#}")))?;
     let exe = std::env::current_exe().map_err(|e| anyhow!("finding my own executable: {e}"))?;
@@ -236,71 +253,31 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
     // Mission time 0 comes a moment after the children start, so all are connected.
     // Two seconds of wall time for 3N+1 processes to start and connect on two cores.
     let epoch = unix_now() + 2.0;
-    let mission_arg = lm.path.display().to_string();
-    // The vehicle comes first, so `pgrep -f "agent --vehicle auv2"` finds a child.
-    let common = |sub: &str, vehicle: Option<&str>| -> Vec<String> {
-        let mut a = vec![sub.to_string()];
-        if let Some(v) = vehicle {
-            a.extend(["--vehicle".to_string(), v.to_string()]);
-        }
-        a.extend([
-            "--mission".into(),
-            mission_arg.clone(),
-            "--connect".into(),
-            endpoint.clone(),
-            "--epoch".into(),
-            format!("{epoch:.6}"),
-            "--warp".into(),
-            format!("{}", args.warp),
-            "--exit-with-parent".into(),
-        ]);
-        a
-    };
-    let mut plan: Vec<(String, Vec<String>)> =
-        vec![("channel-sim".into(), common("channel-sim", None))];
     let ttys = dir.join("tty");
     if emu {
         fs::create_dir_all(&ttys).with_context(|| format!("{}: cannot create", ttys.display()))?;
     }
-    for v in &m.vehicles {
-        let mut g = common("gateway", Some(&v.id));
-        if emu {
-            let tty = ttys.join(format!("uwm2000-{}", v.id));
-            let mut e = common("uwm2000-emu", Some(&v.id));
-            e.extend(["--path".into(), tty.display().to_string()]);
-            e.extend(["--garbage-rate".into(), args.emu_garbage_rate.to_string()]);
-            e.extend(["--flip-rate".into(), args.emu_flip_rate.to_string()]);
-            for w in vanish.get(&v.id).into_iter().flatten() {
-                e.extend(["--vanish".into(), w.clone()]);
-            }
-            plan.push((format!("uwm2000-emu-{}", v.id), e));
-            g.extend(["--link".into(), format!("emu:{}", tty.display())]);
-            g.extend([
-                "--serial-log".into(),
-                logs.join(format!("serial-{}.log", v.id))
-                    .display()
-                    .to_string(),
-            ]);
-        } else {
-            g.extend(["--link".into(), "sim".into()]);
-        }
-        if let Some(k) = &args.key {
-            g.extend(["--key".into(), k.display().to_string()]);
-        }
-        plan.push((format!("gateway-{}", v.id), g));
-        plan.push((format!("agent-{}", v.id), common("agent", Some(&v.id))));
-    }
+    let specs = plan(&PlanOptions {
+        vehicles: m.vehicles.iter().map(|v| v.id.clone()).collect(),
+        mission_path: lm.path.clone(),
+        endpoint: endpoint.clone(),
+        epoch,
+        warp: args.warp,
+        key: args.key.clone(),
+        link,
+        logs: logs.clone(),
+        ttys: ttys.clone(),
+    });
     let mut children = Children(Vec::new());
     let procs = &mut children.0;
-    for (name, a) in plan {
-        let log = logs.join(format!("{name}.log"));
-        let child = spawn(&exe, &a, &log)?;
+    for s in specs {
+        let child = spawn(&exe, &s.args, &s.log)?;
         procs.push(Proc {
-            name,
-            args: a,
+            name: s.name,
+            args: s.args,
             child,
-            restarts: 0,
-            log,
+            log: s.log,
+            reported: false,
         });
     }
     tracing::info!(
@@ -328,95 +305,100 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
     let mut sigint = unix_signal(SignalKind::interrupt()).map_err(|e| anyhow!("{e}"))?;
     let mut sigterm = unix_signal(SignalKind::terminate()).map_err(|e| anyhow!("{e}"))?;
     let end_t = m.tick_time(m.control_ticks().saturating_sub(1));
-    let mut restarts: BTreeMap<String, u32> = BTreeMap::new();
-    let mut ended_at: Option<Instant> = None;
-    loop {
-        tokio::select! {
-            _ = tokio::time::sleep(Duration::from_millis(50)) => {}
-            _ = sigint.recv() => {
-                if let Some(b) = &bar { b.abandon(); }
-                eprintln!("shoal up: interrupted; stopping every process");
-                stop_all(procs, Duration::from_secs(3));
-                let _ = session.close().await;
-                return Err(Failure::Signal(2));
-            }
-            _ = sigterm.recv() => {
-                if let Some(b) = &bar { b.abandon(); }
-                stop_all(procs, Duration::from_secs(3));
-                let _ = session.close().await;
-                return Err(Failure::Signal(15));
-            }
+    let mut sup = Supervisor::new();
+    // This loop only applies what the supervisor decides.
+    let end = loop {
+        let signal = tokio::select! {
+            _ = tokio::time::sleep(Duration::from_millis(50)) => None,
+            _ = sigint.recv() => Some(2),
+            _ = sigterm.recv() => Some(15),
+        };
+        if let Some(n) = signal {
+            break sup.on(Event::Signal(n));
         }
         let t = recorder.latest_t();
         if let Some(b) = &bar {
             b.set_position(t.max(0.0).round() as u64);
         }
-        let mission_over =
-            t >= end_t - 1e-6 || super::unix_now() > epoch + (m.duration_s + 5.0) / args.warp;
-        let mut all_done = true;
-        for i in 0..procs.len() {
-            let status = match procs[i].child.try_wait() {
-                Ok(None) => {
-                    all_done = false;
-                    continue;
-                }
+        let wall_s = unix_now();
+        if t >= end_t - 1e-6 || wall_s > epoch + (m.duration_s + 5.0) / args.warp {
+            sup.on(Event::MissionOver { wall_s });
+        }
+        let mut stop = None;
+        for p in procs.iter_mut().filter(|p| !p.reported) {
+            let status = match p.child.try_wait() {
+                Ok(None) => continue,
                 Ok(Some(s)) => s,
-                Err(e) => return Err(Failure::Other(anyhow!("watching {}: {e}", procs[i].name))),
+                Err(e) => return Err(Failure::Other(anyhow!("watching {}: {e}", p.name))),
             };
-            // A child that exited successfully has finished its mission: never restart it.
-            if status.success() || (mission_over && procs[i].name != "channel-sim") {
-                continue;
-            }
-            let name = procs[i].name.clone();
-            if name == "channel-sim" && !(mission_over && status.success()) {
-                if let Some(b) = &bar {
-                    b.abandon();
+            p.reported = true;
+            match sup.on(Event::Exited {
+                name: &p.name,
+                status,
+                t,
+            }) {
+                Action::KeepGoing => {}
+                Action::Restart { reason, .. } => {
+                    tracing::warn!("{reason}");
+                    p.child = spawn(&exe, &p.args, &p.log)?;
+                    p.reported = false;
                 }
-                let tail = last_lines(&procs[i].log, 10);
-                stop_all(procs, Duration::from_secs(3));
-                let _ = session.close().await;
-                return Err(Failure::Other(anyhow!(
-                    "channel-sim (the simulated world) died ({status}) at mission time {t:.1} s; the run stops.\nlast lines of {}:\n{tail}",
-                    procs[i].log.display()
-                )));
-            }
-            if procs[i].restarts == 0 {
-                tracing::warn!(
-                    "{name} died ({status}) at mission time {t:.1} s; restarting it once"
-                );
-                let child = spawn(&exe, &procs[i].args, &procs[i].log)?;
-                procs[i].child = child;
-                procs[i].restarts = 1;
-                restarts.insert(name, 1);
-                all_done = false;
-            } else {
-                if let Some(b) = &bar {
-                    b.abandon();
+                a => {
+                    stop = Some(a);
+                    break;
                 }
-                let tail = last_lines(&procs[i].log, 10);
-                let log = procs[i].log.display().to_string();
-                stop_all(procs, Duration::from_secs(3));
-                let _ = session.close().await;
-                return Err(Failure::Other(anyhow!(
-                    "{name} died a second time ({status}) at mission time {t:.1} s; the run stops.\nlast lines of {log}:\n{tail}"
-                )));
             }
         }
-        if all_done {
-            break;
+        if let Some(a) = stop {
+            break a;
         }
-        if mission_over {
-            // Children end on their own at the end of the mission; do not wait forever.
-            let since = *ended_at.get_or_insert_with(Instant::now);
-            if since.elapsed() > Duration::from_secs(5) {
+        let running = procs.iter().filter(|p| !p.reported).count();
+        match sup.on(Event::Poll { running, wall_s }) {
+            Action::KeepGoing => {}
+            a => break a,
+        }
+    };
+    match end {
+        Action::Finish { late } => {
+            if late {
                 tracing::warn!(
-                    "processes still running 5 s after the mission ended; stopping them"
+                    "processes still running {} s after the mission ended; stopping them",
+                    supervisor::GRACE_S
                 );
                 stop_all(procs, Duration::from_secs(2));
-                break;
             }
         }
+        failed => {
+            if let Some(b) = &bar {
+                b.abandon();
+            }
+            let failure = match failed {
+                Action::Interrupt(n) => {
+                    if n == 2 {
+                        eprintln!("shoal up: interrupted; stopping every process");
+                    }
+                    Failure::Signal(n)
+                }
+                Action::Fail { name, message } => {
+                    let log = procs
+                        .iter()
+                        .find(|p| p.name == name)
+                        .map(|p| p.log.clone())
+                        .unwrap_or_default();
+                    let tail = last_lines(&log, 10);
+                    Failure::Other(anyhow!(
+                        "{message}\nlast lines of {}:\n{tail}",
+                        log.display()
+                    ))
+                }
+                other => Failure::Other(anyhow!("the supervisor ended the run with {other:?}")),
+            };
+            stop_all(procs, Duration::from_secs(3));
+            let _ = session.close().await;
+            return Err(failure);
+        }
     }
+    let restarts = sup.restarts().clone();
     if let Some(b) = &bar {
         b.finish();
     }

@@ -1,0 +1,226 @@
+//! The run plan of `shoal up`: which processes a run starts and with which arguments,
+//! as a pure function of the checked options. Spawning them is `up`'s business.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// The name of the process that is the simulated world: without it there is no run.
+pub const WORLD: &str = "channel-sim";
+
+/// How gateways reach the water.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LinkPlan {
+    /// Straight to channel-sim over Zenoh.
+    Sim,
+    /// Each gateway on a serial port to its own emulated UWM2000.
+    Emu {
+        garbage_rate: f64,
+        flip_rate: f64,
+        /// Per vehicle id, its `AT:FOR` vanish windows, as given.
+        vanish: BTreeMap<String, Vec<String>>,
+    },
+}
+
+/// What the plan of a run depends on, already checked. One struct rather than
+/// positional parameters so that a new flag is one new field.
+#[derive(Debug, Clone)]
+pub struct PlanOptions {
+    /// The vehicle ids, in mission order.
+    pub vehicles: Vec<String>,
+    /// The mission file every process reads.
+    pub mission_path: PathBuf,
+    /// The Zenoh endpoint of `shoal up`'s router.
+    pub endpoint: String,
+    /// Wall time of mission time 0, Unix seconds.
+    pub epoch: f64,
+    pub warp: f64,
+    /// The fleet key file, for the gateways (the only ones that encrypt).
+    pub key: Option<PathBuf>,
+    pub link: LinkPlan,
+    /// Where each process's log (and the gateways' serial logs) go.
+    pub logs: PathBuf,
+    /// Where the emulators' stable serial paths go.
+    pub ttys: PathBuf,
+}
+
+/// One process of the run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProcSpec {
+    /// Unique in the run: `channel-sim`, `gateway-ID`, `agent-ID`, `uwm2000-emu-ID`.
+    pub name: String,
+    /// The arguments to `shoal` (the first is the subcommand).
+    pub args: Vec<String>,
+    /// Its stdout and stderr.
+    pub log: PathBuf,
+}
+
+/// The processes of a run, in start order: the world first, then per vehicle its
+/// emulator (with `--link emu`), gateway and agent.
+pub fn plan(o: &PlanOptions) -> Vec<ProcSpec> {
+    let spec = |name: String, args: Vec<String>| ProcSpec {
+        log: o.logs.join(format!("{name}.log")),
+        name,
+        args,
+    };
+    let mut procs = vec![spec(WORLD.into(), common(o, WORLD, None))];
+    for id in &o.vehicles {
+        let mut g = common(o, "gateway", Some(id));
+        match &o.link {
+            LinkPlan::Sim => g.extend(["--link".into(), "sim".into()]),
+            LinkPlan::Emu {
+                garbage_rate,
+                flip_rate,
+                vanish,
+            } => {
+                let tty = o.ttys.join(format!("uwm2000-{id}"));
+                let mut e = common(o, "uwm2000-emu", Some(id));
+                e.extend(["--path".into(), path_arg(&tty)]);
+                e.extend(["--garbage-rate".into(), garbage_rate.to_string()]);
+                e.extend(["--flip-rate".into(), flip_rate.to_string()]);
+                for w in vanish.get(id).into_iter().flatten() {
+                    e.extend(["--vanish".into(), w.clone()]);
+                }
+                procs.push(spec(format!("uwm2000-emu-{id}"), e));
+                g.extend(["--link".into(), format!("emu:{}", tty.display())]);
+                g.extend([
+                    "--serial-log".into(),
+                    path_arg(&o.logs.join(format!("serial-{id}.log"))),
+                ]);
+            }
+        }
+        if let Some(k) = &o.key {
+            g.extend(["--key".into(), path_arg(k)]);
+        }
+        procs.push(spec(format!("gateway-{id}"), g));
+        procs.push(spec(format!("agent-{id}"), common(o, "agent", Some(id))));
+    }
+    procs
+}
+
+fn path_arg(p: &Path) -> String {
+    p.display().to_string()
+}
+
+/// The flags every child takes. The vehicle comes first, so that
+/// `pgrep -f "agent --vehicle auv2"` finds a child.
+fn common(o: &PlanOptions, sub: &str, vehicle: Option<&str>) -> Vec<String> {
+    let mut a = vec![sub.to_string()];
+    if let Some(v) = vehicle {
+        a.extend(["--vehicle".to_string(), v.to_string()]);
+    }
+    a.extend([
+        "--mission".into(),
+        path_arg(&o.mission_path),
+        "--connect".into(),
+        o.endpoint.clone(),
+        "--epoch".into(),
+        format!("{:.6}", o.epoch),
+        "--warp".into(),
+        format!("{}", o.warp),
+        "--exit-with-parent".into(),
+    ]);
+    a
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn options(link: LinkPlan, key: Option<&str>) -> PlanOptions {
+        PlanOptions {
+            vehicles: vec!["auv1".into(), "auv2".into()],
+            mission_path: "m.toml".into(),
+            endpoint: "tcp/127.0.0.1:7000".into(),
+            epoch: 1000.5,
+            warp: 4.0,
+            key: key.map(PathBuf::from),
+            link,
+            logs: "run/logs".into(),
+            ttys: "run/tty".into(),
+        }
+    }
+
+    fn names(p: &[ProcSpec]) -> Vec<&str> {
+        p.iter().map(|s| s.name.as_str()).collect()
+    }
+
+    fn find<'a>(p: &'a [ProcSpec], name: &str) -> &'a ProcSpec {
+        p.iter().find(|s| s.name == name).expect(name)
+    }
+
+    /// The value after `flag`, if the flag is there.
+    fn flag<'a>(s: &'a ProcSpec, flag: &str) -> Option<&'a str> {
+        let i = s.args.iter().position(|a| a == flag)?;
+        s.args.get(i + 1).map(String::as_str)
+    }
+
+    #[test]
+    fn two_vehicles_over_sim_give_the_world_then_a_gateway_and_agent_each() {
+        let p = plan(&options(LinkPlan::Sim, None));
+        assert_eq!(
+            names(&p),
+            [
+                "channel-sim",
+                "gateway-auv1",
+                "agent-auv1",
+                "gateway-auv2",
+                "agent-auv2"
+            ]
+        );
+        let agent = find(&p, "agent-auv2");
+        assert_eq!(&agent.args[..3], ["agent", "--vehicle", "auv2"]);
+        assert_eq!(agent.log, Path::new("run/logs/agent-auv2.log"));
+        for s in &p {
+            assert_eq!(flag(s, "--mission"), Some("m.toml"), "{}", s.name);
+            assert_eq!(flag(s, "--connect"), Some("tcp/127.0.0.1:7000"));
+            assert_eq!(flag(s, "--epoch"), Some("1000.500000"));
+            assert_eq!(flag(s, "--warp"), Some("4"));
+            assert!(s.args.contains(&"--exit-with-parent".to_string()));
+        }
+        assert_eq!(find(&p, "channel-sim").args[0], "channel-sim");
+        assert_eq!(flag(find(&p, "gateway-auv1"), "--link"), Some("sim"));
+        assert_eq!(flag(find(&p, "gateway-auv1"), "--serial-log"), None);
+    }
+
+    #[test]
+    fn the_key_goes_to_gateways_only() {
+        let p = plan(&options(LinkPlan::Sim, Some("fleet.key")));
+        for s in &p {
+            let want = s.name.starts_with("gateway-").then_some("fleet.key");
+            assert_eq!(flag(s, "--key"), want, "{}", s.name);
+        }
+    }
+
+    #[test]
+    fn emu_adds_an_emulator_per_vehicle_and_points_its_gateway_at_it() {
+        let vanish = BTreeMap::from([("auv2".to_string(), vec!["100:30".to_string()])]);
+        let link = LinkPlan::Emu {
+            garbage_rate: 0.01,
+            flip_rate: 0.0,
+            vanish,
+        };
+        let p = plan(&options(link, None));
+        assert_eq!(
+            names(&p),
+            [
+                "channel-sim",
+                "uwm2000-emu-auv1",
+                "gateway-auv1",
+                "agent-auv1",
+                "uwm2000-emu-auv2",
+                "gateway-auv2",
+                "agent-auv2"
+            ]
+        );
+        let emu = find(&p, "uwm2000-emu-auv2");
+        assert_eq!(&emu.args[..3], ["uwm2000-emu", "--vehicle", "auv2"]);
+        assert_eq!(flag(emu, "--path"), Some("run/tty/uwm2000-auv2"));
+        assert_eq!(flag(emu, "--garbage-rate"), Some("0.01"));
+        assert_eq!(flag(emu, "--flip-rate"), Some("0"));
+        assert_eq!(flag(emu, "--vanish"), Some("100:30"));
+        assert_eq!(flag(find(&p, "uwm2000-emu-auv1"), "--vanish"), None);
+        let g = find(&p, "gateway-auv2");
+        assert_eq!(flag(g, "--link"), Some("emu:run/tty/uwm2000-auv2"));
+        assert_eq!(flag(g, "--serial-log"), Some("run/logs/serial-auv2.log"));
+    }
+}
