@@ -6,6 +6,7 @@
 pub mod bench;
 pub mod bus;
 pub mod cli;
+pub mod error;
 pub mod link;
 pub mod output;
 pub mod plots;
