@@ -11,6 +11,7 @@ pub mod time;
 mod toml_read;
 pub mod topics;
 pub mod waypoint;
+pub mod wire;
 
 pub use geometry::Point;
 pub use mission::{Mission, MissionError};

@@ -77,16 +77,8 @@ pub struct Mission {
     pub vehicles: Vec<Vehicle>,
 }
 
-/// The largest fleet the frame codec addresses (5-bit source ids).
-pub const MAX_VEHICLES: usize = 32;
-/// Positions the codec carries: |e|, |n| below this (20-bit signed at 0.1 m).
-pub const MAX_COORD_M: f64 = 52_000.0;
-/// Times of fix the codec carries (24 bits at 0.01 s).
-pub const MAX_DURATION_S: f64 = 167_000.0;
-/// The codec's time resolution: no control period may be shorter.
-pub const TIME_RES_S: f64 = 0.01;
-/// The codec's top speed (10 bits at 0.01 m/s).
-pub const MAX_SPEED_MPS: f64 = 10.23;
+// The limits the frame codec imposes, defined with its field widths in `wire`.
+pub use crate::wire::{MAX_COORD_M, MAX_DURATION_S, MAX_SPEED_MPS, MAX_VEHICLES, TIME_RES_S};
 /// Dynamics steps a run may take (bounds memory and time).
 pub const MAX_STEPS: f64 = 1e8;
 

@@ -23,8 +23,10 @@
 //! (X.25) over everything before it. A state frame is 15 + 6 + 2 = 23 bytes with a key
 //! and 17 without; a request is 6 + 6 + 2 = 14 or 8. Values outside a field's range
 //! saturate at its bounds (the mission validator keeps missions inside them).
+//!
+//! The widths and resolutions live in [`shoal_core::wire`], next to the mission limits
+//! derived from them.
 
-use std::f64::consts::TAU;
 use std::io::Cursor;
 
 use bitstream_io::{BigEndian, BitRead, BitReader, BitWrite, BitWriter};
@@ -34,21 +36,18 @@ use shoal_core::Point;
 
 use crate::key::LinkKey;
 
-pub const TAG_LEN: usize = 6;
-pub const CRC_LEN: usize = 2;
-pub const STATE_BODY_LEN: usize = 15;
-pub const REQUEST_BODY_LEN: usize = 6;
+use shoal_core::wire::{
+    ANGLE_BITS, ANGLE_STEPS, ID_BITS, ID_MAX, POS_BITS, POS_MAX, REQUEST_PAD_BITS, SEQ_BITS,
+    SEQ_MASK, SPEED_BITS, SPEED_MAX, STATE_PAD_BITS, TIME_BITS, TIME_MAX, TYPE_BITS,
+};
+// Re-exported so the codec's users need not know where the layout is defined.
+pub use shoal_core::wire::{
+    ANGLE_RES_RAD, CRC_LEN, POS_RES_M, REQUEST_BODY_LEN, SPEED_RES_MPS, STATE_BODY_LEN, TAG_LEN,
+    TIME_RES_S,
+};
 
 const TYPE_STATE: u8 = 0;
 const TYPE_REQUEST: u8 = 1;
-
-pub const TIME_RES_S: f64 = 0.01;
-pub const POS_RES_M: f64 = 0.1;
-pub const ANGLE_RES_RAD: f64 = TAU / 4096.0;
-pub const SPEED_RES_MPS: f64 = 0.01;
-const TIME_MAX: u32 = (1 << 24) - 1;
-const POS_MAX: i32 = (1 << 19) - 1;
-const SPEED_MAX: u32 = (1 << 10) - 1;
 
 const X25: crc::Crc<u16> = crc::Crc::<u16>::new(&crc::CRC_16_IBM_SDLC);
 
@@ -88,7 +87,7 @@ fn quant_pos(x: f64) -> i32 {
 }
 
 fn quant_angle(a: f64) -> u32 {
-    ((wrap_2pi(a) / ANGLE_RES_RAD).round() as u32) % 4096
+    ((wrap_2pi(a) / ANGLE_RES_RAD).round() as u32) % ANGLE_STEPS
 }
 
 /// What a frame's clear header says: its kind, source and (for a request) the leader
@@ -97,10 +96,14 @@ fn quant_angle(a: f64) -> u32 {
 pub fn peek(bytes: &[u8]) -> Option<(shoal_core::record::FrameKind, u16, Option<u16>)> {
     use shoal_core::record::FrameKind;
     let b0 = *bytes.first()?;
-    let src = (b0 & 0x1f) as u16;
-    match b0 >> 5 {
+    let src = (b0 as u32 & ID_MAX) as u16;
+    match b0 >> ID_BITS {
         TYPE_STATE => Some((FrameKind::State, src, None)),
-        TYPE_REQUEST => Some((FrameKind::Request, src, Some((*bytes.get(1)? >> 3) as u16))),
+        TYPE_REQUEST => Some((
+            FrameKind::Request,
+            src,
+            Some((*bytes.get(1)? >> (8 - ID_BITS)) as u16),
+        )),
         _ => None,
     }
 }
@@ -153,24 +156,24 @@ impl Codec {
         let put = |w: &mut BitWriter<Vec<u8>, BigEndian>, bits: u32, v: u32| {
             w.write(bits, v).expect("write to Vec");
         };
-        put(&mut w, 3, TYPE_STATE as u32);
-        put(&mut w, 5, (s.src as u32).min(31));
-        put(&mut w, 8, s.seq & 0xff);
-        put(&mut w, 24, quant_time(s.t_fix_s));
-        w.write_signed(20, quant_pos(s.pos.e))
+        put(&mut w, TYPE_BITS, TYPE_STATE as u32);
+        put(&mut w, ID_BITS, (s.src as u32).min(ID_MAX));
+        put(&mut w, SEQ_BITS, s.seq & SEQ_MASK);
+        put(&mut w, TIME_BITS, quant_time(s.t_fix_s));
+        w.write_signed(POS_BITS, quant_pos(s.pos.e))
             .expect("write to Vec");
-        w.write_signed(20, quant_pos(s.pos.n))
+        w.write_signed(POS_BITS, quant_pos(s.pos.n))
             .expect("write to Vec");
-        put(&mut w, 12, quant_angle(s.heading));
+        put(&mut w, ANGLE_BITS, quant_angle(s.heading));
         put(
             &mut w,
-            10,
+            SPEED_BITS,
             ((s.speed_mps / SPEED_RES_MPS)
                 .round()
                 .clamp(0.0, SPEED_MAX as f64)) as u32,
         );
-        put(&mut w, 12, quant_angle(s.frame_angle));
-        put(&mut w, 6, 0);
+        put(&mut w, ANGLE_BITS, quant_angle(s.frame_angle));
+        put(&mut w, STATE_PAD_BITS, 0);
         debug_assert!(w.byte_aligned());
         self.seal(w.into_writer())
     }
@@ -180,12 +183,12 @@ impl Codec {
         let put = |w: &mut BitWriter<Vec<u8>, BigEndian>, bits: u32, v: u32| {
             w.write(bits, v).expect("write to Vec");
         };
-        put(&mut w, 3, TYPE_REQUEST as u32);
-        put(&mut w, 5, (src as u32).min(31));
-        put(&mut w, 5, (target as u32).min(31));
-        put(&mut w, 8, seq & 0xff);
-        put(&mut w, 24, quant_time(t_send_s));
-        put(&mut w, 3, 0);
+        put(&mut w, TYPE_BITS, TYPE_REQUEST as u32);
+        put(&mut w, ID_BITS, (src as u32).min(ID_MAX));
+        put(&mut w, ID_BITS, (target as u32).min(ID_MAX));
+        put(&mut w, SEQ_BITS, seq & SEQ_MASK);
+        put(&mut w, TIME_BITS, quant_time(t_send_s));
+        put(&mut w, REQUEST_PAD_BITS, 0);
         debug_assert!(w.byte_aligned());
         self.seal(w.into_writer())
     }
@@ -213,18 +216,18 @@ impl Codec {
 }
 
 fn parse(r: &mut BitReader<Cursor<&[u8]>, BigEndian>, body_len: usize) -> Option<Message> {
-    let ty: u8 = r.read(3).ok()?;
-    let src: u16 = r.read(5).ok()?;
+    let ty: u8 = r.read(TYPE_BITS).ok()?;
+    let src: u16 = r.read(ID_BITS).ok()?;
     match (ty, body_len) {
         (TYPE_STATE, STATE_BODY_LEN) => {
-            let seq: u32 = r.read(8).ok()?;
-            let t: u32 = r.read(24).ok()?;
-            let e: i32 = r.read_signed(20).ok()?;
-            let nn: i32 = r.read_signed(20).ok()?;
-            let h: u32 = r.read(12).ok()?;
-            let u: u32 = r.read(10).ok()?;
-            let fa: u32 = r.read(12).ok()?;
-            let pad: u8 = r.read(6).ok()?;
+            let seq: u32 = r.read(SEQ_BITS).ok()?;
+            let t: u32 = r.read(TIME_BITS).ok()?;
+            let e: i32 = r.read_signed(POS_BITS).ok()?;
+            let nn: i32 = r.read_signed(POS_BITS).ok()?;
+            let h: u32 = r.read(ANGLE_BITS).ok()?;
+            let u: u32 = r.read(SPEED_BITS).ok()?;
+            let fa: u32 = r.read(ANGLE_BITS).ok()?;
+            let pad: u8 = r.read(STATE_PAD_BITS).ok()?;
             if pad != 0 {
                 return None;
             }
@@ -239,10 +242,10 @@ fn parse(r: &mut BitReader<Cursor<&[u8]>, BigEndian>, body_len: usize) -> Option
             }))
         }
         (TYPE_REQUEST, REQUEST_BODY_LEN) => {
-            let target: u16 = r.read(5).ok()?;
-            let seq: u32 = r.read(8).ok()?;
-            let t: u32 = r.read(24).ok()?;
-            let pad: u8 = r.read(3).ok()?;
+            let target: u16 = r.read(ID_BITS).ok()?;
+            let seq: u32 = r.read(SEQ_BITS).ok()?;
+            let t: u32 = r.read(TIME_BITS).ok()?;
+            let pad: u8 = r.read(REQUEST_PAD_BITS).ok()?;
             (pad == 0).then_some(Message::Request {
                 src,
                 target,

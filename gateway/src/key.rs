@@ -3,6 +3,8 @@
 
 use hmac::{Hmac, Mac};
 use sha2::{Digest, Sha256};
+// From core, not the codec: the codec uses keys, so keys must not depend on the codec.
+use shoal_core::wire::TAG_LEN;
 
 type HmacSha256 = Hmac<Sha256>;
 
@@ -64,12 +66,12 @@ impl LinkKey {
     }
 
     /// The truncated HMAC-SHA256 tag of `body`.
-    pub fn tag(&self, body: &[u8]) -> [u8; crate::codec::TAG_LEN] {
+    pub fn tag(&self, body: &[u8]) -> [u8; TAG_LEN] {
         let mut mac = HmacSha256::new_from_slice(&self.0).expect("HMAC takes any key length");
         mac.update(body);
         let full = mac.finalize().into_bytes();
-        let mut t = [0u8; crate::codec::TAG_LEN];
-        t.copy_from_slice(&full[..crate::codec::TAG_LEN]);
+        let mut t = [0u8; TAG_LEN];
+        t.copy_from_slice(&full[..TAG_LEN]);
         t
     }
 

@@ -327,3 +327,64 @@ mod framer {
         }
     }
 }
+
+/// The mission limits in `shoal_core::wire` are what the codec can carry: a mission at
+/// every limit at once round-trips within resolution, nothing saturates.
+#[test]
+fn mission_limits_fit_the_codec_fields() {
+    use shoal_core::mission::{MAX_COORD_M, MAX_DURATION_S, MAX_SPEED_MPS, MAX_VEHICLES};
+    use shoal_core::wire;
+    let last = (MAX_VEHICLES - 1) as u16;
+    assert!(u32::from(last) <= wire::ID_MAX);
+    for c in [codec(), Codec::new(None)] {
+        for (e, n) in [(MAX_COORD_M, -MAX_COORD_M), (-MAX_COORD_M, MAX_COORD_M)] {
+            let s = SharedState {
+                src: last,
+                seq: 255,
+                t_fix_s: MAX_DURATION_S,
+                pos: Point::new(e, n),
+                heading: 6.0,
+                speed_mps: MAX_SPEED_MPS,
+                frame_angle: 0.5,
+            };
+            let bytes = c.encode_state(&s);
+            assert_eq!(bytes.len(), c.state_len());
+            let Ok(Message::State(d)) = c.decode(&bytes) else {
+                panic!("decodes")
+            };
+            assert_eq!(d.src, last, "the last vehicle's index fits the id field");
+            assert!((d.t_fix_s - MAX_DURATION_S).abs() <= TIME_RES_S / 2.0 + 1e-9);
+            assert!((d.pos.e - e).abs() <= POS_RES_M / 2.0 + 1e-9, "{}", d.pos.e);
+            assert!((d.pos.n - n).abs() <= POS_RES_M / 2.0 + 1e-9, "{}", d.pos.n);
+            assert!((d.speed_mps - MAX_SPEED_MPS).abs() <= SPEED_RES_MPS / 2.0 + 1e-9);
+        }
+        let Ok(Message::Request { src, target, .. }) =
+            c.decode(&c.encode_request(last, last, 7, MAX_DURATION_S))
+        else {
+            panic!("decodes")
+        };
+        assert_eq!((src, target), (last, last));
+        // One step past a limit does saturate, so the limits are not arbitrary: the
+        // field really ends just above them.
+        let over = SharedState {
+            src: last + 1,
+            ..state(0.0)
+        };
+        let Ok(Message::State(d)) = c.decode(&c.encode_state(&over)) else {
+            panic!("decodes")
+        };
+        assert_eq!(d.src, last, "an id past the field saturates");
+    }
+    let far = SharedState {
+        pos: Point::new(wire::POS_MAX as f64 * POS_RES_M + 100.0, 0.0),
+        ..state(0.0)
+    };
+    let Ok(Message::State(d)) = codec().decode(&codec().encode_state(&far)) else {
+        panic!("decodes")
+    };
+    assert!((d.pos.e - wire::POS_MAX as f64 * POS_RES_M).abs() < 1e-6);
+    assert!(
+        MAX_COORD_M < d.pos.e,
+        "MAX_COORD_M is below the saturation point"
+    );
+}
