@@ -15,4 +15,4 @@ pub mod wire;
 
 pub use geometry::Point;
 pub use mission::{Mission, MissionError};
-pub use toml_read::FieldError;
+pub use toml_read::{FieldError, Location};

@@ -427,3 +427,58 @@ fn the_plan_predictor_needs_a_leader_with_a_plan() {
         "vehicle[2].predictor: \"plan\" follows a leader's waypoint plan, and auv2 is a follower",
     );
 }
+
+#[test]
+fn every_enum_name_is_shown_in_the_example() {
+    use shoal_core::mission::{Law, MacKind, RoleKind};
+    let names = ChannelKind::NAMES
+        .names
+        .iter()
+        .map(|n| n.0)
+        .chain(MacKind::NAMES.names.iter().map(|n| n.0))
+        .chain(RoleKind::NAMES.names.iter().map(|n| n.0))
+        .chain(Law::NAMES.names.iter().map(|n| n.0))
+        .chain(PredictorKind::NAMES.names.iter().map(|n| n.0));
+    for n in names {
+        assert!(EXAMPLE.contains(&format!("\"{n}\"")), "{n} is not in the example");
+    }
+    assert_eq!(
+        PredictorKind::NAMES.unknown("kalman"),
+        "unknown predictor \"kalman\" (expected \"hold\", \"dead-reckoning\" or \"plan\")"
+    );
+    assert_eq!(PredictorKind::Plan.name(), "plan");
+    assert_eq!(Law::NAMES.parse("paper-improved"), Some(Law::PaperImproved));
+}
+
+#[test]
+fn shape_errors_carry_line_and_column_and_semantic_ones_do_not() {
+    let text = BASE
+        .replace("offset = { x = -20.0", "offset = { x = \"behind\"")
+        .replace("speed_mps = 1.5", "speed_mps = -1.5\nsped = 2");
+    let e = Mission::parse(&text).unwrap_err();
+    let at = |path: &str| {
+        e.errors
+            .iter()
+            .find(|f| f.path == path)
+            .unwrap_or_else(|| panic!("{path}: {e}"))
+            .at
+            .map(|l| (l.line, l.column))
+    };
+    // Line 1 of BASE is empty: "sped" is on line 9, the offset on line 16.
+    assert_eq!(at("vehicle[0].sped"), Some((9, 1)));
+    assert_eq!(at("vehicle[1].offset.x"), Some((16, 16)));
+    assert_eq!(at("vehicle[0].speed_mps"), None);
+    let shown = e.with_file("m.toml");
+    assert!(
+        shown.contains("m.toml:9:1: vehicle[0].sped: unknown key"),
+        "{shown}"
+    );
+    assert!(
+        shown.contains("m.toml: vehicle[0].speed_mps: must be positive"),
+        "{shown}"
+    );
+    let e = Mission::parse("name = \"t\"\nduration_s = [\n").unwrap_err();
+    assert_eq!(e.errors.len(), 1);
+    assert!(e.errors[0].at.is_some_and(|l| l.line >= 2), "{e:?}");
+    assert!(e.with_file("m.toml").starts_with("m.toml:"), "{e}");
+}

@@ -1,0 +1,73 @@
+//! Every default of an optional mission field, in one place: `parse.rs` reads them and
+//! `example.toml` (printed by `shoal --example`) writes them out, which a test checks.
+
+use super::schema::{ChannelKind, Law, MacKind, PredictorKind, VehicleModel};
+
+pub const SEED: u64 = 1;
+pub const DT_S: f64 = 0.05;
+/// No water current (m/s east, m/s north).
+pub const CURRENT: (f64, f64) = (0.0, 0.0);
+pub const CONTROL_PERIOD_S: f64 = 0.1;
+pub const SETTLE_S: f64 = 60.0;
+/// The paper's UWM2000 exchange period.
+pub const PERIOD_S: f64 = 20.0;
+pub const CHANNEL_KIND: ChannelKind = ChannelKind::Acoustic;
+/// Fresh water at 15 °C; the default sound speed comes from it (Marczak).
+pub const WATER_TEMP_C: f64 = 15.0;
+pub const MODEM_DELAY_S: f64 = 0.0;
+pub const RANGE_M: f64 = 1200.0;
+/// The paper's measured ~3 % loss, in bursts.
+pub const LOSS_RATE: f64 = 0.03;
+pub const MEAN_BURST: f64 = 3.0;
+pub const ARRIVAL_RADIUS_M: f64 = 5.0;
+pub const START_SPEED_MPS: f64 = 0.0;
+pub const LAW: Law = Law::Paper;
+pub const LOOKAHEAD_M: f64 = 10.0;
+/// The paper's `chi = (3 / pi) atan(.)`.
+pub const SPEED_GAIN: f64 = 3.0 / std::f64::consts::PI;
+pub const KC: f64 = 15.0;
+pub const KA: f64 = 5.0;
+pub const PREDICTOR: PredictorKind = PredictorKind::DeadReckoning;
+pub const LEADER_TIMEOUT_S: f64 = 120.0;
+/// The UWM2000's payload rate (Table I of the paper).
+pub const BIT_RATE_BPS: f64 = 6600.0;
+/// Acquisition preamble before every frame (an assumption; LinkQuest does not publish it).
+pub const PREAMBLE_S: f64 = 0.1;
+pub const BIT_ERROR_RATE: f64 = 0.0;
+pub const MAC: MacKind = MacKind::Tdma;
+pub const GUARD_S: f64 = 0.5;
+/// Frames whose time of fix is older than this are replays.
+pub const MAX_AGE_S: f64 = 60.0;
+/// Frames stamped further than this in the future are replays (clock skew allowance).
+pub const CLOCK_SKEW_S: f64 = 1.0;
+// Vehicle model (frontseat) defaults.
+pub const NOMOTO_T_S: f64 = 1.0;
+pub const NOMOTO_K_PER_S: f64 = 0.25;
+pub const RUDDER_MAX_DEG: f64 = 20.0;
+pub const SURGE_TAU_S: f64 = 5.0;
+pub const SPEED_MAX_MPS: f64 = 2.5;
+pub const HEADING_KP: f64 = 2.0;
+pub const HEADING_KI: f64 = 0.02;
+pub const HEADING_KD: f64 = 1.0;
+
+/// The default sound speed: fresh water (m/s) at temperature `t_c` (°C), Marczak (1997).
+pub fn marczak_sound_speed(t_c: f64) -> f64 {
+    1.402385e3 + 5.038813 * t_c - 5.799136e-2 * t_c.powi(2) + 3.287156e-4 * t_c.powi(3)
+        - 1.398845e-6 * t_c.powi(4)
+        + 2.787860e-9 * t_c.powi(5)
+}
+
+impl Default for VehicleModel {
+    fn default() -> Self {
+        Self {
+            nomoto_t_s: NOMOTO_T_S,
+            nomoto_k_per_s: NOMOTO_K_PER_S,
+            rudder_max_deg: RUDDER_MAX_DEG,
+            surge_tau_s: SURGE_TAU_S,
+            speed_max_mps: SPEED_MAX_MPS,
+            heading_kp: HEADING_KP,
+            heading_ki: HEADING_KI,
+            heading_kd: HEADING_KD,
+        }
+    }
+}

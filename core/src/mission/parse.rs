@@ -1,0 +1,771 @@
+//! TOML text to a [`Mission`]: the syntax, the shape of every section (keys, types,
+//! enum names), defaults for what is left out, and each value's own checks. Checks that
+//! relate values to each other are in `validate.rs`.
+
+use crate::geometry::{deg_to_rad, Point};
+use crate::toml_read::{join, line_col, value_f64, Errors, FieldError, Located, Obj};
+
+use super::defaults::{self, marczak_sound_speed};
+use super::schema::*;
+use super::{validate, MissionError};
+
+impl Mission {
+    /// Parses and validates a mission from TOML text.
+    pub fn parse(text: &str) -> Result<Mission, MissionError> {
+        let (table, located) = syntax(text).map_err(|e| MissionError { errors: vec![e] })?;
+        let mut errs = Errors::new(located);
+        let m = read_mission(&Obj::new("", &table), &mut errs);
+        match m {
+            Some(m) if errs.is_empty() => Ok(m),
+            _ => Err(MissionError { errors: errs.list }),
+        }
+    }
+}
+
+/// The text as a table, and where each of its keys and values is. `toml_edit` keeps the
+/// spans that `toml::Table` drops; both parse with the same parser, so they agree.
+fn syntax(text: &str) -> Result<(toml::Table, Located), FieldError> {
+    let bad = |message: &str, span: Option<std::ops::Range<usize>>| FieldError {
+        path: String::new(),
+        message: format!("not valid TOML: {}", message.trim()),
+        at: span.map(|s| line_col(text, s.start)),
+    };
+    let doc = toml_edit::ImDocument::parse(text).map_err(|e| bad(e.message(), e.span()))?;
+    let table: toml::Table = toml::from_str(text).map_err(|e| bad(e.message(), e.span()))?;
+    Ok((table, Located::index(&doc, text)))
+}
+
+/// The `[[vehicle]]` tables and the ids they give, read before anything that names a
+/// vehicle (a follower's leader, an outage's link) so names resolve to indices directly.
+pub(super) struct Fleet<'a> {
+    pub tables: Vec<Obj<'a>>,
+    pub ids: Vec<Option<&'a str>>,
+}
+
+impl<'a> Fleet<'a> {
+    fn new(tables: Vec<Obj<'a>>) -> Self {
+        let ids = tables
+            .iter()
+            .map(|v| v.table.get("id").and_then(|x| x.as_str()))
+            .collect();
+        Fleet { tables, ids }
+    }
+
+    /// The first vehicle with this id.
+    pub fn index(&self, id: &str) -> Option<usize> {
+        self.ids.iter().position(|x| *x == Some(id))
+    }
+
+    /// The vehicle that vehicle `i` names as its leader, if it exists and is another.
+    pub fn leader_of(&self, i: usize) -> Option<usize> {
+        let l = self.tables[i].table.get("leader")?.as_str()?;
+        self.index(l).filter(|&j| j != i)
+    }
+}
+
+/// An enum field by its name in `names`; `default` if absent, `None` (reported) if
+/// the name is unknown or not a string.
+fn pick<T: Copy + PartialEq>(
+    o: &Obj,
+    key: &str,
+    names: &NameTable<T>,
+    default: T,
+    errs: &mut Errors,
+) -> Option<T> {
+    match o.str(key, errs) {
+        Some(s) => {
+            let v = names.parse(s);
+            if v.is_none() {
+                errs.push(o.at(key), names.unknown(s));
+            }
+            v
+        }
+        None if o.has(key) => None,
+        None => Some(default),
+    }
+}
+
+fn valid_id(id: &str) -> bool {
+    !id.is_empty()
+        && id
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+}
+
+fn positive(path: String, v: Option<f64>, errs: &mut Errors) -> Option<f64> {
+    match v {
+        Some(x) if x > 0.0 => Some(x),
+        Some(x) => {
+            errs.push(path, format!("must be positive, found {x}"));
+            None
+        }
+        None => None,
+    }
+}
+
+fn non_negative(path: String, v: Option<f64>, errs: &mut Errors) -> Option<f64> {
+    match v {
+        Some(x) if x >= 0.0 => Some(x),
+        Some(x) => {
+            errs.push(path, format!("must be zero or more, found {x}"));
+            None
+        }
+        None => None,
+    }
+}
+
+fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
+    o.allow_only(
+        &[
+            "name",
+            "duration_s",
+            "seed",
+            "sim",
+            "metrics",
+            "channel",
+            "mac",
+            "link",
+            "vehicle",
+        ],
+        errs,
+    );
+    let name = o.req_str("name", errs).map(str::to_string);
+    if let Some(n) = &name {
+        let ok = n
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c));
+        if n.is_empty() || n.len() > 100 || !ok || n == "." || n == ".." {
+            errs.push(
+                "name",
+                format!("\"{n}\" must be 1 to 100 letters, digits, '_', '-' or '.' (it names the run folder)"),
+            );
+        }
+    }
+    let duration_s = positive("duration_s".into(), o.req_f64("duration_s", errs), errs);
+    let seed = o.u64("seed", errs).unwrap_or(defaults::SEED);
+    let sim = read_sim(o, errs);
+    let metrics = read_metrics(o, errs);
+
+    if !o.has("vehicle") {
+        errs.push("vehicle", "missing (expected at least one [[vehicle]])");
+    }
+    let fleet = Fleet::new(o.tables("vehicle", errs));
+    if o.has("vehicle") && fleet.tables.is_empty() && errs.is_empty() {
+        errs.push("vehicle", "expected at least one [[vehicle]]");
+    }
+    let channel = read_channel(o, &fleet, errs);
+    let mac = read_mac(o, errs);
+    let link = read_link(o, errs);
+    let vehicles: Vec<Option<Vehicle>> = fleet
+        .tables
+        .iter()
+        .enumerate()
+        .map(|(i, v)| read_vehicle(i, v, &fleet, errs))
+        .collect();
+
+    validate::timing(
+        duration_s,
+        sim.as_ref(),
+        metrics.as_ref(),
+        channel.as_ref(),
+        errs,
+    );
+    validate::fleet(&fleet, channel.as_ref(), mac.as_ref(), errs);
+    if !errs.is_empty() {
+        return None;
+    }
+    Some(Mission {
+        name: name?,
+        duration_s: duration_s?,
+        seed,
+        sim: sim?,
+        metrics: metrics?,
+        channel: channel?,
+        mac: mac?,
+        link: link?,
+        vehicles: vehicles.into_iter().collect::<Option<_>>()?,
+    })
+}
+
+fn read_mac(o: &Obj, errs: &mut Errors) -> Option<MacConfig> {
+    let empty = toml::Table::new();
+    let m = match o.table("mac", errs) {
+        Some(m) => m,
+        None if o.has("mac") => return None,
+        None => Obj::new("mac", &empty),
+    };
+    m.allow_only(&["kind", "guard_s"], errs);
+    let kind = pick(&m, "kind", &MacKind::NAMES, defaults::MAC, errs);
+    let guard = non_negative(
+        m.at("guard_s"),
+        m.f64("guard_s", errs).or(Some(defaults::GUARD_S)),
+        errs,
+    );
+    Some(MacConfig {
+        kind: kind?,
+        guard_s: guard?,
+    })
+}
+
+fn read_link(o: &Obj, errs: &mut Errors) -> Option<LinkConfig> {
+    let empty = toml::Table::new();
+    let l = match o.table("link", errs) {
+        Some(l) => l,
+        None if o.has("link") => return None,
+        None => Obj::new("link", &empty),
+    };
+    l.allow_only(&["key_file", "max_age_s", "clock_skew_s"], errs);
+    let key_file = l.str("key_file", errs).map(str::to_string);
+    if key_file.as_deref() == Some("") {
+        errs.push(
+            l.at("key_file"),
+            "expected a file name, found an empty string",
+        );
+    }
+    let max_age = positive(
+        l.at("max_age_s"),
+        l.f64("max_age_s", errs).or(Some(defaults::MAX_AGE_S)),
+        errs,
+    );
+    let skew = non_negative(
+        l.at("clock_skew_s"),
+        l.f64("clock_skew_s", errs).or(Some(defaults::CLOCK_SKEW_S)),
+        errs,
+    );
+    Some(LinkConfig {
+        key_file,
+        max_age_s: max_age?,
+        clock_skew_s: skew?,
+    })
+}
+
+fn read_sim(o: &Obj, errs: &mut Errors) -> Option<SimConfig> {
+    let Some(s) = o.table("sim", errs) else {
+        if o.has("sim") {
+            return None;
+        }
+        return Some(SimConfig {
+            dt_s: defaults::DT_S,
+            control_period_s: defaults::CONTROL_PERIOD_S,
+            current: defaults::CURRENT,
+        });
+    };
+    s.allow_only(&["dt_s", "control_period_s", "current"], errs);
+    let dt = positive(
+        s.at("dt_s"),
+        s.f64("dt_s", errs).or(Some(defaults::DT_S)),
+        errs,
+    );
+    let cp = positive(
+        s.at("control_period_s"),
+        s.f64("control_period_s", errs)
+            .or(Some(defaults::CONTROL_PERIOD_S)),
+        errs,
+    );
+    if let (Some(dt), Some(cp)) = (dt, cp) {
+        let ratio = cp / dt;
+        if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-6 {
+            errs.push(
+                s.at("control_period_s"),
+                format!("must be a whole multiple of sim.dt_s ({dt}), found {cp}"),
+            );
+        }
+    }
+    let current = match s.table("current", errs) {
+        Some(c) => {
+            c.allow_only(&["e", "n"], errs);
+            (
+                c.f64("e", errs).unwrap_or(defaults::CURRENT.0),
+                c.f64("n", errs).unwrap_or(defaults::CURRENT.1),
+            )
+        }
+        None => defaults::CURRENT,
+    };
+    Some(SimConfig {
+        dt_s: dt?,
+        control_period_s: cp?,
+        current,
+    })
+}
+
+fn read_metrics(o: &Obj, errs: &mut Errors) -> Option<MetricsConfig> {
+    let Some(m) = o.table("metrics", errs) else {
+        return (!o.has("metrics")).then_some(MetricsConfig {
+            settle_s: defaults::SETTLE_S,
+        });
+    };
+    m.allow_only(&["settle_s"], errs);
+    let settle = non_negative(
+        m.at("settle_s"),
+        m.f64("settle_s", errs).or(Some(defaults::SETTLE_S)),
+        errs,
+    );
+    Some(MetricsConfig { settle_s: settle? })
+}
+
+fn read_channel(o: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<ChannelConfig> {
+    let empty = toml::Table::new();
+    let c = match o.table("channel", errs) {
+        Some(c) => c,
+        None if o.has("channel") => return None,
+        None => Obj::new("channel", &empty),
+    };
+    let before = errs.len();
+    c.allow_only(
+        &[
+            "kind",
+            "period_s",
+            "water_temp_c",
+            "sound_speed_mps",
+            "modem_delay_s",
+            "range_m",
+            "loss_rate",
+            "mean_burst",
+            "bit_rate_bps",
+            "preamble_s",
+            "bit_error_rate",
+            "outage",
+        ],
+        errs,
+    );
+    let kind = pick(
+        &c,
+        "kind",
+        &ChannelKind::NAMES,
+        defaults::CHANNEL_KIND,
+        errs,
+    );
+    let period = positive(
+        c.at("period_s"),
+        c.f64("period_s", errs).or(Some(defaults::PERIOD_S)),
+        errs,
+    );
+    let temp = c
+        .f64("water_temp_c", errs)
+        .unwrap_or(defaults::WATER_TEMP_C);
+    // The range matters only where the sound speed comes from the temperature.
+    if !c.has("sound_speed_mps") && !(0.0..=40.0).contains(&temp) {
+        errs.push(
+            c.at("water_temp_c"),
+            format!("expected 0 to 40 °C (Marczak's range), found {temp}"),
+        );
+    }
+    let sound = positive(
+        c.at("sound_speed_mps"),
+        c.f64("sound_speed_mps", errs)
+            .or(Some(marczak_sound_speed(temp))),
+        errs,
+    );
+    let modem_delay = non_negative(
+        c.at("modem_delay_s"),
+        c.f64("modem_delay_s", errs)
+            .or(Some(defaults::MODEM_DELAY_S)),
+        errs,
+    );
+    let range = positive(
+        c.at("range_m"),
+        c.f64("range_m", errs).or(Some(defaults::RANGE_M)),
+        errs,
+    );
+    let loss = c.f64("loss_rate", errs).unwrap_or(defaults::LOSS_RATE);
+    let burst = c.f64("mean_burst", errs).unwrap_or(defaults::MEAN_BURST);
+    let mut loss_ok = true;
+    if !(0.0..1.0).contains(&loss) {
+        errs.push(
+            c.at("loss_rate"),
+            format!("expected 0 <= loss_rate < 1, found {loss}"),
+        );
+        loss_ok = false;
+    }
+    if burst < 1.0 {
+        errs.push(
+            c.at("mean_burst"),
+            format!("expected at least 1 frame, found {burst}"),
+        );
+        loss_ok = false;
+    }
+    // Gilbert-Elliott with a lossy bad state: mean loss p/(p+r), mean burst 1/r, so the
+    // good->bad probability p = r L / (1 - L) must not exceed 1.
+    if loss_ok && loss > 0.0 {
+        let p = loss / ((1.0 - loss) * burst);
+        if p > 1.0 {
+            errs.push(
+                c.at("mean_burst"),
+                format!(
+                    "loss_rate {loss} needs bursts of at least {:.3} frames on average \
+                     (mean burst B and loss L need L / (1 - L) <= B), found {burst}",
+                    loss / (1.0 - loss)
+                ),
+            );
+        }
+    }
+    let bit_rate = positive(
+        c.at("bit_rate_bps"),
+        c.f64("bit_rate_bps", errs).or(Some(defaults::BIT_RATE_BPS)),
+        errs,
+    );
+    let preamble = non_negative(
+        c.at("preamble_s"),
+        c.f64("preamble_s", errs).or(Some(defaults::PREAMBLE_S)),
+        errs,
+    );
+    let ber = c
+        .f64("bit_error_rate", errs)
+        .unwrap_or(defaults::BIT_ERROR_RATE);
+    if !(0.0..=0.5).contains(&ber) {
+        errs.push(
+            c.at("bit_error_rate"),
+            format!("expected 0 to 0.5, found {ber}"),
+        );
+    }
+    let mut outages = Vec::new();
+    for t in c.tables("outage", errs) {
+        t.allow_only(&["from_s", "to_s", "link"], errs);
+        // `None`: every link; `Some(None)`: a link that names no pair of vehicles.
+        let link = t.str("link", errs).map(|l| match l.split_once("->") {
+            Some((a, b)) if !a.trim().is_empty() && !b.trim().is_empty() => {
+                match (fleet.index(a.trim()), fleet.index(b.trim())) {
+                    (Some(a), Some(b)) if a != b => Some((a, b)),
+                    (Some(_), Some(_)) => {
+                        errs.push(t.at("link"), "a link joins two different vehicles");
+                        None
+                    }
+                    (a_ix, _) => {
+                        let missing = if a_ix.is_none() { a.trim() } else { b.trim() };
+                        errs.push(t.at("link"), format!("no vehicle \"{missing}\""));
+                        None
+                    }
+                }
+            }
+            _ => {
+                errs.push(
+                    t.at("link"),
+                    format!("expected \"src->dst\", found \"{l}\""),
+                );
+                None
+            }
+        });
+        let from = non_negative(t.at("from_s"), t.req_f64("from_s", errs), errs);
+        let to = t.req_f64("to_s", errs);
+        if let (Some(from), Some(to)) = (from, to) {
+            if to <= from {
+                errs.push(
+                    t.at("to_s"),
+                    format!("must be after from_s ({from}), found {to}"),
+                );
+            } else if let Some(link) = link.map_or(Some(None), |l| l.map(Some)) {
+                outages.push(Outage {
+                    from_s: from,
+                    to_s: to,
+                    link,
+                });
+            }
+        }
+    }
+    if errs.len() > before {
+        return None;
+    }
+    Some(ChannelConfig {
+        kind: kind?,
+        period_s: period?,
+        water_temp_c: temp,
+        sound_speed_mps: sound?,
+        modem_delay_s: modem_delay?,
+        range_m: range?,
+        loss_rate: loss,
+        mean_burst: burst,
+        bit_rate_bps: bit_rate?,
+        preamble_s: preamble?,
+        bit_error_rate: ber,
+        outages,
+    })
+}
+
+fn read_point(v: &toml::Value, path: &str, errs: &mut Errors) -> Option<Point> {
+    match v.as_array().map(|a| a.as_slice()) {
+        Some([e, n]) => match (value_f64(e), value_f64(n)) {
+            (Some(e), Some(n)) if e.is_finite() && n.is_finite() => Some(Point::new(e, n)),
+            _ => {
+                errs.push_value(path, "expected [east, north] as two numbers");
+                None
+            }
+        },
+        _ => {
+            errs.push_value(path, "expected [east, north] as two numbers");
+            None
+        }
+    }
+}
+
+/// Reads vehicle `i`. Its leader is resolved here, against the ids the file gives
+/// (`fleet`), so a follower is built once with its leader's index.
+fn read_vehicle(i: usize, v: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<Vehicle> {
+    let before = errs.len();
+    let id = v.req_str("id", errs).map(str::to_string);
+    if let Some(id) = &id {
+        if !valid_id(id) {
+            errs.push(
+                v.at("id"),
+                format!("\"{id}\" must be letters, digits, '_' or '-'"),
+            );
+        }
+    }
+    let role_name = v.req_str("role", errs);
+    let role = role_name.and_then(|r| RoleKind::NAMES.parse(r));
+    let common = ["id", "role", "start", "model", "slot_offset_s"];
+    let leader_keys = ["speed_mps", "waypoints", "arrival_radius_m"];
+    let follower_keys = [
+        "leader",
+        "offset",
+        "guidance",
+        "predictor",
+        "leader_timeout_s",
+    ];
+    let allowed: Vec<&str> = match role {
+        Some(RoleKind::Leader) => common.iter().chain(leader_keys.iter()).copied().collect(),
+        Some(RoleKind::Follower) => common.iter().chain(follower_keys.iter()).copied().collect(),
+        None => common
+            .iter()
+            .chain(leader_keys.iter())
+            .chain(follower_keys.iter())
+            .copied()
+            .collect(),
+    };
+    for key in v.table.keys() {
+        if !allowed.contains(&key.as_str()) {
+            let msg = match role {
+                Some(RoleKind::Leader) if follower_keys.contains(&key.as_str()) => format!(
+                    "only a follower has this field (this vehicle's role is \"{}\")",
+                    RoleKind::Leader.name()
+                ),
+                Some(RoleKind::Follower) if leader_keys.contains(&key.as_str()) => format!(
+                    "only a leader has this field (this vehicle's role is \"{}\")",
+                    RoleKind::Follower.name()
+                ),
+                _ => format!("unknown key (expected one of: {})", allowed.join(", ")),
+            };
+            errs.push_key(v.at(key), msg);
+        }
+    }
+
+    let start = v.req_table("start", errs).and_then(|s| {
+        s.allow_only(&["e", "n", "heading_deg", "speed_mps"], errs);
+        let e = s.req_f64("e", errs);
+        let n = s.req_f64("n", errs);
+        let h = s.req_f64("heading_deg", errs);
+        let sp = non_negative(
+            s.at("speed_mps"),
+            s.f64("speed_mps", errs).or(Some(defaults::START_SPEED_MPS)),
+            errs,
+        );
+        Some(Start {
+            pos: Point::new(e?, n?),
+            heading: deg_to_rad(h?),
+            speed_mps: sp?,
+        })
+    });
+    if let Some(s) = &start {
+        validate::within_codec_range(v.at("start"), s.pos, errs);
+    }
+    let model = read_model(v, errs);
+    let slot_offset_s = v.f64("slot_offset_s", errs);
+
+    let role = match role {
+        Some(RoleKind::Leader) => read_leader(v, model.as_ref(), errs).map(Role::Leader),
+        Some(RoleKind::Follower) => read_follower(i, v, fleet, errs).map(Role::Follower),
+        None => {
+            if let Some(r) = role_name {
+                errs.push(v.at("role"), RoleKind::NAMES.unknown(r));
+            }
+            None
+        }
+    };
+    if errs.len() > before {
+        return None;
+    }
+    Some(Vehicle {
+        id: id?,
+        start: start?,
+        model: model?,
+        role: role?,
+        slot_offset_s,
+    })
+}
+
+fn read_leader(v: &Obj, model: Option<&VehicleModel>, errs: &mut Errors) -> Option<LeaderSpec> {
+    let speed = positive(v.at("speed_mps"), v.req_f64("speed_mps", errs), errs);
+    let radius = positive(
+        v.at("arrival_radius_m"),
+        v.f64("arrival_radius_m", errs)
+            .or(Some(defaults::ARRIVAL_RADIUS_M)),
+        errs,
+    );
+    let mut wps = Vec::new();
+    if !v.has("waypoints") {
+        errs.push(
+            v.at("waypoints"),
+            "missing: a leader needs at least one waypoint",
+        );
+    } else if let Some(a) = v.array("waypoints", errs) {
+        if a.is_empty() {
+            errs.push(v.at("waypoints"), "a leader needs at least one waypoint");
+        }
+        for (i, p) in a.iter().enumerate() {
+            let path = format!("{}[{i}]", v.at("waypoints"));
+            if let Some(p) = read_point(p, &path, errs) {
+                validate::within_codec_range(path, p, errs);
+                wps.push(p);
+            }
+        }
+    }
+    if let (Some(speed), Some(m)) = (speed, model) {
+        if speed > m.speed_max_mps {
+            errs.push(
+                v.at("speed_mps"),
+                format!(
+                    "{speed} m/s is above the vehicle's top speed model.speed_max_mps ({})",
+                    m.speed_max_mps
+                ),
+            );
+        }
+    }
+    Some(LeaderSpec {
+        speed_mps: speed?,
+        waypoints: wps,
+        arrival_radius_m: radius?,
+    })
+}
+
+fn read_follower(i: usize, v: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<FollowerSpec> {
+    let leader = if v.has("leader") {
+        v.str("leader", errs).and_then(|l| match fleet.index(l) {
+            Some(j) if j == i => {
+                errs.push(v.at("leader"), "a vehicle cannot lead itself");
+                None
+            }
+            Some(j) => Some((l.to_string(), j)),
+            None => {
+                errs.push(v.at("leader"), format!("no vehicle \"{l}\""));
+                None
+            }
+        })
+    } else {
+        errs.push(v.at("leader"), "missing: a follower needs a leader");
+        None
+    };
+    let offset = v.req_table("offset", errs).and_then(|o| {
+        o.allow_only(&["x", "y"], errs);
+        Some((o.req_f64("x", errs)?, o.req_f64("y", errs)?))
+    });
+    let guidance = read_guidance(v, errs);
+    let predictor = pick(
+        v,
+        "predictor",
+        &PredictorKind::NAMES,
+        defaults::PREDICTOR,
+        errs,
+    );
+    let timeout = positive(
+        v.at("leader_timeout_s"),
+        v.f64("leader_timeout_s", errs)
+            .or(Some(defaults::LEADER_TIMEOUT_S)),
+        errs,
+    );
+    let (leader, leader_index) = leader?;
+    Some(FollowerSpec {
+        leader,
+        leader_index,
+        offset: offset?,
+        guidance: guidance?,
+        predictor: predictor?,
+        leader_timeout_s: timeout?,
+    })
+}
+
+fn read_guidance(v: &Obj, errs: &mut Errors) -> Option<Guidance> {
+    let empty = toml::Table::new();
+    let g = match v.table("guidance", errs) {
+        Some(g) => g,
+        None if v.has("guidance") => return None,
+        None => Obj::new(join(&v.path, "guidance"), &empty),
+    };
+    let law = pick(&g, "law", &Law::NAMES, defaults::LAW, errs);
+    let gain = non_negative(
+        g.at("speed_gain"),
+        g.f64("speed_gain", errs).or(Some(defaults::SPEED_GAIN)),
+        errs,
+    );
+    match law? {
+        Law::Paper => {
+            g.allow_only(&["law", "lookahead_m", "speed_gain"], errs);
+            let la = positive(
+                g.at("lookahead_m"),
+                g.f64("lookahead_m", errs).or(Some(defaults::LOOKAHEAD_M)),
+                errs,
+            );
+            Some(Guidance::Paper {
+                lookahead_m: la?,
+                speed_gain: gain?,
+            })
+        }
+        Law::PaperImproved => {
+            g.allow_only(&["law", "kc", "ka", "speed_gain"], errs);
+            let kc = g.f64("kc", errs).unwrap_or(defaults::KC);
+            let ka = non_negative(g.at("ka"), g.f64("ka", errs).or(Some(defaults::KA)), errs);
+            if let Some(ka) = ka {
+                if kc - ka <= 0.0 {
+                    errs.push(
+                        g.at("kc"),
+                        format!("kc - ka must be positive (the lookahead kc - ka is used when |ex| < |ey|), found kc = {kc}, ka = {ka}"),
+                    );
+                    return None;
+                }
+            }
+            Some(Guidance::PaperImproved {
+                kc,
+                ka: ka?,
+                speed_gain: gain?,
+            })
+        }
+    }
+}
+
+fn read_model(v: &Obj, errs: &mut Errors) -> Option<VehicleModel> {
+    let d = VehicleModel::default();
+    let Some(m) = v.table("model", errs) else {
+        return (!v.has("model")).then_some(d);
+    };
+    m.allow_only(
+        &[
+            "nomoto_t_s",
+            "nomoto_k_per_s",
+            "rudder_max_deg",
+            "surge_tau_s",
+            "speed_max_mps",
+            "heading_kp",
+            "heading_ki",
+            "heading_kd",
+        ],
+        errs,
+    );
+    let pos = |key: &str, dv: f64, errs: &mut Errors| {
+        positive(m.at(key), m.f64(key, errs).or(Some(dv)), errs)
+    };
+    let nn = |key: &str, dv: f64, errs: &mut Errors| {
+        non_negative(m.at(key), m.f64(key, errs).or(Some(dv)), errs)
+    };
+    Some(VehicleModel {
+        nomoto_t_s: pos("nomoto_t_s", d.nomoto_t_s, errs)?,
+        nomoto_k_per_s: pos("nomoto_k_per_s", d.nomoto_k_per_s, errs)?,
+        rudder_max_deg: pos("rudder_max_deg", d.rudder_max_deg, errs)?,
+        surge_tau_s: pos("surge_tau_s", d.surge_tau_s, errs)?,
+        speed_max_mps: validate::codec_speed(
+            m.at("speed_max_mps"),
+            pos("speed_max_mps", d.speed_max_mps, errs)?,
+            errs,
+        )?,
+        heading_kp: pos("heading_kp", d.heading_kp, errs)?,
+        heading_ki: nn("heading_ki", d.heading_ki, errs)?,
+        heading_kd: nn("heading_kd", d.heading_kd, errs)?,
+    })
+}

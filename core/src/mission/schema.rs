@@ -1,0 +1,371 @@
+//! The mission's types: what a parsed, validated mission file is. Every field here is
+//! read in `parse.rs`, defaulted in `defaults.rs` and checked against other fields in
+//! `validate.rs`; the enums' names in files are their `NAMES` tables, nowhere else.
+
+use crate::geometry::Point;
+
+/// The names an enum has in mission files. Parsing, `name()`, the error listing the
+/// choices and the test that the example shows every choice all read this one table,
+/// so a new variant is named in exactly one place.
+#[derive(Debug)]
+pub struct NameTable<T: 'static> {
+    /// What the field is called in error messages ("unknown {what} ...").
+    pub what: &'static str,
+    pub names: &'static [(&'static str, T)],
+}
+
+impl<T: Copy + PartialEq> NameTable<T> {
+    pub fn name(&self, v: T) -> &'static str {
+        self.names
+            .iter()
+            .find(|(_, x)| *x == v)
+            .map(|(n, _)| *n)
+            .expect("every variant is in its name table")
+    }
+
+    pub fn parse(&self, name: &str) -> Option<T> {
+        self.names.iter().find(|(n, _)| *n == name).map(|(_, v)| *v)
+    }
+
+    /// `"a"`, `"a" or "b"`, `"a", "b" or "c"`.
+    pub fn choices(&self) -> String {
+        let quoted: Vec<String> = self.names.iter().map(|(n, _)| format!("\"{n}\"")).collect();
+        match quoted.split_last() {
+            Some((last, [])) => last.clone(),
+            Some((last, rest)) => format!("{} or {last}", rest.join(", ")),
+            None => String::new(),
+        }
+    }
+
+    /// The error for a name not in the table.
+    pub fn unknown(&self, found: &str) -> String {
+        format!(
+            "unknown {} \"{found}\" (expected {})",
+            self.what,
+            self.choices()
+        )
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mission {
+    pub name: String,
+    pub duration_s: f64,
+    pub seed: u64,
+    pub sim: SimConfig,
+    pub metrics: MetricsConfig,
+    pub channel: ChannelConfig,
+    pub mac: MacConfig,
+    pub link: LinkConfig,
+    pub vehicles: Vec<Vehicle>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MacKind {
+    /// Fixed slots per vehicle in a cycle of `channel.period_s`.
+    Tdma,
+    /// The paper's scheme: each follower, in its slot, asks its leader, who answers with its state.
+    Poll,
+}
+
+impl MacKind {
+    pub const NAMES: NameTable<MacKind> = NameTable {
+        what: "medium access",
+        names: &[("tdma", MacKind::Tdma), ("poll", MacKind::Poll)],
+    };
+
+    pub fn name(&self) -> &'static str {
+        Self::NAMES.name(*self)
+    }
+}
+
+/// Medium access: who transmits when, in a cycle of `channel.period_s`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MacConfig {
+    pub kind: MacKind,
+    /// Silence kept between the end of one slot's reception and the next slot.
+    pub guard_s: f64,
+}
+
+/// The link layer's integrity and replay settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinkConfig {
+    /// The fleet key file, relative to the mission file's folder. `None`: no tags.
+    pub key_file: Option<String>,
+    pub max_age_s: f64,
+    pub clock_skew_s: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimConfig {
+    pub dt_s: f64,
+    pub control_period_s: f64,
+    /// Uniform water current (m/s east, m/s north).
+    pub current: (f64, f64),
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct MetricsConfig {
+    pub settle_s: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ChannelKind {
+    Acoustic,
+    /// Every control period, zero delay, no loss: the "no communication constraint" case.
+    Ideal,
+}
+
+impl ChannelKind {
+    pub const NAMES: NameTable<ChannelKind> = NameTable {
+        what: "channel kind",
+        names: &[
+            ("acoustic", ChannelKind::Acoustic),
+            ("ideal", ChannelKind::Ideal),
+        ],
+    };
+
+    pub fn name(&self) -> &'static str {
+        Self::NAMES.name(*self)
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChannelConfig {
+    pub kind: ChannelKind,
+    pub period_s: f64,
+    pub water_temp_c: f64,
+    pub sound_speed_mps: f64,
+    pub modem_delay_s: f64,
+    pub range_m: f64,
+    pub loss_rate: f64,
+    pub mean_burst: f64,
+    pub bit_rate_bps: f64,
+    pub preamble_s: f64,
+    /// Probability that each bit of a received frame is flipped.
+    pub bit_error_rate: f64,
+    pub outages: Vec<Outage>,
+}
+
+impl ChannelConfig {
+    /// Time on the water of a frame of `bytes` bytes.
+    pub fn airtime_s(&self, bytes: usize) -> f64 {
+        self.preamble_s + (8 * bytes) as f64 / self.bit_rate_bps
+    }
+}
+
+/// Every transmission that starts inside `[from_s, to_s)` is lost: on one directed
+/// link if `link` is set (`"src->dst"`), else on all.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Outage {
+    pub from_s: f64,
+    pub to_s: f64,
+    /// `(src, dst)` vehicle indices.
+    pub link: Option<(usize, usize)>,
+}
+
+impl Outage {
+    pub fn covers(&self, t_s: f64, src: usize, dst: usize) -> bool {
+        t_s >= self.from_s && t_s < self.to_s && self.link.is_none_or(|l| l == (src, dst))
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Start {
+    pub pos: Point,
+    /// Compass radians.
+    pub heading: f64,
+    pub speed_mps: f64,
+}
+
+/// The frontseat: the vehicle's dynamics and its heading/speed autopilot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VehicleModel {
+    pub nomoto_t_s: f64,
+    pub nomoto_k_per_s: f64,
+    pub rudder_max_deg: f64,
+    pub surge_tau_s: f64,
+    pub speed_max_mps: f64,
+    pub heading_kp: f64,
+    pub heading_ki: f64,
+    pub heading_kd: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Vehicle {
+    pub id: String,
+    pub start: Start,
+    pub model: VehicleModel,
+    pub role: Role,
+    /// Medium-access slot offset within each period (default: spread evenly).
+    pub slot_offset_s: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum Role {
+    Leader(LeaderSpec),
+    Follower(FollowerSpec),
+}
+
+/// A vehicle's role without its settings: what `role` names in the file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RoleKind {
+    Leader,
+    Follower,
+}
+
+impl RoleKind {
+    pub const NAMES: NameTable<RoleKind> = NameTable {
+        what: "role",
+        names: &[
+            ("leader", RoleKind::Leader),
+            ("follower", RoleKind::Follower),
+        ],
+    };
+
+    pub fn name(&self) -> &'static str {
+        Self::NAMES.name(*self)
+    }
+}
+
+impl Role {
+    pub fn kind(&self) -> RoleKind {
+        match self {
+            Role::Leader(_) => RoleKind::Leader,
+            Role::Follower(_) => RoleKind::Follower,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct LeaderSpec {
+    pub speed_mps: f64,
+    pub waypoints: Vec<Point>,
+    pub arrival_radius_m: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct FollowerSpec {
+    pub leader: String,
+    /// Index of the leader in `Mission::vehicles`.
+    pub leader_index: usize,
+    /// The paper's D: x ahead, y to starboard, metres.
+    pub offset: (f64, f64),
+    pub guidance: Guidance,
+    pub predictor: PredictorKind,
+    pub leader_timeout_s: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Guidance {
+    /// Eq. 6-7: constant lookahead.
+    Paper { lookahead_m: f64, speed_gain: f64 },
+    /// Section IV.C: lookahead `kc + ka * sgn(|ex| - |ey|)`.
+    PaperImproved { kc: f64, ka: f64, speed_gain: f64 },
+}
+
+/// A guidance law without its gains: what `guidance.law` names in the file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Law {
+    Paper,
+    PaperImproved,
+}
+
+impl Law {
+    pub const NAMES: NameTable<Law> = NameTable {
+        what: "law",
+        names: &[
+            ("paper", Law::Paper),
+            ("paper-improved", Law::PaperImproved),
+        ],
+    };
+
+    pub fn name(&self) -> &'static str {
+        Self::NAMES.name(*self)
+    }
+}
+
+impl Guidance {
+    pub fn law(&self) -> Law {
+        match self {
+            Guidance::Paper { .. } => Law::Paper,
+            Guidance::PaperImproved { .. } => Law::PaperImproved,
+        }
+    }
+
+    pub fn name(&self) -> &'static str {
+        self.law().name()
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PredictorKind {
+    Hold,
+    DeadReckoning,
+    /// shoal's own: advance the leader along its waypoint plan (every vehicle reads the
+    /// same mission file), so a follower anticipates its leader's turns between fixes.
+    /// Only for a follower of a top leader.
+    Plan,
+}
+
+impl PredictorKind {
+    pub const NAMES: NameTable<PredictorKind> = NameTable {
+        what: "predictor",
+        names: &[
+            ("hold", PredictorKind::Hold),
+            ("dead-reckoning", PredictorKind::DeadReckoning),
+            ("plan", PredictorKind::Plan),
+        ],
+    };
+
+    pub fn name(&self) -> &'static str {
+        Self::NAMES.name(*self)
+    }
+}
+
+impl Mission {
+    pub fn vehicle_index(&self, id: &str) -> Option<usize> {
+        self.vehicles.iter().position(|v| v.id == id)
+    }
+
+    /// The index of the top leader of vehicle `i` (itself for a leader).
+    pub fn top_leader(&self, mut i: usize) -> usize {
+        // Validation guarantees the chain ends at a leader without cycles.
+        while let Role::Follower(f) = &self.vehicles[i].role {
+            i = f.leader_index;
+        }
+        i
+    }
+
+    /// The mission speed of the top leader of vehicle `i`.
+    pub fn top_leader_speed(&self, i: usize) -> f64 {
+        match &self.vehicles[self.top_leader(i)].role {
+            Role::Leader(l) => l.speed_mps,
+            Role::Follower(_) => unreachable!("top_leader returns a leader"),
+        }
+    }
+
+    /// Dynamics steps per control period.
+    pub fn steps_per_control(&self) -> u64 {
+        (self.sim.control_period_s / self.sim.dt_s).round() as u64
+    }
+
+    /// Control ticks in the mission: it covers `[0, duration_s)`, sampled at ticks `0..this`.
+    pub fn control_ticks(&self) -> u64 {
+        (self.duration_s / self.sim.control_period_s + 1e-9).floor() as u64
+    }
+
+    /// The broadcast period in whole control ticks (rounded down, at least 1).
+    pub fn period_ticks(&self) -> u64 {
+        ((self.channel.period_s / self.sim.control_period_s + 1e-9).floor() as u64).max(1)
+    }
+
+    /// Mission time of control tick `k`, computed from the integer count so it never drifts.
+    pub fn tick_time(&self, k: u64) -> f64 {
+        k as f64 * self.sim.control_period_s
+    }
+
+    pub fn is_leader(&self, i: usize) -> bool {
+        matches!(self.vehicles[i].role, Role::Leader(_))
+    }
+}
