@@ -53,6 +53,20 @@ enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// Validate mission files without running anything.
+    ///
+    /// Reads each MISSION as `shoal sim` would: the TOML, every field, the cross-vehicle
+    /// rules and the key file named by link.key_file. Prints `FILE: ok` on stdout for each
+    /// good file; every error of every bad file goes to stderr, syntax, type and
+    /// unknown-key errors as `FILE:LINE:COLUMN: FIELD: what was wrong`, others as
+    /// `FILE: FIELD: what was wrong`. Warnings (no key, slots that may overlap) go to
+    /// stderr as `warning:` lines and do not fail the check. Exit status: 0 if every
+    /// file is good, 2 otherwise.
+    Check {
+        /// The mission files (TOML) to check.
+        #[arg(required = true, value_name = "MISSION")]
+        missions: Vec<PathBuf>,
+    },
     /// Measure, on one core and without file output: the simulator (simulated seconds
     /// per wall second), the frame codec (ns per encode and per decode) and the channel
     /// model (events per second).
@@ -88,6 +102,8 @@ enum Command {
 enum Failure {
     /// Exit 2: the user's input is wrong; nothing was started.
     BadInput(String),
+    /// Exit 2: bad input whose errors have already been printed.
+    Reported,
     /// Exit 1.
     Other(anyhow::Error),
 }
@@ -120,6 +136,7 @@ pub fn main() -> i32 {
             eprintln!("error: {msg}");
             2
         }
+        Err(Failure::Reported) => 2,
         Err(Failure::Other(e)) => {
             eprintln!("error: {e:#}");
             1
@@ -173,6 +190,15 @@ fn run(cli: Cli) -> Result<(), Failure> {
             }
             Ok(())
         }
+        Some(Command::Check { missions }) => {
+            let bad = missions.iter().filter(|m| !check(m)).count();
+            if bad == 0 {
+                Ok(())
+            } else {
+                // Every error is already printed, each with its file.
+                Err(Failure::Reported)
+            }
+        }
         Some(Command::Bench { mission, seconds }) => {
             let lm = load_mission(&mission).map_err(Failure::BadInput)?;
             if !seconds.is_finite() || seconds <= 0.0 {
@@ -195,4 +221,35 @@ fn run(cli: Cli) -> Result<(), Failure> {
             unreachable!("dispatched in main")
         }
     }
+}
+
+/// `shoal check` on one file: prints its errors and warnings, or `FILE: ok`; true if ok.
+fn check(mission: &std::path::Path) -> bool {
+    let lm = match load_mission(mission) {
+        Ok(lm) => lm,
+        Err(msg) => {
+            for line in msg.lines() {
+                eprintln!("error: {line}");
+            }
+            return false;
+        }
+    };
+    let (codec, key_warning) = match codec_for(&lm, None, 0) {
+        Ok(c) => c,
+        Err(msg) => {
+            eprintln!("error: {msg}");
+            return false;
+        }
+    };
+    let slot_warnings =
+        shoal_gateway::mac::slot_warnings(&lm.mission, codec.state_len(), codec.request_len());
+    for w in key_warning.into_iter().chain(
+        slot_warnings
+            .into_iter()
+            .map(|w| format!("{}: {w}", mission.display())),
+    ) {
+        eprintln!("warning: {w}");
+    }
+    println!("{}: ok", mission.display());
+    true
 }
