@@ -234,7 +234,8 @@ fn invalid_missions_exit_2_name_the_field_and_touch_nothing() {
             "vehicle[1].leader: leader cycle: auv2 -> auv3 -> auv2",
         ),
         ("negative-period", good.replace("period_s = 20.0", "period_s = -20.0"), "channel.period_s: must be positive"),
-        ("misspelt", good.replace("arrival_radius_m", "arival_radius_m"), "vehicle[0].arival_radius_m: unknown key"),
+        // A shape error: its line and column come between the file and the field.
+        ("misspelt", good.replace("arrival_radius_m", "arival_radius_m"), ":42:1: vehicle[0].arival_radius_m: unknown key"),
     ];
     // An existing run folder must be left untouched by a bad run.
     let existing = s.path("existing");
@@ -253,7 +254,8 @@ fn invalid_missions_exit_2_name_the_field_and_touch_nothing() {
             let err = String::from_utf8_lossy(&o.stderr);
             assert_eq!(o.status.code(), Some(2), "{name}: {err}");
             assert!(
-                err.contains(&format!("{}: {expected}", file.display())),
+                err.contains(&format!("{}: {expected}", file.display()))
+                    || err.contains(&format!("{}{expected}", file.display())),
                 "{name}: {err}"
             );
             assert!(o.stdout.is_empty());

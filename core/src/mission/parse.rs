@@ -27,7 +27,8 @@ impl Mission {
 fn syntax(text: &str) -> Result<(toml::Table, Located), FieldError> {
     let bad = |message: &str, span: Option<std::ops::Range<usize>>| FieldError {
         path: String::new(),
-        message: format!("not valid TOML: {}", message.trim()),
+        // One line per error: the CLI prefixes each line with the file name.
+        message: format!("not valid TOML: {}", message.trim().replace('\n', "; ")),
         at: span.map(|s| line_col(text, s.start)),
     };
     let doc = toml_edit::ImDocument::parse(text).map_err(|e| bad(e.message(), e.span()))?;
