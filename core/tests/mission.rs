@@ -440,7 +440,10 @@ fn every_enum_name_is_shown_in_the_example() {
         .chain(Law::NAMES.names.iter().map(|n| n.0))
         .chain(PredictorKind::NAMES.names.iter().map(|n| n.0));
     for n in names {
-        assert!(EXAMPLE.contains(&format!("\"{n}\"")), "{n} is not in the example");
+        assert!(
+            EXAMPLE.contains(&format!("\"{n}\"")),
+            "{n} is not in the example"
+        );
     }
     assert_eq!(
         PredictorKind::NAMES.unknown("kalman"),
