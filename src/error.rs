@@ -17,13 +17,16 @@ pub enum Failure {
     /// Stopped by signal N: exit 128 + N, the shell convention scripts test for.
     #[error("stopped by signal {0}")]
     Signal(i32),
+    /// Exit 2: bad input whose every problem has already been printed (`shoal check`).
+    #[error("bad input (reported above)")]
+    Reported,
 }
 
 impl Failure {
     /// The exit status, without printing anything.
     pub fn status(&self) -> i32 {
         match self {
-            Failure::BadInput(_) => 2,
+            Failure::BadInput(_) | Failure::Reported => 2,
             Failure::Other(_) => 1,
             Failure::Signal(s) => 128 + s,
         }
@@ -42,7 +45,7 @@ impl Failure {
     }
 
     fn report(self, prefix: &str) -> i32 {
-        if !matches!(self, Failure::Signal(_)) {
+        if !matches!(self, Failure::Signal(_) | Failure::Reported) {
             eprintln!("{prefix}: {self}");
         }
         self.status()

@@ -13,7 +13,8 @@ pub mod time;
 mod toml_read;
 pub mod topics;
 pub mod waypoint;
+pub mod wire;
 
 pub use geometry::Point;
 pub use mission::{Mission, MissionError};
-pub use toml_read::FieldError;
+pub use toml_read::{FieldError, Location};
