@@ -60,7 +60,7 @@ pub fn run(mission: &Mission, codec: &Codec) -> RunLog {
                 .and_then(|s| state_of(m, &state_msg(m, &s)));
             if let Some(tx) = nodes[i].transmit(k, t, state) {
                 if let Some(f) = frame_of(m, i, &tx_msg(m, i, t, &tx)) {
-                    world.transmit(f, &mut events);
+                    world.transmit(f);
                 }
             }
         }

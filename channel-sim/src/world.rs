@@ -21,7 +21,13 @@ pub struct World {
     steps: u64,
     current: (f64, f64),
     duration_s: f64,
+    /// Frames offered but not yet on the water: each goes on at its own stamp.
+    offered: Vec<Frame>,
 }
+
+/// Frames offered ahead of their stamp wait at most this many (a real-time run's
+/// clocks differ by a tick or two; more is a fault, and the earliest offered goes).
+const MAX_OFFERED: usize = 256;
 
 impl World {
     pub fn new(m: &Mission) -> Self {
@@ -36,6 +42,7 @@ impl World {
             steps: m.steps_per_control(),
             current: m.sim.current,
             duration_s: m.duration_s,
+            offered: Vec::new(),
         }
     }
 
@@ -48,15 +55,32 @@ impl World {
         }
     }
 
-    /// Phase 3 (the world's side): a frame onto the water from where its sender was at
-    /// the last [`World::nav`]. Logs the `tx` and the losses known at once.
-    pub fn transmit(&mut self, frame: Frame, events: &mut Vec<LinkEvent>) {
-        self.channel.transmit(frame, &self.positions, events);
+    /// Phase 3 (the world's side): a frame a gateway transmits. It goes on the water at
+    /// its stamp (at once, in both runtimes' lockstep; a real-time gateway's clock may
+    /// run a little ahead of the world's), from where its sender is then.
+    pub fn transmit(&mut self, frame: Frame) {
+        if self.offered.len() == MAX_OFFERED {
+            self.offered.remove(0);
+        }
+        self.offered.push(frame);
     }
 
-    /// Phase 4: the frames whose reception ended by `t`, in arrival order; losses in
-    /// the water are logged.
+    /// Phase 4: the frames offered with a stamp up to `t` go on the water, in stamp
+    /// order, then the frames whose reception ended by `t` come off it, in arrival
+    /// order. The water logs each `tx` and every loss.
     pub fn deliver(&mut self, t: f64, out: &mut Vec<Delivery>, events: &mut Vec<LinkEvent>) {
+        if !self.offered.is_empty() {
+            self.offered
+                .sort_by(|a, b| a.t_send_s.total_cmp(&b.t_send_s));
+            let later = self.offered.iter().position(|f| f.t_send_s > t + 1e-9);
+            let due: Vec<Frame> = self
+                .offered
+                .drain(..later.unwrap_or(self.offered.len()))
+                .collect();
+            for f in due {
+                self.channel.transmit(f, &self.positions, events);
+            }
+        }
         out.clear();
         self.channel.deliver_until(t, out, events);
     }

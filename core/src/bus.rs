@@ -56,10 +56,7 @@ pub fn tick_of(t_s: f64, control_period_s: f64) -> u64 {
     (t_s / control_period_s).round().max(0.0) as u64
 }
 
-/// Where `shoal up --lockstep`'s recorder says how far it has recorded.
-pub const RECORDED_KEY: &str = "shoal-sim/recorder/recorded";
-
-/// `shoal up --lockstep`'s recorder: it has recorded every message of tick `tick`, so
+/// `shoal up --lockstep`'s recorder, on `topics::RECORDED`: it has recorded every message of tick `tick`, so
 /// the world may run ahead of it by at most one tick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct RecordedMsg {

@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::geometry::{formation_error, from_leader_frame, rad_to_compass_deg, Point};
 use crate::mission::{ChannelKind, MacKind, Mission, Role};
@@ -81,7 +81,7 @@ impl DropReason {
 }
 
 /// What a frame carries (`"state"` or `"request"` on the bus and in `events.jsonl`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum FrameKind {
     /// A vehicle's state: what followers steer by (counted in `links`).
@@ -519,10 +519,7 @@ pub fn parse_event(mission: &Mission, v: &serde_json::Value) -> Option<LinkEvent
         dst: idx("dst").unwrap_or(src),
         seq: v.get("seq")?.as_u64()? as u32,
         bytes: v.get("bytes")?.as_u64()? as u32,
-        frame: match v.get("kind")?.as_str()? {
-            "request" => FrameKind::Request,
-            _ => FrameKind::State,
-        },
+        frame: FrameKind::deserialize(v.get("kind")?).ok()?,
         kind,
     })
 }

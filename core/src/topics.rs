@@ -102,6 +102,8 @@ pub fn vehicle_of(key: &str) -> Option<&str> {
 
 /// Frame events of the simulated water (tx, and losses in the channel).
 pub const CHANNEL_EVENTS: &str = "shoal-sim/channel/events";
+/// How far `shoal up --lockstep`'s recorder has every sample (its part of the barrier).
+pub const RECORDED: &str = "shoal-sim/recorder/recorded";
 
 /// Key expressions that may cross between hosts (shore, other vehicles).
 pub const TELEMETRY: [&str; 7] = [

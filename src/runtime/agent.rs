@@ -46,6 +46,10 @@ pub fn interface(id: &str) -> String {
     )
 }
 
+/// An agent whose first navigation is older than this many mission seconds was
+/// restarted mid-mission, and resumes from where its vehicle is.
+const FRESH_START_S: f64 = 1.0;
+
 pub fn main(args: AgentArgs) -> i32 {
     let iface = args.common.interface.then(|| interface(&args.vehicle));
     super::process_main("agent", iface, run(args))
@@ -148,7 +152,9 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
         };
         let t = m.tick_time(k);
         let a = agent.get_or_insert_with(|| {
-            if k == 0 {
+            // Its first navigation in the mission's first second (a real-time start may
+            // miss a tick or two): the start. Later: a restart.
+            if t < FRESH_START_S {
                 Agent::new(m, me)
             } else {
                 tracing::info!(

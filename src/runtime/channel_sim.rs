@@ -8,7 +8,7 @@
 
 use clap::Args;
 use shoal_channel_sim::World;
-use shoal_core::bus::{tick_of, Batch, RecordedMsg, RECORDED_KEY};
+use shoal_core::bus::{tick_of, Batch, RecordedMsg};
 use shoal_core::record::event_json;
 use shoal_core::state::Setpoint;
 use shoal_core::topics::{self, AcousticMsg, NavMsg, SetpointMsg};
@@ -37,7 +37,7 @@ pub fn interface() -> String {
          publishes (every control period):\n  shoal/<id>/nav  {{t_s, e_m, n_m, heading_deg, speed_mps}} for every vehicle\n  \
          shoal/<id>/acoustic/rx  {{tick, items: [frame]}}: frames delivered to each gateway after the channel's delay\n  \
          {}  {{tick, items: [event]}}: every frame event of the water (tx, and drops with their reason)\n",
-        RECORDED_KEY,
+        topics::RECORDED,
         topics::CHANNEL_EVENTS
     )
 }
@@ -85,7 +85,7 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
     let mm = m.clone();
     subscribe_json(
         &bus.session,
-        "shoal/*/setpoint",
+        topics::ALL_SETPOINT,
         move |key, msg: SetpointMsg| {
             if let Some(i) = key_vehicle(key).and_then(|id| mm.vehicle_index(id)) {
                 let _ = sp_tx.send((tick_of(msg.t_s, cp), i, msg));
@@ -97,7 +97,7 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
     let mm = m.clone();
     subscribe_json(
         &bus.session,
-        "shoal/*/acoustic/tx",
+        topics::ALL_ACOUSTIC_TX,
         move |key, b: Batch<AcousticMsg>| {
             if let Some(i) = key_vehicle(key).and_then(|id| mm.vehicle_index(id)) {
                 let _ = tx_tx.send((b.tick, i, b.items));
@@ -110,9 +110,13 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
     let recorded = std::sync::Arc::new(std::sync::atomic::AtomicI64::new(-1));
     if lockstep {
         let r = recorded.clone();
-        subscribe_json(&bus.session, RECORDED_KEY, move |_, msg: RecordedMsg| {
-            r.fetch_max(msg.tick as i64, std::sync::atomic::Ordering::SeqCst);
-        })
+        subscribe_json(
+            &bus.session,
+            topics::RECORDED,
+            move |_, msg: RecordedMsg| {
+                r.fetch_max(msg.tick as i64, std::sync::atomic::Ordering::SeqCst);
+            },
+        )
         .await?;
     }
 
@@ -121,7 +125,6 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
     let mut events = Vec::new();
     let mut navs = Vec::with_capacity(n);
     let mut arrived = Vec::new();
-    let mut held: Vec<(usize, AcousticMsg)> = Vec::new();
     let mut latest_sp: Vec<Option<Setpoint>> = vec![None; n];
     let everyone = vec![true; n];
     let mut out: Outputs;
@@ -166,8 +169,8 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
                 bus.put(key, msg).await;
             }
             // Phase 3 in: every gateway's frames of this tick, in mission order (real
-            // time: frames stamped up to now, by stamp; later ones wait for their tick).
-            if lockstep {
+            // time: what has come; the world puts each on the water at its stamp).
+            let offered: Vec<(usize, AcousticMsg)> = if lockstep {
                 let got = loop {
                     let got = tokio::select! {
                         got = frames.wait(k, &everyone, LOCKSTEP_RESEND) => got,
@@ -178,25 +181,20 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
                         None => out.publish(&bus).await,
                     }
                 };
-                held.extend(
-                    got.into_iter()
-                        .enumerate()
-                        .flat_map(|(i, v)| v.into_iter().flatten().map(move |f| (i, f))),
-                );
+                got.into_iter()
+                    .enumerate()
+                    .flat_map(|(i, v)| v.into_iter().flatten().map(move |f| (i, f)))
+                    .collect()
             } else {
-                held.extend(
-                    frames
-                        .take_upto(k)
-                        .into_iter()
-                        .flat_map(|(_, i, v)| v.into_iter().map(move |f| (i, f))),
-                );
-                held.sort_by(|a, b| a.1.t_s.total_cmp(&b.1.t_s));
-            }
-            let later = held.iter().position(|(_, f)| f.t_s > t + 1e-9);
-            let now: Vec<_> = held.drain(..later.unwrap_or(held.len())).collect();
-            for (i, f) in now {
+                frames
+                    .take_upto(k)
+                    .into_iter()
+                    .flat_map(|(_, i, v)| v.into_iter().map(move |f| (i, f)))
+                    .collect()
+            };
+            for (i, f) in offered {
                 if let Some(frame) = frame_of(m, i, &f) {
-                    world.transmit(frame, &mut events);
+                    world.transmit(frame);
                 }
             }
             // Phase 4: deliver.

@@ -212,7 +212,7 @@ async fn run(args: EmuArgs) -> Result<(), Failure> {
     .await?;
     let (cmd_tx, mut commands) = mpsc::unbounded_channel::<String>();
     session
-        .declare_subscriber(format!("shoal/{id}/emu/command"))
+        .declare_subscriber(topics::emu_command(&id))
         .callback(move |s| {
             if let Ok(t) = s.payload().try_to_string() {
                 let _ = cmd_tx.send(t.trim().trim_matches('"').to_string());
@@ -336,7 +336,7 @@ async fn run(args: EmuArgs) -> Result<(), Failure> {
                 "packets_out": c.packets_out, "packets_in": c.packets_in,
                 "overflow_bytes": c.overflow_bytes, "garbage_bytes": c.garbage_bytes, "flipped_bytes": c.flipped_bytes,
             });
-            put_json(&session, &format!("shoal/{id}/emu/status"), &status).await;
+            put_json(&session, &topics::emu_status(&id), &status).await;
         }
     }
     tracing::info!("uwm2000-emu {id}: mission over; {:?}", modem.counters);

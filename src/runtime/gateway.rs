@@ -205,7 +205,23 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
     // The outputs of the tick in progress, published again while an input is late.
     let mut last_tx: Option<Batch<AcousticMsg>> = None;
     let mut last_rx: Option<(Batch<StateMsg>, Batch<serde_json::Value>)> = None;
-    let mut started = false;
+    if lockstep {
+        // Join at the tick the world is at (0 at the start; later when restarted): the
+        // world publishes its navigation at the start of each tick, and again while it
+        // waits.
+        k = loop {
+            if let Some(j) = navs.latest() {
+                break j;
+            }
+            tokio::select! {
+                _ = tokio::time::sleep(Duration::from_millis(5)) => {}
+                sig = &mut stop => return stopped(&bus, &id, sig).await,
+            }
+        };
+        if k > 0 {
+            tracing::info!("gateway {id}: joining the lockstep run at tick {k}");
+        }
+    }
     while k < ticks {
         // Real time: every tick up to now runs in order (quickly after a late wake-up),
         // so medium access skips no slot. Lockstep: one tick at a time.
@@ -230,10 +246,6 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
                     match got {
                         Some(mut v) => v[0].take().flatten(),
                         None => {
-                            if !started {
-                                // A restarted gateway joins at the tick the world is at.
-                                k = k.max(navs.latest().unwrap_or(0));
-                            }
                             resend(&bus, &id, &last_tx, &last_rx).await;
                             continue;
                         }
@@ -242,21 +254,22 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
                     None
                 }
             } else {
-                for (_, _, s) in states.take_upto(k) {
-                    newest_state = s.or(newest_state);
-                }
-                let fresh = newest_state.is_some_and(|s| s.t_fix_s >= t - 1e-9);
-                if k == upto && node.wants_state(k) && !fresh {
-                    // Give the agent a moment to publish this tick's state, so its time
-                    // of fix is the slot's scheduled time.
-                    let wait = Duration::from_secs_f64(cp * STATE_WAIT_PERIODS / clock.warp);
-                    if let Some(mut v) = states.wait(k, &one, wait).await {
-                        newest_state = v[0].take().flatten().or(newest_state);
+                let deadline = tokio::time::Instant::now()
+                    + Duration::from_secs_f64(cp * STATE_WAIT_PERIODS / clock.warp);
+                loop {
+                    for (_, _, s) in states.take_upto(k) {
+                        newest_state = s.or(newest_state);
+                    }
+                    let fresh = newest_state.is_some_and(|s| s.t_fix_s >= t - 1e-9);
+                    // At a live slot, give the agent a moment to publish this tick's
+                    // state, so its time of fix is the slot's scheduled time.
+                    if fresh || k < upto || !node.wants_state(k) || !states.arrival(deadline).await
+                    {
+                        break;
                     }
                 }
                 newest_state
             };
-            started = true;
             // Phase 3: transmit.
             let tx: Vec<AcousticMsg> = node
                 .transmit(k, t, state)

@@ -300,23 +300,26 @@ impl<T> Inbox<T> {
         self.held.keys().next_back().copied()
     }
 
-    /// Takes what has arrived for tick `k` (real time: no waiting); ticks up to `k` are
-    /// then done.
-    pub fn take(&mut self, k: u64) -> Vec<Option<T>> {
-        while let Ok(item) = self.rx.try_recv() {
-            self.hold(item);
+    /// Waits until something new arrives or `deadline` passes (real time); returns
+    /// whether something came.
+    pub async fn arrival(&mut self, deadline: tokio::time::Instant) -> bool {
+        match tokio::time::timeout_at(deadline, self.rx.recv()).await {
+            Ok(Some(item)) => {
+                self.hold(item);
+                true
+            }
+            _ => false,
         }
-        self.finish(k)
     }
 
-    /// Takes everything that has arrived for ticks up to `k`, oldest first (real time).
+    /// Takes everything that has arrived for ticks up to `k`, oldest first (real time:
+    /// a message that comes after its tick is taken at the next call, never dropped).
     pub fn take_upto(&mut self, k: u64) -> Vec<(u64, usize, T)> {
         while let Ok(item) = self.rx.try_recv() {
             self.hold(item);
         }
         let later = self.held.split_off(&(k + 1));
         let done = std::mem::replace(&mut self.held, later);
-        self.floor = self.floor.max(k + 1);
         done.into_iter()
             .flat_map(|(t, row)| {
                 row.into_iter()

@@ -1,13 +1,13 @@
 //! `shoal up`'s recorder shell: it subscribes to the run's telemetry (navigation,
 //! formation reports, frame events) and feeds the pure `core::recorder::Recorder`, the
 //! one `shoal sim` feeds, so both write their run folder with the same code. Under
-//! `--lockstep` it is part of the barrier: it says on `RECORDED_KEY` how far it has
+//! `--lockstep` it is part of the barrier: it says on `topics::RECORDED` how far it has
 //! every sample, and the world never runs more than two ticks ahead of it.
 
 use std::collections::BTreeSet;
 use std::sync::{Arc, Mutex};
 
-use shoal_core::bus::{Batch, RecordedMsg, RECORDED_KEY};
+use shoal_core::bus::{Batch, RecordedMsg};
 use shoal_core::record::{parse_event, RunLog};
 use shoal_core::recorder;
 use shoal_core::topics::{self, FormationMsg, NavMsg};
@@ -22,7 +22,7 @@ struct Rec {
     seen: BTreeSet<(String, u64)>,
     /// Mission seconds from the end of a reception to its handling by the gateway.
     overhead: Vec<f64>,
-    /// What it last said on `RECORDED_KEY`, and where it says it (a task that puts).
+    /// What it last said on `topics::RECORDED`, and where it says it (a task that puts).
     announced: usize,
     announce: Option<tokio::sync::mpsc::UnboundedSender<u64>>,
 }
@@ -54,7 +54,7 @@ impl Recorder {
             let b = bus.clone();
             tokio::spawn(async move {
                 while let Some(tick) = rx.recv().await {
-                    b.put(RECORDED_KEY, &RecordedMsg { tick }).await;
+                    b.put(topics::RECORDED, &RecordedMsg { tick }).await;
                 }
             });
             tx
@@ -72,7 +72,7 @@ impl Recorder {
         let index = |m: &Mission, key: &str| key_vehicle(key).and_then(|id| m.vehicle_index(id));
 
         let r = rec.clone();
-        subscribe_json(&bus.session, "shoal/*/nav", move |key, msg: NavMsg| {
+        subscribe_json(&bus.session, topics::ALL_NAV, move |key, msg: NavMsg| {
             if let Some(i) = index(&r.mission, key) {
                 let mut g = r.inner.lock().unwrap();
                 g.core.nav(i, &msg);
@@ -83,7 +83,7 @@ impl Recorder {
         let r = rec.clone();
         subscribe_json(
             &bus.session,
-            "shoal/*/formation",
+            topics::ALL_FORMATION,
             move |key, msg: FormationMsg| {
                 if let Some(i) = index(&r.mission, key) {
                     let mut g = r.inner.lock().unwrap();
@@ -93,7 +93,7 @@ impl Recorder {
             },
         )
         .await?;
-        for key in [topics::CHANNEL_EVENTS, "shoal/*/gateway/events"] {
+        for key in [topics::CHANNEL_EVENTS, topics::ALL_GATEWAY_EVENTS] {
             let r = rec.clone();
             subscribe_json(
                 &bus.session,

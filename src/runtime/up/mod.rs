@@ -64,7 +64,7 @@ pub struct UpArgs {
     /// Advance the mission one tick at a time, each once every process has delivered
     /// its outputs for it (and the recorder has its samples), as fast as they can: the
     /// run folder is then `shoal sim`'s, byte for byte. Not with --warp or --link emu.
-    #[arg(long, conflicts_with_all = ["warp", "link"])]
+    #[arg(long, conflicts_with = "warp")]
     pub lockstep: bool,
 }
 
@@ -197,6 +197,11 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
         }
     }
     let emu = args.link == "emu";
+    if emu && args.lockstep {
+        return Err(Failure::BadInput(
+            "--lockstep: not with --link emu (an emulated modem keeps its own time)".into(),
+        ));
+    }
     for (name, p) in [
         ("--emu-garbage-rate", args.emu_garbage_rate),
         ("--emu-flip-rate", args.emu_flip_rate),

@@ -189,6 +189,19 @@ mod tests {
     }
 
     #[test]
+    fn lockstep_goes_to_every_process_and_only_with_the_option() {
+        let mut o = options(LinkPlan::Sim, None);
+        let has = |p: &[ProcSpec]| {
+            p.iter()
+                .filter(|s| s.args.iter().any(|a| a == "--lockstep"))
+                .count()
+        };
+        assert_eq!(has(&plan(&o)), 0);
+        o.lockstep = true;
+        assert_eq!(has(&plan(&o)), 5);
+    }
+
+    #[test]
     fn the_key_goes_to_gateways_only() {
         let p = plan(&options(LinkPlan::Sim, Some("fleet.key")));
         for s in &p {
