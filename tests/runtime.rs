@@ -85,8 +85,10 @@ fn up_reproduces_shoal_sim_and_serves_telemetry_to_an_outside_client() {
         rms(&summary(&s.path("up")), "auv2"),
         rms(&summary(&s.path("sim")), "auv2"),
     );
+    // The same tick as shoal sim's, taken a tick late where a message is late: 1.5 %
+    // apart at worst in README's three release runs; 5 % here, on a loaded debug build.
     assert!(
-        (a - b).abs() <= (0.2 * b).max(1.0),
+        (a - b).abs() <= (0.05 * b).max(0.5),
         "shoal up rms {a} against shoal sim {b}"
     );
     assert_no_process_left(port);
@@ -96,6 +98,13 @@ fn up_reproduces_shoal_sim_and_serves_telemetry_to_an_outside_client() {
 fn a_chain_of_five_holds_its_formation_over_zenoh() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let s = Scratch::new("chain");
+    let st = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(["sim", "configs/chain-5.toml", "-q", "--out"])
+        .arg(s.path("sim"))
+        .current_dir(root())
+        .status()
+        .unwrap();
+    assert!(st.success());
     let port = free_port();
     let o = wait_up(
         up("configs/chain-5.toml", &s.path("up"), port, "20"),
@@ -103,10 +112,15 @@ fn a_chain_of_five_holds_its_formation_over_zenoh() {
         Duration::from_secs(180),
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let sum = summary(&s.path("up"));
+    let (up_sum, sim_sum) = (summary(&s.path("up")), summary(&s.path("sim")));
     for id in ["auv2", "auv3", "auv4", "auv5"] {
-        let f = sum["followers"][id]["final_error_m"].as_f64().unwrap();
+        let f = up_sum["followers"][id]["final_error_m"].as_f64().unwrap();
         assert!(f < 3.0, "{id}: final error {f} m");
+        let (a, b) = (rms(&up_sum, id), rms(&sim_sum, id));
+        assert!(
+            (a - b).abs() <= (0.05 * b).max(0.5),
+            "{id}: up {a} against sim {b}"
+        );
     }
     assert_no_process_left(port);
 }

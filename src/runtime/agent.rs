@@ -13,7 +13,7 @@ use shoal_core::state::{Nav, SharedState};
 use shoal_core::topics::{self, FormationMsg, NavMsg, SetpointMsg, StateMsg};
 
 use super::{
-    load, open, sleep_until, stop_signal, subscribe_json, unix_now, vehicle_index, Bus, Common,
+    load, open, sleep_until, subscribe_json, unix_now, until_stopped, vehicle_index, Bus, Common,
     Failure, Inbox, LOCKSTEP_RESEND,
 };
 use crate::bus::{state_msg, state_of};
@@ -97,128 +97,121 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
     } else {
         (clock.mission_time(unix_now()) / cp).ceil().max(0.0) as u64
     };
-    let stop = stop_signal(args.common.exit_with_parent);
-    tokio::pin!(stop);
-    tracing::info!(
-        "agent {id}: started at mission time {:.1} s{}",
-        m.tick_time(k),
-        if lockstep { " (lockstep)" } else { "" }
-    );
-    let one = [true];
-    let mut waited = false;
-    // The outputs of the tick in progress, published again while an input is late.
-    let mut last_state: Option<Batch<StateMsg>> = None;
-    let mut last_out: Option<(SetpointMsg, Option<FormationMsg>)> = None;
-    while k < ticks {
-        // Phase 1 in: the navigation of tick k.
-        let nav = if lockstep {
-            let got = tokio::select! {
-                got = navs.wait(k, &one, LOCKSTEP_RESEND) => got,
-                sig = &mut stop => return stopped(&bus, &id, sig).await,
-            };
-            match got {
-                Some(mut v) => v[0].take().expect("complete"),
-                None => {
-                    // A restarted agent joins at the tick the world is at.
-                    if agent.is_none() {
-                        k = k.max(navs.latest().unwrap_or(0));
-                    }
-                    resend(&bus, &id, &last_state, &last_out).await;
-                    continue;
-                }
-            }
-        } else {
-            tokio::select! {
-                _ = sleep_until(&clock, m.tick_time(k)) => {}
-                sig = &mut stop => return stopped(&bus, &id, sig).await,
-            }
-            // A late wake-up skips to the current tick: the agent acts on the newest
-            // navigation, never on a backlog.
-            let now_k = (clock.mission_time(unix_now()) / cp).floor() as u64;
-            if now_k > k {
-                k = now_k.min(ticks - 1);
-            }
-            match navs.take_upto(k).pop() {
-                Some((_, _, n)) => n,
-                None => {
-                    if !waited {
-                        tracing::info!("agent {id}: waiting for {}", topics::nav(&id));
-                        waited = true;
-                    }
-                    k += 1;
-                    continue;
-                }
-            }
-        };
-        let t = m.tick_time(k);
-        let a = agent.get_or_insert_with(|| {
-            // Its first navigation in the mission's first second (a real-time start may
-            // miss a tick or two): the start. Later: a restart.
-            if t < FRESH_START_S {
-                Agent::new(m, me)
-            } else {
-                tracing::info!(
-                    "agent {id}: resuming mid-mission at {t:.1} s from ({:.1}, {:.1})",
-                    nav.pos.e,
-                    nav.pos.n
-                );
-                Agent::resume(m, me, &nav)
-            }
-        });
-        // Phase 2: the state its gateway sends if its slot is now.
-        let state = Batch::new(
-            k,
-            a.broadcast(k, t, &nav)
-                .map(|s| state_msg(m, &s))
-                .into_iter()
-                .collect(),
+    let who = format!("agent {id}");
+    let body = async {
+        tracing::info!(
+            "agent {id}: started at mission time {:.1} s{}",
+            m.tick_time(k),
+            if lockstep { " (lockstep)" } else { "" }
         );
-        if lockstep || !state.items.is_empty() {
-            bus.put(&topics::state(&id), &state).await;
-        }
-        last_state = Some(state);
-        // Phase 6 in: the states its gateway accepted at tick k.
-        let accepted: Vec<SharedState> = if lockstep {
-            loop {
-                let got = tokio::select! {
-                    got = received.wait(k, &one, LOCKSTEP_RESEND) => got,
-                    sig = &mut stop => return stopped(&bus, &id, sig).await,
-                };
+        let one = [true];
+        let mut waited = false;
+        // The outputs of the tick in progress, published again while an input is late.
+        let mut last_state: Option<Batch<StateMsg>> = None;
+        let mut last_out: Option<(SetpointMsg, Option<FormationMsg>)> = None;
+        while k < ticks {
+            // Phase 1 in: the navigation of tick k.
+            let nav = if lockstep {
+                let got = navs.wait(k, &one, LOCKSTEP_RESEND).await;
                 match got {
-                    Some(mut v) => break v[0].take().expect("complete"),
-                    None => resend(&bus, &id, &last_state, &last_out).await,
+                    Some(mut v) => v[0].take().expect("complete"),
+                    None => {
+                        // A restarted agent joins at the tick the world is at.
+                        if agent.is_none() {
+                            k = k.max(navs.latest().unwrap_or(0));
+                        }
+                        resend(&bus, &id, &last_state, &last_out).await;
+                        continue;
+                    }
                 }
+            } else {
+                sleep_until(&clock, m.tick_time(k)).await;
+                // A late wake-up skips to the current tick: the agent acts on the newest
+                // navigation, never on a backlog.
+                let now_k = (clock.mission_time(unix_now()) / cp).floor() as u64;
+                if now_k > k {
+                    k = now_k.min(ticks - 1);
+                }
+                match navs.take_upto(k).pop() {
+                    Some((_, _, n)) => n,
+                    None => {
+                        if !waited {
+                            tracing::info!("agent {id}: waiting for {}", topics::nav(&id));
+                            waited = true;
+                        }
+                        k += 1;
+                        continue;
+                    }
+                }
+            };
+            let t = m.tick_time(k);
+            let a = agent.get_or_insert_with(|| {
+                // Its first navigation in the mission's first second (a real-time start may
+                // miss a tick or two): the start. Later: a restart.
+                if t < FRESH_START_S {
+                    Agent::new(m, me)
+                } else {
+                    tracing::info!(
+                        "agent {id}: resuming mid-mission at {t:.1} s from ({:.1}, {:.1})",
+                        nav.pos.e,
+                        nav.pos.n
+                    );
+                    Agent::resume(m, me, &nav)
+                }
+            });
+            // Phase 2: the state its gateway sends if its slot is now.
+            let state = Batch::new(
+                k,
+                a.broadcast(k, t, &nav)
+                    .map(|s| state_msg(m, &s))
+                    .into_iter()
+                    .collect(),
+            );
+            if lockstep || !state.items.is_empty() {
+                bus.put(&topics::state(&id), &state).await;
             }
-        } else {
-            received
-                .take_upto(k)
-                .into_iter()
-                .flat_map(|(_, _, v)| v)
-                .collect()
-        };
-        // Phase 6: the step.
-        let out = a.step(t, &nav, &accepted);
-        let formation = leader_id.as_ref().map(|leader| FormationMsg {
-            t_s: (t * 1e3).round() / 1e3,
-            leader: leader.clone(),
-            ex_m: out.formation.map(|v| v.ex),
-            ey_m: out.formation.map(|v| v.ey),
-            estimate_age_s: out.estimate_age_s,
-            lost: out.lost,
-        });
-        // The report first: under --lockstep the world waits for the setpoint, and the
-        // recorder for the report, so both are in before the next tick.
-        if let Some(f) = &formation {
-            bus.put(&topics::formation(&id), f).await;
+            last_state = Some(state);
+            // Phase 6 in: the states its gateway accepted at tick k.
+            let accepted: Vec<SharedState> = if lockstep {
+                loop {
+                    let got = received.wait(k, &one, LOCKSTEP_RESEND).await;
+                    match got {
+                        Some(mut v) => break v[0].take().expect("complete"),
+                        None => resend(&bus, &id, &last_state, &last_out).await,
+                    }
+                }
+            } else {
+                received
+                    .take_upto(k)
+                    .into_iter()
+                    .flat_map(|(_, _, v)| v)
+                    .collect()
+            };
+            // Phase 6: the step.
+            let out = a.step(t, &nav, &accepted);
+            let formation = leader_id.as_ref().map(|leader| FormationMsg {
+                t_s: (t * 1e3).round() / 1e3,
+                leader: leader.clone(),
+                ex_m: out.formation.map(|v| v.ex),
+                ey_m: out.formation.map(|v| v.ey),
+                estimate_age_s: out.estimate_age_s,
+                lost: out.lost,
+            });
+            // The report first: under --lockstep the world waits for the setpoint, and the
+            // recorder for the report, so both are in before the next tick.
+            if let Some(f) = &formation {
+                bus.put(&topics::formation(&id), f).await;
+            }
+            let sp = SetpointMsg::from(&out.setpoint);
+            bus.put(&topics::setpoint(&id), &sp).await;
+            last_out = Some((sp, formation));
+            k += 1;
         }
-        let sp = SetpointMsg::from(&out.setpoint);
-        bus.put(&topics::setpoint(&id), &sp).await;
-        last_out = Some((sp, formation));
-        k += 1;
-    }
-    tracing::info!("agent {id}: mission over");
-    let _ = bus.session.close().await;
-    Ok(())
+        tracing::info!("agent {id}: mission over");
+        let _ = bus.session.close().await;
+        Ok(())
+    };
+    until_stopped(&who, &bus.session, args.common.exit_with_parent, body).await
 }
 
 /// Publishes the outputs of the tick in progress again (under --lockstep, when an input
@@ -238,10 +231,4 @@ async fn resend(
         }
         bus.put(&topics::setpoint(id), sp).await;
     }
-}
-
-async fn stopped(bus: &Bus, id: &str, sig: i32) -> Result<(), Failure> {
-    tracing::info!("agent {id}: stopping on signal {sig}");
-    let _ = bus.session.clone().close().await;
-    Err(Failure::Signal(sig))
 }

@@ -14,7 +14,7 @@ use shoal_core::state::Setpoint;
 use shoal_core::topics::{self, AcousticMsg, NavMsg, SetpointMsg};
 
 use super::{
-    key_vehicle, load, open, sleep_until, stop_signal, subscribe_json, unix_now, Bus, Common,
+    key_vehicle, load, open, sleep_until, subscribe_json, unix_now, until_stopped, Bus, Common,
     Failure, Inbox, LOCKSTEP_RESEND,
 };
 use crate::bus::{frame_of, rx_msg};
@@ -127,135 +127,118 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
     let mut arrived = Vec::new();
     let mut latest_sp: Vec<Option<Setpoint>> = vec![None; n];
     let everyone = vec![true; n];
-    let mut out: Outputs;
     // The world starts at mission time 0 whenever it is started: it is the reference.
     let mut k = 0u64;
-    let stop = stop_signal(args.common.exit_with_parent);
-    tokio::pin!(stop);
-    tracing::info!(
-        "channel-sim: {n} vehicles, {ticks} ticks{}",
-        if lockstep { " (lockstep)" } else { "" }
-    );
-    while k < ticks {
-        let upto = if lockstep {
-            while recorded.load(std::sync::atomic::Ordering::SeqCst) + 2 < k as i64 {
-                tokio::select! {
-                    _ = tokio::time::sleep(std::time::Duration::from_micros(200)) => {}
-                    sig = &mut stop => return stopped(&bus, sig).await,
+    let who = "channel-sim".to_string();
+    let body = async {
+        tracing::info!(
+            "channel-sim: {n} vehicles, {ticks} ticks{}",
+            if lockstep { " (lockstep)" } else { "" }
+        );
+        while k < ticks {
+            let upto = if lockstep {
+                while recorded.load(std::sync::atomic::Ordering::SeqCst) + 2 < k as i64 {
+                    tokio::time::sleep(std::time::Duration::from_micros(200)).await;
                 }
-            }
-            k
-        } else {
-            tokio::select! {
-                _ = sleep_until(&clock, m.tick_time(k)) => {}
-                sig = &mut stop => return stopped(&bus, sig).await,
-            }
-            // The physics never skips: after a late wake-up it steps every tick up to now.
-            ((clock.mission_time(unix_now()) / cp).floor() as u64).min(ticks - 1)
-        };
-        while k <= upto {
-            let t = m.tick_time(k);
-            // Phase 1: navigation.
-            world.nav(t, &mut navs);
-            out = Outputs {
-                nav: navs
-                    .iter()
-                    .zip(&m.vehicles)
-                    .map(|(nv, v)| (topics::nav(&v.id), NavMsg::from(nv)))
-                    .collect(),
-                ..Default::default()
-            };
-            for (key, msg) in &out.nav {
-                bus.put(key, msg).await;
-            }
-            // Phase 3 in: every gateway's frames of this tick, in mission order (real
-            // time: what has come; the world puts each on the water at its stamp).
-            let offered: Vec<(usize, AcousticMsg)> = if lockstep {
-                let got = loop {
-                    let got = tokio::select! {
-                        got = frames.wait(k, &everyone, LOCKSTEP_RESEND) => got,
-                        sig = &mut stop => return stopped(&bus, sig).await,
-                    };
-                    match got {
-                        Some(v) => break v,
-                        None => out.publish(&bus).await,
-                    }
-                };
-                got.into_iter()
-                    .enumerate()
-                    .flat_map(|(i, v)| v.into_iter().flatten().map(move |f| (i, f)))
-                    .collect()
+                k
             } else {
-                frames
-                    .take_upto(k)
-                    .into_iter()
-                    .flat_map(|(_, i, v)| v.into_iter().map(move |f| (i, f)))
-                    .collect()
+                sleep_until(&clock, m.tick_time(k)).await;
+                // The physics never skips: after a late wake-up it steps every tick up to now.
+                ((clock.mission_time(unix_now()) / cp).floor() as u64).min(ticks - 1)
             };
-            for (i, f) in offered {
-                if let Some(frame) = frame_of(m, i, &f) {
-                    world.transmit(frame);
-                }
-            }
-            // Phase 4: deliver.
-            world.deliver(t, &mut arrived, &mut events);
-            for (i, v) in m.vehicles.iter().enumerate() {
-                let items: Vec<AcousticMsg> = arrived
-                    .iter()
-                    .filter(|d| d.dst as usize == i)
-                    .map(|d| rx_msg(m, d))
-                    .collect();
-                if lockstep || !items.is_empty() {
-                    let key = topics::acoustic_rx(&v.id);
-                    let b = Batch::new(k, items);
-                    bus.put(&key, &b).await;
-                    out.rx.push((key, b));
-                }
-            }
-            if lockstep || !events.is_empty() {
-                let b = Batch::new(k, events.iter().map(|e| event_json(m, e)).collect());
-                bus.put(topics::CHANNEL_EVENTS, &b).await;
-                out.events = Some(b);
-            }
-            events.clear();
-            // Phase 7 in: every agent's setpoint of this tick (real time: the newest
-            // each has sent; an autopilot keeps its last setpoint).
-            if lockstep {
-                let got = loop {
-                    let got = tokio::select! {
-                        got = setpoints.wait(k, &everyone, LOCKSTEP_RESEND) => got,
-                        sig = &mut stop => return stopped(&bus, sig).await,
-                    };
-                    match got {
-                        Some(v) => break v,
-                        None => out.publish(&bus).await,
-                    }
+            while k <= upto {
+                let t = m.tick_time(k);
+                // Phase 1: navigation.
+                world.nav(t, &mut navs);
+                let mut out = Outputs {
+                    nav: navs
+                        .iter()
+                        .zip(&m.vehicles)
+                        .map(|(nv, v)| (topics::nav(&v.id), NavMsg::from(nv)))
+                        .collect(),
+                    ..Default::default()
                 };
-                for (i, s) in got.into_iter().enumerate() {
-                    latest_sp[i] = s.map(|s| s.to_setpoint());
+                for (key, msg) in &out.nav {
+                    bus.put(key, msg).await;
                 }
-            } else {
-                for (_, i, s) in setpoints.take_upto(k) {
-                    latest_sp[i] = Some(s.to_setpoint());
+                // Phase 3 in: every gateway's frames of this tick, in mission order (real
+                // time: what has come; the world puts each on the water at its stamp).
+                let offered: Vec<(usize, AcousticMsg)> = if lockstep {
+                    let got = loop {
+                        let got = frames.wait(k, &everyone, LOCKSTEP_RESEND).await;
+                        match got {
+                            Some(v) => break v,
+                            None => out.publish(&bus).await,
+                        }
+                    };
+                    got.into_iter()
+                        .enumerate()
+                        .flat_map(|(i, v)| v.into_iter().flatten().map(move |f| (i, f)))
+                        .collect()
+                } else {
+                    frames
+                        .take_upto(k)
+                        .into_iter()
+                        .flat_map(|(_, i, v)| v.into_iter().map(move |f| (i, f)))
+                        .collect()
+                };
+                for (i, f) in offered {
+                    if let Some(frame) = frame_of(m, i, &f) {
+                        world.transmit(frame);
+                    }
                 }
+                // Phase 4: deliver.
+                world.deliver(t, &mut arrived, &mut events);
+                for (i, v) in m.vehicles.iter().enumerate() {
+                    let items: Vec<AcousticMsg> = arrived
+                        .iter()
+                        .filter(|d| d.dst as usize == i)
+                        .map(|d| rx_msg(m, d))
+                        .collect();
+                    if lockstep || !items.is_empty() {
+                        let key = topics::acoustic_rx(&v.id);
+                        let b = Batch::new(k, items);
+                        bus.put(&key, &b).await;
+                        out.rx.push((key, b));
+                    }
+                }
+                if lockstep || !events.is_empty() {
+                    let b = Batch::new(k, events.iter().map(|e| event_json(m, e)).collect());
+                    bus.put(topics::CHANNEL_EVENTS, &b).await;
+                    out.events = Some(b);
+                }
+                events.clear();
+                // Phase 7 in: every agent's setpoint of this tick (real time: the newest
+                // each has sent; an autopilot keeps its last setpoint).
+                if lockstep {
+                    let got = loop {
+                        let got = setpoints.wait(k, &everyone, LOCKSTEP_RESEND).await;
+                        match got {
+                            Some(v) => break v,
+                            None => out.publish(&bus).await,
+                        }
+                    };
+                    for (i, s) in got.into_iter().enumerate() {
+                        latest_sp[i] = s.map(|s| s.to_setpoint());
+                    }
+                } else {
+                    for (_, i, s) in setpoints.take_upto(k) {
+                        latest_sp[i] = Some(s.to_setpoint());
+                    }
+                }
+                // Phase 7: the dynamics to the next tick.
+                world.set(&latest_sp);
+                k += 1;
             }
-            // Phase 7: the dynamics to the next tick.
-            world.set(&latest_sp);
-            k += 1;
         }
-    }
-    world.finish(&mut events);
-    let b = Batch::new(ticks, events.iter().map(|e| event_json(m, e)).collect());
-    bus.put(topics::CHANNEL_EVENTS, &b).await;
-    tracing::info!("channel-sim: mission over");
-    // Give the last messages time to leave before the session closes.
-    tokio::time::sleep(std::time::Duration::from_millis(200)).await;
-    let _ = bus.session.close().await;
-    Ok(())
-}
-
-async fn stopped(bus: &Bus, sig: i32) -> Result<(), Failure> {
-    tracing::info!("channel-sim: stopping on signal {sig}");
-    let _ = bus.session.clone().close().await;
-    Err(Failure::Signal(sig))
+        world.finish(&mut events);
+        let b = Batch::new(ticks, events.iter().map(|e| event_json(m, e)).collect());
+        bus.put(topics::CHANNEL_EVENTS, &b).await;
+        tracing::info!("channel-sim: mission over");
+        // Give the last messages time to leave before the session closes.
+        tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+        let _ = bus.session.close().await;
+        Ok(())
+    };
+    until_stopped(&who, &bus.session, args.common.exit_with_parent, body).await
 }

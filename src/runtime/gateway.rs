@@ -18,7 +18,7 @@ use shoal_gateway::GatewayNode;
 
 use super::serial::{self, LinkDriver, LinkSpec};
 use super::{
-    load, open, sleep_until, stop_signal, subscribe_json, unix_now, vehicle_index, Bus, Common,
+    load, open, sleep_until, subscribe_json, unix_now, until_stopped, vehicle_index, Bus, Common,
     Failure, Inbox, LOCKSTEP_RESEND,
 };
 use crate::bus::{heard_of, state_msg, state_of, tx_msg};
@@ -192,161 +192,154 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
     } else {
         (clock.mission_time(unix_now()) / cp).ceil().max(0.0) as u64
     };
-    let stop = stop_signal(args.common.exit_with_parent);
-    tokio::pin!(stop);
-    tracing::info!(
-        "gateway {id}: link {}, started at mission time {:.1} s{}",
-        args.link,
-        m.tick_time(k),
-        if lockstep { " (lockstep)" } else { "" }
-    );
-    let one = [true];
-    let mut newest_state: Option<SharedState> = None;
-    // The outputs of the tick in progress, published again while an input is late.
-    let mut last_tx: Option<Batch<AcousticMsg>> = None;
-    let mut last_rx: Option<(Batch<StateMsg>, Batch<serde_json::Value>)> = None;
-    if lockstep {
-        // Join at the tick the world is at (0 at the start; later when restarted): the
-        // world publishes its navigation at the start of each tick, and again while it
-        // waits.
-        k = loop {
-            if let Some(j) = navs.latest() {
-                break j;
+    let who = format!("gateway {id}");
+    let body = async {
+        tracing::info!(
+            "gateway {id}: link {}, started at mission time {:.1} s{}",
+            args.link,
+            m.tick_time(k),
+            if lockstep { " (lockstep)" } else { "" }
+        );
+        let one = [true];
+        let mut newest_state: Option<SharedState> = None;
+        // The outputs of the tick in progress, published again while an input is late.
+        let mut last_tx: Option<Batch<AcousticMsg>> = None;
+        let mut last_rx: Option<(Batch<StateMsg>, Batch<serde_json::Value>)> = None;
+        if lockstep {
+            // Join at the tick the world is at (0 at the start; later when restarted): the
+            // world publishes its navigation at the start of each tick, and again while it
+            // waits.
+            k = loop {
+                if let Some(j) = navs.latest() {
+                    break j;
+                }
+                tokio::time::sleep(Duration::from_millis(5)).await;
+            };
+            if k > 0 {
+                tracing::info!("gateway {id}: joining the lockstep run at tick {k}");
             }
-            tokio::select! {
-                _ = tokio::time::sleep(Duration::from_millis(5)) => {}
-                sig = &mut stop => return stopped(&bus, &id, sig).await,
-            }
-        };
-        if k > 0 {
-            tracing::info!("gateway {id}: joining the lockstep run at tick {k}");
         }
-    }
-    while k < ticks {
-        // Real time: every tick up to now runs in order (quickly after a late wake-up),
-        // so medium access skips no slot. Lockstep: one tick at a time.
-        let upto = if lockstep {
-            k
-        } else {
-            tokio::select! {
-                _ = sleep_until(&clock, m.tick_time(k)) => {}
-                sig = &mut stop => return stopped(&bus, &id, sig).await,
-            }
-            ((clock.mission_time(unix_now()) / cp).floor() as u64).min(ticks - 1)
-        };
-        while k <= upto {
-            let t = m.tick_time(k);
-            // Phase 3 in: the agent's state of this tick, when a state frame goes out.
-            let state = if lockstep {
-                if node.wants_state(k) {
-                    let got = tokio::select! {
-                        got = states.wait(k, &one, LOCKSTEP_RESEND) => got,
-                        sig = &mut stop => return stopped(&bus, &id, sig).await,
-                    };
-                    match got {
-                        Some(mut v) => v[0].take().flatten(),
-                        None => {
-                            resend(&bus, &id, &last_tx, &last_rx).await;
-                            continue;
+        while k < ticks {
+            // Real time: every tick up to now runs in order (quickly after a late wake-up),
+            // so medium access skips no slot. Lockstep: one tick at a time.
+            let upto = if lockstep {
+                k
+            } else {
+                sleep_until(&clock, m.tick_time(k)).await;
+                ((clock.mission_time(unix_now()) / cp).floor() as u64).min(ticks - 1)
+            };
+            while k <= upto {
+                let t = m.tick_time(k);
+                // Phase 3 in: the agent's state of this tick, when a state frame goes out.
+                let state = if lockstep {
+                    if node.wants_state(k) {
+                        let got = states.wait(k, &one, LOCKSTEP_RESEND).await;
+                        match got {
+                            Some(mut v) => v[0].take().flatten(),
+                            None => {
+                                resend(&bus, &id, &last_tx, &last_rx).await;
+                                continue;
+                            }
                         }
+                    } else {
+                        None
                     }
                 } else {
-                    None
-                }
-            } else {
-                let deadline = tokio::time::Instant::now()
-                    + Duration::from_secs_f64(cp * STATE_WAIT_PERIODS / clock.warp);
-                loop {
-                    for (_, _, s) in states.take_upto(k) {
-                        newest_state = s.or(newest_state);
+                    let deadline = tokio::time::Instant::now()
+                        + Duration::from_secs_f64(cp * STATE_WAIT_PERIODS / clock.warp);
+                    loop {
+                        for (_, _, s) in states.take_upto(k) {
+                            newest_state = s.or(newest_state);
+                        }
+                        let fresh = newest_state.is_some_and(|s| s.t_fix_s >= t - 1e-9);
+                        // At a live slot, give the agent a moment to publish this tick's
+                        // state, so its time of fix is the slot's scheduled time.
+                        if fresh
+                            || k < upto
+                            || !node.wants_state(k)
+                            || !states.arrival(deadline).await
+                        {
+                            break;
+                        }
                     }
-                    let fresh = newest_state.is_some_and(|s| s.t_fix_s >= t - 1e-9);
-                    // At a live slot, give the agent a moment to publish this tick's
-                    // state, so its time of fix is the slot's scheduled time.
-                    if fresh || k < upto || !node.wants_state(k) || !states.arrival(deadline).await
-                    {
-                        break;
-                    }
-                }
-                newest_state
-            };
-            // Phase 3: transmit.
-            let tx: Vec<AcousticMsg> = node
-                .transmit(k, t, state)
-                .map(|f| tx_msg(m, me, t, &f))
-                .into_iter()
-                .collect();
-            frames_out += tx.len() as u64;
-            match &water {
-                Water::Sim(_) => {
-                    let b = Batch::new(k, tx);
-                    if lockstep || !b.items.is_empty() {
-                        bus.put(&topics::acoustic_tx(&id), &b).await;
-                    }
-                    last_tx = Some(b);
-                }
-                Water::Serial(d) => {
-                    for f in tx {
-                        let _ = d.outgoing.send(f);
-                    }
-                }
-            }
-            // Phase 5 in: the frames heard by this tick.
-            let heard: Vec<AcousticMsg> = match &mut water {
-                Water::Sim(inbox) if lockstep => loop {
-                    let got = tokio::select! {
-                        got = inbox.wait(k, &one, LOCKSTEP_RESEND) => got,
-                        sig = &mut stop => return stopped(&bus, &id, sig).await,
-                    };
-                    match got {
-                        Some(mut v) => break v[0].take().expect("complete"),
-                        None => resend(&bus, &id, &last_tx, &last_rx).await,
-                    }
-                },
-                Water::Sim(inbox) => inbox
-                    .take_upto(k)
+                    newest_state
+                };
+                // Phase 3: transmit.
+                let tx: Vec<AcousticMsg> = node
+                    .transmit(k, t, state)
+                    .map(|f| tx_msg(m, me, t, &f))
                     .into_iter()
-                    .flat_map(|(_, _, v)| v)
-                    .collect(),
-                Water::Serial(d) => std::iter::from_fn(|| d.incoming.try_recv().ok()).collect(),
-            };
-            frames_in += heard.len() as u64;
-            // Phase 5: accept.
-            let out = node.hear(k, t, heard.iter().filter_map(|f| heard_of(m, f)));
-            let handled_s = (clock.mission_time(unix_now()) * 1e6).round() / 1e6;
-            let events: Vec<serde_json::Value> = out
-                .events
-                .iter()
-                .map(|e| {
-                    let mut v = event_json(m, e);
-                    if !lockstep {
-                        // When the gateway handled it, for the link-overhead figures.
-                        v["handled_s"] = handled_s.into();
+                    .collect();
+                frames_out += tx.len() as u64;
+                match &water {
+                    Water::Sim(_) => {
+                        let b = Batch::new(k, tx);
+                        if lockstep || !b.items.is_empty() {
+                            bus.put(&topics::acoustic_tx(&id), &b).await;
+                        }
+                        last_tx = Some(b);
                     }
-                    v
-                })
-                .collect();
-            let rx = Batch::new(k, out.accepted.iter().map(|s| state_msg(m, s)).collect());
-            let ev = Batch::new(k, events);
-            // Events first: under --lockstep the recorder has them before the agent's
-            // report of this tick.
-            if lockstep || !ev.items.is_empty() {
-                bus.put(&topics::gateway_events(&id), &ev).await;
+                    Water::Serial(d) => {
+                        for f in tx {
+                            let _ = d.outgoing.send(f);
+                        }
+                    }
+                }
+                // Phase 5 in: the frames heard by this tick.
+                let heard: Vec<AcousticMsg> = match &mut water {
+                    Water::Sim(inbox) if lockstep => loop {
+                        let got = inbox.wait(k, &one, LOCKSTEP_RESEND).await;
+                        match got {
+                            Some(mut v) => break v[0].take().expect("complete"),
+                            None => resend(&bus, &id, &last_tx, &last_rx).await,
+                        }
+                    },
+                    Water::Sim(inbox) => inbox
+                        .take_upto(k)
+                        .into_iter()
+                        .flat_map(|(_, _, v)| v)
+                        .collect(),
+                    Water::Serial(d) => std::iter::from_fn(|| d.incoming.try_recv().ok()).collect(),
+                };
+                frames_in += heard.len() as u64;
+                // Phase 5: accept.
+                let out = node.hear(k, t, heard.iter().filter_map(|f| heard_of(m, f)));
+                let handled_s = (clock.mission_time(unix_now()) * 1e6).round() / 1e6;
+                let events: Vec<serde_json::Value> = out
+                    .events
+                    .iter()
+                    .map(|e| {
+                        let mut v = event_json(m, e);
+                        if !lockstep {
+                            // When the gateway handled it, for the link-overhead figures.
+                            v["handled_s"] = handled_s.into();
+                        }
+                        v
+                    })
+                    .collect();
+                let rx = Batch::new(k, out.accepted.iter().map(|s| state_msg(m, s)).collect());
+                let ev = Batch::new(k, events);
+                // Events first: under --lockstep the recorder has them before the agent's
+                // report of this tick.
+                if lockstep || !ev.items.is_empty() {
+                    bus.put(&topics::gateway_events(&id), &ev).await;
+                }
+                if lockstep || !rx.items.is_empty() {
+                    bus.put(&topics::received(&id), &rx).await;
+                }
+                last_rx = Some((rx, ev));
+                if k.is_multiple_of(status_every) {
+                    let status = status(&node, &serial_state, t, frames_in, frames_out);
+                    bus.put(&topics::gateway_status(&id), &status).await;
+                }
+                k += 1;
             }
-            if lockstep || !rx.items.is_empty() {
-                bus.put(&topics::received(&id), &rx).await;
-            }
-            last_rx = Some((rx, ev));
-            if k.is_multiple_of(status_every) {
-                let status = status(&node, &serial_state, t, frames_in, frames_out);
-                bus.put(&topics::gateway_status(&id), &status).await;
-            }
-            k += 1;
         }
-    }
-    tracing::info!("gateway {id}: mission over; {frames_out} frames out, {frames_in} in");
-    let _ = bus.session.close().await;
-    Ok(())
+        tracing::info!("gateway {id}: mission over; {frames_out} frames out, {frames_in} in");
+        let _ = bus.session.close().await;
+        Ok(())
+    };
+    until_stopped(&who, &bus.session, args.common.exit_with_parent, body).await
 }
 
 fn status(
@@ -397,10 +390,4 @@ async fn resend(
         bus.put(&topics::gateway_events(id), e).await;
         bus.put(&topics::received(id), r).await;
     }
-}
-
-async fn stopped(bus: &Bus, id: &str, sig: i32) -> Result<(), Failure> {
-    tracing::info!("gateway {id}: stopping on signal {sig}");
-    let _ = bus.session.clone().close().await;
-    Err(Failure::Signal(sig))
 }

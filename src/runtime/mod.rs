@@ -167,6 +167,24 @@ pub async fn stop_signal(exit_with_parent: bool) -> i32 {
     }
 }
 
+/// Runs a process's body until it ends or the process is told to stop (see
+/// [`stop_signal`]); on a signal the session is closed and the failure says which.
+pub async fn until_stopped(
+    who: &str,
+    session: &zenoh::Session,
+    exit_with_parent: bool,
+    body: impl std::future::Future<Output = Result<(), Failure>>,
+) -> Result<(), Failure> {
+    tokio::select! {
+        r = body => r,
+        sig = stop_signal(exit_with_parent) => {
+            tracing::info!("{who}: stopping on signal {sig}");
+            let _ = session.close().await;
+            Err(Failure::Signal(sig))
+        }
+    }
+}
+
 /// Sets up `tracing` for a process: RUST_LOG filters (default info), to stderr.
 pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
