@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Benchmarks the multi-process runtime: runs a mission (default fig2-constrained) under
 # `shoal up` at increasing warps and compares each follower's rms_error_m with
-# `shoal sim` (tolerance: 20 % or 1 m, whichever is larger, as the issue states), and
-# prints the link overhead beyond the channel model (p50, p99, wall ms).
+# `shoal sim` (agreement: within 2 % or 0.5 m, whichever is larger), and prints the
+# link overhead beyond the channel model (p50, p99, wall ms).
 # Usage: scripts/bench-up.sh [MISSION] [WARP ...]
 set -euo pipefail
 mission=${1:-configs/paper/fig2-constrained.toml}
@@ -12,7 +12,7 @@ cargo build --release --quiet
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
 ./target/release/shoal sim "$mission" --out "$out/sim" --quiet
-printf "%6s %10s %12s %12s %8s %8s %s\n" warp wall_s rms_up_m rms_sim_m p50_ms p99_ms agrees
+printf "%6s %10s %12s %12s %8s %8s %8s %s\n" warp wall_s rms_up_m rms_sim_m diff_pct p50_ms p99_ms agrees
 for w in $warps; do
   t0=$(python3 -c "import time; print(time.time())")
   if ! ./target/release/shoal up "$mission" --warp "$w" --out "$out/up-$w" >/dev/null 2>"$out/up-$w.err"; then
@@ -26,10 +26,11 @@ w, wall, sim, up = sys.argv[1], float(sys.argv[2]), json.load(open(sys.argv[3]))
 ok = True
 for f, m in sim["followers"].items():
     a, b = up["followers"][f]["rms_error_m"], m["rms_error_m"]
-    ok &= abs(a - b) <= max(0.2 * b, 1.0)
+    ok &= abs(a - b) <= max(0.02 * b, 0.5)
 r = up["runtime"]
 f = next(iter(sim["followers"]))
-print(f"{w:>6} {wall:10.1f} {up['followers'][f]['rms_error_m']:12.3f} {sim['followers'][f]['rms_error_m']:12.3f} "
+a, b = up['followers'][f]['rms_error_m'], sim['followers'][f]['rms_error_m']
+print(f"{w:>6} {wall:10.1f} {a:12.3f} {b:12.3f} {(a - b) / b * 100:+8.2f} "
       f"{r['link_overhead_p50_ms']:8.2f} {r['link_overhead_p99_ms']:8.2f} {'yes' if ok else 'NO'}")
 PY
 done

@@ -169,7 +169,9 @@ fn a_second_death_stops_the_run_and_names_the_child() {
         "5",
     );
     let first = wait_for_pid(port, "agent --vehicle auv1 ", Duration::from_secs(10));
-    std::thread::sleep(Duration::from_secs(2));
+    // Past the start (mission time 0 is 2 s after the spawn; an agent that first hears
+    // its navigation in the mission's first second starts afresh): about 10 s in.
+    std::thread::sleep(Duration::from_secs(4));
     kill(first, Signal::SIGKILL);
     let t0 = Instant::now();
     let second = loop {

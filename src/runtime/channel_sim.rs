@@ -107,14 +107,17 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
     .await?;
     // Under --lockstep the recorder is part of the barrier: the world runs at most two
     // ticks ahead of what it has recorded.
-    let recorded = std::sync::Arc::new(std::sync::atomic::AtomicI64::new(-1));
+    let (rec_tx, mut recorded) = tokio::sync::watch::channel(-1i64);
     if lockstep {
-        let r = recorded.clone();
         subscribe_json(
             &bus.session,
             topics::RECORDED,
             move |_, msg: RecordedMsg| {
-                r.fetch_max(msg.tick as i64, std::sync::atomic::Ordering::SeqCst);
+                rec_tx.send_if_modified(|v| {
+                    let newer = msg.tick as i64 > *v;
+                    *v = (*v).max(msg.tick as i64);
+                    newer
+                });
             },
         )
         .await?;
@@ -137,9 +140,8 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
         );
         while k < ticks {
             let upto = if lockstep {
-                while recorded.load(std::sync::atomic::Ordering::SeqCst) + 2 < k as i64 {
-                    tokio::time::sleep(std::time::Duration::from_micros(200)).await;
-                }
+                // (Whoever the recorder waits for republishes on its own stall.)
+                let _ = recorded.wait_for(|&r| r + 2 >= k as i64).await;
                 k
             } else {
                 sleep_until(&clock, m.tick_time(k)).await;
