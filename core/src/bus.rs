@@ -56,8 +56,8 @@ pub fn tick_of(t_s: f64, control_period_s: f64) -> u64 {
     (t_s / control_period_s).round().max(0.0) as u64
 }
 
-/// `shoal up --lockstep`'s recorder, on `topics::RECORDED`: it has recorded every message of tick `tick`, so
-/// the world may run ahead of it by at most one tick.
+/// What `shoal up --lockstep`'s recorder says on `topics::RECORDED`: it has every sample
+/// up to tick `tick`. The world runs at most two ticks ahead of it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct RecordedMsg {
     pub tick: u64,

@@ -251,3 +251,108 @@ impl GatewayNode {
         self.receiver.drops.iter().map(|(r, n)| (*r, *n))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shoal_core::Point;
+
+    const POLL: &str = r#"
+name = "t"
+duration_s = 100.0
+[channel]
+period_s = 20.0
+[mac]
+kind = "poll"
+[[vehicle]]
+id = "a"
+role = "leader"
+start = { e = 0.0, n = 0.0, heading_deg = 90.0 }
+speed_mps = 1.5
+waypoints = [[300.0, 0.0]]
+[[vehicle]]
+id = "b"
+role = "follower"
+leader = "a"
+start = { e = -20.0, n = 0.0, heading_deg = 90.0 }
+offset = { x = -20.0, y = 0.0 }
+"#;
+
+    fn state(src: u16, tick: u64) -> SharedState {
+        SharedState {
+            src,
+            seq: tick as u32,
+            t_fix_s: tick as f64 * 0.1,
+            pos: Point::new(1.0, 2.0),
+            heading: 1.0,
+            speed_mps: 1.5,
+            frame_angle: 1.0,
+        }
+    }
+
+    #[test]
+    fn a_poll_answer_is_due_at_the_next_transmit_and_carries_that_ticks_state() {
+        let m = Mission::parse(POLL).unwrap();
+        let codec = Codec::new(None);
+        let mut leader = GatewayNode::new(&m, 0, codec.clone());
+        let mut follower = GatewayNode::new(&m, 1, codec);
+        // The follower asks at tick 0; the leader has nothing scheduled.
+        assert!(!leader.wants_state(0));
+        assert_eq!(leader.transmit(0, 0.0, Some(state(0, 0))), None);
+        let req = follower
+            .transmit(0, 0.0, None)
+            .expect("request at its slot");
+        assert_eq!((req.kind, req.dst), (FrameKind::Request, Some(0)));
+        let heard = Heard {
+            t_s: 0.2,
+            src: Some(1),
+            kind: Some(FrameKind::Request),
+            seq: req.seq,
+            bytes: req.bytes,
+        };
+        let out = leader.hear(2, 0.2, [heard]);
+        assert_eq!(out.events.len(), 1);
+        assert_eq!(out.events[0].kind, LinkEventKind::Rx);
+        // The answer goes out at the next transmit, with the state of that tick only.
+        assert!(leader.wants_state(3));
+        let ans = leader.transmit(3, 0.3, Some(state(0, 3))).expect("answer");
+        assert_eq!((ans.kind, ans.seq, ans.slot), (FrameKind::State, 3, 0));
+        // Heard by the follower: accepted, and a state stamped ahead of the follower's
+        // clock waits for its tick.
+        let h = |t_s: f64, bytes: Vec<u8>| Heard {
+            t_s,
+            src: Some(0),
+            kind: Some(FrameKind::State),
+            seq: 3,
+            bytes,
+        };
+        let early = follower.hear(3, 0.3, [h(0.5, ans.bytes.clone())]);
+        assert!(early.accepted.is_empty() && early.events.is_empty());
+        let late = follower.hear(5, 0.5, []);
+        assert_eq!(
+            late.accepted,
+            vec![Codec::new(None)
+                .decode(&ans.bytes)
+                .map(|m| match m {
+                    Message::State(s) => s,
+                    _ => unreachable!(),
+                })
+                .unwrap()]
+        );
+    }
+
+    #[test]
+    fn a_state_offered_when_no_state_frame_is_due_is_not_kept() {
+        let m = Mission::parse(&POLL.replace("kind = \"poll\"", "kind = \"tdma\"")).unwrap();
+        let mut node = GatewayNode::new(&m, 1, Codec::new(None));
+        // auv b's TDMA slot is at 10 s (tick 100); a state offered at tick 50 is dropped.
+        assert!(!node.wants_state(50));
+        assert_eq!(node.transmit(50, 5.0, Some(state(1, 50))), None);
+        assert!(node.wants_state(100));
+        assert_eq!(
+            node.transmit(100, 10.0, None),
+            None,
+            "nothing fresh to send"
+        );
+    }
+}

@@ -404,3 +404,50 @@ pub fn process_main(
 
 /// The vehicle id in a `shoal/<id>/...` key (the bus vocabulary's own reading).
 pub use shoal_core::topics::vehicle_of as key_vehicle;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn a_lockstep_inbox_completes_a_tick_from_every_sender_once() {
+        let (tx, mut inbox) = Inbox::<&str>::new(2);
+        let need = [true, true];
+        tx.send((0, 1, "b0")).unwrap();
+        tx.send((1, 0, "a1-early")).unwrap();
+        tx.send((0, 0, "a0")).unwrap();
+        tx.send((0, 0, "a0-again")).unwrap();
+        let got = inbox.wait(0, &need, Duration::from_millis(50)).await;
+        assert_eq!(
+            got,
+            Some(vec![Some("a0"), Some("b0")]),
+            "first of each, repeats ignored"
+        );
+        // A repeat of a done tick is ignored; tick 1 lacks sender 1: no completion.
+        tx.send((0, 1, "b0-again")).unwrap();
+        assert_eq!(inbox.wait(1, &need, Duration::from_millis(50)).await, None);
+        tx.send((1, 1, "b1")).unwrap();
+        let got = inbox.wait(1, &need, Duration::from_millis(50)).await;
+        assert_eq!(got, Some(vec![Some("a1-early"), Some("b1")]));
+        // Only some senders needed.
+        tx.send((2, 0, "a2")).unwrap();
+        let got = inbox
+            .wait(2, &[true, false], Duration::from_millis(50))
+            .await;
+        assert_eq!(got, Some(vec![Some("a2"), None]));
+    }
+
+    #[tokio::test]
+    async fn a_real_time_inbox_keeps_a_message_that_comes_after_its_tick() {
+        let (tx, mut inbox) = Inbox::<u32>::new(1);
+        tx.send((3, 0, 3)).unwrap();
+        tx.send((5, 0, 5)).unwrap();
+        assert_eq!(inbox.take_upto(4), vec![(3, 0, 3)]);
+        // Late for tick 4: taken at the next call, not dropped.
+        tx.send((4, 0, 4)).unwrap();
+        assert_eq!(inbox.take_upto(5), vec![(4, 0, 4), (5, 0, 5)]);
+        assert_eq!(inbox.latest(), None);
+        tx.send((9, 0, 9)).unwrap();
+        assert_eq!(inbox.latest(), Some(9));
+    }
+}
