@@ -99,6 +99,26 @@ enum Command {
     Uwm2000Emu(crate::runtime::emu::EmuArgs),
 }
 
+/// What is worth a warning in a valid mission: no key, a slot plan whose slots may
+/// overlap, slots closer than the minimum separation.
+fn warnings(
+    lm: &crate::link::LoadedMission,
+    key_warning: Option<String>,
+    codec: &shoal_gateway::Codec,
+) -> Vec<String> {
+    let m = &lm.mission;
+    let file = lm.path.display();
+    let plan = shoal_gateway::mac::slot_warnings(m, codec.state_len(), codec.request_len());
+    key_warning
+        .into_iter()
+        .chain(
+            plan.into_iter()
+                .chain(m.separation_warnings())
+                .map(|w| format!("{file}: {w}")),
+        )
+        .collect()
+}
+
 /// Runs the command line; returns the process exit status.
 pub fn main() -> i32 {
     let cli = match Cli::try_parse() {
@@ -142,13 +162,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 codec_for(&lm, key.as_deref(), 0).map_err(Failure::BadInput)?;
             let dir = run_dir(m, out.as_deref());
             check_run_dir(&dir).map_err(|e| Failure::BadInput(format!("{e:#}")))?;
-            let slot_warnings =
-                shoal_gateway::mac::slot_warnings(m, codec.state_len(), codec.request_len());
-            for w in key_warning.into_iter().chain(
-                slot_warnings
-                    .into_iter()
-                    .map(|w| format!("{}: {w}", mission.display())),
-            ) {
+            for w in warnings(&lm, key_warning, &codec) {
                 eprintln!("warning: {w}");
             }
             let t0 = Instant::now();
@@ -218,13 +232,7 @@ fn check(mission: &std::path::Path) -> bool {
             return false;
         }
     };
-    let slot_warnings =
-        shoal_gateway::mac::slot_warnings(&lm.mission, codec.state_len(), codec.request_len());
-    for w in key_warning.into_iter().chain(
-        slot_warnings
-            .into_iter()
-            .map(|w| format!("{}: {w}", mission.display())),
-    ) {
+    for w in warnings(&lm, key_warning, &codec) {
         eprintln!("warning: {w}");
     }
     println!("{}: ok", mission.display());

@@ -9,7 +9,7 @@ use shoal_core::mission::Role;
 use shoal_core::record::RunLog;
 use shoal_core::recorder::Recorder;
 use shoal_core::state::{Nav, SharedState};
-use shoal_core::topics::{NavMsg, SetpointMsg};
+use shoal_core::topics::SetpointMsg;
 use shoal_core::Mission;
 use shoal_gateway::{Codec, GatewayNode};
 
@@ -39,6 +39,7 @@ pub fn run(mission: &Mission, codec: &Codec) -> RunLog {
     let mut arrived: Vec<Delivery> = Vec::new();
     let mut accepted: Vec<Vec<SharedState>> = vec![Vec::new(); n];
     let mut setpoints = vec![None; n];
+    let ttl = m.safety.setpoint_ttl_s;
 
     for k in 0..m.control_ticks() {
         let t = m.tick_time(k);
@@ -46,7 +47,7 @@ pub fn run(mission: &Mission, codec: &Codec) -> RunLog {
         world.nav(t, &mut navs);
         seen.clear();
         for (i, nv) in navs.iter().enumerate() {
-            let msg = NavMsg::from(nv);
+            let msg = world.nav_msg(i, nv);
             rec.nav(i, &msg);
             seen.push(msg.to_nav());
         }
@@ -83,12 +84,12 @@ pub fn run(mission: &Mission, codec: &Codec) -> RunLog {
         // 6 step and 7 set.
         for i in 0..n {
             let out = agents[i].step(t, &seen[i], &accepted[i]);
-            setpoints[i] = Some(SetpointMsg::from(&out.setpoint).to_setpoint());
+            setpoints[i] = Some(SetpointMsg::from(&out.setpoint).to_setpoint(ttl, navs[i].pos));
             if follower[i] {
                 rec.report(i, t, out.estimate_age_s);
             }
         }
-        world.set(&setpoints);
+        world.set(t, &setpoints);
     }
     world.finish(&mut events);
     rec.events(events);

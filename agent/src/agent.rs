@@ -4,8 +4,9 @@
 //! with [`Agent::broadcast`].
 
 use shoal_core::geometry::formation_error;
+use shoal_core::mission::SafetyAction;
 use shoal_core::mission::{FollowerSpec, Mission, Role};
-use shoal_core::state::{Nav, Setpoint, SharedState};
+use shoal_core::state::{Nav, Setpoint, SetpointMode, SharedState};
 use shoal_core::waypoint::WaypointTracker;
 
 use crate::guidance;
@@ -63,6 +64,10 @@ pub struct Agent {
     /// course and its leader's speed. A follower that leads broadcasts these as the
     /// motion to dead-reckon it by (see [`Agent::broadcast`]).
     reference: Option<(f64, f64)>,
+    /// How long each `track` setpoint it sends stays valid (`safety.setpoint_ttl_s`).
+    setpoint_ttl_s: f64,
+    /// What it commands at mission end and on abort (`safety.on_end`).
+    on_end: SafetyAction,
 }
 
 impl Agent {
@@ -94,6 +99,8 @@ impl Agent {
             commanded_speed: mission.top_leader_speed(index),
             frame_angle: v.start.heading,
             reference: None,
+            setpoint_ttl_s: mission.safety.setpoint_ttl_s,
+            on_end: mission.safety.on_end,
         };
         if let Kind::Leader { tracker, .. } = &a.kind {
             a.frame_angle = tracker.course(v.start.pos);
@@ -214,10 +221,28 @@ impl Agent {
                 t_s: now,
                 heading,
                 speed_mps: speed,
+                mode: SetpointMode::Track,
+                valid_until_s: now + self.setpoint_ttl_s,
             },
             formation,
             lost,
             estimate_age_s: self.estimate_age(now),
+        }
+    }
+
+    /// The setpoint it leaves its vehicle with at the end of the mission, or when its
+    /// process is told to stop: `safety.on_end`, to hold where the vehicle is or to stop.
+    /// Neither expires: the frontseat keeps it without the agent.
+    pub fn end_setpoint(&self, now: f64, nav: &Nav) -> Setpoint {
+        Setpoint {
+            t_s: now,
+            heading: nav.heading,
+            speed_mps: 0.0,
+            mode: match self.on_end {
+                SafetyAction::Stop => SetpointMode::Stop,
+                _ => SetpointMode::Hold(nav.pos),
+            },
+            valid_until_s: f64::INFINITY,
         }
     }
 

@@ -5,7 +5,7 @@
 
 use shoal_core::geometry::{wrap_2pi, wrap_pi};
 use shoal_core::mission::{Start, VehicleModel};
-use shoal_core::state::Nav;
+use shoal_core::state::{Nav, Setpoint, SetpointMode};
 use shoal_core::Point;
 
 #[derive(Debug, Clone)]
@@ -23,7 +23,17 @@ pub struct Vehicle {
     integral: f64,
     cmd_heading: f64,
     cmd_speed: f64,
+    /// What the autopilot executes, and until when a `track` setpoint holds.
+    mode: SetpointMode,
+    valid_until_s: f64,
+    /// It stopped because its `track` setpoint expired (until a new setpoint comes).
+    expired: bool,
 }
+
+/// A holding vehicle loiters within this radius of its point (m)...
+pub const HOLD_RADIUS_M: f64 = 10.0;
+/// ...and goes back to it at this speed (m/s).
+pub const HOLD_SPEED_MPS: f64 = 1.0;
 
 impl Vehicle {
     /// A vehicle at its start, stepping by `dt` seconds, holding its start heading and
@@ -43,7 +53,58 @@ impl Vehicle {
             integral: 0.0,
             cmd_heading: wrap_2pi(start.heading),
             cmd_speed: speed,
+            // Until its agent's first setpoint: its start heading and speed.
+            mode: SetpointMode::Track,
+            valid_until_s: f64::INFINITY,
+            expired: false,
         }
+    }
+
+    /// A new setpoint from the backseat. Kept until the next one, as a real autopilot
+    /// keeps its last setpoint when the backseat falls silent; a `track` setpoint only
+    /// until its `valid_until_s`.
+    pub fn apply(&mut self, sp: &Setpoint) {
+        self.mode = sp.mode;
+        self.valid_until_s = sp.valid_until_s;
+        self.expired = false;
+        if sp.mode == SetpointMode::Track {
+            self.command(sp.heading, sp.speed_mps);
+        }
+    }
+
+    /// The frontseat's own decisions at mission time `t`, before the dynamics run: an
+    /// expired `track` setpoint becomes `stop`; `hold` steers back to its point when it
+    /// drifts out of `HOLD_RADIUS_M`; `stop` is zero thrust. Returns whether a setpoint
+    /// expired now.
+    pub fn frontseat(&mut self, t: f64) -> bool {
+        let mut expired_now = false;
+        if self.mode == SetpointMode::Track && t > self.valid_until_s + 1e-9 {
+            self.mode = SetpointMode::Stop;
+            self.expired = true;
+            expired_now = true;
+        }
+        match self.mode {
+            SetpointMode::Track => {}
+            SetpointMode::Stop => {
+                self.cmd_heading = self.heading;
+                self.cmd_speed = 0.0;
+            }
+            SetpointMode::Hold(p) => {
+                let d = self.pos.distance(p);
+                if d > HOLD_RADIUS_M {
+                    self.cmd_heading = shoal_core::geometry::bearing(self.pos, p);
+                    self.cmd_speed = HOLD_SPEED_MPS.min(self.m.speed_max_mps);
+                } else {
+                    self.cmd_speed = 0.0;
+                }
+            }
+        }
+        expired_now
+    }
+
+    /// What the autopilot executes, and whether it is stopped by an expiry.
+    pub fn autopilot(&self) -> (SetpointMode, bool) {
+        (self.mode, self.expired)
     }
 
     /// New autopilot setpoints (compass radians, m/s). Kept until the next command, as
@@ -109,6 +170,65 @@ mod tests {
             heading: heading_deg.to_radians(),
             speed_mps: speed,
         }
+    }
+
+    /// Runs the frontseat and the dynamics for `secs` from mission time `t0`, one
+    /// control period (0.1 s) at a time; returns whether a setpoint expired meanwhile.
+    fn run(v: &mut Vehicle, t0: f64, secs: f64) -> bool {
+        let mut expired = false;
+        for k in 0..(secs * 10.0).round() as u64 {
+            expired |= v.frontseat(t0 + k as f64 * 0.1);
+            for _ in 0..2 {
+                v.step((0.0, 0.0));
+            }
+        }
+        expired
+    }
+
+    fn track(t_s: f64, valid_until_s: f64) -> Setpoint {
+        Setpoint {
+            t_s,
+            heading: 90f64.to_radians(),
+            speed_mps: 1.5,
+            mode: SetpointMode::Track,
+            valid_until_s,
+        }
+    }
+
+    #[test]
+    fn an_expired_track_setpoint_becomes_stop_and_a_new_one_resumes() {
+        let mut v = Vehicle::new(&VehicleModel::default(), &start(90.0, 1.5), 0.05);
+        v.apply(&track(0.0, 5.0));
+        assert!(!run(&mut v, 0.0, 5.0), "valid until 5 s");
+        assert_eq!(v.autopilot(), (SetpointMode::Track, false));
+        assert!(run(&mut v, 5.0, 30.0), "expired just after 5 s");
+        assert_eq!(v.autopilot(), (SetpointMode::Stop, true));
+        assert!(v.nav(35.0).speed_mps < 0.01, "zero thrust: it has stopped");
+        v.apply(&track(35.0, 40.0));
+        assert_eq!(v.autopilot(), (SetpointMode::Track, false));
+    }
+
+    #[test]
+    fn hold_loiters_near_its_point_and_never_expires() {
+        let mut v = Vehicle::new(&VehicleModel::default(), &start(90.0, 1.5), 0.05);
+        let p = Point::new(30.0, 0.0);
+        v.apply(&Setpoint {
+            mode: SetpointMode::Hold(p),
+            valid_until_s: f64::INFINITY,
+            ..track(0.0, 0.0)
+        });
+        assert!(!run(&mut v, 0.0, 600.0));
+        // It coasts past, turns back, and stays around the point.
+        let mut worst: f64 = 0.0;
+        for k in 0..600 {
+            run(&mut v, 600.0 + k as f64, 1.0);
+            worst = worst.max(v.pos().distance(p));
+        }
+        assert!(
+            worst < 2.0 * HOLD_RADIUS_M,
+            "drifted {worst} m from its hold point"
+        );
+        assert_eq!(v.autopilot().0, SetpointMode::Hold(p));
     }
 
     #[test]

@@ -6,7 +6,8 @@
 
 use shoal_core::mission::Mission;
 use shoal_core::record::LinkEvent;
-use shoal_core::state::{Nav, Setpoint};
+use shoal_core::state::{Nav, Setpoint, SetpointMode};
+use shoal_core::topics::{ModeName, NavMsg};
 use shoal_core::Point;
 
 use crate::channel::{Channel, Delivery, Frame};
@@ -85,14 +86,34 @@ impl World {
         self.channel.deliver_until(t, out, events);
     }
 
-    /// Phase 7: each vehicle's setpoint of this tick goes to its autopilot (`None`: the
-    /// autopilot keeps its last one, as a real one does when its backseat is silent),
-    /// then the dynamics advance one control period.
-    pub fn set(&mut self, setpoints: &[Option<Setpoint>]) {
+    /// Vehicle `i`'s navigation as its frontseat publishes it: with the mode it
+    /// executes and whether it stopped on an expired setpoint.
+    pub fn nav_msg(&self, i: usize, nav: &Nav) -> NavMsg {
+        let (mode, expired) = self.vehicles[i].autopilot();
+        NavMsg {
+            autopilot: Some(match mode {
+                SetpointMode::Track => ModeName::Track,
+                SetpointMode::Hold(_) => ModeName::Hold,
+                SetpointMode::Stop => ModeName::Stop,
+            }),
+            setpoint_expired: expired,
+            ..NavMsg::from(nav)
+        }
+    }
+
+    /// Phase 7 at mission time `t`: each vehicle's new setpoint goes to its autopilot
+    /// (`None`: none came; the autopilot keeps its last one, as a real one does when its
+    /// backseat is silent, a `track` one until it expires), the frontseats decide what
+    /// they do by themselves (see `Vehicle::frontseat`), then the dynamics advance one
+    /// control period.
+    pub fn set(&mut self, t: f64, setpoints: &[Option<Setpoint>]) {
         for (v, s) in self.vehicles.iter_mut().zip(setpoints) {
             if let Some(s) = s {
-                v.command(s.heading, s.speed_mps);
+                v.apply(s);
             }
+        }
+        for v in self.vehicles.iter_mut() {
+            v.frontseat(t);
         }
         for _ in 0..self.steps {
             for v in self.vehicles.iter_mut() {

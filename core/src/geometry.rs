@@ -36,6 +36,42 @@ impl Point {
 }
 
 /// Wraps an angle to (-pi, pi].
+/// Whether `p` is inside the polygon `poly` (even-odd rule; a point on an edge may go
+/// either way).
+pub fn inside_polygon(poly: &[Point], p: Point) -> bool {
+    let mut inside = false;
+    let mut j = poly.len().wrapping_sub(1);
+    for i in 0..poly.len() {
+        let (a, b) = (poly[i], poly[j]);
+        if (a.n > p.n) != (b.n > p.n) && p.e < (b.e - a.e) * (p.n - a.n) / (b.n - a.n) + a.e {
+            inside = !inside;
+        }
+        j = i;
+    }
+    inside
+}
+
+/// How far `p` is outside the polygon `poly`: 0 inside, else the distance to its
+/// nearest edge.
+pub fn outside_distance(poly: &[Point], p: Point) -> f64 {
+    if poly.len() < 3 || inside_polygon(poly, p) {
+        return 0.0;
+    }
+    let mut best = f64::INFINITY;
+    for i in 0..poly.len() {
+        let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+        let (dx, dy) = (b.e - a.e, b.n - a.n);
+        let len2 = dx * dx + dy * dy;
+        let u = if len2 > 0.0 {
+            (((p.e - a.e) * dx + (p.n - a.n) * dy) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        best = best.min(p.distance(Point::new(a.e + u * dx, a.n + u * dy)));
+    }
+    best
+}
+
 pub fn wrap_pi(a: f64) -> f64 {
     let w = a.rem_euclid(TAU);
     if w > PI {

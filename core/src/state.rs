@@ -14,13 +14,38 @@ pub struct Nav {
     pub speed_mps: f64,
 }
 
-/// What the agent asks of its vehicle's autopilot.
+/// What a setpoint asks the autopilot to do.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SetpointMode {
+    /// Steer `heading` at `speed_mps` until `valid_until_s`; an autopilot drops an older
+    /// track setpoint and stops.
+    Track,
+    /// Loiter around this point, by itself, until told otherwise (it does not expire).
+    Hold(Point),
+    /// Zero thrust (at sea the vehicle surfaces); it does not expire.
+    Stop,
+}
+
+impl SetpointMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            SetpointMode::Track => "track",
+            SetpointMode::Hold(_) => "hold",
+            SetpointMode::Stop => "stop",
+        }
+    }
+}
+
+/// What the agent asks of its vehicle's autopilot (the frontseat).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Setpoint {
     pub t_s: f64,
-    /// Compass radians.
+    /// Compass radians (for `Track`).
     pub heading: f64,
     pub speed_mps: f64,
+    pub mode: SetpointMode,
+    /// Mission time after which a `Track` setpoint is dropped (infinite for the others).
+    pub valid_until_s: f64,
 }
 
 /// The state a vehicle broadcasts: what a follower needs to place its slot.

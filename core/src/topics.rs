@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::geometry::{deg_to_rad, rad_to_compass_deg, Point};
 use crate::record::FrameKind;
-use crate::state::{Nav, Setpoint, SharedState};
+use crate::state::{Nav, Setpoint, SetpointMode, SharedState};
 
 // Every per-vehicle key is written once, as its wildcard form `shoal/*/...`: the
 // functions fill in a vehicle id, the shells subscribe to the wildcard itself, and
@@ -143,6 +143,9 @@ fn r3(x: f64) -> f64 {
     (x * 1e3).round() / 1e3
 }
 
+/// `shoal/<id>/nav`. The first five fields are the interface's; a frontseat may also
+/// say what it is doing (`autopilot`: the mode it executes) and whether that is a
+/// `stop` because its `track` setpoint expired (`setpoint_expired`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct NavMsg {
     pub t_s: f64,
@@ -150,6 +153,10 @@ pub struct NavMsg {
     pub n_m: f64,
     pub heading_deg: f64,
     pub speed_mps: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub autopilot: Option<ModeName>,
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub setpoint_expired: bool,
 }
 
 impl From<&Nav> for NavMsg {
@@ -160,6 +167,8 @@ impl From<&Nav> for NavMsg {
             n_m: n.pos.n,
             heading_deg: rad_to_compass_deg(n.heading),
             speed_mps: n.speed_mps,
+            autopilot: None,
+            setpoint_expired: false,
         }
     }
 }
@@ -175,30 +184,76 @@ impl NavMsg {
     }
 }
 
+/// `shoal/<id>/setpoint`. `t_s`, `heading_deg` and `speed_mps` are the interface's;
+/// `mode` (default `track`), `valid_until_s` (a `track` setpoint's expiry, mission
+/// seconds; without it the autopilot expires it `setpoint_ttl_s` after `t_s`) and the
+/// point a `hold` loiters around are the frontseat contract of docs/runtime.md.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SetpointMsg {
     pub t_s: f64,
     pub heading_deg: f64,
     pub speed_mps: f64,
+    #[serde(default)]
+    pub mode: ModeName,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub valid_until_s: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hold_e_m: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hold_n_m: Option<f64>,
+}
+
+/// A setpoint mode's name on the bus.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModeName {
+    #[default]
+    Track,
+    Hold,
+    Stop,
 }
 
 impl SetpointMsg {
-    /// The setpoint as the autopilot takes it (the world applies exactly this).
-    pub fn to_setpoint(&self) -> Setpoint {
+    /// The setpoint as the autopilot takes it (the world applies exactly this). A
+    /// `track` setpoint without `valid_until_s` expires `ttl_s` after it was sent; a
+    /// `hold` without its point holds where it was sent from (`here`).
+    pub fn to_setpoint(&self, ttl_s: f64, here: Point) -> Setpoint {
+        let mode = match self.mode {
+            ModeName::Track => SetpointMode::Track,
+            ModeName::Stop => SetpointMode::Stop,
+            ModeName::Hold => SetpointMode::Hold(match (self.hold_e_m, self.hold_n_m) {
+                (Some(e), Some(n)) => Point::new(e, n),
+                _ => here,
+            }),
+        };
         Setpoint {
             t_s: self.t_s,
             heading: deg_to_rad(self.heading_deg),
             speed_mps: self.speed_mps,
+            mode,
+            valid_until_s: match mode {
+                SetpointMode::Track => self.valid_until_s.unwrap_or(self.t_s + ttl_s),
+                _ => f64::INFINITY,
+            },
         }
     }
 }
 
 impl From<&Setpoint> for SetpointMsg {
     fn from(s: &Setpoint) -> Self {
+        let (mode, hold) = match s.mode {
+            SetpointMode::Track => (ModeName::Track, None),
+            SetpointMode::Hold(p) => (ModeName::Hold, Some(p)),
+            SetpointMode::Stop => (ModeName::Stop, None),
+        };
         SetpointMsg {
             t_s: r3(s.t_s),
             heading_deg: rad_to_compass_deg(s.heading),
             speed_mps: s.speed_mps,
+            mode,
+            valid_until_s: s.valid_until_s.is_finite().then_some(s.valid_until_s),
+            hold_e_m: hold.map(|p| p.e),
+            hold_n_m: hold.map(|p| p.n),
         }
     }
 }
@@ -380,6 +435,8 @@ mod tests {
             n_m: 3.0,
             heading_deg: 90.0,
             speed_mps: 1.5,
+            autopilot: None,
+            setpoint_expired: false,
         })
         .unwrap();
         let keys: Vec<&str> = nav
@@ -392,6 +449,29 @@ mod tests {
         for k in ["t_s", "e_m", "n_m", "heading_deg", "speed_mps"] {
             assert!(keys.contains(&k), "{k}");
         }
+        // A setpoint keeps the interface's three, and adds the frontseat contract.
+        let sp = serde_json::to_value(SetpointMsg::from(&Setpoint {
+            t_s: 2.0,
+            heading: 1.0,
+            speed_mps: 1.5,
+            mode: SetpointMode::Track,
+            valid_until_s: 7.0,
+        }))
+        .unwrap();
+        for k in ["t_s", "heading_deg", "speed_mps"] {
+            assert!(sp[k].is_number(), "{k}");
+        }
+        assert_eq!(
+            (sp["mode"].as_str(), sp["valid_until_s"].as_f64()),
+            (Some("track"), Some(7.0))
+        );
+        // An older client's setpoint, without the contract's fields: a track setpoint
+        // that the autopilot expires setpoint_ttl_s after it was sent.
+        let old: SetpointMsg =
+            serde_json::from_str(r#"{"t_s": 10.0, "heading_deg": 90.0, "speed_mps": 1.0}"#)
+                .unwrap();
+        let s = old.to_setpoint(5.0, Point::new(0.0, 0.0));
+        assert_eq!((s.mode, s.valid_until_s), (SetpointMode::Track, 15.0));
         let f = serde_json::to_value(FormationMsg {
             t_s: 1.0,
             leader: "auv1".into(),

@@ -98,6 +98,8 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
         (clock.mission_time(unix_now()) / cp).ceil().max(0.0) as u64
     };
     let who = format!("agent {id}");
+    // What it leaves its vehicle with when it goes: `safety.on_end` where it last was.
+    let end_sp = std::cell::RefCell::new(None::<shoal_core::state::Setpoint>);
     let body = async {
         tracing::info!(
             "agent {id}: started at mission time {:.1} s{}",
@@ -204,14 +206,43 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
             }
             let sp = SetpointMsg::from(&out.setpoint);
             bus.put(&topics::setpoint(&id), &sp).await;
+            *end_sp.borrow_mut() = Some(a.end_setpoint(t, &nav));
             last_out = Some((sp, formation));
             k += 1;
         }
-        tracing::info!("agent {id}: mission over");
+        // The mission is over: the vehicle holds (or stops) by itself from here.
+        let end = *end_sp.borrow();
+        if let Some(sp) = end {
+            tracing::info!(
+                "agent {id}: mission over; leaving the vehicle on {}",
+                sp.mode.name()
+            );
+            bus.put(&topics::setpoint(&id), &SetpointMsg::from(&sp))
+                .await;
+        } else {
+            tracing::info!("agent {id}: mission over");
+        }
         let _ = bus.session.close().await;
         Ok(())
     };
-    until_stopped(&who, &bus.session, args.common.exit_with_parent, body).await
+    // Told to stop: leave the vehicle with its end setpoint, which its frontseat keeps
+    // without the agent (a track setpoint would expire and stop it anyway).
+    let farewell = async {
+        let end = *end_sp.borrow();
+        if let Some(sp) = end {
+            tracing::info!("agent {id}: leaving the vehicle on {}", sp.mode.name());
+            bus.put(&topics::setpoint(&id), &SetpointMsg::from(&sp))
+                .await;
+        }
+    };
+    until_stopped(
+        &who,
+        &bus.session,
+        args.common.exit_with_parent,
+        body,
+        farewell,
+    )
+    .await
 }
 
 /// Publishes the outputs of the tick in progress again (under --lockstep, when an input

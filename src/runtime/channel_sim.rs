@@ -128,7 +128,6 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
     let mut events = Vec::new();
     let mut navs = Vec::with_capacity(n);
     let mut arrived = Vec::new();
-    let mut latest_sp: Vec<Option<Setpoint>> = vec![None; n];
     let everyone = vec![true; n];
     // The world starts at mission time 0 whenever it is started: it is the reference.
     let mut k = 0u64;
@@ -156,7 +155,8 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
                     nav: navs
                         .iter()
                         .zip(&m.vehicles)
-                        .map(|(nv, v)| (topics::nav(&v.id), NavMsg::from(nv)))
+                        .enumerate()
+                        .map(|(i, (nv, v))| (topics::nav(&v.id), world.nav_msg(i, nv)))
                         .collect(),
                     ..Default::default()
                 };
@@ -211,7 +211,10 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
                 }
                 events.clear();
                 // Phase 7 in: every agent's setpoint of this tick (real time: the newest
-                // each has sent; an autopilot keeps its last setpoint).
+                // each has sent since; none from a silent agent, whose vehicle's
+                // autopilot keeps its last setpoint until that expires).
+                let ttl = m.safety.setpoint_ttl_s;
+                let mut new_sp: Vec<Option<Setpoint>> = vec![None; n];
                 if lockstep {
                     let got = loop {
                         let got = setpoints.wait(k, &everyone, LOCKSTEP_RESEND).await;
@@ -221,15 +224,15 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
                         }
                     };
                     for (i, s) in got.into_iter().enumerate() {
-                        latest_sp[i] = s.map(|s| s.to_setpoint());
+                        new_sp[i] = s.map(|s| s.to_setpoint(ttl, navs[i].pos));
                     }
                 } else {
                     for (_, i, s) in setpoints.take_upto(k) {
-                        latest_sp[i] = Some(s.to_setpoint());
+                        new_sp[i] = Some(s.to_setpoint(ttl, navs[i].pos));
                     }
                 }
                 // Phase 7: the dynamics to the next tick.
-                world.set(&latest_sp);
+                world.set(t, &new_sp);
                 k += 1;
             }
         }
@@ -242,5 +245,12 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
         let _ = bus.session.close().await;
         Ok(())
     };
-    until_stopped(&who, &bus.session, args.common.exit_with_parent, body).await
+    until_stopped(
+        &who,
+        &bus.session,
+        args.common.exit_with_parent,
+        body,
+        async {},
+    )
+    .await
 }

@@ -339,7 +339,14 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
         let _ = bus.session.close().await;
         Ok(())
     };
-    until_stopped(&who, &bus.session, args.common.exit_with_parent, body).await
+    until_stopped(
+        &who,
+        &bus.session,
+        args.common.exit_with_parent,
+        body,
+        async {},
+    )
+    .await
 }
 
 fn status(

@@ -168,17 +168,20 @@ pub async fn stop_signal(exit_with_parent: bool) -> i32 {
 }
 
 /// Runs a process's body until it ends or the process is told to stop (see
-/// [`stop_signal`]); on a signal the session is closed and the failure says which.
+/// [`stop_signal`]); on a signal `farewell` runs (what the process must say before it
+/// goes), then the session is closed and the failure says which signal.
 pub async fn until_stopped(
     who: &str,
     session: &zenoh::Session,
     exit_with_parent: bool,
     body: impl std::future::Future<Output = Result<(), Failure>>,
+    farewell: impl std::future::Future<Output = ()>,
 ) -> Result<(), Failure> {
     tokio::select! {
         r = body => r,
         sig = stop_signal(exit_with_parent) => {
             tracing::info!("{who}: stopping on signal {sig}");
+            farewell.await;
             let _ = session.close().await;
             Err(Failure::Signal(sig))
         }

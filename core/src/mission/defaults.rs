@@ -1,7 +1,7 @@
 //! Every default of an optional mission field, in one place: `parse.rs` reads them and
 //! `example.toml` (printed by `shoal --example`) writes them out, which a test checks.
 
-use super::schema::{ChannelKind, Law, MacKind, PredictorKind, VehicleModel};
+use super::schema::{ChannelKind, Law, MacKind, PredictorKind, SafetyAction, VehicleModel};
 
 pub const SEED: u64 = 1;
 pub const DT_S: f64 = 0.05;
@@ -71,3 +71,12 @@ impl Default for VehicleModel {
         }
     }
 }
+
+/// `[safety]`: no two vehicles closer than this (m).
+pub const MIN_SEPARATION_M: f64 = 10.0;
+/// `[safety]`: mission seconds a `track` setpoint stays valid.
+pub const SETPOINT_TTL_S: f64 = 5.0;
+/// `[safety]`: what a lost follower does.
+pub const ON_LOST: SafetyAction = SafetyAction::Hold;
+/// `[safety]`: what every vehicle does at mission end and on abort.
+pub const ON_END: SafetyAction = SafetyAction::Hold;

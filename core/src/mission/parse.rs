@@ -126,6 +126,7 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
             "channel",
             "mac",
             "link",
+            "safety",
             "vehicle",
         ],
         errs,
@@ -157,6 +158,7 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
     let channel = read_channel(o, &fleet, errs);
     let mac = read_mac(o, errs);
     let link = read_link(o, errs);
+    let safety = read_safety(o, &fleet, errs);
     let vehicles: Vec<Option<Vehicle>> = fleet
         .tables
         .iter()
@@ -172,6 +174,7 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
         errs,
     );
     validate::fleet(&fleet, channel.as_ref(), mac.as_ref(), errs);
+    validate::fence(safety.as_ref(), &vehicles, errs);
     if !errs.is_empty() {
         return None;
     }
@@ -184,7 +187,92 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
         channel: channel?,
         mac: mac?,
         link: link?,
+        safety: safety?,
         vehicles: vehicles.into_iter().collect::<Option<_>>()?,
+    })
+}
+
+/// `[safety]`. A geofence needs at least three corners; `on_end` is `hold` or `stop`;
+/// each `[[safety.abort]]` names a vehicle of the mission.
+fn read_safety(o: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<SafetyConfig> {
+    let empty = toml::Table::new();
+    let s = match o.table("safety", errs) {
+        Some(s) => s,
+        None if o.has("safety") => return None,
+        None => Obj::new("safety", &empty),
+    };
+    let before = errs.len();
+    s.allow_only(
+        &[
+            "geofence",
+            "min_separation_m",
+            "setpoint_ttl_s",
+            "on_lost",
+            "on_end",
+            "abort",
+        ],
+        errs,
+    );
+    let mut geofence = None;
+    if let Some(a) = s.array("geofence", errs) {
+        let corners: Vec<Point> = a
+            .iter()
+            .enumerate()
+            .filter_map(|(i, p)| read_point(p, &format!("{}[{i}]", s.at("geofence")), errs))
+            .collect();
+        if a.len() < 3 {
+            errs.push(
+                s.at("geofence"),
+                format!("a polygon needs at least 3 corners, found {}", a.len()),
+            );
+        }
+        geofence = Some(corners);
+    }
+    let min_sep = non_negative(
+        s.at("min_separation_m"),
+        s.f64("min_separation_m", errs)
+            .or(Some(defaults::MIN_SEPARATION_M)),
+        errs,
+    );
+    let ttl = positive(
+        s.at("setpoint_ttl_s"),
+        s.f64("setpoint_ttl_s", errs)
+            .or(Some(defaults::SETPOINT_TTL_S)),
+        errs,
+    );
+    let on_lost = pick(&s, "on_lost", &SafetyAction::NAMES, defaults::ON_LOST, errs);
+    let on_end = pick(&s, "on_end", &SafetyAction::NAMES, defaults::ON_END, errs);
+    if on_end == Some(SafetyAction::Continue) {
+        errs.push(
+            s.at("on_end"),
+            "expected \"hold\" or \"stop\": there is nothing to continue after the end",
+        );
+    }
+    let mut aborts = Vec::new();
+    for t in s.tables("abort", errs) {
+        t.allow_only(&["at_s", "from"], errs);
+        let at = non_negative(t.at("at_s"), t.req_f64("at_s", errs), errs);
+        let from = t.req_str("from", errs).and_then(|id| {
+            let i = fleet.index(id);
+            if i.is_none() {
+                errs.push(t.at("from"), format!("no vehicle \"{id}\""));
+            }
+            i
+        });
+        if let (Some(at_s), Some(from)) = (at, from) {
+            aborts.push(Abort { at_s, from });
+        }
+    }
+    if errs.len() > before {
+        return None;
+    }
+    Some(SafetyConfig {
+        geofence,
+        min_separation_m: min_sep?,
+        setpoint_ttl_s: ttl?,
+        on_lost: on_lost?,
+        on_end: on_end?,
+        aborts,
     })
 }
 

@@ -57,7 +57,56 @@ pub struct Mission {
     pub channel: ChannelConfig,
     pub mac: MacConfig,
     pub link: LinkConfig,
+    pub safety: SafetyConfig,
     pub vehicles: Vec<Vehicle>,
+}
+
+/// What a vehicle does when the formation cannot be kept (`on_lost`, `on_end`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SafetyAction {
+    /// Loiter around where it is (the frontseat keeps it there by itself).
+    Hold,
+    /// Zero thrust: at sea the vehicle surfaces.
+    Stop,
+    /// Keep steering by its estimate (`on_lost` only).
+    Continue,
+}
+
+impl SafetyAction {
+    pub const NAMES: NameTable<SafetyAction> = NameTable {
+        what: "safety action",
+        names: &[
+            ("hold", SafetyAction::Hold),
+            ("stop", SafetyAction::Stop),
+            ("continue", SafetyAction::Continue),
+        ],
+    };
+
+    pub fn name(self) -> &'static str {
+        Self::NAMES.name(self)
+    }
+}
+
+/// A scheduled abort (for tests and drills): the modem of vehicle `from` sends it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Abort {
+    pub at_s: f64,
+    pub from: usize,
+}
+
+/// `[safety]`: the envelope every vehicle keeps.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SafetyConfig {
+    /// The operating area, a polygon in metres east/north (`None`: no fence).
+    pub geofence: Option<Vec<Point>>,
+    /// No two vehicles closer than this.
+    pub min_separation_m: f64,
+    /// Mission seconds a `track` setpoint is valid for; an autopilot drops an older one.
+    pub setpoint_ttl_s: f64,
+    pub on_lost: SafetyAction,
+    /// At mission end and on abort (`hold` or `stop`).
+    pub on_end: SafetyAction,
+    pub aborts: Vec<Abort>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -367,5 +416,41 @@ impl Mission {
 
     pub fn is_leader(&self, i: usize) -> bool {
         matches!(self.vehicles[i].role, Role::Leader(_))
+    }
+
+    /// Each vehicle's slot relative to its top leader, (x ahead, y to starboard) in the
+    /// frame a whole chain shares: the offsets summed down the chain.
+    pub fn slot_offset(&self, mut i: usize) -> (f64, f64) {
+        let (mut x, mut y) = (0.0, 0.0);
+        while let Role::Follower(f) = &self.vehicles[i].role {
+            x += f.offset.0;
+            y += f.offset.1;
+            i = f.leader_index;
+        }
+        (x, y)
+    }
+
+    /// Pairs of vehicles of one formation whose slots are closer than
+    /// `safety.min_separation_m` (a warning: the agents keep them apart, but the plan
+    /// asks for the impossible).
+    pub fn separation_warnings(&self) -> Vec<String> {
+        let n = self.vehicles.len();
+        let mut out = Vec::new();
+        for a in 0..n {
+            for b in a + 1..n {
+                if self.top_leader(a) != self.top_leader(b) {
+                    continue;
+                }
+                let (pa, pb) = (self.slot_offset(a), self.slot_offset(b));
+                let d = (pa.0 - pb.0).hypot(pa.1 - pb.1);
+                if d < self.safety.min_separation_m {
+                    out.push(format!(
+                        "the slots of {} and {} are {d:.1} m apart, closer than safety.min_separation_m ({} m)",
+                        self.vehicles[a].id, self.vehicles[b].id, self.safety.min_separation_m
+                    ));
+                }
+            }
+        }
+        out
     }
 }

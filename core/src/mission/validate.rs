@@ -219,3 +219,33 @@ pub(super) fn fleet(
         }
     }
 }
+
+/// Every leader waypoint lies inside the geofence.
+pub(super) fn fence(
+    safety: Option<&SafetyConfig>,
+    vehicles: &[Option<Vehicle>],
+    errs: &mut Errors,
+) {
+    let Some(poly) = safety.and_then(|s| s.geofence.as_deref()) else {
+        return;
+    };
+    for (i, v) in vehicles.iter().enumerate() {
+        if let Some(Vehicle {
+            role: Role::Leader(l),
+            ..
+        }) = v
+        {
+            for (k, p) in l.waypoints.iter().enumerate() {
+                if !crate::geometry::inside_polygon(poly, *p) {
+                    errs.push(
+                        format!("vehicle[{i}].waypoints[{k}]"),
+                        format!(
+                            "({}, {}) is outside safety.geofence: no vehicle may be sent out of it",
+                            p.e, p.n
+                        ),
+                    );
+                }
+            }
+        }
+    }
+}
