@@ -41,17 +41,23 @@ pub enum DropReason {
     Crc,
     /// Its authentication tag failed (wrong key, another mission or run, forgery).
     Auth,
-    /// Its time of fix was not newer than the last accepted from its source, in the
-    /// future, or older than `link.max_age_s`.
+    /// Its time of fix was not newer than the last accepted from its source, more than
+    /// `link.clock_skew_s` in the future, or older than `link.max_age_s`.
     Replay,
     /// Its CRC held but its length or fields were not a valid frame.
     Malformed,
     /// Still travelling through the water when the mission ended.
     InFlight,
+    /// Its tag held but its source is not a vehicle of the mission, or is the receiver
+    /// itself (the committed test key is public, so a valid tag proves little).
+    UnknownSource,
+    /// Heard stamped more than `link.clock_skew_s` ahead of the receiver's clock: dropped,
+    /// never held, so one far-future frame cannot block or fill the receive buffer.
+    Future,
 }
 
 impl DropReason {
-    pub const ALL: [DropReason; 10] = [
+    pub const ALL: [DropReason; 12] = [
         DropReason::Range,
         DropReason::Collision,
         DropReason::HalfDuplex,
@@ -62,6 +68,8 @@ impl DropReason {
         DropReason::Replay,
         DropReason::Malformed,
         DropReason::InFlight,
+        DropReason::UnknownSource,
+        DropReason::Future,
     ];
 
     pub fn name(self) -> &'static str {
@@ -76,6 +84,8 @@ impl DropReason {
             DropReason::Replay => "replay",
             DropReason::Malformed => "malformed",
             DropReason::InFlight => "in-flight",
+            DropReason::UnknownSource => "unknown-source",
+            DropReason::Future => "future",
         }
     }
 }

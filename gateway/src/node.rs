@@ -52,8 +52,9 @@ pub struct HeardOutput {
     pub events: Vec<LinkEvent>,
 }
 
-/// Frames heard ahead of the gateway's clock wait at most this many (a real-time run's
-/// clocks differ by a tick or two; more is a fault, and the oldest goes).
+/// Frames heard ahead of the gateway's clock (by at most `link.clock_skew_s`: later ones
+/// are dropped on arrival) wait at most this many (a real-time run's clocks differ by a
+/// tick or two; more is a fault, and the oldest goes).
 const MAX_EARLY_FRAMES: usize = 64;
 
 /// In real time the gateway waits this fraction of a control period for the agent's
@@ -69,6 +70,7 @@ pub struct GatewayNode {
     receiver: Receiver,
     queue: SendQueue,
     max_age_s: f64,
+    clock_skew_s: f64,
     /// Transmissions allowed but not yet made (the modem was busy).
     pending: VecDeque<Due>,
     /// The modem is transmitting until then (half-duplex: one frame at a time).
@@ -92,10 +94,11 @@ impl GatewayNode {
             me: me as u16,
             vehicles: mission.vehicles.len(),
             mac: Mac::new(mission),
-            receiver: Receiver::new(mission, codec.clone()),
+            receiver: Receiver::new(mission, codec.clone()).for_vehicle(me as u16),
             codec,
             queue: SendQueue::default(),
             max_age_s: mission.link.max_age_s,
+            clock_skew_s: mission.link.clock_skew_s,
             pending: VecDeque::new(),
             busy_until: f64::NEG_INFINITY,
             request_seq: 0,
@@ -188,8 +191,9 @@ impl GatewayNode {
     }
 
     /// Takes the frames heard since the last tick and handles, in order of the end of
-    /// their reception, those that ended by `now`; later ones wait for their tick. A
-    /// request for this vehicle queues its answer (a state frame in the current period,
+    /// their reception, those that ended by `now`; later ones wait for their tick, unless
+    /// stamped more than `link.clock_skew_s` ahead: those are dropped (`future`) at once,
+    /// so a far-future frame never blocks or fills the buffer. A request for this vehicle queues its answer (a state frame in the current period,
     /// sent at its next transmit).
     pub fn hear(
         &mut self,
@@ -197,13 +201,20 @@ impl GatewayNode {
         now: f64,
         frames: impl IntoIterator<Item = Heard>,
     ) -> HeardOutput {
+        let mut out = HeardOutput::default();
         for f in frames {
+            // `!(<=)` so a NaN stamp is dropped too.
+            if !(f.t_s <= now + self.clock_skew_s) {
+                self.receiver.count(DropReason::Future);
+                out.events
+                    .push(self.event(&f, LinkEventKind::Drop(DropReason::Future)));
+                continue;
+            }
             if self.early.len() == MAX_EARLY_FRAMES {
                 self.early.pop_front();
             }
             self.early.push_back(f);
         }
-        let mut out = HeardOutput::default();
         if self.early.is_empty() {
             return out;
         }
@@ -212,13 +223,6 @@ impl GatewayNode {
             .sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
         while self.early.front().is_some_and(|f| f.t_s <= now + 1e-9) {
             let f = self.early.pop_front().expect("checked");
-            let peeked = codec::peek(&f.bytes);
-            let src = f
-                .src
-                .or(peeked.map(|p| p.1))
-                .filter(|&s| (s as usize) < self.vehicles)
-                .unwrap_or(self.me);
-            let frame = f.kind.or(peeked.map(|p| p.0)).unwrap_or(FrameKind::State);
             let kind = match self.receiver.accept(now, &f.bytes) {
                 Ok(Message::State(s)) => {
                     out.accepted.push(s);
@@ -233,17 +237,29 @@ impl GatewayNode {
                 }
                 Err(r) => LinkEventKind::Drop(r),
             };
-            out.events.push(LinkEvent {
-                t_s: f.t_s,
-                src,
-                dst: self.me,
-                seq: f.seq,
-                bytes: f.bytes.len() as u32,
-                frame,
-                kind,
-            });
+            out.events.push(self.event(&f, kind));
         }
         out
+    }
+
+    /// The event of a frame heard: its sender as the link says or the frame claims, or
+    /// this vehicle when that is no vehicle of the mission (the log keys links by id).
+    fn event(&self, f: &Heard, kind: LinkEventKind) -> LinkEvent {
+        let peeked = codec::peek(&f.bytes);
+        let src = f
+            .src
+            .or(peeked.map(|p| p.1))
+            .filter(|&s| (s as usize) < self.vehicles)
+            .unwrap_or(self.me);
+        LinkEvent {
+            t_s: f.t_s,
+            src,
+            dst: self.me,
+            seq: f.seq,
+            bytes: f.bytes.len() as u32,
+            frame: f.kind.or(peeked.map(|p| p.0)).unwrap_or(FrameKind::State),
+            kind,
+        }
     }
 
     /// The receiver's drop counts by reason.

@@ -11,6 +11,11 @@ use crate::codec::{Codec, DecodeError, Message};
 #[derive(Debug, Clone)]
 pub struct Receiver {
     codec: Codec,
+    /// How many vehicles the mission has: an authenticated frame from any other id is
+    /// dropped (`unknown-source`), never looked up.
+    vehicles: usize,
+    /// The receiving vehicle: its own id on a frame heard is a reflection or a forgery.
+    me: Option<u16>,
     max_age_s: f64,
     clock_skew_s: f64,
     /// Last accepted time of fix of a state, and time sent of a request, per source.
@@ -25,6 +30,8 @@ impl Receiver {
         let n = shoal_core::mission::MAX_VEHICLES;
         Self {
             codec,
+            vehicles: mission.vehicles.len(),
+            me: None,
             max_age_s: mission.link.max_age_s,
             clock_skew_s: mission.link.clock_skew_s,
             last_state: vec![None; n],
@@ -34,10 +41,22 @@ impl Receiver {
         }
     }
 
+    /// The receiver of vehicle `me`, which drops frames claiming to come from itself.
+    pub fn for_vehicle(mut self, me: u16) -> Self {
+        self.me = Some(me);
+        self
+    }
+
+    /// Counts a drop decided outside the frame checks (the node's `future` drops), so
+    /// every drop of this receiver is in one table.
+    pub fn count(&mut self, reason: DropReason) {
+        *self.drops.entry(reason).or_default() += 1;
+    }
+
     /// Accepts or drops the bytes of one frame received at mission time `now`.
     ///
     /// A frame is dropped, counted and never returned if its length or CRC is wrong, its
-    /// tag fails, or its time (of fix for a state, of sending for a request) is not newer
+    /// tag fails, its source is not another vehicle of the mission, or its time (of fix for a state, of sending for a request) is not newer
     /// than the last accepted from that source, lies more than `clock_skew_s` in the
     /// future, or is older than `max_age_s`. The last-accepted table lives in memory only:
     /// a restarted gateway accepts the next fresh frame (the age bound still stops old
@@ -61,6 +80,11 @@ impl Receiver {
             Message::State(s) => (s.src, s.t_fix_s, &mut self.last_state),
             Message::Request { src, t_send_s, .. } => (*src, *t_send_s, &mut self.last_request),
         };
+        // After the tag (a forged source is an `auth` drop) and before the replay table,
+        // so a frame from nobody never claims a slot in it.
+        if src as usize >= self.vehicles || Some(src) == self.me {
+            return Err(DropReason::UnknownSource);
+        }
         let last = &mut table[src as usize];
         // Quantised times: "newer" means at least one codec tick later.
         let stale = last.is_some_and(|l| t <= l + 1e-9);

@@ -1,0 +1,187 @@
+//! The gateway step from outside: what `GatewayNode::hear` accepts from authenticated
+//! frames (the committed test key is public, so a valid tag proves little), which drops
+//! it counts, and that no field value of a well-tagged frame panics it.
+
+use proptest::prelude::*;
+use shoal_core::record::{DropReason, LinkEventKind};
+use shoal_core::state::SharedState;
+use shoal_core::{Mission, Point};
+use shoal_gateway::node::{GatewayNode, Heard};
+use shoal_gateway::{Codec, FleetKey, LinkKey};
+
+/// Three vehicles; the gateway under test is auv2 (index 1).
+const MISSION: &str = r#"
+name = "t"
+duration_s = 1000.0
+[link]
+max_age_s = 30.0
+clock_skew_s = 1.0
+[[vehicle]]
+id = "auv1"
+role = "leader"
+start = { e = 0.0, n = 0.0, heading_deg = 0.0 }
+speed_mps = 1.0
+waypoints = [[0.0, 100.0]]
+[[vehicle]]
+id = "auv2"
+role = "follower"
+leader = "auv1"
+start = { e = 0.0, n = 0.0, heading_deg = 0.0 }
+offset = { x = 0.0, y = 0.0 }
+[[vehicle]]
+id = "auv3"
+role = "follower"
+leader = "auv2"
+start = { e = 0.0, n = 0.0, heading_deg = 0.0 }
+offset = { x = 0.0, y = 0.0 }
+"#;
+const ME: usize = 1;
+
+fn codec() -> Codec {
+    let fleet = FleetKey::parse(include_str!("../../configs/keys/test.key")).unwrap();
+    Codec::new(Some(LinkKey::derive(&fleet, MISSION, 0)))
+}
+
+fn node() -> GatewayNode {
+    GatewayNode::new(&Mission::parse(MISSION).unwrap(), ME, codec())
+}
+
+fn state(src: u16, t_fix_s: f64) -> SharedState {
+    SharedState {
+        src,
+        seq: 1,
+        t_fix_s,
+        pos: Point::new(10.0, 20.0),
+        heading: 1.0,
+        speed_mps: 1.5,
+        frame_angle: 1.0,
+    }
+}
+
+/// A serial modem's frame: the link says nothing of its sender.
+fn heard(t_s: f64, bytes: Vec<u8>) -> Heard {
+    Heard {
+        t_s,
+        src: None,
+        kind: None,
+        seq: 1,
+        bytes,
+    }
+}
+
+#[test]
+fn each_source_and_stamp_is_accepted_or_dropped_by_the_stated_rule() {
+    // (claimed source, time of fix, heard at, now, expected drop or None for accepted)
+    let cases: [(u16, f64, f64, f64, Option<DropReason>); 8] = [
+        (0, 100.0, 100.2, 101.0, None),
+        (2, 100.0, 100.2, 101.0, None),
+        (
+            ME as u16,
+            100.0,
+            100.2,
+            101.0,
+            Some(DropReason::UnknownSource),
+        ),
+        (3, 100.0, 100.2, 101.0, Some(DropReason::UnknownSource)),
+        (31, 100.0, 100.2, 101.0, Some(DropReason::UnknownSource)),
+        // Heard an hour ahead of this gateway's clock: dropped at once, not held.
+        (0, 100.0, 3700.0, 101.0, Some(DropReason::Future)),
+        (0, 100.0, f64::NAN, 101.0, Some(DropReason::Future)),
+        // Stamped an hour ahead but heard now: the receiver's replay rule.
+        (0, 3700.0, 100.2, 101.0, Some(DropReason::Replay)),
+    ];
+    for (src, t_fix, t_heard, now, want) in cases {
+        let mut n = node();
+        let out = n.hear(
+            101,
+            now,
+            [heard(t_heard, codec().encode_state(&state(src, t_fix)))],
+        );
+        let what = format!("src {src}, fix {t_fix}, heard {t_heard}");
+        assert_eq!(out.events.len(), 1, "{what}");
+        match want {
+            None => {
+                assert_eq!(out.accepted.len(), 1, "{what}");
+                assert_eq!(out.accepted[0].src, src, "{what}");
+                assert_eq!(out.events[0].kind, LinkEventKind::Rx, "{what}");
+            }
+            Some(r) => {
+                assert!(out.accepted.is_empty(), "{what}");
+                assert_eq!(out.events[0].kind, LinkEventKind::Drop(r), "{what}");
+                assert_eq!(n.drops().collect::<Vec<_>>(), vec![(r, 1)], "{what}");
+                // A source outside the mission is logged against the receiver itself.
+                let logged = if (src as usize) < 3 { src } else { ME as u16 };
+                assert_eq!(out.events[0].src, logged, "{what}");
+            }
+        }
+    }
+}
+
+#[test]
+fn a_far_future_frame_neither_blocks_nor_waits_in_the_buffer() {
+    let mut n = node();
+    let c = codec();
+    // The far-future frame first, then one genuine frame heard within the skew (waits
+    // one tick), then one heard now.
+    let out = n.hear(
+        100,
+        100.0,
+        [
+            heard(1e9, c.encode_state(&state(0, 99.0))),
+            heard(100.5, c.encode_state(&state(2, 99.5))),
+            heard(99.9, c.encode_state(&state(0, 99.8))),
+        ],
+    );
+    assert_eq!(
+        out.accepted.iter().map(|s| s.src).collect::<Vec<_>>(),
+        vec![0]
+    );
+    assert_eq!(out.events[0].kind, LinkEventKind::Drop(DropReason::Future));
+    let out = n.hear(101, 101.0, []);
+    assert_eq!(
+        out.accepted.iter().map(|s| s.src).collect::<Vec<_>>(),
+        vec![2]
+    );
+    // Nothing else was held: a later tick hears nothing.
+    assert!(n.hear(102, 102.0, []).events.is_empty());
+}
+
+proptest! {
+    /// Authenticated frames with every field value (any source id the wire carries, any
+    /// time of fix, position, heading, speed, sequence number, any time heard): the step
+    /// never panics, and every state it accepts is from another vehicle of the mission,
+    /// with a time of fix within `[now - max_age_s, now + clock_skew_s]`, heard by
+    /// `now`. Run 10^5 cases with
+    /// `PROPTEST_CASES=100000 cargo test --release -p shoal-gateway --test node`.
+    #[test]
+    fn hear_accepts_only_mission_vehicles_within_the_time_window(
+        frames in proptest::collection::vec(
+            (0u16..32, 0u32..256, -10.0f64..200_000.0, -60_000.0f64..60_000.0,
+             -60_000.0f64..60_000.0, -10.0f64..10.0, -1.0f64..20.0, -50.0f64..300.0),
+            1..40),
+        ticks in 1u64..8,
+    ) {
+        let c = codec();
+        let mut n = node();
+        let mut start = 0u64;
+        let chunk = frames.len().div_ceil(ticks as usize);
+        for batch in frames.chunks(chunk) {
+            let tick = start + 60;
+            let now = tick as f64;
+            let heard_frames = batch.iter().map(|&(src, seq, t_fix, e, no, h, u, t_heard)| {
+                let s = SharedState {
+                    src, seq, t_fix_s: t_fix, pos: Point::new(e, no), heading: h,
+                    speed_mps: u, frame_angle: h,
+                };
+                heard(t_heard, c.encode_state(&s))
+            });
+            let out = n.hear(tick, now, heard_frames.collect::<Vec<_>>());
+            for s in &out.accepted {
+                prop_assert!(s.src == 0 || s.src == 2, "accepted from {}", s.src);
+                prop_assert!(s.t_fix_s <= now + 1.0 + 1e-9);
+                prop_assert!(now - s.t_fix_s <= 30.0 + 1e-9);
+            }
+            start += 1;
+        }
+    }
+}
