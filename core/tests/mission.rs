@@ -334,6 +334,21 @@ fn link_layer_fields_are_validated() {
         &format!("{BASE}[link]\nmax_age_s = 0\n"),
         "link.max_age_s: must be positive",
     );
+    // Upper bounds of the timing fields: the bound itself is valid, above it is not.
+    for (field, max) in [("max_age_s", 3600.0), ("clock_skew_s", 60.0)] {
+        assert!(Mission::parse(&format!("{BASE}[link]\n{field} = {max:.1}\n")).is_ok());
+        assert_error(
+            &format!("{BASE}[link]\n{field} = {:.1}\n", max + 1.0),
+            &format!("link.{field}: must be at most {max}, found {}", max + 1.0),
+        );
+    }
+    assert_error(
+        &BASE.replace(
+            "leader = \"auv1\"",
+            "leader = \"auv1\"\nleader_timeout_s = 1e9",
+        ),
+        "leader_timeout_s: must be at most 3600, found 1000000000",
+    );
     assert_error(
         &format!("{BASE}[link]\nkey = \"x\"\n"),
         "link.key: unknown key",

@@ -40,6 +40,12 @@ pub const GUARD_S: f64 = 0.5;
 pub const MAX_AGE_S: f64 = 60.0;
 /// Frames stamped further than this in the future are replays (clock skew allowance).
 pub const CLOCK_SKEW_S: f64 = 1.0;
+/// Upper bounds of the timing fields, checked by the parser: beyond them a state from
+/// the distant past or future would be taken, or a lost leader never noticed. An hour
+/// is far above any exchange period; a minute of clock skew means the clocks are wrong.
+pub const MAX_AGE_LIMIT_S: f64 = 3600.0;
+pub const CLOCK_SKEW_LIMIT_S: f64 = 60.0;
+pub const LEADER_TIMEOUT_LIMIT_S: f64 = 3600.0;
 // Vehicle model (frontseat) defaults.
 pub const NOMOTO_T_S: f64 = 1.0;
 pub const NOMOTO_K_PER_S: f64 = 0.25;

@@ -115,6 +115,18 @@ fn non_negative(path: String, v: Option<f64>, errs: &mut Errors) -> Option<f64> 
     }
 }
 
+/// A value that must not exceed `max` (the upper bounds of `defaults`).
+fn at_most(path: String, v: Option<f64>, max: f64, errs: &mut Errors) -> Option<f64> {
+    match v {
+        Some(x) if x <= max => Some(x),
+        Some(x) => {
+            errs.push(path, format!("must be at most {max}, found {x}"));
+            None
+        }
+        None => None,
+    }
+}
+
 fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
     o.allow_only(
         &[
@@ -228,9 +240,16 @@ fn read_link(o: &Obj, errs: &mut Errors) -> Option<LinkConfig> {
         l.f64("max_age_s", errs).or(Some(defaults::MAX_AGE_S)),
         errs,
     );
+    let max_age = at_most(l.at("max_age_s"), max_age, defaults::MAX_AGE_LIMIT_S, errs);
     let skew = non_negative(
         l.at("clock_skew_s"),
         l.f64("clock_skew_s", errs).or(Some(defaults::CLOCK_SKEW_S)),
+        errs,
+    );
+    let skew = at_most(
+        l.at("clock_skew_s"),
+        skew,
+        defaults::CLOCK_SKEW_LIMIT_S,
         errs,
     );
     Some(LinkConfig {
@@ -670,6 +689,12 @@ fn read_follower(i: usize, v: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<
         v.at("leader_timeout_s"),
         v.f64("leader_timeout_s", errs)
             .or(Some(defaults::LEADER_TIMEOUT_S)),
+        errs,
+    );
+    let timeout = at_most(
+        v.at("leader_timeout_s"),
+        timeout,
+        defaults::LEADER_TIMEOUT_LIMIT_S,
         errs,
     );
     let (leader, leader_index) = leader?;
