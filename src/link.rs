@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use shoal_core::Mission;
-use shoal_gateway::{Codec, FleetKey, LinkKey};
+use shoal_gateway::{check_modem_key, Codec, FleetKey, LinkKey};
 
 /// A mission file with its text, as read from disk.
 pub struct LoadedMission {
@@ -73,4 +73,21 @@ pub fn codec_for(
         Codec::new(Some(LinkKey::derive(&fleet, &m.text, epoch))),
         None,
     ))
+}
+
+/// Applies the real modem's key policy ([`check_modem_key`]) to the key file in use:
+/// its contents and its permission bits. The reason is bad input, with the file names.
+pub fn check_real_modem_key(m: &LoadedMission, key_override: Option<&Path>) -> Result<(), String> {
+    use std::os::unix::fs::PermissionsExt;
+    let mission = m.path.display();
+    let Some(path) = key_path(m, key_override) else {
+        return check_modem_key(None).map_err(|e| format!("{mission}: --link serial: {e}"));
+    };
+    let read = |e: std::io::Error| format!("{mission}: cannot read {}: {e}", path.display());
+    let mode = std::fs::metadata(&path).map_err(read)?.permissions().mode();
+    let text = std::fs::read_to_string(&path).map_err(read)?;
+    let fleet =
+        FleetKey::parse(&text).map_err(|e| format!("{mission}: {}: {e}", path.display()))?;
+    check_modem_key(Some((&fleet, mode)))
+        .map_err(|e| format!("{mission}: --link serial: {}: {e}", path.display()))
 }

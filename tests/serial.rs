@@ -213,3 +213,64 @@ fn serial_flags_are_checked_before_anything_starts() {
         .unwrap();
     assert_eq!(o.status.code(), Some(2), "--emu-vanish needs --link emu");
 }
+
+#[test]
+fn a_real_modem_refuses_a_missing_public_or_readable_key() {
+    use std::os::unix::fs::PermissionsExt;
+    let s = Scratch::new("modem-key");
+    let mission = std::fs::read_to_string(root().join("configs/paper/fig2-constrained.toml"))
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with("key_file"))
+        .collect::<Vec<_>>()
+        .join("\n");
+    let keyless = s.path("keyless.toml");
+    std::fs::write(&keyless, mission).unwrap();
+    let key = |name: &str, text: &str, mode: u32| {
+        let p = s.path(name);
+        std::fs::write(&p, text).unwrap();
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(mode)).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    // The test key copied and made private is still the test key.
+    let test = key(
+        "copy.key",
+        &std::fs::read_to_string(root().join("configs/keys/test.key")).unwrap(),
+        0o600,
+    );
+    let open_key = key("open.key", &"3c".repeat(32), 0o644);
+    let private = key("fleet.key", &"3c".repeat(32), 0o600);
+    let gateway = |key: Option<&str>| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_gateway"));
+        c.args(["--mission", keyless.to_str().unwrap(), "--vehicle", "auv2"])
+            .args(["--link", "serial:/dev/shoal-no-such-modem"])
+            .args(["--connect", &format!("tcp/127.0.0.1:{}", free_port())])
+            .current_dir(root())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped());
+        if let Some(k) = key {
+            c.args(["--key", k]);
+        }
+        c.spawn().unwrap()
+    };
+    for (key, reason) in [
+        (None, "a real modem needs a fleet key"),
+        (Some(test.as_str()), "committed test key"),
+        (
+            Some(open_key.as_str()),
+            "readable by group or others (mode 644)",
+        ),
+    ] {
+        let o = gateway(key).wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{key:?}: {err}");
+        assert!(err.contains(reason), "{key:?}: {err}");
+    }
+    // A private key of its own gets past the check to the next step, opening the Zenoh
+    // session, which fails (no router listens): exit 1, not 2.
+    let o = gateway(Some(&private)).wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("opening the Zenoh session"), "{err}");
+    assert!(!err.contains("--link serial:"), "{err}");
+}

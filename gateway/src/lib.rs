@@ -12,7 +12,7 @@ pub mod queue;
 pub mod receiver;
 
 pub use codec::{Codec, DecodeError, Message};
-pub use key::{FleetKey, KeyError, LinkKey};
+pub use key::{check_modem_key, FleetKey, KeyError, LinkKey, ModemKeyError};
 pub use mac::{Due, Mac};
 pub use node::{GatewayNode, Heard, HeardOutput, TxFrame};
 pub use queue::SendQueue;

@@ -22,7 +22,7 @@ use super::{
     Failure, Inbox, LOCKSTEP_RESEND,
 };
 use crate::bus::{heard_of, state_msg, state_of, tx_msg};
-use crate::link::codec_for;
+use crate::link::{check_real_modem_key, codec_for};
 
 /// What `--help` says this process is.
 pub const ABOUT: &str = "One vehicle's acoustic link layer: medium access, authenticated frames and replay protection between its agent and the water: channel-sim over Zenoh (`--link sim`), a UWM2000 on a serial port (`--link serial:PATH`) or an emulated one (`--link emu:PATH`). Exit status: 0 at the end of the mission, 2 for bad input, 1 for other failures, 128+N on signal N.";
@@ -110,6 +110,8 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
                 args.common.warp
             )));
         }
+        // On the water anyone in range can transmit: refuse a key that protects nothing.
+        check_real_modem_key(&lm, args.key.as_deref()).map_err(Failure::BadInput)?;
     }
     let m = &lm.mission;
     let me = vehicle_index(m, &lm.path, &args.vehicle)?;
