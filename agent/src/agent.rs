@@ -30,7 +30,16 @@ pub struct Output {
     pub lost: bool,
     /// Age of the leader state in use after this step (see [`Agent::estimate_age`]).
     pub estimate_age_s: Option<f64>,
+    /// The navigation given is older than [`NAV_STALE_PERIODS`] control periods: a
+    /// fault to report (what the vehicle then does is not decided here).
+    pub nav_stale: bool,
+    /// States rejected so far (see [`Agent::step`]), for the formation report.
+    pub rejected_states: u64,
 }
+
+/// Navigation older than this many control periods at a step is stale: the nav feed
+/// stopped or froze, and steering by it would steer by where the vehicle was.
+pub const NAV_STALE_PERIODS: f64 = 3.0;
 
 #[derive(Debug, Clone)]
 enum Kind {
@@ -63,6 +72,25 @@ pub struct Agent {
     /// course and its leader's speed. A follower that leads broadcasts these as the
     /// motion to dead-reckon it by (see [`Agent::broadcast`]).
     reference: Option<(f64, f64)>,
+    /// The time window and period a state and the navigation are checked against.
+    max_age_s: f64,
+    clock_skew_s: f64,
+    control_period_s: f64,
+    rejected_states: u64,
+}
+
+/// Whether a received state's values are ones the codec can carry: finite, positions
+/// within the wire's range, speeds within `0..=MAX_SPEED_MPS`. Anything else did not come
+/// through a genuine frame.
+fn in_range(s: &SharedState) -> bool {
+    use shoal_core::wire::{MAX_SPEED_MPS, POS_MAX, POS_RES_M};
+    let max_coord = POS_MAX as f64 * POS_RES_M;
+    [s.t_fix_s, s.heading, s.frame_angle]
+        .iter()
+        .all(|x| x.is_finite())
+        && s.pos.e.abs() <= max_coord
+        && s.pos.n.abs() <= max_coord
+        && (0.0..=MAX_SPEED_MPS).contains(&s.speed_mps)
 }
 
 impl Agent {
@@ -94,6 +122,10 @@ impl Agent {
             commanded_speed: mission.top_leader_speed(index),
             frame_angle: v.start.heading,
             reference: None,
+            max_age_s: mission.link.max_age_s,
+            clock_skew_s: mission.link.clock_skew_s,
+            control_period_s: mission.sim.control_period_s,
+            rejected_states: 0,
         };
         if let Kind::Leader { tracker, .. } = &a.kind {
             a.frame_angle = tracker.course(v.start.pos);
@@ -156,11 +188,20 @@ impl Agent {
 
     /// One control step at `now` (phase 6 of the tick): first the states its gateway
     /// accepted this tick, in their order, then the guidance with the vehicle's own
-    /// navigation.
+    /// navigation. A state stamped more than `link.clock_skew_s` ahead of `now` (it would
+    /// make every genuine state look old), older than `link.max_age_s`, or with values
+    /// out of the codec's range is rejected and counted, never taken.
     pub fn step(&mut self, now: f64, nav: &Nav, accepted: &[SharedState]) -> Output {
         for s in accepted {
-            self.receive(*s);
+            let window = s.t_fix_s <= now + self.clock_skew_s && now - s.t_fix_s <= self.max_age_s;
+            if window && in_range(s) {
+                self.receive(*s);
+            } else {
+                self.rejected_states += 1;
+            }
         }
+        // `!(<=)` so a NaN time of fix is stale too.
+        let nav_stale = !(now - nav.t_s <= NAV_STALE_PERIODS * self.control_period_s);
         let (heading, speed, formation, lost) = match &mut self.kind {
             Kind::Leader { tracker, speed_mps } => {
                 tracker.update(nav.pos);
@@ -218,6 +259,8 @@ impl Agent {
             formation,
             lost,
             estimate_age_s: self.estimate_age(now),
+            nav_stale,
+            rejected_states: self.rejected_states,
         }
     }
 
@@ -342,6 +385,70 @@ leader_timeout_s = 50.0
         other.src = 2;
         other.t_fix_s = 5.0;
         assert!(!f.receive(other));
+    }
+
+    #[test]
+    fn states_out_of_the_time_window_or_range_are_rejected_and_counted() {
+        // Defaults: max_age_s 60, clock_skew_s 1; the step is at t = 100.
+        let m = Mission::parse(MISSION).unwrap();
+        let l = Agent::new(&m, 0);
+        let good = l.broadcast(99, 99.0, &nav(99.0, 10.0, 0.0, 90.0)).unwrap();
+        let with = |f: fn(&mut SharedState)| {
+            let mut s = good;
+            f(&mut s);
+            s
+        };
+        let cases: [(&str, SharedState, bool); 11] = [
+            ("genuine", good, true),
+            ("within the skew", with(|s| s.t_fix_s = 100.9), true),
+            ("an hour ahead", with(|s| s.t_fix_s = 3700.0), false),
+            ("older than max_age", with(|s| s.t_fix_s = 39.0), false),
+            ("non-finite time", with(|s| s.t_fix_s = f64::NAN), false),
+            (
+                "non-finite heading",
+                with(|s| s.heading = f64::INFINITY),
+                false,
+            ),
+            (
+                "non-finite frame",
+                with(|s| s.frame_angle = f64::NAN),
+                false,
+            ),
+            ("east beyond the wire", with(|s| s.pos.e = 60_000.0), false),
+            (
+                "north beyond the wire",
+                with(|s| s.pos.n = -60_000.0),
+                false,
+            ),
+            ("too fast", with(|s| s.speed_mps = 11.0), false),
+            ("negative speed", with(|s| s.speed_mps = -0.5), false),
+        ];
+        for (what, st, taken) in cases {
+            let mut f = Agent::new(&m, 1);
+            let out = f.step(100.0, &nav(100.0, -20.0, 30.0, 90.0), &[st]);
+            assert_eq!(out.formation.is_some(), taken, "{what}");
+            assert_eq!(out.rejected_states, u64::from(!taken), "{what}");
+        }
+        // A future-stamped state does not lock out the genuine ones after it.
+        let mut f = Agent::new(&m, 1);
+        let far = with(|s| s.t_fix_s = 3700.0);
+        let out = f.step(100.0, &nav(100.0, -20.0, 30.0, 90.0), &[far, good]);
+        assert_eq!(out.rejected_states, 1);
+        assert_eq!(out.estimate_age_s, Some(1.0));
+    }
+
+    #[test]
+    fn navigation_older_than_three_periods_is_reported_stale() {
+        let m = Mission::parse(MISSION).unwrap();
+        let cp = m.sim.control_period_s;
+        for (age_periods, stale) in [(0.0, false), (3.0, false), (3.5, true), (f64::NAN, true)] {
+            for i in 0..2 {
+                let mut a = Agent::new(&m, i);
+                let t_nav = 100.0 - age_periods * cp;
+                let out = a.step(100.0, &nav(t_nav, 0.0, 0.0, 90.0), &[]);
+                assert_eq!(out.nav_stale, stale, "vehicle {i}, {age_periods} periods");
+            }
+        }
     }
 
     #[test]

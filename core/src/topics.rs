@@ -214,6 +214,18 @@ pub struct FormationMsg {
     pub estimate_age_s: Option<f64>,
     /// No fix for longer than `leader_timeout_s`: holding heading at the mission speed.
     pub lost: bool,
+    /// The follower's navigation is older than the agent's `NAV_STALE_PERIODS` control
+    /// periods: a fault (absent when false, so healthy reports are unchanged).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub nav_stale: bool,
+    /// Received states the agent rejected so far (out of the time window or range;
+    /// absent when none).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub rejected_states: u64,
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 /// A vehicle state as JSON (agent to gateway, gateway to agent).
@@ -399,11 +411,21 @@ mod tests {
             ey_m: Some(0.5),
             estimate_age_s: None,
             lost: false,
+            nav_stale: false,
+            rejected_states: 0,
         })
         .unwrap();
         assert_eq!(f["leader"], "auv1");
         assert!(f["ex_m"].is_null() && f["estimate_age_s"].is_null());
         assert_eq!(f["ey_m"], 0.5);
         assert_eq!(f["lost"], false);
+        // The fault fields appear only when there is a fault.
+        assert!(f.get("nav_stale").is_none() && f.get("rejected_states").is_none());
+        let mut faulty: FormationMsg = serde_json::from_value(f).unwrap();
+        faulty.nav_stale = true;
+        faulty.rejected_states = 2;
+        let f = serde_json::to_value(&faulty).unwrap();
+        assert_eq!(f["nav_stale"], true);
+        assert_eq!(f["rejected_states"], 2);
     }
 }

@@ -196,6 +196,8 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
                 ey_m: out.formation.map(|v| v.ey),
                 estimate_age_s: out.estimate_age_s,
                 lost: out.lost,
+                nav_stale: out.nav_stale,
+                rejected_states: out.rejected_states,
             });
             // The report first: under --lockstep the world waits for the setpoint, and the
             // recorder for the report, so both are in before the next tick.
