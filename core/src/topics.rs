@@ -224,6 +224,19 @@ pub struct FormationMsg {
     pub rejected_states: u64,
 }
 
+/// The largest bus payload a process parses: every payload of `core::topics` is well under
+/// a kilobyte, a `Batch` of a tick's frames a few; Zenoh itself would carry up to 1 GiB.
+pub const MAX_PAYLOAD_BYTES: usize = 64 * 1024;
+
+/// Parses a bus payload as `T`, or `None`: a payload over [`MAX_PAYLOAD_BYTES`] is
+/// refused by its length, before any parsing, and one that is not UTF-8 JSON of `T`.
+pub fn parse_payload<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Option<T> {
+    if bytes.len() > MAX_PAYLOAD_BYTES {
+        return None;
+    }
+    serde_json::from_slice(bytes).ok()
+}
+
 fn is_zero(n: &u64) -> bool {
     *n == 0
 }
@@ -404,6 +417,11 @@ mod tests {
         for k in ["t_s", "e_m", "n_m", "heading_deg", "speed_mps"] {
             assert!(keys.contains(&k), "{k}");
         }
+        // The size bound: 10 MB of valid JSON is refused unparsed, a small one parses.
+        let huge = format!("{{\"pad\":\"{}\",\"t_s\":1.0,\"e_m\":0.0,\"n_m\":0.0,\"heading_deg\":0.0,\"speed_mps\":0.0}}", "x".repeat(10_000_000));
+        assert!(parse_payload::<NavMsg>(huge.as_bytes()).is_none());
+        let small = serde_json::to_vec(&nav).unwrap();
+        assert!(parse_payload::<NavMsg>(&small).is_some());
         let f = serde_json::to_value(FormationMsg {
             t_s: 1.0,
             leader: "auv1".into(),

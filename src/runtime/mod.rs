@@ -18,6 +18,7 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use anyhow::{anyhow, Context, Result};
 use clap::Args;
 use shoal_core::time::MissionClock;
+use shoal_core::topics;
 use shoal_core::Mission;
 
 use crate::link::{load_mission, LoadedMission};
@@ -369,12 +370,16 @@ where
     session
         .declare_subscriber(key)
         .callback(move |s| {
-            let parsed = s
-                .payload()
-                .try_to_string()
-                .ok()
-                .and_then(|t| serde_json::from_str::<T>(&t).ok());
-            match parsed {
+            // The size bound first, so a huge payload is never copied or parsed.
+            if s.payload().len() > topics::MAX_PAYLOAD_BYTES {
+                tracing::debug!(
+                    "{}: payload of {} bytes skipped",
+                    s.key_expr(),
+                    s.payload().len()
+                );
+                return;
+            }
+            match topics::parse_payload::<T>(&s.payload().to_bytes()) {
                 Some(v) => f(s.key_expr().as_str(), v),
                 None => tracing::debug!("{}: not the expected JSON payload", s.key_expr()),
             }
