@@ -200,8 +200,9 @@ impl Agent {
                 self.rejected_states += 1;
             }
         }
-        // `!(<=)` so a NaN time of fix is stale too.
-        let nav_stale = !(now - nav.t_s <= NAV_STALE_PERIODS * self.control_period_s);
+        // A NaN time of fix is stale too.
+        let nav_stale =
+            nav.t_s.is_nan() || now - nav.t_s > NAV_STALE_PERIODS * self.control_period_s;
         let (heading, speed, formation, lost) = match &mut self.kind {
             Kind::Leader { tracker, speed_mps } => {
                 tracker.update(nav.pos);

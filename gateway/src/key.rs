@@ -130,7 +130,8 @@ mod tests {
         // The same bytes, written differently, are still the test key.
         let copied = FleetKey::parse(&format!("# my key\n{}\n", hex::encode(&test.0))).unwrap();
         let own = FleetKey::parse(&"3c".repeat(32)).unwrap();
-        let cases: [(Option<(&FleetKey, u32)>, Result<(), ModemKeyError>); 8] = [
+        type Case<'a> = (Option<(&'a FleetKey, u32)>, Result<(), ModemKeyError>);
+        let cases: [Case; 8] = [
             (None, Err(ModemKeyError::Missing)),
             (Some((&test, 0o600)), Err(ModemKeyError::TestKey)),
             (Some((&copied, 0o400)), Err(ModemKeyError::TestKey)),

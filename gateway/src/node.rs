@@ -203,8 +203,8 @@ impl GatewayNode {
     ) -> HeardOutput {
         let mut out = HeardOutput::default();
         for f in frames {
-            // `!(<=)` so a NaN stamp is dropped too.
-            if !(f.t_s <= now + self.clock_skew_s) {
+            // NaN stamps are dropped too.
+            if f.t_s.is_nan() || f.t_s > now + self.clock_skew_s {
                 self.receiver.count(DropReason::Future);
                 out.events
                     .push(self.event(&f, LinkEventKind::Drop(DropReason::Future)));

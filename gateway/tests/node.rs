@@ -163,10 +163,9 @@ proptest! {
     ) {
         let c = codec();
         let mut n = node();
-        let mut start = 0u64;
         let chunk = frames.len().div_ceil(ticks as usize);
-        for batch in frames.chunks(chunk) {
-            let tick = start + 60;
+        for (i, batch) in frames.chunks(chunk).enumerate() {
+            let tick = i as u64 + 60;
             let now = tick as f64;
             let heard_frames = batch.iter().map(|&(src, seq, t_fix, e, no, h, u, t_heard)| {
                 let s = SharedState {
@@ -181,7 +180,6 @@ proptest! {
                 prop_assert!(s.t_fix_s <= now + 1.0 + 1e-9);
                 prop_assert!(now - s.t_fix_s <= 30.0 + 1e-9);
             }
-            start += 1;
         }
     }
 }
