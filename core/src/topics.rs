@@ -269,6 +269,31 @@ pub struct FormationMsg {
     pub estimate_age_s: Option<f64>,
     /// No fix for longer than `leader_timeout_s`: holding heading at the mission speed.
     pub lost: bool,
+    /// The follower's navigation is older than the agent's `NAV_STALE_PERIODS` control
+    /// periods: a fault (absent when false, so healthy reports are unchanged).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub nav_stale: bool,
+    /// Received states the agent rejected so far (out of the time window or range;
+    /// absent when none).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub rejected_states: u64,
+}
+
+/// The largest bus payload a process parses: every payload of `core::topics` is well under
+/// a kilobyte, a `Batch` of a tick's frames a few; Zenoh itself would carry up to 1 GiB.
+pub const MAX_PAYLOAD_BYTES: usize = 64 * 1024;
+
+/// Parses a bus payload as `T`, or `None`: a payload over [`MAX_PAYLOAD_BYTES`] is
+/// refused by its length, before any parsing, and one that is not UTF-8 JSON of `T`.
+pub fn parse_payload<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Option<T> {
+    if bytes.len() > MAX_PAYLOAD_BYTES {
+        return None;
+    }
+    serde_json::from_slice(bytes).ok()
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 /// A vehicle state as JSON (agent to gateway, gateway to agent).
@@ -472,6 +497,11 @@ mod tests {
                 .unwrap();
         let s = old.to_setpoint(5.0, Point::new(0.0, 0.0));
         assert_eq!((s.mode, s.valid_until_s), (SetpointMode::Track, 15.0));
+        // The size bound: 10 MB of valid JSON is refused unparsed, a small one parses.
+        let huge = format!("{{\"pad\":\"{}\",\"t_s\":1.0,\"e_m\":0.0,\"n_m\":0.0,\"heading_deg\":0.0,\"speed_mps\":0.0}}", "x".repeat(10_000_000));
+        assert!(parse_payload::<NavMsg>(huge.as_bytes()).is_none());
+        let small = serde_json::to_vec(&nav).unwrap();
+        assert!(parse_payload::<NavMsg>(&small).is_some());
         let f = serde_json::to_value(FormationMsg {
             t_s: 1.0,
             leader: "auv1".into(),
@@ -479,11 +509,21 @@ mod tests {
             ey_m: Some(0.5),
             estimate_age_s: None,
             lost: false,
+            nav_stale: false,
+            rejected_states: 0,
         })
         .unwrap();
         assert_eq!(f["leader"], "auv1");
         assert!(f["ex_m"].is_null() && f["estimate_age_s"].is_null());
         assert_eq!(f["ey_m"], 0.5);
         assert_eq!(f["lost"], false);
+        // The fault fields appear only when there is a fault.
+        assert!(f.get("nav_stale").is_none() && f.get("rejected_states").is_none());
+        let mut faulty: FormationMsg = serde_json::from_value(f).unwrap();
+        faulty.nav_stale = true;
+        faulty.rejected_states = 2;
+        let f = serde_json::to_value(&faulty).unwrap();
+        assert_eq!(f["nav_stale"], true);
+        assert_eq!(f["rejected_states"], 2);
     }
 }
