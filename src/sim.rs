@@ -86,7 +86,7 @@ pub fn run(mission: &Mission, codec: &Codec) -> RunLog {
             let out = agents[i].step(t, &seen[i], &accepted[i]);
             setpoints[i] = Some(SetpointMsg::from(&out.setpoint).to_setpoint(ttl, navs[i].pos));
             if follower[i] {
-                rec.report(i, t, out.estimate_age_s);
+                rec.report(i, t, out.estimate_age_s, out.lost);
             }
         }
         world.set(t, &setpoints);

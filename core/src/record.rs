@@ -21,6 +21,11 @@ pub struct Sample {
     /// Age of the leader state the vehicle's agent is using (followers; `None` before
     /// the first fix and for the top leader).
     pub estimate_age_s: Option<f64>,
+    /// The follower's agent reports it lost (no state from its leader for
+    /// `leader_timeout_s`).
+    pub lost: bool,
+    /// Its autopilot is stopped because its `track` setpoint expired.
+    pub setpoint_expired: bool,
 }
 
 /// Why a frame did not reach an agent.
@@ -228,6 +233,90 @@ pub struct Summary {
     /// How the multi-process run went (`shoal up` only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub runtime: Option<RuntimeStats>,
+    pub safety: SafetySummary,
+}
+
+/// `summary.json`'s `safety`: what the envelope saw over the whole run (`settle_s` not
+/// applied), from the true positions.
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct SafetySummary {
+    /// The smallest true distance between any two vehicles, when, and which two
+    /// (`null` with a single vehicle).
+    pub min_distance_m: Option<f64>,
+    pub min_distance_pair: Option<[String; 2]>,
+    pub min_distance_t_s: Option<f64>,
+    /// Vehicle-seconds outside the geofence, and the farthest any was outside (m).
+    pub geofence_outside_s: f64,
+    pub geofence_max_outside_m: f64,
+    /// Every follower: how long and how many times it was lost.
+    pub lost: BTreeMap<String, LostCount>,
+    /// When an abort took effect (`null`: none).
+    pub aborted_at_s: Option<f64>,
+    /// Every follower: how many times its autopilot dropped an expired setpoint.
+    pub expired_setpoints: BTreeMap<String, u64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct LostCount {
+    pub seconds: f64,
+    pub episodes: u64,
+}
+
+/// The run's safety figures (see [`SafetySummary`]).
+pub fn safety(mission: &Mission, log: &RunLog) -> SafetySummary {
+    let n = mission.vehicles.len();
+    let cp = mission.sim.control_period_s;
+    let mut out = SafetySummary::default();
+    let mut best: Option<(f64, usize, usize, usize)> = None;
+    let fence = mission.safety.geofence.as_deref();
+    for k in 0..log.ticks() {
+        for a in 0..n {
+            let pa = log.sample(k, a).pos;
+            for b in a + 1..n {
+                let d = pa.distance(log.sample(k, b).pos);
+                if best.is_none_or(|(bd, ..)| d < bd) {
+                    best = Some((d, a, b, k));
+                }
+            }
+            if let Some(poly) = fence {
+                let out_m = crate::geometry::outside_distance(poly, pa);
+                if out_m > 0.0 {
+                    out.geofence_outside_s += cp;
+                    out.geofence_max_outside_m = out.geofence_max_outside_m.max(out_m);
+                }
+            }
+        }
+    }
+    if let Some((d, a, b, k)) = best {
+        out.min_distance_m = Some(round4(d));
+        out.min_distance_pair = Some([
+            mission.vehicles[a].id.clone(),
+            mission.vehicles[b].id.clone(),
+        ]);
+        out.min_distance_t_s = Some(round4(mission.tick_time(k as u64)));
+    }
+    out.geofence_outside_s = round4(out.geofence_outside_s);
+    out.geofence_max_outside_m = round4(out.geofence_max_outside_m);
+    for (i, v) in mission.vehicles.iter().enumerate() {
+        if !matches!(v.role, Role::Follower(_)) {
+            continue;
+        }
+        let (mut lost, mut expired) = (LostCount::default(), 0u64);
+        let (mut was_lost, mut was_expired) = (false, false);
+        for k in 0..log.ticks() {
+            let s = log.sample(k, i);
+            if s.lost {
+                lost.seconds += cp;
+                lost.episodes += u64::from(!was_lost);
+            }
+            expired += u64::from(s.setpoint_expired && !was_expired);
+            (was_lost, was_expired) = (s.lost, s.setpoint_expired);
+        }
+        lost.seconds = round4(lost.seconds);
+        out.lost.insert(v.id.clone(), lost);
+        out.expired_setpoints.insert(v.id.clone(), expired);
+    }
+    out
 }
 
 /// Figures of a multi-process run.
@@ -320,6 +409,7 @@ pub fn analyse(mission: &Mission, log: &RunLog) -> Report {
             links,
             restarts: BTreeMap::new(),
             runtime: None,
+            safety: safety(mission, log),
         },
         series,
     }

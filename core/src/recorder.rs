@@ -14,6 +14,7 @@ struct Slot {
     nav: Option<Sample>,
     /// `Some(age)` once the follower's formation report of this tick arrived.
     age: Option<Option<f64>>,
+    lost: bool,
 }
 
 #[derive(Debug, Clone)]
@@ -64,6 +65,8 @@ impl Recorder {
                 heading: nav.heading,
                 speed_mps: nav.speed_mps,
                 estimate_age_s: None,
+                lost: false,
+                setpoint_expired: msg.setpoint_expired,
             });
             self.latest_t = self.latest_t.max(msg.t_s);
         }
@@ -72,13 +75,15 @@ impl Recorder {
 
     /// Follower `i`'s formation report.
     pub fn formation(&mut self, i: usize, msg: &FormationMsg) {
-        self.report(i, msg.t_s, msg.estimate_age_s);
+        self.report(i, msg.t_s, msg.estimate_age_s, msg.lost);
     }
 
-    /// Follower `i`'s estimate age as its formation report of mission time `t_s` gives it.
-    pub fn report(&mut self, i: usize, t_s: f64, estimate_age_s: Option<f64>) {
+    /// Follower `i`'s estimate age and whether it is lost, as its formation report of
+    /// mission time `t_s` gives them.
+    pub fn report(&mut self, i: usize, t_s: f64, estimate_age_s: Option<f64>, lost: bool) {
         if let Some(s) = self.slot(t_s, i) {
             s.age = Some(estimate_age_s);
+            s.lost = lost;
         }
         self.advance();
     }
@@ -130,6 +135,8 @@ impl Recorder {
                 heading: v.start.heading,
                 speed_mps: v.start.speed_mps,
                 estimate_age_s: None,
+                lost: false,
+                setpoint_expired: false,
             })
             .collect();
         let mut prev_age: Vec<Option<(f64, Option<f64>)>> = vec![None; n];
@@ -144,6 +151,7 @@ impl Recorder {
                         prev[i]
                     }
                 };
+                s.lost = slot.lost || (fill && slot.age.is_none() && prev[i].lost);
                 s.estimate_age_s = match slot.age {
                     Some(age) => {
                         prev_age[i] = Some((t, age));

@@ -1,0 +1,122 @@
+//! The safety envelope from outside, in `shoal sim`: the `[safety]` section is read and
+//! checked, and `summary.json`'s `safety` object reports what the run did (the true
+//! distances between vehicles, the time outside the geofence, lost followers, expired
+//! setpoints).
+
+use std::fs;
+use std::process::{Command, Output};
+
+mod common;
+use common::*;
+
+fn shoal(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(args)
+        .current_dir(root())
+        .output()
+        .unwrap()
+}
+
+/// fig2-constrained's two vehicles with a `[safety]` section.
+fn mission(safety: &str) -> String {
+    let base = fs::read_to_string(root().join("configs/paper/fig2-constrained.toml")).unwrap();
+    // The key file is relative to the mission file: point at the committed one.
+    let key = root().join("configs/keys/test.key");
+    let base = base.replace(
+        "\"../keys/test.key\"",
+        &format!("{:?}", key.display().to_string()),
+    );
+    format!("{base}\n[safety]\n{safety}\n")
+}
+
+#[test]
+fn the_summary_reports_distances_fence_time_lost_followers_and_expiries() {
+    let s = Scratch::new("safety-summary");
+    let file = s.path("m.toml");
+    // A fence that the follower starts 10 m outside of (it starts at (-40, 0)).
+    fs::write(
+        &file,
+        mission("geofence = [[-30.0, -50.0], [400.0, -50.0], [400.0, 500.0], [-30.0, 500.0]]"),
+    )
+    .unwrap();
+    let out = s.path("run");
+    let o = shoal(&[
+        "sim",
+        file.to_str().unwrap(),
+        "-q",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sum = summary(&out);
+    let sf = &sum["safety"];
+    assert_eq!(sf["min_distance_pair"], serde_json::json!(["auv1", "auv2"]));
+    let d = sf["min_distance_m"].as_f64().unwrap();
+    // The paper's mission brings the follower close to its leader in the turn.
+    assert!(d > 0.0 && d < 20.0, "{sf}");
+    let t = sf["min_distance_t_s"].as_f64().unwrap();
+    assert!((190.0..260.0).contains(&t), "closest in the turn: {sf}");
+    let outside = sf["geofence_outside_s"].as_f64().unwrap();
+    let worst = sf["geofence_max_outside_m"].as_f64().unwrap();
+    assert!(outside > 0.5 && outside < 60.0, "{sf}");
+    assert!((9.0..=10.5).contains(&worst), "it started 10 m out: {sf}");
+    assert_eq!(
+        sf["lost"]["auv2"],
+        serde_json::json!({"seconds": 0.0, "episodes": 0})
+    );
+    assert_eq!(sf["expired_setpoints"]["auv2"], 0);
+    assert!(sf["aborted_at_s"].is_null());
+}
+
+#[test]
+fn a_waypoint_outside_the_fence_is_refused_and_bad_safety_fields_are_named() {
+    let s = Scratch::new("safety-bad");
+    let file = s.path("m.toml");
+    let out = s.path("run");
+    for (safety, wants) in [
+        (
+            // The leader's first waypoint, (300, 0), is east of this fence.
+            "geofence = [[-100.0, -100.0], [200.0, -100.0], [200.0, 500.0], [-100.0, 500.0]]",
+            &["vehicle[0].waypoints[0]: (300, 0) is outside safety.geofence"][..],
+        ),
+        (
+            "on_end = \"continue\"\nsetpoint_ttl_s = -1.0\ngeofence = [[0.0, 0.0], [1.0, 1.0]]\n\
+             [[safety.abort]]\nat_s = 10.0\nfrom = \"auv9\"",
+            &[
+                "safety.on_end: expected \"hold\" or \"stop\"",
+                "safety.setpoint_ttl_s: must be positive",
+                "safety.geofence: a polygon needs at least 3 corners",
+                "safety.abort[0].from: no vehicle \"auv9\"",
+            ][..],
+        ),
+    ] {
+        fs::write(&file, mission(safety)).unwrap();
+        let o = shoal(&[
+            "sim",
+            file.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(2));
+        let err = String::from_utf8_lossy(&o.stderr);
+        for want in wants {
+            assert!(err.contains(want), "{want} in:\n{err}");
+        }
+        assert!(!out.exists(), "bad input creates no run folder");
+    }
+}
+
+#[test]
+fn slots_closer_than_the_separation_are_warned_about() {
+    let s = Scratch::new("safety-slots");
+    let file = s.path("m.toml");
+    fs::write(&file, mission("min_separation_m = 40.0")).unwrap();
+    let o = shoal(&["check", file.to_str().unwrap()]);
+    assert!(o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    // D = (-20, -30): the follower's slot is 36.1 m from its leader.
+    assert!(
+        err.contains("the slots of auv1 and auv2 are 36.1 m apart, closer than safety.min_separation_m (40 m)"),
+        "{err}"
+    );
+}
