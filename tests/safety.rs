@@ -120,3 +120,42 @@ fn slots_closer_than_the_separation_are_warned_about() {
         "{err}"
     );
 }
+
+#[test]
+fn a_follower_lost_for_200_s_in_a_turn_holds_inside_the_fence_and_rejoins() {
+    let s = Scratch::new("safety-lost");
+    let out = s.path("run");
+    let o = shoal(&[
+        "sim",
+        "configs/safety/lost-in-turn.toml",
+        "-q",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sum = summary(&out);
+    let sf = &sum["safety"];
+    // The last fix before the outage is from 80 s: lost from 140 s until the fix at
+    // 300 s, once.
+    assert_eq!(sf["lost"]["auv2"]["episodes"], 1, "{sf}");
+    let lost = sf["lost"]["auv2"]["seconds"].as_f64().unwrap();
+    assert!((150.0..170.0).contains(&lost), "{sf}");
+    assert_eq!(sf["geofence_outside_s"], 0.0, "{sf}");
+    assert!(sf["min_distance_m"].as_f64().unwrap() >= 10.0, "{sf}");
+    // It held: it moved little while lost, and it is back in its slot at the end.
+    let trace = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+    let at = |t: &str| -> (f64, f64) {
+        let row = trace
+            .lines()
+            .find(|l| l.starts_with(&format!("{t},auv2,")))
+            .unwrap();
+        let f: Vec<&str> = row.split(',').collect();
+        (f[2].parse().unwrap(), f[3].parse().unwrap())
+    };
+    let (a, b) = (at("150.000"), at("290.000"));
+    assert!(
+        (a.0 - b.0).hypot(a.1 - b.1) < 30.0,
+        "held near {a:?}, was at {b:?}"
+    );
+    assert!(sum["followers"]["auv2"]["final_error_m"].as_f64().unwrap() < 2.0);
+}

@@ -8,6 +8,7 @@ use shoal_core::mission::SafetyAction;
 use shoal_core::mission::{FollowerSpec, Mission, Role};
 use shoal_core::state::{Nav, Setpoint, SetpointMode, SharedState};
 use shoal_core::waypoint::WaypointTracker;
+use shoal_core::Point;
 
 use crate::guidance;
 use crate::predictor::{predict, LeaderPlan};
@@ -42,6 +43,8 @@ pub struct Output {
 /// stopped or froze, and steering by it would steer by where the vehicle was.
 pub const NAV_STALE_PERIODS: f64 = 3.0;
 
+// One per vehicle, never in a collection that the size difference would bloat.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 enum Kind {
     Leader {
@@ -57,6 +60,8 @@ enum Kind {
         last: Option<SharedState>,
         /// Heading held while there is no usable leader state.
         hold_heading: Option<f64>,
+        /// Where it was when it became lost (what `on_lost = "hold"` loiters around).
+        lost_at: Option<Point>,
     },
 }
 
@@ -77,6 +82,8 @@ pub struct Agent {
     setpoint_ttl_s: f64,
     /// What it commands at mission end and on abort (`safety.on_end`).
     on_end: SafetyAction,
+    /// What it does once lost (`safety.on_lost`).
+    on_lost: SafetyAction,
     /// The time window and period a state and the navigation are checked against.
     max_age_s: f64,
     clock_skew_s: f64,
@@ -119,6 +126,7 @@ impl Agent {
                 top_speed: mission.top_leader_speed(index),
                 last: None,
                 hold_heading: None,
+                lost_at: None,
             },
         };
         let mut a = Agent {
@@ -129,6 +137,7 @@ impl Agent {
             reference: None,
             setpoint_ttl_s: mission.safety.setpoint_ttl_s,
             on_end: mission.safety.on_end,
+            on_lost: mission.safety.on_lost,
             max_age_s: mission.link.max_age_s,
             clock_skew_s: mission.link.clock_skew_s,
             control_period_s: mission.sim.control_period_s,
@@ -210,12 +219,13 @@ impl Agent {
         // A NaN time of fix is stale too.
         let nav_stale =
             nav.t_s.is_nan() || now - nav.t_s > NAV_STALE_PERIODS * self.control_period_s;
-        let (heading, speed, formation, lost) = match &mut self.kind {
+        let on_lost = self.on_lost;
+        let (heading, speed, formation, lost, mode) = match &mut self.kind {
             Kind::Leader { tracker, speed_mps } => {
                 tracker.update(nav.pos);
                 let c = tracker.course(nav.pos);
                 self.frame_angle = c;
-                (c, *speed_mps, None, false)
+                (c, *speed_mps, None, false, SetpointMode::Track)
             }
             Kind::Follower {
                 spec,
@@ -223,9 +233,16 @@ impl Agent {
                 top_speed,
                 last,
                 hold_heading,
+                lost_at,
             } => {
-                let usable = last.filter(|s| now - s.t_fix_s <= spec.leader_timeout_s);
-                match usable {
+                let fresh = last.filter(|s| now - s.t_fix_s <= spec.leader_timeout_s);
+                let lost = last.is_some() && fresh.is_none();
+                // A lost follower told to continue keeps steering by its estimate.
+                let steer_by = fresh.or(last.filter(|_| on_lost == SafetyAction::Continue));
+                if !lost {
+                    *lost_at = None;
+                }
+                match steer_by {
                     Some(s) => {
                         *hold_heading = None;
                         let est = predict(spec.predictor, plan.as_ref(), &s, now);
@@ -245,26 +262,42 @@ impl Agent {
                             ey,
                             estimate_age_s: est.age_s,
                         };
-                        (h, u, Some(view), false)
+                        (h, u, Some(view), lost, SetpointMode::Track)
+                    }
+                    None if lost => {
+                        // Lost (no state for leader_timeout_s): `on_lost`, until a fix
+                        // returns. It has no frame to give its own followers.
+                        self.reference = None;
+                        let mode = match on_lost {
+                            SafetyAction::Stop => SetpointMode::Stop,
+                            _ => SetpointMode::Hold(*lost_at.get_or_insert(nav.pos)),
+                        };
+                        (nav.heading, 0.0, None, true, mode)
                     }
                     None => {
-                        // Before the first fix, or lost: hold the current heading at the
-                        // top leader's mission speed until a fix returns.
+                        // Before the first fix: hold the current heading at the top
+                        // leader's mission speed until it comes.
                         self.reference = None;
                         let h = *hold_heading.get_or_insert(nav.heading);
-                        (h, *top_speed, None, last.is_some())
+                        (h, *top_speed, None, false, SetpointMode::Track)
                     }
                 }
             }
         };
+        // A vehicle whose own navigation has gone stale is stopped: nothing it would
+        // steer by can be trusted.
+        let mode = if nav_stale { SetpointMode::Stop } else { mode };
         self.commanded_speed = speed;
         Output {
             setpoint: Setpoint {
                 t_s: now,
                 heading,
                 speed_mps: speed,
-                mode: SetpointMode::Track,
-                valid_until_s: now + self.setpoint_ttl_s,
+                mode,
+                valid_until_s: match mode {
+                    SetpointMode::Track => now + self.setpoint_ttl_s,
+                    _ => f64::INFINITY,
+                },
             },
             formation,
             lost,
@@ -497,32 +530,75 @@ leader_timeout_s = 50.0
         assert!(!g.receive(ls), "auv3 follows auv2, not auv1");
     }
 
-    #[test]
-    fn a_follower_with_an_old_fix_is_lost_and_holds_its_heading() {
-        let m = Mission::parse(MISSION).unwrap();
+    /// auv3 (timeout 50 s) with a fix from auv2 at 0 s, stepped at 50 s (not lost)
+    /// and at 50.1 s (lost) from (0, 0) heading 33°; then a fix at 51 s.
+    fn lose_and_rejoin(on_lost: &str) -> (Output, Output, Output, Option<SharedState>) {
+        let m = Mission::parse(&format!("{MISSION}\n[safety]\non_lost = \"{on_lost}\"\n")).unwrap();
         let mut f = Agent::new(&m, 2);
-        // auv2 has no fix yet: it has no frame to give and sends nothing.
         let mut auv2 = Agent::new(&m, 1);
+        // auv2 has no fix yet: it has no frame to give and sends nothing.
         assert_eq!(auv2.broadcast(0, 0.0, &nav(0.0, -20.0, 30.0, 90.0)), None);
         let ls = Agent::new(&m, 0)
             .broadcast(0, 0.0, &nav(0.0, 0.0, 0.0, 90.0))
             .unwrap();
-        auv2.receive(ls);
-        auv2.step(0.0, &nav(0.0, -20.0, 30.0, 90.0), &[]);
+        auv2.step(0.0, &nav(0.0, -20.0, 30.0, 90.0), &[ls]);
         let mut s = auv2
             .broadcast(0, 0.0, &nav(0.0, -20.0, 30.0, 90.0))
             .unwrap();
-        f.receive(s);
-        assert!(!f.step(50.0, &nav(50.0, 0.0, 0.0, 33.0), &[]).lost);
-        assert_eq!(f.estimate_age(50.0), Some(50.0));
-        let out = f.step(50.1, &nav(50.1, 0.0, 0.0, 33.0), &[]);
-        assert!(out.lost && out.formation.is_none());
-        assert_eq!(f.estimate_age(50.1), None, "no state is in use once lost");
-        assert_eq!(f.broadcast(501, 50.1, &nav(50.1, 0.0, 0.0, 33.0)), None);
-        assert!((out.setpoint.heading.to_degrees() - 33.0).abs() < 1e-9);
+        let before = f.step(50.0, &nav(50.0, 0.0, 0.0, 33.0), &[s]);
+        let lost = f.step(50.1, &nav(50.1, 0.0, 0.0, 33.0), &[]);
+        let sent = f.broadcast(501, 50.1, &nav(50.1, 0.0, 0.0, 33.0));
         s.t_fix_s = 51.0;
-        f.receive(s);
-        assert!(!f.step(51.0, &nav(51.0, 0.0, 0.0, 33.0), &[]).lost);
+        let back = f.step(51.0, &nav(51.0, 5.0, 5.0, 33.0), &[s]);
+        (before, lost, back, sent)
+    }
+
+    #[test]
+    fn a_lost_follower_takes_on_lost_and_rejoins_when_a_fix_returns() {
+        for on_lost in ["hold", "stop", "continue"] {
+            let (before, lost, back, sent) = lose_and_rejoin(on_lost);
+            assert!(!before.lost && before.setpoint.mode == SetpointMode::Track);
+            assert!(lost.lost, "{on_lost}: lost after leader_timeout_s");
+            match on_lost {
+                "hold" => {
+                    assert_eq!(lost.setpoint.mode, SetpointMode::Hold(Point::new(0.0, 0.0)));
+                    assert_eq!(
+                        lost.setpoint.valid_until_s,
+                        f64::INFINITY,
+                        "hold never expires"
+                    );
+                }
+                "stop" => assert_eq!(lost.setpoint.mode, SetpointMode::Stop),
+                _ => {
+                    // Keeps steering by its estimate, and keeps reporting it.
+                    assert_eq!(lost.setpoint.mode, SetpointMode::Track);
+                    assert!(lost.formation.is_some() && lost.setpoint.speed_mps > 0.0);
+                }
+            }
+            if on_lost != "continue" {
+                assert!(lost.formation.is_none(), "{on_lost}: no estimate in use");
+                assert_eq!(
+                    sent, None,
+                    "a lost follower has no frame to give its followers"
+                );
+            }
+            assert!(
+                !back.lost && back.setpoint.mode == SetpointMode::Track,
+                "{on_lost}: rejoined"
+            );
+            assert!(back.formation.is_some());
+        }
+    }
+
+    #[test]
+    fn stale_navigation_stops_the_vehicle() {
+        let m = Mission::parse(MISSION).unwrap();
+        let mut a = Agent::new(&m, 0);
+        let out = a.step(10.0, &nav(9.0, 0.0, 0.0, 90.0), &[]);
+        assert!(out.nav_stale);
+        assert_eq!(out.setpoint.mode, SetpointMode::Stop);
+        let out = a.step(10.1, &nav(10.1, 0.0, 0.0, 90.0), &[]);
+        assert_eq!(out.setpoint.mode, SetpointMode::Track);
     }
 
     #[test]
