@@ -105,9 +105,13 @@ pub fn vehicle_index(m: &Mission, file: &Path, id: &str) -> Result<usize, Failur
 /// peer of tcp/127.0.0.1:7447 that listens nowhere. Multicast scouting is always off.
 pub fn zenoh_config(file: Option<&Path>, connect: Option<&str>) -> Result<zenoh::Config> {
     let mut c = match file {
-        Some(f) => zenoh::Config::from_file(f)
-            .map_err(|e| anyhow!("{e}"))
-            .with_context(|| format!("{}: not a usable Zenoh config", f.display()))?,
+        Some(f) => {
+            let mut c = zenoh::Config::from_file(f)
+                .map_err(|e| anyhow!("{e}"))
+                .with_context(|| format!("{}: not a usable Zenoh config", f.display()))?;
+            tls_paths_beside(&mut c, f)?;
+            c
+        }
         None => {
             let mut c = zenoh::Config::default();
             let (mode, ep) = match connect {
@@ -122,6 +126,34 @@ pub fn zenoh_config(file: Option<&Path>, connect: Option<&str>) -> Result<zenoh:
     };
     set(&mut c, "scouting/multicast/enabled", "false")?;
     Ok(c)
+}
+
+/// The certificate and key paths of a config's TLS section.
+pub const TLS_PATH_KEYS: [&str; 5] = [
+    "transport/link/tls/root_ca_certificate",
+    "transport/link/tls/listen_certificate",
+    "transport/link/tls/listen_private_key",
+    "transport/link/tls/connect_certificate",
+    "transport/link/tls/connect_private_key",
+];
+
+/// Makes the relative TLS paths of the config read from `file` relative to that file
+/// (Zenoh would take them relative to the working directory), so a fleet folder from
+/// `shoal fleet init` works wherever it is copied and whatever directory a unit starts in.
+fn tls_paths_beside(c: &mut zenoh::Config, file: &Path) -> Result<()> {
+    let dir = file.parent().unwrap_or(Path::new("."));
+    for key in TLS_PATH_KEYS {
+        let Ok(json) = c.get_json(key) else { continue };
+        let Ok(Some(p)) = serde_json::from_str::<Option<String>>(&json) else {
+            continue;
+        };
+        if Path::new(&p).is_relative() {
+            let abs = dir.join(&p);
+            let value = serde_json::to_string(&abs.to_string_lossy())?;
+            set(c, key, &value)?;
+        }
+    }
+    Ok(())
 }
 
 pub fn set(c: &mut zenoh::Config, key: &str, json5: &str) -> Result<()> {
