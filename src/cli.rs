@@ -1,5 +1,5 @@
 //! The `shoal` command line: argument parsing, exit statuses and dispatch. Bad input
-//! (unreadable or invalid mission or key file, bad flag, unusable run folder) exits 2
+//! (unreadable or invalid mission or key file, bad flag, unusable run or fleet folder) exits 2
 //! having started nothing; any other failure exits 1.
 
 use std::path::PathBuf;
@@ -93,6 +93,15 @@ enum Command {
     ChannelSim(crate::runtime::channel_sim::ChannelSimArgs),
     /// A standalone Zenoh router for multi-host runs (vehicle hosts, shore station).
     Router(crate::runtime::router::RouterArgs),
+    /// A fleet's credentials and configuration: `shoal fleet init DIR --vehicle
+    /// ID=ADDR... --shore ADDR [--water ADDR]` writes a fleet CA, a certificate and key
+    /// per host, the acoustic fleet key, every host's Zenoh router config (TLS with
+    /// client certificates between hosts, access control by certificate name) and a
+    /// systemd unit per process.
+    Fleet {
+        #[command(subcommand)]
+        command: crate::fleet::FleetCommand,
+    },
     /// A UWM2000 modem emulated on a pseudo-terminal (the same as the `uwm2000-emu`
     /// binary).
     #[command(name = "uwm2000-emu")]
@@ -176,6 +185,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 Err(Failure::Reported)
             }
         }
+        Some(Command::Fleet { command }) => crate::fleet::run(command),
         Some(Command::Bench { mission, seconds }) => {
             let lm = load_mission(&mission).map_err(Failure::BadInput)?;
             if !seconds.is_finite() || seconds <= 0.0 {

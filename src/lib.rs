@@ -1,5 +1,5 @@
-//! The shoal shells: the `shoal` command line (sim, bench, up, and the runtime
-//! processes), the Zenoh runtime, the lockstep simulator that
+//! The shoal shells: the `shoal` command line (sim, bench, up, fleet, and the runtime
+//! processes), the fleet generator, the Zenoh runtime, the lockstep simulator that
 //! composes the agent, gateway and channel-sim cores, the mission and key loader, and
 //! the run-folder writer.
 
@@ -7,6 +7,7 @@ pub mod bench;
 pub mod bus;
 pub mod cli;
 pub mod error;
+pub mod fleet;
 pub mod link;
 pub mod output;
 pub mod plots;
