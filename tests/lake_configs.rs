@@ -1,19 +1,19 @@
-//! The lake-trial Zenoh configs spell the bus vocabulary out by hand (a router reads
-//! only its JSON5 file); this checks that what they keep on a vehicle, and what they
-//! let cross to other hosts, is exactly what `shoal_core::topics` says.
+//! The routers' access control, as `shoal fleet init` writes it (the committed
+//! configs/lake-trial/ and a fresh fleet with a water host), checked against
+//! `shoal_core::topics`: what each identity may do is exactly what the trust model
+//! says, key by key, so neither the generator nor the key lists can drift from it.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
+use std::process::Command;
 
 use serde_json::Value;
-use shoal_core::topics;
+use shoal_core::topics::{self, ALL_ACOUSTIC, ALL_NAV, ALL_SETPOINT};
 
-/// The shore router joins the vehicles and the bench router serves one host: neither
-/// has another host to keep keys from, so neither has access control.
-const WITHOUT_ACCESS_CONTROL: [&str; 2] = ["shore", "bench"];
+mod common;
+use common::*;
 
-/// Every message kind that carries a key's data or asks for it: a vehicle-local key
-/// must be denied all of them, or a subscription or a query would still leak it.
+/// Every message kind that carries a key's data or asks for it.
 const DATA_MESSAGES: [&str; 6] = [
     "put",
     "delete",
@@ -23,32 +23,23 @@ const DATA_MESSAGES: [&str; 6] = [
     "declare_queryable",
 ];
 
-struct Config {
-    name: String,
-    text: String,
-    json: Value,
+/// (flow, message, key expression) an identity is granted.
+type Grants = BTreeSet<(String, String, String)>;
+
+fn grants<S: AsRef<str>>(flows: &[S], messages: &[S], keys: &[S]) -> Grants {
+    let mut g = Grants::new();
+    for f in flows {
+        for m in messages {
+            for k in keys {
+                let own = |s: &S| s.as_ref().to_string();
+                g.insert((own(f), own(m), own(k)));
+            }
+        }
+    }
+    g
 }
 
-fn configs() -> Vec<Config> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/lake-trial");
-    let mut out: Vec<Config> = std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "json5"))
-        .map(|p| {
-            let text = std::fs::read_to_string(&p).unwrap();
-            let json = json5::from_str(&text)
-                .unwrap_or_else(|e| panic!("{}: not JSON5: {e}", p.display()));
-            let name = p.file_stem().unwrap().to_string_lossy().into_owned();
-            Config { name, text, json }
-        })
-        .collect();
-    out.sort_by(|a, b| a.name.cmp(&b.name));
-    assert!(out.len() >= 3, "the lake-trial configs are missing");
-    out
-}
-
-fn strings(v: &Value, what: &str) -> BTreeSet<String> {
+fn strings(v: &Value, what: &str) -> Vec<String> {
     v.as_array()
         .unwrap_or_else(|| panic!("{what} is not a list"))
         .iter()
@@ -56,123 +47,289 @@ fn strings(v: &Value, what: &str) -> BTreeSet<String> {
         .collect()
 }
 
-/// A rule's key expressions in wildcard form: a key written for the file's own
-/// vehicle (`shoal/auv1/state` in auv1.json5) stands for that vehicle's instance.
-fn wildcard_keys(rule: &Value, vehicle: &str, what: &str) -> BTreeSet<String> {
-    strings(&rule["key_exprs"], what)
-        .into_iter()
-        .map(|k| {
-            let own = format!("shoal/{vehicle}/");
-            match k.strip_prefix(&own) {
-                Some(rest) => format!("shoal/*/{rest}"),
-                None => k,
+fn read(dir: &Path, name: &str) -> Value {
+    let p = dir.join(name);
+    let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    json5::from_str(&text).unwrap_or_else(|e| panic!("{}: not JSON5: {e}", p.display()))
+}
+
+/// A router config's grants per subject id, and its subjects.
+struct Acl {
+    by_subject: BTreeMap<String, Grants>,
+    subjects: BTreeMap<String, Value>,
+}
+
+fn acl(c: &Value, f: &str) -> Acl {
+    let acl = &c["access_control"];
+    assert_eq!(acl["enabled"], true, "{f}");
+    // Whatever is not granted below is refused: the attacker of the issue connected
+    // with an id nobody named and got everything.
+    assert_eq!(acl["default_permission"], "deny", "{f}");
+    let rules: BTreeMap<String, &Value> = acl["rules"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| (r["id"].as_str().unwrap().to_string(), r))
+        .collect();
+    let subjects: BTreeMap<String, Value> = acl["subjects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| (s["id"].as_str().unwrap().to_string(), s.clone()))
+        .collect();
+    let mut by_subject: BTreeMap<String, Grants> = BTreeMap::new();
+    for p in acl["policies"].as_array().unwrap() {
+        for s in strings(&p["subjects"], "subjects") {
+            assert!(subjects.contains_key(&s), "{f}: no subject {s}");
+            for r in strings(&p["rules"], "rules") {
+                let r = rules[&r];
+                assert_eq!(
+                    r["permission"], "allow",
+                    "{f}: deny-by-default has no deny rules"
+                );
+                let flows = strings(&r["flows"], "flows");
+                let msgs = strings(&r["messages"], "messages");
+                let keys = strings(&r["key_exprs"], "key_exprs");
+                by_subject
+                    .entry(s.clone())
+                    .or_default()
+                    .extend(grants(&flows, &msgs, &keys));
             }
-        })
+        }
+    }
+    Acl {
+        by_subject,
+        subjects,
+    }
+}
+
+fn telemetry_and_local() -> Vec<&'static str> {
+    topics::TELEMETRY
+        .iter()
+        .chain(&topics::VEHICLE_LOCAL)
+        .copied()
         .collect()
 }
 
-fn set(keys: &[&str]) -> BTreeSet<String> {
-    keys.iter().map(|k| k.to_string()).collect()
+/// A subject of this host's own processes: plain TCP on loopback, nothing else.
+fn assert_local(s: &Value, f: &str) {
+    assert_eq!(s["interfaces"], serde_json::json!(["lo"]), "{f}");
+    assert_eq!(s["link_protocols"], serde_json::json!(["tcp"]), "{f}");
+    assert!(s["cert_common_names"].is_null(), "{f}");
 }
 
-#[test]
-fn vehicle_routers_keep_exactly_the_vehicle_local_keys() {
-    let all = configs();
-    let trial_ids: BTreeMap<&str, &str> = all
+/// A subject named by fleet certificate, over TLS only.
+fn assert_cert(s: &Value, names: &[&str], f: &str) {
+    let mut got = strings(&s["cert_common_names"], "cert_common_names");
+    got.sort();
+    let mut want: Vec<String> = names.iter().map(|n| n.to_string()).collect();
+    want.sort();
+    assert_eq!(got, want, "{f}");
+    assert_eq!(s["link_protocols"], serde_json::json!(["tls"]), "{f}");
+    assert!(
+        s["interfaces"].is_null(),
+        "{f}: a certificate, wherever it comes from"
+    );
+}
+
+fn assert_tls(c: &Value, host: &str, f: &str) {
+    let tls = &c["transport"]["link"]["tls"];
+    assert_eq!(tls["root_ca_certificate"], "ca.pem", "{f}");
+    for k in ["listen_certificate", "connect_certificate"] {
+        assert_eq!(tls[k], format!("{host}.pem"), "{f}: {k}");
+    }
+    for k in ["listen_private_key", "connect_private_key"] {
+        assert_eq!(tls[k], format!("{host}.key"), "{f}: {k}");
+    }
+    assert_eq!(tls["enable_mtls"], true, "{f}");
+    assert_eq!(tls["verify_name_on_connect"], true, "{f}");
+    let max = c["transport"]["link"]["rx"]["max_message_size"]
+        .as_u64()
+        .unwrap_or_else(|| panic!("{f}: no max_message_size"));
+    assert!((64 * 1024..=16 << 20).contains(&max), "{f}: {max}");
+    assert_eq!(c["scouting"]["multicast"]["enabled"], false, "{f}");
+    assert_eq!(c["scouting"]["gossip"]["enabled"], false, "{f}");
+    assert_eq!(c["mode"], "router", "{f}");
+}
+
+/// Checks a fleet folder's every router; returns how many vehicles it has.
+fn check_fleet(dir: &Path) -> usize {
+    let manifest = read(dir, "fleet.json");
+    let hosts: Vec<(String, String, String)> = manifest["hosts"]
+        .as_array()
+        .unwrap()
         .iter()
-        .filter(|c| c.name != "bench")
-        .map(|c| {
-            let id = c.json["id"].as_str();
+        .map(|h| {
             (
-                c.name.as_str(),
-                id.unwrap_or_else(|| panic!("{}: no id", c.name)),
+                h["name"].as_str().unwrap().into(),
+                h["addr"].as_str().unwrap().into(),
+                h["role"].as_str().unwrap().into(),
             )
         })
         .collect();
-    let mut vehicles = 0;
-    for c in &all {
-        let f = &c.name;
-        let acl = &c.json["access_control"];
-        if WITHOUT_ACCESS_CONTROL.contains(&f.as_str()) {
-            assert!(acl.is_null(), "{f}: unexpected access control");
-            continue;
+    let vehicles: Vec<&str> = hosts
+        .iter()
+        .filter(|h| h.2 == "vehicle")
+        .map(|h| h.0.as_str())
+        .collect();
+    let water = hosts.iter().any(|h| h.2 == "water");
+    for (name, addr, role) in &hosts {
+        let f = format!("{}/{name}.json5", dir.display());
+        let c = read(dir, &format!("{name}.json5"));
+        assert_tls(&c, name, &f);
+        let a = acl(&c, &f);
+        assert_local(&a.subjects["local"], &f);
+        let listen = strings(&c["listen"]["endpoints"], "listen");
+        // Plain TCP only where nothing but this host can reach it.
+        for ep in &listen {
+            assert!(
+                ep.starts_with("tcp/127.0.0.1:") || ep.starts_with("tls/"),
+                "{f}: {ep}"
+            );
         }
-        vehicles += 1;
-        assert_eq!(acl["enabled"], true, "{f}");
-        // Everything not denied crosses: that must be telemetry and nothing else,
-        // which the rules below pin down; the comment names it for the reader.
-        assert_eq!(acl["default_permission"], "allow", "{f}");
-        let line = c.text.lines().find(|l| l.contains("default_permission"));
-        let named: BTreeSet<String> = line
-            .and_then(|l| l.split_once("// telemetry:"))
-            .unwrap_or_else(|| panic!("{f}: default_permission names no telemetry"))
-            .1
-            .split(',')
-            .map(|s| format!("shoal/*/{}", s.trim()))
-            .collect();
-        assert_eq!(named, set(&topics::TELEMETRY), "{f}: telemetry comment");
-
-        let rules = acl["rules"].as_array().unwrap();
-        let mut local = None;
-        let mut inputs = None;
-        for r in rules {
-            let id = r["id"].as_str().unwrap();
-            assert_eq!(r["permission"], "deny", "{f}/{id}");
-            let flows = strings(&r["flows"], id);
-            let keys = wildcard_keys(r, f, id);
-            // Every key a rule names belongs to the vocabulary.
-            for k in &keys {
-                assert!(
-                    topics::TELEMETRY
-                        .iter()
-                        .chain(&topics::VEHICLE_LOCAL)
-                        .any(|p| topics::includes(p, k) || topics::includes(k, p)),
-                    "{f}/{id}: {k} is no shoal key"
-                );
+        if role == "vehicle" {
+            assert!(
+                listen.contains(&format!("tls/{addr}:7447")),
+                "{f}: {listen:?}"
+            );
+            // Local processes: what a vehicle needs, every shoal key, both ways.
+            assert_eq!(
+                a.by_subject["local"],
+                grants(
+                    &["ingress", "egress"],
+                    &DATA_MESSAGES,
+                    &telemetry_and_local()
+                ),
+                "{f}"
+            );
+            // The shore: subscribe to telemetry and be sent it. Nothing else: no put
+            // of setpoint or nav, nothing of state, received or acoustic.
+            assert_cert(&a.subjects["shore"], &["shore"], &f);
+            let mut shore = grants(&["ingress"], &["declare_subscriber"], &topics::TELEMETRY);
+            shore.extend(grants(&["egress"], &["put"], &topics::TELEMETRY));
+            assert_eq!(a.by_subject["shore"], shore, "{f}");
+            // The water host: exactly the simulated world's keys.
+            let mut world = Grants::new();
+            if water {
+                assert_cert(&a.subjects["water"], &["water"], &f);
+                world.extend(grants(
+                    &["ingress"],
+                    &["put", "delete"],
+                    &[ALL_NAV, ALL_ACOUSTIC],
+                ));
+                world.extend(grants(
+                    &["ingress"],
+                    &["declare_subscriber"],
+                    &[ALL_SETPOINT, ALL_ACOUSTIC],
+                ));
+                world.extend(grants(&["egress"], &["put"], &[ALL_SETPOINT, ALL_ACOUSTIC]));
+                world.extend(grants(
+                    &["egress"],
+                    &["declare_subscriber"],
+                    &[ALL_NAV, ALL_ACOUSTIC],
+                ));
+                assert_eq!(a.by_subject["water"], world, "{f}");
             }
-            if flows.contains("egress") {
-                // Denied on the way out too: keys kept on the vehicle's host.
-                assert_eq!(flows, set(&["egress", "ingress"]), "{f}/{id}");
-                let msgs = strings(&r["messages"], id);
-                assert!(set(&DATA_MESSAGES).is_subset(&msgs), "{f}/{id}: {msgs:?}");
-                assert_eq!(keys, set(&topics::VEHICLE_LOCAL), "{f}/{id}");
-                assert!(local.replace(id).is_none(), "{f}: two vehicle-local rules");
+            let expected: BTreeSet<&str> = if water {
+                ["local", "shore", "water"].into()
             } else {
-                // Denied on the way in only: readable telemetry others must not write.
-                assert_eq!(flows, set(&["ingress"]), "{f}/{id}");
-                assert_eq!(strings(&r["messages"], id), set(&["put", "delete"]));
-                assert_eq!(keys, set(&topics::VEHICLE_INPUTS), "{f}/{id}");
-                assert!(inputs.replace(id).is_none(), "{f}: two input rules");
+                ["local", "shore"].into()
+            };
+            assert_eq!(
+                a.by_subject
+                    .keys()
+                    .map(|s| s.as_str())
+                    .collect::<BTreeSet<_>>(),
+                expected,
+                "{f}"
+            );
+            // The same from the lists' side: off the vehicle, nobody writes its inputs
+            // (but the simulated world its nav) nor touches a vehicle-local key (but
+            // the simulated world the acoustic ones).
+            for (s, g) in a.by_subject.iter().filter(|(s, _)| *s != "local") {
+                for (flow, msg, key) in g {
+                    let local = topics::VEHICLE_LOCAL
+                        .iter()
+                        .any(|p| topics::includes(p, key) || topics::includes(key, p));
+                    assert!(
+                        !local || (s == "water" && key == ALL_ACOUSTIC),
+                        "{f}: {s} {key}"
+                    );
+                    let input = flow == "ingress"
+                        && (msg == "put" || msg == "delete")
+                        && topics::VEHICLE_INPUTS.contains(&key.as_str());
+                    assert!(
+                        !input || (s == "water" && key == ALL_NAV),
+                        "{f}: {s} {msg} {key}"
+                    );
+                }
             }
+        } else {
+            assert_eq!(listen, vec!["tcp/127.0.0.1:7447".to_string()], "{f}");
+            let mut connect = strings(&c["connect"]["endpoints"], "connect");
+            connect.sort();
+            let mut want: Vec<String> = hosts
+                .iter()
+                .filter(|h| h.2 == "vehicle")
+                .map(|h| format!("tls/{}:7447", h.1))
+                .collect();
+            want.sort();
+            assert_eq!(connect, want, "{f}");
+            assert_cert(&a.subjects["vehicles"], &vehicles, &f);
+            let (from, to): (Vec<&str>, Vec<&str>) = match role.as_str() {
+                "shore" => (topics::TELEMETRY.to_vec(), vec![]),
+                "water" => (
+                    vec![ALL_SETPOINT, ALL_ACOUSTIC],
+                    vec![ALL_NAV, ALL_ACOUSTIC],
+                ),
+                r => panic!("{f}: role {r}"),
+            };
+            let mut g = grants(&["ingress"], &["put"], &from);
+            g.extend(grants(&["egress"], &["declare_subscriber"], &from));
+            g.extend(grants(&["egress"], &["put", "delete"], &to));
+            g.extend(grants(&["ingress"], &["declare_subscriber"], &to));
+            assert_eq!(a.by_subject["vehicles"], g, "{f}");
         }
-        let (local, inputs) = (local.expect(f), inputs.expect(f));
-
-        // Both rules apply to every other host of the trial, by its router id.
-        let others: BTreeSet<String> = trial_ids
-            .iter()
-            .filter(|(name, _)| *name != f)
-            .map(|(_, id)| id.to_string())
-            .collect();
-        let subjects: BTreeMap<String, BTreeSet<String>> = acl["subjects"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|s| {
-                (
-                    s["id"].as_str().unwrap().into(),
-                    strings(&s["zids"], "zids"),
-                )
-            })
-            .collect();
-        let policies = acl["policies"].as_array().unwrap();
-        assert_eq!(policies.len(), 1, "{f}");
-        let p = &policies[0];
-        assert_eq!(strings(&p["rules"], "rules"), set(&[local, inputs]), "{f}");
-        let covered: BTreeSet<String> = strings(&p["subjects"], "subjects")
-            .iter()
-            .flat_map(|s| subjects[s].clone())
-            .collect();
-        assert_eq!(covered, others, "{f}: the other hosts");
     }
-    assert!(vehicles >= 2, "no vehicle router found");
+    if !water {
+        // Without --water no such identity exists in any file.
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.file_name().unwrap() == "README.md" {
+                continue;
+            }
+            let text = std::fs::read_to_string(&p).unwrap();
+            assert!(!text.contains("\"water\""), "{}", p.display());
+            assert!(!p.to_string_lossy().contains("water"), "{}", p.display());
+        }
+    }
+    vehicles.len()
+}
+
+#[test]
+fn the_committed_lake_trial_fleet_grants_what_the_trust_model_says() {
+    let dir = root().join("configs/lake-trial");
+    assert_eq!(check_fleet(&dir), 2);
+    let readme = std::fs::read_to_string(dir.join("README.md")).unwrap();
+    assert!(readme.contains("TEST credentials"), "README must say so");
+}
+
+#[test]
+fn a_fleet_with_a_water_host_grants_it_the_simulated_world_only() {
+    let s = Scratch::new("fleet-water");
+    let dir = s.path("fleet");
+    let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(["fleet", "init", dir.to_str().unwrap()])
+        .args([
+            "--vehicle",
+            "auv1=192.0.2.11",
+            "--vehicle",
+            "auv2=192.0.2.12",
+        ])
+        .args(["--vehicle", "auv3=192.0.2.13"])
+        .args(["--shore", "192.0.2.1", "--water", "192.0.2.5"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(check_fleet(&dir), 3);
 }

@@ -371,100 +371,236 @@ fn every_binary_has_help_version_and_interface() {
     assert!(String::from_utf8_lossy(&o.stdout).contains("shoal/auv2/setpoint"));
 }
 
-/// The lake-trial configs keep the vehicle-local keys on the vehicle's host: the shore
-/// gets telemetry, never the states followers steer by, and cannot inject them.
+/// A process this test started, killed and reaped however the test ends.
+struct Reaped(std::process::Child);
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// `shoal router` on a generated config moved onto this run's ports.
+fn router_on(dir: &std::path::Path, host: &str, moves: &[(String, String)]) -> Reaped {
+    let mut cfg = fs::read_to_string(dir.join(format!("{host}.json5"))).unwrap();
+    for (from, to) in moves {
+        assert!(cfg.contains(from.as_str()), "{host}.json5 has no {from}");
+        cfg = cfg.replace(from.as_str(), to);
+    }
+    let file = dir.join(format!("{host}-run.json5"));
+    fs::write(&file, cfg).unwrap();
+    let log = dir.join(format!("{host}-run.log"));
+    Reaped(
+        Command::new(env!("CARGO_BIN_EXE_shoal"))
+            .args(["router", "--zenoh", file.to_str().unwrap()])
+            .stdout(fs::File::create(&log).unwrap())
+            .stderr(fs::File::create(log.with_extension("err")).unwrap())
+            .spawn()
+            .unwrap(),
+    )
+}
+
+fn wait_listening(addr: &str) {
+    let t0 = Instant::now();
+    while std::net::TcpStream::connect(addr).is_err() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "nothing listens on {addr}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// A TLS client of `tls/ADDR` showing fleet certificate `cert` (None: no certificate).
+async fn tls_client(
+    dir: &std::path::Path,
+    ep: &str,
+    cert: Option<&str>,
+) -> zenoh::Result<zenoh::Session> {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"client\"").unwrap();
+    c.insert_json5("connect/endpoints", &format!("[\"{ep}\"]"))
+        .unwrap();
+    c.insert_json5("connect/timeout_ms", "3000").unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    let path = |f: &str| format!("\"{}\"", dir.join(f).display());
+    c.insert_json5("transport/link/tls/root_ca_certificate", &path("ca.pem"))
+        .unwrap();
+    if let Some(n) = cert {
+        // Zenoh presents a client certificate only with mTLS on the connecting side too.
+        c.insert_json5("transport/link/tls/enable_mtls", "true")
+            .unwrap();
+        c.insert_json5(
+            "transport/link/tls/connect_certificate",
+            &path(&format!("{n}.pem")),
+        )
+        .unwrap();
+        c.insert_json5(
+            "transport/link/tls/connect_private_key",
+            &path(&format!("{n}.key")),
+        )
+        .unwrap();
+    }
+    zenoh::open(c).await
+}
+
+/// Every sample a subscriber holds now, as (key, payload).
+fn drain(
+    s: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    while let Ok(Some(x)) = s.try_recv() {
+        let p = x
+            .payload()
+            .try_to_string()
+            .map(|c| c.into_owned())
+            .unwrap_or_default();
+        out.push((x.key_expr().as_str().to_string(), p));
+    }
+    out
+}
+
+/// A fleet from `shoal fleet init` on loopback addresses: the vehicle router admits the
+/// shore's certificate to its telemetry only, keeps state, received and acoustic on the
+/// vehicle, lets nobody off it steer it, and refuses plain TCP and certificate-less TLS
+/// on its external endpoint. Positive controls first, so an absence means a denial.
 #[test]
 fn lake_trial_access_control_keeps_state_off_the_ip_link() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let port = free_port();
+    let s = Scratch::new("lake-acl");
+    let dir = s.path("fleet");
+    let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(["fleet", "init", dir.to_str().unwrap()])
+        .args(["--vehicle", "auv1=127.0.0.11", "--shore", "127.0.0.12"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The generated files use fixed ports; this run gets its own.
+    let (local, tls, shore_local) = (free_port(), free_port(), free_port());
+    let local_ep = format!("tcp/127.0.0.1:{local}");
+    let tls_ep = format!("tls/127.0.0.11:{tls}");
+    let _vehicle = router_on(
+        &dir,
+        "auv1",
+        &[
+            ("tcp/127.0.0.1:7447".into(), local_ep.clone()),
+            ("tls/127.0.0.11:7447".into(), tls_ep.clone()),
+        ],
+    );
+    wait_listening(&format!("127.0.0.1:{local}"));
+    wait_listening(&format!("127.0.0.11:{tls}"));
+    let _shore_router = router_on(
+        &dir,
+        "shore",
+        &[
+            (
+                "tcp/127.0.0.1:7447".into(),
+                format!("tcp/127.0.0.1:{shore_local}"),
+            ),
+            ("tls/127.0.0.11:7447".into(), tls_ep.clone()),
+        ],
+    );
+    wait_listening(&format!("127.0.0.1:{shore_local}"));
+
     runtime().block_on(async {
-        // The committed configs, with their endpoints moved onto a loopback port.
-        let mut vehicle =
-            zenoh::Config::from_file(root().join("configs/lake-trial/auv1.json5")).unwrap();
-        vehicle
-            .insert_json5("listen/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
+        // No TLS, or TLS without a fleet certificate: no session at all.
+        let mut plain = zenoh::Config::default();
+        plain.insert_json5("mode", "\"client\"").unwrap();
+        plain
+            .insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.11:{tls}\"]"))
             .unwrap();
-        let mut shore =
-            zenoh::Config::from_file(root().join("configs/lake-trial/shore.json5")).unwrap();
-        shore.insert_json5("listen/endpoints", "[]").unwrap();
-        shore
-            .insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
-            .unwrap();
-        let mut local = zenoh::Config::default();
-        local.insert_json5("mode", "\"client\"").unwrap();
-        local
-            .insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
-            .unwrap();
-        local
+        plain.insert_json5("connect/timeout_ms", "3000").unwrap();
+        plain
             .insert_json5("scouting/multicast/enabled", "false")
             .unwrap();
+        assert!(zenoh::open(plain).await.is_err(), "plain TCP got in");
+        assert!(
+            tls_client(&dir, &tls_ep, None).await.is_err(),
+            "TLS without a client certificate got in"
+        );
 
-        let router = zenoh::open(vehicle).await.unwrap();
-        let shore = zenoh::open(shore).await.unwrap();
-        let onboard = zenoh::open(local).await.unwrap();
-        let at_shore = shore.declare_subscriber("shoal/**").await.unwrap();
-        let onboard_sub = onboard
+        let onboard = client(local).await;
+        let onboard2 = client(local).await;
+        let shore = tls_client(&dir, &tls_ep, Some("shore")).await.unwrap();
+        let shore_tool = client(shore_local).await;
+
+        let vehicle_keys = [
+            "shoal/auv1/setpoint",
+            "shoal/auv1/nav",
+            "shoal/auv1/state",
+            "shoal/auv1/received",
+            "shoal/auv1/acoustic/rx",
+        ];
+        let mut on_vehicle = Vec::new();
+        for k in vehicle_keys {
+            on_vehicle.push(onboard2.declare_subscriber(k).await.unwrap());
+        }
+        let shore_nav = shore.declare_subscriber("shoal/auv1/nav").await.unwrap();
+        let shore_state = shore.declare_subscriber("shoal/auv1/state").await.unwrap();
+        let shore_received = shore
             .declare_subscriber("shoal/auv1/received")
             .await
             .unwrap();
-        tokio::time::sleep(Duration::from_millis(1500)).await;
-
-        // A positive control first: the shore's own keys do reach the vehicle, so the
-        // routes are up before anything is judged absent.
-        let onboard_any = onboard.declare_subscriber("shoal/shore/**").await.unwrap();
-        let t0 = std::time::Instant::now();
-        loop {
-            shore.put("shoal/shore/note", "{}").await.unwrap();
-            tokio::time::sleep(Duration::from_millis(100)).await;
-            if onboard_any.try_recv().unwrap().is_some() {
-                break;
-            }
-            assert!(
-                t0.elapsed() < Duration::from_secs(10),
-                "no route from the shore at all"
-            );
-        }
-        let forged_nav = onboard
-            .declare_subscriber("shoal/auv1/setpoint")
+        let tool_nav = shore_tool
+            .declare_subscriber("shoal/auv1/nav")
             .await
             .unwrap();
+
+        // Positive controls: on the vehicle every key flows between its processes, and
+        // the shore's certificate (directly, and through the shore router) reads nav.
+        let t0 = Instant::now();
+        let (mut local_ok, mut shore_ok, mut tool_ok) = (false, false, false);
+        while !(local_ok && shore_ok && tool_ok) {
+            assert!(
+                t0.elapsed() < Duration::from_secs(20),
+                "no route: on board {local_ok}, shore {shore_ok}, shore router {tool_ok}"
+            );
+            for k in vehicle_keys {
+                onboard.put(k, "{\"t_s\":1}").await.unwrap();
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+            local_ok |= on_vehicle.iter().all(|s| !drain(s).is_empty());
+            shore_ok |= !drain(&shore_nav).is_empty();
+            tool_ok |= !drain(&tool_nav).is_empty();
+        }
+        // The shore's subscriptions to state and received were refused: the vehicle
+        // put them all along and none arrived.
+        assert_eq!(drain(&shore_state), vec![], "the shore read state");
+        assert_eq!(drain(&shore_received), vec![], "the shore read received");
+
+        // The shore tries to steer the vehicle and to forge its states.
+        for s in &on_vehicle {
+            drain(s);
+        }
         for _ in 0..5 {
+            for k in vehicle_keys {
+                shore.put(k, "forged").await.unwrap();
+                shore_tool.put(k, "forged").await.unwrap();
+            }
             onboard.put("shoal/auv1/state", "{}").await.unwrap();
-            onboard.put("shoal/auv1/acoustic/tx", "{}").await.unwrap();
-            onboard.put("shoal/auv1/nav", "{\"t_s\":1}").await.unwrap();
-            onboard.put("shoal/auv1/formation", "{}").await.unwrap();
-            shore
-                .put("shoal/auv1/received", "{\"forged\":true}")
-                .await
-                .unwrap();
-            shore
-                .put("shoal/auv1/setpoint", "{\"forged\":true}")
-                .await
-                .unwrap();
+            onboard.put("shoal/auv1/received", "{}").await.unwrap();
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
         tokio::time::sleep(Duration::from_millis(1000)).await;
-        let mut keys = std::collections::BTreeSet::new();
-        while let Ok(Some(s)) = at_shore.try_recv() {
-            keys.insert(s.key_expr().as_str().to_string());
+        for (k, s) in vehicle_keys.iter().zip(&on_vehicle) {
+            let forged: Vec<_> = drain(s).into_iter().filter(|x| x.1 == "forged").collect();
+            assert_eq!(forged, vec![], "the shore put {k} on the vehicle");
         }
-        assert!(
-            keys.contains("shoal/auv1/nav") && keys.contains("shoal/auv1/formation"),
-            "telemetry reaches the shore: {keys:?}"
+        // (The shore session hears its own puts; the vehicle's never reach it.)
+        let from_vehicle = |s| -> Vec<(String, String)> {
+            drain(s).into_iter().filter(|x| x.1 != "forged").collect()
+        };
+        assert_eq!(from_vehicle(&shore_state), vec![], "the shore read state");
+        assert_eq!(
+            from_vehicle(&shore_received),
+            vec![],
+            "the shore read received"
         );
-        assert!(!keys.contains("shoal/auv1/state"), "{keys:?}");
-        assert!(!keys.iter().any(|k| k.contains("/acoustic/")), "{keys:?}");
-        assert!(
-            onboard_sub.try_recv().unwrap().is_none(),
-            "the shore injected a state"
-        );
-        assert!(
-            forged_nav.try_recv().unwrap().is_none(),
-            "the shore steered the vehicle"
-        );
-        onboard.close().await.unwrap();
-        shore.close().await.unwrap();
-        router.close().await.unwrap();
+
+        for z in [onboard, onboard2, shore, shore_tool] {
+            z.close().await.unwrap();
+        }
     });
 }
 
