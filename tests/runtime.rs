@@ -604,6 +604,96 @@ fn lake_trial_access_control_keeps_state_off_the_ip_link() {
     });
 }
 
+/// With `--water`, the vehicle router lets the water host's certificate be the simulated
+/// world, and nothing more: it puts nav and acoustic/rx and reads setpoint and
+/// acoustic/tx, but cannot read state or formation nor put setpoint or received.
+#[test]
+fn a_water_host_drives_the_simulated_world_and_nothing_else() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new("water-acl");
+    let dir = s.path("fleet");
+    let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(["fleet", "init", dir.to_str().unwrap()])
+        .args(["--vehicle", "auv1=127.0.0.11", "--shore", "127.0.0.12"])
+        .args(["--water", "127.0.0.13"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (local, tls) = (free_port(), free_port());
+    let tls_ep = format!("tls/127.0.0.11:{tls}");
+    let _vehicle = router_on(
+        &dir,
+        "auv1",
+        &[
+            (
+                "tcp/127.0.0.1:7447".into(),
+                format!("tcp/127.0.0.1:{local}"),
+            ),
+            ("tls/127.0.0.11:7447".into(), tls_ep.clone()),
+        ],
+    );
+    wait_listening(&format!("127.0.0.1:{local}"));
+    wait_listening(&format!("127.0.0.11:{tls}"));
+    runtime().block_on(async {
+        let onboard = client(local).await;
+        let water = tls_client(&dir, &tls_ep, Some("water")).await.unwrap();
+        let sub = |z: &zenoh::Session, k: &'static str| {
+            let z = z.clone();
+            async move { z.declare_subscriber(k).await.unwrap() }
+        };
+        let v_nav = sub(&onboard, "shoal/auv1/nav").await;
+        let v_rx = sub(&onboard, "shoal/auv1/acoustic/rx").await;
+        let v_setpoint = sub(&onboard, "shoal/auv1/setpoint").await;
+        let v_received = sub(&onboard, "shoal/auv1/received").await;
+        let w_setpoint = sub(&water, "shoal/auv1/setpoint").await;
+        let w_tx = sub(&water, "shoal/auv1/acoustic/tx").await;
+        let w_state = sub(&water, "shoal/auv1/state").await;
+        let w_formation = sub(&water, "shoal/auv1/formation").await;
+
+        // Positive controls: the world's four flows all work.
+        let t0 = Instant::now();
+        let mut seen = [false; 4];
+        while !seen.iter().all(|x| *x) {
+            assert!(
+                t0.elapsed() < Duration::from_secs(20),
+                "world flows: {seen:?}"
+            );
+            water.put("shoal/auv1/nav", "world").await.unwrap();
+            water.put("shoal/auv1/acoustic/rx", "world").await.unwrap();
+            for k in ["setpoint", "acoustic/tx", "state", "formation"] {
+                onboard
+                    .put(format!("shoal/auv1/{k}"), "vehicle")
+                    .await
+                    .unwrap();
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+            let world = |s| drain(s).iter().any(|x| x.1 == "world");
+            let vehicle = |s| drain(s).iter().any(|x| x.1 == "vehicle");
+            seen[0] |= world(&v_nav);
+            seen[1] |= world(&v_rx);
+            seen[2] |= vehicle(&w_setpoint);
+            seen[3] |= vehicle(&w_tx);
+        }
+        let vehicle = |s| -> Vec<(String, String)> {
+            drain(s).into_iter().filter(|x| x.1 == "vehicle").collect()
+        };
+        assert_eq!(vehicle(&w_state), vec![], "the water read state");
+        assert_eq!(vehicle(&w_formation), vec![], "the water read formation");
+        for _ in 0..5 {
+            water.put("shoal/auv1/setpoint", "forged").await.unwrap();
+            water.put("shoal/auv1/received", "forged").await.unwrap();
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        tokio::time::sleep(Duration::from_millis(1000)).await;
+        for (k, s) in [("setpoint", &v_setpoint), ("received", &v_received)] {
+            let forged: Vec<_> = drain(s).into_iter().filter(|x| x.1 == "forged").collect();
+            assert_eq!(forged, vec![], "the water put {k} on the vehicle");
+        }
+        onboard.close().await.unwrap();
+        water.close().await.unwrap();
+    });
+}
+
 #[test]
 fn the_run_stops_when_the_world_dies() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
