@@ -3,7 +3,7 @@
 //! with its navigation with [`Agent::step`], and ask it for the state it broadcasts
 //! with [`Agent::broadcast`].
 
-use shoal_core::geometry::formation_error;
+use shoal_core::geometry::{bearing, formation_error, inside_polygon};
 use shoal_core::mission::SafetyAction;
 use shoal_core::mission::{FollowerSpec, Mission, Role};
 use shoal_core::state::{Nav, Setpoint, SetpointMode, SharedState};
@@ -42,6 +42,10 @@ pub struct Output {
 /// Navigation older than this many control periods at a step is stale: the nav feed
 /// stopped or froze, and steering by it would steer by where the vehicle was.
 pub const NAV_STALE_PERIODS: f64 = 3.0;
+
+/// How far ahead along its commanded heading a vehicle looks for the geofence (m): at
+/// 2.5 m/s and 5 °/s of turn, about the room it needs to turn back.
+pub const FENCE_LOOKAHEAD_M: f64 = 30.0;
 
 // One per vehicle, never in a collection that the size difference would bloat.
 #[allow(clippy::large_enum_variant)]
@@ -84,6 +88,9 @@ pub struct Agent {
     on_end: SafetyAction,
     /// What it does once lost (`safety.on_lost`).
     on_lost: SafetyAction,
+    /// The operating area (`safety.geofence`) and its centroid, where a vehicle heads
+    /// when its course would take it out.
+    fence: Option<(Vec<Point>, Point)>,
     /// The time window and period a state and the navigation are checked against.
     max_age_s: f64,
     clock_skew_s: f64,
@@ -138,6 +145,12 @@ impl Agent {
             setpoint_ttl_s: mission.safety.setpoint_ttl_s,
             on_end: mission.safety.on_end,
             on_lost: mission.safety.on_lost,
+            fence: mission.safety.geofence.clone().map(|f| {
+                let c = f.iter().fold(Point::new(0.0, 0.0), |a, p| {
+                    Point::new(a.e + p.e / f.len() as f64, a.n + p.n / f.len() as f64)
+                });
+                (f, c)
+            }),
             max_age_s: mission.link.max_age_s,
             clock_skew_s: mission.link.clock_skew_s,
             control_period_s: mission.sim.control_period_s,
@@ -287,6 +300,7 @@ impl Agent {
         // A vehicle whose own navigation has gone stale is stopped: nothing it would
         // steer by can be trusted.
         let mode = if nav_stale { SetpointMode::Stop } else { mode };
+        let heading = self.keep_inside(nav, heading);
         self.commanded_speed = speed;
         Output {
             setpoint: Setpoint {
@@ -304,6 +318,22 @@ impl Agent {
             estimate_age_s: self.estimate_age(now),
             nav_stale,
             rejected_states: self.rejected_states,
+        }
+    }
+
+    /// The heading to steer instead of `heading` so that the vehicle stays in its
+    /// operating area: outside it (a current, a bad fix), or with the point
+    /// `FENCE_LOOKAHEAD_M` ahead outside it, it heads for the fence's centroid (inward
+    /// for a convex fence). Without a fence, `heading` as it is.
+    fn keep_inside(&self, nav: &Nav, heading: f64) -> f64 {
+        let Some((fence, centroid)) = &self.fence else {
+            return heading;
+        };
+        let ahead = nav.pos.advance(heading, FENCE_LOOKAHEAD_M);
+        if inside_polygon(fence, nav.pos) && inside_polygon(fence, ahead) {
+            heading
+        } else {
+            bearing(nav.pos, *centroid)
         }
     }
 
@@ -588,6 +618,34 @@ leader_timeout_s = 50.0
             );
             assert!(back.formation.is_some());
         }
+    }
+
+    #[test]
+    fn guidance_never_steers_out_of_the_geofence_and_an_outsider_heads_back_in() {
+        // A 200 m square around the leader's start; its centroid is (100, 0).
+        let fence =
+            "[safety]\ngeofence = [[0.0, -100.0], [200.0, -100.0], [200.0, 100.0], [0.0, 100.0]]\n";
+        let m = Mission::parse(&format!(
+            "{}\n{fence}",
+            MISSION.replace(
+                "[[300.0, 0.0], [300.0, 400.0]]",
+                "[[150.0, 0.0], [150.0, 50.0]]"
+            )
+        ))
+        .unwrap();
+        let mut a = Agent::new(&m, 0);
+        // In the middle, heading for its waypoint: as it was.
+        let out = a.step(0.0, &nav(0.0, 100.0, 0.0, 90.0), &[]);
+        assert!((out.setpoint.heading.to_degrees() - 90.0).abs() < 1e-6);
+        // 10 m outside the west edge: back in, towards the centroid (east).
+        let out = a.step(0.1, &nav(0.1, -10.0, 0.0, 270.0), &[]);
+        assert!((out.setpoint.heading.to_degrees() - 90.0).abs() < 1e-6);
+        // Inside, 20 m from the south edge, holding its southward heading before its
+        // first fix: the point 30 m ahead is outside, so it turns for the centroid.
+        let mut b = Agent::new(&m, 1);
+        let out = b.step(0.0, &nav(0.0, 100.0, -80.0, 180.0), &[]);
+        let h = out.setpoint.heading.to_degrees();
+        assert!(h < 1e-6 || h > 359.999, "due north to (100, 0), got {h}");
     }
 
     #[test]
