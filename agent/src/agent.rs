@@ -645,7 +645,10 @@ leader_timeout_s = 50.0
         let mut b = Agent::new(&m, 1);
         let out = b.step(0.0, &nav(0.0, 100.0, -80.0, 180.0), &[]);
         let h = out.setpoint.heading.to_degrees();
-        assert!(!(1e-6..=359.999).contains(&h), "due north to (100, 0), got {h}");
+        assert!(
+            !(1e-6..=359.999).contains(&h),
+            "due north to (100, 0), got {h}"
+        );
     }
 
     #[test]
