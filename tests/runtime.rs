@@ -126,6 +126,40 @@ fn a_chain_of_five_holds_its_formation_over_zenoh() {
 }
 
 #[test]
+fn a_killed_agents_vehicle_stops_when_its_last_setpoint_expires() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new("killagent");
+    let port = free_port();
+    // Warp 20: the restart takes a wall second or more, over 20 mission seconds, so
+    // the last track setpoint (valid 5 s) expires before the new agent speaks.
+    let child = up("configs/chain-5.toml", &s.path("up"), port, "20");
+    let pid = wait_for_pid(port, "agent --vehicle auv3 ", Duration::from_secs(10));
+    std::thread::sleep(Duration::from_secs(6)); // about 80 s of mission time
+    kill(pid, Signal::SIGKILL);
+    let o = wait_up(child, &s.path("up"), Duration::from_secs(180));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sum = summary(&s.path("up"));
+    assert_eq!(sum["restarts"]["agent-auv3"].as_u64(), Some(1), "{sum}");
+    // Its frontseat stopped it once (the run record says so), and nobody else's.
+    let expired = &sum["safety"]["expired_setpoints"];
+    assert_eq!(expired["auv3"].as_u64(), Some(1), "{sum}");
+    for id in ["auv2", "auv4", "auv5"] {
+        assert_eq!(expired[id].as_u64(), Some(0), "{id}: {sum}");
+    }
+    let trace = fs::read_to_string(s.path("up/trace.csv")).unwrap();
+    let slowest = trace
+        .lines()
+        .filter(|l| l.contains(",auv3,"))
+        .filter_map(|l| l.split(',').nth(5)?.parse::<f64>().ok())
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        slowest < 0.5,
+        "auv3 never slowed down: {slowest} m/s at least"
+    );
+    assert_no_process_left(port);
+}
+
+#[test]
 fn a_killed_gateway_is_restarted_and_the_run_completes() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let s = Scratch::new("killgw");

@@ -420,7 +420,9 @@ fn tdma_slots_do_not_collide_and_overlapping_slots_do() {
         50,
         "overlapping slots collide"
     );
-    assert_eq!(count(&ev, "drop", Some("half-duplex")), 50);
+    // auv2 loses its leader four times between collisions and holds where it is
+    // (safety.on_lost), which moves the later geometry: 46 half-duplex losses.
+    assert_eq!(count(&ev, "drop", Some("half-duplex")), 46);
     // events.jsonl is in time order.
     let times: Vec<f64> = ev.iter().map(|e| e["t_s"].as_f64().unwrap()).collect();
     assert!(times.windows(2).all(|w| w[0] <= w[1]));
