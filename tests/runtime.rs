@@ -130,12 +130,12 @@ fn a_killed_agents_vehicle_stops_when_its_last_setpoint_expires() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let s = Scratch::new("killagent");
     let port = free_port();
-    // Warp 40: a last track setpoint (valid 5 mission s) lasts 125 ms of wall time,
-    // far less than a restart (a new process and its Zenoh session), so it expires
-    // before the new agent speaks.
-    let child = up("configs/chain-5.toml", &s.path("up"), port, "40");
+    // Warp 20: a last track setpoint (valid 5 mission s) lasts 250 ms of wall time,
+    // less than a restart (a new process, its Zenoh session, its first navigation), so
+    // it expires before the new agent speaks; the others' never do.
+    let child = up("configs/chain-5.toml", &s.path("up"), port, "20");
     let pid = wait_for_pid(port, "agent --vehicle auv3 ", Duration::from_secs(10));
-    std::thread::sleep(Duration::from_secs(5)); // about 120 s of mission time
+    std::thread::sleep(Duration::from_secs(6)); // about 80 s of mission time
     kill(pid, Signal::SIGKILL);
     let o = wait_up(child, &s.path("up"), Duration::from_secs(180));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
