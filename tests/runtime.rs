@@ -126,21 +126,26 @@ fn a_chain_of_five_holds_its_formation_over_zenoh() {
 }
 
 #[test]
-fn a_killed_agents_vehicle_stops_when_its_last_setpoint_expires() {
+fn a_hung_agents_vehicle_stops_when_its_last_setpoint_expires() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let s = Scratch::new("killagent");
+    let s = Scratch::new("hungagent");
     let port = free_port();
-    // Warp 20: a last track setpoint (valid 5 mission s) lasts 250 ms of wall time,
-    // less than a restart (a new process, its Zenoh session, its first navigation), so
-    // it expires before the new agent speaks; the others' never do.
     let child = up("configs/chain-5.toml", &s.path("up"), port, "20");
     let pid = wait_for_pid(port, "agent --vehicle auv3 ", Duration::from_secs(10));
-    std::thread::sleep(Duration::from_secs(6)); // about 80 s of mission time
-    kill(pid, Signal::SIGKILL);
+    // About 80 s into the mission the agent hangs for 2 s of wall time, 40 mission
+    // seconds: its last track setpoint (valid 5 s) expires and the frontseat stops the
+    // vehicle by itself.
+    std::thread::sleep(Duration::from_secs(6));
+    kill(pid, Signal::SIGSTOP);
+    std::thread::sleep(Duration::from_secs(2));
+    kill(pid, Signal::SIGCONT);
     let o = wait_up(child, &s.path("up"), Duration::from_secs(180));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let sum = summary(&s.path("up"));
-    assert_eq!(sum["restarts"]["agent-auv3"].as_u64(), Some(1), "{sum}");
+    assert!(
+        sum.get("restarts").is_none(),
+        "a hung process is not a dead one: {sum}"
+    );
     // Its frontseat stopped it once (the run record says so), and nobody else's.
     let expired = &sum["safety"]["expired_setpoints"];
     assert_eq!(expired["auv3"].as_u64(), Some(1), "{sum}");
@@ -157,6 +162,9 @@ fn a_killed_agents_vehicle_stops_when_its_last_setpoint_expires() {
         slowest < 0.5,
         "auv3 never slowed down: {slowest} m/s at least"
     );
+    // Woken, the agent took its vehicle back into the formation.
+    let f = sum["followers"]["auv3"]["final_error_m"].as_f64().unwrap();
+    assert!(f < 3.0, "auv3 final error {f} m");
     assert_no_process_left(port);
 }
 
