@@ -2,7 +2,8 @@
 # Benchmarks the multi-process runtime: runs a mission (default fig2-constrained) under
 # `shoal up` at increasing warps and compares each follower's rms_error_m with
 # `shoal sim` (agreement: within 2 % or 0.5 m, whichever is larger), and prints the
-# link overhead beyond the channel model (p50, p99, wall ms).
+# link overhead beyond the channel model (p50, p99, wall ms) and how many setpoints the
+# frontseats dropped as expired (a spurious expiry: nothing failed in these runs).
 # Usage: scripts/bench-up.sh [MISSION] [WARP ...]
 set -euo pipefail
 mission=${1:-configs/paper/fig2-constrained.toml}
@@ -12,7 +13,7 @@ cargo build --release --quiet
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
 ./target/release/shoal sim "$mission" --out "$out/sim" --quiet
-printf "%6s %10s %12s %12s %8s %8s %8s %s\n" warp wall_s rms_up_m rms_sim_m diff_pct p50_ms p99_ms agrees
+printf "%6s %10s %12s %12s %8s %8s %8s %8s %s\n" warp wall_s rms_up_m rms_sim_m diff_pct p50_ms p99_ms expired agrees
 for w in $warps; do
   t0=$(python3 -c "import time; print(time.time())")
   if ! ./target/release/shoal up "$mission" --warp "$w" --out "$out/up-$w" >/dev/null 2>"$out/up-$w.err"; then
@@ -30,7 +31,9 @@ for f, m in sim["followers"].items():
 r = up["runtime"]
 f = next(iter(sim["followers"]))
 a, b = up['followers'][f]['rms_error_m'], sim['followers'][f]['rms_error_m']
+# Setpoints the frontseats dropped as expired: none should, in a run without failures.
+expired = sum(up["safety"]["expired_setpoints"].values())
 print(f"{w:>6} {wall:10.1f} {a:12.3f} {b:12.3f} {(a - b) / b * 100:+8.2f} "
-      f"{r['link_overhead_p50_ms']:8.2f} {r['link_overhead_p99_ms']:8.2f} {'yes' if ok else 'NO'}")
+      f"{r['link_overhead_p50_ms']:8.2f} {r['link_overhead_p99_ms']:8.2f} {expired:8d} {'yes' if ok else 'NO'}")
 PY
 done

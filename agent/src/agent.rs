@@ -32,15 +32,17 @@ pub struct Output {
     pub lost: bool,
     /// Age of the leader state in use after this step (see [`Agent::estimate_age`]).
     pub estimate_age_s: Option<f64>,
-    /// The navigation given is older than [`NAV_STALE_PERIODS`] control periods: a
-    /// fault to report (what the vehicle then does is not decided here).
+    /// The navigation feed has not moved on for [`NAV_STALE_PERIODS`] control periods
+    /// (it stopped or froze): a fault, reported, and the vehicle is commanded to stop.
     pub nav_stale: bool,
     /// States rejected so far (see [`Agent::step`]), for the formation report.
     pub rejected_states: u64,
 }
 
-/// Navigation older than this many control periods at a step is stale: the nav feed
-/// stopped or froze, and steering by it would steer by where the vehicle was.
+/// Navigation is stale when its feed has not moved on for this many control periods of
+/// the agent's clock: the feed stopped or froze, and steering by it would steer by where
+/// the vehicle was. (Judged by the feed's progress, not by its age on arrival: at a high
+/// warp every message is a few ticks old, and that is latency, not a fault.)
 pub const NAV_STALE_PERIODS: f64 = 3.0;
 
 /// How far ahead along its commanded heading a vehicle looks for the geofence (m): at
@@ -84,6 +86,9 @@ pub struct Agent {
     reference: Option<(f64, f64)>,
     /// How long each `track` setpoint it sends stays valid (`safety.setpoint_ttl_s`).
     setpoint_ttl_s: f64,
+    /// The newest navigation time seen, and when (its own clock) the feed last moved on.
+    nav_newest_s: f64,
+    nav_moved_at_s: f64,
     /// What it commands at mission end and on abort (`safety.on_end`).
     on_end: SafetyAction,
     /// What it does once lost (`safety.on_lost`).
@@ -143,6 +148,8 @@ impl Agent {
             frame_angle: v.start.heading,
             reference: None,
             setpoint_ttl_s: mission.safety.setpoint_ttl_s,
+            nav_newest_s: f64::NEG_INFINITY,
+            nav_moved_at_s: f64::NEG_INFINITY,
             on_end: mission.safety.on_end,
             on_lost: mission.safety.on_lost,
             fence: mission.safety.geofence.clone().map(|f| {
@@ -230,8 +237,11 @@ impl Agent {
             }
         }
         // A NaN time of fix is stale too.
-        let nav_stale =
-            nav.t_s.is_nan() || now - nav.t_s > NAV_STALE_PERIODS * self.control_period_s;
+        if nav.t_s > self.nav_newest_s || self.nav_newest_s.is_nan() {
+            (self.nav_newest_s, self.nav_moved_at_s) = (nav.t_s, now);
+        }
+        let nav_stale = nav.t_s.is_nan()
+            || now - self.nav_moved_at_s > NAV_STALE_PERIODS * self.control_period_s;
         let on_lost = self.on_lost;
         let (heading, speed, formation, lost, mode) = match &mut self.kind {
             Kind::Leader { tracker, speed_mps } => {
@@ -527,16 +537,27 @@ leader_timeout_s = 50.0
     }
 
     #[test]
-    fn navigation_older_than_three_periods_is_reported_stale() {
+    fn a_navigation_feed_that_stops_moving_is_stale_however_late_it_runs() {
         let m = Mission::parse(MISSION).unwrap();
         let cp = m.sim.control_period_s;
-        for (age_periods, stale) in [(0.0, false), (3.0, false), (3.5, true), (f64::NAN, true)] {
-            for i in 0..2 {
-                let mut a = Agent::new(&m, i);
-                let t_nav = 100.0 - age_periods * cp;
-                let out = a.step(100.0, &nav(t_nav, 0.0, 0.0, 90.0), &[]);
-                assert_eq!(out.nav_stale, stale, "vehicle {i}, {age_periods} periods");
+        for i in 0..2 {
+            // Five ticks behind but moving on every tick (a high warp's latency): fresh.
+            let mut a = Agent::new(&m, i);
+            for k in 0..20 {
+                let now = 100.0 + k as f64 * cp;
+                let out = a.step(now, &nav(now - 5.0 * cp, 0.0, 0.0, 90.0), &[]);
+                assert!(!out.nav_stale, "vehicle {i}, tick {k}");
             }
+            // Frozen at 101.9 s: stale once it has not moved for more than 3 periods.
+            let t_frozen = 100.0 + 19.0 * cp - 5.0 * cp;
+            for k in 1..=4 {
+                let now = 100.0 + (19 + k) as f64 * cp;
+                let out = a.step(now, &nav(t_frozen, 0.0, 0.0, 90.0), &[]);
+                assert_eq!(out.nav_stale, k == 4, "vehicle {i}, {k} ticks frozen");
+            }
+            // A NaN time is stale at once.
+            let out = a.step(103.0, &nav(f64::NAN, 0.0, 0.0, 90.0), &[]);
+            assert!(out.nav_stale);
         }
     }
 
@@ -655,6 +676,9 @@ leader_timeout_s = 50.0
     fn stale_navigation_stops_the_vehicle() {
         let m = Mission::parse(MISSION).unwrap();
         let mut a = Agent::new(&m, 0);
+        let out = a.step(9.0, &nav(9.0, 0.0, 0.0, 90.0), &[]);
+        assert_eq!(out.setpoint.mode, SetpointMode::Track);
+        // The feed froze at 9 s: a second later, stopped.
         let out = a.step(10.0, &nav(9.0, 0.0, 0.0, 90.0), &[]);
         assert!(out.nav_stale);
         assert_eq!(out.setpoint.mode, SetpointMode::Stop);
