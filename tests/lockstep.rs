@@ -15,15 +15,6 @@ use nix::sys::signal::Signal;
 
 const RUN_FILES: [&str; 3] = ["summary.json", "trace.csv", "events.jsonl"];
 
-fn sim(mission: &str, out: &Path) {
-    let st = Command::new(env!("CARGO_BIN_EXE_shoal"))
-        .args(["sim", mission, "-q", "--out", out.to_str().unwrap()])
-        .current_dir(root())
-        .status()
-        .unwrap();
-    assert!(st.success(), "shoal sim {mission}");
-}
-
 fn up_lockstep(mission: &str, out: &Path, port: u16) -> Child {
     Command::new(env!("CARGO_BIN_EXE_shoal"))
         .args(["up", mission, "--lockstep", "--out", out.to_str().unwrap()])

@@ -15,18 +15,7 @@ fn up_reproduces_shoal_sim_and_serves_telemetry_to_an_outside_client() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let s = Scratch::new("fig2");
     let mission = "configs/paper/fig2-constrained.toml";
-    let sim = Command::new(env!("CARGO_BIN_EXE_shoal"))
-        .args([
-            "sim",
-            mission,
-            "-q",
-            "--out",
-            s.path("sim").to_str().unwrap(),
-        ])
-        .current_dir(root())
-        .status()
-        .unwrap();
-    assert!(sim.success());
+    sim(mission, &s.path("sim"));
     let port = free_port();
     let child = up(mission, &s.path("up"), port, "20");
 
@@ -98,13 +87,7 @@ fn up_reproduces_shoal_sim_and_serves_telemetry_to_an_outside_client() {
 fn a_chain_of_five_holds_its_formation_over_zenoh() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let s = Scratch::new("chain");
-    let st = Command::new(env!("CARGO_BIN_EXE_shoal"))
-        .args(["sim", "configs/chain-5.toml", "-q", "--out"])
-        .arg(s.path("sim"))
-        .current_dir(root())
-        .status()
-        .unwrap();
-    assert!(st.success());
+    sim("configs/chain-5.toml", &s.path("sim"));
     let port = free_port();
     let o = wait_up(
         up("configs/chain-5.toml", &s.path("up"), port, "20"),

@@ -23,18 +23,7 @@ fn the_dry_run_over_emulated_modems_matches_shoal_sim() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let s = Scratch::new("emu");
     let mission = "configs/paper/fig2-constrained.toml";
-    assert!(Command::new(env!("CARGO_BIN_EXE_shoal"))
-        .args([
-            "sim",
-            mission,
-            "-q",
-            "--out",
-            s.path("sim").to_str().unwrap()
-        ])
-        .current_dir(root())
-        .status()
-        .unwrap()
-        .success());
+    sim(mission, &s.path("sim"));
     let port = free_port();
     let o = wait_up(
         up_with(mission, &s.path("up"), port, "10", &["--link", "emu"]),

@@ -123,10 +123,6 @@ impl GatewayNode {
         self
     }
 
-    pub fn receiver(&self) -> &Receiver {
-        &self.receiver
-    }
-
     /// Whether a state frame would go out at `tick` (by the schedule or a poll answer
     /// owed): the tick at which the gateway needs its agent's state of that tick.
     pub fn wants_state(&self, tick: u64) -> bool {

@@ -40,6 +40,18 @@ impl Drop for Scratch {
     }
 }
 
+/// `shoal sim MISSION -q --out OUT`, which must succeed: the reference a runtime run is
+/// compared with.
+pub fn sim(mission: &str, out: &Path) {
+    let st = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(["sim", mission, "-q", "--out"])
+        .arg(out)
+        .current_dir(root())
+        .status()
+        .unwrap();
+    assert!(st.success(), "shoal sim {mission}");
+}
+
 /// `shoal up` on a fresh port, not waited for.
 pub fn up(mission: &str, out: &Path, port: u16, warp: &str) -> Child {
     up_with(mission, out, port, warp, &[])

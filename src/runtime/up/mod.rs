@@ -463,33 +463,25 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
     }
     overhead.sort_by(f64::total_cmp);
     let mut report = analyse(m, &log);
-    if args.lockstep {
-        // A lockstep run is `shoal sim`'s run: what only a real-time run has (its
-        // timing, its restarts) is not in its record; the restarts are in the log.
-        if !restarts.is_empty() {
-            println!("restarted: {restarts:?}");
-        }
-        write_run_files(&dir, m, &log, &report)
-            .with_context(|| format!("writing the run folder {}", dir.display()))?;
-        print!("{}", metrics_table(m, &report));
-        println!("{}: wrote {}", m.name, dir.display());
-        return Ok(());
+    // A lockstep run is `shoal sim`'s run: what only a real-time run has (its timing,
+    // its restarts) is not in its record; the restarts are still printed.
+    if !args.lockstep {
+        report.summary.restarts = restarts.clone();
+        report.summary.runtime = Some(RuntimeStats {
+            warp: args.warp,
+            link_overhead_p50_ms: (percentile(&overhead, 0.5) / args.warp * 1e3 * 100.0).round()
+                / 100.0,
+            link_overhead_p99_ms: (percentile(&overhead, 0.99) / args.warp * 1e3 * 100.0).round()
+                / 100.0,
+            link_overhead_samples: overhead.len() as u64,
+            missing_samples: missing,
+        });
     }
-    report.summary.restarts = restarts;
-    report.summary.runtime = Some(RuntimeStats {
-        warp: args.warp,
-        link_overhead_p50_ms: (percentile(&overhead, 0.5) / args.warp * 1e3 * 100.0).round()
-            / 100.0,
-        link_overhead_p99_ms: (percentile(&overhead, 0.99) / args.warp * 1e3 * 100.0).round()
-            / 100.0,
-        link_overhead_samples: overhead.len() as u64,
-        missing_samples: missing,
-    });
     write_run_files(&dir, m, &log, &report)
         .with_context(|| format!("writing the run folder {}", dir.display()))?;
     print!("{}", metrics_table(m, &report));
-    if !report.summary.restarts.is_empty() {
-        println!("restarted: {:?}", report.summary.restarts);
+    if !restarts.is_empty() {
+        println!("restarted: {restarts:?}");
     }
     println!("{}: wrote {}", m.name, dir.display());
     Ok(())
