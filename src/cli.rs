@@ -102,6 +102,13 @@ enum Command {
         #[command(subcommand)]
         command: crate::fleet::FleetCommand,
     },
+    /// A bare Zenoh client: `shoal bus listen KEYEXPR...` prints what reaches a host,
+    /// `shoal bus put KEY PAYLOAD` publishes; both exit 1 when no session can be opened
+    /// (a refused certificate), so they check a host's access control from outside.
+    Bus {
+        #[command(subcommand)]
+        command: crate::runtime::bus_tool::BusCommand,
+    },
     /// A UWM2000 modem emulated on a pseudo-terminal (the same as the `uwm2000-emu`
     /// binary).
     #[command(name = "uwm2000-emu")]
@@ -142,6 +149,7 @@ pub fn main() -> i32 {
         Some(Command::ChannelSim(a)) => return crate::runtime::channel_sim::main(a),
         Some(Command::Router(a)) => return crate::runtime::router::main(a),
         Some(Command::Uwm2000Emu(a)) => return crate::runtime::emu::main(a),
+        Some(Command::Bus { command }) => return crate::runtime::bus_tool::main(command),
         _ => {}
     }
     match run(cli) {
@@ -217,6 +225,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             | Command::Gateway(_)
             | Command::ChannelSim(_)
             | Command::Router(_)
+            | Command::Bus { .. }
             | Command::Uwm2000Emu(_),
         ) => {
             unreachable!("dispatched in main")

@@ -118,14 +118,18 @@ fn assert_local(s: &Value, f: &str) {
     assert!(s["cert_common_names"].is_null(), "{f}");
 }
 
-/// A subject named by fleet certificate, over TLS only.
+/// A subject named by fleet certificate, over QUIC or TLS only.
 fn assert_cert(s: &Value, names: &[&str], f: &str) {
     let mut got = strings(&s["cert_common_names"], "cert_common_names");
     got.sort();
     let mut want: Vec<String> = names.iter().map(|n| n.to_string()).collect();
     want.sort();
     assert_eq!(got, want, "{f}");
-    assert_eq!(s["link_protocols"], serde_json::json!(["tls"]), "{f}");
+    assert_eq!(
+        s["link_protocols"],
+        serde_json::json!(["quic", "tls"]),
+        "{f}"
+    );
     assert!(
         s["interfaces"].is_null(),
         "{f}: a certificate, wherever it comes from"
@@ -183,15 +187,19 @@ fn check_fleet(dir: &Path) -> usize {
         // Plain TCP only where nothing but this host can reach it.
         for ep in &listen {
             assert!(
-                ep.starts_with("tcp/127.0.0.1:") || ep.starts_with("tls/"),
+                ep.starts_with("tcp/127.0.0.1:")
+                    || ep.starts_with("tls/")
+                    || ep.starts_with("quic/"),
                 "{f}: {ep}"
             );
         }
         if role == "vehicle" {
-            assert!(
-                listen.contains(&format!("tls/{addr}:7447")),
-                "{f}: {listen:?}"
-            );
+            for proto in ["quic", "tls"] {
+                assert!(
+                    listen.contains(&format!("{proto}/{addr}:7447")),
+                    "{f}: {listen:?}"
+                );
+            }
             // Local processes: what a vehicle needs, every shoal key, both ways.
             assert_eq!(
                 a.by_subject["local"],
@@ -271,7 +279,7 @@ fn check_fleet(dir: &Path) -> usize {
             let mut want: Vec<String> = hosts
                 .iter()
                 .filter(|h| h.2 == "vehicle")
-                .map(|h| format!("tls/{}:7447", h.1))
+                .map(|h| format!("quic/{}:7447", h.1))
                 .collect();
             want.sort();
             assert_eq!(connect, want, "{f}");

@@ -508,12 +508,15 @@ fn lake_trial_access_control_keeps_state_off_the_ip_link() {
     let (local, tls, shore_local) = (free_port(), free_port(), free_port());
     let local_ep = format!("tcp/127.0.0.1:{local}");
     let tls_ep = format!("tls/127.0.0.11:{tls}");
+    // (QUIC is UDP: the TCP port just taken is as good as any.)
+    let quic_ep = format!("quic/127.0.0.11:{tls}");
     let _vehicle = router_on(
         &dir,
         "auv1",
         &[
             ("tcp/127.0.0.1:7447".into(), local_ep.clone()),
             ("tls/127.0.0.11:7447".into(), tls_ep.clone()),
+            ("quic/127.0.0.11:7447".into(), quic_ep.clone()),
         ],
     );
     wait_listening(&format!("127.0.0.1:{local}"));
@@ -526,7 +529,7 @@ fn lake_trial_access_control_keeps_state_off_the_ip_link() {
                 "tcp/127.0.0.1:7447".into(),
                 format!("tcp/127.0.0.1:{shore_local}"),
             ),
-            ("tls/127.0.0.11:7447".into(), tls_ep.clone()),
+            ("quic/127.0.0.11:7447".into(), quic_ep.clone()),
         ],
     );
     wait_listening(&format!("127.0.0.1:{shore_local}"));
@@ -658,6 +661,10 @@ fn a_water_host_drives_the_simulated_world_and_nothing_else() {
                 format!("tcp/127.0.0.1:{local}"),
             ),
             ("tls/127.0.0.11:7447".into(), tls_ep.clone()),
+            (
+                "quic/127.0.0.11:7447".into(),
+                format!("quic/127.0.0.11:{tls}"),
+            ),
         ],
     );
     wait_listening(&format!("127.0.0.1:{local}"));

@@ -4,6 +4,7 @@
 //! shared mission clock. Every timestamp on the bus is in mission seconds.
 
 pub mod agent;
+pub mod bus_tool;
 pub mod channel_sim;
 pub mod emu;
 pub mod gateway;

@@ -35,8 +35,13 @@ impl Scratch {
     }
 }
 impl Drop for Scratch {
+    /// Removes the folder, except after a failure: its logs are what explains it.
     fn drop(&mut self) {
-        let _ = fs::remove_dir_all(&self.0);
+        if std::thread::panicking() {
+            eprintln!("kept {} for the failure's logs", self.0.display());
+        } else {
+            let _ = fs::remove_dir_all(&self.0);
+        }
     }
 }
 
