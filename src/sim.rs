@@ -7,7 +7,7 @@ use shoal_agent::Agent;
 use shoal_channel_sim::{Delivery, World};
 use shoal_core::mission::Role;
 use shoal_core::record::RunLog;
-use shoal_core::recorder::Recorder;
+use shoal_core::recorder::{Recorder, Report};
 use shoal_core::state::{Nav, SharedState};
 use shoal_core::topics::SetpointMsg;
 use shoal_core::Mission;
@@ -86,7 +86,16 @@ pub fn run(mission: &Mission, codec: &Codec) -> RunLog {
             let out = agents[i].step(t, &seen[i], &accepted[i]);
             setpoints[i] = Some(SetpointMsg::from(&out.setpoint).to_setpoint(ttl, navs[i].pos));
             if follower[i] {
-                rec.report(i, t, out.estimate_age_s, out.lost);
+                rec.report(
+                    i,
+                    t,
+                    Report {
+                        estimate_age_s: out.estimate_age_s,
+                        lost: out.lost,
+                        nav_stale: out.nav_stale,
+                        rejected_states: out.rejected_states,
+                    },
+                );
             }
         }
         world.set(t, &setpoints);

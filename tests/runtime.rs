@@ -756,3 +756,141 @@ fn the_run_stops_when_the_world_dies() {
     );
     assert_no_process_left(port);
 }
+
+/// Forged and faulty inputs under `shoal up`, each from a client on the run's router (a
+/// process on the vehicle, or anything that got past its access control): a frame with a
+/// valid tag and a source the mission does not have, a frame stamped an hour ahead, one
+/// heard an hour ahead, a state an hour ahead handed straight to an agent, 10 MB
+/// payloads, and a navigation feed that stops. Every process runs on (no restart, the
+/// run completes) and each is counted in `summary.json`'s `faults`.
+#[test]
+fn forged_and_faulty_inputs_are_counted_and_every_process_runs_on() {
+    use shoal_core::bus::Batch;
+    use shoal_core::geometry::Point;
+    use shoal_core::record::FrameKind;
+    use shoal_core::state::SharedState;
+    use shoal_core::topics::{AcousticMsg, StateMsg};
+    use shoal_gateway::{Codec, FleetKey, LinkKey};
+
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new("faults");
+    let mission = "configs/tdma-3.toml";
+    let warp = 20.0;
+    let port = free_port();
+    let child = up(mission, &s.path("up"), port, "20");
+    let gw = wait_for_pid(port, "gateway --vehicle auv2 ", Duration::from_secs(10));
+    let cmdline = fs::read(format!("/proc/{gw}/cmdline")).unwrap();
+    let args: Vec<String> = String::from_utf8_lossy(&cmdline)
+        .split('\0')
+        .map(String::from)
+        .collect();
+    let epoch: f64 = args[args.iter().position(|a| a == "--epoch").unwrap() + 1]
+        .parse()
+        .unwrap();
+    // The run's own link key: the committed test key, this mission, this epoch.
+    let fleet = FleetKey::parse(&fs::read_to_string(root().join("configs/keys/test.key")).unwrap())
+        .unwrap();
+    let text = fs::read_to_string(root().join(mission)).unwrap();
+    let codec = Codec::new(Some(LinkKey::derive(&fleet, &text, epoch.floor() as u64)));
+    let now = || {
+        let wall = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_secs_f64();
+        (wall - epoch) * warp
+    };
+    let state = |src: u16, t_fix_s: f64| SharedState {
+        src,
+        seq: 1,
+        t_fix_s,
+        pos: Point::new(0.0, 0.0),
+        heading: 0.0,
+        speed_mps: 1.5,
+        frame_angle: 0.0,
+    };
+    runtime().block_on(async {
+        let z = client(port).await;
+        // Between TDMA slots (deliveries near 0, 6.7 and 13.3 s of each 20 s), so the
+        // world has no batch of its own at that tick.
+        while !(100.0..300.0).contains(&now()) || !(3.0..5.0).contains(&(now() % 20.0)) {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        let k = (now() / 0.1).round() as u64 + 5;
+        let t = k as f64 * 0.1;
+        let heard = |t_s: f64, s: &SharedState| AcousticMsg {
+            t_s,
+            src: "auv1".into(),
+            dst: Some("auv2".into()),
+            kind: FrameKind::State,
+            seq: s.seq,
+            slot: 0,
+            hex: hex::encode(codec.encode_state(s)),
+        };
+        let water = Batch::new(
+            k,
+            vec![
+                heard(t, &state(7, t)),
+                heard(t, &state(0, t + 3600.0)),
+                heard(t + 3600.0, &state(0, t)),
+            ],
+        );
+        z.put(
+            "shoal/auv2/acoustic/rx",
+            serde_json::to_string(&water).unwrap(),
+        )
+        .await
+        .unwrap();
+        let received = Batch::new(k, vec![StateMsg::new(&state(0, t + 3600.0), "auv1")]);
+        z.put(
+            "shoal/auv2/received",
+            serde_json::to_string(&received).unwrap(),
+        )
+        .await
+        .unwrap();
+        let big = vec![b' '; 10 << 20];
+        for key in [
+            "shoal/auv2/nav",
+            "shoal/auv2/received",
+            "shoal/auv2/acoustic/rx",
+        ] {
+            // The router refuses it (over 1 MiB), and were it delivered the process
+            // would skip it unread (over 64 KiB).
+            let _ = z.put(key, big.clone()).await;
+        }
+        z.close().await.unwrap();
+    });
+    // The world hangs for one wall second (20 mission seconds): every agent's
+    // navigation stops moving.
+    let world = wait_for_pid(port, "channel-sim", Duration::from_secs(5));
+    kill(world, Signal::SIGSTOP);
+    std::thread::sleep(Duration::from_secs(1));
+    kill(world, Signal::SIGCONT);
+
+    let o = wait_up(child, &s.path("up"), Duration::from_secs(180));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sum = summary(&s.path("up"));
+    assert!(sum.get("restarts").is_none(), "a process died: {sum}");
+    let f = &sum["faults"]["auv2"];
+    let frames = &f["rejected_frames"];
+    assert_eq!(frames["unknown-source"], 1, "{f}");
+    assert_eq!(frames["future"], 1, "{f}");
+    assert!(frames["replay"].as_u64().unwrap() >= 1, "{f}");
+    assert_eq!(f["rejected_states"], 1, "{f}");
+    for id in ["auv2", "auv3"] {
+        let stale = sum["faults"][id]["nav_stale_s"].as_f64().unwrap();
+        assert!(stale > 0.0, "{id}: {}", sum["faults"]);
+    }
+    // Nothing else was refused anywhere.
+    let auv3 = &sum["faults"]["auv3"]["rejected_frames"];
+    assert_eq!(auv3["unknown-source"], 0, "{auv3}");
+    assert_eq!(auv3["future"], 0, "{auv3}");
+    // The events say what was dropped, and why.
+    let events = fs::read_to_string(s.path("up/events.jsonl")).unwrap();
+    for reason in ["unknown-source", "future"] {
+        assert!(
+            events.contains(&format!("\"reason\":\"{reason}\"")),
+            "{reason}"
+        );
+    }
+    assert_no_process_left(port);
+}

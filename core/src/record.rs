@@ -26,6 +26,11 @@ pub struct Sample {
     pub lost: bool,
     /// Its autopilot is stopped because its `track` setpoint expired.
     pub setpoint_expired: bool,
+    /// The follower's agent finds its own navigation stale (the feed stopped moving).
+    pub nav_stale: bool,
+    /// Received states the follower's agent has rejected so far (out of the time
+    /// window or range): a running count.
+    pub rejected_states: u64,
 }
 
 /// Why a frame did not reach an agent.
@@ -76,6 +81,21 @@ impl DropReason {
         DropReason::UnknownSource,
         DropReason::Future,
     ];
+
+    /// A receiving gateway's own refusal of a frame the water delivered (its checks of
+    /// the bytes, tag, source and time), as opposed to the water losing it: what the
+    /// run record counts as a fault of the input (`summary.json` `faults`).
+    pub fn is_rejection(self) -> bool {
+        matches!(
+            self,
+            DropReason::Crc
+                | DropReason::Auth
+                | DropReason::Replay
+                | DropReason::Malformed
+                | DropReason::UnknownSource
+                | DropReason::Future
+        )
+    }
 
     pub fn name(self) -> &'static str {
         match self {
@@ -234,6 +254,56 @@ pub struct Summary {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub runtime: Option<RuntimeStats>,
     pub safety: SafetySummary,
+    /// Every vehicle: the faulty inputs its processes refused or noticed.
+    pub faults: BTreeMap<String, VehicleFaults>,
+}
+
+/// `summary.json`'s `faults` of one vehicle: frames its gateway refused, by reason
+/// (every reason of [`DropReason::is_rejection`], zero or not), states its agent
+/// rejected, and the mission seconds its agent found its own navigation stale. (A
+/// leader sends no formation report, so its agent's two counts stay 0.)
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct VehicleFaults {
+    pub rejected_frames: BTreeMap<&'static str, u64>,
+    pub rejected_states: u64,
+    pub nav_stale_s: f64,
+}
+
+/// Every vehicle's [`VehicleFaults`].
+pub fn faults(mission: &Mission, log: &RunLog) -> BTreeMap<String, VehicleFaults> {
+    let cp = mission.sim.control_period_s;
+    let mut out: Vec<VehicleFaults> = (0..mission.vehicles.len())
+        .map(|_| VehicleFaults {
+            rejected_frames: DropReason::ALL
+                .iter()
+                .filter(|r| r.is_rejection())
+                .map(|r| (r.name(), 0))
+                .collect(),
+            ..Default::default()
+        })
+        .collect();
+    for e in &log.events {
+        if let LinkEventKind::Drop(r) = e.kind {
+            if let (true, Some(f)) = (r.is_rejection(), out.get_mut(e.dst as usize)) {
+                *f.rejected_frames.entry(r.name()).or_default() += 1;
+            }
+        }
+    }
+    for (i, f) in out.iter_mut().enumerate() {
+        let mut stale = 0u64;
+        for k in 0..log.ticks() {
+            let s = log.sample(k, i);
+            stale += u64::from(s.nav_stale);
+            f.rejected_states = f.rejected_states.max(s.rejected_states);
+        }
+        f.nav_stale_s = round4(stale as f64 * cp);
+    }
+    mission
+        .vehicles
+        .iter()
+        .map(|v| v.id.clone())
+        .zip(out)
+        .collect()
 }
 
 /// `summary.json`'s `safety`: what the envelope saw over the whole run (`settle_s` not
@@ -410,6 +480,7 @@ pub fn analyse(mission: &Mission, log: &RunLog) -> Report {
             restarts: BTreeMap::new(),
             runtime: None,
             safety: safety(mission, log),
+            faults: faults(mission, log),
         },
         series,
     }

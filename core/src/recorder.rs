@@ -5,6 +5,8 @@
 
 use crate::bus::tick_of;
 use crate::mission::{Mission, Role};
+#[cfg(test)]
+use crate::record::DropReason;
 use crate::record::{sort_events, LinkEvent, RunLog, Sample};
 use crate::topics::{FormationMsg, NavMsg};
 
@@ -15,6 +17,18 @@ struct Slot {
     /// `Some(age)` once the follower's formation report of this tick arrived.
     age: Option<Option<f64>>,
     lost: bool,
+    nav_stale: bool,
+    rejected_states: u64,
+}
+
+/// What a follower's formation report tells the recorder (beyond its errors, which the
+/// recorder computes from the true positions itself).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Report {
+    pub estimate_age_s: Option<f64>,
+    pub lost: bool,
+    pub nav_stale: bool,
+    pub rejected_states: u64,
 }
 
 #[derive(Debug, Clone)]
@@ -52,6 +66,11 @@ impl Recorder {
     }
 
     fn slot(&mut self, t_s: f64, i: usize) -> Option<&mut Slot> {
+        // A time before the mission (or not a number) is no tick: `tick_of` would
+        // clamp it onto tick 0 and overwrite the start.
+        if t_s.is_nan() || t_s <= -0.5 * self.control_period_s {
+            return None;
+        }
         let k = tick_of(t_s, self.control_period_s) as usize;
         (k < self.ticks && i < self.n).then(|| &mut self.slots[k * self.n + i])
     }
@@ -67,6 +86,8 @@ impl Recorder {
                 estimate_age_s: None,
                 lost: false,
                 setpoint_expired: msg.setpoint_expired,
+                nav_stale: false,
+                rejected_states: 0,
             });
             self.latest_t = self.latest_t.max(msg.t_s);
         }
@@ -75,15 +96,25 @@ impl Recorder {
 
     /// Follower `i`'s formation report.
     pub fn formation(&mut self, i: usize, msg: &FormationMsg) {
-        self.report(i, msg.t_s, msg.estimate_age_s, msg.lost);
+        self.report(
+            i,
+            msg.t_s,
+            Report {
+                estimate_age_s: msg.estimate_age_s,
+                lost: msg.lost,
+                nav_stale: msg.nav_stale,
+                rejected_states: msg.rejected_states,
+            },
+        );
     }
 
-    /// Follower `i`'s estimate age and whether it is lost, as its formation report of
-    /// mission time `t_s` gives them.
-    pub fn report(&mut self, i: usize, t_s: f64, estimate_age_s: Option<f64>, lost: bool) {
+    /// Follower `i`'s formation report of mission time `t_s`.
+    pub fn report(&mut self, i: usize, t_s: f64, r: Report) {
         if let Some(s) = self.slot(t_s, i) {
-            s.age = Some(estimate_age_s);
-            s.lost = lost;
+            s.age = Some(r.estimate_age_s);
+            s.lost = r.lost;
+            s.nav_stale = r.nav_stale;
+            s.rejected_states = r.rejected_states;
         }
         self.advance();
     }
@@ -137,6 +168,8 @@ impl Recorder {
                 estimate_age_s: None,
                 lost: false,
                 setpoint_expired: false,
+                nav_stale: false,
+                rejected_states: 0,
             })
             .collect();
         let mut prev_age: Vec<Option<(f64, Option<f64>)>> = vec![None; n];
@@ -151,7 +184,15 @@ impl Recorder {
                         prev[i]
                     }
                 };
-                s.lost = slot.lost || (fill && slot.age.is_none() && prev[i].lost);
+                let reported = slot.age.is_some();
+                s.lost = slot.lost || (fill && !reported && prev[i].lost);
+                s.nav_stale = slot.nav_stale || (fill && !reported && prev[i].nav_stale);
+                // A running count: a tick without a report keeps the last one.
+                s.rejected_states = if reported {
+                    slot.rejected_states
+                } else {
+                    prev[i].rejected_states
+                };
                 s.estimate_age_s = match slot.age {
                     Some(age) => {
                         prev_age[i] = Some((t, age));
@@ -167,5 +208,89 @@ impl Recorder {
         log.events = self.events;
         sort_events(&mut log.events);
         (log, missing)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::record::{analyse, LinkEventKind};
+
+    const MISSION: &str = r#"
+name = "t"
+duration_s = 1.0
+[metrics]
+settle_s = 0.0
+[[vehicle]]
+id = "a"
+role = "leader"
+start = { e = 0.0, n = 0.0, heading_deg = 90.0 }
+speed_mps = 1.0
+waypoints = [[100.0, 0.0]]
+[[vehicle]]
+id = "b"
+role = "follower"
+leader = "a"
+start = { e = -10.0, n = 0.0, heading_deg = 90.0 }
+offset = { x = -10.0, y = 0.0 }
+"#;
+
+    fn nav(t_s: f64, e_m: f64) -> NavMsg {
+        NavMsg {
+            t_s,
+            e_m,
+            n_m: 0.0,
+            heading_deg: 90.0,
+            speed_mps: 1.0,
+            autopilot: None,
+            setpoint_expired: false,
+        }
+    }
+
+    #[test]
+    fn faults_reach_the_summary_and_times_before_the_mission_are_no_tick() {
+        let m = Mission::parse(MISSION).unwrap();
+        let mut rec = Recorder::new(&m);
+        for k in 0..m.control_ticks() {
+            let t = m.tick_time(k);
+            rec.nav(0, &nav(t, t));
+            rec.nav(1, &nav(t, t - 10.0));
+            let r = Report {
+                estimate_age_s: None,
+                lost: false,
+                nav_stale: (3..6).contains(&k),
+                rejected_states: k.min(2),
+            };
+            rec.report(1, t, r);
+        }
+        // Stamped before the mission, or not a number: not tick 0.
+        rec.nav(0, &nav(-30.0, 999.0));
+        rec.nav(0, &nav(f64::NAN, 999.0));
+        let mut ev = |kind| LinkEvent {
+            t_s: 0.5,
+            src: 0,
+            dst: 1,
+            seq: 1,
+            bytes: 23,
+            frame: crate::record::FrameKind::State,
+            kind,
+        };
+        rec.events([
+            ev(LinkEventKind::Drop(DropReason::UnknownSource)),
+            ev(LinkEventKind::Drop(DropReason::Replay)),
+            // The water losing a frame is no fault of the receiver's input.
+            ev(LinkEventKind::Drop(DropReason::Burst)),
+        ]);
+        let (log, missing) = rec.into_log(&m, false);
+        assert_eq!(missing, 0);
+        assert_eq!(log.sample(0, 0).pos.e, 0.0, "tick 0 kept its own nav");
+        let f = &analyse(&m, &log).summary.faults;
+        assert_eq!(f["b"].rejected_states, 2);
+        assert!((f["b"].nav_stale_s - 0.3).abs() < 1e-9, "{:?}", f["b"]);
+        assert_eq!(f["b"].rejected_frames["unknown-source"], 1);
+        assert_eq!(f["b"].rejected_frames["replay"], 1);
+        assert!(!f["b"].rejected_frames.contains_key("burst"));
+        assert_eq!(f["a"].rejected_frames.values().sum::<u64>(), 0);
+        assert_eq!(f["a"].nav_stale_s, 0.0);
     }
 }

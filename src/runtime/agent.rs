@@ -111,6 +111,7 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
         // The outputs of the tick in progress, published again while an input is late.
         let mut last_state: Option<Batch<StateMsg>> = None;
         let mut last_out: Option<(SetpointMsg, Option<FormationMsg>)> = None;
+        let mut last_nav = None;
         while k < ticks {
             // Phase 1 in: the navigation of tick k.
             let nav = if lockstep {
@@ -134,8 +135,11 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
                 if now_k > k {
                     k = now_k.min(ticks - 1);
                 }
-                match navs.take_upto(k).pop() {
-                    Some((_, _, n)) => n,
+                // No navigation this tick: the last one again (the step judges a feed
+                // that stopped moving stale, reports it and stops the vehicle); none yet:
+                // wait for it.
+                match navs.take_upto(k).pop().map(|(_, _, n)| n).or(last_nav) {
+                    Some(n) => n,
                     None => {
                         if !waited {
                             tracing::info!("agent {id}: waiting for {}", topics::nav(&id));
@@ -146,6 +150,7 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
                     }
                 }
             };
+            last_nav = Some(nav);
             let t = m.tick_time(k);
             let a = agent.get_or_insert_with(|| {
                 // Its first navigation in the mission's first second (a real-time start may

@@ -286,6 +286,10 @@ impl Bus {
 /// every receiver ignores a message it already has.
 pub const LOCKSTEP_RESEND: Duration = Duration::from_millis(500);
 
+/// How many ticks an [`Inbox`] holds at most (a lockstep run needs 2 or 3; real time
+/// only the few that arrived early).
+pub const MAX_HELD_TICKS: usize = 256;
+
 /// Tick-stamped messages of one kind from `senders` senders (vehicle indices), as a
 /// lockstep barrier takes them: the first message of each sender for each tick is
 /// kept, repeats and messages of ticks already done are ignored.
@@ -322,6 +326,11 @@ impl<T> Inbox<T> {
             .or_insert_with(|| (0..self.senders).map(|_| None).collect());
         if row[i].is_none() {
             row[i] = Some(v);
+        }
+        // Bounded: past the limit the newest tick goes, so a flood of far-future ticks
+        // evicts itself and never the ticks due next.
+        if self.held.len() > MAX_HELD_TICKS {
+            self.held.pop_last();
         }
     }
 
@@ -476,6 +485,20 @@ mod tests {
             .wait(2, &[true, false], Duration::from_millis(50))
             .await;
         assert_eq!(got, Some(vec![Some("a2"), None]));
+    }
+
+    #[tokio::test]
+    async fn an_inbox_holds_a_bounded_number_of_ticks_and_keeps_the_ones_due_first() {
+        let (tx, mut inbox) = Inbox::<u64>::new(1);
+        for k in (1_000_000..1_000_000 + 10 * MAX_HELD_TICKS as u64).rev() {
+            tx.send((k, 0, k)).unwrap();
+        }
+        tx.send((5, 0, 5)).unwrap();
+        assert_eq!(inbox.take_upto(4), vec![]);
+        assert_eq!(inbox.held.len(), MAX_HELD_TICKS);
+        // The tick due next survived the flood; the farthest ticks went first.
+        assert_eq!(inbox.take_upto(5), vec![(5, 0, 5)]);
+        assert_eq!(inbox.latest(), Some(1_000_000 + MAX_HELD_TICKS as u64 - 2));
     }
 
     #[tokio::test]

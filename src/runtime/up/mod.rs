@@ -253,6 +253,12 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
     set(&mut cfg, "listen/endpoints", &format!("[\"{endpoint}\"]"))?;
     set(&mut cfg, "connect/endpoints", "[]")?;
     set(&mut cfg, "scouting/multicast/enabled", "false")?;
+    // As on a fleet's routers: no peer makes this one buffer more than a MiB.
+    set(
+        &mut cfg,
+        "transport/link/rx/max_message_size",
+        &crate::fleet::MAX_MESSAGE_SIZE.to_string(),
+    )?;
     let session = zenoh::open(cfg)
         .await
         .map_err(|e| anyhow!("starting the Zenoh router on {endpoint}: {e}"))?;
