@@ -150,6 +150,7 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
     let (nav_tx, mut navs) = Inbox::<()>::new(1);
     if lockstep {
         subscribe_json(&bus.session, &topics::nav(&id), move |_, n: NavMsg| {
+            // Once joined the inbox is gone and the send fails: none is kept.
             let _ = nav_tx.send((tick_of(n.t_s, cp), 0, ()));
         })
         .await?;
@@ -220,6 +221,7 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
             if k > 0 {
                 tracing::info!("gateway {id}: joining the lockstep run at tick {k}");
             }
+            drop(navs);
         }
         while k < ticks {
             // Real time: every tick up to now runs in order (quickly after a late wake-up),

@@ -299,6 +299,8 @@ pub struct Inbox<T> {
     senders: usize,
     /// Ticks below this one are done.
     floor: u64,
+    /// The tick last asked for (by `wait` or `take_upto`).
+    cursor: u64,
 }
 
 /// What feeds an [`Inbox`]: `(tick, sender, message)`.
@@ -312,6 +314,7 @@ impl<T> Inbox<T> {
             held: Default::default(),
             senders,
             floor: 0,
+            cursor: 0,
         };
         (tx, inbox)
     }
@@ -327,10 +330,19 @@ impl<T> Inbox<T> {
         if row[i].is_none() {
             row[i] = Some(v);
         }
-        // Bounded: past the limit the newest tick goes, so a flood of far-future ticks
-        // evicts itself and never the ticks due next.
+        // Bounded: past the limit the tick farthest from the one asked for last goes:
+        // the oldest when a consumer that waits only now and then fell behind (those are
+        // obsolete), the newest under a flood of far-future ticks (which so evicts
+        // itself, never the ticks due next).
         if self.held.len() > MAX_HELD_TICKS {
-            self.held.pop_last();
+            let (first, last) = (self.held.keys().next(), self.held.keys().next_back());
+            if let (Some(&first), Some(&last)) = (first, last) {
+                if self.cursor.saturating_sub(first) > last.saturating_sub(self.cursor) {
+                    self.held.pop_first();
+                } else {
+                    self.held.pop_last();
+                }
+            }
         }
     }
 
@@ -345,6 +357,7 @@ impl<T> Inbox<T> {
     /// completing (the caller publishes its outputs again and waits on), or when the
     /// channel has closed.
     pub async fn wait(&mut self, k: u64, need: &[bool], stall: Duration) -> Option<Vec<Option<T>>> {
+        self.cursor = k;
         let deadline = tokio::time::Instant::now() + stall;
         while !self.complete(k, need) {
             match tokio::time::timeout_at(deadline, self.rx.recv()).await {
@@ -379,6 +392,7 @@ impl<T> Inbox<T> {
     /// Takes everything that has arrived for ticks up to `k`, oldest first (real time:
     /// a message that comes after its tick is taken at the next call, never dropped).
     pub fn take_upto(&mut self, k: u64) -> Vec<(u64, usize, T)> {
+        self.cursor = k;
         while let Ok(item) = self.rx.try_recv() {
             self.hold(item);
         }
@@ -499,6 +513,24 @@ mod tests {
         // The tick due next survived the flood; the farthest ticks went first.
         assert_eq!(inbox.take_upto(5), vec![(5, 0, 5)]);
         assert_eq!(inbox.latest(), Some(1_000_000 + MAX_HELD_TICKS as u64 - 2));
+    }
+
+    #[tokio::test]
+    async fn an_inbox_that_fell_behind_drops_its_oldest_ticks_not_the_one_it_waits_for() {
+        // A gateway waits for its agent's state only when a frame goes out; meanwhile
+        // the agent's per-tick batches pile up.
+        let (tx, mut inbox) = Inbox::<u64>::new(1);
+        for k in 0..1000 {
+            tx.send((k, 0, k)).unwrap();
+        }
+        let got = inbox.wait(999, &[true], Duration::from_millis(50)).await;
+        assert_eq!(got, Some(vec![Some(999)]));
+        // And while it waits, a resend of the tick it waits for is never the one evicted.
+        for k in 1000..1400 {
+            tx.send((k, 0, k)).unwrap();
+        }
+        let got = inbox.wait(1399, &[true], Duration::from_millis(50)).await;
+        assert_eq!(got, Some(vec![Some(1399)]));
     }
 
     #[tokio::test]
