@@ -4,13 +4,13 @@
 
 use std::f64::consts::TAU;
 
-/// Frame type (0 = state, 1 = poll request).
+/// Frame type (0 = state, 1 = poll request, 2 = abort).
 pub const TYPE_BITS: u32 = 3;
 /// Source (and poll target) id: the vehicle's index in the mission.
 pub const ID_BITS: u32 = 5;
 /// Sequence number, modulo 2^8.
 pub const SEQ_BITS: u32 = 8;
-/// Time of fix (state) or time sent (request), unsigned.
+/// Time of fix (state) or time sent (request, abort), unsigned.
 pub const TIME_BITS: u32 = 24;
 /// Time steps per second: a resolution of 0.01 s.
 pub const TIME_STEPS_PER_S: u32 = 100;
@@ -56,11 +56,16 @@ pub const STATE_FIELD_BITS: u32 = TYPE_BITS
     + ANGLE_BITS;
 /// Request body: type, id, target id, seq, time sent.
 pub const REQUEST_FIELD_BITS: u32 = TYPE_BITS + 2 * ID_BITS + SEQ_BITS + TIME_BITS;
+/// Abort body: type, id (the sender), origin id (where the abort was asked for), seq,
+/// time sent. The same size as a request, told apart by its type.
+pub const ABORT_FIELD_BITS: u32 = TYPE_BITS + 2 * ID_BITS + SEQ_BITS + TIME_BITS;
 /// Bodies are padded with zero bits to whole bytes.
 pub const STATE_BODY_LEN: usize = STATE_FIELD_BITS.div_ceil(8) as usize;
 pub const REQUEST_BODY_LEN: usize = REQUEST_FIELD_BITS.div_ceil(8) as usize;
+pub const ABORT_BODY_LEN: usize = ABORT_FIELD_BITS.div_ceil(8) as usize;
 pub const STATE_PAD_BITS: u32 = 8 * STATE_BODY_LEN as u32 - STATE_FIELD_BITS;
 pub const REQUEST_PAD_BITS: u32 = 8 * REQUEST_BODY_LEN as u32 - REQUEST_FIELD_BITS;
+pub const ABORT_PAD_BITS: u32 = 8 * ABORT_BODY_LEN as u32 - ABORT_FIELD_BITS;
 
 // Mission limits. Those in metres and seconds are rounded down to whole thousands: a
 // limit people can remember, with a margin below the field's true end.
@@ -82,6 +87,8 @@ mod tests {
     fn limits_match_the_documented_layout() {
         assert_eq!((STATE_BODY_LEN, STATE_PAD_BITS), (15, 6));
         assert_eq!((REQUEST_BODY_LEN, REQUEST_PAD_BITS), (6, 3));
+        // An abort is as long as a request: the decoder tells them apart by type.
+        assert_eq!((ABORT_BODY_LEN, ABORT_PAD_BITS), (REQUEST_BODY_LEN, 3));
         assert_eq!(MAX_VEHICLES, 32);
         assert_eq!(MAX_COORD_M, 52_000.0);
         assert_eq!(MAX_DURATION_S, 167_000.0);

@@ -5,7 +5,7 @@
 //!
 //! | field | bits | resolution | range |
 //! | --- | --- | --- | --- |
-//! | type | 3 | 0 = state, 1 = poll request | |
+//! | type | 3 | 0 = state, 1 = poll request, 2 = abort | |
 //! | source id | 5 | vehicle index in the mission | 0-31 |
 //! | **state**: seq | 8 | sequence number mod 256 | |
 //! | time of fix | 24 | 0.01 s | 0-167 772.15 s |
@@ -18,10 +18,14 @@
 //! | seq | 8 | | |
 //! | time sent | 24 | 0.01 s | |
 //! | padding | 3 | zero | |
+//! | **abort**: origin id | 5 | the vehicle where the abort was asked for | 0-31 |
+//! | seq | 8 | | |
+//! | time sent | 24 | 0.01 s (by this sender: each hop is a fresh frame) | |
+//! | padding | 3 | zero | |
 //!
 //! then the tag (6 bytes, when a key is set) over the bytes before it, then the CRC-16
 //! (X.25) over everything before it. A state frame is 15 + 6 + 2 = 23 bytes with a key
-//! and 17 without; a request is 6 + 6 + 2 = 14 or 8. Values outside a field's range
+//! and 17 without; a request, and an abort, is 6 + 6 + 2 = 14 or 8. Values outside a field's range
 //! saturate at its bounds (the mission validator keeps missions inside them).
 //!
 //! The widths and resolutions live in [`shoal_core::wire`], next to the mission limits
@@ -37,17 +41,18 @@ use shoal_core::Point;
 use crate::key::LinkKey;
 
 use shoal_core::wire::{
-    ANGLE_BITS, ANGLE_STEPS, ID_BITS, ID_MAX, POS_BITS, POS_MAX, REQUEST_PAD_BITS, SEQ_BITS,
-    SEQ_MASK, SPEED_BITS, SPEED_MAX, STATE_PAD_BITS, TIME_BITS, TIME_MAX, TYPE_BITS,
+    ABORT_PAD_BITS, ANGLE_BITS, ANGLE_STEPS, ID_BITS, ID_MAX, POS_BITS, POS_MAX, REQUEST_PAD_BITS,
+    SEQ_BITS, SEQ_MASK, SPEED_BITS, SPEED_MAX, STATE_PAD_BITS, TIME_BITS, TIME_MAX, TYPE_BITS,
 };
 // Re-exported so the codec's users need not know where the layout is defined.
 pub use shoal_core::wire::{
-    ANGLE_RES_RAD, CRC_LEN, POS_RES_M, REQUEST_BODY_LEN, SPEED_RES_MPS, STATE_BODY_LEN, TAG_LEN,
-    TIME_RES_S,
+    ABORT_BODY_LEN, ANGLE_RES_RAD, CRC_LEN, POS_RES_M, REQUEST_BODY_LEN, SPEED_RES_MPS,
+    STATE_BODY_LEN, TAG_LEN, TIME_RES_S,
 };
 
 const TYPE_STATE: u8 = 0;
 const TYPE_REQUEST: u8 = 1;
+const TYPE_ABORT: u8 = 2;
 
 const X25: crc::Crc<u16> = crc::Crc::<u16>::new(&crc::CRC_16_IBM_SDLC);
 
@@ -58,6 +63,13 @@ pub enum Message {
     Request {
         src: u16,
         target: u16,
+        seq: u32,
+        t_send_s: f64,
+    },
+    /// A mission abort sent by `src`, first asked for on vehicle `origin`.
+    Abort {
+        src: u16,
+        origin: u16,
         seq: u32,
         t_send_s: f64,
     },
@@ -91,7 +103,7 @@ fn quant_angle(a: f64) -> u32 {
 }
 
 /// What a frame's clear header says: its kind, source and (for a request) the leader
-/// asked. Unauthenticated: for routing and accounting outside the gateway (the modem
+/// asked (for an abort, where it was asked for). Unauthenticated: for routing and accounting outside the gateway (the modem
 /// emulator labels its packets with it), never for acting on a frame.
 pub fn peek(bytes: &[u8]) -> Option<(shoal_core::record::FrameKind, u16, Option<u16>)> {
     use shoal_core::record::FrameKind;
@@ -101,6 +113,11 @@ pub fn peek(bytes: &[u8]) -> Option<(shoal_core::record::FrameKind, u16, Option<
         TYPE_STATE => Some((FrameKind::State, src, None)),
         TYPE_REQUEST => Some((
             FrameKind::Request,
+            src,
+            Some((*bytes.get(1)? >> (8 - ID_BITS)) as u16),
+        )),
+        TYPE_ABORT => Some((
+            FrameKind::Abort,
             src,
             Some((*bytes.get(1)? >> (8 - ID_BITS)) as u16),
         )),
@@ -130,6 +147,11 @@ impl Codec {
 
     pub fn request_len(&self) -> usize {
         REQUEST_BODY_LEN + self.tag_len() + CRC_LEN
+    }
+
+    /// Size of an encoded abort frame (the size of a request).
+    pub fn abort_len(&self) -> usize {
+        ABORT_BODY_LEN + self.tag_len() + CRC_LEN
     }
 
     fn tag_len(&self) -> usize {
@@ -193,10 +215,27 @@ impl Codec {
         self.seal(w.into_writer())
     }
 
+    /// An abort that `src` sends at `t_send_s`, first asked for on vehicle `origin`.
+    pub fn encode_abort(&self, src: u16, origin: u16, seq: u32, t_send_s: f64) -> Vec<u8> {
+        let mut w = BitWriter::endian(Vec::with_capacity(self.abort_len()), BigEndian);
+        let put = |w: &mut BitWriter<Vec<u8>, BigEndian>, bits: u32, v: u32| {
+            w.write(bits, v).expect("write to Vec");
+        };
+        put(&mut w, TYPE_BITS, TYPE_ABORT as u32);
+        put(&mut w, ID_BITS, (src as u32).min(ID_MAX));
+        put(&mut w, ID_BITS, (origin as u32).min(ID_MAX));
+        put(&mut w, SEQ_BITS, seq & SEQ_MASK);
+        put(&mut w, TIME_BITS, quant_time(t_send_s));
+        put(&mut w, ABORT_PAD_BITS, 0);
+        debug_assert!(w.byte_aligned());
+        self.seal(w.into_writer())
+    }
+
     /// Checks integrity (length, CRC, tag) and decodes. Never panics, whatever the bytes.
     pub fn decode(&self, bytes: &[u8]) -> Result<Message, DecodeError> {
         let n = bytes.len();
-        if n != self.state_len() && n != self.request_len() {
+        // (An abort is as long as a request.)
+        if n != self.state_len() && n != self.request_len() && n != self.abort_len() {
             return Err(DecodeError::Length);
         }
         let (signed, crc) = bytes.split_at(n - CRC_LEN);
@@ -249,6 +288,18 @@ fn parse(r: &mut BitReader<Cursor<&[u8]>, BigEndian>, body_len: usize) -> Option
             (pad == 0).then_some(Message::Request {
                 src,
                 target,
+                seq,
+                t_send_s: t as f64 * TIME_RES_S,
+            })
+        }
+        (TYPE_ABORT, ABORT_BODY_LEN) => {
+            let origin: u16 = r.read(ID_BITS).ok()?;
+            let seq: u32 = r.read(SEQ_BITS).ok()?;
+            let t: u32 = r.read(TIME_BITS).ok()?;
+            let pad: u8 = r.read(ABORT_PAD_BITS).ok()?;
+            (pad == 0).then_some(Message::Abort {
+                src,
+                origin,
                 seq,
                 t_send_s: t as f64 * TIME_RES_S,
             })

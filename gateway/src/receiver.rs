@@ -18,9 +18,11 @@ pub struct Receiver {
     me: Option<u16>,
     max_age_s: f64,
     clock_skew_s: f64,
-    /// Last accepted time of fix of a state, and time sent of a request, per source.
+    /// Last accepted time of fix of a state, and time sent of a request and of an
+    /// abort, per source.
     last_state: Vec<Option<f64>>,
     last_request: Vec<Option<f64>>,
+    last_abort: Vec<Option<f64>>,
     pub accepted: u64,
     pub drops: BTreeMap<DropReason, u64>,
 }
@@ -36,6 +38,7 @@ impl Receiver {
             clock_skew_s: mission.link.clock_skew_s,
             last_state: vec![None; n],
             last_request: vec![None; n],
+            last_abort: vec![None; n],
             accepted: 0,
             drops: BTreeMap::new(),
         }
@@ -56,7 +59,9 @@ impl Receiver {
     /// Accepts or drops the bytes of one frame received at mission time `now`.
     ///
     /// A frame is dropped, counted and never returned if its length or CRC is wrong, its
-    /// tag fails, its source is not another vehicle of the mission, or its time (of fix for a state, of sending for a request) is not newer
+    /// tag fails, its source is not another vehicle of the mission (nor an abort's origin
+    /// a vehicle of it), or its time (of fix for a state, of sending for a request or an
+    /// abort: each kind has its own table) is not newer
     /// than the last accepted from that source, lies more than `clock_skew_s` in the
     /// future, or is older than `max_age_s`. The last-accepted table lives in memory only:
     /// a restarted gateway accepts the next fresh frame (the age bound still stops old
@@ -79,11 +84,17 @@ impl Receiver {
         let (src, t, table) = match &msg {
             Message::State(s) => (s.src, s.t_fix_s, &mut self.last_state),
             Message::Request { src, t_send_s, .. } => (*src, *t_send_s, &mut self.last_request),
+            Message::Abort { src, t_send_s, .. } => (*src, *t_send_s, &mut self.last_abort),
         };
         // After the tag (a forged source is an `auth` drop) and before the replay table,
         // so a frame from nobody never claims a slot in it.
         if src as usize >= self.vehicles || Some(src) == self.me {
             return Err(DropReason::UnknownSource);
+        }
+        if let Message::Abort { origin, .. } = msg {
+            if origin as usize >= self.vehicles {
+                return Err(DropReason::UnknownSource);
+            }
         }
         let last = &mut table[src as usize];
         // Quantised times: "newer" means at least one codec tick later.
