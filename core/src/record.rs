@@ -8,7 +8,8 @@ use std::fmt::Write as _;
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{formation_error, from_leader_frame, rad_to_compass_deg, Point};
-use crate::mission::{ChannelKind, MacKind, Mission, Role};
+use crate::mission::{ChannelKind, MacKind, Mission, Role, SafetyAction};
+use crate::topics::ModeName;
 use crate::waypoint::WaypointTracker;
 
 /// One vehicle at one control tick.
@@ -26,6 +27,9 @@ pub struct Sample {
     pub lost: bool,
     /// Its autopilot is stopped because its `track` setpoint expired.
     pub setpoint_expired: bool,
+    /// What its autopilot executes, as its frontseat reports it in `nav` (`None`: the
+    /// frontseat does not say).
+    pub autopilot: Option<ModeName>,
 }
 
 /// Why a frame did not reach an agent.
@@ -95,7 +99,8 @@ impl DropReason {
     }
 }
 
-/// What a frame carries (`"state"` or `"request"` on the bus and in `events.jsonl`).
+/// What a frame carries (`"state"`, `"request"` or `"abort"` on the bus and in
+/// `events.jsonl`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum FrameKind {
@@ -103,6 +108,9 @@ pub enum FrameKind {
     State,
     /// A poll request from a follower to its leader.
     Request,
+    /// A mission abort: every vehicle that accepts one takes `safety.on_end`, and its
+    /// gateway passes it on once.
+    Abort,
 }
 
 impl FrameKind {
@@ -110,6 +118,30 @@ impl FrameKind {
         match self {
             FrameKind::State => "state",
             FrameKind::Request => "request",
+            FrameKind::Abort => "abort",
+        }
+    }
+}
+
+/// How a vehicle's gateway learnt of an abort (the `reason` of an `abort` event).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum AbortCause {
+    /// A put on the vehicle's `shoal/<id>/abort` (an operator, `shoal abort`).
+    Local,
+    /// The mission's `[[safety.abort]]` schedule, for this vehicle at this time.
+    Scheduled,
+    /// An abort frame from another vehicle, accepted (tag, replay window).
+    Heard,
+}
+
+impl AbortCause {
+    pub const ALL: [AbortCause; 3] = [AbortCause::Local, AbortCause::Scheduled, AbortCause::Heard];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            AbortCause::Local => "local",
+            AbortCause::Scheduled => "scheduled",
+            AbortCause::Heard => "heard",
         }
     }
 }
@@ -120,10 +152,16 @@ pub enum LinkEventKind {
     Tx,
     Rx,
     Drop(DropReason),
+    /// Not a frame: vehicle `dst`'s gateway took an abort that vehicle `src` asked for
+    /// (`src == dst` where it was asked), and its agent takes `safety.on_end` at this
+    /// tick. Logged once per vehicle; `seq` is the abort frame's when heard (else 0),
+    /// `bytes` 0.
+    Abort(AbortCause),
 }
 
 /// A frame event on a directed link (`Tx` is logged once per transmission, with
-/// `dst == src` for a broadcast and the polled leader for a request; `Rx` means handed to the receiving agent; `Drop` gives the reason).
+/// `dst == src` for a broadcast and the polled leader for a request; `Rx` means handed to the receiving agent; `Drop` gives the reason), or a vehicle taking an abort
+/// (`Abort`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinkEvent {
     pub t_s: f64,
@@ -250,8 +288,16 @@ pub struct SafetySummary {
     pub geofence_max_outside_m: f64,
     /// Every follower: how long and how many times it was lost.
     pub lost: BTreeMap<String, LostCount>,
-    /// When an abort took effect (`null`: none).
+    /// The first abort of the run: the mission time at which the first vehicle's
+    /// gateway took one (a put on its `abort` key, or its `[[safety.abort]]` time, at
+    /// the first control tick at or after it) and that vehicle's agent took `on_end`
+    /// (`null`: none). Its modem sends the frame at its next transmit opportunity.
     pub aborted_at_s: Option<f64>,
+    /// After an abort, every vehicle: the mission time from which its autopilot, as
+    /// its frontseat reports in `nav`, executed `safety.on_end` without a break to the
+    /// end of the run (`null`: it never did). Empty (and absent) without an abort.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub on_end_s: BTreeMap<String, Option<f64>>,
     /// Every follower: how many times its autopilot dropped an expired setpoint.
     pub expired_setpoints: BTreeMap<String, u64>,
 }
@@ -315,6 +361,36 @@ pub fn safety(mission: &Mission, log: &RunLog) -> SafetySummary {
         lost.seconds = round4(lost.seconds);
         out.lost.insert(v.id.clone(), lost);
         out.expired_setpoints.insert(v.id.clone(), expired);
+    }
+    let took = |i: usize| {
+        log.events
+            .iter()
+            .filter(|e| matches!(e.kind, LinkEventKind::Abort(_)) && e.dst as usize == i)
+            .map(|e| e.t_s)
+            .min_by(f64::total_cmp)
+    };
+    out.aborted_at_s = (0..n).filter_map(took).min_by(f64::total_cmp).map(round4);
+    if out.aborted_at_s.is_some() {
+        let on_end = match mission.safety.on_end {
+            SafetyAction::Stop => ModeName::Stop,
+            _ => ModeName::Hold,
+        };
+        for (i, v) in mission.vehicles.iter().enumerate() {
+            // The first tick from which every sample to the end is in `on_end`, at or
+            // after the vehicle took the abort.
+            let since = took(i).and_then(|t0| {
+                let mut first = None;
+                for k in (0..log.ticks()).rev() {
+                    let t = mission.tick_time(k as u64);
+                    if t + 1e-9 < t0 || log.sample(k, i).autopilot != Some(on_end) {
+                        break;
+                    }
+                    first = Some(t);
+                }
+                first
+            });
+            out.on_end_s.insert(v.id.clone(), since.map(round4));
+        }
     }
     out
 }
@@ -515,6 +591,7 @@ fn count_requests(log: &RunLog, src: u16, dst: u16) -> FrameCount {
                 c.lost += 1;
                 *c.drops.entry(r.name()).or_default() += 1;
             }
+            LinkEventKind::Abort(_) => {}
         }
     }
     account_serial(&mut c.sent, c.delivered, &mut c.lost, &mut c.drops);
@@ -577,6 +654,7 @@ pub fn event_json(mission: &Mission, e: &LinkEvent) -> serde_json::Value {
         LinkEventKind::Tx => ("tx", None),
         LinkEventKind::Rx => ("rx", None),
         LinkEventKind::Drop(r) => ("drop", Some(r.name())),
+        LinkEventKind::Abort(c) => ("abort", Some(c.name())),
     };
     let dst = match e.kind {
         LinkEventKind::Tx if e.dst == e.src => None,
@@ -611,6 +689,10 @@ pub fn parse_event(mission: &Mission, v: &serde_json::Value) -> Option<LinkEvent
             let r = v.get("reason")?.as_str()?;
             LinkEventKind::Drop(*DropReason::ALL.iter().find(|d| d.name() == r)?)
         }
+        "abort" => {
+            let r = v.get("reason")?.as_str()?;
+            LinkEventKind::Abort(*AbortCause::ALL.iter().find(|c| c.name() == r)?)
+        }
         _ => return None,
     };
     Some(LinkEvent {
@@ -624,8 +706,8 @@ pub fn parse_event(mission: &Mission, v: &serde_json::Value) -> Option<LinkEvent
     })
 }
 
-/// The run's `events.jsonl`: one JSON object per line for every frame event, in the
-/// order they happened.
+/// The run's `events.jsonl`: one JSON object per line for every frame event (and every
+/// vehicle's `abort`), in the order they happened.
 pub fn events_jsonl(mission: &Mission, log: &RunLog) -> String {
     let mut out = String::with_capacity(log.events.len() * 96);
     for e in &log.events {

@@ -67,6 +67,7 @@ impl Recorder {
                 estimate_age_s: None,
                 lost: false,
                 setpoint_expired: msg.setpoint_expired,
+                autopilot: msg.autopilot,
             });
             self.latest_t = self.latest_t.max(msg.t_s);
         }
@@ -137,6 +138,7 @@ impl Recorder {
                 estimate_age_s: None,
                 lost: false,
                 setpoint_expired: false,
+                autopilot: None,
             })
             .collect();
         let mut prev_age: Vec<Option<(f64, Option<f64>)>> = vec![None; n];
