@@ -74,6 +74,10 @@ pub fn run(mission: &Mission, codec: &Codec) -> RunLog {
                 .filter_map(|d| heard_of(m, &rx_msg(m, d)));
             let out = node.hear(k, t, heard);
             events.extend(out.events);
+            // The abort the gateway took, if any: its agent takes `on_end` at this step.
+            if out.abort.is_some() {
+                agents[i].abort();
+            }
             accepted[i].clear();
             accepted[i].extend(
                 out.accepted

@@ -37,6 +37,8 @@ pub struct Output {
     pub nav_stale: bool,
     /// States rejected so far (see [`Agent::step`]), for the formation report.
     pub rejected_states: u64,
+    /// The mission was aborted: the setpoint is `safety.on_end`, for good.
+    pub aborted: bool,
 }
 
 /// Navigation is stale when its feed has not moved on for this many control periods of
@@ -101,6 +103,10 @@ pub struct Agent {
     clock_skew_s: f64,
     control_period_s: f64,
     rejected_states: u64,
+    /// Told of an abort ([`Agent::abort`]), and the `on_end` setpoint it took at its
+    /// first step after that, which every later step repeats.
+    abort_asked: bool,
+    aborted: Option<Setpoint>,
 }
 
 /// Whether a received state's values are ones the codec can carry: finite, positions
@@ -162,6 +168,8 @@ impl Agent {
             clock_skew_s: mission.link.clock_skew_s,
             control_period_s: mission.sim.control_period_s,
             rejected_states: 0,
+            abort_asked: false,
+            aborted: None,
         };
         if let Kind::Leader { tracker, .. } = &a.kind {
             a.frame_angle = tracker.course(v.start.pos);
@@ -187,6 +195,18 @@ impl Agent {
 
     pub fn is_leader(&self) -> bool {
         matches!(self.kind, Kind::Leader { .. })
+    }
+
+    /// The mission is aborted (its gateway took an abort, phase 5): from its next step on
+    /// the agent commands `safety.on_end` (`hold` where the vehicle is then, or `stop`)
+    /// and keeps it for the rest of the mission, whatever it hears.
+    pub fn abort(&mut self) {
+        self.abort_asked = true;
+    }
+
+    /// Whether it has taken an abort.
+    pub fn is_aborted(&self) -> bool {
+        self.aborted.is_some()
     }
 
     /// Takes a state received from the acoustic link. States from vehicles other than
@@ -311,23 +331,34 @@ impl Agent {
         // steer by can be trusted.
         let mode = if nav_stale { SetpointMode::Stop } else { mode };
         let heading = self.keep_inside(nav, heading);
-        self.commanded_speed = speed;
-        Output {
-            setpoint: Setpoint {
-                t_s: now,
-                heading,
-                speed_mps: speed,
-                mode,
-                valid_until_s: match mode {
-                    SetpointMode::Track => now + self.setpoint_ttl_s,
-                    _ => f64::INFINITY,
-                },
+        let mut setpoint = Setpoint {
+            t_s: now,
+            heading,
+            speed_mps: speed,
+            mode,
+            valid_until_s: match mode {
+                SetpointMode::Track => now + self.setpoint_ttl_s,
+                _ => f64::INFINITY,
             },
+        };
+        // Aborted: `on_end`, taken where the vehicle was at its first step after the
+        // abort, overrides everything above for the rest of the mission (the formation
+        // view and the lost state are still reported).
+        if self.abort_asked && self.aborted.is_none() {
+            self.aborted = Some(self.on_end_setpoint(now, nav));
+        }
+        if let Some(a) = self.aborted {
+            setpoint = Setpoint { t_s: now, ..a };
+        }
+        self.commanded_speed = setpoint.speed_mps;
+        Output {
+            setpoint,
             formation,
             lost,
             estimate_age_s: self.estimate_age(now),
             nav_stale,
             rejected_states: self.rejected_states,
+            aborted: self.aborted.is_some(),
         }
     }
 
@@ -348,9 +379,17 @@ impl Agent {
     }
 
     /// The setpoint it leaves its vehicle with at the end of the mission, or when its
-    /// process is told to stop: `safety.on_end`, to hold where the vehicle is or to stop.
-    /// Neither expires: the frontseat keeps it without the agent.
+    /// process is told to stop: `safety.on_end`, to hold where the vehicle is or to stop
+    /// (after an abort: the one it took then, holding where it was). Neither expires:
+    /// the frontseat keeps it without the agent.
     pub fn end_setpoint(&self, now: f64, nav: &Nav) -> Setpoint {
+        match self.aborted {
+            Some(a) => Setpoint { t_s: now, ..a },
+            None => self.on_end_setpoint(now, nav),
+        }
+    }
+
+    fn on_end_setpoint(&self, now: f64, nav: &Nav) -> Setpoint {
         Setpoint {
             t_s: now,
             heading: nav.heading,

@@ -1,6 +1,7 @@
 //! shoal-gateway: the acoustic link layer, pure. The bit-packed authenticated frame
 //! codec, keys, replay protection, medium access (poll, TDMA), the newest-only send
-//! queue, and [`GatewayNode`], which composes them for one vehicle. `shoal sim` and the
+//! queue, and [`GatewayNode`], which composes them for one vehicle and carries the
+//! mission abort. `shoal sim` and the
 //! multi-process gateway drive the same node.
 
 pub mod codec;
@@ -14,6 +15,6 @@ pub mod receiver;
 pub use codec::{Codec, DecodeError, Message};
 pub use key::{check_modem_key, FleetKey, KeyError, LinkKey, ModemKeyError};
 pub use mac::{Due, Mac};
-pub use node::{GatewayNode, Heard, HeardOutput, TxFrame};
+pub use node::{AbortNotice, GatewayNode, Heard, HeardOutput, TxFrame};
 pub use queue::SendQueue;
 pub use receiver::Receiver;

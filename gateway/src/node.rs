@@ -1,8 +1,19 @@
 //! One vehicle's gateway step, pure: medium access, the newest-only send queue, the
 //! codec, the receiver (integrity and replay checks), the modem's half-duplex busy
-//! time and what one slot can carry. Its two phases of a control tick are
-//! [`GatewayNode::transmit`] (the agent's state and the tick in, frames out) and
-//! [`GatewayNode::hear`] (frames heard in, accepted states and link events out).
+//! time, what one slot can carry, and the mission abort. Its two phases of a control
+//! tick are [`GatewayNode::transmit`] (the agent's state and the tick in, frames out)
+//! and [`GatewayNode::hear`] (frames heard in, accepted states, the abort and link
+//! events out).
+//!
+//! **Abort.** An abort is asked for at phase 3, before `transmit`: by the shell for a
+//! put on `shoal/<id>/abort` ([`GatewayNode::request_abort`]), or by `transmit` itself
+//! for this vehicle's `[[safety.abort]]` times (the same call, so `shoal sim` and both
+//! runtimes inject a scheduled abort at the same tick), or it is heard (an accepted
+//! abort frame, phase 5). The first one latches: from that tick on, `hear` reports it
+//! to the agent (which takes `safety.on_end`), and the next transmit opportunity (its
+//! TDMA slot, its poll request or a poll answer it owes, every tick on an ideal
+//! channel) carries one abort frame in place of what was due. A gateway sends at most
+//! one abort frame, so a relayed abort never loops.
 //! `shoal sim` runs one per vehicle; the `gateway` process runs the same node between
 //! Zenoh and its link, and decides nothing of its own.
 
@@ -10,7 +21,7 @@ use std::collections::VecDeque;
 
 use shoal_core::bus::airtime_s;
 use shoal_core::mission::Mission;
-use shoal_core::record::{DropReason, FrameKind, LinkEvent, LinkEventKind};
+use shoal_core::record::{AbortCause, DropReason, FrameKind, LinkEvent, LinkEventKind};
 use shoal_core::state::SharedState;
 
 use crate::codec::{self, Codec, Message};
@@ -22,7 +33,7 @@ use crate::receiver::Receiver;
 /// A frame the gateway puts on the water at its tick (sent at the tick's time).
 #[derive(Debug, Clone, PartialEq)]
 pub struct TxFrame {
-    /// The leader a poll request asks; `None` for a broadcast state.
+    /// The leader a poll request asks; `None` for a broadcast (a state, an abort).
     pub dst: Option<u16>,
     pub kind: FrameKind,
     pub seq: u32,
@@ -48,8 +59,22 @@ pub struct Heard {
 pub struct HeardOutput {
     /// States accepted from the water, in the order heard, for the agent.
     pub accepted: Vec<SharedState>,
-    /// `rx` or `drop` (with its reason) for every frame handled.
+    /// `rx` or `drop` (with its reason) for every frame handled, and `abort` at the tick
+    /// this gateway took an abort.
     pub events: Vec<LinkEvent>,
+    /// The abort this gateway took, at every tick from then on (so an agent that
+    /// restarted learns it again): its agent takes `safety.on_end`.
+    pub abort: Option<AbortNotice>,
+}
+
+/// An abort as the gateway took it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AbortNotice {
+    /// The mission time of the tick it took it at.
+    pub t_s: f64,
+    /// The vehicle where it was asked for (this one, unless it was heard).
+    pub origin: u16,
+    pub cause: AbortCause,
 }
 
 /// Frames heard ahead of the gateway's clock (by at most `link.clock_skew_s`: later ones
@@ -84,12 +109,30 @@ pub struct GatewayNode {
     pub oversize: u64,
     /// Frames heard whose reception ends after the gateway's current tick.
     early: VecDeque<Heard>,
+    /// This vehicle's `[[safety.abort]]` times, in order, and how many have been taken.
+    schedule: Vec<f64>,
+    scheduled_taken: usize,
+    /// The abort it took (the first: later ones change nothing), whether its frame is
+    /// still to be sent, and its event (logged at the next `hear`).
+    abort: Option<AbortNotice>,
+    abort_unsent: bool,
+    abort_event: Option<LinkEvent>,
+    abort_airtime_s: f64,
 }
 
 impl GatewayNode {
     pub fn new(mission: &Mission, me: usize, codec: Codec) -> Self {
         let state_airtime_s = airtime_s(&mission.channel, codec.state_len());
         let request_airtime_s = airtime_s(&mission.channel, codec.request_len());
+        let abort_airtime_s = airtime_s(&mission.channel, codec.abort_len());
+        let mut schedule: Vec<f64> = mission
+            .safety
+            .aborts
+            .iter()
+            .filter(|a| a.from == me)
+            .map(|a| a.at_s)
+            .collect();
+        schedule.sort_by(f64::total_cmp);
         Self {
             me: me as u16,
             vehicles: mission.vehicles.len(),
@@ -107,7 +150,49 @@ impl GatewayNode {
             slot_capacity: None,
             oversize: 0,
             early: VecDeque::new(),
+            schedule,
+            scheduled_taken: 0,
+            abort: None,
+            abort_unsent: false,
+            abort_event: None,
+            abort_airtime_s,
         }
+    }
+
+    /// Asks for an abort at mission time `now` (phase 3 of its tick, before
+    /// [`GatewayNode::transmit`]): a put on `shoal/<id>/abort` (`Local`), or this
+    /// vehicle's `[[safety.abort]]` time (`Scheduled`, which `transmit` asks for
+    /// itself). The first abort the gateway takes latches (see the module's notes);
+    /// returns whether this one was it.
+    pub fn request_abort(&mut self, now: f64, cause: AbortCause) -> bool {
+        self.take_abort(now, self.me, cause, 0)
+    }
+
+    /// The abort this gateway took, if any.
+    pub fn aborted(&self) -> Option<AbortNotice> {
+        self.abort
+    }
+
+    fn take_abort(&mut self, now: f64, origin: u16, cause: AbortCause, seq: u32) -> bool {
+        if self.abort.is_some() {
+            return false;
+        }
+        self.abort = Some(AbortNotice {
+            t_s: now,
+            origin,
+            cause,
+        });
+        self.abort_unsent = true;
+        self.abort_event = Some(LinkEvent {
+            t_s: now,
+            src: origin,
+            dst: self.me,
+            seq,
+            bytes: 0,
+            frame: FrameKind::Abort,
+            kind: LinkEventKind::Abort(cause),
+        });
+        true
     }
 
     /// A gateway on a serial modem at `baud` (8N1): a slot carries its share of the
@@ -139,7 +224,18 @@ impl GatewayNode {
     /// scheduled slot or a poll answer it owes, once its modem is free (a poll answer
     /// goes before its own request). `state` is its agent's newest state; it is used
     /// only when a state frame goes out now, and never if older than `link.max_age_s`.
+    /// An abort not yet sent takes the place of whatever is due (keeping its slot
+    /// index, the channel's loss key). First, a `[[safety.abort]]` time of this vehicle
+    /// that has come is asked for ([`GatewayNode::request_abort`]).
     pub fn transmit(&mut self, tick: u64, now: f64, state: Option<SharedState>) -> Option<TxFrame> {
+        while self
+            .schedule
+            .get(self.scheduled_taken)
+            .is_some_and(|&at| at <= now + 1e-9)
+        {
+            self.scheduled_taken += 1;
+            self.request_abort(now, AbortCause::Scheduled);
+        }
         if let Some(d) = self.mac.due(self.me as usize, tick) {
             self.pending.push_back(d);
         }
@@ -147,34 +243,47 @@ impl GatewayNode {
             return None;
         }
         let due = self.pending.pop_front()?;
-        let frame = match due {
-            Due::State { slot } => {
-                self.busy_until = now + self.state_airtime_s;
-                if let Some(s) = state {
-                    self.queue.offer(s);
-                }
-                let s = self.queue.take(now, self.max_age_s)?;
+        let frame = match (due, self.abort.filter(|_| self.abort_unsent)) {
+            (Due::State { slot } | Due::Request { slot, .. }, Some(a)) => {
+                self.abort_unsent = false;
+                self.busy_until = now + self.abort_airtime_s;
                 TxFrame {
                     dst: None,
-                    kind: FrameKind::State,
-                    seq: s.seq,
+                    kind: FrameKind::Abort,
+                    seq: tick as u32,
                     slot,
-                    bytes: self.codec.encode_state(&s),
+                    bytes: self.codec.encode_abort(self.me, a.origin, tick as u32, now),
                 }
             }
-            Due::Request { target, slot } => {
-                self.busy_until = now + self.request_airtime_s;
-                self.request_seq = self.request_seq.wrapping_add(1);
-                TxFrame {
-                    dst: Some(target),
-                    kind: FrameKind::Request,
-                    seq: self.request_seq,
-                    slot,
-                    bytes: self
-                        .codec
-                        .encode_request(self.me, target, self.request_seq, now),
+            (due, None) => match due {
+                Due::State { slot } => {
+                    self.busy_until = now + self.state_airtime_s;
+                    if let Some(s) = state {
+                        self.queue.offer(s);
+                    }
+                    let s = self.queue.take(now, self.max_age_s)?;
+                    TxFrame {
+                        dst: None,
+                        kind: FrameKind::State,
+                        seq: s.seq,
+                        slot,
+                        bytes: self.codec.encode_state(&s),
+                    }
                 }
-            }
+                Due::Request { target, slot } => {
+                    self.busy_until = now + self.request_airtime_s;
+                    self.request_seq = self.request_seq.wrapping_add(1);
+                    TxFrame {
+                        dst: Some(target),
+                        kind: FrameKind::Request,
+                        seq: self.request_seq,
+                        slot,
+                        bytes: self
+                            .codec
+                            .encode_request(self.me, target, self.request_seq, now),
+                    }
+                }
+            },
         };
         if self
             .slot_capacity
@@ -189,8 +298,10 @@ impl GatewayNode {
     /// Takes the frames heard since the last tick and handles, in order of the end of
     /// their reception, those that ended by `now`; later ones wait for their tick, unless
     /// stamped more than `link.clock_skew_s` ahead: those are dropped (`future`) at once,
-    /// so a far-future frame never blocks or fills the buffer. A request for this vehicle queues its answer (a state frame in the current period,
-    /// sent at its next transmit).
+    /// so a far-future frame never blocks or fills the buffer. A request for this vehicle
+    /// queues its answer (a state frame in the current period, sent at its next
+    /// transmit); the first abort accepted, when it has taken none, is taken (and
+    /// passed on at its next transmit).
     pub fn hear(
         &mut self,
         tick: u64,
@@ -198,6 +309,7 @@ impl GatewayNode {
         frames: impl IntoIterator<Item = Heard>,
     ) -> HeardOutput {
         let mut out = HeardOutput::default();
+        out.events.extend(self.abort_event.take());
         for f in frames {
             // NaN stamps are dropped too.
             if f.t_s.is_nan() || f.t_s > now + self.clock_skew_s {
@@ -212,6 +324,7 @@ impl GatewayNode {
             self.early.push_back(f);
         }
         if self.early.is_empty() {
+            out.abort = self.abort;
             return out;
         }
         self.early
@@ -231,10 +344,17 @@ impl GatewayNode {
                     }
                     LinkEventKind::Rx
                 }
+                Ok(Message::Abort { origin, .. }) => {
+                    if self.take_abort(now, origin, AbortCause::Heard, f.seq) {
+                        out.events.extend(self.abort_event.take());
+                    }
+                    LinkEventKind::Rx
+                }
                 Err(r) => LinkEventKind::Drop(r),
             };
             out.events.push(self.event(&f, kind));
         }
+        out.abort = self.abort;
         out
     }
 

@@ -170,7 +170,7 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
     let channel = read_channel(o, &fleet, errs);
     let mac = read_mac(o, errs);
     let link = read_link(o, errs);
-    let safety = read_safety(o, &fleet, errs);
+    let safety = read_safety(o, &fleet, duration_s, errs);
     let vehicles: Vec<Option<Vehicle>> = fleet
         .tables
         .iter()
@@ -205,8 +205,13 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
 }
 
 /// `[safety]`. A geofence needs at least three corners; `on_end` is `hold` or `stop`;
-/// each `[[safety.abort]]` names a vehicle of the mission.
-fn read_safety(o: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<SafetyConfig> {
+/// each `[[safety.abort]]` names a vehicle of the mission and a time inside it.
+fn read_safety(
+    o: &Obj,
+    fleet: &Fleet,
+    duration_s: Option<f64>,
+    errs: &mut Errors,
+) -> Option<SafetyConfig> {
     let empty = toml::Table::new();
     let s = match o.table("safety", errs) {
         Some(s) => s,
@@ -264,6 +269,16 @@ fn read_safety(o: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<SafetyConfig
     for t in s.tables("abort", errs) {
         t.allow_only(&["at_s", "from"], errs);
         let at = non_negative(t.at("at_s"), t.req_f64("at_s", errs), errs);
+        let at = match (at, duration_s) {
+            (Some(a), Some(d)) if a >= d => {
+                errs.push(
+                    t.at("at_s"),
+                    format!("must be less than duration_s ({d}), found {a}: the abort would never happen"),
+                );
+                None
+            }
+            _ => at,
+        };
         let from = t.req_str("from", errs).and_then(|id| {
             let i = fleet.index(id);
             if i.is_none() {
