@@ -5,9 +5,9 @@
 
 use shoal_channel_sim::{Delivery, Frame};
 use shoal_core::state::SharedState;
-use shoal_core::topics::{AcousticMsg, StateMsg};
+use shoal_core::topics::{AbortNoticeMsg, AcousticMsg, StateMsg};
 use shoal_core::Mission;
-use shoal_gateway::{Heard, TxFrame};
+use shoal_gateway::{AbortNotice, Heard, TxFrame};
 
 /// A frame that gateway `src` transmits at mission time `t`, as `acoustic/tx` carries it.
 pub fn tx_msg(m: &Mission, src: usize, t: f64, f: &TxFrame) -> AcousticMsg {
@@ -73,4 +73,12 @@ pub fn state_msg(m: &Mission, s: &SharedState) -> StateMsg {
 /// not have).
 pub fn state_of(m: &Mission, msg: &StateMsg) -> Option<SharedState> {
     m.vehicle_index(&msg.src).map(|i| msg.to_state(i as u16))
+}
+
+/// The abort a gateway took, as `received` carries it to its agent.
+pub fn abort_msg(m: &Mission, a: &AbortNotice) -> AbortNoticeMsg {
+    AbortNoticeMsg {
+        t_s: a.t_s,
+        origin: m.vehicles[a.origin as usize].id.clone(),
+    }
 }

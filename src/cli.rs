@@ -102,6 +102,15 @@ enum Command {
         #[command(subcommand)]
         command: crate::fleet::FleetCommand,
     },
+    /// Abort the mission on a vehicle with an IP link: puts on shoal/ID/abort.
+    ///
+    /// The vehicle's agent takes safety.on_end (hold or stop) for the rest of the
+    /// mission and its gateway sends an abort frame at its next transmit opportunity;
+    /// every gateway that accepts one passes it on once, and every agent that learns of
+    /// it takes on_end. Waits (up to --timeout-s) until a subscriber of the key is
+    /// reachable, puts once and exits. Exit status: 0 when the put is done, 1 if no
+    /// session or no subscriber within the timeout, 2 for bad input.
+    Abort(crate::runtime::abort::AbortArgs),
     /// A UWM2000 modem emulated on a pseudo-terminal (the same as the `uwm2000-emu`
     /// binary).
     #[command(name = "uwm2000-emu")]
@@ -142,6 +151,7 @@ pub fn main() -> i32 {
         Some(Command::ChannelSim(a)) => return crate::runtime::channel_sim::main(a),
         Some(Command::Router(a)) => return crate::runtime::router::main(a),
         Some(Command::Uwm2000Emu(a)) => return crate::runtime::emu::main(a),
+        Some(Command::Abort(a)) => return crate::runtime::abort::main(a),
         _ => {}
     }
     match run(cli) {
@@ -217,6 +227,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             | Command::Gateway(_)
             | Command::ChannelSim(_)
             | Command::Router(_)
+            | Command::Abort(_)
             | Command::Uwm2000Emu(_),
         ) => {
             unreachable!("dispatched in main")

@@ -42,6 +42,8 @@ pub const ALL_GATEWAY_EVENTS: &str = "shoal/*/gateway/events";
 pub const ALL_EMU_COMMAND: &str = "shoal/*/emu/command";
 /// Every vehicle's `emu/status`.
 pub const ALL_EMU_STATUS: &str = "shoal/*/emu/status";
+/// Every vehicle's `abort`.
+pub const ALL_ABORT: &str = "shoal/*/abort";
 
 /// The key of vehicle `id` from a wildcard form: its single `*` becomes the id.
 fn of_vehicle(all: &str, id: &str) -> String {
@@ -93,6 +95,14 @@ pub fn emu_status(id: &str) -> String {
     of_vehicle(ALL_EMU_STATUS, id)
 }
 
+/// `shoal/<id>/abort`: a put here asks the vehicle's gateway to abort the mission (its
+/// agent takes `safety.on_end`, its modem sends an abort frame at its next transmit
+/// opportunity). Vehicle-local; the shore's certificate may put it (see
+/// [`SHORE_COMMANDS`]).
+pub fn abort(id: &str) -> String {
+    of_vehicle(ALL_ABORT, id)
+}
+
 /// The vehicle id in a `shoal/<id>/...` key; `None` for any other key (such as
 /// [`CHANNEL_EVENTS`]), an empty id, or a wildcard in the id's place.
 pub fn vehicle_of(key: &str) -> Option<&str> {
@@ -116,7 +126,10 @@ pub const TELEMETRY: [&str; 7] = [
     ALL_EMU_STATUS,
 ];
 /// Key expressions that must never leave a vehicle's host.
-pub const VEHICLE_LOCAL: [&str; 3] = [ALL_STATE, ALL_RECEIVED, ALL_ACOUSTIC];
+pub const VEHICLE_LOCAL: [&str; 4] = [ALL_STATE, ALL_RECEIVED, ALL_ACOUSTIC, ALL_ABORT];
+/// The vehicle-local keys the shore may put (in only: nobody off the host reads them),
+/// and the only thing off the host that may steer a vehicle: the abort.
+pub const SHORE_COMMANDS: [&str; 1] = [ALL_ABORT];
 /// Telemetry that only the vehicle's own host may write: another host may read a
 /// vehicle's navigation and setpoint, but must not steer it or fake where it is.
 pub const VEHICLE_INPUTS: [&str; 2] = [ALL_SETPOINT, ALL_NAV];
@@ -364,6 +377,35 @@ pub struct GatewayStatusMsg {
     pub last_error: Option<String>,
 }
 
+/// A put on `shoal/<id>/abort`: any JSON object; both fields are optional and only
+/// logged (the abort is the put itself). `shoal abort` sends `{"reason": "operator"}`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct AbortRequestMsg {
+    /// Mission seconds, if the sender knows them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub t_s: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+}
+
+/// What a gateway's agent is told of an abort: when the gateway took it and which
+/// vehicle asked for it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AbortNoticeMsg {
+    pub t_s: f64,
+    pub origin: String,
+}
+
+/// `shoal/<id>/received`: the states the gateway accepted at a tick and, from the tick
+/// it took an abort on, the abort (so a restarted agent learns it again).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReceivedMsg {
+    pub tick: u64,
+    pub items: Vec<StateMsg>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub abort: Option<AbortNoticeMsg>,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -371,7 +413,7 @@ mod tests {
     /// Every key function of this module with its wildcard form. The source scan in
     /// `every_key_function_is_listed` keeps this table complete.
     type KeyFn = fn(&str) -> String;
-    const KEYS: [(&str, KeyFn, &str); 11] = [
+    const KEYS: [(&str, KeyFn, &str); 12] = [
         ("nav", nav, ALL_NAV),
         ("setpoint", setpoint, ALL_SETPOINT),
         ("formation", formation, ALL_FORMATION),
@@ -383,6 +425,7 @@ mod tests {
         ("gateway_events", gateway_events, ALL_GATEWAY_EVENTS),
         ("emu_command", emu_command, ALL_EMU_COMMAND),
         ("emu_status", emu_status, ALL_EMU_STATUS),
+        ("abort", abort, ALL_ABORT),
     ];
 
     #[test]
@@ -424,6 +467,10 @@ mod tests {
         }
         for p in VEHICLE_INPUTS {
             assert!(TELEMETRY.contains(&p), "{p}");
+        }
+        // What the shore may put stays on the vehicle: nobody off it reads it.
+        for p in SHORE_COMMANDS {
+            assert!(VEHICLE_LOCAL.contains(&p), "{p}");
         }
     }
 

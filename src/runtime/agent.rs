@@ -4,17 +4,20 @@
 //! state it would broadcast to its gateway on `shoal/<id>/state`, takes the states its
 //! gateway accepted from `shoal/<id>/received`, steps, and publishes `formation` and
 //! `setpoint`. Started mid-mission (a restart), it resumes from where its vehicle is.
+//! An abort (its gateway says so in `received`, or a put on `shoal/<id>/abort`, which
+//! it also hears so that its vehicle stops even without a gateway) makes it command
+//! `safety.on_end` from that step to the end.
 
 use clap::Args;
 use shoal_agent::Agent;
 use shoal_core::bus::{tick_of, Batch};
 use shoal_core::mission::Role;
 use shoal_core::state::{Nav, SharedState};
-use shoal_core::topics::{self, FormationMsg, NavMsg, SetpointMsg, StateMsg};
+use shoal_core::topics::{self, FormationMsg, NavMsg, ReceivedMsg, SetpointMsg, StateMsg};
 
 use super::{
-    load, open, sleep_until, subscribe_json, unix_now, until_stopped, vehicle_index, Bus, Common,
-    Failure, Inbox, LOCKSTEP_RESEND,
+    load, open, sleep_until, subscribe_abort, subscribe_json, unix_now, until_stopped,
+    vehicle_index, Bus, Common, Failure, Inbox, LOCKSTEP_RESEND,
 };
 use crate::bus::{state_msg, state_of};
 
@@ -34,12 +37,14 @@ pub fn interface(id: &str) -> String {
     format!(
         "agent {id}\n\
          subscribes:\n  {}  nav JSON {{t_s, e_m, n_m, heading_deg, speed_mps}} (vehicle or channel-sim)\n  \
-         {}  {{tick, items: [state]}}: the states its gateway accepted at a tick\n\
+         {}  {{tick, items: [state], abort}}: the states its gateway accepted at a tick, and the abort once taken\n  \
+         {}  any put: abort (it takes safety.on_end), as its gateway does\n\
          publishes (every control period):\n  {}  {{t_s, heading_deg, speed_mps}} for the autopilot\n  \
          {}  {{t_s, leader, ex_m, ey_m, estimate_age_s, lost}} (followers)\n  \
          {}  {{tick, items: [state]}}: the state it would broadcast now, to its gateway\n",
         topics::nav(id),
         topics::received(id),
+        topics::abort(id),
         topics::setpoint(id),
         topics::formation(id),
         topics::state(id),
@@ -74,16 +79,24 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
         let _ = nav_tx.send((tick_of(n.t_s, cp), 0, n.to_nav()));
     })
     .await?;
-    let (rx_tx, mut received) = Inbox::<Vec<SharedState>>::new(1);
+    // (With them, whether its gateway has taken an abort.)
+    let (rx_tx, mut received) = Inbox::<(Vec<SharedState>, bool)>::new(1);
     let mm = m.clone();
     subscribe_json(
         &bus.session,
         &topics::received(&id),
-        move |_, b: Batch<StateMsg>| {
+        move |_, b: ReceivedMsg| {
             let states = b.items.iter().filter_map(|s| state_of(&mm, s)).collect();
-            let _ = rx_tx.send((b.tick, 0, states));
+            let _ = rx_tx.send((b.tick, 0, (states, b.abort.is_some())));
         },
     )
+    .await?;
+    // An abort put on its key: taken at the step in progress.
+    let local_abort = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = local_abort.clone();
+    subscribe_abort(&bus.session, &id, move |_| {
+        flag.store(true, std::sync::atomic::Ordering::SeqCst);
+    })
     .await?;
 
     let leader_id = match &m.vehicles[me].role {
@@ -173,8 +186,8 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
                 bus.put(&topics::state(&id), &state).await;
             }
             last_state = Some(state);
-            // Phase 6 in: the states its gateway accepted at tick k.
-            let accepted: Vec<SharedState> = if lockstep {
+            // Phase 6 in: the states its gateway accepted at tick k, and its abort.
+            let (accepted, gateway_aborted): (Vec<SharedState>, bool) = if lockstep {
                 loop {
                     let got = received.wait(k, &one, LOCKSTEP_RESEND).await;
                     match got {
@@ -183,12 +196,26 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
                     }
                 }
             } else {
-                received
+                let mut aborted = false;
+                let states = received
                     .take_upto(k)
                     .into_iter()
-                    .flat_map(|(_, _, v)| v)
-                    .collect()
+                    .flat_map(|(_, _, (v, ab))| {
+                        aborted |= ab;
+                        v
+                    })
+                    .collect();
+                (states, aborted)
             };
+            let asked = local_abort.load(std::sync::atomic::Ordering::SeqCst);
+            if (gateway_aborted || asked) && !a.is_aborted() {
+                tracing::warn!(
+                    "agent {id}: mission aborted ({}) at {t:.1} s; commanding safety.on_end ({}) to the end",
+                    if gateway_aborted { "its gateway took an abort" } else { "put on its abort key" },
+                    m.safety.on_end.name()
+                );
+                a.abort();
+            }
             // Phase 6: the step.
             let out = a.step(t, &nav, &accepted);
             let formation = leader_id.as_ref().map(|leader| FormationMsg {

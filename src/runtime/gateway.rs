@@ -10,18 +10,18 @@ use std::time::Duration;
 use anyhow::anyhow;
 use clap::Args;
 use shoal_core::bus::{tick_of, Batch};
-use shoal_core::record::event_json;
+use shoal_core::record::{event_json, AbortCause};
 use shoal_core::state::SharedState;
-use shoal_core::topics::{self, AcousticMsg, GatewayStatusMsg, NavMsg, StateMsg};
+use shoal_core::topics::{self, AcousticMsg, GatewayStatusMsg, NavMsg, ReceivedMsg, StateMsg};
 use shoal_gateway::node::STATE_WAIT_PERIODS;
 use shoal_gateway::GatewayNode;
 
 use super::serial::{self, LinkDriver, LinkSpec};
 use super::{
-    load, open, sleep_until, subscribe_json, unix_now, until_stopped, vehicle_index, Bus, Common,
-    Failure, Inbox, LOCKSTEP_RESEND,
+    load, open, sleep_until, subscribe_abort, subscribe_json, unix_now, until_stopped,
+    vehicle_index, Bus, Common, Failure, Inbox, LOCKSTEP_RESEND,
 };
-use crate::bus::{heard_of, state_msg, state_of, tx_msg};
+use crate::bus::{abort_msg, heard_of, state_msg, state_of, tx_msg};
 use crate::link::{check_real_modem_key, codec_for};
 
 /// What `--help` says this process is.
@@ -51,13 +51,15 @@ pub fn interface(id: &str) -> String {
     format!(
         "gateway {id}\n\
          subscribes:\n  {}  {{tick, items: [state]}}: the agent's state to broadcast\n  {}  {{tick, items: [frame]}}: frames from the simulated water (hex bytes)\n  \
-         {}  the vehicle's navigation (only to find the tick when it joins a --lockstep run late)\n\
+         {}  the vehicle's navigation (only to find the tick when it joins a --lockstep run late)\n  \
+         {}  any put: abort the mission (its agent takes safety.on_end; its modem sends an abort frame at its next transmit opportunity)\n\
          publishes:\n  {}  {{tick, items: [frame]}}: frames for the simulated water when medium access allows\n  \
-         {}  {{tick, items: [state]}}: accepted states, to the agent\n  {}  {{tick, items: [event]}}: rx or drop, with its reason, per frame heard\n  \
+         {}  {{tick, items: [state], abort}}: accepted states, and the abort once taken, to the agent\n  {}  {{tick, items: [event]}}: rx or drop, with its reason, per frame heard; abort when it takes one\n  \
          {}  {{t_s, link, frames_in, frames_out, drops, last_error}} every mission second\n",
         topics::state(id),
         topics::acoustic_rx(id),
         topics::nav(id),
+        topics::abort(id),
         topics::acoustic_tx(id),
         topics::received(id),
         topics::gateway_events(id),
@@ -154,6 +156,12 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
         })
         .await?;
     }
+    // Abort requests (a put on its abort key), taken at the next tick before it transmits.
+    let (abort_tx, mut abort_rx) = tokio::sync::mpsc::unbounded_channel();
+    subscribe_abort(&bus.session, &id, move |msg| {
+        let _ = abort_tx.send(msg);
+    })
+    .await?;
     let mut node = GatewayNode::new(m, me, codec);
     let (mut water, serial_state) = match &spec {
         LinkSpec::Sim => {
@@ -206,7 +214,7 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
         let mut newest_state: Option<SharedState> = None;
         // The outputs of the tick in progress, published again while an input is late.
         let mut last_tx: Option<Batch<AcousticMsg>> = None;
-        let mut last_rx: Option<(Batch<StateMsg>, Batch<serde_json::Value>)> = None;
+        let mut last_rx: Option<(ReceivedMsg, Batch<serde_json::Value>)> = None;
         if lockstep {
             // Join at the tick the world is at (0 at the start; later when restarted): the
             // world publishes its navigation at the start of each tick, and again while it
@@ -266,7 +274,18 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
                     }
                     newest_state
                 };
-                // Phase 3: transmit.
+                // Phase 3: an abort asked for on its key, then transmit.
+                while let Ok(req) = abort_rx.try_recv() {
+                    let reason = req.reason.as_deref().unwrap_or("none given");
+                    if node.request_abort(t, AbortCause::Local) {
+                        tracing::warn!(
+                            "gateway {id}: abort requested on {} (reason: {reason}) at {t:.1} s; sending it at the next transmit opportunity",
+                            topics::abort(&id)
+                        );
+                    } else {
+                        tracing::info!("gateway {id}: abort requested again (reason: {reason}); already aborted");
+                    }
+                }
                 let tx: Vec<AcousticMsg> = node
                     .transmit(k, t, state)
                     .map(|f| tx_msg(m, me, t, &f))
@@ -319,14 +338,28 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
                         v
                     })
                     .collect();
-                let rx = Batch::new(k, out.accepted.iter().map(|s| state_msg(m, s)).collect());
+                if let Some(a) = out.abort.filter(|a| a.t_s == t) {
+                    if a.cause == AbortCause::Heard {
+                        tracing::warn!(
+                            "gateway {id}: abort heard (asked for on {}) at {t:.1} s; passing it on at the next transmit opportunity",
+                            m.vehicles[a.origin as usize].id
+                        );
+                    } else if a.cause == AbortCause::Scheduled {
+                        tracing::warn!("gateway {id}: scheduled abort (safety.abort) at {t:.1} s");
+                    }
+                }
+                let rx = ReceivedMsg {
+                    tick: k,
+                    items: out.accepted.iter().map(|s| state_msg(m, s)).collect(),
+                    abort: out.abort.map(|a| abort_msg(m, &a)),
+                };
                 let ev = Batch::new(k, events);
                 // Events first: under --lockstep the recorder has them before the agent's
                 // report of this tick.
                 if lockstep || !ev.items.is_empty() {
                     bus.put(&topics::gateway_events(&id), &ev).await;
                 }
-                if lockstep || !rx.items.is_empty() {
+                if lockstep || !rx.items.is_empty() || rx.abort.is_some() {
                     bus.put(&topics::received(&id), &rx).await;
                 }
                 last_rx = Some((rx, ev));
@@ -390,7 +423,7 @@ async fn resend(
     bus: &Bus,
     id: &str,
     tx: &Option<Batch<AcousticMsg>>,
-    rx: &Option<(Batch<StateMsg>, Batch<serde_json::Value>)>,
+    rx: &Option<(ReceivedMsg, Batch<serde_json::Value>)>,
 ) {
     if let Some(b) = tx {
         bus.put(&topics::acoustic_tx(id), b).await;

@@ -1,8 +1,9 @@
 //! The multi-process runtime's shells: the `agent`, `gateway` and `channel-sim`
-//! processes and `shoal up`, over Zenoh. Each process parses its flags, loads the
+//! processes, `shoal up` and `shoal abort`, over Zenoh. Each process parses its flags, loads the
 //! mission, opens a Zenoh session and drives the same pure cores as `shoal sim` on the
 //! shared mission clock. Every timestamp on the bus is in mission seconds.
 
+pub mod abort;
 pub mod agent;
 pub mod channel_sim;
 pub mod emu;
@@ -418,6 +419,33 @@ where
                 Some(v) => f(s.key_expr().as_str(), v),
                 None => tracing::debug!("{}: not the expected JSON payload", s.key_expr()),
             }
+        })
+        .background()
+        .await
+        .map_err(|e| anyhow!("subscribing to {key}: {e}"))
+}
+
+/// Subscribes to a vehicle's `shoal/<id>/abort` for the rest of the session: every put
+/// is an abort request, whatever its payload (a malformed one must not keep a vehicle
+/// from stopping); `f` gets the payload as `AbortRequestMsg` when it is one (for the
+/// log), else the default. Deletes are ignored.
+pub async fn subscribe_abort<F>(session: &zenoh::Session, id: &str, f: F) -> Result<()>
+where
+    F: Fn(topics::AbortRequestMsg) + Send + Sync + 'static,
+{
+    let key = topics::abort(id);
+    session
+        .declare_subscriber(&key)
+        .callback(move |s| {
+            if s.kind() != zenoh::sample::SampleKind::Put {
+                return;
+            }
+            let msg = if s.payload().len() > topics::MAX_PAYLOAD_BYTES {
+                None
+            } else {
+                topics::parse_payload::<topics::AbortRequestMsg>(&s.payload().to_bytes())
+            };
+            f(msg.unwrap_or_default())
         })
         .background()
         .await
