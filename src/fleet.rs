@@ -71,7 +71,8 @@ pub struct InitArgs {
     /// A vehicle host, as ID=ADDR (its mission id and IP address); repeat per vehicle.
     #[arg(long = "vehicle", value_name = "ID=ADDR", required = true)]
     pub vehicles: Vec<String>,
-    /// The shore station's IP address (it reads telemetry, nothing else).
+    /// The shore station's IP address (it reads telemetry and may put an abort,
+    /// nothing else).
     #[arg(long, value_name = "ADDR")]
     pub shore: String,
     /// The IP address of a host running channel-sim in place of the lake, for bench and
@@ -409,7 +410,9 @@ fn vehicle_config(fleet: &Fleet, h: &Host) -> String {
         &DATA_MESSAGES,
         &local_keys(),
     );
-    // The shore subscribes to telemetry and is sent it; it may put nothing.
+    // The shore subscribes to telemetry and is sent it; the one thing it may put is an
+    // abort (`shoal abort`), which this router declares to it so that the put is routed
+    // here. Nothing else that steers: no setpoint, no nav.
     s += &rule(
         "telemetry_subscribe",
         &["ingress"],
@@ -417,6 +420,13 @@ fn vehicle_config(fleet: &Fleet, h: &Host) -> String {
         &topics::TELEMETRY,
     );
     s += &rule("telemetry_out", &["egress"], &["put"], &topics::TELEMETRY);
+    s += &rule("abort_in", &["ingress"], &["put"], &topics::SHORE_COMMANDS);
+    s += &rule(
+        "abort_declare",
+        &["egress"],
+        &["declare_subscriber"],
+        &topics::SHORE_COMMANDS,
+    );
     if water.is_some() {
         // Bench and namespace trials: the simulated world drives the vehicle.
         s += &rule(
@@ -448,8 +458,13 @@ fn vehicle_config(fleet: &Fleet, h: &Host) -> String {
     s += "    ],\n    policies: [\n";
     s += &policy("on_board", &["on_board"], &["local"]);
     s += &policy(
-        "shore_reads_telemetry",
-        &["telemetry_subscribe", "telemetry_out"],
+        "shore_reads_telemetry_and_may_abort",
+        &[
+            "telemetry_subscribe",
+            "telemetry_out",
+            "abort_in",
+            "abort_declare",
+        ],
         &["shore"],
     );
     if water.is_some() {
@@ -471,13 +486,19 @@ fn outward_config(fleet: &Fleet, h: &Host) -> String {
     let vehicles: Vec<&str> = fleet.vehicles().map(|v| v.name.as_str()).collect();
     let connect: Vec<String> = fleet.vehicles().map(|v| endpoint("tls", v.addr)).collect();
     let connect: Vec<&str> = connect.iter().map(String::as_str).collect();
-    let (what, local, from_vehicles, to_vehicles) = match h.role {
+    let (what, local, from_vehicles, to_vehicles, to_messages) = match h.role {
         Role::Shore => (
-            "the shore station: it reads the vehicles' telemetry; tools on this host \
-             subscribe on loopback to telemetry keys (shoal/*/nav, ...)",
+            "the shore station: it reads the vehicles' telemetry and may abort them; \
+             tools on this host subscribe on loopback to telemetry keys (shoal/*/nav, \
+             ...) and `shoal abort --connect tcp/127.0.0.1:7447` puts shoal/<id>/abort",
+            {
+                let mut k = topics::TELEMETRY.to_vec();
+                k.extend(topics::SHORE_COMMANDS);
+                k
+            },
             topics::TELEMETRY.to_vec(),
-            topics::TELEMETRY.to_vec(),
-            Vec::new(),
+            topics::SHORE_COMMANDS.to_vec(),
+            &["put"][..],
         ),
         _ => (
             "the water host (bench and namespace trials only): channel-sim runs the \
@@ -492,6 +513,7 @@ fn outward_config(fleet: &Fleet, h: &Host) -> String {
             },
             VEHICLE_TO_WORLD.to_vec(),
             WORLD_TO_VEHICLE.to_vec(),
+            &["put", "delete"][..],
         ),
     };
     let mut s = format!(
@@ -516,7 +538,7 @@ fn outward_config(fleet: &Fleet, h: &Host) -> String {
     );
     let mut vehicle_rules = vec!["from_vehicles", "subscribe_vehicles"];
     if !to_vehicles.is_empty() {
-        s += &rule("to_vehicles", &["egress"], &["put", "delete"], &to_vehicles);
+        s += &rule("to_vehicles", &["egress"], to_messages, &to_vehicles);
         s += &rule(
             "vehicles_subscribe",
             &["ingress"],

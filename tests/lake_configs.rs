@@ -8,7 +8,7 @@ use std::path::Path;
 use std::process::Command;
 
 use serde_json::Value;
-use shoal_core::topics::{self, ALL_ACOUSTIC, ALL_NAV, ALL_SETPOINT};
+use shoal_core::topics::{self, ALL_ABORT, ALL_ACOUSTIC, ALL_NAV, ALL_SETPOINT};
 
 mod common;
 use common::*;
@@ -202,11 +202,15 @@ fn check_fleet(dir: &Path) -> usize {
                 ),
                 "{f}"
             );
-            // The shore: subscribe to telemetry and be sent it. Nothing else: no put
-            // of setpoint or nav, nothing of state, received or acoustic.
+            // The shore: subscribe to telemetry and be sent it, and put an abort (the
+            // router declares its subscriber of the key to the shore, so the put is
+            // routed here). Nothing else: no put of setpoint or nav, nothing of state,
+            // received or acoustic.
             assert_cert(&a.subjects["shore"], &["shore"], &f);
             let mut shore = grants(&["ingress"], &["declare_subscriber"], &topics::TELEMETRY);
             shore.extend(grants(&["egress"], &["put"], &topics::TELEMETRY));
+            shore.extend(grants(&["ingress"], &["put"], &[ALL_ABORT]));
+            shore.extend(grants(&["egress"], &["declare_subscriber"], &[ALL_ABORT]));
             assert_eq!(a.by_subject["shore"], shore, "{f}");
             // The water host: exactly the simulated world's keys.
             let mut world = Grants::new();
@@ -245,15 +249,20 @@ fn check_fleet(dir: &Path) -> usize {
             );
             // The same from the lists' side: off the vehicle, nobody writes its inputs
             // (but the simulated world its nav) nor touches a vehicle-local key (but
-            // the simulated world the acoustic ones).
+            // the simulated world the acoustic ones, and the shore puts its commands,
+            // which nobody off the vehicle may read).
             for (s, g) in a.by_subject.iter().filter(|(s, _)| *s != "local") {
                 for (flow, msg, key) in g {
                     let local = topics::VEHICLE_LOCAL
                         .iter()
                         .any(|p| topics::includes(p, key) || topics::includes(key, p));
+                    let command = s == "shore"
+                        && topics::SHORE_COMMANDS.contains(&key.as_str())
+                        && ((flow == "ingress" && msg == "put")
+                            || (flow == "egress" && msg == "declare_subscriber"));
                     assert!(
-                        !local || (s == "water" && key == ALL_ACOUSTIC),
-                        "{f}: {s} {key}"
+                        !local || command || (s == "water" && key == ALL_ACOUSTIC),
+                        "{f}: {s} {flow} {msg} {key}"
                     );
                     let input = flow == "ingress"
                         && (msg == "put" || msg == "delete")
@@ -276,17 +285,30 @@ fn check_fleet(dir: &Path) -> usize {
             want.sort();
             assert_eq!(connect, want, "{f}");
             assert_cert(&a.subjects["vehicles"], &vehicles, &f);
-            let (from, to): (Vec<&str>, Vec<&str>) = match role.as_str() {
-                "shore" => (topics::TELEMETRY.to_vec(), vec![]),
+            // The shore sends the vehicles an abort (a put, never a delete) and nothing
+            // else; the water host drives the simulated world.
+            let (from, to, to_msgs): (Vec<&str>, Vec<&str>, &[&str]) = match role.as_str() {
+                "shore" => (topics::TELEMETRY.to_vec(), vec![ALL_ABORT], &["put"]),
                 "water" => (
                     vec![ALL_SETPOINT, ALL_ACOUSTIC],
                     vec![ALL_NAV, ALL_ACOUSTIC],
+                    &["put", "delete"],
                 ),
                 r => panic!("{f}: role {r}"),
             };
             let mut g = grants(&["ingress"], &["put"], &from);
             g.extend(grants(&["egress"], &["declare_subscriber"], &from));
-            g.extend(grants(&["egress"], &["put", "delete"], &to));
+            g.extend(grants(&["egress"], to_msgs, &to));
+            if role == "shore" {
+                // Tools on the shore host: telemetry, and the abort they put.
+                let mut keys = topics::TELEMETRY.to_vec();
+                keys.extend(topics::SHORE_COMMANDS);
+                assert_eq!(
+                    a.by_subject["local"],
+                    grants(&["ingress", "egress"], &DATA_MESSAGES, &keys),
+                    "{f}"
+                );
+            }
             g.extend(grants(&["ingress"], &["declare_subscriber"], &to));
             assert_eq!(a.by_subject["vehicles"], g, "{f}");
         }
