@@ -741,4 +741,62 @@ leader_timeout_s = 50.0
             "numbered by its tick, so it keeps increasing across a restart"
         );
     }
+
+    #[test]
+    fn an_abort_takes_on_end_where_the_vehicle_is_and_keeps_it() {
+        for (on_end, want) in [("hold", "hold"), ("stop", "stop")] {
+            let m =
+                Mission::parse(&format!("{MISSION}\n[safety]\non_end = \"{on_end}\"\n")).unwrap();
+            // A follower with a fresh leader state, steering in formation.
+            let l = Agent::new(&m, 0);
+            let mut f = Agent::new(&m, 1);
+            let s = l.broadcast(0, 0.0, &nav(0.0, 0.0, 0.0, 90.0)).unwrap();
+            let out = f.step(0.0, &nav(0.0, -25.0, 30.0, 90.0), &[s]);
+            assert_eq!(
+                (out.setpoint.mode, out.aborted),
+                (SetpointMode::Track, false)
+            );
+            // Aborted: on_end from the next step, where it is then.
+            f.abort();
+            assert!(!f.is_aborted(), "taken at its next step");
+            let out = f.step(0.1, &nav(0.1, -24.9, 30.0, 90.0), &[]);
+            assert!(out.aborted && f.is_aborted());
+            assert_eq!(out.setpoint.mode.name(), want);
+            assert_eq!(out.setpoint.speed_mps, 0.0);
+            assert_eq!(out.setpoint.valid_until_s, f64::INFINITY);
+            if want == "hold" {
+                assert_eq!(
+                    out.setpoint.mode,
+                    SetpointMode::Hold(Point::new(-24.9, 30.0))
+                );
+            }
+            // Fresh leader states, a drift, a stale feed, the mission's end: on_end, at
+            // the same point, whatever comes.
+            let s2 = l.broadcast(500, 50.0, &nav(50.0, 75.0, 0.0, 90.0)).unwrap();
+            for (t, e) in [(50.0, -10.0), (60.0, 5.0), (61.0, 5.0)] {
+                let out = f.step(t, &nav(t.min(60.0), e, 40.0, 45.0), &[s2]);
+                assert_eq!(out.setpoint.mode.name(), want, "at {t}");
+                assert_eq!(out.setpoint.t_s, t);
+                if want == "hold" {
+                    assert_eq!(
+                        out.setpoint.mode,
+                        SetpointMode::Hold(Point::new(-24.9, 30.0))
+                    );
+                }
+            }
+            let end = f.end_setpoint(99.9, &nav(99.9, 5.0, 40.0, 45.0));
+            assert_eq!(end.mode.name(), want);
+            if want == "hold" {
+                assert_eq!(end.mode, SetpointMode::Hold(Point::new(-24.9, 30.0)));
+            }
+        }
+        // An aborted leader holds, and tells its followers it is not moving.
+        let m = Mission::parse(MISSION).unwrap();
+        let mut a = Agent::new(&m, 0);
+        a.abort();
+        let out = a.step(5.0, &nav(5.0, 7.5, 0.0, 90.0), &[]);
+        assert_eq!(out.setpoint.mode, SetpointMode::Hold(Point::new(7.5, 0.0)));
+        let s = a.broadcast(51, 5.1, &nav(5.1, 7.6, 0.0, 90.0)).unwrap();
+        assert_eq!(s.speed_mps, 0.0);
+    }
 }

@@ -768,6 +768,24 @@ mod tests {
                 frame: FrameKind::State,
                 kind: LinkEventKind::Rx,
             },
+            LinkEvent {
+                t_s: 4.0,
+                src: 1,
+                dst: 1,
+                seq: 40,
+                bytes: 14,
+                frame: FrameKind::Abort,
+                kind: LinkEventKind::Tx,
+            },
+            LinkEvent {
+                t_s: 4.2,
+                src: 1,
+                dst: 0,
+                seq: 40,
+                bytes: 0,
+                frame: FrameKind::Abort,
+                kind: LinkEventKind::Abort(AbortCause::Heard),
+            },
         ] {
             let v = event_json(&m, &e);
             assert_eq!(parse_event(&m, &v), Some(e), "{v}");
@@ -787,5 +805,60 @@ mod tests {
             )["dst"],
             serde_json::Value::Null
         );
+    }
+
+    #[test]
+    fn the_first_abort_and_each_vehicles_on_end_come_from_the_log() {
+        let m = Mission::parse(crate::mission::EXAMPLE).unwrap();
+        let cp = m.sim.control_period_s;
+        let sample = |mode| Sample {
+            pos: Point::new(0.0, 0.0),
+            heading: 0.0,
+            speed_mps: 0.0,
+            estimate_age_s: None,
+            lost: false,
+            setpoint_expired: false,
+            autopilot: Some(mode),
+        };
+        // Ten ticks; vehicle 0 takes the abort at tick 3 and holds from tick 4 on;
+        // vehicle 1 takes it at tick 5 but holds only from tick 8 (a lost spell before
+        // that does not count: it held at 6, tracked at 7).
+        let mut log = RunLog::new(2);
+        for k in 0..10 {
+            log.samples.push(sample(if k >= 4 {
+                ModeName::Hold
+            } else {
+                ModeName::Track
+            }));
+            log.samples.push(sample(match k {
+                6 | 8.. => ModeName::Hold,
+                _ => ModeName::Track,
+            }));
+        }
+        let abort = |k: u64, dst: u16, cause| LinkEvent {
+            t_s: m.tick_time(k),
+            src: 0,
+            dst,
+            seq: 0,
+            bytes: 0,
+            frame: FrameKind::Abort,
+            kind: LinkEventKind::Abort(cause),
+        };
+        let s = safety(&m, &log);
+        assert_eq!((s.aborted_at_s, s.on_end_s.len()), (None, 0), "no abort");
+        log.events = vec![
+            abort(5, 1, AbortCause::Heard),
+            abort(3, 0, AbortCause::Local),
+        ];
+        let s = safety(&m, &log);
+        assert_eq!(s.aborted_at_s, Some(round4(3.0 * cp)));
+        assert_eq!(s.on_end_s["auv1"], Some(round4(4.0 * cp)));
+        assert_eq!(s.on_end_s["auv2"], Some(round4(8.0 * cp)));
+        // One that never takes it has no time; nor one not in on_end at the end.
+        log.events.truncate(1);
+        log.samples[2 * 9 + 1] = sample(ModeName::Track);
+        let s = safety(&m, &log);
+        assert_eq!((s.on_end_s["auv1"], s.on_end_s["auv2"]), (None, None));
+        assert_eq!(s.aborted_at_s, Some(round4(5.0 * cp)));
     }
 }

@@ -9,7 +9,10 @@
 use proptest::prelude::*;
 use serde_json::{json, Value};
 use shoal_core::bus::Batch;
-use shoal_core::topics::{parse_payload, AcousticMsg, FormationMsg, NavMsg, SetpointMsg, StateMsg};
+use shoal_core::topics::{
+    parse_payload, AbortRequestMsg, AcousticMsg, FormationMsg, NavMsg, ReceivedMsg, SetpointMsg,
+    StateMsg,
+};
 use shoal_core::Point;
 
 /// Parses `bytes` as every payload type of the bus and converts what parses, as the
@@ -32,6 +35,12 @@ fn take(bytes: &[u8]) {
             let _ = s.to_state(31);
         }
     }
+    if let Some(b) = parse_payload::<ReceivedMsg>(bytes) {
+        for s in &b.items {
+            let _ = s.to_state(31);
+        }
+    }
+    let _ = parse_payload::<AbortRequestMsg>(bytes);
     let _ = parse_payload::<Batch<AcousticMsg>>(bytes);
     let _ = parse_payload::<Batch<Value>>(bytes);
 }
@@ -70,8 +79,10 @@ fn examples() -> Vec<Value> {
             "estimate_age_s": 2.0, "lost": false}),
         state.clone(),
         frame.clone(),
-        json!({"tick": 7, "items": [state]}),
+        json!({"tick": 7, "items": [state.clone()]}),
+        json!({"tick": 7, "items": [state], "abort": {"t_s": 300.0, "origin": "auv1"}}),
         json!({"tick": 7, "items": [frame]}),
+        json!({"t_s": 300.0, "reason": "operator"}),
     ]
 }
 
@@ -83,7 +94,7 @@ proptest! {
 
     #[test]
     fn any_field_of_a_valid_payload_set_to_any_value_never_panics(
-        which in 0usize..7,
+        which in 0usize..9,
         field in 0usize..9,
         value in any_value(),
     ) {
@@ -105,5 +116,14 @@ fn every_example_parses_as_its_type() {
     assert!(parse_payload::<StateMsg>(&b(&e[3])).is_some());
     assert!(parse_payload::<AcousticMsg>(&b(&e[4])).is_some());
     assert!(parse_payload::<Batch<StateMsg>>(&b(&e[5])).is_some());
-    assert!(parse_payload::<Batch<AcousticMsg>>(&b(&e[6])).is_some());
+    // `received`, with and without the abort its gateway took.
+    assert!(parse_payload::<ReceivedMsg>(&b(&e[5])).is_some_and(|r| r.abort.is_none()));
+    assert!(parse_payload::<ReceivedMsg>(&b(&e[6])).is_some_and(|r| r.abort.is_some()));
+    assert!(parse_payload::<Batch<AcousticMsg>>(&b(&e[7])).is_some());
+    assert!(parse_payload::<AbortRequestMsg>(&b(&e[8])).is_some());
+    // Any JSON object is an abort request (the fields are only logged).
+    assert_eq!(
+        parse_payload::<AbortRequestMsg>(b"{}"),
+        Some(AbortRequestMsg::default())
+    );
 }

@@ -59,6 +59,9 @@ fn state_frame_is_at_most_24_bytes_with_its_tag() {
     assert_eq!(codec().state_len(), 23);
     assert_eq!(Codec::new(None).encode_state(&state(20.0)).len(), 17);
     assert_eq!(codec().encode_request(1, 0, 3, 20.0).len(), 14);
+    assert_eq!(codec().encode_abort(1, 0, 3, 20.0).len(), 14);
+    assert_eq!(codec().abort_len(), 14);
+    assert_eq!(Codec::new(None).encode_abort(1, 0, 3, 20.0).len(), 8);
 }
 
 proptest! {
@@ -88,6 +91,23 @@ proptest! {
         let Ok(Message::Request { src: s, target: g, seq: q, t_send_s }) = c.decode(&c.encode_request(src, target, seq, t)) else { panic!() };
         prop_assert_eq!((s, g, q), (src, target, seq & 0xff));
         prop_assert!((t_send_s - t).abs() <= TIME_RES_S / 2.0 + 1e-9);
+    }
+
+    #[test]
+    fn abort_round_trips(src in 0u16..32, origin in 0u16..32, seq in any::<u32>(), t in 0.0f64..167_000.0, keyed in any::<bool>()) {
+        let c = if keyed { codec() } else { Codec::new(None) };
+        let Ok(Message::Abort { src: s, origin: o, seq: q, t_send_s }) = c.decode(&c.encode_abort(src, origin, seq, t)) else { panic!("decodes as an abort") };
+        prop_assert_eq!((s, o, q), (src, origin, seq & 0xff));
+        prop_assert!((t_send_s - t).abs() <= TIME_RES_S / 2.0 + 1e-9);
+    }
+
+    /// One flipped bit anywhere in an abort is never accepted (it would stop a fleet).
+    #[test]
+    fn any_single_bit_flip_of_an_abort_is_dropped(bit in 0usize..(14 * 8)) {
+        let c = codec();
+        let mut b = c.encode_abort(1, 0, 7, 20.0);
+        b[bit / 8] ^= 1 << (bit % 8);
+        prop_assert!(c.decode(&b).is_err());
     }
 
     /// Arbitrary bytes never panic the decoder or the receiver. Run 10^6 cases with
@@ -217,6 +237,61 @@ fn each_integrity_and_replay_reason_is_produced_exactly() {
 }
 
 #[test]
+fn aborts_are_authenticated_and_replay_checked_in_their_own_table() {
+    let c = codec();
+    let abort = c.encode_abort(1, 0, 5, 300.0);
+    let mut r = receiver();
+    // A request sent at the same time by the same vehicle does not shadow it.
+    assert!(matches!(
+        r.accept(300.1, &c.encode_request(1, 0, 4, 300.0)),
+        Ok(Message::Request { .. })
+    ));
+    assert_eq!(
+        r.accept(300.2, &abort),
+        Ok(Message::Abort {
+            src: 1,
+            origin: 0,
+            seq: 5,
+            t_send_s: 300.0
+        })
+    );
+    // The same abort again, an older one, one from the future, one too old: replays.
+    assert_eq!(r.accept(300.3, &abort), Err(DropReason::Replay));
+    assert_eq!(
+        r.accept(301.0, &c.encode_abort(1, 0, 6, 299.0)),
+        Err(DropReason::Replay)
+    );
+    assert_eq!(
+        r.accept(301.0, &c.encode_abort(1, 0, 6, 302.5)),
+        Err(DropReason::Replay)
+    );
+    assert_eq!(
+        receiver().accept(340.0, &c.encode_abort(1, 0, 6, 305.0)),
+        Err(DropReason::Replay),
+        "older than max_age_s (30 s)"
+    );
+    // Under another key it is forged; from or for a vehicle the mission lacks, nobody's.
+    let other = Codec::new(Some(key(MISSION, 1)));
+    assert_eq!(
+        receiver().accept(300.2, &other.encode_abort(1, 0, 5, 300.0)),
+        Err(DropReason::Auth)
+    );
+    assert_eq!(
+        receiver().accept(300.2, &c.encode_abort(2, 0, 5, 300.0)),
+        Err(DropReason::UnknownSource)
+    );
+    assert_eq!(
+        receiver().accept(300.2, &c.encode_abort(1, 9, 5, 300.0)),
+        Err(DropReason::UnknownSource)
+    );
+    // A newer abort from the same sender is fresh.
+    assert!(matches!(
+        r.accept(310.0, &c.encode_abort(1, 0, 9, 309.0)),
+        Ok(Message::Abort { .. })
+    ));
+}
+
+#[test]
 fn peek_reads_the_clear_header() {
     use shoal_core::record::FrameKind;
     let c = codec();
@@ -229,6 +304,10 @@ fn peek_reads_the_clear_header() {
     assert_eq!(
         shoal_gateway::codec::peek(&c.encode_request(3, 29, 1, 2.0)),
         Some((FrameKind::Request, 3, Some(29)))
+    );
+    assert_eq!(
+        shoal_gateway::codec::peek(&c.encode_abort(4, 2, 1, 2.0)),
+        Some((FrameKind::Abort, 4, Some(2)))
     );
     assert_eq!(shoal_gateway::codec::peek(&[]), None);
     assert_eq!(shoal_gateway::codec::peek(&[0xff]), None);

@@ -3,7 +3,7 @@
 //! it counts, and that no field value of a well-tagged frame panics it.
 
 use proptest::prelude::*;
-use shoal_core::record::{DropReason, LinkEventKind};
+use shoal_core::record::{AbortCause, DropReason, FrameKind, LinkEventKind};
 use shoal_core::state::SharedState;
 use shoal_core::{Mission, Point};
 use shoal_gateway::node::{GatewayNode, Heard};
@@ -144,6 +144,154 @@ fn a_far_future_frame_neither_blocks_nor_waits_in_the_buffer() {
     );
     // Nothing else was held: a later tick hears nothing.
     assert!(n.hear(102, 102.0, []).events.is_empty());
+}
+
+/// Every gateway of `mission` for `ticks` ticks over a channel that hears every frame
+/// one tick after it is sent (no loss): per tick and node, the frames sent, and the
+/// gateways' outputs. `local` asks node `i` for an abort at tick `k` on its key.
+type Run = (
+    Vec<GatewayNode>,
+    Vec<(u64, usize, FrameKind)>,
+    Vec<Vec<Option<f64>>>,
+);
+fn run_gateways(mission: &Mission, ticks: u64, local: Option<(usize, u64)>) -> Run {
+    let n = mission.vehicles.len();
+    let c = codec();
+    let mut nodes: Vec<GatewayNode> = (0..n)
+        .map(|i| GatewayNode::new(mission, i, c.clone()))
+        .collect();
+    let mut sent = Vec::new();
+    // Per tick, per node: the abort's time as `hear` reports it.
+    let mut told = Vec::new();
+    let mut in_flight: Vec<(usize, Heard)> = Vec::new();
+    for k in 0..ticks {
+        let t = k as f64 * 0.1;
+        let mut tx = Vec::new();
+        for (i, node) in nodes.iter_mut().enumerate() {
+            if local == Some((i, k)) {
+                assert!(node.request_abort(t, AbortCause::Local));
+            }
+            if let Some(f) = node.transmit(k, t, Some(state(i as u16, t))) {
+                sent.push((k, i, f.kind));
+                tx.push((i, f));
+            }
+        }
+        let mut row = Vec::new();
+        for (i, node) in nodes.iter_mut().enumerate() {
+            let frames: Vec<Heard> = in_flight
+                .iter()
+                .filter(|(dst, _)| *dst == i)
+                .map(|(_, h)| h.clone())
+                .collect();
+            let out = node.hear(k, t, frames);
+            assert_eq!(
+                out.events
+                    .iter()
+                    .filter(|e| matches!(e.kind, LinkEventKind::Abort(_)))
+                    .count(),
+                usize::from(out.abort.is_some_and(|a| (a.t_s - t).abs() < 1e-9)),
+                "an abort event at the tick it is taken, and only then"
+            );
+            row.push(out.abort.map(|a| a.t_s));
+        }
+        told.push(row);
+        in_flight.clear();
+        for (src, f) in tx {
+            for dst in (0..n).filter(|&d| d != src) {
+                in_flight.push((
+                    dst,
+                    Heard {
+                        t_s: t + 0.1,
+                        src: Some(src as u16),
+                        kind: Some(f.kind),
+                        seq: f.seq,
+                        bytes: f.bytes.clone(),
+                    },
+                ));
+            }
+        }
+    }
+    (nodes, sent, told)
+}
+
+#[test]
+fn a_scheduled_abort_goes_in_the_next_slot_and_every_gateway_passes_it_on_once() {
+    // TDMA, 20 s period, three vehicles: slots at 0, 6.6 and 13.3 s (ticks 0, 66, 133
+    // of every 200). auv1's abort is due at 30 s, between its slots.
+    let m = Mission::parse(&format!(
+        "{MISSION}[safety]\n[[safety.abort]]\nat_s = 30.0\nfrom = \"auv1\"\n"
+    ))
+    .unwrap();
+    let (nodes, sent, told) = run_gateways(&m, 1000, None);
+    let aborts: Vec<(u64, usize)> = sent
+        .iter()
+        .filter(|s| s.2 == FrameKind::Abort)
+        .map(|s| (s.0, s.1))
+        .collect();
+    // auv1 at its next slot (40 s), the others at theirs after hearing it: once each.
+    assert_eq!(aborts, vec![(400, 0), (466, 1), (533, 2)]);
+    // auv1's gateway took it at 30 s (its agent told at once), the others on hearing.
+    assert_eq!(told[299], vec![None, None, None]);
+    assert_eq!(told[300], vec![Some(30.0), None, None]);
+    assert_eq!(told[401], vec![Some(30.0), Some(40.1), Some(40.1)]);
+    assert_eq!(told[999], told[401], "reported at every tick after");
+    let causes: Vec<_> = nodes.iter().map(|n| n.aborted().unwrap().cause).collect();
+    assert_eq!(
+        causes,
+        vec![AbortCause::Scheduled, AbortCause::Heard, AbortCause::Heard]
+    );
+    assert!(nodes.iter().all(|n| n.aborted().unwrap().origin == 0));
+    // The abort took one slot's place; states go on in the slots after it.
+    assert!(sent.contains(&(600, 0, FrameKind::State)));
+    assert!(!sent.contains(&(400, 0, FrameKind::State)));
+    assert!(sent.contains(&(666, 1, FrameKind::State)));
+}
+
+#[test]
+fn a_requested_abort_latches_and_a_later_one_changes_nothing() {
+    let m = Mission::parse(MISSION).unwrap();
+    let (mut nodes, sent, told) = run_gateways(&m, 500, Some((ME, 250)));
+    let aborts: Vec<(u64, usize)> = sent
+        .iter()
+        .filter(|s| s.2 == FrameKind::Abort)
+        .map(|s| (s.0, s.1))
+        .collect();
+    // auv2 in its next slot (46.6 s), then auv3 (53.3 s) and auv1 (60 s).
+    assert_eq!(aborts, vec![(266, 1), (333, 2), (400, 0)]);
+    assert_eq!(told[250][ME], Some(25.0));
+    assert_eq!(nodes[ME].aborted().unwrap().cause, AbortCause::Local);
+    assert!(!nodes[ME].request_abort(60.0, AbortCause::Local));
+    assert!(
+        !nodes[0].request_abort(60.0, AbortCause::Local),
+        "heard first"
+    );
+    assert_eq!(nodes[0].aborted().unwrap().cause, AbortCause::Heard);
+}
+
+#[test]
+fn with_poll_an_abort_takes_the_next_request_or_answer() {
+    // auv2 polls auv1 at 0 s, auv3 polls auv2 at 10 s, in a 20 s period.
+    let poll = MISSION.replace("[link]", "[mac]\nkind = \"poll\"\n[link]");
+    let m = Mission::parse(&poll).unwrap();
+    // The leader (no slot of its own) is asked at 25 s: it sends the abort in place of
+    // the answer it owes to auv2's request of 40 s (heard at 40.1 s, answered at the
+    // next transmit, 40.2 s). auv3 passes it on in place of its request to auv2 at
+    // 50 s, so auv2 owes no answer then and passes it on in place of its own at 60 s.
+    let (_, sent, _) = run_gateways(&m, 700, Some((0, 250)));
+    let aborts: Vec<(u64, usize)> = sent
+        .iter()
+        .filter(|s| s.2 == FrameKind::Abort)
+        .map(|s| (s.0, s.1))
+        .collect();
+    assert_eq!(aborts, vec![(402, 0), (500, 2), (600, 1)]);
+    // In place of the answer, and of each follower's next request.
+    assert!(
+        sent.contains(&(202, 0, FrameKind::State)),
+        "answers before it"
+    );
+    assert!(!sent.contains(&(402, 0, FrameKind::State)));
+    assert!(!sent.contains(&(500, 2, FrameKind::Request)));
+    assert!(!sent.contains(&(600, 1, FrameKind::Request)));
 }
 
 proptest! {
