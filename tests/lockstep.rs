@@ -103,3 +103,42 @@ fn a_gateway_killed_under_lockstep_is_restarted_and_the_run_completes() {
     assert!((a - b).abs() <= 0.05 * b.max(1.0), "up {a} against sim {b}");
     assert_no_process_left(port);
 }
+
+#[test]
+fn a_scheduled_abort_under_lockstep_writes_shoal_sims_run_folder_byte_for_byte() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new("lockstep-abort");
+    // The scenario to 400 s: the abort at 300 s and 100 s of holding (the whole 1200 s
+    // is `shoal sim`'s test, tests/safety.rs).
+    let mission = abort_scenario(&s.0, |t| {
+        t.replace("duration_s = 1200.0", "duration_s = 400.0")
+    });
+    sim(&mission, &s.path("sim"));
+    let port = free_port();
+    let o = wait_up(
+        up_lockstep(&mission, &s.path("up"), port),
+        &s.path("up"),
+        Duration::from_secs(900),
+    );
+    assert!(
+        o.status.success(),
+        "{:?}\n{}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert_eq!(
+        same_files(&s.path("up"), &s.path("sim")),
+        Vec::<&str>::new(),
+        "these files differ from shoal sim's"
+    );
+    // And the run did abort: every vehicle in on_end within two periods.
+    let sf = &summary(&s.path("up"))["safety"];
+    assert_eq!(sf["aborted_at_s"], 300.0, "{sf}");
+    for id in ["auv1", "auv2", "auv3", "auv4", "auv5"] {
+        let t = sf["on_end_s"][id].as_f64().unwrap_or(f64::NAN);
+        assert!((300.0..=340.0).contains(&t), "{id}: {sf}");
+    }
+    let gw = fs::read_to_string(s.path("up/logs/gateway-auv3.log")).unwrap();
+    assert!(gw.contains("abort heard (asked for on auv1)"), "{gw}");
+    assert_no_process_left(port);
+}

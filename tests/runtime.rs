@@ -108,6 +108,92 @@ fn a_chain_of_five_holds_its_formation_over_zenoh() {
     assert_no_process_left(port);
 }
 
+/// The operator's abort over IP, in real time: `shoal abort` puts on auv1's key in the
+/// middle of the run; auv1 holds, its modem sends the abort, every gateway passes it on
+/// once, and every vehicle holds within two channel periods of the first. The abort's
+/// time depends on the wall clock; what follows it is asserted from the run record.
+#[test]
+fn shoal_abort_over_ip_puts_a_chain_of_five_in_on_end_within_two_periods() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new("abort-ip");
+    // The abort scenario without its schedule: the abort comes from the operator.
+    let mission = abort_scenario(&s.0, |t| {
+        let cut = t.find("[[safety.abort]]").unwrap();
+        let rest = &t[cut..];
+        let end = rest.find("[link]").unwrap();
+        format!("{}{}", &t[..cut], &rest[end..])
+    });
+    assert!(!fs::read_to_string(&mission)
+        .unwrap()
+        .contains("[[safety.abort]]"));
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let child = up(&mission, &s.path("up"), port, "20");
+    let shoal_abort = |vehicle: &str, timeout: &str| {
+        Command::new(env!("CARGO_BIN_EXE_shoal"))
+            .args(["abort", "--connect", &ep, "--vehicle", vehicle])
+            .args(["--timeout-s", timeout])
+            .output()
+            .unwrap()
+    };
+    // Into the mission (auv1's navigation past 200 s), then the abort.
+    runtime().block_on(async {
+        let session = client(port).await;
+        let sub = session.declare_subscriber("shoal/auv1/nav").await.unwrap();
+        loop {
+            let sample = tokio::time::timeout(Duration::from_secs(60), sub.recv_async())
+                .await
+                .expect("nav within 60 s")
+                .unwrap();
+            let n: serde_json::Value =
+                serde_json::from_str(&sample.payload().try_to_string().unwrap()).unwrap();
+            if n["t_s"].as_f64().unwrap() >= 200.0 {
+                break;
+            }
+        }
+        session.close().await.unwrap();
+    });
+    // Nobody subscribes to a vehicle the run does not have: exit 1, nothing put.
+    let o = shoal_abort("auv9", "2");
+    assert_eq!(o.status.code(), Some(1), "{o:?}");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nobody subscribes to shoal/auv9/abort"));
+    let o = shoal_abort("auv1", "10");
+    assert!(o.status.success(), "{o:?}");
+    assert!(String::from_utf8_lossy(&o.stdout).contains("put shoal/auv1/abort"));
+
+    let o = wait_up(child, &s.path("up"), Duration::from_secs(180));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sf = summary(&s.path("up"))["safety"].clone();
+    let t0 = sf["aborted_at_s"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{sf}"));
+    assert!((200.0..1200.0).contains(&t0), "{sf}");
+    let bar = t0 + 2.0 * 20.0;
+    let events: Vec<serde_json::Value> = fs::read_to_string(s.path("up/events.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    for id in ["auv1", "auv2", "auv3", "auv4", "auv5"] {
+        let took: Vec<&serde_json::Value> = events
+            .iter()
+            .filter(|e| e["event"] == "abort" && e["dst"] == id)
+            .collect();
+        assert_eq!(took.len(), 1, "{id}: {took:?}");
+        assert_eq!(took[0]["src"], "auv1");
+        let want = if id == "auv1" { "local" } else { "heard" };
+        assert_eq!(took[0]["reason"], want, "{id}");
+        let sent = events
+            .iter()
+            .filter(|e| e["event"] == "tx" && e["kind"] == "abort" && e["src"] == id)
+            .count();
+        assert_eq!(sent, 1, "{id} sent {sent} abort frames");
+        let t = sf["on_end_s"][id].as_f64().unwrap_or(f64::NAN);
+        assert!((t0..=bar).contains(&t), "{id} in on_end from {t}: {sf}");
+    }
+    assert_no_process_left(port);
+}
+
 #[test]
 fn a_hung_agents_vehicle_stops_when_its_last_setpoint_expires() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -490,9 +576,10 @@ fn drain(
 }
 
 /// A fleet from `shoal fleet init` on loopback addresses: the vehicle router admits the
-/// shore's certificate to its telemetry only, keeps state, received and acoustic on the
-/// vehicle, lets nobody off it steer it, and refuses plain TCP and certificate-less TLS
-/// on its external endpoint. Positive controls first, so an absence means a denial.
+/// shore's certificate to its telemetry and to putting an abort only, keeps state,
+/// received and acoustic on the vehicle, lets nobody off it steer it otherwise, and
+/// refuses plain TCP and certificate-less TLS on its external endpoint. Positive
+/// controls first, so an absence means a denial.
 #[test]
 fn lake_trial_access_control_keeps_state_off_the_ip_link() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -625,6 +712,75 @@ fn lake_trial_access_control_keeps_state_off_the_ip_link() {
             vec![],
             "the shore read received"
         );
+
+        // The one thing the shore may put: an abort. Its certificate, straight to the
+        // vehicle, and `shoal abort` on the shore host through the shore router; the
+        // vehicle's own abort puts never reach the shore.
+        let abort_sub = onboard2.declare_subscriber("shoal/auv1/abort").await.unwrap();
+        let shore_abort = shore.declare_subscriber("shoal/auv1/abort").await.unwrap();
+        let t0 = Instant::now();
+        loop {
+            assert!(
+                t0.elapsed() < Duration::from_secs(20),
+                "the shore's abort never reached the vehicle"
+            );
+            shore.put("shoal/auv1/abort", "{\"reason\":\"cert\"}").await.unwrap();
+            tokio::time::sleep(Duration::from_millis(200)).await;
+            if drain(&abort_sub).iter().any(|x| x.1.contains("cert")) {
+                break;
+            }
+        }
+        let shore_ep = format!("tcp/127.0.0.1:{shore_local}");
+        let o = tokio::process::Command::new(env!("CARGO_BIN_EXE_shoal"))
+            .args(["abort", "--connect", &shore_ep, "--vehicle", "auv1"])
+            .output()
+            .await
+            .unwrap();
+        assert!(o.status.success(), "{o:?}");
+        // With the shore's certificate in a client config of its own, straight to the
+        // vehicle's router.
+        let client_cfg = dir.join("shore-client.json5");
+        fs::write(
+            &client_cfg,
+            format!(
+                "{{ mode: \"client\", connect: {{ endpoints: [\"{tls_ep}\"], timeout_ms: 5000 }},\n\
+                 transport: {{ link: {{ tls: {{ root_ca_certificate: \"ca.pem\", enable_mtls: true,\n\
+                 connect_certificate: \"shore.pem\", connect_private_key: \"shore.key\" }} }} }} }}\n"
+            ),
+        )
+        .unwrap();
+        let o = tokio::process::Command::new(env!("CARGO_BIN_EXE_shoal"))
+            .args(["abort", "--zenoh", client_cfg.to_str().unwrap()])
+            .args(["--vehicle", "auv1", "--reason", "direct"])
+            .output()
+            .await
+            .unwrap();
+        assert!(o.status.success(), "{o:?}");
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let got: Vec<String> = drain(&abort_sub).into_iter().map(|x| x.1).collect();
+        assert!(
+            got.iter().any(|p| p.contains("\"operator\"")),
+            "shoal abort via the shore router: {got:?}"
+        );
+        assert!(
+            got.iter().any(|p| p.contains("\"direct\"")),
+            "shoal abort with the shore's certificate: {got:?}"
+        );
+        drain(&shore_abort);
+        for _ in 0..5 {
+            onboard.put("shoal/auv1/abort", "onboard").await.unwrap();
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        assert!(
+            drain(&abort_sub).iter().any(|x| x.1 == "onboard"),
+            "on board, the key flows"
+        );
+        let leaked: Vec<_> = drain(&shore_abort)
+            .into_iter()
+            .filter(|x| x.1 == "onboard")
+            .collect();
+        assert_eq!(leaked, vec![], "the shore read the vehicle's abort key");
 
         for z in [onboard, onboard2, shore, shore_tool] {
             z.close().await.unwrap();

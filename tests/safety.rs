@@ -1,7 +1,7 @@
 //! The safety envelope from outside, in `shoal sim`: the `[safety]` section is read and
 //! checked, and `summary.json`'s `safety` object reports what the run did (the true
 //! distances between vehicles, the time outside the geofence, lost followers, expired
-//! setpoints).
+//! setpoints, the abort); a scheduled abort stops a chain of five.
 
 use std::fs;
 use std::process::{Command, Output};
@@ -81,12 +81,14 @@ fn a_waypoint_outside_the_fence_is_refused_and_bad_safety_fields_are_named() {
         ),
         (
             "on_end = \"continue\"\nsetpoint_ttl_s = -1.0\ngeofence = [[0.0, 0.0], [1.0, 1.0]]\n\
-             [[safety.abort]]\nat_s = 10.0\nfrom = \"auv9\"",
+             [[safety.abort]]\nat_s = 10.0\nfrom = \"auv9\"\n\
+             [[safety.abort]]\nat_s = 420.0\nfrom = \"auv1\"",
             &[
                 "safety.on_end: expected \"hold\" or \"stop\"",
                 "safety.setpoint_ttl_s: must be positive",
                 "safety.geofence: a polygon needs at least 3 corners",
                 "safety.abort[0].from: no vehicle \"auv9\"",
+                "safety.abort[1].at_s: must be less than duration_s (420), found 420",
             ][..],
         ),
     ] {
@@ -158,4 +160,96 @@ fn a_follower_lost_for_200_s_in_a_turn_holds_inside_the_fence_and_rejoins() {
         "held near {a:?}, was at {b:?}"
     );
     assert!(sum["followers"]["auv2"]["final_error_m"].as_f64().unwrap() < 2.0);
+}
+
+/// The events of `events.jsonl`, as JSON objects.
+fn events(dir: &std::path::Path) -> Vec<serde_json::Value> {
+    fs::read_to_string(dir.join("events.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+#[test]
+fn an_abort_at_300_s_puts_every_vehicle_of_a_chain_of_five_in_on_end_within_two_periods() {
+    let s = Scratch::new("safety-abort");
+    let out = s.path("run");
+    let file = "configs/safety/abort-chain-5.toml";
+    let o = shoal(&["sim", file, "-q", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let m = shoal_core::Mission::parse(&fs::read_to_string(root().join(file)).unwrap()).unwrap();
+    let period = m.channel.period_s;
+    let ids: Vec<&str> = m.vehicles.iter().map(|v| v.id.as_str()).collect();
+    assert_eq!((ids.len(), m.safety.aborts[0].at_s), (5, 300.0));
+    let bar = 300.0 + 2.0 * period;
+    let ev = events(&out);
+
+    // Every vehicle's gateway took it once, auv1's from the schedule at 300 s, the
+    // others from the water, all within two periods.
+    for id in &ids {
+        let took: Vec<&serde_json::Value> = ev
+            .iter()
+            .filter(|e| e["event"] == "abort" && e["dst"] == *id)
+            .collect();
+        assert_eq!(took.len(), 1, "{id}: {took:?}");
+        let t = took[0]["t_s"].as_f64().unwrap();
+        assert!((300.0..=bar).contains(&t), "{id} took it at {t}");
+        assert_eq!(took[0]["src"], "auv1", "asked for on auv1");
+        let want = if *id == "auv1" { "scheduled" } else { "heard" };
+        assert_eq!(took[0]["reason"], want, "{id}");
+    }
+    // Each gateway sent one abort frame, no more: the relay ends.
+    for id in &ids {
+        let sent: Vec<f64> = ev
+            .iter()
+            .filter(|e| e["event"] == "tx" && e["kind"] == "abort" && e["src"] == *id)
+            .map(|e| e["t_s"].as_f64().unwrap())
+            .collect();
+        assert_eq!(sent.len(), 1, "{id}: {sent:?}");
+        assert!(sent[0] <= bar, "{id} sent it at {}", sent[0]);
+    }
+    // They are frames like any other in the log: heard (rx) down the chain.
+    assert!(ev
+        .iter()
+        .any(|e| e["event"] == "rx" && e["kind"] == "abort" && e["dst"] == "auv5"));
+
+    // The run record: the first abort, and when each autopilot took on_end for good.
+    let sum = summary(&out);
+    let sf = &sum["safety"];
+    assert_eq!(sf["aborted_at_s"], 300.0, "{sf}");
+    for id in &ids {
+        let t = sf["on_end_s"][id]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{id} never stayed in on_end: {sf}"));
+        assert!((300.0..=bar).contains(&t), "{id} in on_end from {t}");
+    }
+    // And they stayed there: each holds within reach of where it was, at rest, to
+    // the end (its frontseat loiters within 10 m of its point).
+    let trace = fs::read_to_string(out.join("trace.csv")).unwrap();
+    for id in &ids {
+        let from = sf["on_end_s"][id].as_f64().unwrap();
+        let rows: Vec<(f64, f64, f64, f64)> = trace
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .filter(|f| f[1] == *id)
+            .map(|f| {
+                let x = |i: usize| f[i].parse::<f64>().unwrap();
+                (x(0), x(2), x(3), x(5))
+            })
+            .filter(|r| r.0 >= from)
+            .collect();
+        let (e0, n0) = (rows[0].1, rows[0].2);
+        let drift = rows
+            .iter()
+            .map(|r| (r.1 - e0).hypot(r.2 - n0))
+            .fold(0.0, f64::max);
+        assert!(drift < 15.0, "{id} moved {drift} m while holding");
+        let last = rows.last().unwrap();
+        assert!(
+            last.0 > 1199.0 && last.3 < 0.05,
+            "{id} at the end: {last:?}"
+        );
+    }
 }

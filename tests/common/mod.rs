@@ -174,3 +174,17 @@ pub fn assert_no_process_left(port: u16) {
         "processes of the run left behind"
     );
 }
+
+/// A copy of `configs/safety/abort-chain-5.toml` in `dir` (the committed test key named
+/// by its absolute path), changed by `edit`.
+pub fn abort_scenario(dir: &Path, edit: impl Fn(String) -> String) -> String {
+    let text = fs::read_to_string(root().join("configs/safety/abort-chain-5.toml")).unwrap();
+    let key = root().join("configs/keys/test.key");
+    let text = text.replace(
+        "\"../keys/test.key\"",
+        &format!("{:?}", key.display().to_string()),
+    );
+    let file = dir.join("abort.toml");
+    fs::write(&file, edit(text)).unwrap();
+    file.to_str().unwrap().to_string()
+}
