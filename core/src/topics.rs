@@ -2,9 +2,10 @@
 //! `nav`, `setpoint` and `formation` are fixed for outside scripts (docs/interface.md);
 //! the others are shoal's own and documented in docs/runtime.md.
 //!
-//! Which keys may cross between hosts: only telemetry ([`TELEMETRY`]). The state a
-//! follower steers by (`state`, `received`) and the simulated water (`acoustic/*`) stay
-//! on the vehicle's own host, as there is no IP link under water.
+//! Which keys may cross between hosts: only telemetry ([`TELEMETRY`]), and into a
+//! vehicle the shore's one command, the abort ([`SHORE_COMMANDS`]). The state a follower
+//! steers by (`state`, `received`), the simulated water (`acoustic/*`) and the abort key
+//! stay on the vehicle's own host, as there is no IP link under water.
 
 use serde::{Deserialize, Serialize};
 
