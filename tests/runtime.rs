@@ -195,6 +195,59 @@ fn shoal_abort_over_ip_puts_a_chain_of_five_in_on_end_within_two_periods() {
 }
 
 #[test]
+fn shoal_abort_refuses_bad_input_and_fails_without_a_router() {
+    let abort = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_shoal"))
+            .arg("abort")
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    for (args, flag) in [
+        (
+            vec!["--connect", ep.as_str(), "--vehicle", "auv1/x"],
+            "--vehicle",
+        ),
+        (
+            vec!["--connect", ep.as_str(), "--vehicle", "*"],
+            "--vehicle",
+        ),
+        (
+            vec!["--connect", "nowhere", "--vehicle", "auv1"],
+            "--connect",
+        ),
+        (
+            vec![
+                "--connect",
+                ep.as_str(),
+                "--vehicle",
+                "auv1",
+                "--timeout-s",
+                "0",
+            ],
+            "--timeout-s",
+        ),
+        (
+            vec!["--zenoh", "/nonexistent.json5", "--vehicle", "auv1"],
+            "--zenoh",
+        ),
+        (vec!["--vehicle", "auv1"], "--connect"),
+    ] {
+        let o = abort(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {o:?}");
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains(flag),
+            "{args:?}: {o:?}"
+        );
+    }
+    // Nothing listens there: no session within the timeout, nothing put.
+    let o = abort(&["--connect", &ep, "--vehicle", "auv1", "--timeout-s", "1"]);
+    assert_eq!(o.status.code(), Some(1), "{o:?}");
+    assert!(String::from_utf8_lossy(&o.stdout).is_empty(), "{o:?}");
+}
+
+#[test]
 fn a_hung_agents_vehicle_stops_when_its_last_setpoint_expires() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let s = Scratch::new("hungagent");
