@@ -103,7 +103,7 @@ fn quant_angle(a: f64) -> u32 {
 }
 
 /// What a frame's clear header says: its kind, source and (for a request) the leader
-/// asked (for an abort, where it was asked for). Unauthenticated: for routing and accounting outside the gateway (the modem
+/// asked. Unauthenticated: for routing and accounting outside the gateway (the modem
 /// emulator labels its packets with it), never for acting on a frame.
 pub fn peek(bytes: &[u8]) -> Option<(shoal_core::record::FrameKind, u16, Option<u16>)> {
     use shoal_core::record::FrameKind;
@@ -116,11 +116,8 @@ pub fn peek(bytes: &[u8]) -> Option<(shoal_core::record::FrameKind, u16, Option<
             src,
             Some((*bytes.get(1)? >> (8 - ID_BITS)) as u16),
         )),
-        TYPE_ABORT => Some((
-            FrameKind::Abort,
-            src,
-            Some((*bytes.get(1)? >> (8 - ID_BITS)) as u16),
-        )),
+        // A broadcast, like a state: no one vehicle is its target.
+        TYPE_ABORT => Some((FrameKind::Abort, src, None)),
         _ => None,
     }
 }

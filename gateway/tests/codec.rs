@@ -307,7 +307,7 @@ fn peek_reads_the_clear_header() {
     );
     assert_eq!(
         shoal_gateway::codec::peek(&c.encode_abort(4, 2, 1, 2.0)),
-        Some((FrameKind::Abort, 4, Some(2)))
+        Some((FrameKind::Abort, 4, None))
     );
     assert_eq!(shoal_gateway::codec::peek(&[]), None);
     assert_eq!(shoal_gateway::codec::peek(&[0xff]), None);
