@@ -109,6 +109,15 @@ enum Command {
         #[command(subcommand)]
         command: crate::runtime::bus_tool::BusCommand,
     },
+    /// Abort the mission on a vehicle with an IP link: puts on shoal/ID/abort.
+    ///
+    /// The vehicle's agent takes safety.on_end (hold or stop) for the rest of the
+    /// mission and its gateway sends an abort frame at its next transmit opportunity;
+    /// every gateway that accepts one passes it on once, and every agent that learns of
+    /// it takes on_end. Waits (up to --timeout-s) until a subscriber of the key is
+    /// reachable, puts once and exits. Exit status: 0 when the put is done, 1 if no
+    /// session or no subscriber within the timeout, 2 for bad input.
+    Abort(crate::runtime::abort::AbortArgs),
     /// A UWM2000 modem emulated on a pseudo-terminal (the same as the `uwm2000-emu`
     /// binary).
     #[command(name = "uwm2000-emu")]
@@ -150,6 +159,7 @@ pub fn main() -> i32 {
         Some(Command::Router(a)) => return crate::runtime::router::main(a),
         Some(Command::Uwm2000Emu(a)) => return crate::runtime::emu::main(a),
         Some(Command::Bus { command }) => return crate::runtime::bus_tool::main(command),
+        Some(Command::Abort(a)) => return crate::runtime::abort::main(a),
         _ => {}
     }
     match run(cli) {
@@ -226,6 +236,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             | Command::ChannelSim(_)
             | Command::Router(_)
             | Command::Bus { .. }
+            | Command::Abort(_)
             | Command::Uwm2000Emu(_),
         ) => {
             unreachable!("dispatched in main")

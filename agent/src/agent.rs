@@ -37,6 +37,8 @@ pub struct Output {
     pub nav_stale: bool,
     /// States rejected so far (see [`Agent::step`]), for the formation report.
     pub rejected_states: u64,
+    /// The mission was aborted: the setpoint is `safety.on_end`, for good.
+    pub aborted: bool,
 }
 
 /// Navigation is stale when its feed has not moved on for this many control periods of
@@ -101,6 +103,10 @@ pub struct Agent {
     clock_skew_s: f64,
     control_period_s: f64,
     rejected_states: u64,
+    /// Told of an abort ([`Agent::abort`]), and the `on_end` setpoint it took at its
+    /// first step after that, which every later step repeats.
+    abort_asked: bool,
+    aborted: Option<Setpoint>,
 }
 
 /// Whether a received state's values are ones the codec can carry: finite, positions
@@ -162,6 +168,8 @@ impl Agent {
             clock_skew_s: mission.link.clock_skew_s,
             control_period_s: mission.sim.control_period_s,
             rejected_states: 0,
+            abort_asked: false,
+            aborted: None,
         };
         if let Kind::Leader { tracker, .. } = &a.kind {
             a.frame_angle = tracker.course(v.start.pos);
@@ -187,6 +195,18 @@ impl Agent {
 
     pub fn is_leader(&self) -> bool {
         matches!(self.kind, Kind::Leader { .. })
+    }
+
+    /// The mission is aborted (its gateway took an abort, phase 5): from its next step on
+    /// the agent commands `safety.on_end` (`hold` where the vehicle is then, or `stop`)
+    /// and keeps it for the rest of the mission, whatever it hears.
+    pub fn abort(&mut self) {
+        self.abort_asked = true;
+    }
+
+    /// Whether it has taken an abort.
+    pub fn is_aborted(&self) -> bool {
+        self.aborted.is_some()
     }
 
     /// Takes a state received from the acoustic link. States from vehicles other than
@@ -311,23 +331,34 @@ impl Agent {
         // steer by can be trusted.
         let mode = if nav_stale { SetpointMode::Stop } else { mode };
         let heading = self.keep_inside(nav, heading);
-        self.commanded_speed = speed;
-        Output {
-            setpoint: Setpoint {
-                t_s: now,
-                heading,
-                speed_mps: speed,
-                mode,
-                valid_until_s: match mode {
-                    SetpointMode::Track => now + self.setpoint_ttl_s,
-                    _ => f64::INFINITY,
-                },
+        let mut setpoint = Setpoint {
+            t_s: now,
+            heading,
+            speed_mps: speed,
+            mode,
+            valid_until_s: match mode {
+                SetpointMode::Track => now + self.setpoint_ttl_s,
+                _ => f64::INFINITY,
             },
+        };
+        // Aborted: `on_end`, taken where the vehicle was at its first step after the
+        // abort, overrides everything above for the rest of the mission (the formation
+        // view and the lost state are still reported).
+        if self.abort_asked && self.aborted.is_none() {
+            self.aborted = Some(self.on_end_setpoint(now, nav));
+        }
+        if let Some(a) = self.aborted {
+            setpoint = Setpoint { t_s: now, ..a };
+        }
+        self.commanded_speed = setpoint.speed_mps;
+        Output {
+            setpoint,
             formation,
             lost,
             estimate_age_s: self.estimate_age(now),
             nav_stale,
             rejected_states: self.rejected_states,
+            aborted: self.aborted.is_some(),
         }
     }
 
@@ -348,9 +379,17 @@ impl Agent {
     }
 
     /// The setpoint it leaves its vehicle with at the end of the mission, or when its
-    /// process is told to stop: `safety.on_end`, to hold where the vehicle is or to stop.
-    /// Neither expires: the frontseat keeps it without the agent.
+    /// process is told to stop: `safety.on_end`, to hold where the vehicle is or to stop
+    /// (after an abort: the one it took then, holding where it was). Neither expires:
+    /// the frontseat keeps it without the agent.
     pub fn end_setpoint(&self, now: f64, nav: &Nav) -> Setpoint {
+        match self.aborted {
+            Some(a) => Setpoint { t_s: now, ..a },
+            None => self.on_end_setpoint(now, nav),
+        }
+    }
+
+    fn on_end_setpoint(&self, now: f64, nav: &Nav) -> Setpoint {
         Setpoint {
             t_s: now,
             heading: nav.heading,
@@ -701,5 +740,63 @@ leader_timeout_s = 50.0
             s.seq, 2500,
             "numbered by its tick, so it keeps increasing across a restart"
         );
+    }
+
+    #[test]
+    fn an_abort_takes_on_end_where_the_vehicle_is_and_keeps_it() {
+        for (on_end, want) in [("hold", "hold"), ("stop", "stop")] {
+            let m =
+                Mission::parse(&format!("{MISSION}\n[safety]\non_end = \"{on_end}\"\n")).unwrap();
+            // A follower with a fresh leader state, steering in formation.
+            let l = Agent::new(&m, 0);
+            let mut f = Agent::new(&m, 1);
+            let s = l.broadcast(0, 0.0, &nav(0.0, 0.0, 0.0, 90.0)).unwrap();
+            let out = f.step(0.0, &nav(0.0, -25.0, 30.0, 90.0), &[s]);
+            assert_eq!(
+                (out.setpoint.mode, out.aborted),
+                (SetpointMode::Track, false)
+            );
+            // Aborted: on_end from the next step, where it is then.
+            f.abort();
+            assert!(!f.is_aborted(), "taken at its next step");
+            let out = f.step(0.1, &nav(0.1, -24.9, 30.0, 90.0), &[]);
+            assert!(out.aborted && f.is_aborted());
+            assert_eq!(out.setpoint.mode.name(), want);
+            assert_eq!(out.setpoint.speed_mps, 0.0);
+            assert_eq!(out.setpoint.valid_until_s, f64::INFINITY);
+            if want == "hold" {
+                assert_eq!(
+                    out.setpoint.mode,
+                    SetpointMode::Hold(Point::new(-24.9, 30.0))
+                );
+            }
+            // Fresh leader states, a drift, a stale feed, the mission's end: on_end, at
+            // the same point, whatever comes.
+            let s2 = l.broadcast(500, 50.0, &nav(50.0, 75.0, 0.0, 90.0)).unwrap();
+            for (t, e) in [(50.0, -10.0), (60.0, 5.0), (61.0, 5.0)] {
+                let out = f.step(t, &nav(t.min(60.0), e, 40.0, 45.0), &[s2]);
+                assert_eq!(out.setpoint.mode.name(), want, "at {t}");
+                assert_eq!(out.setpoint.t_s, t);
+                if want == "hold" {
+                    assert_eq!(
+                        out.setpoint.mode,
+                        SetpointMode::Hold(Point::new(-24.9, 30.0))
+                    );
+                }
+            }
+            let end = f.end_setpoint(99.9, &nav(99.9, 5.0, 40.0, 45.0));
+            assert_eq!(end.mode.name(), want);
+            if want == "hold" {
+                assert_eq!(end.mode, SetpointMode::Hold(Point::new(-24.9, 30.0)));
+            }
+        }
+        // An aborted leader holds, and tells its followers it is not moving.
+        let m = Mission::parse(MISSION).unwrap();
+        let mut a = Agent::new(&m, 0);
+        a.abort();
+        let out = a.step(5.0, &nav(5.0, 7.5, 0.0, 90.0), &[]);
+        assert_eq!(out.setpoint.mode, SetpointMode::Hold(Point::new(7.5, 0.0)));
+        let s = a.broadcast(51, 5.1, &nav(5.1, 7.6, 0.0, 90.0)).unwrap();
+        assert_eq!(s.speed_mps, 0.0);
     }
 }

@@ -88,6 +88,7 @@ impl Recorder {
                 setpoint_expired: msg.setpoint_expired,
                 nav_stale: false,
                 rejected_states: 0,
+                autopilot: msg.autopilot,
             });
             self.latest_t = self.latest_t.max(msg.t_s);
         }
@@ -170,6 +171,7 @@ impl Recorder {
                 setpoint_expired: false,
                 nav_stale: false,
                 rejected_states: 0,
+                autopilot: None,
             })
             .collect();
         let mut prev_age: Vec<Option<(f64, Option<f64>)>> = vec![None; n];
