@@ -41,11 +41,22 @@ pub struct Output {
     pub aborted: bool,
 }
 
-/// Navigation is stale when its feed has not moved on for this many control periods of
-/// the agent's clock: the feed stopped or froze, and steering by it would steer by where
-/// the vehicle was. (Judged by the feed's progress, not by its age on arrival: at a high
-/// warp every message is a few ticks old, and that is latency, not a fault.)
+/// Navigation is stale when its feed has not moved on for at least this many control
+/// periods of the agent's clock, and for at least half of `safety.setpoint_ttl_s` (see
+/// [`nav_stale_after_s`]): the feed stopped or froze, and steering by it would steer by
+/// where the vehicle was. (Judged by the feed's progress, not by its age on arrival: at a
+/// high warp every message is a few ticks old, and that is latency, not a fault.)
 pub const NAV_STALE_PERIODS: f64 = 3.0;
+
+/// How long the navigation feed may stand still before it is stale: 3 control periods,
+/// but no less than half the setpoint's time to live (2.5 s by default). A real-time
+/// runtime steps on the last navigation it has when none came, so a process that is
+/// late by a few ticks (a loaded machine at a high warp, a bridge that hiccups) must not
+/// stop its vehicle; the frontseat stops it anyway once the setpoint expires, and the
+/// agent, at half that time, commands it and says why.
+pub fn nav_stale_after_s(mission: &Mission) -> f64 {
+    (NAV_STALE_PERIODS * mission.sim.control_period_s).max(0.5 * mission.safety.setpoint_ttl_s)
+}
 
 /// How far ahead along its commanded heading a vehicle looks for the geofence (m): at
 /// 2.5 m/s and 5 °/s of turn, about the room it needs to turn back.
@@ -102,6 +113,8 @@ pub struct Agent {
     max_age_s: f64,
     clock_skew_s: f64,
     control_period_s: f64,
+    /// See [`nav_stale_after_s`].
+    nav_stale_after_s: f64,
     rejected_states: u64,
     /// Told of an abort ([`Agent::abort`]), and the `on_end` setpoint it took at its
     /// first step after that, which every later step repeats.
@@ -167,6 +180,7 @@ impl Agent {
             max_age_s: mission.link.max_age_s,
             clock_skew_s: mission.link.clock_skew_s,
             control_period_s: mission.sim.control_period_s,
+            nav_stale_after_s: nav_stale_after_s(mission),
             rejected_states: 0,
             abort_asked: false,
             aborted: None,
@@ -261,7 +275,7 @@ impl Agent {
             (self.nav_newest_s, self.nav_moved_at_s) = (nav.t_s, now);
         }
         let nav_stale = nav.t_s.is_nan()
-            || now - self.nav_moved_at_s > NAV_STALE_PERIODS * self.control_period_s;
+            || now - self.nav_moved_at_s > self.nav_stale_after_s;
         let on_lost = self.on_lost;
         let (heading, speed, formation, lost, mode) = match &mut self.kind {
             Kind::Leader { tracker, speed_mps } => {
@@ -587,12 +601,20 @@ leader_timeout_s = 50.0
                 let out = a.step(now, &nav(now - 5.0 * cp, 0.0, 0.0, 90.0), &[]);
                 assert!(!out.nav_stale, "vehicle {i}, tick {k}");
             }
-            // Frozen at 101.9 s: stale once it has not moved for more than 3 periods.
+            // Frozen at 101.9 s: stale once it has not moved for longer than the
+            // threshold (half the setpoint's 5 s here), not a few ticks late.
+            let th = nav_stale_after_s(&m);
+            assert_eq!(th, 2.5);
             let t_frozen = 100.0 + 19.0 * cp - 5.0 * cp;
-            for k in 1..=4 {
+            for k in 1..=30u32 {
                 let now = 100.0 + (19 + k) as f64 * cp;
                 let out = a.step(now, &nav(t_frozen, 0.0, 0.0, 90.0), &[]);
-                assert_eq!(out.nav_stale, k == 4, "vehicle {i}, {k} ticks frozen");
+                if k <= 24 {
+                    assert!(!out.nav_stale, "vehicle {i}, {k} ticks frozen");
+                }
+                if k >= 26 {
+                    assert!(out.nav_stale, "vehicle {i}, {k} ticks frozen");
+                }
             }
             // A NaN time is stale at once.
             let out = a.step(103.0, &nav(f64::NAN, 0.0, 0.0, 90.0), &[]);
@@ -717,11 +739,14 @@ leader_timeout_s = 50.0
         let mut a = Agent::new(&m, 0);
         let out = a.step(9.0, &nav(9.0, 0.0, 0.0, 90.0), &[]);
         assert_eq!(out.setpoint.mode, SetpointMode::Track);
-        // The feed froze at 9 s: a second later, stopped.
+        // The feed froze at 9 s: a second later still steering, three seconds later
+        // stopped.
         let out = a.step(10.0, &nav(9.0, 0.0, 0.0, 90.0), &[]);
+        assert!(!out.nav_stale);
+        let out = a.step(12.0, &nav(9.0, 0.0, 0.0, 90.0), &[]);
         assert!(out.nav_stale);
         assert_eq!(out.setpoint.mode, SetpointMode::Stop);
-        let out = a.step(10.1, &nav(10.1, 0.0, 0.0, 90.0), &[]);
+        let out = a.step(12.1, &nav(12.1, 0.0, 0.0, 90.0), &[]);
         assert_eq!(out.setpoint.mode, SetpointMode::Track);
     }
 

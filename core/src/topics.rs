@@ -283,8 +283,9 @@ pub struct FormationMsg {
     pub estimate_age_s: Option<f64>,
     /// No fix for longer than `leader_timeout_s`: holding heading at the mission speed.
     pub lost: bool,
-    /// The follower's navigation is older than the agent's `NAV_STALE_PERIODS` control
-    /// periods: a fault (absent when false, so healthy reports are unchanged).
+    /// The follower's navigation feed has stood still for longer than the agent allows
+    /// (half of `safety.setpoint_ttl_s`, at least 3 control periods): a fault (absent
+    /// when false, so healthy reports are unchanged).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub nav_stale: bool,
     /// Received states the agent rejected so far (out of the time window or range;
