@@ -109,10 +109,9 @@ pub struct Agent {
     /// The operating area (`safety.geofence`) and its centroid, where a vehicle heads
     /// when its course would take it out.
     fence: Option<(Vec<Point>, Point)>,
-    /// The time window and period a state and the navigation are checked against.
+    /// The time window a received state is checked against.
     max_age_s: f64,
     clock_skew_s: f64,
-    control_period_s: f64,
     /// See [`nav_stale_after_s`].
     nav_stale_after_s: f64,
     rejected_states: u64,
@@ -179,7 +178,6 @@ impl Agent {
             }),
             max_age_s: mission.link.max_age_s,
             clock_skew_s: mission.link.clock_skew_s,
-            control_period_s: mission.sim.control_period_s,
             nav_stale_after_s: nav_stale_after_s(mission),
             rejected_states: 0,
             abort_asked: false,
