@@ -12,6 +12,7 @@ use shoal_core::Point;
 
 use crate::guidance;
 use crate::predictor::{predict, LeaderPlan};
+use crate::progress::{Fix, Progress, RoleProgress};
 
 /// A follower's own view of its formation error (what `shoal/<id>/formation` carries).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -183,6 +184,100 @@ impl Agent {
             a.frame_angle = tracker.course(nav.pos);
         }
         a
+    }
+
+    /// The agent of vehicle `index` resumed mid-mission from the progress it persisted
+    /// (see [`crate::progress`]; the caller checks that the progress is of this run): a
+    /// leader steers to the waypoint it was steering to, whichever leg is nearest (legs
+    /// may cross); a follower takes back the last leader state it had and, if it was
+    /// lost, the point it held around. Progress of the other role, of another plan or
+    /// out of range is refused with the reason.
+    pub fn resume_from(
+        mission: &Mission,
+        index: usize,
+        nav: &Nav,
+        progress: &Progress,
+    ) -> Result<Agent, String> {
+        let mut a = Agent::new(mission, index);
+        let v = &mission.vehicles[index];
+        match (&mut a.kind, &v.role, &progress.progress) {
+            (
+                Kind::Leader { tracker, .. },
+                Role::Leader(spec),
+                RoleProgress::Leader {
+                    next_waypoint,
+                    waypoints,
+                },
+            ) => {
+                let len = spec.waypoints.len();
+                if *waypoints != len {
+                    return Err(format!(
+                        "it is for a plan of {waypoints} waypoints; {}'s has {len}",
+                        v.id
+                    ));
+                }
+                *tracker =
+                    WaypointTracker::at(spec, v.start.pos, *next_waypoint).ok_or_else(|| {
+                        format!("waypoint {next_waypoint} is beyond the plan's {len}")
+                    })?;
+                tracker.update(nav.pos);
+                a.frame_angle = tracker.course(nav.pos);
+            }
+            (
+                Kind::Follower {
+                    spec,
+                    last,
+                    lost_at,
+                    ..
+                },
+                _,
+                RoleProgress::Follower {
+                    leader_fix,
+                    lost_at: held,
+                },
+            ) => {
+                if let Some(f) = leader_fix {
+                    let s = f.to_state(spec.leader_index as u16);
+                    if !in_range(&s) {
+                        return Err("its leader state is out of the codec's range".into());
+                    }
+                    *last = Some(s);
+                }
+                if let Some([e, n]) = *held {
+                    if !(e.is_finite() && n.is_finite()) {
+                        return Err("its hold point is not finite".into());
+                    }
+                    *lost_at = Some(Point::new(e, n));
+                }
+            }
+            (_, role, p) => {
+                let theirs = match p {
+                    RoleProgress::Leader { .. } => "a leader's",
+                    RoleProgress::Follower { .. } => "a follower's",
+                };
+                let mine = match role {
+                    Role::Leader(_) => "leader",
+                    Role::Follower(_) => "follower",
+                };
+                return Err(format!("it is {theirs} progress, and {} is a {mine}", v.id));
+            }
+        }
+        Ok(a)
+    }
+
+    /// What this agent would persist now (see [`crate::progress`]): a leader's waypoint,
+    /// a follower's last leader state and hold point.
+    pub fn progress(&self) -> RoleProgress {
+        match &self.kind {
+            Kind::Leader { tracker, .. } => RoleProgress::Leader {
+                next_waypoint: tracker.index(),
+                waypoints: tracker.plan_len(),
+            },
+            Kind::Follower { last, lost_at, .. } => RoleProgress::Follower {
+                leader_fix: last.as_ref().map(Fix::of),
+                lost_at: lost_at.map(|p| [p.e, p.n]),
+            },
+        }
     }
 
     pub fn is_leader(&self) -> bool {

@@ -5,5 +5,7 @@
 pub mod agent;
 pub mod guidance;
 pub mod predictor;
+pub mod progress;
 
 pub use agent::{Agent, FormationView, Output};
+pub use progress::{Progress, ProgressKeeper, RoleProgress, RunStamp, StartKind, Started};

@@ -59,6 +59,22 @@ impl WaypointTracker {
         t
     }
 
+    /// A tracker for a leader that was steering to waypoint `index` (its plan's length
+    /// once the plan is done): what a restarted agent resumes from when it persisted its
+    /// progress. `None` for an index beyond the plan.
+    pub fn at(spec: &LeaderSpec, start: Point, index: usize) -> Option<Self> {
+        let mut t = Self::new(spec, start);
+        (index <= t.waypoints.len()).then(|| {
+            t.index = index;
+            t
+        })
+    }
+
+    /// How many waypoints the plan has.
+    pub fn plan_len(&self) -> usize {
+        self.waypoints.len()
+    }
+
     /// Passes every waypoint within the arrival radius of `pos`.
     pub fn update(&mut self, pos: Point) {
         while self.index < self.waypoints.len()
