@@ -581,9 +581,12 @@ fn units(fleet: &Fleet, h: &Host) -> Vec<FleetFile> {
                 "agent",
                 "the formation controller",
                 &format!(
-                    "{shoal} agent --mission {d}/mission.toml --vehicle {n} --connect {local} --epoch ${{SHOAL_EPOCH}}"
+                    "{shoal} agent --mission {d}/mission.toml --vehicle {n} --connect {local} --epoch ${{SHOAL_EPOCH}} --state-dir /var/lib/shoal"
                 ),
-                &env,
+                // Its progress (which waypoint, which leader fix), so that a restart
+                // (Restart=on-failure, or a reboot) resumes the leg it was on: systemd
+                // creates /var/lib/shoal for user shoal, writable under ProtectSystem.
+                &format!("{env}StateDirectory=shoal\n"),
             ));
             // With a water host the frames cross the simulated water over Zenoh;
             // otherwise they go through the modem on the serial port.
@@ -857,6 +860,9 @@ mod tests {
         }
         // Without --water no water identity exists anywhere.
         assert!(out.iter().all(|f| !f.contents.contains("water")));
+        let agent = get("auv1-agent.service");
+        assert!(agent.contains("\nStateDirectory=shoal\n"), "{agent}");
+        assert!(agent.contains(" --state-dir /var/lib/shoal\n"), "{agent}");
         let gw = get("auv1-gateway.service");
         assert!(gw.contains("--link serial:/dev/ttyUSB0"), "{gw}");
         assert!(gw.contains("--connect tcp/127.0.0.1:7447"), "{gw}");

@@ -59,7 +59,7 @@ pub fn write_run_dir(dir: &Path, mission: &Mission, log: &RunLog) -> Result<Repo
 }
 
 /// Makes `dir` ready for a new run: removes the files an earlier run wrote there (the
-/// run files, `logs/` and `tty/`), creating `dir` if needed. Anything else in it is left
+/// run files, `logs/`, `tty/` and `state/`), creating `dir` if needed. Anything else in it is left
 /// alone: a mistyped `--out` must never wipe unrelated work.
 pub fn clear_run_dir(dir: &Path) -> Result<()> {
     fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
@@ -69,7 +69,7 @@ pub fn clear_run_dir(dir: &Path) -> Result<()> {
             fs::remove_file(&p).with_context(|| format!("{}: cannot remove", p.display()))?;
         }
     }
-    for sub in ["logs", "tty"] {
+    for sub in ["logs", "tty", "state"] {
         let p = dir.join(sub);
         if p.is_dir() {
             fs::remove_dir_all(&p).with_context(|| format!("{}: cannot remove", p.display()))?;

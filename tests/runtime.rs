@@ -239,6 +239,116 @@ fn a_second_death_stops_the_run_and_names_the_child() {
     assert_no_process_left(port);
 }
 
+/// The leader of `configs/safety/lawnmower-crossing.toml` runs home down its first
+/// lane's water the other way; its agent is killed there. By geometry a restarted agent
+/// would take the first lane (the nearest leg, north) and survey again; from its
+/// persisted progress it goes on home to (0, 0).
+#[test]
+fn a_restarted_leader_on_crossing_legs_resumes_the_leg_it_was_on() {
+    use shoal_core::mission::Role;
+    use shoal_core::waypoint::WaypointTracker;
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new("lawnmower");
+    let mission = "configs/safety/lawnmower-crossing.toml";
+    let port = free_port();
+    let child = up(mission, &s.path("up"), port, "30");
+    // Kill the leader's agent once its navigation shows it on the run home (after the
+    // transit, near the first lane, heading south of n = 125).
+    runtime().block_on(async {
+        let session = client(port).await;
+        let sub = session.declare_subscriber("shoal/auv1/nav").await.unwrap();
+        loop {
+            let sample = tokio::time::timeout(Duration::from_secs(60), sub.recv_async())
+                .await
+                .expect("the leader's nav")
+                .unwrap();
+            let n: serde_json::Value =
+                serde_json::from_str(&sample.payload().try_to_string().unwrap()).unwrap();
+            let (t, e, north) = (
+                n["t_s"].as_f64().unwrap(),
+                n["e_m"].as_f64().unwrap(),
+                n["n_m"].as_f64().unwrap(),
+            );
+            if t > 640.0 && e.abs() < 10.0 && north < 125.0 {
+                kill(
+                    wait_for_pid(port, "agent --vehicle auv1 ", Duration::from_secs(5)),
+                    Signal::SIGKILL,
+                );
+                break;
+            }
+        }
+        session.close().await.unwrap();
+    });
+    let o = wait_up(child, &s.path("up"), Duration::from_secs(120));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sum = summary(&s.path("up"));
+    assert_eq!(sum["restarts"]["agent-auv1"].as_u64(), Some(1), "{sum}");
+    // When it resumed, and from what (its log says).
+    let log = fs::read_to_string(s.path("up/logs/agent-auv1.log")).unwrap();
+    let line = log
+        .lines()
+        .find(|l| l.contains("resuming mid-mission at"))
+        .unwrap_or_else(|| panic!("never resumed: {log}"));
+    assert!(
+        line.contains("from its persisted progress (steering to waypoint 7 of 7"),
+        "{line}"
+    );
+    let t_resume: f64 = line
+        .split("resuming mid-mission at ")
+        .nth(1)
+        .and_then(|r| r.split(" s ").next())
+        .and_then(|x| x.parse().ok())
+        .unwrap_or_else(|| panic!("{line}"));
+    // The leader's track from the run record.
+    let trace = fs::read_to_string(s.path("up/trace.csv")).unwrap();
+    let track: Vec<(f64, f64, f64)> = trace
+        .lines()
+        .filter(|l| l.contains(",auv1,"))
+        .map(|l| {
+            let f: Vec<f64> = l
+                .split(',')
+                .enumerate()
+                .filter(|(i, _)| [0, 2, 3].contains(i))
+                .map(|(_, x)| x.parse().unwrap())
+                .collect();
+            (f[0], f[1], f[2])
+        })
+        .collect();
+    let after: Vec<_> = track.iter().filter(|p| p.0 >= t_resume - 1e-6).collect();
+    let &&(_, e0, n0) = after.first().expect("samples after the restart");
+    // Resumed on the run home, where the nearest leg is the first lane's (north).
+    assert!(
+        e0.abs() < 12.0 && (10.0..130.0).contains(&n0),
+        "resumed at ({e0}, {n0})"
+    );
+    let m = shoal_core::Mission::parse(&fs::read_to_string(root().join(mission)).unwrap()).unwrap();
+    let Role::Leader(plan) = &m.vehicles[0].role else {
+        panic!("auv1 leads")
+    };
+    let nearest = WaypointTracker::resume(
+        plan,
+        m.vehicles[0].start.pos,
+        shoal_core::Point::new(e0, n0),
+    );
+    assert_eq!(
+        nearest.index(),
+        0,
+        "geometry would take the first lane here"
+    );
+    // It went on south, never back up the first lane, and reached home.
+    let north_most = after.iter().map(|p| p.2).fold(f64::NEG_INFINITY, f64::max);
+    assert!(
+        north_most < n0 + 5.0,
+        "turned back north to {north_most} m from {n0} m"
+    );
+    let home = after
+        .iter()
+        .map(|p| p.1.hypot(p.2))
+        .fold(f64::INFINITY, f64::min);
+    assert!(home < 6.0, "closest to the last waypoint (0, 0): {home} m");
+    assert_no_process_left(port);
+}
+
 #[test]
 fn sigint_stops_every_process_and_exits_130() {
     let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -308,6 +418,17 @@ fn up_rejects_bad_input_before_starting_anything() {
             .unwrap();
         assert_eq!(o.status.code(), Some(2));
         assert!(String::from_utf8_lossy(&o.stderr).contains("no vehicle \"auv9\""));
+    }
+    // A state folder that is a file, or no folder at all.
+    for dir in ["Cargo.toml", ""] {
+        let o = Command::new(env!("CARGO_BIN_EXE_agent"))
+            .args(["--mission", "configs/chain-5.toml", "--vehicle", "auv1"])
+            .args(["--state-dir", dir])
+            .current_dir(root())
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "--state-dir {dir:?}");
+        assert!(String::from_utf8_lossy(&o.stderr).contains("--state-dir"));
     }
     let o = Command::new(env!("CARGO_BIN_EXE_gateway"))
         .args([

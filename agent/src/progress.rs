@@ -123,6 +123,42 @@ pub enum RoleProgress {
     },
 }
 
+impl std::fmt::Display for RoleProgress {
+    /// For the logs: "steering to waypoint 6 of 7", "leader fix of 580.0 s, holding
+    /// around (40.0, 30.0)".
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RoleProgress::Leader {
+                next_waypoint,
+                waypoints,
+            } if next_waypoint >= waypoints => {
+                write!(f, "past its last waypoint, holding the final course")
+            }
+            RoleProgress::Leader {
+                next_waypoint,
+                waypoints,
+            } => write!(
+                f,
+                "steering to waypoint {} of {waypoints}",
+                next_waypoint + 1
+            ),
+            RoleProgress::Follower {
+                leader_fix,
+                lost_at,
+            } => {
+                match leader_fix {
+                    Some(fix) => write!(f, "leader fix of {:.1} s", fix.t_fix_s)?,
+                    None => write!(f, "no leader fix yet")?,
+                }
+                match lost_at {
+                    Some([e, n]) => write!(f, ", holding around ({e:.1}, {n:.1})"),
+                    None => Ok(()),
+                }
+            }
+        }
+    }
+}
+
 /// The progress file: an agent's progress, stamped with its run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -267,6 +303,12 @@ impl ProgressKeeper {
             ));
         }
         Ok(p)
+    }
+
+    /// The bytes [`ProgressKeeper::changed`] last returned did not reach the file: the
+    /// next call returns the progress again, changed or not.
+    pub fn unwritten(&mut self) {
+        self.kept = None;
     }
 
     /// The bytes to write to the progress file after a step at `now`, when the agent's

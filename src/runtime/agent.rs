@@ -3,15 +3,18 @@
 //! `--lockstep` when the tick's inputs are in) it reads `shoal/<id>/nav`, hands the
 //! state it would broadcast to its gateway on `shoal/<id>/state`, takes the states its
 //! gateway accepted from `shoal/<id>/received`, steps, and publishes `formation` and
-//! `setpoint`. Started mid-mission (a restart), it resumes from where its vehicle is.
+//! `setpoint`. It keeps its progress (which waypoint, which leader fix) in its state
+//! folder, so a restarted agent resumes from it; what to trust is
+//! `shoal_agent::ProgressKeeper`'s decision, the shell only reads and writes the bytes.
 
 use clap::Args;
-use shoal_agent::Agent;
+use shoal_agent::{Agent, ProgressKeeper, RunStamp, StartKind};
 use shoal_core::bus::{tick_of, Batch};
 use shoal_core::mission::Role;
 use shoal_core::state::{Nav, SharedState};
 use shoal_core::topics::{self, FormationMsg, NavMsg, SetpointMsg, StateMsg};
 
+use super::state_dir::StateDir;
 use super::{
     load, open, sleep_until, subscribe_json, unix_now, until_stopped, vehicle_index, Bus, Common,
     Failure, Inbox, LOCKSTEP_RESEND,
@@ -28,6 +31,13 @@ pub struct AgentArgs {
     /// The vehicle this agent controls (its `id` in the mission).
     #[arg(long, value_name = "ID")]
     pub vehicle: String,
+    /// Where it keeps its progress (DIR/ID.progress.json: which waypoint a leader steers
+    /// to, a follower's last leader fix), written crash-safe on every change and read at
+    /// start, so that a restarted agent resumes the leg it was on. Created if missing.
+    /// Default: $STATE_DIRECTORY (systemd's StateDirectory=), else $XDG_STATE_HOME/shoal,
+    /// else ~/.local/state/shoal.
+    #[arg(long, value_name = "DIR")]
+    pub state_dir: Option<std::path::PathBuf>,
 }
 
 pub fn interface(id: &str) -> String {
@@ -46,10 +56,6 @@ pub fn interface(id: &str) -> String {
     )
 }
 
-/// An agent whose first navigation is older than this many mission seconds was
-/// restarted mid-mission, and resumes from where its vehicle is.
-const FRESH_START_S: f64 = 1.0;
-
 pub fn main(args: AgentArgs) -> i32 {
     let iface = args.common.interface.then(|| interface(&args.vehicle));
     super::process_main("agent", iface, run(args))
@@ -61,6 +67,17 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
     let me = vehicle_index(m, &lm.path, &args.vehicle)?;
     let id = args.vehicle.clone();
     let lockstep = args.common.lockstep;
+    let store = StateDir::open(args.state_dir.as_deref(), &id)?;
+    // The run this agent belongs to: the mission file, the vehicle and the epoch (a
+    // lockstep run has no wall-clock epoch, as the gateway's link key).
+    let epoch_s = if lockstep {
+        0
+    } else {
+        clock.epoch_unix_s.floor() as u64
+    };
+    let mut keeper = ProgressKeeper::new(RunStamp::new(&lm.text, &id, epoch_s));
+    let saved = store.read();
+    let mut write_failed = false;
     let bus = Bus {
         session: open(&args.common).await?,
         lockstep,
@@ -147,20 +164,32 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
                 }
             };
             let t = m.tick_time(k);
-            let a = agent.get_or_insert_with(|| {
-                // Its first navigation in the mission's first second (a real-time start may
-                // miss a tick or two): the start. Later: a restart.
-                if t < FRESH_START_S {
-                    Agent::new(m, me)
-                } else {
-                    tracing::info!(
-                        "agent {id}: resuming mid-mission at {t:.1} s from ({:.1}, {:.1})",
-                        nav.pos.e,
-                        nav.pos.n
-                    );
-                    Agent::resume(m, me, &nav)
+            let a = match &mut agent {
+                Some(a) => a,
+                None => {
+                    let s = keeper.start(m, me, t, &nav, saved.as_deref());
+                    let at = format!("{t:.1} s");
+                    match s.kind {
+                        StartKind::Fresh => {
+                            tracing::info!("agent {id}: starting the mission at {at}")
+                        }
+                        StartKind::Persisted => tracing::info!(
+                            "agent {id}: resuming mid-mission at {at} from its persisted progress ({}; {})",
+                            s.agent.progress(),
+                            store.path().display()
+                        ),
+                        StartKind::Geometry => tracing::warn!(
+                            "agent {id}: resuming mid-mission at {at} from where its vehicle is, ({:.1}, {:.1})",
+                            nav.pos.e,
+                            nav.pos.n
+                        ),
+                    }
+                    if let Some(note) = &s.note {
+                        tracing::warn!("agent {id}: {}: {note}", store.path().display());
+                    }
+                    agent.insert(s.agent)
                 }
-            });
+            };
             // Phase 2: the state its gateway sends if its slot is now.
             let state = Batch::new(
                 k,
@@ -191,6 +220,23 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
             };
             // Phase 6: the step.
             let out = a.step(t, &nav, &accepted);
+            // Its progress, on every change, before the step's outputs go out.
+            if let Some(bytes) = keeper.changed(a, t) {
+                match store.write(&bytes) {
+                    Ok(()) => write_failed = false,
+                    Err(e) => {
+                        // Tried again at the next step; said once per failing spell.
+                        keeper.unwritten();
+                        if !write_failed {
+                            tracing::warn!(
+                                "agent {id}: {}: cannot write the progress file ({e}); retrying every step",
+                                store.path().display()
+                            );
+                        }
+                        write_failed = true;
+                    }
+                }
+            }
             let formation = leader_id.as_ref().map(|leader| FormationMsg {
                 t_s: (t * 1e3).round() / 1e3,
                 leader: leader.clone(),

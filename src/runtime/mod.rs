@@ -10,6 +10,7 @@ pub mod gateway;
 pub mod recorder;
 pub mod router;
 pub mod serial;
+pub mod state_dir;
 pub mod up;
 
 use std::path::{Path, PathBuf};

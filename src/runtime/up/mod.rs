@@ -274,6 +274,9 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
     if emu {
         fs::create_dir_all(&ttys).with_context(|| format!("{}: cannot create", ttys.display()))?;
     }
+    // The agents' progress files: a restarted agent resumes from its own.
+    let state = dir.join("state");
+    fs::create_dir_all(&state).with_context(|| format!("{}: cannot create", state.display()))?;
     let specs = plan(&PlanOptions {
         vehicles: m.vehicles.iter().map(|v| v.id.clone()).collect(),
         mission_path: lm.path.clone(),
@@ -284,6 +287,7 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
         link,
         logs: logs.clone(),
         ttys: ttys.clone(),
+        state,
         lockstep: args.lockstep,
     });
     let mut children = Children(Vec::new());

@@ -41,6 +41,8 @@ pub struct PlanOptions {
     pub logs: PathBuf,
     /// Where the emulators' stable serial paths go.
     pub ttys: PathBuf,
+    /// The agents' state folder (their progress files), fresh for each run.
+    pub state: PathBuf,
     /// Every process advances tick by tick on its inputs (`--lockstep`).
     pub lockstep: bool,
 }
@@ -94,7 +96,9 @@ pub fn plan(o: &PlanOptions) -> Vec<ProcSpec> {
             g.extend(["--key".into(), path_arg(k)]);
         }
         procs.push(spec(format!("gateway-{id}"), g));
-        procs.push(spec(format!("agent-{id}"), common(o, "agent", Some(id))));
+        let mut a = common(o, "agent", Some(id));
+        a.extend(["--state-dir".into(), path_arg(&o.state)]);
+        procs.push(spec(format!("agent-{id}"), a));
     }
     procs
 }
@@ -142,6 +146,7 @@ mod tests {
             link,
             logs: "run/logs".into(),
             ttys: "run/tty".into(),
+            state: "run/state".into(),
             lockstep: false,
         }
     }
@@ -186,6 +191,11 @@ mod tests {
         assert_eq!(find(&p, "channel-sim").args[0], "channel-sim");
         assert_eq!(flag(find(&p, "gateway-auv1"), "--link"), Some("sim"));
         assert_eq!(flag(find(&p, "gateway-auv1"), "--serial-log"), None);
+        // Agents keep their progress in the run's state folder; nothing else has one.
+        for s in &p {
+            let want = s.name.starts_with("agent-").then_some("run/state");
+            assert_eq!(flag(s, "--state-dir"), want, "{}", s.name);
+        }
     }
 
     #[test]
