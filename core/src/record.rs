@@ -120,10 +120,19 @@ pub enum LinkEventKind {
     Tx,
     Rx,
     Drop(DropReason),
+    /// The receiving gateway's clock watch: frames from `src` have been dropped for
+    /// their time (`Replay` outside the time window, or `Future`) so often that the two
+    /// clocks look apart. Logged once per episode, at the frame that began it, with
+    /// that frame's stamp minus the receiver's clock (`offset_ms`; negative: too old).
+    ClockSkew {
+        reason: DropReason,
+        offset_ms: i64,
+    },
 }
 
 /// A frame event on a directed link (`Tx` is logged once per transmission, with
-/// `dst == src` for a broadcast and the polled leader for a request; `Rx` means handed to the receiving agent; `Drop` gives the reason).
+/// `dst == src` for a broadcast and the polled leader for a request; `Rx` means handed to the receiving agent; `Drop` gives the reason;
+/// `ClockSkew` is the receiver's report on the clocks, at a frame dropped for its time).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinkEvent {
     pub t_s: f64,
@@ -515,6 +524,7 @@ fn count_requests(log: &RunLog, src: u16, dst: u16) -> FrameCount {
                 c.lost += 1;
                 *c.drops.entry(r.name()).or_default() += 1;
             }
+            LinkEventKind::ClockSkew { .. } => {}
         }
     }
     account_serial(&mut c.sent, c.delivered, &mut c.lost, &mut c.drops);
@@ -577,6 +587,7 @@ pub fn event_json(mission: &Mission, e: &LinkEvent) -> serde_json::Value {
         LinkEventKind::Tx => ("tx", None),
         LinkEventKind::Rx => ("rx", None),
         LinkEventKind::Drop(r) => ("drop", Some(r.name())),
+        LinkEventKind::ClockSkew { reason, .. } => ("clock-skew", Some(reason.name())),
     };
     let dst = match e.kind {
         LinkEventKind::Tx if e.dst == e.src => None,
@@ -594,6 +605,9 @@ pub fn event_json(mission: &Mission, e: &LinkEvent) -> serde_json::Value {
     if let Some(r) = reason {
         obj["reason"] = r.into();
     }
+    if let LinkEventKind::ClockSkew { offset_ms, .. } = e.kind {
+        obj["offset_s"] = (offset_ms as f64 / 1e3).into();
+    }
     obj
 }
 
@@ -604,13 +618,18 @@ pub fn parse_event(mission: &Mission, v: &serde_json::Value) -> Option<LinkEvent
         mission.vehicle_index(id).map(|i| i as u16)
     };
     let src = idx("src")?;
+    let reason = || {
+        let r = v.get("reason")?.as_str()?;
+        DropReason::ALL.iter().copied().find(|d| d.name() == r)
+    };
     let kind = match v.get("event")?.as_str()? {
         "tx" => LinkEventKind::Tx,
         "rx" => LinkEventKind::Rx,
-        "drop" => {
-            let r = v.get("reason")?.as_str()?;
-            LinkEventKind::Drop(*DropReason::ALL.iter().find(|d| d.name() == r)?)
-        }
+        "drop" => LinkEventKind::Drop(reason()?),
+        "clock-skew" => LinkEventKind::ClockSkew {
+            reason: reason()?,
+            offset_ms: (v.get("offset_s")?.as_f64()? * 1e3).round() as i64,
+        },
         _ => return None,
     };
     Some(LinkEvent {
@@ -624,8 +643,8 @@ pub fn parse_event(mission: &Mission, v: &serde_json::Value) -> Option<LinkEvent
     })
 }
 
-/// The run's `events.jsonl`: one JSON object per line for every frame event, in the
-/// order they happened.
+/// The run's `events.jsonl`: one JSON object per line for every frame event (and every
+/// clock report), in the order they happened.
 pub fn events_jsonl(mission: &Mission, log: &RunLog) -> String {
     let mut out = String::with_capacity(log.events.len() * 96);
     for e in &log.events {
@@ -685,6 +704,18 @@ mod tests {
                 bytes: 23,
                 frame: FrameKind::State,
                 kind: LinkEventKind::Rx,
+            },
+            LinkEvent {
+                t_s: 60.2,
+                src: 0,
+                dst: 1,
+                seq: 600,
+                bytes: 23,
+                frame: FrameKind::State,
+                kind: LinkEventKind::ClockSkew {
+                    reason: DropReason::Replay,
+                    offset_ms: -3250,
+                },
             },
         ] {
             let v = event_json(&m, &e);

@@ -362,6 +362,41 @@ pub struct GatewayStatusMsg {
     pub frames_out: u64,
     pub drops: std::collections::BTreeMap<String, u64>,
     pub last_error: Option<String>,
+    /// What the frames' times say of the clocks (the gateway's clock watch).
+    #[serde(default)]
+    pub clock: ClockStatusMsg,
+}
+
+/// `gateway/status`'s `clock`: over the last `window_s` mission seconds, the frames from
+/// each other vehicle dropped for their time: as `replay`s stamped beyond
+/// `link.clock_skew_s` ahead of this clock or older than `link.max_age_s` (tags valid,
+/// newer than any frame taken), or as `future` (the link stamped them ahead). A source
+/// with at least 3 such drops making more than half of its frames is suspect: the two
+/// clocks look apart, and `hint` says which way.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct ClockStatusMsg {
+    /// Some source is suspect.
+    pub suspect: bool,
+    pub window_s: f64,
+    /// Frames dropped for their time in the window, from every source.
+    pub time_drops: u64,
+    /// Each source with a frame dropped for its time in the window, by id.
+    pub sources: std::collections::BTreeMap<String, ClockSourceMsg>,
+    /// What the suspect sources' drops suggest, for a person (null when none is).
+    pub hint: Option<String>,
+}
+
+/// One source of [`ClockStatusMsg`].
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct ClockSourceMsg {
+    pub suspect: bool,
+    /// Its frames in the window, and how many of them were dropped for their time.
+    pub frames: u64,
+    pub time_drops: u64,
+    /// The newest of those: its stamp minus this clock (s; negative when too old), and
+    /// its drop reason (`replay` or `future`).
+    pub offset_s: f64,
+    pub reason: String,
 }
 
 #[cfg(test)]

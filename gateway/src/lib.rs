@@ -3,6 +3,7 @@
 //! queue, and [`GatewayNode`], which composes them for one vehicle. `shoal sim` and the
 //! multi-process gateway drive the same node.
 
+pub mod clock;
 pub mod codec;
 pub mod framer;
 pub mod key;

@@ -12,7 +12,9 @@ use shoal_core::bus::airtime_s;
 use shoal_core::mission::Mission;
 use shoal_core::record::{DropReason, FrameKind, LinkEvent, LinkEventKind};
 use shoal_core::state::SharedState;
+use shoal_core::topics::ClockStatusMsg;
 
+use crate::clock::{ClockWatch, Seen};
 use crate::codec::{self, Codec, Message};
 use crate::framer;
 use crate::mac::{Due, Mac};
@@ -84,6 +86,8 @@ pub struct GatewayNode {
     pub oversize: u64,
     /// Frames heard whose reception ends after the gateway's current tick.
     early: VecDeque<Heard>,
+    /// What the frames' times say of the clocks.
+    clock: ClockWatch,
 }
 
 impl GatewayNode {
@@ -107,6 +111,7 @@ impl GatewayNode {
             slot_capacity: None,
             oversize: 0,
             early: VecDeque::new(),
+            clock: ClockWatch::new(mission),
         }
     }
 
@@ -190,7 +195,9 @@ impl GatewayNode {
     /// their reception, those that ended by `now`; later ones wait for their tick, unless
     /// stamped more than `link.clock_skew_s` ahead: those are dropped (`future`) at once,
     /// so a far-future frame never blocks or fills the buffer. A request for this vehicle queues its answer (a state frame in the current period,
-    /// sent at its next transmit).
+    /// sent at its next transmit). Every frame dropped for its time goes to the clock
+    /// watch (see [`crate::clock`]), which adds a `clock-skew` event when an episode
+    /// begins.
     pub fn hear(
         &mut self,
         tick: u64,
@@ -198,12 +205,24 @@ impl GatewayNode {
         frames: impl IntoIterator<Item = Heard>,
     ) -> HeardOutput {
         let mut out = HeardOutput::default();
+        self.clock.tick(now);
         for f in frames {
             // NaN stamps are dropped too.
             if f.t_s.is_nan() || f.t_s > now + self.clock_skew_s {
                 self.receiver.count(DropReason::Future);
-                out.events
-                    .push(self.event(&f, LinkEventKind::Drop(DropReason::Future)));
+                let e = self.event(&f, LinkEventKind::Drop(DropReason::Future));
+                out.events.push(e);
+                // The link's stamp, not the sender's: counted by the sender the link
+                // names (a frame from nobody, or stamped NaN, says nothing of a clock).
+                if e.src != self.me && f.t_s.is_finite() {
+                    let seen = Seen::Apart {
+                        offset_s: f.t_s - now,
+                        reason: DropReason::Future,
+                    };
+                    if let Some(r) = self.clock.observe(now, e.src, seen) {
+                        out.events.push(clock_event(e, e.src, r));
+                    }
+                }
                 continue;
             }
             if self.early.len() == MAX_EARLY_FRAMES {
@@ -219,7 +238,8 @@ impl GatewayNode {
             .sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
         while self.early.front().is_some_and(|f| f.t_s <= now + 1e-9) {
             let f = self.early.pop_front().expect("checked");
-            let kind = match self.receiver.accept(now, &f.bytes) {
+            let (judged, timing) = self.receiver.judge(now, &f.bytes);
+            let kind = match judged {
                 Ok(Message::State(s)) => {
                     out.accepted.push(s);
                     LinkEventKind::Rx
@@ -233,9 +253,20 @@ impl GatewayNode {
                 }
                 Err(r) => LinkEventKind::Drop(r),
             };
-            out.events.push(self.event(&f, kind));
+            let e = self.event(&f, kind);
+            out.events.push(e);
+            if let Some((src, t)) = timing {
+                if let Some(r) = self.clock.observe(now, src, Seen::of(t)) {
+                    out.events.push(clock_event(e, src, r));
+                }
+            }
         }
         out
+    }
+
+    /// What the frames' times say of the clocks at `now` (`gateway/status`'s `clock`).
+    pub fn clock_status(&self, now: f64) -> ClockStatusMsg {
+        self.clock.status(now)
     }
 
     /// The event of a frame heard: its sender as the link says or the frame claims, or
@@ -261,6 +292,15 @@ impl GatewayNode {
     /// The receiver's drop counts by reason.
     pub fn drops(&self) -> impl Iterator<Item = (DropReason, u64)> + '_ {
         self.receiver.drops.iter().map(|(r, n)| (*r, *n))
+    }
+}
+
+/// The `clock-skew` event of the frame event `e` that began an episode for `src`.
+fn clock_event(e: LinkEvent, src: u16, (reason, offset_ms): (DropReason, i64)) -> LinkEvent {
+    LinkEvent {
+        src,
+        kind: LinkEventKind::ClockSkew { reason, offset_ms },
+        ..e
     }
 }
 

@@ -62,19 +62,40 @@ impl Receiver {
     /// a restarted gateway accepts the next fresh frame (the age bound still stops old
     /// replays).
     pub fn accept(&mut self, now: f64, bytes: &[u8]) -> Result<Message, DropReason> {
-        let r = self.check(now, bytes);
+        self.judge(now, bytes).0
+    }
+
+    /// [`Receiver::accept`], and for a frame whose tag held from another vehicle of the
+    /// mission, its source and how its time looked: what the clock watch counts.
+    pub fn judge(
+        &mut self,
+        now: f64,
+        bytes: &[u8],
+    ) -> (Result<Message, DropReason>, Option<(u16, Timing)>) {
+        let (r, timing) = match self.check(now, bytes) {
+            Ok((m, src)) => (Ok(m), Some((src, Timing::Fine))),
+            Err((reason, timing)) => (Err(reason), timing),
+        };
         match r {
             Ok(_) => self.accepted += 1,
             Err(reason) => *self.drops.entry(reason).or_default() += 1,
         }
-        r
+        (r, timing)
     }
 
-    fn check(&mut self, now: f64, bytes: &[u8]) -> Result<Message, DropReason> {
-        let msg = self.codec.decode(bytes).map_err(|e| match e {
-            DecodeError::Crc => DropReason::Crc,
-            DecodeError::Auth => DropReason::Auth,
-            DecodeError::Length | DecodeError::Field => DropReason::Malformed,
+    #[allow(clippy::type_complexity)]
+    fn check(
+        &mut self,
+        now: f64,
+        bytes: &[u8],
+    ) -> Result<(Message, u16), (DropReason, Option<(u16, Timing)>)> {
+        let msg = self.codec.decode(bytes).map_err(|e| {
+            let r = match e {
+                DecodeError::Crc => DropReason::Crc,
+                DecodeError::Auth => DropReason::Auth,
+                DecodeError::Length | DecodeError::Field => DropReason::Malformed,
+            };
+            (r, None)
         })?;
         let (src, t, table) = match &msg {
             Message::State(s) => (s.src, s.t_fix_s, &mut self.last_state),
@@ -83,7 +104,7 @@ impl Receiver {
         // After the tag (a forged source is an `auth` drop) and before the replay table,
         // so a frame from nobody never claims a slot in it.
         if src as usize >= self.vehicles || Some(src) == self.me {
-            return Err(DropReason::UnknownSource);
+            return Err((DropReason::UnknownSource, None));
         }
         let last = &mut table[src as usize];
         // Quantised times: "newer" means at least one codec tick later.
@@ -91,9 +112,29 @@ impl Receiver {
         let future = t > now + self.clock_skew_s;
         let old = now - t > self.max_age_s;
         if stale || future || old {
-            return Err(DropReason::Replay);
+            // A frame not newer than one already taken is a duplicate or a replay, whatever
+            // its age: only a new frame outside the window says something of the clocks.
+            let timing = if future {
+                Timing::Ahead(t - now)
+            } else if old && !stale {
+                Timing::Old(t - now)
+            } else {
+                Timing::Fine
+            };
+            return Err((DropReason::Replay, Some((src, timing))));
         }
         *last = Some(t);
-        Ok(msg)
+        Ok((msg, src))
     }
+}
+
+/// How an authenticated frame's time looked to its receiver.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Timing {
+    /// Within the window, or a duplicate of a frame already taken.
+    Fine,
+    /// Stamped this many seconds ahead of the receiver's clock, beyond `clock_skew_s`.
+    Ahead(f64),
+    /// Stamped this many seconds behind (negative), older than `max_age_s`.
+    Old(f64),
 }

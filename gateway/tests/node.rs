@@ -146,6 +146,141 @@ fn a_far_future_frame_neither_blocks_nor_waits_in_the_buffer() {
     assert!(n.hear(102, 102.0, []).events.is_empty());
 }
 
+/// One state frame from auv1 per 20 s period, heard by auv2's gateway at `now`: its
+/// time of fix `now - 0.5 + skew_s` (the sender's clock `skew_s` ahead of auv2's), heard
+/// `link_ahead_s` ahead of auv2's clock by the link. Returns the `clock-skew` events of
+/// each period.
+fn periods(
+    n: &mut GatewayNode,
+    from: u64,
+    count: u64,
+    skew_s: f64,
+    link_ahead_s: f64,
+    heard_times: usize,
+    lost: impl Fn(u64) -> bool,
+) -> Vec<Vec<LinkEventKind>> {
+    let c = codec();
+    (from..from + count)
+        .map(|p| {
+            let now = p as f64 * 20.0 + 0.5;
+            let tick = (now * 10.0).round() as u64;
+            let bytes = c.encode_state(&state(0, now - 0.5 + skew_s));
+            let frames = if lost(p) {
+                vec![]
+            } else {
+                vec![heard(now + link_ahead_s, bytes); heard_times]
+            };
+            let mut out = n.hear(tick, now, frames).events;
+            // A frame heard ahead is dropped at once (`future`): nothing waits.
+            out.extend(n.hear(tick + 1, now + 0.1, []).events);
+            out.into_iter()
+                .map(|e| e.kind)
+                .filter(|k| matches!(k, LinkEventKind::ClockSkew { .. }))
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn a_sender_whose_clock_runs_ahead_is_reported_once_per_episode() {
+    let mut n = node();
+    // auv1's clock 3.5 s ahead of auv2's (the skew allowance is 1 s): every frame is a
+    // `replay`, stamped 3 s ahead once its 0.5 s in the water are counted. The third
+    // in the window makes an episode; it is logged once.
+    let ev = periods(&mut n, 1, 6, 3.5, 0.0, 1, |_| false);
+    let skew = LinkEventKind::ClockSkew {
+        reason: DropReason::Replay,
+        offset_ms: 3000,
+    };
+    let want: Vec<Vec<LinkEventKind>> = (1..=6)
+        .map(|p| if p == 3 { vec![skew] } else { vec![] })
+        .collect();
+    assert_eq!(ev, want);
+    assert_eq!(n.drops().collect::<Vec<_>>(), vec![(DropReason::Replay, 6)]);
+    let st = n.clock_status(120.5);
+    assert!(st.suspect && st.window_s == 100.0, "{st:?}");
+    let auv1 = &st.sources["auv1"];
+    assert!(
+        auv1.suspect && auv1.time_drops == 5 && auv1.frames == 5,
+        "{st:?}"
+    );
+    assert_eq!((auv1.offset_s, auv1.reason.as_str()), (3.0, "replay"));
+    let hint = st.hint.unwrap();
+    assert!(
+        hint.contains("3.0 s ahead") && hint.contains("this clock lags auv1's"),
+        "{hint}"
+    );
+    // Resynchronised: frames are taken again, and once the window holds more good
+    // frames than bad ones the episode is over.
+    assert!(periods(&mut n, 7, 6, 0.0, 0.0, 1, |_| false)
+        .concat()
+        .is_empty());
+    let st = n.clock_status(240.5);
+    assert!(!st.suspect && st.hint.is_none(), "{st:?}");
+    // A new skew is a new episode, logged again.
+    let ev = periods(&mut n, 20, 4, 3.5, 0.0, 1, |_| false);
+    assert_eq!(ev.concat(), vec![skew]);
+}
+
+#[test]
+fn a_lagging_sender_and_a_link_stamping_ahead_are_reported_with_their_reason() {
+    // auv1's clock 45 s behind (max_age_s is 30 s): its frames arrive too old.
+    let mut n = node();
+    let ev = periods(&mut n, 3, 3, -45.0, 0.0, 1, |_| false).concat();
+    assert_eq!(
+        ev,
+        vec![LinkEventKind::ClockSkew {
+            reason: DropReason::Replay,
+            offset_ms: -45_500
+        }]
+    );
+    let hint = n.clock_status(100.5).hint.unwrap();
+    assert!(hint.contains("arrive 45.5 s old"), "{hint}");
+    // The link (channel-sim's clock) stamps receptions 2 s ahead of this gateway's.
+    let mut n = node();
+    let ev = periods(&mut n, 3, 3, 0.0, 2.0, 1, |_| false).concat();
+    assert_eq!(
+        ev,
+        vec![LinkEventKind::ClockSkew {
+            reason: DropReason::Future,
+            offset_ms: 2000
+        }]
+    );
+    let st = n.clock_status(100.5);
+    assert_eq!(st.sources["auv1"].reason, "future");
+    assert!(st
+        .hint
+        .unwrap()
+        .contains("the link stamps auv1's frames 2.0 s ahead"));
+}
+
+#[test]
+fn loss_duplicates_and_skew_within_the_allowance_are_no_clock_trouble() {
+    let quiet = |skew_s: f64, heard_times: usize, lost: fn(u64) -> bool| {
+        let mut n = node();
+        let ev = periods(&mut n, 1, 30, skew_s, 0.0, heard_times, lost).concat();
+        (ev, n.clock_status(600.5), n.drops().collect::<Vec<_>>())
+    };
+    // Two frames in three lost in the water: they never reach the gateway.
+    let (ev, st, drops) = quiet(0.0, 1, |p| p % 3 != 0);
+    assert!(
+        ev.is_empty() && !st.suspect && st.sources.is_empty(),
+        "{st:?}"
+    );
+    assert!(drops.is_empty());
+    // Every frame heard three times: two `replay` drops each, duplicates, not skew.
+    let (ev, st, drops) = quiet(0.0, 3, |_| false);
+    assert!(ev.is_empty() && !st.suspect && st.time_drops == 0, "{st:?}");
+    assert_eq!(drops, vec![(DropReason::Replay, 60)]);
+    // A clock 0.9 s ahead is within the 1 s allowance.
+    let (ev, st, _) = quiet(0.9, 1, |_| false);
+    assert!(ev.is_empty() && !st.suspect, "{st:?}");
+    // Too far ahead, but the link loses three frames in four: at most two of them in
+    // any window of five periods, below the three-drop minimum.
+    let (ev, st, _) = quiet(3.0, 1, |p| p % 4 != 0);
+    assert!(ev.is_empty() && !st.suspect, "{st:?}");
+}
+
 proptest! {
     /// Authenticated frames with every field value (any source id the wire carries, any
     /// time of fix, position, heading, speed, sequence number, any time heard): the step

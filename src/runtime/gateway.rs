@@ -10,7 +10,7 @@ use std::time::Duration;
 use anyhow::anyhow;
 use clap::Args;
 use shoal_core::bus::{tick_of, Batch};
-use shoal_core::record::event_json;
+use shoal_core::record::{event_json, LinkEventKind};
 use shoal_core::state::SharedState;
 use shoal_core::topics::{self, AcousticMsg, GatewayStatusMsg, NavMsg, StateMsg};
 use shoal_gateway::node::STATE_WAIT_PERIODS;
@@ -54,7 +54,7 @@ pub fn interface(id: &str) -> String {
          {}  the vehicle's navigation (only to find the tick when it joins a --lockstep run late)\n\
          publishes:\n  {}  {{tick, items: [frame]}}: frames for the simulated water when medium access allows\n  \
          {}  {{tick, items: [state]}}: accepted states, to the agent\n  {}  {{tick, items: [event]}}: rx or drop, with its reason, per frame heard\n  \
-         {}  {{t_s, link, frames_in, frames_out, drops, last_error}} every mission second\n",
+         {}  {{t_s, link, frames_in, frames_out, drops, last_error, clock}} every mission second\n",
         topics::state(id),
         topics::acoustic_rx(id),
         topics::nav(id),
@@ -312,7 +312,15 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
                     .iter()
                     .map(|e| {
                         let mut v = event_json(m, e);
-                        if !lockstep {
+                        let report = matches!(e.kind, LinkEventKind::ClockSkew { .. });
+                        if report {
+                            // Once per episode: the clocks look apart.
+                            let hint = node.clock_status(t).hint.unwrap_or_default();
+                            tracing::warn!(
+                                "gateway {id}: frames from {} dropped for their time: {hint}",
+                                m.vehicles[e.src as usize].id
+                            );
+                        } else if !lockstep {
                             // When the gateway handled it, for the link-overhead figures.
                             v["handled_s"] = handled_s.into();
                         }
@@ -381,6 +389,7 @@ fn status(
         frames_out,
         drops,
         last_error,
+        clock: node.clock_status(t),
     }
 }
 
