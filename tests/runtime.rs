@@ -23,6 +23,10 @@ fn up_reproduces_shoal_sim_and_serves_telemetry_to_an_outside_client() {
     let navs: Vec<serde_json::Value> = runtime().block_on(async {
         let session = client(port).await;
         let sub = session.declare_subscriber("shoal/auv2/nav").await.unwrap();
+        let status = session
+            .declare_subscriber("shoal/auv2/gateway/status")
+            .await
+            .unwrap();
         let mut got = Vec::new();
         while got.len() < 20 {
             let sample = tokio::time::timeout(Duration::from_secs(20), sub.recv_async())
@@ -31,6 +35,17 @@ fn up_reproduces_shoal_sim_and_serves_telemetry_to_an_outside_client() {
                 .unwrap();
             got.push(serde_json::from_str(&sample.payload().try_to_string().unwrap()).unwrap());
         }
+        // The gateway's status says what its frames' times say of the clocks: one
+        // clock on one host, nothing wrong.
+        let sample = tokio::time::timeout(Duration::from_secs(20), status.recv_async())
+            .await
+            .expect("gateway status within 20 s")
+            .unwrap();
+        let st: serde_json::Value =
+            serde_json::from_str(&sample.payload().try_to_string().unwrap()).unwrap();
+        assert_eq!(st["clock"]["suspect"], false, "{st}");
+        assert_eq!(st["clock"]["window_s"], 100.0, "{st}");
+        assert!(st["clock"]["hint"].is_null(), "{st}");
         session.close().await.unwrap();
         got
     });

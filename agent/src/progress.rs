@@ -305,12 +305,6 @@ impl ProgressKeeper {
         Ok(p)
     }
 
-    /// The bytes [`ProgressKeeper::changed`] last returned did not reach the file: the
-    /// next call returns the progress again, changed or not.
-    pub fn unwritten(&mut self) {
-        self.kept = None;
-    }
-
     /// The bytes to write to the progress file after a step at `now`, when the agent's
     /// progress differs from what the file holds (and `None` when it does not).
     pub fn changed(&mut self, agent: &Agent, now: f64) -> Option<Vec<u8>> {

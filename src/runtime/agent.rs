@@ -77,7 +77,8 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
     };
     let mut keeper = ProgressKeeper::new(RunStamp::new(&lm.text, &id, epoch_s));
     let saved = store.read();
-    let mut write_failed = false;
+    let progress_file = store.path().to_path_buf();
+    let writer = store.writer(format!("agent {id}"));
     let bus = Bus {
         session: open(&args.common).await?,
         lockstep,
@@ -176,7 +177,7 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
                         StartKind::Persisted => tracing::info!(
                             "agent {id}: resuming mid-mission at {at} from its persisted progress ({}; {})",
                             s.agent.progress(),
-                            store.path().display()
+                            progress_file.display()
                         ),
                         StartKind::Geometry => tracing::warn!(
                             "agent {id}: resuming mid-mission at {at} from where its vehicle is, ({:.1}, {:.1})",
@@ -185,7 +186,7 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
                         ),
                     }
                     if let Some(note) = &s.note {
-                        tracing::warn!("agent {id}: {}: {note}", store.path().display());
+                        tracing::warn!("agent {id}: {}: {note}", progress_file.display());
                     }
                     agent.insert(s.agent)
                 }
@@ -220,22 +221,9 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
             };
             // Phase 6: the step.
             let out = a.step(t, &nav, &accepted);
-            // Its progress, on every change, before the step's outputs go out.
+            // Its progress, on every change (written by a thread of its own).
             if let Some(bytes) = keeper.changed(a, t) {
-                match store.write(&bytes) {
-                    Ok(()) => write_failed = false,
-                    Err(e) => {
-                        // Tried again at the next step; said once per failing spell.
-                        keeper.unwritten();
-                        if !write_failed {
-                            tracing::warn!(
-                                "agent {id}: {}: cannot write the progress file ({e}); retrying every step",
-                                store.path().display()
-                            );
-                        }
-                        write_failed = true;
-                    }
-                }
+                writer.put(bytes);
             }
             let formation = leader_id.as_ref().map(|leader| FormationMsg {
                 t_s: (t * 1e3).round() / 1e3,
@@ -270,6 +258,7 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
         } else {
             tracing::info!("agent {id}: mission over");
         }
+        writer.finish();
         let _ = bus.session.close().await;
         Ok(())
     };

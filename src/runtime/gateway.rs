@@ -409,3 +409,79 @@ async fn resend(
         bus.put(&topics::received(id), r).await;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shoal_core::Point;
+    use shoal_gateway::node::Heard;
+    use shoal_gateway::Codec;
+
+    const MISSION: &str = r#"
+name = "t"
+duration_s = 1000.0
+[[vehicle]]
+id = "auv1"
+role = "leader"
+start = { e = 0.0, n = 0.0, heading_deg = 0.0 }
+speed_mps = 1.0
+waypoints = [[0.0, 100.0]]
+[[vehicle]]
+id = "auv2"
+role = "follower"
+leader = "auv1"
+start = { e = 0.0, n = 0.0, heading_deg = 0.0 }
+offset = { x = -20.0, y = 0.0 }
+"#;
+
+    #[test]
+    fn the_status_payload_says_what_the_frames_times_say_of_the_clocks() {
+        let m = shoal_core::Mission::parse(MISSION).unwrap();
+        let mut node = GatewayNode::new(&m, 1, Codec::new(None));
+        let json = |node: &GatewayNode, t: f64| {
+            serde_json::to_value(status(node, &None, t, 0, 0)).unwrap()
+        };
+        let quiet = json(&node, 0.0);
+        assert_eq!(
+            quiet["clock"],
+            serde_json::json!({"suspect": false, "window_s": 100.0, "time_drops": 0,
+                               "sources": {}, "hint": null})
+        );
+        // auv1's states stamped 5 s ahead of this gateway's clock, one per period.
+        for p in 1..=4u64 {
+            let now = p as f64 * 20.0;
+            let s = SharedState {
+                src: 0,
+                seq: p as u32,
+                t_fix_s: now + 5.0,
+                pos: Point::new(0.0, 0.0),
+                heading: 0.0,
+                speed_mps: 1.0,
+                frame_angle: 0.0,
+            };
+            let heard = Heard {
+                t_s: now,
+                src: Some(0),
+                kind: None,
+                seq: p as u32,
+                bytes: Codec::new(None).encode_state(&s),
+            };
+            node.hear(p * 200, now, [heard]);
+        }
+        let v = json(&node, 80.0);
+        let c = &v["clock"];
+        assert_eq!(c["suspect"], true, "{v}");
+        assert_eq!(c["time_drops"], 4);
+        assert_eq!(
+            c["sources"]["auv1"],
+            serde_json::json!({"suspect": true, "frames": 4, "time_drops": 4,
+                               "offset_s": 5.0, "reason": "replay"})
+        );
+        let hint = c["hint"].as_str().unwrap();
+        assert!(
+            hint.starts_with("auv1's frames are stamped 5.0 s ahead"),
+            "{hint}"
+        );
+        assert_eq!(v["drops"]["replay"], 4);
+    }
+}

@@ -2,11 +2,15 @@
 //! The shell only moves bytes: it reads the file once at start and writes whatever
 //! `shoal_agent::ProgressKeeper` hands it, crash-safe (a temporary file, fsync, rename,
 //! fsync of the folder), so a restart finds either the old progress or the new one,
-//! never half of one. What the bytes mean and whether to trust them is the core's.
+//! never half of one. The writes happen on a thread of their own ([`Writer`]), so a slow
+//! disk never delays a setpoint. What the bytes mean and whether to trust them is the
+//! core's.
 
 use std::fs::{self, File};
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+use std::time::Duration;
 
 use shoal_agent::ProgressKeeper;
 
@@ -95,6 +99,55 @@ impl StateDir {
         }
     }
 
+    /// The writer thread of this folder; `who` names the process in its warnings.
+    pub fn writer(self, who: String) -> Writer {
+        let (tx, rx) = mpsc::channel::<Vec<u8>>();
+        let handle = std::thread::spawn(move || {
+            let mut pending: Option<Vec<u8>> = None;
+            let mut failing = false;
+            loop {
+                // While a write is owed, try again every second; otherwise wait.
+                let got = match pending {
+                    Some(_) => rx.recv_timeout(Duration::from_secs(1)),
+                    None => rx.recv().map_err(|_| mpsc::RecvTimeoutError::Disconnected),
+                };
+                let last = match got {
+                    Ok(b) => {
+                        // Only the newest progress matters.
+                        pending = Some(rx.try_iter().last().unwrap_or(b));
+                        false
+                    }
+                    Err(mpsc::RecvTimeoutError::Timeout) => false,
+                    Err(mpsc::RecvTimeoutError::Disconnected) => true,
+                };
+                if let Some(b) = &pending {
+                    match self.write(b) {
+                        Ok(()) => {
+                            pending = None;
+                            failing = false;
+                        }
+                        Err(e) => {
+                            if !failing {
+                                tracing::warn!(
+                                    "{who}: {}: cannot write the progress file ({e}); retrying every second",
+                                    self.path.display()
+                                );
+                            }
+                            failing = true;
+                        }
+                    }
+                }
+                if last {
+                    return;
+                }
+            }
+        });
+        Writer {
+            tx: Some(tx),
+            handle: Some(handle),
+        }
+    }
+
     /// Replaces the progress file with `bytes`, crash-safe: written to a temporary
     /// file, flushed to disk, renamed over the old one, and the rename flushed too.
     pub fn write(&self, bytes: &[u8]) -> std::io::Result<()> {
@@ -104,6 +157,29 @@ impl StateDir {
         drop(f);
         fs::rename(&self.tmp, &self.path)?;
         File::open(&self.dir)?.sync_all()
+    }
+}
+
+/// Writes progress files on its own thread, newest first, retrying a failed write.
+pub struct Writer {
+    tx: Option<mpsc::Sender<Vec<u8>>>,
+    handle: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Writer {
+    /// Hands `bytes` to the writer thread (never blocks).
+    pub fn put(&self, bytes: Vec<u8>) {
+        if let Some(tx) = &self.tx {
+            let _ = tx.send(bytes);
+        }
+    }
+
+    /// Waits until what was handed over is written (or tried once more).
+    pub fn finish(mut self) {
+        self.tx = None;
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
     }
 }
 
@@ -123,7 +199,15 @@ mod tests {
         assert_eq!(s.path(), root.join("a/b/auv1.progress.json"));
         // Only the progress file is left (no temporary file).
         assert_eq!(fs::read_dir(root.join("a/b")).unwrap().count(), 1);
-        let file = root.join("a/b/auv1.progress.json");
+        // Through the writer thread: the newest bytes end up in the file.
+        let s = StateDir::open(Some(&root.join("a/b")), "auv1").unwrap();
+        let w = s.writer("test".into());
+        for i in 0..50 {
+            w.put(format!("{i}\n").into_bytes());
+        }
+        w.finish();
+        assert_eq!(fs::read_to_string(&file_of(&root)).unwrap(), "49\n");
+        let file = file_of(&root);
         for bad in [file.as_path(), Path::new("")] {
             match StateDir::open(Some(bad), "auv1") {
                 Err(Failure::BadInput(m)) => assert!(m.starts_with("--state-dir"), "{m}"),
@@ -132,4 +216,9 @@ mod tests {
         }
         fs::remove_dir_all(&root).unwrap();
     }
+}
+
+#[cfg(test)]
+fn file_of(root: &Path) -> PathBuf {
+    root.join("a/b/auv1.progress.json")
 }
