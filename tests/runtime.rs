@@ -266,25 +266,25 @@ fn a_restarted_leader_on_crossing_legs_resumes_the_leg_it_was_on() {
     let s = Scratch::new("lawnmower");
     let mission = "configs/safety/lawnmower-crossing.toml";
     let port = free_port();
-    let child = up(mission, &s.path("up"), port, "30");
-    // Kill the leader's agent once its navigation shows it on the run home (after the
-    // transit, near the first lane, heading south of n = 125).
+    let child = up(mission, &s.path("up"), port, "20");
+    // Kill the leader's agent once its navigation shows it on the run home: after the
+    // survey, by the first lane, south of n = 85.
     runtime().block_on(async {
         let session = client(port).await;
         let sub = session.declare_subscriber("shoal/auv1/nav").await.unwrap();
+        let mut last = serde_json::Value::Null;
         loop {
-            let sample = tokio::time::timeout(Duration::from_secs(60), sub.recv_async())
+            let sample = tokio::time::timeout(Duration::from_secs(20), sub.recv_async())
                 .await
-                .expect("the leader's nav")
+                .unwrap_or_else(|_| panic!("the leader never ran home; last nav {last}"))
                 .unwrap();
-            let n: serde_json::Value =
-                serde_json::from_str(&sample.payload().try_to_string().unwrap()).unwrap();
+            last = serde_json::from_str(&sample.payload().try_to_string().unwrap()).unwrap();
             let (t, e, north) = (
-                n["t_s"].as_f64().unwrap(),
-                n["e_m"].as_f64().unwrap(),
-                n["n_m"].as_f64().unwrap(),
+                last["t_s"].as_f64().unwrap(),
+                last["e_m"].as_f64().unwrap(),
+                last["n_m"].as_f64().unwrap(),
             );
-            if t > 640.0 && e.abs() < 10.0 && north < 125.0 {
+            if t > 300.0 && e.abs() < 10.0 && north < 85.0 {
                 kill(
                     wait_for_pid(port, "agent --vehicle auv1 ", Duration::from_secs(5)),
                     Signal::SIGKILL,
@@ -298,16 +298,14 @@ fn a_restarted_leader_on_crossing_legs_resumes_the_leg_it_was_on() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let sum = summary(&s.path("up"));
     assert_eq!(sum["restarts"]["agent-auv1"].as_u64(), Some(1), "{sum}");
-    // When it resumed, and from what (its log says).
+    // When it resumed, and from what (its log says; a start slowed past the mission's
+    // first second by a loaded machine is a resume from geometry, at the start).
     let log = fs::read_to_string(s.path("up/logs/agent-auv1.log")).unwrap();
     let line = log
         .lines()
-        .find(|l| l.contains("resuming mid-mission at"))
-        .unwrap_or_else(|| panic!("never resumed: {log}"));
-    assert!(
-        line.contains("from its persisted progress (steering to waypoint 7 of 7"),
-        "{line}"
-    );
+        .find(|l| l.contains("resuming mid-mission at") && l.contains("persisted progress"))
+        .unwrap_or_else(|| panic!("never resumed from its progress: {log}"));
+    assert!(line.contains("(steering to waypoint 7 of 7"), "{line}");
     let t_resume: f64 = line
         .split("resuming mid-mission at ")
         .nth(1)
@@ -333,7 +331,7 @@ fn a_restarted_leader_on_crossing_legs_resumes_the_leg_it_was_on() {
     let &&(_, e0, n0) = after.first().expect("samples after the restart");
     // Resumed on the run home, where the nearest leg is the first lane's (north).
     assert!(
-        e0.abs() < 12.0 && (10.0..130.0).contains(&n0),
+        e0.abs() < 12.0 && (10.0..90.0).contains(&n0),
         "resumed at ({e0}, {n0})"
     );
     let m = shoal_core::Mission::parse(&fs::read_to_string(root().join(mission)).unwrap()).unwrap();
@@ -361,6 +359,11 @@ fn a_restarted_leader_on_crossing_legs_resumes_the_leg_it_was_on() {
         .map(|p| p.1.hypot(p.2))
         .fold(f64::INFINITY, f64::min);
     assert!(home < 6.0, "closest to the last waypoint (0, 0): {home} m");
+    eprintln!(
+        "resumed at {t_resume} s at ({e0:.1}, {n0:.1}); northmost after {north_most:.1} m; \
+         closest to (0, 0) {home:.2} m; safety {}",
+        sum["safety"]
+    );
     assert_no_process_left(port);
 }
 

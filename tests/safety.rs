@@ -159,3 +159,40 @@ fn a_follower_lost_for_200_s_in_a_turn_holds_inside_the_fence_and_rejoins() {
     );
     assert!(sum["followers"]["auv2"]["final_error_m"].as_f64().unwrap() < 2.0);
 }
+
+#[test]
+fn the_lawnmower_with_crossing_legs_runs_home_inside_its_fence() {
+    // The scenario the restart test (tests/runtime.rs) kills the leader in: without a
+    // restart its leader surveys, transits back across the lanes, and ends at home.
+    let s = Scratch::new("safety-lawnmower");
+    let out = s.path("run");
+    let o = shoal(&[
+        "sim",
+        "configs/safety/lawnmower-crossing.toml",
+        "-q",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sum = summary(&out);
+    let sf = &sum["safety"];
+    assert_eq!(sf["geofence_outside_s"], 0.0, "{sf}");
+    assert!(sf["min_distance_m"].as_f64().unwrap() >= 10.0, "{sf}");
+    let trace = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+    let home = trace
+        .lines()
+        .filter(|l| l.contains(",auv1,"))
+        .map(|l| {
+            let f: Vec<f64> = l
+                .split(',')
+                .skip(2)
+                .take(2)
+                .map(|x| x.parse().unwrap())
+                .collect();
+            f[0].hypot(f[1])
+        })
+        .skip(100) // it starts there
+        .fold(f64::INFINITY, f64::min);
+    assert!(home < 1.0, "closest to home after the start: {home} m");
+    assert!(sum["followers"]["auv2"]["final_error_m"].as_f64().unwrap() < 2.0);
+}

@@ -541,19 +541,19 @@ leader_timeout_s = 50.0
     }
 
     /// The lawnmower of `configs/safety/lawnmower-crossing.toml`: its transit back
-    /// (waypoint 5, towards (0, 150)) crosses the second lane (towards (80, 0),
-    /// waypoint 2) at (80, 175), and its run home (waypoint 6, towards (0, 0)) goes over
-    /// the first lane (towards (0, 200), waypoint 0) the other way.
+    /// (waypoint 5, towards (0, 110)) crosses the second lane (towards (80, 0),
+    /// waypoint 2) at (80, 130), and its run home (waypoint 6, towards (0, 0)) goes over
+    /// the first lane (towards (0, 150), waypoint 0) the other way.
     #[test]
     fn a_leader_restarted_where_its_legs_cross_resumes_its_own_leg_not_the_nearest() {
         let text = include_str!("../../configs/safety/lawnmower-crossing.toml");
         let m = Mission::parse(text).unwrap();
         // (where, heading, the waypoint it steers to, the one of the leg nearest to it)
         let cases = [
-            ((80.0, 175.0), 245.0, 5, 2),
-            // Where `shoal sim` has it 10 m off the nominal transit, by the lane.
-            ((85.2, 188.4), 245.0, 5, 2),
-            ((-5.3, 103.0), 177.0, 6, 0),
+            ((80.0, 130.0), 256.0, 5, 2),
+            // Where `shoal sim` has it, 7 m off the nominal transit, by the lane.
+            ((80.1, 137.3), 251.0, 5, 2),
+            ((-3.1, 79.3), 177.0, 6, 0),
         ];
         let Role::Leader(plan) = &m.vehicles[0].role else {
             panic!("auv1 leads")

@@ -22,7 +22,7 @@ use super::{
 use crate::bus::{state_msg, state_of};
 
 /// What `--help` says this process is.
-pub const ABOUT: &str = "One vehicle's formation controller (the backseat): navigation in, heading and speed setpoints out, leader states through its gateway. Exit status: 0 at the end of the mission, 2 for bad input, 1 for other failures, 128+N on signal N.";
+pub const ABOUT: &str = "One vehicle's formation controller (the backseat): navigation in, heading and speed setpoints out, leader states through its gateway. It keeps its progress in --state-dir, so a restarted agent resumes the leg it was on. Exit status: 0 at the end of the mission, 2 for bad input, 1 for other failures, 128+N on signal N.";
 
 #[derive(Args, Debug, Clone)]
 pub struct AgentArgs {

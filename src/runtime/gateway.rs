@@ -25,7 +25,7 @@ use crate::bus::{heard_of, state_msg, state_of, tx_msg};
 use crate::link::{check_real_modem_key, codec_for};
 
 /// What `--help` says this process is.
-pub const ABOUT: &str = "One vehicle's acoustic link layer: medium access, authenticated frames and replay protection between its agent and the water: channel-sim over Zenoh (`--link sim`), a UWM2000 on a serial port (`--link serial:PATH`) or an emulated one (`--link emu:PATH`). Exit status: 0 at the end of the mission, 2 for bad input, 1 for other failures, 128+N on signal N.";
+pub const ABOUT: &str = "One vehicle's acoustic link layer: medium access, authenticated frames and replay protection (frames dropped for their time are reported on its status as clock trouble) between its agent and the water: channel-sim over Zenoh (`--link sim`), a UWM2000 on a serial port (`--link serial:PATH`) or an emulated one (`--link emu:PATH`). Exit status: 0 at the end of the mission, 2 for bad input, 1 for other failures, 128+N on signal N.";
 
 #[derive(Args, Debug, Clone)]
 pub struct GatewayArgs {

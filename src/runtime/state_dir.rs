@@ -187,6 +187,10 @@ impl Writer {
 mod tests {
     use super::*;
 
+    fn file_of(root: &Path) -> PathBuf {
+        root.join("a/b/auv1.progress.json")
+    }
+
     #[test]
     fn a_write_replaces_the_whole_file_and_bad_folders_are_bad_input() {
         let root = std::env::temp_dir().join(format!("shoal-state-{}", std::process::id()));
@@ -206,7 +210,7 @@ mod tests {
             w.put(format!("{i}\n").into_bytes());
         }
         w.finish();
-        assert_eq!(fs::read_to_string(&file_of(&root)).unwrap(), "49\n");
+        assert_eq!(fs::read_to_string(file_of(&root)).unwrap(), "49\n");
         let file = file_of(&root);
         for bad in [file.as_path(), Path::new("")] {
             match StateDir::open(Some(bad), "auv1") {
@@ -216,9 +220,4 @@ mod tests {
         }
         fs::remove_dir_all(&root).unwrap();
     }
-}
-
-#[cfg(test)]
-fn file_of(root: &Path) -> PathBuf {
-    root.join("a/b/auv1.progress.json")
 }
