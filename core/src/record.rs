@@ -177,11 +177,21 @@ pub enum LinkEventKind {
     /// tick. Logged once per vehicle; `seq` is the abort frame's when heard (else 0),
     /// `bytes` 0.
     Abort(AbortCause),
+    /// The receiving gateway's clock watch: frames from `src` have been dropped for
+    /// their time (`Replay` outside the time window, or `Future`) so often that the two
+    /// clocks look apart. Logged once per episode, at the frame that began it, with
+    /// that frame's stamp minus the receiver's clock (`offset_ms`; negative: too old).
+    ClockSkew {
+        reason: DropReason,
+        offset_ms: i64,
+    },
 }
 
 /// A frame event on a directed link (`Tx` is logged once per transmission, with
-/// `dst == src` for a broadcast and the polled leader for a request; `Rx` means handed to the receiving agent; `Drop` gives the reason), or a vehicle taking an abort
-/// (`Abort`).
+/// `dst == src` for a broadcast and the polled leader for a request; `Rx` means handed
+/// to the receiving agent; `Drop` gives the reason), a vehicle taking an abort
+/// (`Abort`), or the receiver's report on the clocks at a frame dropped for its time
+/// (`ClockSkew`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinkEvent {
     pub t_s: f64,
@@ -663,6 +673,7 @@ fn count_requests(log: &RunLog, src: u16, dst: u16) -> FrameCount {
                 *c.drops.entry(r.name()).or_default() += 1;
             }
             LinkEventKind::Abort(_) => {}
+            LinkEventKind::ClockSkew { .. } => {}
         }
     }
     account_serial(&mut c.sent, c.delivered, &mut c.lost, &mut c.drops);
@@ -726,6 +737,7 @@ pub fn event_json(mission: &Mission, e: &LinkEvent) -> serde_json::Value {
         LinkEventKind::Rx => ("rx", None),
         LinkEventKind::Drop(r) => ("drop", Some(r.name())),
         LinkEventKind::Abort(c) => ("abort", Some(c.name())),
+        LinkEventKind::ClockSkew { reason, .. } => ("clock-skew", Some(reason.name())),
     };
     let dst = match e.kind {
         LinkEventKind::Tx if e.dst == e.src => None,
@@ -743,6 +755,9 @@ pub fn event_json(mission: &Mission, e: &LinkEvent) -> serde_json::Value {
     if let Some(r) = reason {
         obj["reason"] = r.into();
     }
+    if let LinkEventKind::ClockSkew { offset_ms, .. } = e.kind {
+        obj["offset_s"] = (offset_ms as f64 / 1e3).into();
+    }
     obj
 }
 
@@ -753,17 +768,22 @@ pub fn parse_event(mission: &Mission, v: &serde_json::Value) -> Option<LinkEvent
         mission.vehicle_index(id).map(|i| i as u16)
     };
     let src = idx("src")?;
+    let reason = || {
+        let r = v.get("reason")?.as_str()?;
+        DropReason::ALL.iter().copied().find(|d| d.name() == r)
+    };
     let kind = match v.get("event")?.as_str()? {
         "tx" => LinkEventKind::Tx,
         "rx" => LinkEventKind::Rx,
-        "drop" => {
-            let r = v.get("reason")?.as_str()?;
-            LinkEventKind::Drop(*DropReason::ALL.iter().find(|d| d.name() == r)?)
-        }
+        "drop" => LinkEventKind::Drop(reason()?),
         "abort" => {
             let r = v.get("reason")?.as_str()?;
             LinkEventKind::Abort(*AbortCause::ALL.iter().find(|c| c.name() == r)?)
         }
+        "clock-skew" => LinkEventKind::ClockSkew {
+            reason: reason()?,
+            offset_ms: (v.get("offset_s")?.as_f64()? * 1e3).round() as i64,
+        },
         _ => return None,
     };
     Some(LinkEvent {
@@ -778,7 +798,7 @@ pub fn parse_event(mission: &Mission, v: &serde_json::Value) -> Option<LinkEvent
 }
 
 /// The run's `events.jsonl`: one JSON object per line for every frame event (and every
-/// vehicle's `abort`), in the order they happened.
+/// vehicle's `abort` and every clock report), in the order they happened.
 pub fn events_jsonl(mission: &Mission, log: &RunLog) -> String {
     let mut out = String::with_capacity(log.events.len() * 96);
     for e in &log.events {
@@ -857,6 +877,18 @@ mod tests {
                 frame: FrameKind::Abort,
                 kind: LinkEventKind::Abort(AbortCause::Heard),
             },
+            LinkEvent {
+                t_s: 60.2,
+                src: 0,
+                dst: 1,
+                seq: 600,
+                bytes: 23,
+                frame: FrameKind::State,
+                kind: LinkEventKind::ClockSkew {
+                    reason: DropReason::Replay,
+                    offset_ms: -3250,
+                },
+            },
         ] {
             let v = event_json(&m, &e);
             assert_eq!(parse_event(&m, &v), Some(e), "{v}");
@@ -890,6 +922,8 @@ mod tests {
             lost: false,
             setpoint_expired: false,
             autopilot: Some(mode),
+            nav_stale: false,
+            rejected_states: 0,
         };
         // Ten ticks; vehicle 0 takes the abort at tick 3 and holds from tick 4 on;
         // vehicle 1 takes it at tick 5 but holds only from tick 8 (a lost spell before

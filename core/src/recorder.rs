@@ -268,7 +268,7 @@ offset = { x = -10.0, y = 0.0 }
         // Stamped before the mission, or not a number: not tick 0.
         rec.nav(0, &nav(-30.0, 999.0));
         rec.nav(0, &nav(f64::NAN, 999.0));
-        let mut ev = |kind| LinkEvent {
+        let ev = |kind| LinkEvent {
             t_s: 0.5,
             src: 0,
             dst: 1,

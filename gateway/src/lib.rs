@@ -4,6 +4,7 @@
 //! mission abort. `shoal sim` and the
 //! multi-process gateway drive the same node.
 
+pub mod clock;
 pub mod codec;
 pub mod framer;
 pub mod key;

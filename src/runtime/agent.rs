@@ -3,18 +3,21 @@
 //! `--lockstep` when the tick's inputs are in) it reads `shoal/<id>/nav`, hands the
 //! state it would broadcast to its gateway on `shoal/<id>/state`, takes the states its
 //! gateway accepted from `shoal/<id>/received`, steps, and publishes `formation` and
-//! `setpoint`. Started mid-mission (a restart), it resumes from where its vehicle is.
+//! `setpoint`. It keeps its progress (which waypoint, which leader fix) in its state
+//! folder, so a restarted agent resumes from it; what to trust is
+//! `shoal_agent::ProgressKeeper`'s decision, the shell only reads and writes the bytes.
 //! An abort (its gateway says so in `received`, or a put on `shoal/<id>/abort`, which
 //! it also hears so that its vehicle stops even without a gateway) makes it command
 //! `safety.on_end` from that step to the end.
 
 use clap::Args;
-use shoal_agent::Agent;
+use shoal_agent::{Agent, ProgressKeeper, RunStamp, StartKind};
 use shoal_core::bus::{tick_of, Batch};
 use shoal_core::mission::Role;
 use shoal_core::state::{Nav, SharedState};
 use shoal_core::topics::{self, FormationMsg, NavMsg, ReceivedMsg, SetpointMsg, StateMsg};
 
+use super::state_dir::StateDir;
 use super::{
     load, open, sleep_until, subscribe_abort, subscribe_json, unix_now, until_stopped,
     vehicle_index, Bus, Common, Failure, Inbox, LOCKSTEP_RESEND,
@@ -22,7 +25,7 @@ use super::{
 use crate::bus::{state_msg, state_of};
 
 /// What `--help` says this process is.
-pub const ABOUT: &str = "One vehicle's formation controller (the backseat): navigation in, heading and speed setpoints out, leader states through its gateway. Exit status: 0 at the end of the mission, 2 for bad input, 1 for other failures, 128+N on signal N.";
+pub const ABOUT: &str = "One vehicle's formation controller (the backseat): navigation in, heading and speed setpoints out, leader states through its gateway. It keeps its progress in --state-dir, so a restarted agent resumes the leg it was on. Exit status: 0 at the end of the mission, 2 for bad input, 1 for other failures, 128+N on signal N.";
 
 #[derive(Args, Debug, Clone)]
 pub struct AgentArgs {
@@ -31,6 +34,13 @@ pub struct AgentArgs {
     /// The vehicle this agent controls (its `id` in the mission).
     #[arg(long, value_name = "ID")]
     pub vehicle: String,
+    /// Where it keeps its progress (DIR/ID.progress.json: which waypoint a leader steers
+    /// to, a follower's last leader fix), written crash-safe on every change and read at
+    /// start, so that a restarted agent resumes the leg it was on. Created if missing.
+    /// Default: $STATE_DIRECTORY (systemd's StateDirectory=), else $XDG_STATE_HOME/shoal,
+    /// else ~/.local/state/shoal.
+    #[arg(long, value_name = "DIR")]
+    pub state_dir: Option<std::path::PathBuf>,
 }
 
 pub fn interface(id: &str) -> String {
@@ -51,10 +61,6 @@ pub fn interface(id: &str) -> String {
     )
 }
 
-/// An agent whose first navigation is older than this many mission seconds was
-/// restarted mid-mission, and resumes from where its vehicle is.
-const FRESH_START_S: f64 = 1.0;
-
 pub fn main(args: AgentArgs) -> i32 {
     let iface = args.common.interface.then(|| interface(&args.vehicle));
     super::process_main("agent", iface, run(args))
@@ -66,6 +72,18 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
     let me = vehicle_index(m, &lm.path, &args.vehicle)?;
     let id = args.vehicle.clone();
     let lockstep = args.common.lockstep;
+    let store = StateDir::open(args.state_dir.as_deref(), &id)?;
+    // The run this agent belongs to: the mission file, the vehicle and the epoch (a
+    // lockstep run has no wall-clock epoch, as the gateway's link key).
+    let epoch_s = if lockstep {
+        0
+    } else {
+        clock.epoch_unix_s.floor() as u64
+    };
+    let mut keeper = ProgressKeeper::new(RunStamp::new(&lm.text, &id, epoch_s));
+    let saved = store.read();
+    let progress_file = store.path().to_path_buf();
+    let writer = store.writer(format!("agent {id}"));
     let bus = Bus {
         session: open(&args.common).await?,
         lockstep,
@@ -165,20 +183,32 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
             };
             last_nav = Some(nav);
             let t = m.tick_time(k);
-            let a = agent.get_or_insert_with(|| {
-                // Its first navigation in the mission's first second (a real-time start may
-                // miss a tick or two): the start. Later: a restart.
-                if t < FRESH_START_S {
-                    Agent::new(m, me)
-                } else {
-                    tracing::info!(
-                        "agent {id}: resuming mid-mission at {t:.1} s from ({:.1}, {:.1})",
-                        nav.pos.e,
-                        nav.pos.n
-                    );
-                    Agent::resume(m, me, &nav)
+            let a = match &mut agent {
+                Some(a) => a,
+                None => {
+                    let s = keeper.start(m, me, t, &nav, saved.as_deref());
+                    let at = format!("{t:.1} s");
+                    match s.kind {
+                        StartKind::Fresh => {
+                            tracing::info!("agent {id}: starting the mission at {at}")
+                        }
+                        StartKind::Persisted => tracing::info!(
+                            "agent {id}: resuming mid-mission at {at} from its persisted progress ({}; {})",
+                            s.agent.progress(),
+                            progress_file.display()
+                        ),
+                        StartKind::Geometry => tracing::warn!(
+                            "agent {id}: resuming mid-mission at {at} from where its vehicle is, ({:.1}, {:.1})",
+                            nav.pos.e,
+                            nav.pos.n
+                        ),
+                    }
+                    if let Some(note) = &s.note {
+                        tracing::warn!("agent {id}: {}: {note}", progress_file.display());
+                    }
+                    agent.insert(s.agent)
                 }
-            });
+            };
             // Phase 2: the state its gateway sends if its slot is now.
             let state = Batch::new(
                 k,
@@ -223,6 +253,10 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
             }
             // Phase 6: the step.
             let out = a.step(t, &nav, &accepted);
+            // Its progress, on every change (written by a thread of its own).
+            if let Some(bytes) = keeper.changed(a, t) {
+                writer.put(bytes);
+            }
             let formation = leader_id.as_ref().map(|leader| FormationMsg {
                 t_s: (t * 1e3).round() / 1e3,
                 leader: leader.clone(),
@@ -256,6 +290,7 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
         } else {
             tracing::info!("agent {id}: mission over");
         }
+        writer.finish();
         let _ = bus.session.close().await;
         Ok(())
     };

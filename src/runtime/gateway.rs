@@ -10,7 +10,7 @@ use std::time::Duration;
 use anyhow::anyhow;
 use clap::Args;
 use shoal_core::bus::{tick_of, Batch};
-use shoal_core::record::{event_json, AbortCause};
+use shoal_core::record::{event_json, AbortCause, LinkEventKind};
 use shoal_core::state::SharedState;
 use shoal_core::topics::{self, AcousticMsg, GatewayStatusMsg, NavMsg, ReceivedMsg, StateMsg};
 use shoal_gateway::node::STATE_WAIT_PERIODS;
@@ -25,7 +25,7 @@ use crate::bus::{abort_msg, heard_of, state_msg, state_of, tx_msg};
 use crate::link::{check_real_modem_key, codec_for};
 
 /// What `--help` says this process is.
-pub const ABOUT: &str = "One vehicle's acoustic link layer: medium access, authenticated frames and replay protection between its agent and the water: channel-sim over Zenoh (`--link sim`), a UWM2000 on a serial port (`--link serial:PATH`) or an emulated one (`--link emu:PATH`). Exit status: 0 at the end of the mission, 2 for bad input, 1 for other failures, 128+N on signal N.";
+pub const ABOUT: &str = "One vehicle's acoustic link layer: medium access, authenticated frames and replay protection (frames dropped for their time are reported on its status as clock trouble) between its agent and the water: channel-sim over Zenoh (`--link sim`), a UWM2000 on a serial port (`--link serial:PATH`) or an emulated one (`--link emu:PATH`). Exit status: 0 at the end of the mission, 2 for bad input, 1 for other failures, 128+N on signal N.";
 
 #[derive(Args, Debug, Clone)]
 pub struct GatewayArgs {
@@ -55,7 +55,7 @@ pub fn interface(id: &str) -> String {
          {}  any put: abort the mission (its agent takes safety.on_end; its modem sends an abort frame at its next transmit opportunity)\n\
          publishes:\n  {}  {{tick, items: [frame]}}: frames for the simulated water when medium access allows\n  \
          {}  {{tick, items: [state], abort}}: accepted states, and the abort once taken, to the agent\n  {}  {{tick, items: [event]}}: rx or drop, with its reason, per frame heard; abort when it takes one\n  \
-         {}  {{t_s, link, frames_in, frames_out, drops, last_error}} every mission second\n",
+         {}  {{t_s, link, frames_in, frames_out, drops, last_error, clock}} every mission second\n",
         topics::state(id),
         topics::acoustic_rx(id),
         topics::nav(id),
@@ -333,7 +333,15 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
                     .iter()
                     .map(|e| {
                         let mut v = event_json(m, e);
-                        if !lockstep {
+                        let report = matches!(e.kind, LinkEventKind::ClockSkew { .. });
+                        if report {
+                            // Once per episode: the clocks look apart.
+                            let hint = node.clock_status(t).hint.unwrap_or_default();
+                            tracing::warn!(
+                                "gateway {id}: frames from {} dropped for their time: {hint}",
+                                m.vehicles[e.src as usize].id
+                            );
+                        } else if !lockstep {
                             // When the gateway handled it, for the link-overhead figures.
                             v["handled_s"] = handled_s.into();
                         }
@@ -416,6 +424,7 @@ fn status(
         frames_out,
         drops,
         last_error,
+        clock: node.clock_status(t),
     }
 }
 
@@ -433,5 +442,81 @@ async fn resend(
     if let Some((r, e)) = rx {
         bus.put(&topics::gateway_events(id), e).await;
         bus.put(&topics::received(id), r).await;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shoal_core::Point;
+    use shoal_gateway::node::Heard;
+    use shoal_gateway::Codec;
+
+    const MISSION: &str = r#"
+name = "t"
+duration_s = 1000.0
+[[vehicle]]
+id = "auv1"
+role = "leader"
+start = { e = 0.0, n = 0.0, heading_deg = 0.0 }
+speed_mps = 1.0
+waypoints = [[0.0, 100.0]]
+[[vehicle]]
+id = "auv2"
+role = "follower"
+leader = "auv1"
+start = { e = 0.0, n = 0.0, heading_deg = 0.0 }
+offset = { x = -20.0, y = 0.0 }
+"#;
+
+    #[test]
+    fn the_status_payload_says_what_the_frames_times_say_of_the_clocks() {
+        let m = shoal_core::Mission::parse(MISSION).unwrap();
+        let mut node = GatewayNode::new(&m, 1, Codec::new(None));
+        let json = |node: &GatewayNode, t: f64| {
+            serde_json::to_value(status(node, &None, t, 0, 0)).unwrap()
+        };
+        let quiet = json(&node, 0.0);
+        assert_eq!(
+            quiet["clock"],
+            serde_json::json!({"suspect": false, "window_s": 100.0, "time_drops": 0,
+                               "sources": {}, "hint": null})
+        );
+        // auv1's states stamped 5 s ahead of this gateway's clock, one per period.
+        for p in 1..=4u64 {
+            let now = p as f64 * 20.0;
+            let s = SharedState {
+                src: 0,
+                seq: p as u32,
+                t_fix_s: now + 5.0,
+                pos: Point::new(0.0, 0.0),
+                heading: 0.0,
+                speed_mps: 1.0,
+                frame_angle: 0.0,
+            };
+            let heard = Heard {
+                t_s: now,
+                src: Some(0),
+                kind: None,
+                seq: p as u32,
+                bytes: Codec::new(None).encode_state(&s),
+            };
+            node.hear(p * 200, now, [heard]);
+        }
+        let v = json(&node, 80.0);
+        let c = &v["clock"];
+        assert_eq!(c["suspect"], true, "{v}");
+        assert_eq!(c["time_drops"], 4);
+        assert_eq!(
+            c["sources"]["auv1"],
+            serde_json::json!({"suspect": true, "frames": 4, "time_drops": 4,
+                               "offset_s": 5.0, "reason": "replay"})
+        );
+        let hint = c["hint"].as_str().unwrap();
+        assert!(
+            hint.starts_with("auv1's frames are stamped 5.0 s ahead"),
+            "{hint}"
+        );
+        assert_eq!(v["drops"]["replay"], 4);
     }
 }
