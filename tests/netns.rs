@@ -272,7 +272,8 @@ impl Listener {
 }
 
 /// The command of a generated systemd unit, made to run here: the fleet folder for
-/// /etc/shoal, this build for /usr/local/bin/shoal, the trial's epoch and warp.
+/// /etc/shoal, the logs folder for /var/log/shoal (and its `state/` for /var/lib/shoal),
+/// this build for /usr/local/bin/shoal, the trial's epoch and warp.
 fn unit_command(fleet: &Path, logs: &Path, unit: &str, epoch: f64) -> Vec<String> {
     let text = fs::read_to_string(fleet.join(unit)).unwrap();
     let line = text
@@ -285,6 +286,7 @@ fn unit_command(fleet: &Path, logs: &Path, unit: &str, epoch: f64) -> Vec<String
             w.replace("/usr/local/bin/shoal", SHOAL)
                 .replace("/etc/shoal/", &format!("{}/", fleet.display()))
                 .replace("/var/log/shoal/", &format!("{}/", logs.display()))
+                .replace("/var/lib/shoal", &logs.join("state").display().to_string())
                 .replace("${SHOAL_EPOCH}", &format!("{epoch:.3}"))
         })
         .collect();
