@@ -43,20 +43,20 @@ pub struct Output {
 }
 
 /// Navigation is stale when its feed has not moved on for at least this many control
-/// periods of the agent's clock, and for at least half of `safety.setpoint_ttl_s` (see
+/// periods of the agent's clock, and for at least `safety.setpoint_ttl_s` (see
 /// [`nav_stale_after_s`]): the feed stopped or froze, and steering by it would steer by
 /// where the vehicle was. (Judged by the feed's progress, not by its age on arrival: at a
 /// high warp every message is a few ticks old, and that is latency, not a fault.)
 pub const NAV_STALE_PERIODS: f64 = 3.0;
 
 /// How long the navigation feed may stand still before it is stale: 3 control periods,
-/// but no less than half the setpoint's time to live (2.5 s by default). A real-time
-/// runtime steps on the last navigation it has when none came, so a process that is
-/// late by a few ticks (a loaded machine at a high warp, a bridge that hiccups) must not
-/// stop its vehicle; the frontseat stops it anyway once the setpoint expires, and the
-/// agent, at half that time, commands it and says why.
+/// but no less than the setpoint's time to live (5 s by default). A real-time runtime
+/// steps on the last navigation it has when none came, so a process that is late by a
+/// few ticks (a loaded machine at a high warp, a bridge that hiccups) must not stop its
+/// vehicle: the frontseat would drop the setpoint at that same time anyway; the agent
+/// then commands the stop itself and says why.
 pub fn nav_stale_after_s(mission: &Mission) -> f64 {
-    (NAV_STALE_PERIODS * mission.sim.control_period_s).max(0.5 * mission.safety.setpoint_ttl_s)
+    (NAV_STALE_PERIODS * mission.sim.control_period_s).max(mission.safety.setpoint_ttl_s)
 }
 
 /// How far ahead along its commanded heading a vehicle looks for the geofence (m): at
@@ -694,17 +694,17 @@ leader_timeout_s = 50.0
                 assert!(!out.nav_stale, "vehicle {i}, tick {k}");
             }
             // Frozen at 101.9 s: stale once it has not moved for longer than the
-            // threshold (half the setpoint's 5 s here), not a few ticks late.
+            // threshold (the setpoint's 5 s here), not a few ticks late.
             let th = nav_stale_after_s(&m);
-            assert_eq!(th, 2.5);
+            assert_eq!(th, 5.0);
             let t_frozen = 100.0 + 19.0 * cp - 5.0 * cp;
-            for k in 1..=30u32 {
+            for k in 1..=55u32 {
                 let now = 100.0 + (19 + k) as f64 * cp;
                 let out = a.step(now, &nav(t_frozen, 0.0, 0.0, 90.0), &[]);
-                if k <= 24 {
+                if k <= 49 {
                     assert!(!out.nav_stale, "vehicle {i}, {k} ticks frozen");
                 }
-                if k >= 26 {
+                if k >= 51 {
                     assert!(out.nav_stale, "vehicle {i}, {k} ticks frozen");
                 }
             }
@@ -831,14 +831,14 @@ leader_timeout_s = 50.0
         let mut a = Agent::new(&m, 0);
         let out = a.step(9.0, &nav(9.0, 0.0, 0.0, 90.0), &[]);
         assert_eq!(out.setpoint.mode, SetpointMode::Track);
-        // The feed froze at 9 s: a second later still steering, three seconds later
+        // The feed froze at 9 s: a second later still steering, six seconds later
         // stopped.
         let out = a.step(10.0, &nav(9.0, 0.0, 0.0, 90.0), &[]);
         assert!(!out.nav_stale);
-        let out = a.step(12.0, &nav(9.0, 0.0, 0.0, 90.0), &[]);
+        let out = a.step(15.0, &nav(9.0, 0.0, 0.0, 90.0), &[]);
         assert!(out.nav_stale);
         assert_eq!(out.setpoint.mode, SetpointMode::Stop);
-        let out = a.step(12.1, &nav(12.1, 0.0, 0.0, 90.0), &[]);
+        let out = a.step(15.1, &nav(15.1, 0.0, 0.0, 90.0), &[]);
         assert_eq!(out.setpoint.mode, SetpointMode::Track);
     }
 

@@ -284,7 +284,7 @@ pub struct FormationMsg {
     /// No fix for longer than `leader_timeout_s`: holding heading at the mission speed.
     pub lost: bool,
     /// The follower's navigation feed has stood still for longer than the agent allows
-    /// (half of `safety.setpoint_ttl_s`, at least 3 control periods): a fault (absent
+    /// (`safety.setpoint_ttl_s`, at least 3 control periods): a fault (absent
     /// when false, so healthy reports are unchanged).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub nav_stale: bool,
