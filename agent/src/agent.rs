@@ -1,7 +1,9 @@
 //! The Agent state machine of one vehicle, leader or follower (a follower may lead
-//! another follower). Feed it received leader states with [`Agent::receive`], step it
-//! with its navigation with [`Agent::step`], and ask it for the state it broadcasts
-//! with [`Agent::broadcast`].
+//! another follower). Feed it the states its gateway accepted with [`Agent::step`] (or
+//! [`Agent::receive`]), step it with its navigation with [`Agent::step`], and ask it
+//! for the state it broadcasts with [`Agent::broadcast`]. It keeps the newest state of
+//! every vehicle it hears: its leader's to follow, everyone's to keep clear of
+//! (`crate::separation`).
 
 use shoal_core::geometry::{bearing, formation_error, inside_polygon};
 use shoal_core::mission::SafetyAction;
@@ -12,6 +14,7 @@ use shoal_core::Point;
 
 use crate::guidance;
 use crate::predictor::{predict, LeaderPlan};
+use crate::separation::Separation;
 
 /// A follower's own view of its formation error (what `shoal/<id>/formation` carries).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -63,7 +66,6 @@ enum Kind {
         plan: Option<LeaderPlan>,
         /// The top leader's mission speed, used while no leader state is usable.
         top_speed: f64,
-        last: Option<SharedState>,
         /// Heading held while there is no usable leader state.
         hold_heading: Option<f64>,
         /// Where it was when it became lost (what `on_lost = "hold"` loiters around).
@@ -75,6 +77,9 @@ enum Kind {
 pub struct Agent {
     index: u16,
     kind: Kind,
+    /// The newest state heard from every other vehicle (its leader's among them), and
+    /// the separation kept from them.
+    separation: Separation,
     /// Last commanded speed, broadcast as this vehicle's `u_l` to its own followers.
     commanded_speed: f64,
     /// Frame angle this vehicle broadcasts (its own course as a leader, the frame it
@@ -136,7 +141,6 @@ impl Agent {
                     Role::Follower(_) => None,
                 },
                 top_speed: mission.top_leader_speed(index),
-                last: None,
                 hold_heading: None,
                 lost_at: None,
             },
@@ -144,6 +148,7 @@ impl Agent {
         let mut a = Agent {
             index: index as u16,
             kind,
+            separation: Separation::new(mission, index),
             commanded_speed: mission.top_leader_speed(index),
             frame_angle: v.start.heading,
             reference: None,
@@ -189,32 +194,28 @@ impl Agent {
         matches!(self.kind, Kind::Leader { .. })
     }
 
-    /// Takes a state received from the acoustic link. States from vehicles other than
-    /// its leader, and states not newer than the one it has, are ignored. Returns whether
-    /// the state was taken.
+    /// Takes a state received from the acoustic link: the newest one of each other
+    /// vehicle of the mission is kept (one per vehicle), its leader's to follow and
+    /// everyone's to keep clear of. A state not newer than the one held from its sender,
+    /// its own, or one from outside the mission is ignored. Returns whether the state
+    /// was taken.
     pub fn receive(&mut self, state: SharedState) -> bool {
-        let Kind::Follower { spec, last, .. } = &mut self.kind else {
-            return false;
-        };
-        if state.src as usize != spec.leader_index {
-            return false;
+        self.separation.hear(&state)
+    }
+
+    /// The newest state held from its leader (a follower's).
+    fn leader_state(&self) -> Option<SharedState> {
+        match &self.kind {
+            Kind::Follower { spec, .. } => self.separation.latest(spec.leader_index).copied(),
+            Kind::Leader { .. } => None,
         }
-        if last.is_some_and(|l| state.t_fix_s <= l.t_fix_s) {
-            return false;
-        }
-        *last = Some(state);
-        true
     }
 
     /// Age of the leader state in use at `now`: `None` before the first fix and once it
     /// is older than `leader_timeout_s` (lost: no state is in use). Never negative.
     pub fn estimate_age(&self, now: f64) -> Option<f64> {
-        match &self.kind {
-            Kind::Follower {
-                last: Some(s),
-                spec,
-                ..
-            } => {
+        match (&self.kind, self.leader_state()) {
+            (Kind::Follower { spec, .. }, Some(s)) => {
                 let age = (now - s.t_fix_s).max(0.0);
                 (age <= spec.leader_timeout_s).then_some(age)
             }
@@ -243,6 +244,7 @@ impl Agent {
         let nav_stale = nav.t_s.is_nan()
             || now - self.nav_moved_at_s > NAV_STALE_PERIODS * self.control_period_s;
         let on_lost = self.on_lost;
+        let last = self.leader_state();
         let (heading, speed, formation, lost, mode) = match &mut self.kind {
             Kind::Leader { tracker, speed_mps } => {
                 tracker.update(nav.pos);
@@ -254,7 +256,6 @@ impl Agent {
                 spec,
                 plan,
                 top_speed,
-                last,
                 hold_heading,
                 lost_at,
             } => {
@@ -310,6 +311,14 @@ impl Agent {
         // A vehicle whose own navigation has gone stale is stopped: nothing it would
         // steer by can be trusted.
         let mode = if nav_stale { SetpointMode::Stop } else { mode };
+        // Clear of every vehicle it hears, then inside the fence (the fence wins).
+        let (heading, speed) = match mode {
+            SetpointMode::Track => {
+                self.separation
+                    .keep_clear(now, nav, self.frame_angle, heading, speed)
+            }
+            _ => (heading, speed),
+        };
         let heading = self.keep_inside(nav, heading);
         self.commanded_speed = speed;
         Output {
@@ -478,12 +487,14 @@ leader_timeout_s = 50.0
         let v = out.formation.unwrap();
         assert!((v.ex + 15.0).abs() < 1e-9 && v.estimate_age_s == 10.0);
         assert!(out.setpoint.speed_mps > 1.5);
-        // A stale or foreign state is not taken.
+        // A stale state is not taken; another vehicle's is (to keep clear of), but the
+        // formation stays on the leader's.
         assert!(!f.receive(s));
         let mut other = s;
         other.src = 2;
         other.t_fix_s = 5.0;
-        assert!(!f.receive(other));
+        assert!(f.receive(other));
+        assert_eq!(f.estimate_age(10.0), Some(10.0));
     }
 
     #[test]
@@ -578,7 +589,14 @@ leader_timeout_s = 50.0
         assert_eq!((fs.heading, fs.speed_mps), (ls.frame_angle, ls.speed_mps));
         let mut g = Agent::new(&m, 2);
         assert!(g.receive(fs));
-        assert!(!g.receive(ls), "auv3 follows auv2, not auv1");
+        let mut later = ls;
+        later.t_fix_s = 5.0;
+        assert!(g.receive(later), "kept, to keep clear of");
+        assert_eq!(
+            g.estimate_age(6.0),
+            Some(6.0),
+            "auv3 follows auv2, not auv1"
+        );
     }
 
     /// auv3 (timeout 50 s) with a fix from auv2 at 0 s, stepped at 50 s (not lost)
@@ -670,6 +688,42 @@ leader_timeout_s = 50.0
             !(1e-6..=359.999).contains(&h),
             "due north to (100, 0), got {h}"
         );
+    }
+
+    #[test]
+    fn a_follower_keeps_clear_of_a_vehicle_that_is_not_its_leader() {
+        // auv3 follows auv2; auv1 (not its leader) has stopped 12 m ahead of it.
+        let m = Mission::parse(MISSION).unwrap();
+        let at = nav(10.0, 88.0, 0.0, 90.0);
+        let auv2 = SharedState {
+            src: 1,
+            seq: 100,
+            t_fix_s: 10.0,
+            pos: Point::new(108.0, 30.0),
+            heading: 90f64.to_radians(),
+            speed_mps: 1.5,
+            frame_angle: 90f64.to_radians(),
+        };
+        let auv1 = SharedState {
+            src: 0,
+            pos: Point::new(100.0, 0.0),
+            speed_mps: 0.0,
+            ..auv2
+        };
+        let alone = Agent::new(&m, 2).step(10.0, &at, &[auv2]);
+        let near = Agent::new(&m, 2).step(10.0, &at, &[auv2, auv1]);
+        assert_eq!(near.formation, alone.formation, "it still follows auv2");
+        assert!(
+            near.setpoint.speed_mps < alone.setpoint.speed_mps,
+            "{} < {}",
+            near.setpoint.speed_mps,
+            alone.setpoint.speed_mps
+        );
+        // 40 m away: not a bit of difference.
+        let far = nav(10.0, 60.0, 0.0, 90.0);
+        let alone = Agent::new(&m, 2).step(10.0, &far, &[auv2]);
+        let near = Agent::new(&m, 2).step(10.0, &far, &[auv2, auv1]);
+        assert_eq!(near.setpoint, alone.setpoint);
     }
 
     #[test]

@@ -5,5 +5,6 @@
 pub mod agent;
 pub mod guidance;
 pub mod predictor;
+pub mod separation;
 
 pub use agent::{Agent, FormationView, Output};

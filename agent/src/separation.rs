@@ -1,0 +1,578 @@
+//! Separation keeping: every vehicle keeps clear of the predicted positions of every
+//! other vehicle it hears (not only its leader), with its own navigation, by bending
+//! the heading and speed its guidance asked for. Pure: the states heard, the
+//! navigation and `now` in, a heading and a speed out.
+//!
+//! **What it knows.** The newest state heard from each vehicle of the mission (one per
+//! vehicle), forgotten once older than `link.max_age_s` (no older one is taken on
+//! arrival either).
+//!
+//! **Where it thinks they are.** Every vehicle reads the same mission file, so it
+//! predicts each neighbour as that neighbour's own guidance would move it: a top leader
+//! along its waypoint plan from its last state (as the `plan` predictor does); a
+//! follower towards its slot, the slot placed by the follower's own predictor on the
+//! newest state of *its* leader (or on this vehicle's own navigation when it is that
+//! leader), the error it had at its fix closing at its guidance's largest speed
+//! correction (`speed_gain * pi / 2`, 1.5 m/s with the paper's gains). A follower whose
+//! leader is not heard is dead-reckoned on its broadcast heading and speed.
+//!
+//! **The margin.** A prediction is uncertain, more so the older it is: the margin kept
+//! from it is `min_separation_m + DR_UNCERTAINTY * speed * age`, the inflation capped at
+//! `min_separation_m`, so an old estimate widens the berth to at most twice the
+//! separation and never pushes a vehicle out of a formation laid out with room. A
+//! vehicle may also have moved slower than predicted (a follower ahead of its slot
+//! stops): the whole segment from where it was heard to where it is predicted is kept
+//! clear too, as a vehicle that might be anywhere on it.
+//!
+//! **Right of way.** The vehicle later in the mission's list gives way: it keeps the
+//! margin above from the vehicles before it. The one before it stands on: it keeps only
+//! `STAND_ON_FRACTION` of `min_separation_m` from vehicles after it, a last-moment
+//! action. So a leader is not disturbed by its formation unless a follower is about to
+//! hit it, and what a stand-on vehicle does is what the give-way vehicle predicts (its
+//! guidance), not a manoeuvre of its own that no one can see for a whole period.
+//!
+//! **The correction** is a limit on how fast the vehicle may close on each predicted
+//! neighbour: `push_mps * (d - margin) / band` at distance `d`, with `band =
+//! BAND_FRACTION * min_separation_m` (closer than the margin the limit is negative: it
+//! must open the distance, at up to `push_mps`, the mission speed of its formation).
+//! Guidance's velocity is changed by the least amount that meets every limit (two
+//! passes over the neighbours), and the speed is limited along where the vehicle points
+//! now as well, so one still turning away is not driven on towards the other. A limit
+//! is continuous in the distance and in the velocity, so the correction blends in and
+//! out without chattering; far away no limit binds and the heading and speed pass
+//! through exactly as guidance gave them.
+
+use shoal_core::geometry::{from_leader_frame, wrap_2pi};
+use shoal_core::mission::{Guidance, Mission, PredictorKind, Role};
+use shoal_core::state::{Nav, SharedState};
+use shoal_core::Point;
+use std::f64::consts::{FRAC_PI_2, PI};
+
+use crate::predictor::{predict, LeaderPlan};
+
+/// How far a prediction may be off, as a fraction of the distance it was reckoned
+/// over: 0.1 is a heading error of about 6°, or a speed error of 10 %.
+pub const DR_UNCERTAINTY: f64 = 0.1;
+
+/// The distance over which the closing limit grows from zero (at the margin) to the
+/// mission speed, as a fraction of `min_separation_m`.
+pub const BAND_FRACTION: f64 = 1.0;
+
+/// What a stand-on vehicle keeps from those that give way to it, as a fraction of
+/// `min_separation_m` (and of the band), without inflation.
+pub const STAND_ON_FRACTION: f64 = 0.5;
+
+/// How each vehicle of the mission moves, as every vehicle reads it from the file.
+#[derive(Debug, Clone)]
+enum Model {
+    /// A top leader and its waypoint plan.
+    Leader(LeaderPlan),
+    Follower {
+        leader: usize,
+        offset: (f64, f64),
+        predictor: PredictorKind,
+        /// The largest speed correction of its guidance (m/s): how fast it closes on
+        /// its slot.
+        closing_mps: f64,
+    },
+}
+
+/// This vehicle now, as its separation keeping sees itself: its navigation and the
+/// frame it broadcasts (where its own followers place their slots).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Own {
+    pub pos: Point,
+    /// m/s east, north.
+    pub vel: (f64, f64),
+    pub frame: f64,
+}
+
+impl Own {
+    pub fn new(nav: &Nav, frame: f64) -> Own {
+        Own {
+            pos: nav.pos,
+            vel: velocity(nav.heading, nav.speed_mps),
+            frame,
+        }
+    }
+}
+
+/// One neighbour as predicted at some `now`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Neighbour {
+    pub src: u16,
+    /// Where it is predicted to be.
+    pub pos: Point,
+    /// Its predicted velocity (m/s east, north).
+    pub vel: (f64, f64),
+    /// Where it was at its last state.
+    pub heard_at: Point,
+    /// The distance to keep from it (m).
+    pub margin_m: f64,
+    /// The distance over which the closing limit grows to the mission speed (m).
+    pub band_m: f64,
+}
+
+/// The newest state heard from each other vehicle of the mission (at most one each),
+/// and the separation kept from them.
+#[derive(Debug, Clone)]
+pub struct Separation {
+    me: u16,
+    min_m: f64,
+    /// Indexed by vehicle; `None` for itself and for vehicles not heard yet.
+    heard: Vec<Option<SharedState>>,
+    models: Vec<Model>,
+    /// A state older than this is forgotten (`link.max_age_s`).
+    forget_after_s: f64,
+    /// The speed at which it opens the distance from the closest neighbours.
+    push_mps: f64,
+}
+
+fn velocity(heading: f64, speed: f64) -> (f64, f64) {
+    (speed * heading.sin(), speed * heading.cos())
+}
+
+fn largest_correction(g: &Guidance) -> f64 {
+    match *g {
+        Guidance::Paper { speed_gain, .. } | Guidance::PaperImproved { speed_gain, .. } => {
+            speed_gain * PI / 2.0
+        }
+    }
+}
+
+impl Separation {
+    pub fn new(mission: &Mission, index: usize) -> Separation {
+        let models = mission
+            .vehicles
+            .iter()
+            .map(|v| match &v.role {
+                Role::Leader(l) => Model::Leader(LeaderPlan {
+                    spec: l.clone(),
+                    start: v.start.pos,
+                }),
+                Role::Follower(f) => Model::Follower {
+                    leader: f.leader_index,
+                    offset: f.offset,
+                    predictor: f.predictor,
+                    closing_mps: largest_correction(&f.guidance),
+                },
+            })
+            .collect();
+        Separation {
+            me: index as u16,
+            min_m: mission.safety.min_separation_m,
+            heard: vec![None; mission.vehicles.len()],
+            models,
+            forget_after_s: mission.link.max_age_s,
+            push_mps: mission.top_leader_speed(index),
+        }
+    }
+
+    /// Keeps `s` if it is newer than the state held from its sender; its own states and
+    /// senders outside the mission are ignored. Returns whether it was kept.
+    pub fn hear(&mut self, s: &SharedState) -> bool {
+        if s.src == self.me {
+            return false;
+        }
+        let Some(slot) = self.heard.get_mut(s.src as usize) else {
+            return false;
+        };
+        if slot.is_some_and(|h| s.t_fix_s <= h.t_fix_s) {
+            return false;
+        }
+        *slot = Some(*s);
+        true
+    }
+
+    /// The newest state held from vehicle `src`.
+    pub fn latest(&self, src: usize) -> Option<&SharedState> {
+        self.heard.get(src).and_then(Option::as_ref)
+    }
+
+    fn fresh(&self, src: usize, now: f64) -> Option<&SharedState> {
+        self.latest(src)
+            .filter(|s| now - s.t_fix_s <= self.forget_after_s)
+    }
+
+    /// Where a follower with `predictor` would place its leader `k` at time `t` (and
+    /// the frame there): this vehicle itself when it is `k`, else the newest state of
+    /// `k` advanced by that predictor (run back along its heading for a time before
+    /// that state). `None` when `k` is not heard.
+    fn leader_at(
+        &self,
+        k: usize,
+        predictor: PredictorKind,
+        t: f64,
+        now: f64,
+        me: &Own,
+    ) -> Option<(Point, f64)> {
+        if k == self.me as usize {
+            let dt = t - now;
+            return Some((
+                Point::new(me.pos.e + me.vel.0 * dt, me.pos.n + me.vel.1 * dt),
+                me.frame,
+            ));
+        }
+        let ks = self.fresh(k, now)?;
+        if t < ks.t_fix_s {
+            return Some((
+                ks.pos.advance(ks.heading, ks.speed_mps * (t - ks.t_fix_s)),
+                ks.frame_angle,
+            ));
+        }
+        let plan = match &self.models[k] {
+            Model::Leader(p) => Some(p),
+            Model::Follower { .. } => None,
+        };
+        let est = predict(predictor, plan, ks, t);
+        Some((est.pos, est.frame_angle))
+    }
+
+    /// Where the sender of `s` is predicted to be at `now`, and its velocity (see the
+    /// module's description).
+    pub fn predict(&self, s: &SharedState, now: f64, me: &Own) -> (Point, (f64, f64)) {
+        let age = (now - s.t_fix_s).max(0.0);
+        let dead_reckoned = (
+            s.pos.advance(s.heading, s.speed_mps * age),
+            velocity(s.heading, s.speed_mps),
+        );
+        match self.models.get(s.src as usize) {
+            Some(Model::Leader(plan)) => {
+                let est = predict(PredictorKind::Plan, Some(plan), s, now);
+                (est.pos, velocity(est.frame_angle, s.speed_mps))
+            }
+            Some(&Model::Follower {
+                leader,
+                offset,
+                predictor,
+                closing_mps,
+            }) => {
+                let (Some(then), Some(at_now), Some(soon)) = (
+                    self.leader_at(leader, predictor, s.t_fix_s, now, me),
+                    self.leader_at(leader, predictor, now, now, me),
+                    self.leader_at(leader, predictor, now + 1.0, now, me),
+                ) else {
+                    return dead_reckoned;
+                };
+                let slot =
+                    |(p, frame): (Point, f64)| from_leader_frame(p, frame, offset.0, offset.1);
+                let (slot_then, slot_now, slot_soon) = (slot(then), slot(at_now), slot(soon));
+                // The error it had at its fix, closing at its largest correction.
+                let (ee, en) = (s.pos.e - slot_then.e, s.pos.n - slot_then.n);
+                let err = ee.hypot(en);
+                let left = if err > 1e-9 {
+                    (1.0 - closing_mps * age / err).max(0.0)
+                } else {
+                    0.0
+                };
+                let pos = Point::new(slot_now.e + ee * left, slot_now.n + en * left);
+                let mut vel = (slot_soon.e - slot_now.e, slot_soon.n - slot_now.n);
+                if left > 0.0 {
+                    vel.0 -= closing_mps * ee / err;
+                    vel.1 -= closing_mps * en / err;
+                }
+                (pos, vel)
+            }
+            None => dead_reckoned,
+        }
+    }
+
+    /// Every neighbour heard within `link.max_age_s`, predicted to `now`, with the
+    /// margin this vehicle keeps from it.
+    pub fn neighbours<'a>(&'a self, now: f64, me: &'a Own) -> impl Iterator<Item = Neighbour> + 'a {
+        let band = BAND_FRACTION * self.min_m;
+        self.heard
+            .iter()
+            .flatten()
+            .filter(move |s| now - s.t_fix_s <= self.forget_after_s)
+            .map(move |s| {
+                let (pos, vel) = self.predict(s, now, me);
+                let age = (now - s.t_fix_s).max(0.0);
+                let (margin_m, band_m) = if s.src > self.me {
+                    // It gives way: stand on, with a last-moment margin.
+                    (STAND_ON_FRACTION * self.min_m, STAND_ON_FRACTION * band)
+                } else {
+                    let inflation = (DR_UNCERTAINTY * s.speed_mps * age).min(self.min_m);
+                    (self.min_m + inflation, band)
+                };
+                Neighbour {
+                    src: s.src,
+                    pos,
+                    vel,
+                    heard_at: s.pos,
+                    margin_m,
+                    band_m,
+                }
+            })
+    }
+
+    /// Guidance's `heading` and `speed` for a vehicle whose navigation is `nav` and
+    /// whose frame is `frame`, changed as little as keeps it clear of the neighbours
+    /// predicted at `now` (see the module's description). Exactly as given when no
+    /// closing limit binds.
+    pub fn keep_clear(
+        &self,
+        now: f64,
+        nav: &Nav,
+        frame: f64,
+        heading: f64,
+        speed: f64,
+    ) -> (f64, f64) {
+        if self.min_m <= 0.0 {
+            return (heading, speed);
+        }
+        let me = Own::new(nav, frame);
+        let own = nav.pos;
+        // Each limit: a point, its velocity, the margin and the band.
+        let mut limits: Vec<(Point, (f64, f64), f64, f64)> = Vec::new();
+        for nb in self.neighbours(now, &me) {
+            limits.push((nb.pos, nb.vel, nb.margin_m, nb.band_m));
+            // Anywhere from where it was heard to where it is predicted, standing.
+            let (se, sn) = (nb.pos.e - nb.heard_at.e, nb.pos.n - nb.heard_at.n);
+            let len2 = se * se + sn * sn;
+            let u = if len2 > 1e-12 {
+                (((own.e - nb.heard_at.e) * se + (own.n - nb.heard_at.n) * sn) / len2)
+                    .clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let on_segment = Point::new(nb.heard_at.e + u * se, nb.heard_at.n + u * sn);
+            limits.push((on_segment, (0.0, 0.0), nb.margin_m, nb.band_m));
+        }
+        // The direction away from a limit's point, and how fast it may be closed on.
+        let limit = |&(p, _, margin, band): &(Point, (f64, f64), f64, f64)| {
+            let (dx, dy) = (own.e - p.e, own.n - p.n);
+            let d = dx.hypot(dy);
+            let away = if d > 1e-9 {
+                (dx / d, dy / d)
+            } else {
+                // On top of it: away to starboard of the course.
+                let c = heading + FRAC_PI_2;
+                (c.sin(), c.cos())
+            };
+            (
+                away,
+                (self.push_mps * (d - margin) / band).max(-self.push_mps),
+            )
+        };
+        let (mut ve, mut vn) = velocity(heading, speed);
+        let mut bound = false;
+        for _ in 0..2 {
+            for l in &limits {
+                let (a, allowed) = limit(l);
+                let closing = -((ve - l.1 .0) * a.0 + (vn - l.1 .1) * a.1);
+                if closing > allowed {
+                    ve += (closing - allowed) * a.0;
+                    vn += (closing - allowed) * a.1;
+                    bound = true;
+                }
+            }
+        }
+        let (h, mut u) = if bound {
+            let u = ve.hypot(vn);
+            let h = if u > 1e-9 {
+                wrap_2pi(ve.atan2(vn))
+            } else {
+                heading
+            };
+            (h, u)
+        } else {
+            (heading, speed)
+        };
+        // Along where it points now: no faster than every limit allows.
+        let now_dir = (nav.heading.sin(), nav.heading.cos());
+        for l in &limits {
+            let (a, allowed) = limit(l);
+            let towards = -(now_dir.0 * a.0 + now_dir.1 * a.1);
+            if towards > 1e-9 {
+                let theirs = l.1 .0 * a.0 + l.1 .1 * a.1;
+                let most = ((allowed - theirs) / towards).max(0.0);
+                if u > most {
+                    u = most;
+                    bound = true;
+                }
+            }
+        }
+        if bound {
+            (h, u)
+        } else {
+            (heading, speed)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MISSION: &str = r#"
+name = "t"
+duration_s = 100.0
+[[vehicle]]
+id = "auv1"
+role = "leader"
+start = { e = 0.0, n = 0.0, heading_deg = 90.0 }
+speed_mps = 1.5
+waypoints = [[1000.0, 0.0]]
+[[vehicle]]
+id = "auv2"
+role = "follower"
+leader = "auv1"
+start = { e = -20.0, n = 30.0, heading_deg = 90.0 }
+offset = { x = -20.0, y = -30.0 }
+[[vehicle]]
+id = "auv3"
+role = "follower"
+leader = "auv1"
+start = { e = -20.0, n = -30.0, heading_deg = 90.0 }
+offset = { x = -20.0, y = 30.0 }
+"#;
+
+    fn mission(extra: &str) -> Mission {
+        Mission::parse(&format!("{MISSION}\n{extra}")).unwrap()
+    }
+
+    fn state(src: u16, t: f64, e: f64, n: f64, heading_deg: f64, speed: f64) -> SharedState {
+        SharedState {
+            src,
+            seq: 0,
+            t_fix_s: t,
+            pos: Point::new(e, n),
+            heading: heading_deg.to_radians(),
+            speed_mps: speed,
+            frame_angle: heading_deg.to_radians(),
+        }
+    }
+
+    fn nav(t: f64, e: f64, n: f64, heading_deg: f64, speed: f64) -> Nav {
+        Nav {
+            t_s: t,
+            pos: Point::new(e, n),
+            heading: heading_deg.to_radians(),
+            speed_mps: speed,
+        }
+    }
+
+    const EAST: f64 = PI / 2.0;
+
+    #[test]
+    fn one_state_per_vehicle_newest_only_never_its_own() {
+        let mut s = Separation::new(&mission(""), 1);
+        assert!(s.hear(&state(0, 10.0, 0.0, 0.0, 90.0, 1.5)));
+        assert!(!s.hear(&state(0, 10.0, 5.0, 0.0, 90.0, 1.5)), "not newer");
+        assert!(!s.hear(&state(0, 9.0, 5.0, 0.0, 90.0, 1.5)), "older");
+        assert!(s.hear(&state(0, 11.0, 1.5, 0.0, 90.0, 1.5)));
+        assert!(s.hear(&state(2, 3.0, -20.0, -30.0, 90.0, 1.5)));
+        assert!(!s.hear(&state(1, 12.0, 0.0, 0.0, 90.0, 1.5)), "its own");
+        assert!(
+            !s.hear(&state(7, 12.0, 0.0, 0.0, 90.0, 1.5)),
+            "no such vehicle"
+        );
+        assert_eq!(s.heard.len(), 3);
+        assert_eq!(s.latest(0).unwrap().t_fix_s, 11.0);
+        // Forgotten after link.max_age_s (60 s).
+        let me = Own::new(&nav(0.0, 0.0, 0.0, 90.0, 1.5), EAST);
+        assert_eq!(s.neighbours(63.0, &me).count(), 2);
+        assert_eq!(s.neighbours(64.0, &me).count(), 1);
+        assert_eq!(s.neighbours(72.0, &me).count(), 0);
+    }
+
+    #[test]
+    fn nobody_close_changes_nothing_not_a_bit() {
+        let mut s = Separation::new(&mission(""), 1);
+        s.hear(&state(0, 0.0, 0.0, 0.0, 90.0, 1.5));
+        s.hear(&state(2, 0.0, -20.0, -30.0, 90.0, 1.5));
+        for (h, u) in [(1.234_567_891, 1.5), (0.1, 3.0), (6.2, 0.0)] {
+            let out = s.keep_clear(1.0, &nav(1.0, -20.0, 30.0, 90.0, 1.5), EAST, h, u);
+            assert_eq!(out, (h, u));
+        }
+        // min_separation_m = 0: never acts, even on top of another.
+        let mut s = Separation::new(&mission("[safety]\nmin_separation_m = 0.0"), 1);
+        s.hear(&state(0, 0.0, 0.0, 0.0, 90.0, 1.5));
+        let out = s.keep_clear(0.0, &nav(0.0, 0.5, 0.0, 90.0, 1.5), EAST, EAST, 1.5);
+        assert_eq!(out, (EAST, 1.5));
+    }
+
+    #[test]
+    fn the_margin_grows_with_the_estimate_age_up_to_twice_the_separation() {
+        let mut s = Separation::new(&mission(""), 1);
+        s.hear(&state(0, 0.0, 0.0, 0.0, 90.0, 1.5));
+        let me = Own::new(&nav(0.0, -20.0, 30.0, 90.0, 1.5), EAST);
+        let margin = |t: f64| s.neighbours(t, &me).next().unwrap().margin_m;
+        assert_eq!(margin(0.0), 10.0);
+        assert!((margin(20.0) - 13.0).abs() < 1e-9, "0.1 * 1.5 m/s * 20 s");
+        assert_eq!(margin(59.0), 18.85);
+        // A stand-on vehicle keeps half the separation from one that gives way to it.
+        let mut l = Separation::new(&mission(""), 0);
+        l.hear(&state(1, 0.0, -20.0, 30.0, 90.0, 1.5));
+        let nb = l.neighbours(50.0, &me).next().unwrap();
+        assert_eq!((nb.margin_m, nb.band_m), (5.0, 5.0));
+    }
+
+    #[test]
+    fn a_neighbour_dead_ahead_slows_the_vehicle_one_abeam_turns_it_away() {
+        // auv3 (gives way) 15 m behind a leader that has stopped dead ahead of it.
+        let mut s = Separation::new(&mission(""), 2);
+        s.hear(&state(0, 10.0, 100.0, 0.0, 90.0, 0.0));
+        let (h, u) = s.keep_clear(10.0, &nav(10.0, 85.0, 0.0, 90.0, 1.5), EAST, EAST, 2.0);
+        // 5 m outside the margin: it may close at 1.5 * 5 / 10 = 0.75 m/s.
+        assert!((h - EAST).abs() < 1e-9, "{h}");
+        assert!((u - 0.75).abs() < 1e-9, "{u}");
+        // Inside the margin it does not go on towards it at all.
+        let (_, u) = s.keep_clear(10.0, &nav(10.0, 92.0, 0.0, 90.0, 1.5), EAST, EAST, 2.0);
+        assert_eq!(u, 0.0);
+        // Passing 11 m north of it, just outside the margin, with it ahead to starboard:
+        // it turns to port (away) and slows, never towards it.
+        let (h, u) = s.keep_clear(10.0, &nav(10.0, 97.0, 11.0, 90.0, 1.5), EAST, EAST, 1.5);
+        let turn = shoal_core::geometry::wrap_pi(h - EAST);
+        assert!(turn < -0.05, "turns to port, away: {}", turn.to_degrees());
+        assert!(u > 0.0 && u < 1.5, "{u}");
+        // Inside the margin and pointing partly towards it: it stops while it turns.
+        let (h, u) = s.keep_clear(10.0, &nav(10.0, 95.0, 8.0, 90.0, 1.5), EAST, EAST, 1.5);
+        assert!(
+            shoal_core::geometry::wrap_pi(h - EAST) < -0.1 && u == 0.0,
+            "{h} {u}"
+        );
+    }
+
+    #[test]
+    fn a_stand_on_vehicle_acts_only_at_the_last_moment() {
+        // The leader, with auv2 (gives way) 8 m ahead of it, stopped.
+        let mut l = Separation::new(&mission(""), 0);
+        l.hear(&state(1, 10.0, 108.0, 0.0, 90.0, 0.0));
+        let at = |e: f64| l.keep_clear(10.0, &nav(10.0, e, 0.0, 90.0, 1.5), EAST, EAST, 1.5);
+        // Half the separation (5 m) and half the band (5 m): it may close at its full
+        // 1.5 m/s from 10 m out.
+        assert_eq!(at(97.0), (EAST, 1.5), "11 m: as guidance said");
+        assert!((at(100.0).1 - 0.9).abs() < 1e-9, "8 m: 1.5 * 3 / 5 m/s");
+    }
+
+    #[test]
+    fn a_follower_is_predicted_to_close_on_its_slot_and_a_leader_to_keep_its_plan() {
+        let mut s = Separation::new(&mission(""), 2);
+        // The leader at (100, 0) at 10 s; auv2 heard at 10 s 30 m behind its slot.
+        s.hear(&state(0, 10.0, 100.0, 0.0, 90.0, 1.5));
+        let slot = Point::new(80.0, 30.0);
+        s.hear(&state(1, 10.0, 50.0, 30.0, 90.0, 1.5));
+        let me = Own::new(&nav(20.0, 0.0, -30.0, 90.0, 1.5), EAST);
+        let (p, v) = s.predict(s.latest(1).unwrap(), 20.0, &me);
+        // 10 s later the slot has moved 15 m east and the error closed by 15 m.
+        assert!(
+            (p.e - (slot.e + 15.0 - 15.0)).abs() < 1e-6 && (p.n - 30.0).abs() < 1e-6,
+            "{p:?}"
+        );
+        assert!(
+            (v.0 - 3.0).abs() < 1e-6,
+            "formation speed plus its correction: {v:?}"
+        );
+        // 30 s on, it is in its slot.
+        let (p, _) = s.predict(s.latest(1).unwrap(), 40.0, &me);
+        assert!((p.e - (slot.e + 45.0)).abs() < 1e-6, "{p:?}");
+        // The leader along its plan.
+        let (p, v) = s.predict(s.latest(0).unwrap(), 30.0, &me);
+        assert!(
+            (p.e - 130.0).abs() < 1e-6 && (v.0 - 1.5).abs() < 1e-9,
+            "{p:?} {v:?}"
+        );
+    }
+}
