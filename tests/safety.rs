@@ -1,10 +1,14 @@
 //! The safety envelope from outside, in `shoal sim`: the `[safety]` section is read and
 //! checked, and `summary.json`'s `safety` object reports what the run did (the true
 //! distances between vehicles, the time outside the geofence, lost followers, expired
-//! setpoints).
+//! setpoints); separation keeping holds every committed mission to its
+//! `min_separation_m`.
 
 use std::fs;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+
+use shoal_core::Mission;
 
 mod common;
 use common::*;
@@ -17,9 +21,15 @@ fn shoal(args: &[&str]) -> Output {
         .unwrap()
 }
 
-/// fig2-constrained's two vehicles with a `[safety]` section.
+/// fig2-constrained's two vehicles with a `[safety]` section instead of its own (which
+/// turns separation keeping off, as the paper has none).
 fn mission(safety: &str) -> String {
     let base = fs::read_to_string(root().join("configs/paper/fig2-constrained.toml")).unwrap();
+    let (from, to) = (
+        base.find("[safety]").unwrap(),
+        base.find("min_separation_m = 0.0\n").unwrap() + "min_separation_m = 0.0\n".len(),
+    );
+    let base = format!("{}{}", &base[..from], &base[to..]);
     // The key file is relative to the mission file: point at the committed one.
     let key = root().join("configs/keys/test.key");
     let base = base.replace(
@@ -52,7 +62,8 @@ fn the_summary_reports_distances_fence_time_lost_followers_and_expiries() {
     let sf = &sum["safety"];
     assert_eq!(sf["min_distance_pair"], serde_json::json!(["auv1", "auv2"]));
     let d = sf["min_distance_m"].as_f64().unwrap();
-    // The paper's mission brings the follower close to its leader in the turn.
+    // The follower comes closest to its leader in the turn, separation keeping (the
+    // default 10 m here) or not.
     assert!(d > 0.0 && d < 20.0, "{sf}");
     let t = sf["min_distance_t_s"].as_f64().unwrap();
     assert!((190.0..260.0).contains(&t), "closest in the turn: {sf}");
@@ -141,7 +152,9 @@ fn a_follower_lost_for_200_s_in_a_turn_holds_inside_the_fence_and_rejoins() {
     let lost = sf["lost"]["auv2"]["seconds"].as_f64().unwrap();
     assert!((150.0..170.0).contains(&lost), "{sf}");
     assert_eq!(sf["geofence_outside_s"], 0.0, "{sf}");
-    assert!(sf["min_distance_m"].as_f64().unwrap() >= 10.0, "{sf}");
+    let min_sep = min_separation("configs/safety/lost-in-turn.toml");
+    assert_eq!(min_sep, 10.0);
+    assert!(sf["min_distance_m"].as_f64().unwrap() >= min_sep, "{sf}");
     // It held: it moved little while lost, and it is back in its slot at the end.
     let trace = std::fs::read_to_string(out.join("trace.csv")).unwrap();
     let at = |t: &str| -> (f64, f64) {
@@ -158,4 +171,86 @@ fn a_follower_lost_for_200_s_in_a_turn_holds_inside_the_fence_and_rejoins() {
         "held near {a:?}, was at {b:?}"
     );
     assert!(sum["followers"]["auv2"]["final_error_m"].as_f64().unwrap() < 2.0);
+}
+
+/// `safety.min_separation_m` of a mission file, as shoal reads it.
+fn min_separation(file: &str) -> f64 {
+    let text = fs::read_to_string(root().join(file)).unwrap();
+    Mission::parse(&text)
+        .unwrap_or_else(|e| panic!("{file}: {e}"))
+        .safety
+        .min_separation_m
+}
+
+/// The smallest true distance between two vehicles over a `shoal sim` run of `mission`.
+fn min_distance(mission: &Path, out: &Path) -> f64 {
+    let o = shoal(&[
+        "sim",
+        mission.to_str().unwrap(),
+        "-q",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        o.status.success(),
+        "{}: {}",
+        mission.display(),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    summary(out)["safety"]["min_distance_m"].as_f64().unwrap()
+}
+
+fn missions(dir: &Path, found: &mut Vec<PathBuf>) {
+    for e in fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            missions(&p, found);
+        } else if p.extension().is_some_and(|x| x == "toml") {
+            found.push(p);
+        }
+    }
+}
+
+#[test]
+fn every_committed_mission_keeps_its_min_separation() {
+    let s = Scratch::new("safety-every");
+    let mut files = Vec::new();
+    missions(&root().join("configs"), &mut files);
+    files.sort();
+    assert!(files.len() >= 12, "{files:?}");
+    for (i, file) in files.iter().enumerate() {
+        let rel = file.strip_prefix(root()).unwrap().to_str().unwrap();
+        let min_sep = min_separation(rel);
+        let d = min_distance(file, &s.path(&format!("run{i}")));
+        assert!(
+            d >= min_sep,
+            "{rel}: two vehicles came within {d} m, closer than its min_separation_m ({min_sep} m)"
+        );
+    }
+}
+
+#[test]
+fn two_followers_given_the_same_slot_are_kept_apart() {
+    let s = Scratch::new("safety-same-slot");
+    let file = "configs/safety/same-slot.toml";
+    let min_sep = min_separation(file);
+    assert_eq!(min_sep, 10.0);
+    let kept = min_distance(&root().join(file), &s.path("kept"));
+    assert!(kept >= min_sep / 2.0, "kept {kept} m apart");
+    // The same mission with separation keeping off: they meet in the slot.
+    let key = root().join("configs/keys/test.key");
+    let off = fs::read_to_string(root().join(file))
+        .unwrap()
+        .replace("min_separation_m = 10.0", "min_separation_m = 0.0")
+        .replace(
+            "\"../keys/test.key\"",
+            &format!("{:?}", key.display().to_string()),
+        );
+    assert!(off.contains("min_separation_m = 0.0"));
+    fs::write(s.path("off.toml"), off).unwrap();
+    let apart = min_distance(&s.path("off.toml"), &s.path("off"));
+    assert!(
+        apart < min_sep / 2.0,
+        "without keeping they come within {apart} m (kept: {kept} m)"
+    );
 }

@@ -78,7 +78,7 @@ impl Default for VehicleModel {
     }
 }
 
-/// `[safety]`: no two vehicles closer than this (m).
+/// `[safety]`: no two vehicles closer than this (m); the agents keep it.
 pub const MIN_SEPARATION_M: f64 = 10.0;
 /// `[safety]`: mission seconds a `track` setpoint stays valid.
 pub const SETPOINT_TTL_S: f64 = 5.0;

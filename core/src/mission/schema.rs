@@ -99,7 +99,8 @@ pub struct Abort {
 pub struct SafetyConfig {
     /// The operating area, a polygon in metres east/north (`None`: no fence).
     pub geofence: Option<Vec<Point>>,
-    /// No two vehicles closer than this.
+    /// No two vehicles closer than this: every agent keeps clear of the vehicles it
+    /// hears by it (`shoal_agent::separation`); 0 turns the keeping off.
     pub min_separation_m: f64,
     /// Mission seconds a `track` setpoint is valid for; an autopilot drops an older one.
     pub setpoint_ttl_s: f64,
