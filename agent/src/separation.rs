@@ -32,9 +32,11 @@
 //! guidance), not a manoeuvre of its own that no one can see for a whole period.
 //!
 //! **The correction** is a limit on how fast the vehicle may close on each predicted
-//! neighbour: `push_mps * (d - margin) / band` at distance `d`, with `band =
-//! BAND_FRACTION * min_separation_m` (closer than the margin the limit is negative: it
-//! must open the distance, at up to `push_mps`, the mission speed of its formation).
+//! neighbour: `push_mps * (d - margin) / band` at distance `d` (closer than the margin
+//! the limit is negative: it must open the distance, at up to `push_mps`, the mission
+//! speed of its formation). The band is the larger of `min_separation_m` and the way
+//! the vehicle makes in `REACTION_S` at that speed: room to shed speed and turn, however
+//! small the separation asked for. `min_separation_m = 0` turns the keeping off.
 //! Guidance's velocity is changed by the least amount that meets every limit (two
 //! passes over the neighbours), and the speed is limited along where the vehicle points
 //! now as well, so one still turning away is not driven on towards the other. A limit
@@ -54,9 +56,11 @@ use crate::predictor::{predict, LeaderPlan};
 /// over: 0.1 is a heading error of about 6°, or a speed error of 10 %.
 pub const DR_UNCERTAINTY: f64 = 0.1;
 
-/// The distance over which the closing limit grows from zero (at the margin) to the
-/// mission speed, as a fraction of `min_separation_m`.
-pub const BAND_FRACTION: f64 = 1.0;
+/// The time (s) a vehicle is given to react: the distance over which the closing limit
+/// grows from zero (at the margin) to the mission speed is at least what it covers in
+/// this time at that speed (9 m at 1.5 m/s): about its surge lag (5 s) and a 30° turn
+/// (at 5 °/s). Larger separations get a band as wide as themselves.
+pub const REACTION_S: f64 = 6.0;
 
 /// What a stand-on vehicle keeps from those that give way to it, as a fraction of
 /// `min_separation_m` (and of the band), without inflation.
@@ -280,7 +284,7 @@ impl Separation {
     /// Every neighbour heard within `link.max_age_s`, predicted to `now`, with the
     /// margin this vehicle keeps from it.
     pub fn neighbours<'a>(&'a self, now: f64, me: &'a Own) -> impl Iterator<Item = Neighbour> + 'a {
-        let band = BAND_FRACTION * self.min_m;
+        let band = self.min_m.max(REACTION_S * self.push_mps);
         self.heard
             .iter()
             .flatten()
