@@ -130,7 +130,12 @@ pub struct Separation {
     forget_after_s: f64,
     /// The speed at which it opens the distance from the closest neighbours.
     push_mps: f64,
+    /// The closing limits of a step (kept to spare an allocation per step).
+    limits: Vec<Limit>,
 }
+
+/// A closing limit: a point, its velocity, the margin and the band.
+type Limit = (Point, (f64, f64), f64, f64);
 
 fn velocity(heading: f64, speed: f64) -> (f64, f64) {
     (speed * heading.sin(), speed * heading.cos())
@@ -169,6 +174,7 @@ impl Separation {
             models,
             forget_after_s: mission.link.max_age_s,
             push_mps: mission.top_leader_speed(index),
+            limits: Vec::with_capacity(2 * mission.vehicles.len()),
         }
     }
 
@@ -198,10 +204,10 @@ impl Separation {
             .filter(|s| now - s.t_fix_s <= self.forget_after_s)
     }
 
-    /// Where a follower with `predictor` would place its leader `k` at time `t` (and
-    /// the frame there): this vehicle itself when it is `k`, else the newest state of
-    /// `k` advanced by that predictor (run back along its heading for a time before
-    /// that state). `None` when `k` is not heard.
+    /// Where a follower with `predictor` would place its leader `k` at time `t`, the
+    /// frame there and the leader's velocity: this vehicle itself when it is `k`, else
+    /// the newest state of `k` advanced by that predictor (run back along its heading
+    /// for a time before that state). `None` when `k` is not heard.
     fn leader_at(
         &self,
         k: usize,
@@ -209,27 +215,32 @@ impl Separation {
         t: f64,
         now: f64,
         me: &Own,
-    ) -> Option<(Point, f64)> {
+    ) -> Option<(Point, f64, (f64, f64))> {
         if k == self.me as usize {
             let dt = t - now;
             return Some((
                 Point::new(me.pos.e + me.vel.0 * dt, me.pos.n + me.vel.1 * dt),
                 me.frame,
+                me.vel,
             ));
         }
         let ks = self.fresh(k, now)?;
+        let along_heading = velocity(ks.heading, ks.speed_mps);
         if t < ks.t_fix_s {
-            return Some((
-                ks.pos.advance(ks.heading, ks.speed_mps * (t - ks.t_fix_s)),
-                ks.frame_angle,
-            ));
+            let back = ks.pos.advance(ks.heading, ks.speed_mps * (t - ks.t_fix_s));
+            return Some((back, ks.frame_angle, along_heading));
         }
         let plan = match &self.models[k] {
             Model::Leader(p) => Some(p),
             Model::Follower { .. } => None,
         };
         let est = predict(predictor, plan, ks, t);
-        Some((est.pos, est.frame_angle))
+        let vel = match (predictor, plan) {
+            (PredictorKind::Hold, _) => (0.0, 0.0),
+            (PredictorKind::Plan, Some(_)) => velocity(est.frame_angle, ks.speed_mps),
+            _ => along_heading,
+        };
+        Some((est.pos, est.frame_angle, vel))
     }
 
     /// Where the sender of `s` is predicted to be at `now`, and its velocity (see the
@@ -251,16 +262,16 @@ impl Separation {
                 predictor,
                 closing_mps,
             }) => {
-                let (Some(then), Some(at_now), Some(soon)) = (
+                let (Some(then), Some(at_now)) = (
                     self.leader_at(leader, predictor, s.t_fix_s, now, me),
                     self.leader_at(leader, predictor, now, now, me),
-                    self.leader_at(leader, predictor, now + 1.0, now, me),
                 ) else {
                     return dead_reckoned;
                 };
-                let slot =
-                    |(p, frame): (Point, f64)| from_leader_frame(p, frame, offset.0, offset.1);
-                let (slot_then, slot_now, slot_soon) = (slot(then), slot(at_now), slot(soon));
+                let slot = |(p, frame, _): (Point, f64, (f64, f64))| {
+                    from_leader_frame(p, frame, offset.0, offset.1)
+                };
+                let (slot_then, slot_now) = (slot(then), slot(at_now));
                 // The error it had at its fix, closing at its largest correction.
                 let (ee, en) = (s.pos.e - slot_then.e, s.pos.n - slot_then.n);
                 let err = ee.hypot(en);
@@ -270,7 +281,8 @@ impl Separation {
                     0.0
                 };
                 let pos = Point::new(slot_now.e + ee * left, slot_now.n + en * left);
-                let mut vel = (slot_soon.e - slot_now.e, slot_soon.n - slot_now.n);
+                // The slot moves with its leader (a turning frame aside).
+                let mut vel = at_now.2;
                 if left > 0.0 {
                     vel.0 -= closing_mps * ee / err;
                     vel.1 -= closing_mps * en / err;
@@ -315,7 +327,7 @@ impl Separation {
     /// predicted at `now` (see the module's description). Exactly as given when no
     /// closing limit binds.
     pub fn keep_clear(
-        &self,
+        &mut self,
         now: f64,
         nav: &Nav,
         frame: f64,
@@ -327,8 +339,8 @@ impl Separation {
         }
         let me = Own::new(nav, frame);
         let own = nav.pos;
-        // Each limit: a point, its velocity, the margin and the band.
-        let mut limits: Vec<(Point, (f64, f64), f64, f64)> = Vec::new();
+        let mut limits = std::mem::take(&mut self.limits);
+        limits.clear();
         for nb in self.neighbours(now, &me) {
             limits.push((nb.pos, nb.vel, nb.margin_m, nb.band_m));
             // Anywhere from where it was heard to where it is predicted, standing.
@@ -344,7 +356,8 @@ impl Separation {
             limits.push((on_segment, (0.0, 0.0), nb.margin_m, nb.band_m));
         }
         // The direction away from a limit's point, and how fast it may be closed on.
-        let limit = |&(p, _, margin, band): &(Point, (f64, f64), f64, f64)| {
+        let push = self.push_mps;
+        let limit = |&(p, _, margin, band): &Limit| {
             let (dx, dy) = (own.e - p.e, own.n - p.n);
             let d = dx.hypot(dy);
             let away = if d > 1e-9 {
@@ -354,10 +367,7 @@ impl Separation {
                 let c = heading + FRAC_PI_2;
                 (c.sin(), c.cos())
             };
-            (
-                away,
-                (self.push_mps * (d - margin) / band).max(-self.push_mps),
-            )
+            (away, (push * (d - margin) / band).max(-push))
         };
         let (mut ve, mut vn) = velocity(heading, speed);
         let mut bound = false;
@@ -397,6 +407,7 @@ impl Separation {
                 }
             }
         }
+        self.limits = limits;
         if bound {
             (h, u)
         } else {
@@ -544,7 +555,7 @@ offset = { x = -20.0, y = 30.0 }
         // The leader, with auv2 (gives way) 8 m ahead of it, stopped.
         let mut l = Separation::new(&mission(""), 0);
         l.hear(&state(1, 10.0, 108.0, 0.0, 90.0, 0.0));
-        let at = |e: f64| l.keep_clear(10.0, &nav(10.0, e, 0.0, 90.0, 1.5), EAST, EAST, 1.5);
+        let mut at = |e: f64| l.keep_clear(10.0, &nav(10.0, e, 0.0, 90.0, 1.5), EAST, EAST, 1.5);
         // Half the separation (5 m) and half the band (5 m): it may close at its full
         // 1.5 m/s from 10 m out.
         assert_eq!(at(97.0), (EAST, 1.5), "11 m: as guidance said");
