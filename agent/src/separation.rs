@@ -134,8 +134,9 @@ pub struct Separation {
     limits: Vec<Limit>,
 }
 
-/// A closing limit: a point, its velocity, the margin and the band.
-type Limit = (Point, (f64, f64), f64, f64);
+/// A closing limit: the direction away from its point, how fast that point may be
+/// closed on, and the point's velocity.
+type Limit = ((f64, f64), f64, (f64, f64));
 
 fn velocity(heading: f64, speed: f64) -> (f64, f64) {
     (speed * heading.sin(), speed * heading.cos())
@@ -341,8 +342,22 @@ impl Separation {
         let own = nav.pos;
         let mut limits = std::mem::take(&mut self.limits);
         limits.clear();
+        // The direction away from a point, and how fast it may be closed on.
+        let push = self.push_mps;
+        let limit = |p: Point, vel: (f64, f64), margin: f64, band: f64| -> Limit {
+            let (dx, dy) = (own.e - p.e, own.n - p.n);
+            let d = dx.hypot(dy);
+            let away = if d > 1e-9 {
+                (dx / d, dy / d)
+            } else {
+                // On top of it: away to starboard of the course.
+                let c = heading + FRAC_PI_2;
+                (c.sin(), c.cos())
+            };
+            (away, (push * (d - margin) / band).max(-push), vel)
+        };
         for nb in self.neighbours(now, &me) {
-            limits.push((nb.pos, nb.vel, nb.margin_m, nb.band_m));
+            limits.push(limit(nb.pos, nb.vel, nb.margin_m, nb.band_m));
             // Anywhere from where it was heard to where it is predicted, standing.
             let (se, sn) = (nb.pos.e - nb.heard_at.e, nb.pos.n - nb.heard_at.n);
             let len2 = se * se + sn * sn;
@@ -353,28 +368,13 @@ impl Separation {
                 0.0
             };
             let on_segment = Point::new(nb.heard_at.e + u * se, nb.heard_at.n + u * sn);
-            limits.push((on_segment, (0.0, 0.0), nb.margin_m, nb.band_m));
+            limits.push(limit(on_segment, (0.0, 0.0), nb.margin_m, nb.band_m));
         }
-        // The direction away from a limit's point, and how fast it may be closed on.
-        let push = self.push_mps;
-        let limit = |&(p, _, margin, band): &Limit| {
-            let (dx, dy) = (own.e - p.e, own.n - p.n);
-            let d = dx.hypot(dy);
-            let away = if d > 1e-9 {
-                (dx / d, dy / d)
-            } else {
-                // On top of it: away to starboard of the course.
-                let c = heading + FRAC_PI_2;
-                (c.sin(), c.cos())
-            };
-            (away, (push * (d - margin) / band).max(-push))
-        };
         let (mut ve, mut vn) = velocity(heading, speed);
         let mut bound = false;
         for _ in 0..2 {
-            for l in &limits {
-                let (a, allowed) = limit(l);
-                let closing = -((ve - l.1 .0) * a.0 + (vn - l.1 .1) * a.1);
+            for &(a, allowed, vel) in &limits {
+                let closing = -((ve - vel.0) * a.0 + (vn - vel.1) * a.1);
                 if closing > allowed {
                     ve += (closing - allowed) * a.0;
                     vn += (closing - allowed) * a.1;
@@ -395,11 +395,10 @@ impl Separation {
         };
         // Along where it points now: no faster than every limit allows.
         let now_dir = (nav.heading.sin(), nav.heading.cos());
-        for l in &limits {
-            let (a, allowed) = limit(l);
+        for &(a, allowed, vel) in &limits {
             let towards = -(now_dir.0 * a.0 + now_dir.1 * a.1);
             if towards > 1e-9 {
-                let theirs = l.1 .0 * a.0 + l.1 .1 * a.1;
+                let theirs = vel.0 * a.0 + vel.1 * a.1;
                 let most = ((allowed - theirs) / towards).max(0.0);
                 if u > most {
                     u = most;
