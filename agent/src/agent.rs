@@ -5,14 +5,16 @@
 //! every vehicle it hears: its leader's to follow, everyone's to keep clear of
 //! (`crate::separation`).
 
-use shoal_core::geometry::{bearing, formation_error, inside_polygon};
+use shoal_core::geometry::{bearing, formation_error, from_leader_frame, inside_polygon};
 use shoal_core::mission::SafetyAction;
-use shoal_core::mission::{FollowerSpec, Mission, Role};
+use shoal_core::mission::{FollowerSpec, Guidance, Mission, PredictorKind, Role, Turns};
+use shoal_core::path::{leader_path, Path};
 use shoal_core::state::{Nav, Setpoint, SetpointMode, SharedState};
 use shoal_core::waypoint::WaypointTracker;
 use shoal_core::Point;
 
-use crate::guidance;
+use crate::estimator::{CurrentEstimate, MissionEstimator, SlotEstimate};
+use crate::guidance::{self, ShoalIntegral};
 use crate::predictor::{predict, LeaderPlan};
 use crate::progress::{Fix, Progress, RoleProgress};
 use crate::separation::Separation;
@@ -62,6 +64,13 @@ pub fn nav_stale_after_s(mission: &Mission) -> f64 {
     (NAV_STALE_PERIODS * mission.sim.control_period_s).max(mission.safety.setpoint_ttl_s)
 }
 
+/// A leader on its planned path (`turns = "formation"`): how far along the path from its
+/// progress it looks for its next position (m), how far ahead it takes the tangent (for
+/// the autopilot's lag, m), and the line of sight's lookahead across it (m).
+const PATH_WINDOW_M: f64 = 30.0;
+const PATH_LEAD_M: f64 = 3.0;
+const PATH_LOS_M: f64 = 10.0;
+
 /// How far ahead along its commanded heading a vehicle looks for the geofence (m): at
 /// 2.5 m/s and 5 °/s of turn, about the room it needs to turn back.
 pub const FENCE_LOOKAHEAD_M: f64 = 30.0;
@@ -73,6 +82,8 @@ enum Kind {
     Leader {
         tracker: WaypointTracker,
         speed_mps: f64,
+        /// With `turns = "formation"`: its planned path and its progress along it.
+        path: Option<(Path, f64)>,
     },
     Follower {
         spec: FollowerSpec,
@@ -84,6 +95,11 @@ enum Kind {
         hold_heading: Option<f64>,
         /// Where it was when it became lost (what `on_lost = "hold"` loiters around).
         lost_at: Option<Point>,
+        /// The `mission` predictor's filter.
+        estimator: Option<MissionEstimator>,
+        /// The `shoal` law's integral, and the vehicle's top speed.
+        integral: ShoalIntegral,
+        speed_max: f64,
     },
 }
 
@@ -120,6 +136,10 @@ pub struct Agent {
     clock_skew_s: f64,
     /// See [`nav_stale_after_s`].
     nav_stale_after_s: f64,
+    /// The water current, from its own navigation.
+    current: CurrentEstimate,
+    /// When it last stepped (for the `shoal` law's integral).
+    last_step_s: Option<f64>,
     rejected_states: u64,
     /// Told of an abort ([`Agent::abort`]), and the `on_end` setpoint it took at its
     /// first step after that, which every later step repeats.
@@ -149,6 +169,8 @@ impl Agent {
             Role::Leader(spec) => Kind::Leader {
                 tracker: WaypointTracker::new(spec, v.start.pos),
                 speed_mps: spec.speed_mps,
+                path: (spec.turns == Turns::Formation)
+                    .then(|| (leader_path(mission, index).expect("a leader"), 0.0)),
             },
             Role::Follower(spec) => Kind::Follower {
                 spec: spec.clone(),
@@ -162,6 +184,10 @@ impl Agent {
                 top_speed: mission.top_leader_speed(index),
                 hold_heading: None,
                 lost_at: None,
+                estimator: (spec.predictor == PredictorKind::Mission)
+                    .then(|| MissionEstimator::new(mission, index)),
+                integral: ShoalIntegral::default(),
+                speed_max: v.model.speed_max_mps,
             },
         };
         let mut a = Agent {
@@ -185,14 +211,26 @@ impl Agent {
             max_age_s: mission.link.max_age_s,
             clock_skew_s: mission.link.clock_skew_s,
             nav_stale_after_s: nav_stale_after_s(mission),
+            current: CurrentEstimate::default(),
+            last_step_s: None,
             rejected_states: 0,
             abort_asked: false,
             aborted: None,
         };
-        if let Kind::Leader { tracker, .. } = &a.kind {
-            a.frame_angle = tracker.course(v.start.pos);
-        }
+        a.frame_angle = a.leader_frame(v.start.pos);
         a
+    }
+
+    /// A leader's frame at `pos`: the bearing to its current waypoint, or on a planned
+    /// path its tangent at its progress (the last, for a follower).
+    fn leader_frame(&self, pos: Point) -> f64 {
+        match &self.kind {
+            Kind::Leader {
+                path: Some((p, s)), ..
+            } => p.at(*s).course,
+            Kind::Leader { tracker, .. } => tracker.course(pos),
+            Kind::Follower { .. } => self.frame_angle,
+        }
     }
 
     /// The agent of vehicle `index` built mid-mission at `now` from its navigation, so a
@@ -204,10 +242,25 @@ impl Agent {
     pub fn resume(mission: &Mission, index: usize, nav: &Nav) -> Agent {
         let mut a = Agent::new(mission, index);
         let v = &mission.vehicles[index];
-        if let (Kind::Leader { tracker, .. }, Role::Leader(spec)) = (&mut a.kind, &v.role) {
-            *tracker = WaypointTracker::resume(spec, v.start.pos, nav.pos);
-            a.frame_angle = tracker.course(nav.pos);
+        match (&mut a.kind, &v.role) {
+            (Kind::Leader { tracker, path, .. }, Role::Leader(spec)) => {
+                *tracker = WaypointTracker::resume(spec, v.start.pos, nav.pos);
+                if let Some((p, s)) = path {
+                    // Without its progress: the nearest point of the whole path.
+                    *s = p.project(nav.pos, 0.0, f64::INFINITY).0;
+                }
+            }
+            (
+                Kind::Follower {
+                    estimator: Some(e), ..
+                },
+                _,
+            ) => {
+                *e = MissionEstimator::resumed(mission, index, nav.t_s);
+            }
+            _ => {}
         }
+        a.frame_angle = a.leader_frame(nav.pos);
         a
     }
 
@@ -246,10 +299,14 @@ impl Agent {
                         format!("waypoint {next_waypoint} is beyond the plan's {len}")
                     })?;
                 tracker.update(nav.pos);
-                a.frame_angle = tracker.course(nav.pos);
             }
             (
-                Kind::Follower { spec, lost_at, .. },
+                Kind::Follower {
+                    spec,
+                    lost_at,
+                    estimator,
+                    ..
+                },
                 _,
                 RoleProgress::Follower {
                     leader_fix,
@@ -262,6 +319,10 @@ impl Agent {
                         return Err("its leader state is out of the codec's range".into());
                     }
                     a.separation.hear(&s);
+                    if let Some(e) = estimator {
+                        *e = MissionEstimator::resumed(mission, index, nav.t_s);
+                        e.fuse(&s, nav.t_s, &a.current);
+                    }
                 }
                 if let Some([e, n]) = *held {
                     if !(e.is_finite() && n.is_finite()) {
@@ -282,6 +343,23 @@ impl Agent {
                 return Err(format!("it is {theirs} progress, and {} is a {mine}", v.id));
             }
         }
+        // A leader on a planned path picks up its progress on the leg it was on: between
+        // the waypoint before and the one it was steering to.
+        if let Kind::Leader {
+            tracker,
+            path: Some((p, s)),
+            ..
+        } = &mut a.kind
+        {
+            let ws = p.waypoint_s();
+            let i = tracker.index();
+            let from = if i == 0 { 0.0 } else { ws[i - 1] };
+            let to = ws.get(i).copied().unwrap_or(p.end_s() + 1e5);
+            *s = p
+                .project(nav.pos, 0.5 * (from + to), 0.5 * (to - from) + 50.0)
+                .0;
+        }
+        a.frame_angle = a.leader_frame(nav.pos);
         Ok(a)
     }
 
@@ -289,6 +367,14 @@ impl Agent {
     /// a follower's last leader state and hold point.
     pub fn progress(&self) -> RoleProgress {
         match &self.kind {
+            Kind::Leader {
+                path: Some((p, s)),
+                tracker,
+                ..
+            } => RoleProgress::Leader {
+                next_waypoint: p.next_waypoint(*s),
+                waypoints: tracker.plan_len(),
+            },
             Kind::Leader { tracker, .. } => RoleProgress::Leader {
                 next_waypoint: tracker.index(),
                 waypoints: tracker.plan_len(),
@@ -322,7 +408,20 @@ impl Agent {
     /// its own, or one from outside the mission is ignored. Returns whether the state
     /// was taken.
     pub fn receive(&mut self, state: SharedState) -> bool {
-        self.separation.hear(&state)
+        let taken = self.separation.hear(&state);
+        if let (
+            true,
+            Kind::Follower {
+                estimator: Some(e), ..
+            },
+        ) = (taken, &mut self.kind)
+        {
+            // Fused at its time of fix (or at the filter's time, if that is later).
+            let at = e.time().max(state.t_fix_s);
+            e.predict(at, &self.current);
+            e.fuse(&state, at, &self.current);
+        }
+        taken
     }
 
     /// The newest state held from its leader (a follower's).
@@ -336,6 +435,15 @@ impl Agent {
     /// Age of the leader state in use at `now`: `None` before the first fix and once it
     /// is older than `leader_timeout_s` (lost: no state is in use). Never negative.
     pub fn estimate_age(&self, now: f64) -> Option<f64> {
+        if let Kind::Follower {
+            spec,
+            estimator: Some(e),
+            ..
+        } = &self.kind
+        {
+            let age = (now - e.last_fix_s?).max(0.0);
+            return (age <= spec.leader_timeout_s).then_some(age);
+        }
         match (&self.kind, self.leader_state()) {
             (Kind::Follower { spec, .. }, Some(s)) => {
                 let age = (now - s.t_fix_s).max(0.0);
@@ -366,12 +474,36 @@ impl Agent {
         let nav_stale = nav.t_s.is_nan() || now - self.nav_moved_at_s > self.nav_stale_after_s;
         let on_lost = self.on_lost;
         let last = self.leader_state();
+        self.current.update(nav);
+        let current = self.current.clone();
+        let dt = self.last_step_s.map_or(0.0, |t| (now - t).clamp(0.0, 1.0));
+        self.last_step_s = Some(now);
+        let me = self.index as usize;
         let (heading, speed, formation, lost, mode) = match &mut self.kind {
-            Kind::Leader { tracker, speed_mps } => {
+            Kind::Leader {
+                tracker,
+                speed_mps,
+                path,
+            } => {
                 tracker.update(nav.pos);
-                let c = tracker.course(nav.pos);
-                self.frame_angle = c;
-                (c, *speed_mps, None, false, SetpointMode::Track)
+                match path {
+                    Some((p, s)) => {
+                        // Line of sight on its planned path: the tangent a little ahead
+                        // (for the autopilot's lag), less the cross-track error over
+                        // 10 m, then crabbed into the current.
+                        let (ps, d) = p.project(nav.pos, *s, PATH_WINDOW_M);
+                        *s = ps;
+                        let c = p.at(ps + PATH_LEAD_M).course - (d / PATH_LOS_M).atan();
+                        self.frame_angle = p.at(ps).course;
+                        let h = current.crab_heading(c, *speed_mps);
+                        (h, *speed_mps, None, false, SetpointMode::Track)
+                    }
+                    None => {
+                        let c = tracker.course(nav.pos);
+                        self.frame_angle = c;
+                        (c, *speed_mps, None, false, SetpointMode::Track)
+                    }
+                }
             }
             Kind::Follower {
                 spec,
@@ -379,33 +511,98 @@ impl Agent {
                 top_speed,
                 hold_heading,
                 lost_at,
+                estimator,
+                integral,
+                speed_max,
             } => {
-                let fresh = last.filter(|s| now - s.t_fix_s <= spec.leader_timeout_s);
-                let lost = last.is_some() && fresh.is_none();
+                // The estimator, run on to now: a plan to steer by from the start.
+                let estimate = estimator.as_mut().map(|e| {
+                    e.predict(now, &current);
+                    let (_, sd) = e.progress();
+                    (
+                        e.slot(spec.leader_index, &current),
+                        e.slot(me, &current),
+                        e.last_fix_s,
+                        sd,
+                    )
+                });
+                let newest = match &estimate {
+                    Some((.., fix, _)) => *fix,
+                    None => last.map(|s| s.t_fix_s),
+                };
+                let fresh = newest.filter(|t| now - t <= spec.leader_timeout_s);
+                let lost = newest.is_some() && fresh.is_none();
                 // A lost follower told to continue keeps steering by its estimate.
-                let steer_by = fresh.or(last.filter(|_| on_lost == SafetyAction::Continue));
+                let steering = !lost || on_lost == SafetyAction::Continue;
                 if !lost {
                     *lost_at = None;
                 }
-                match steer_by {
-                    Some(s) => {
+                // Its leader's estimated state and its own slot.
+                let target: Option<(SlotEstimate, SlotEstimate, f64)> = match estimate {
+                    Some((leader, slot, fix, _)) if steering => {
+                        // Before the first fix its estimate is the plan's from the start.
+                        Some((leader, slot, (now - fix.unwrap_or(0.0)).max(0.0)))
+                    }
+                    Some(_) => None,
+                    None => last
+                        .filter(|_| fresh.is_some() || on_lost == SafetyAction::Continue)
+                        .map(|s| {
+                            let est = predict(spec.predictor, plan.as_ref(), &s, now);
+                            let vel = (
+                                est.speed_mps * est.frame_angle.sin(),
+                                est.speed_mps * est.frame_angle.cos(),
+                            );
+                            let leader = SlotEstimate {
+                                pos: est.pos,
+                                frame_angle: est.frame_angle,
+                                vel,
+                                speed_mps: est.speed_mps,
+                            };
+                            let slot = SlotEstimate {
+                                pos: from_leader_frame(
+                                    est.pos,
+                                    est.frame_angle,
+                                    spec.offset.0,
+                                    spec.offset.1,
+                                ),
+                                ..leader
+                            };
+                            (leader, slot, est.age_s)
+                        }),
+                };
+                match target {
+                    Some((leader, slot, age)) => {
                         *hold_heading = None;
-                        let est = predict(spec.predictor, plan.as_ref(), &s, now);
                         let (ex, ey) =
-                            formation_error(est.pos, est.frame_angle, spec.offset, nav.pos);
-                        let (h, u) = guidance::command(
-                            &spec.guidance,
-                            est.frame_angle,
-                            est.speed_mps,
-                            ex,
-                            ey,
-                        );
-                        self.frame_angle = est.frame_angle;
-                        self.reference = Some((est.frame_angle, est.speed_mps));
+                            formation_error(leader.pos, leader.frame_angle, spec.offset, nav.pos);
+                        let (h, u) = match spec.guidance {
+                            Guidance::Shoal {
+                                kp,
+                                ki,
+                                max_correction_mps,
+                            } => guidance::shoal_command(
+                                (kp, ki, max_correction_mps),
+                                &slot,
+                                nav.pos,
+                                current.c,
+                                integral,
+                                dt,
+                                *speed_max,
+                            ),
+                            _ => guidance::command(
+                                &spec.guidance,
+                                leader.frame_angle,
+                                leader.speed_mps,
+                                ex,
+                                ey,
+                            ),
+                        };
+                        self.frame_angle = leader.frame_angle;
+                        self.reference = Some((leader.frame_angle, leader.speed_mps));
                         let view = FormationView {
                             ex,
                             ey,
-                            estimate_age_s: est.age_s,
+                            estimate_age_s: age,
                         };
                         (h, u, Some(view), lost, SetpointMode::Track)
                     }
@@ -413,6 +610,7 @@ impl Agent {
                         // Lost (no state for leader_timeout_s): `on_lost`, until a fix
                         // returns. It has no frame to give its own followers.
                         self.reference = None;
+                        *integral = ShoalIntegral::default();
                         let mode = match on_lost {
                             SafetyAction::Stop => SetpointMode::Stop,
                             _ => SetpointMode::Hold(*lost_at.get_or_insert(nav.pos)),
@@ -526,6 +724,9 @@ impl Agent {
     /// nothing: `None`.
     pub fn broadcast(&self, tick: u64, now: f64, nav: &Nav) -> Option<SharedState> {
         let frame_angle = match &self.kind {
+            Kind::Leader {
+                path: Some((p, s)), ..
+            } => p.at(p.project(nav.pos, *s, PATH_WINDOW_M).0).course,
             Kind::Leader { tracker, .. } => {
                 // The waypoint it would switch to at this position, as `step` will.
                 let mut t = tracker.clone();

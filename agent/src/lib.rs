@@ -3,6 +3,7 @@
 //! out, with time passed in. No I/O, no async runtime, nothing of the simulated world.
 
 pub mod agent;
+pub mod estimator;
 pub mod guidance;
 pub mod predictor;
 pub mod progress;

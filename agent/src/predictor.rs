@@ -76,8 +76,12 @@ pub fn predict(
     let age = (now - s.t_fix_s).max(0.0);
     let (pos, frame_angle) = match (kind, plan) {
         (PredictorKind::Hold, _) => (s.pos, s.frame_angle),
-        (PredictorKind::Plan, Some(plan)) => plan.advance(s.pos, s.speed_mps * age),
-        (PredictorKind::DeadReckoning | PredictorKind::Plan, _) => {
+        // (The `mission` predictor is the agent's estimator; asked of here, for a
+        // neighbour's prediction, it is the plan's.)
+        (PredictorKind::Plan | PredictorKind::Mission, Some(plan)) => {
+            plan.advance(s.pos, s.speed_mps * age)
+        }
+        (PredictorKind::DeadReckoning | PredictorKind::Plan | PredictorKind::Mission, _) => {
             (s.pos.advance(s.heading, s.speed_mps * age), s.frame_angle)
         }
     };
@@ -135,6 +139,7 @@ mod tests {
                 speed_mps: 1.5,
                 waypoints: vec![Point::new(300.0, 0.0), Point::new(300.0, 400.0)],
                 arrival_radius_m: 5.0,
+                turns: shoal_core::mission::Turns::Waypoint,
             },
             start: Point::new(0.0, 0.0),
         };

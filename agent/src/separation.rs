@@ -147,6 +147,9 @@ fn largest_correction(g: &Guidance) -> f64 {
         Guidance::Paper { speed_gain, .. } | Guidance::PaperImproved { speed_gain, .. } => {
             speed_gain * PI / 2.0
         }
+        Guidance::Shoal {
+            max_correction_mps, ..
+        } => max_correction_mps,
     }
 }
 
@@ -238,7 +241,9 @@ impl Separation {
         let est = predict(predictor, plan, ks, t);
         let vel = match (predictor, plan) {
             (PredictorKind::Hold, _) => (0.0, 0.0),
-            (PredictorKind::Plan, Some(_)) => velocity(est.frame_angle, ks.speed_mps),
+            (PredictorKind::Plan | PredictorKind::Mission, Some(_)) => {
+                velocity(est.frame_angle, ks.speed_mps)
+            }
             _ => along_heading,
         };
         Some((est.pos, est.frame_angle, vel))

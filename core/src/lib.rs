@@ -5,6 +5,7 @@
 pub mod bus;
 pub mod geometry;
 pub mod mission;
+pub mod path;
 pub mod record;
 pub mod recorder;
 pub mod seed;

@@ -8,7 +8,8 @@ use std::fmt::Write as _;
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{formation_error, from_leader_frame, rad_to_compass_deg, Point};
-use crate::mission::{ChannelKind, MacKind, Mission, Role, SafetyAction};
+use crate::mission::{ChannelKind, MacKind, Mission, Role, SafetyAction, Turns};
+use crate::path::leader_path;
 use crate::topics::ModeName;
 use crate::waypoint::WaypointTracker;
 
@@ -256,6 +257,22 @@ impl RunLog {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FollowerMetrics {
     pub leader: String,
+    pub rms_ex_m: f64,
+    pub rms_ey_m: f64,
+    pub rms_error_m: f64,
+    pub max_error_m: f64,
+    pub p95_error_m: f64,
+    pub final_error_m: f64,
+    /// The same errors with the slot in its own leader's true heading frame (the
+    /// offset rotated by the heading the leader's navigation reports), not the paper's
+    /// frame: what an observer of the formation sees, and what does not jump at a
+    /// waypoint switch.
+    pub heading_frame: FrameMetrics,
+}
+
+/// A follower's errors against one definition of its slot, after `settle_s`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FrameMetrics {
     pub rms_ex_m: f64,
     pub rms_ey_m: f64,
     pub rms_error_m: f64,
@@ -511,14 +528,30 @@ fn round4(x: f64) -> f64 {
 }
 
 /// Computes every follower's true errors (against the true state of its leader, in the
-/// true frame: the top leader's true bearing to its current waypoint) and the summary.
+/// true frame: the top leader's true bearing to its current waypoint, or with `turns =
+/// "formation"` its planned path's tangent where it is along it; and in its leader's
+/// true heading frame) and the summary.
 pub fn analyse(mission: &Mission, log: &RunLog) -> Report {
     let n = mission.vehicles.len();
     let ticks = log.ticks();
     // The true frame angle of every top leader at every tick, from its true track.
     let mut frame: Vec<Vec<f64>> = vec![Vec::new(); n];
     for (i, v) in mission.vehicles.iter().enumerate() {
-        if let Role::Leader(spec) = &v.role {
+        let Role::Leader(spec) = &v.role else {
+            continue;
+        };
+        if spec.turns == Turns::Formation {
+            // A leader on its planned path: the path's tangent at its progress (the
+            // bearing to a waypoint its arcs pass wide of would never switch).
+            let path = leader_path(mission, i).expect("a leader");
+            let mut s = 0.0;
+            frame[i] = (0..ticks)
+                .map(|k| {
+                    s = path.project(log.sample(k, i).pos, s, 30.0).0;
+                    path.at(s).course
+                })
+                .collect();
+        } else {
             let mut tr = WaypointTracker::new(spec, v.start.pos);
             frame[i] = (0..ticks)
                 .map(|k| {
@@ -539,16 +572,21 @@ pub fn analyse(mission: &Mission, log: &RunLog) -> Report {
             vehicle: i,
             ..Default::default()
         };
+        let mut heading: Errors = (Vec::with_capacity(ticks), Vec::with_capacity(ticks));
         for (k, &th) in frame[top].iter().enumerate() {
-            let lp = log.sample(k, f.leader_index).pos;
-            let (ex, ey) = formation_error(lp, th, f.offset, log.sample(k, i).pos);
+            let l = log.sample(k, f.leader_index);
+            let (lp, me) = (l.pos, log.sample(k, i).pos);
+            let (hx, hy) = formation_error(lp, l.heading, f.offset, me);
+            heading.0.push(hx);
+            heading.1.push(hy);
+            let (ex, ey) = formation_error(lp, th, f.offset, me);
             s.t_s.push(mission.tick_time(k as u64));
             s.ex.push(ex);
             s.ey.push(ey);
             s.desired
                 .push(from_leader_frame(lp, th, f.offset.0, f.offset.1));
         }
-        followers.insert(v.id.clone(), metrics(mission, &s, &f.leader));
+        followers.insert(v.id.clone(), metrics(mission, &s, &f.leader, &heading));
         let mut link = count_link(log, f.leader_index as u16, i as u16);
         if mission.mac.kind == MacKind::Poll && mission.channel.kind == ChannelKind::Acoustic {
             link.requests = Some(count_requests(log, i as u16, f.leader_index as u16));
@@ -572,16 +610,40 @@ pub fn analyse(mission: &Mission, log: &RunLog) -> Report {
     }
 }
 
-fn metrics(mission: &Mission, s: &FollowerSeries, leader: &str) -> FollowerMetrics {
+fn metrics(
+    mission: &Mission,
+    s: &FollowerSeries,
+    leader: &str,
+    heading: &Errors,
+) -> FollowerMetrics {
+    let paper = frame_metrics(mission, &s.t_s, &s.ex, &s.ey);
+    FollowerMetrics {
+        leader: leader.to_string(),
+        rms_ex_m: paper.rms_ex_m,
+        rms_ey_m: paper.rms_ey_m,
+        rms_error_m: paper.rms_error_m,
+        max_error_m: paper.max_error_m,
+        p95_error_m: paper.p95_error_m,
+        final_error_m: paper.final_error_m,
+        heading_frame: frame_metrics(mission, &s.t_s, &heading.0, &heading.1),
+    }
+}
+
+/// A follower's errors `(ex, ey)` at every tick against one definition of its slot.
+type Errors = (Vec<f64>, Vec<f64>);
+
+/// RMS (per axis and of the distance), max, nearest-rank p95 and final error over the
+/// ticks at or after `settle_s`; the final one is the last tick's.
+fn frame_metrics(mission: &Mission, t_s: &[f64], ex: &[f64], ey: &[f64]) -> FrameMetrics {
     let settle = mission.metrics.settle_s;
     let (mut sx, mut sy, mut count) = (0.0, 0.0, 0usize);
     let mut errs = Vec::new();
-    for k in 0..s.t_s.len() {
-        if s.t_s[k] + 1e-9 >= settle {
-            sx += s.ex[k] * s.ex[k];
-            sy += s.ey[k] * s.ey[k];
+    for k in 0..t_s.len() {
+        if t_s[k] + 1e-9 >= settle {
+            sx += ex[k] * ex[k];
+            sy += ey[k] * ey[k];
             count += 1;
-            errs.push(s.ex[k].hypot(s.ey[k]));
+            errs.push(ex[k].hypot(ey[k]));
         }
     }
     let c = count.max(1) as f64;
@@ -592,15 +654,14 @@ fn metrics(mission: &Mission, s: &FollowerSeries, leader: &str) -> FollowerMetri
         // Nearest-rank percentile.
         errs[((0.95 * errs.len() as f64).ceil() as usize).clamp(1, errs.len()) - 1]
     };
-    let last = s.t_s.len().checked_sub(1);
-    FollowerMetrics {
-        leader: leader.to_string(),
+    let last = t_s.len().checked_sub(1);
+    FrameMetrics {
         rms_ex_m: round4((sx / c).sqrt()),
         rms_ey_m: round4((sy / c).sqrt()),
         rms_error_m: round4(((sx + sy) / c).sqrt()),
         max_error_m: round4(errs.last().copied().unwrap_or(0.0)),
         p95_error_m: round4(p95),
-        final_error_m: round4(last.map_or(0.0, |k| s.ex[k].hypot(s.ey[k]))),
+        final_error_m: round4(last.map_or(0.0, |k| ex[k].hypot(ey[k]))),
     }
 }
 

@@ -124,6 +124,7 @@ mod tests {
             speed_mps: 1.5,
             waypoints: vec![Point::new(300.0, 0.0), Point::new(300.0, 400.0)],
             arrival_radius_m: 5.0,
+            turns: crate::mission::Turns::Waypoint,
         }
     }
 
@@ -179,6 +180,7 @@ mod tests {
             speed_mps: 1.0,
             waypoints: vec![Point::new(100.0, 0.0), Point::new(100.0, 0.0)],
             arrival_radius_m: 5.0,
+            turns: crate::mission::Turns::Waypoint,
         };
         let mut t = WaypointTracker::new(&s, Point::new(0.0, 0.0));
         t.update(Point::new(100.0, 0.0));

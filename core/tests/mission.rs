@@ -445,7 +445,7 @@ fn the_plan_predictor_needs_a_leader_with_a_plan() {
 
 #[test]
 fn every_enum_name_is_shown_in_the_example() {
-    use shoal_core::mission::{Law, MacKind, RoleKind};
+    use shoal_core::mission::{Law, MacKind, RoleKind, Turns};
     let names = ChannelKind::NAMES
         .names
         .iter()
@@ -453,7 +453,8 @@ fn every_enum_name_is_shown_in_the_example() {
         .chain(MacKind::NAMES.names.iter().map(|n| n.0))
         .chain(RoleKind::NAMES.names.iter().map(|n| n.0))
         .chain(Law::NAMES.names.iter().map(|n| n.0))
-        .chain(PredictorKind::NAMES.names.iter().map(|n| n.0));
+        .chain(PredictorKind::NAMES.names.iter().map(|n| n.0))
+        .chain(Turns::NAMES.names.iter().map(|n| n.0));
     for n in names {
         assert!(
             EXAMPLE.contains(&format!("\"{n}\"")),
@@ -462,7 +463,7 @@ fn every_enum_name_is_shown_in_the_example() {
     }
     assert_eq!(
         PredictorKind::NAMES.unknown("kalman"),
-        "unknown predictor \"kalman\" (expected \"hold\", \"dead-reckoning\" or \"plan\")"
+        "unknown predictor \"kalman\" (expected \"hold\", \"dead-reckoning\", \"plan\" or \"mission\")"
     );
     assert_eq!(PredictorKind::Plan.name(), "plan");
     assert_eq!(Law::NAMES.parse("paper-improved"), Some(Law::PaperImproved));

@@ -1,7 +1,7 @@
 //! Every default of an optional mission field, in one place: `parse.rs` reads them and
 //! `example.toml` (printed by `shoal --example`) writes them out, which a test checks.
 
-use super::schema::{ChannelKind, Law, MacKind, PredictorKind, SafetyAction, VehicleModel};
+use super::schema::{ChannelKind, Law, MacKind, PredictorKind, SafetyAction, Turns, VehicleModel};
 
 pub const SEED: u64 = 1;
 pub const DT_S: f64 = 0.05;
@@ -27,6 +27,13 @@ pub const LOOKAHEAD_M: f64 = 10.0;
 pub const SPEED_GAIN: f64 = 3.0 / std::f64::consts::PI;
 pub const KC: f64 = 15.0;
 pub const KA: f64 = 5.0;
+/// The `shoal` law: a 12 s time constant on the position error, a slow integral for
+/// what the current estimate leaves, the correction at most 1 m/s.
+pub const SHOAL_KP: f64 = 0.08;
+pub const SHOAL_KI: f64 = 0.001;
+pub const SHOAL_MAX_CORRECTION_MPS: f64 = 1.0;
+/// The paper's turns, for missions that name none.
+pub const TURNS: Turns = Turns::Waypoint;
 pub const PREDICTOR: PredictorKind = PredictorKind::DeadReckoning;
 pub const LEADER_TIMEOUT_S: f64 = 120.0;
 /// The UWM2000's payload rate (Table I of the paper).

@@ -636,7 +636,7 @@ fn read_vehicle(i: usize, v: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<V
     let role_name = v.req_str("role", errs);
     let role = role_name.and_then(|r| RoleKind::NAMES.parse(r));
     let common = ["id", "role", "start", "model", "slot_offset_s"];
-    let leader_keys = ["speed_mps", "waypoints", "arrival_radius_m"];
+    let leader_keys = ["speed_mps", "waypoints", "arrival_radius_m", "turns"];
     let follower_keys = [
         "leader",
         "offset",
@@ -752,10 +752,12 @@ fn read_leader(v: &Obj, model: Option<&VehicleModel>, errs: &mut Errors) -> Opti
             );
         }
     }
+    let turns = pick(v, "turns", &Turns::NAMES, defaults::TURNS, errs);
     Some(LeaderSpec {
         speed_mps: speed?,
         waypoints: wps,
         arrival_radius_m: radius?,
+        turns: turns?,
     })
 }
 
@@ -854,6 +856,30 @@ fn read_guidance(v: &Obj, errs: &mut Errors) -> Option<Guidance> {
                 kc,
                 ka: ka?,
                 speed_gain: gain?,
+            })
+        }
+        Law::Shoal => {
+            g.allow_only(&["law", "kp", "ki", "max_correction_mps"], errs);
+            let kp = positive(
+                g.at("kp"),
+                g.f64("kp", errs).or(Some(defaults::SHOAL_KP)),
+                errs,
+            );
+            let ki = non_negative(
+                g.at("ki"),
+                g.f64("ki", errs).or(Some(defaults::SHOAL_KI)),
+                errs,
+            );
+            let max = positive(
+                g.at("max_correction_mps"),
+                g.f64("max_correction_mps", errs)
+                    .or(Some(defaults::SHOAL_MAX_CORRECTION_MPS)),
+                errs,
+            );
+            Some(Guidance::Shoal {
+                kp: kp?,
+                ki: ki?,
+                max_correction_mps: max?,
             })
         }
     }

@@ -292,6 +292,34 @@ pub struct LeaderSpec {
     pub speed_mps: f64,
     pub waypoints: Vec<Point>,
     pub arrival_radius_m: f64,
+    /// How it turns at a waypoint.
+    pub turns: Turns,
+}
+
+/// How a top leader turns at its waypoints (`turns` in the file).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Turns {
+    /// The paper's: steer straight at each waypoint, take the next one within the
+    /// arrival radius, and turn as fast as the vehicle does.
+    Waypoint,
+    /// shoal's: follow the plan with an arc at every waypoint, each wide enough that
+    /// every slot of its formation stays within its vehicle's speed and turn rate
+    /// (`shoal_core::path::formation_radius`).
+    Formation,
+}
+
+impl Turns {
+    pub const NAMES: NameTable<Turns> = NameTable {
+        what: "turns",
+        names: &[
+            ("waypoint", Turns::Waypoint),
+            ("formation", Turns::Formation),
+        ],
+    };
+
+    pub fn name(&self) -> &'static str {
+        Self::NAMES.name(*self)
+    }
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -312,6 +340,15 @@ pub enum Guidance {
     Paper { lookahead_m: f64, speed_gain: f64 },
     /// Section IV.C: lookahead `kc + ka * sgn(|ex| - |ey|)`.
     PaperImproved { kc: f64, ka: f64, speed_gain: f64 },
+    /// shoal's: track the slot as a moving point, its velocity fed forward, a
+    /// proportional and integral correction on the position error (`kp` 1/s, `ki`
+    /// 1/s^2, the correction at most `max_correction_mps`), the water current estimated
+    /// from the vehicle's own navigation taken out.
+    Shoal {
+        kp: f64,
+        ki: f64,
+        max_correction_mps: f64,
+    },
 }
 
 /// A guidance law without its gains: what `guidance.law` names in the file.
@@ -319,6 +356,7 @@ pub enum Guidance {
 pub enum Law {
     Paper,
     PaperImproved,
+    Shoal,
 }
 
 impl Law {
@@ -327,6 +365,7 @@ impl Law {
         names: &[
             ("paper", Law::Paper),
             ("paper-improved", Law::PaperImproved),
+            ("shoal", Law::Shoal),
         ],
     };
 
@@ -340,6 +379,7 @@ impl Guidance {
         match self {
             Guidance::Paper { .. } => Law::Paper,
             Guidance::PaperImproved { .. } => Law::PaperImproved,
+            Guidance::Shoal { .. } => Law::Shoal,
         }
     }
 
@@ -356,6 +396,11 @@ pub enum PredictorKind {
     /// same mission file), so a follower anticipates its leader's turns between fixes.
     /// Only for a follower of a top leader.
     Plan,
+    /// shoal's estimator: the top leader's progress along its planned path (arcs
+    /// included) and speed, a Kalman filter fed by every state heard from its
+    /// formation (each vehicle's slot is known from the mission), the formation frame
+    /// the path's tangent at that progress. At any depth, and before the first fix.
+    Mission,
 }
 
 impl PredictorKind {
@@ -365,6 +410,7 @@ impl PredictorKind {
             ("hold", PredictorKind::Hold),
             ("dead-reckoning", PredictorKind::DeadReckoning),
             ("plan", PredictorKind::Plan),
+            ("mission", PredictorKind::Mission),
         ],
     };
 
@@ -385,6 +431,18 @@ impl Mission {
             i = f.leader_index;
         }
         i
+    }
+
+    /// Vehicle `i`'s slot relative to its top leader: the offsets down its chain added
+    /// up, in one frame (`(0, 0)` for a top leader).
+    pub fn chain_offset(&self, mut i: usize) -> (f64, f64) {
+        let (mut x, mut y) = (0.0, 0.0);
+        while let Role::Follower(f) = &self.vehicles[i].role {
+            x += f.offset.0;
+            y += f.offset.1;
+            i = f.leader_index;
+        }
+        (x, y)
     }
 
     /// The mission speed of the top leader of vehicle `i`.

@@ -1,0 +1,432 @@
+//! shoal's estimation: the water current from a vehicle's own navigation, and the
+//! `mission` predictor, a Kalman filter on the top leader's progress along its planned
+//! path fed by every state heard from the formation.
+//!
+//! Every vehicle knows the mission: the top leader's plan (so its path, arcs included,
+//! [`shoal_core::path::leader_path`]) and every offset down every chain, so the slot of
+//! any vehicle `j` at the top leader's progress `s` is known:
+//! `N_j(s) = P(s) + d n(s) + R(phi(s)) O_j`, where `P` is the path, `n` its starboard
+//! normal, `d` the formation's offset across it, `O_j` the chain's offsets added up and
+//! `phi` the formation frame: the path's tangent, turned by the crab angle that the
+//! current asks of a vehicle holding that course. A state from `j` at `p_j` is then a
+//! measurement of `s`; the filter's state is `s` and a bias `b` on the progress rate
+//! `u cos(crab) + c . T(s) + b` (the leader's speed through the water and the current
+//! along the path). The current is the world's secret: each vehicle estimates it from
+//! its own navigation (ground track minus its way through the water).
+
+use nalgebra::{Matrix2, RowVector2, Vector2};
+use shoal_core::geometry::{bearing, from_leader_frame, Point};
+use shoal_core::mission::{Mission, Role};
+use shoal_core::path::{leader_path, Path};
+use shoal_core::state::{Nav, SharedState};
+
+/// How fast the current estimate follows its measurements (s).
+const CURRENT_TAU_S: f64 = 30.0;
+
+/// The water current seen from a vehicle's own navigation: the ground velocity from
+/// consecutive positions minus its way through the water (heading and speed), low-pass
+/// filtered.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CurrentEstimate {
+    last: Option<Nav>,
+    /// (m/s east, m/s north).
+    pub c: (f64, f64),
+}
+
+impl Default for CurrentEstimate {
+    fn default() -> Self {
+        Self {
+            last: None,
+            c: (0.0, 0.0),
+        }
+    }
+}
+
+impl CurrentEstimate {
+    pub fn update(&mut self, nav: &Nav) {
+        if let Some(l) = self.last {
+            let dt = nav.t_s - l.t_s;
+            if dt > 1e-6 && dt < 5.0 {
+                let (s0, c0) = l.heading.sin_cos();
+                let (s1, c1) = nav.heading.sin_cos();
+                let u = 0.5 * (l.speed_mps + nav.speed_mps);
+                let w = (0.5 * u * (s0 + s1), 0.5 * u * (c0 + c1));
+                let g = ((nav.pos.e - l.pos.e) / dt, (nav.pos.n - l.pos.n) / dt);
+                let a = (dt / CURRENT_TAU_S).min(1.0);
+                self.c.0 += a * (g.0 - w.0 - self.c.0);
+                self.c.1 += a * (g.1 - w.1 - self.c.1);
+            }
+        }
+        if self.last.is_none_or(|l| nav.t_s > l.t_s) {
+            self.last = Some(*nav);
+        }
+    }
+
+    /// Along and across (to starboard) compass `course`.
+    pub fn along_across(&self, course: f64) -> (f64, f64) {
+        let (s, c) = course.sin_cos();
+        (self.c.0 * s + self.c.1 * c, self.c.0 * c - self.c.1 * s)
+    }
+
+    /// The heading that makes good `course` at `speed` through the water: turned into
+    /// the current by the crab angle (none when the current is too strong to hold it).
+    pub fn crab_heading(&self, course: f64, speed: f64) -> f64 {
+        let (_, across) = self.along_across(course);
+        if speed <= 1e-6 || across.abs() >= speed {
+            return course;
+        }
+        course - (across / speed).asin()
+    }
+}
+
+/// One vehicle's estimate of where a moving point of the formation is: position, the
+/// frame angle there, its ground velocity, and the progress rate it comes from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SlotEstimate {
+    pub pos: Point,
+    pub frame_angle: f64,
+    pub vel: (f64, f64),
+    /// The formation's speed along the path (m/s).
+    pub speed_mps: f64,
+}
+
+/// Measurement noise of a position heard (m): the top leader is on its path; a
+/// follower may be a few metres off its slot.
+const SIGMA_LEADER_M: f64 = 1.0;
+const SIGMA_FOLLOWER_M: f64 = 4.0;
+/// Process noise: how fast the progress-rate bias may wander (m^2/s^3).
+const Q_RATE: f64 = 1e-4;
+/// The formation's offset across the path follows the top leader's states by this much.
+const CROSS_GAIN: f64 = 0.3;
+
+#[derive(Debug, Clone)]
+pub struct MissionEstimator {
+    path: Path,
+    top: usize,
+    /// Each vehicle's chain of offsets from the top leader down to it (`None`: not of
+    /// this formation; empty for the top leader).
+    chains: Vec<Option<Vec<(f64, f64)>>>,
+    /// The top leader's mission speed.
+    speed: f64,
+    /// `(s, b)` at time `t`, and its covariance.
+    x: Vector2<f64>,
+    p: Matrix2<f64>,
+    t: f64,
+    /// The formation's offset across the path, to starboard (m).
+    d: f64,
+    /// The time of the newest state fused.
+    pub last_fix_s: Option<f64>,
+}
+
+impl MissionEstimator {
+    /// The estimator of vehicle `me` (a follower) at the start of the mission: its top
+    /// leader at its start, at its mission speed.
+    pub fn new(mission: &Mission, me: usize) -> MissionEstimator {
+        let top = mission.top_leader(me);
+        let path = leader_path(mission, top).expect("a top leader has a path");
+        let speed = match &mission.vehicles[top].role {
+            Role::Leader(l) => l.speed_mps,
+            Role::Follower(_) => unreachable!("top_leader returns a leader"),
+        };
+        let chains = (0..mission.vehicles.len())
+            .map(|j| {
+                (mission.top_leader(j) == top).then(|| {
+                    let mut c = Vec::new();
+                    let mut i = j;
+                    while let Role::Follower(f) = &mission.vehicles[i].role {
+                        c.push(f.offset);
+                        i = f.leader_index;
+                    }
+                    c.reverse();
+                    c
+                })
+            })
+            .collect();
+        MissionEstimator {
+            path,
+            top,
+            chains,
+            speed,
+            x: Vector2::new(0.0, 0.0),
+            p: Matrix2::new(25.0, 0.0, 0.0, 0.04),
+            t: 0.0,
+            d: 0.0,
+            last_fix_s: None,
+        }
+    }
+
+    /// The estimator of a follower restarted mid-mission at `now`, before any state:
+    /// the top leader where its plan says it would be at its mission speed, with an
+    /// uncertainty that covers most of a lost leg (the first fix corrects it).
+    pub fn resumed(mission: &Mission, me: usize, now: f64) -> MissionEstimator {
+        let mut e = Self::new(mission, me);
+        e.x = Vector2::new(e.speed * now.max(0.0), 0.0);
+        e.p = Matrix2::new(200.0f64.powi(2), 0.0, 0.0, 0.04);
+        e.t = now;
+        e
+    }
+
+    /// The time the filter has been run on to.
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+
+    /// The progress along the path (m) and its standard deviation.
+    pub fn progress(&self) -> (f64, f64) {
+        (self.x[0], self.p[(0, 0)].max(0.0).sqrt())
+    }
+
+    /// The formation frame at progress `s`: the path's tangent turned by the crab angle.
+    fn frame(&self, s: f64, current: &CurrentEstimate) -> f64 {
+        current.crab_heading(self.path.at(s).course, self.speed)
+    }
+
+    /// The progress rate at `s` without the bias: the speed along the path of a vehicle
+    /// holding it through the current.
+    fn nominal_rate(&self, s: f64, current: &CurrentEstimate) -> f64 {
+        let (along, across) = current.along_across(self.path.at(s).course);
+        let cross = (across / self.speed).clamp(-1.0, 1.0);
+        (self.speed * (1.0 - cross * cross).sqrt() + along).max(0.0)
+    }
+
+    /// The top leader's point at progress `s`: on its path, `d` across it.
+    fn base(&self, s: f64) -> Point {
+        let pp = self.path.at(s);
+        let (sn, cs) = pp.course.sin_cos();
+        Point::new(pp.pos.e + self.d * cs, pp.pos.n - self.d * sn)
+    }
+
+    /// The slot of vehicle `j` at progress `s`, and its heading there: each slot down
+    /// the chain is its offset in its leader's heading frame, and a slot's heading is
+    /// the direction it moves in (from its neighbours `H` either side along the path),
+    /// crabbed into the current. (The top leader's is the path's tangent, crabbed.)
+    fn slot_at(&self, j: usize, s: f64, current: &CurrentEstimate) -> (Point, f64) {
+        const H: f64 = 0.5;
+        let chain = self.chains[j].as_deref().unwrap_or(&[]);
+        if chain.is_empty() {
+            return (self.base(s), self.frame(s, current));
+        }
+        // Points at s + k H for |k| <= depth: each level's headings need one more on
+        // each side, so the row shrinks by one at each end per level.
+        let k = chain.len() as i64;
+        let mut pts: Vec<Point> = (-k..=k).map(|i| self.base(s + i as f64 * H)).collect();
+        let mut hd: Vec<f64> = (-k..=k)
+            .map(|i| self.frame(s + i as f64 * H, current))
+            .collect();
+        for (level, &(x, y)) in chain.iter().enumerate() {
+            let next: Vec<Point> = pts
+                .iter()
+                .zip(&hd)
+                .map(|(p, &h)| from_leader_frame(*p, h, x, y))
+                .collect();
+            if level + 1 == chain.len() {
+                let mid = next.len() / 2;
+                return (next[mid], hd[mid]);
+            }
+            hd = (1..next.len() - 1)
+                .map(|i| {
+                    let (a, b) = (next[i - 1], next[i + 1]);
+                    if a.distance(b) < 1e-9 {
+                        hd[i]
+                    } else {
+                        current.crab_heading(bearing(a, b), self.speed)
+                    }
+                })
+                .collect();
+            pts = next[1..next.len() - 1].to_vec();
+        }
+        unreachable!("the loop returns at the last level")
+    }
+
+    /// Runs the filter on to `now`.
+    pub fn predict(&mut self, now: f64, current: &CurrentEstimate) {
+        let dt = now - self.t;
+        if dt <= 0.0 {
+            return;
+        }
+        let rate = self.nominal_rate(self.x[0], current) + self.x[1];
+        self.x[0] += rate.max(0.0) * dt;
+        let f = Matrix2::new(1.0, dt, 0.0, 1.0);
+        let q = Q_RATE * Matrix2::new(dt.powi(3) / 3.0, dt.powi(2) / 2.0, dt.powi(2) / 2.0, dt);
+        self.p = f * self.p * f.transpose() + q;
+        self.t = now;
+    }
+
+    /// Fuses a state heard from vehicle `s.src` (the filter already run on to `now`):
+    /// its position, less its slot in the formation, is where the top leader's path
+    /// point was at its time of fix. States from outside the formation are ignored.
+    /// Returns whether it was fused.
+    pub fn fuse(&mut self, st: &SharedState, now: f64, current: &CurrentEstimate) -> bool {
+        let j = st.src as usize;
+        if self.chains.get(j).is_none_or(Option::is_none) {
+            return false;
+        }
+        let age = (now - st.t_fix_s).max(0.0);
+        let rate = self.nominal_rate(self.x[0], current) + self.x[1];
+        let sd = self.p[(0, 0)].max(0.0).sqrt();
+        let window = 30.0 + 4.0 * sd;
+        // Where along the path `j` was at its fix: fixed-point on the slot's rotation.
+        let mut s = self.x[0] - rate * age;
+        let mut cross = 0.0;
+        for _ in 0..3 {
+            // The path point that puts j's slot on j: p_j less the slot's place
+            // relative to its path point.
+            let pp = self.path.at(s).pos;
+            let (slot, _) = self.slot_at(j, s, current);
+            let q = Point::new(st.pos.e - (slot.e - pp.e), st.pos.n - (slot.n - pp.n));
+            (s, cross) = self.path.project(q, s, window);
+        }
+        let z = s + rate * age;
+        let sigma = if j == self.top {
+            SIGMA_LEADER_M
+        } else {
+            SIGMA_FOLLOWER_M
+        };
+        let h = RowVector2::new(1.0, 0.0);
+        let innovation = z - self.x[0];
+        let s_var = (h * self.p * h.transpose())[(0, 0)] + sigma * sigma;
+        let k = self.p * h.transpose() / s_var;
+        self.x += k * innovation;
+        self.p = (Matrix2::identity() - k * h) * self.p;
+        if j == self.top {
+            self.d += CROSS_GAIN * (cross - self.d);
+        }
+        self.last_fix_s = Some(self.last_fix_s.map_or(st.t_fix_s, |t| t.max(st.t_fix_s)));
+        true
+    }
+
+    /// Where vehicle `j`'s slot is now (after [`MissionEstimator::predict`]), with the
+    /// frame there and its ground velocity.
+    pub fn slot(&self, j: usize, current: &CurrentEstimate) -> SlotEstimate {
+        let s = self.x[0];
+        let rate = (self.nominal_rate(s, current) + self.x[1]).max(0.0);
+        let h = 0.5;
+        let (a, b) = (
+            self.slot_at(j, s - h, current).0,
+            self.slot_at(j, s + h, current).0,
+        );
+        let ds = if s - h < 0.0 { s + h } else { 2.0 * h };
+        let (pos, frame_angle) = self.slot_at(j, s, current);
+        SlotEstimate {
+            pos,
+            frame_angle,
+            vel: ((b.e - a.e) / ds * rate, (b.n - a.n) / ds * rate),
+            speed_mps: rate,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shoal_core::geometry::wrap_pi;
+
+    const MISSION: &str = r#"
+name = "t"
+duration_s = 600.0
+[[vehicle]]
+id = "auv1"
+role = "leader"
+start = { e = 0.0, n = 0.0, heading_deg = 90.0 }
+speed_mps = 1.5
+waypoints = [[300.0, 0.0], [300.0, 400.0]]
+turns = "formation"
+[[vehicle]]
+id = "auv2"
+role = "follower"
+leader = "auv1"
+start = { e = -20.0, n = 30.0, heading_deg = 90.0 }
+offset = { x = -20.0, y = -30.0 }
+predictor = "mission"
+[[vehicle]]
+id = "auv3"
+role = "follower"
+leader = "auv2"
+start = { e = -40.0, n = 60.0, heading_deg = 90.0 }
+offset = { x = -20.0, y = -30.0 }
+predictor = "mission"
+"#;
+
+    fn state(src: u16, t: f64, p: Point) -> SharedState {
+        SharedState {
+            src,
+            seq: 0,
+            t_fix_s: t,
+            pos: p,
+            heading: 0.0,
+            speed_mps: 1.5,
+            frame_angle: 0.0,
+        }
+    }
+
+    #[test]
+    fn the_current_is_ground_track_less_way_through_the_water() {
+        let mut c = CurrentEstimate::default();
+        // Heading north at 1.5 m/s, set 0.1 m/s east and 0.05 m/s south.
+        for k in 0..3000 {
+            let t = k as f64 * 0.1;
+            c.update(&Nav {
+                t_s: t,
+                pos: Point::new(0.1 * t, (1.5 - 0.05) * t),
+                heading: 0.0,
+                speed_mps: 1.5,
+            });
+        }
+        assert!(
+            (c.c.0 - 0.1).abs() < 1e-3 && (c.c.1 + 0.05).abs() < 1e-3,
+            "{:?}",
+            c.c
+        );
+        // Making good north against a set to the east: head a little west of north.
+        let h = c.crab_heading(0.0, 1.5);
+        assert!((wrap_pi(h) + (0.1f64 / 1.5).asin()).abs() < 1e-3, "{h}");
+    }
+
+    #[test]
+    fn a_state_from_any_depth_corrects_the_progress_and_the_slots_follow() {
+        let m = Mission::parse(MISSION).unwrap();
+        let cur = CurrentEstimate::default();
+        let mut e = MissionEstimator::new(&m, 2);
+        // 100 s in, the filter alone thinks the leader is 150 m along.
+        e.predict(100.0, &cur);
+        assert!((e.progress().0 - 150.0).abs() < 1e-9);
+        // auv2 (the first follower) reports from 10 m further on: its slot is 20 m
+        // behind and 30 m to port (north) of the leader.
+        let heard = state(1, 100.0, Point::new(160.0 - 20.0, 30.0));
+        assert!(e.fuse(&heard, 100.0, &cur));
+        let (s, sd) = e.progress();
+        assert!(s > 150.0 && s < 160.0, "{s}");
+        assert!(sd < 5.0, "{sd}");
+        // The top leader's own fix is trusted more.
+        e.fuse(&state(0, 100.0, Point::new(160.0, 0.0)), 100.0, &cur);
+        assert!((e.progress().0 - 160.0).abs() < 1.5, "{:?}", e.progress());
+        // auv3's slot: 40 m behind, 60 m to port of the leader's path point.
+        let s3 = e.slot(2, &cur);
+        let s0 = e.slot(0, &cur);
+        assert!((s3.pos.e - (s0.pos.e - 40.0)).abs() < 1e-6, "{s3:?} {s0:?}");
+        assert!((s3.pos.n - (s0.pos.n + 60.0)).abs() < 1e-6);
+        // Moving east with the formation, a little faster: the fixes said it was ahead.
+        assert!(
+            s3.vel.1.abs() < 1e-3 && (1.5..1.7).contains(&s3.vel.0),
+            "{s3:?}"
+        );
+        // A state from outside the formation is not fused.
+        assert!(!e.fuse(&state(7, 100.0, Point::new(0.0, 0.0)), 100.0, &cur));
+    }
+
+    #[test]
+    fn through_the_turn_the_slot_swings_with_the_path_without_a_jump() {
+        let m = Mission::parse(MISSION).unwrap();
+        let cur = CurrentEstimate::default();
+        let mut e = MissionEstimator::new(&m, 1);
+        let mut prev = e.slot(1, &cur).pos;
+        for k in 1..4000 {
+            e.predict(k as f64 * 0.1, &cur);
+            let q = e.slot(1, &cur);
+            // Never faster than the outer slot may go (with its margin), never a leap.
+            let step = q.pos.distance(prev);
+            assert!(step <= 0.1 * 2.25 + 1e-6, "at {k}: {step}");
+            prev = q.pos;
+        }
+    }
+}
