@@ -91,9 +91,12 @@ pub struct SlotEstimate {
 }
 
 /// Measurement noise of a position heard (m): the top leader is on its path; a
-/// follower may be a few metres off its slot.
+/// follower may be well off its slot, and every follower that lags pulls the estimate
+/// back, so the followers of a large formation must not outweigh its leader: their
+/// states count for little, and only when the innovation is within `GATE` deviations.
 const SIGMA_LEADER_M: f64 = 1.0;
-const SIGMA_FOLLOWER_M: f64 = 4.0;
+const SIGMA_FOLLOWER_M: f64 = 25.0;
+const GATE: f64 = 3.0;
 /// Process noise: how fast the progress-rate bias may wander (m^2/s^3).
 const Q_RATE: f64 = 1e-4;
 /// The formation's offset across the path follows the top leader's states by this much.
@@ -203,8 +206,14 @@ impl MissionEstimator {
     fn slot_at(&self, j: usize, s: f64, current: &CurrentEstimate) -> (Point, f64) {
         const H: f64 = 0.5;
         let chain = self.chains[j].as_deref().unwrap_or(&[]);
-        if chain.is_empty() {
-            return (self.base(s), self.frame(s, current));
+        let reach = (chain.len() + 1) as f64 * H;
+        if chain.is_empty() || self.path.straight(s - reach, s + reach) {
+            // On a straight stretch every heading down the chain is the leader's.
+            let phi = self.frame(s, current);
+            let (x, y) = chain
+                .iter()
+                .fold((0.0, 0.0), |(a, b), &(x, y)| (a + x, b + y));
+            return (from_leader_frame(self.base(s), phi, x, y), phi);
         }
         // Points at s + k H for |k| <= depth: each level's headings need one more on
         // each side, so the row shrinks by one at each end per level.
@@ -285,6 +294,9 @@ impl MissionEstimator {
         let h = RowVector2::new(1.0, 0.0);
         let innovation = z - self.x[0];
         let s_var = (h * self.p * h.transpose())[(0, 0)] + sigma * sigma;
+        if j != self.top && innovation.abs() > GATE * s_var.sqrt() {
+            return false;
+        }
         let k = self.p * h.transpose() / s_var;
         self.x += k * innovation;
         self.p = (Matrix2::identity() - k * h) * self.p;

@@ -196,6 +196,12 @@ impl Path {
         &self.pieces[i]
     }
 
+    /// Whether the path is one straight line from `a` to `b` (clamped to the start).
+    pub fn straight(&self, a: f64, b: f64) -> bool {
+        let p = self.piece(a.max(0.0));
+        matches!(p.seg, Seg::Line { .. }) && b <= p.s0 + p.len
+    }
+
     /// The point at `s` (clamped to the start before 0).
     pub fn at(&self, s: f64) -> PathPoint {
         let s = s.max(0.0);
