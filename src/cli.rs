@@ -11,8 +11,9 @@ use shoal_core::mission::EXAMPLE;
 
 use crate::error::Failure;
 use crate::link::{codec_for, load_mission};
-use crate::output::{check_run_dir, metrics_table, run_dir, write_run_dir};
-use crate::{bench, sim};
+use crate::output::{check_run_dir, metrics_table, run_dir, write_run_dir, MISSION_AS_RUN};
+use crate::set::{Base, Set};
+use crate::{bench, sim, sweep};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -41,9 +42,19 @@ enum Command {
     /// DIR (default runs/<name>/) and prints each follower's metrics. An existing DIR is
     /// replaced only if it is empty or an earlier run folder. Warnings (no key, a slot
     /// plan whose slots may overlap) go to stderr.
+    ///
+    /// `--set KEY=VALUE` changes the mission before it is validated: KEY is a dotted
+    /// path (`channel.loss_rate`, `sim.current`, `metrics.settle_s`), `vehicle.ID.KEY`
+    /// for the vehicle whose id is ID, `vehicle.*.KEY` for every vehicle that takes KEY;
+    /// VALUE is a TOML value, or else a string (`vehicle.auv2.predictor=plan`). With a
+    /// set, the run folder also holds mission-as-run.toml, the mission as run.
     Sim {
         /// The mission file (TOML).
         mission: PathBuf,
+        /// Change a field of the mission before it is validated (repeatable, applied in
+        /// order).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
         /// The run folder to write (default: runs/<mission name>/).
         #[arg(long, value_name = "DIR")]
         out: Option<PathBuf>,
@@ -54,6 +65,20 @@ enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// Run a mission over the cross product of field values and seeds, in parallel.
+    ///
+    /// `--set KEY=V1,V2,...` (repeatable; keys and values as for `shoal sim --set`)
+    /// times seeds BASE..BASE+N: every mission is validated before any run starts, then
+    /// the runs go on JOBS threads, with a progress bar on stderr when it is a terminal.
+    /// DIR (default runs/sweep-<name>/; replaced only if empty or an earlier sweep
+    /// folder) receives sweep.csv (a row per run and follower: the keys, seed,
+    /// follower, leader, every number of summary.json's followers.<id>, nested objects
+    /// flattened with dots, and safety.min_distance_m), summary.csv and summary.md (per
+    /// combination and follower: mean, p5 and p95 over the seeds of rms_error_m,
+    /// max_error_m and heading_frame.rms_error_m when present), sweep.svg (rms_error_m
+    /// against the first key, a line per value of the others) and sweep.json (the
+    /// inputs). The files are the same whatever JOBS is.
+    Sweep(sweep::SweepArgs),
     /// Validate mission files without running anything.
     ///
     /// Reads each MISSION as `shoal sim` would: the TOML, every field, the cross-vehicle
@@ -126,7 +151,7 @@ enum Command {
 
 /// What is worth a warning in a valid mission: no key, a slot plan whose slots may
 /// overlap, slots closer than the minimum separation.
-fn warnings(
+pub(crate) fn warnings(
     lm: &crate::link::LoadedMission,
     key_warning: Option<String>,
     codec: &shoal_gateway::Codec,
@@ -179,11 +204,31 @@ fn run(cli: Cli) -> Result<(), Failure> {
         )),
         Some(Command::Sim {
             mission,
+            sets,
             out,
             key,
             quiet,
         }) => {
-            let lm = load_mission(&mission).map_err(Failure::BadInput)?;
+            let lm = if sets.is_empty() {
+                load_mission(&mission).map_err(Failure::BadInput)?
+            } else {
+                let sets: Vec<Set> = sets
+                    .iter()
+                    .map(|s| Set::parse(s))
+                    .collect::<Result<_, _>>()
+                    .map_err(Failure::BadInput)?;
+                let file = mission.display();
+                let given: Vec<String> = sets.iter().map(Set::shown).collect();
+                let label = format!("{file} with {}", given.join(" "));
+                let header = format!(
+                    "# The mission as run by shoal sim: {label}\n\
+                     # (link.key_file is relative to that file's folder)\n"
+                );
+                Base::read(&mission)
+                    .map_err(Failure::BadInput)?
+                    .with(&sets, &header, &label)
+                    .map_err(|e| Failure::BadInput(e.join("\nerror: ")))?
+            };
             let m = &lm.mission;
             let (codec, key_warning) =
                 codec_for(&lm, key.as_deref(), 0).map_err(Failure::BadInput)?;
@@ -196,6 +241,11 @@ fn run(cli: Cli) -> Result<(), Failure> {
             let log = sim::run(m, &codec);
             let report = write_run_dir(&dir, m, &log)
                 .with_context(|| format!("writing the run folder {}", dir.display()))?;
+            if !sets.is_empty() {
+                let p = dir.join(MISSION_AS_RUN);
+                std::fs::write(&p, &lm.text)
+                    .with_context(|| format!("{}: cannot write", p.display()))?;
+            }
             if !quiet {
                 print!("{}", metrics_table(m, &report));
                 println!(
@@ -218,6 +268,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             }
         }
         Some(Command::Fleet { command }) => crate::fleet::run(command),
+        Some(Command::Sweep(a)) => sweep::run(a),
         Some(Command::Bench { mission, seconds }) => {
             let lm = load_mission(&mission).map_err(Failure::BadInput)?;
             if !seconds.is_finite() || seconds <= 0.0 {

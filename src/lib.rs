@@ -12,4 +12,6 @@ pub mod link;
 pub mod output;
 pub mod plots;
 pub mod runtime;
+pub mod set;
 pub mod sim;
+pub mod sweep;

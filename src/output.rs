@@ -20,6 +20,11 @@ pub const RUN_FILES: [&str; 5] = [
     "errors.svg",
 ];
 
+/// The mission as run, written into the run folder by `shoal sim --set` (and `shoal
+/// sweep --keep-runs`): the file with the sets applied, byte for byte the text that was
+/// run. An earlier run's copy is removed with the other run files.
+pub const MISSION_AS_RUN: &str = "mission-as-run.toml";
+
 /// The run folder for `mission`: `--out` if given, else `runs/<name>/`.
 pub fn run_dir(mission: &Mission, out: Option<&Path>) -> PathBuf {
     out.map(Path::to_path_buf)
@@ -59,11 +64,11 @@ pub fn write_run_dir(dir: &Path, mission: &Mission, log: &RunLog) -> Result<Repo
 }
 
 /// Makes `dir` ready for a new run: removes the files an earlier run wrote there (the
-/// run files, `logs/`, `tty/` and `state/`), creating `dir` if needed. Anything else in it is left
+/// run files, `mission-as-run.toml`, `logs/`, `tty/` and `state/`), creating `dir` if needed. Anything else in it is left
 /// alone: a mistyped `--out` must never wipe unrelated work.
 pub fn clear_run_dir(dir: &Path) -> Result<()> {
     fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
-    for f in RUN_FILES {
+    for f in RUN_FILES.iter().chain([&MISSION_AS_RUN]) {
         let p = dir.join(f);
         if p.exists() {
             fs::remove_file(&p).with_context(|| format!("{}: cannot remove", p.display()))?;

@@ -353,6 +353,132 @@ fn draw_panel(
     Ok(())
 }
 
+/// One line of the sweep plot: per x value (an index into the x values) the mean, p5
+/// and p95 of the metric.
+pub struct SweepLine {
+    pub label: String,
+    pub points: Vec<(usize, f64, f64, f64)>,
+}
+
+/// Renders `shoal sweep`'s plot (900x600) to `path`: each line's mean against the
+/// first swept key (its values at their numbers if all are numbers, else evenly spaced
+/// and named), with a p5-p95 band and error bars.
+pub fn sweep_svg(
+    path: &Path,
+    title: &str,
+    x_desc: &str,
+    x_labels: &[String],
+    x_numeric: Option<&[f64]>,
+    lines: &[SweepLine],
+) -> anyhow::Result<()> {
+    let svg = render_sweep(title, x_desc, x_labels, x_numeric, lines)
+        .with_context(|| format!("rendering sweep plot {}", path.display()))?;
+    std::fs::write(path, svg).with_context(|| format!("writing {}", path.display()))
+}
+
+fn render_sweep(
+    title: &str,
+    x_desc: &str,
+    x_labels: &[String],
+    x_numeric: Option<&[f64]>,
+    lines: &[SweepLine],
+) -> anyhow::Result<String> {
+    const SIZE: (u32, u32) = (900, 600);
+    let x_of = |i: usize| x_numeric.map_or(i as f64, |xs| xs[i]);
+    let (x0, x1) = match x_numeric {
+        Some(xs) => axis_range(bounds(xs.iter().copied())),
+        // Named values sit at 0, 1, ...; half a step of room on each side.
+        None => (-0.5, x_labels.len().max(1) as f64 - 0.5),
+    };
+    let ys = lines
+        .iter()
+        .flat_map(|l| l.points.iter())
+        .flat_map(|&(_, m, lo, hi)| [m, lo, hi])
+        .chain([0.0]);
+    let (y0, y1) = axis_range(bounds(ys));
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        let area = root.titled(title, (FONT, 20)).map_err(plot_err)?;
+        let mut chart = ChartBuilder::on(&area)
+            .margin(MARGIN_PX)
+            .x_label_area_size(50)
+            .y_label_area_size(70)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(plot_err)?;
+        let named = |v: &f64| {
+            let i = v.round();
+            if (v - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < x_labels.len() {
+                x_labels[i as usize].clone()
+            } else {
+                String::new()
+            }
+        };
+        let numeric = |v: &f64| tick_label(*v, x1 - x0);
+        let mut mesh = chart.configure_mesh();
+        if x_numeric.is_some() {
+            mesh.x_label_formatter(&numeric);
+        } else {
+            // Enough ticks that every whole position gets one; the others are blank.
+            mesh.x_labels(4 * x_labels.len() + 1)
+                .x_label_formatter(&named);
+        }
+        mesh.y_label_formatter(&|v| tick_label(*v, y1 - y0))
+            .x_desc(x_desc)
+            .y_desc("rms_error_m (m)")
+            .label_style((FONT, 13))
+            .axis_desc_style((FONT, LABEL_SIZE))
+            .light_line_style(BLACK.mix(0.05))
+            .bold_line_style(BLACK.mix(0.15))
+            .draw()
+            .map_err(plot_err)?;
+        for (k, l) in lines.iter().enumerate() {
+            let c = colour(k);
+            let mut pts: Vec<(f64, f64, f64, f64)> = l
+                .points
+                .iter()
+                .map(|&(i, m, lo, hi)| (x_of(i), m, lo, hi))
+                .filter(|p| {
+                    p.0.is_finite() && p.1.is_finite() && p.2.is_finite() && p.3.is_finite()
+                })
+                .collect();
+            pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+            if pts.len() > 1 {
+                let band: Vec<(f64, f64)> = pts
+                    .iter()
+                    .map(|p| (p.0, p.3))
+                    .chain(pts.iter().rev().map(|p| (p.0, p.2)))
+                    .collect();
+                chart
+                    .draw_series(std::iter::once(Polygon::new(band, c.mix(0.12).filled())))
+                    .map_err(plot_err)?;
+            }
+            let bar = c.mix(0.6).stroke_width(1);
+            chart
+                .draw_series(
+                    pts.iter()
+                        .map(|p| PathElement::new(vec![(p.0, p.2), (p.0, p.3)], bar)),
+                )
+                .map_err(plot_err)?;
+            let style = c.stroke_width(2);
+            chart
+                .draw_series(LineSeries::new(pts.iter().map(|p| (p.0, p.1)), style))
+                .map_err(plot_err)?
+                .label(l.label.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+            chart
+                .draw_series(pts.iter().map(|p| Circle::new((p.0, p.1), 3, c.filled())))
+                .map_err(plot_err)?;
+        }
+        if !lines.is_empty() {
+            draw_legend(&mut chart)?;
+        }
+        root.present().map_err(plot_err)?;
+    }
+    Ok(svg)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
