@@ -534,3 +534,88 @@ fn the_plan_predictor_beats_dead_reckoning_under_the_papers_constraints() {
     assert!(p < i + 2.0, "plan {p} against the ideal channel {i}");
     assert!(follower(&plan, "auv2", "final_error_m") < 0.5);
 }
+
+#[test]
+fn set_changes_the_mission_and_the_run_folder_records_it() {
+    let s = Scratch::new("set");
+    let cfg = "configs/paper/fig2-constrained.toml";
+    let plain = sim(cfg, &s.path("plain"));
+    assert!(!s.path("plain/mission-as-run.toml").exists());
+    let out = s.path("set");
+    let o = shoal(&[
+        "sim",
+        cfg,
+        "--set",
+        "channel.loss_rate=0.3",
+        "--set",
+        "channel.mean_burst=3",
+        "--set",
+        "vehicle.auv2.predictor=plan",
+        "--out",
+        out.to_str().unwrap(),
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let set: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_ne!(
+        follower(&set, "auv2", "rms_error_m"),
+        follower(&plain, "auv2", "rms_error_m")
+    );
+    // Frames were lost to bursts, which the file alone never loses.
+    assert!(
+        set["links"]["auv1->auv2"]["drops"]["burst"]
+            .as_u64()
+            .unwrap()
+            > 0
+    );
+    // The mission as run: the file with the sets, comments kept, and it is valid.
+    let run = fs::read_to_string(out.join("mission-as-run.toml")).unwrap();
+    assert!(
+        run.starts_with("# The mission as run by shoal sim: "),
+        "{run}"
+    );
+    assert!(run.contains("--set channel.loss_rate=0.3"), "{run}");
+    assert!(run.contains("loss_rate = 0.3"), "{run}");
+    assert!(run.contains("predictor = \"plan\""), "{run}");
+    assert!(run.contains("# the paper's D"), "{run}");
+    assert!(shoal_core::Mission::parse(&run).is_ok());
+    // A later run without --set leaves no stale copy behind.
+    sim(cfg, &out);
+    assert!(!out.join("mission-as-run.toml").exists());
+}
+
+#[test]
+fn a_bad_set_exits_2_names_the_set_and_writes_nothing() {
+    let s = Scratch::new("badset");
+    let cfg = "configs/paper/fig2-constrained.toml";
+    for (set, expected) in [
+        (
+            "channel.loss_rate=2",
+            "--set channel.loss_rate=2: channel.loss_rate: ",
+        ),
+        (
+            "vehicle.auv9.predictor=plan",
+            "--set vehicle.auv9.predictor=plan: vehicle.auv9: no vehicle",
+        ),
+        (
+            "chanel.loss_rate=0.1",
+            "--set chanel.loss_rate=0.1: chanel: unknown key",
+        ),
+        (
+            "channel.loss_rate",
+            "--set channel.loss_rate: expected KEY=VALUE",
+        ),
+    ] {
+        let out = s.path("out");
+        let o = shoal(&["sim", cfg, "--set", set, "--out", out.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{set}: {err}");
+        assert!(
+            err.contains(&format!("{cfg}: {expected}")) || err.contains(expected),
+            "{set}: {err}"
+        );
+        assert!(o.stdout.is_empty());
+        assert!(!out.exists(), "{set}: no run folder");
+    }
+}
