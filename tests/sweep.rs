@@ -420,3 +420,23 @@ fn bad_sets_exit_2_name_the_set_and_the_field_and_write_nothing() {
         2
     );
 }
+
+#[test]
+fn readme_sweep_table_matches_the_current_code() {
+    let s = Scratch::new("sweep-readme");
+    let readme = fs::read_to_string(root().join("README.md")).unwrap();
+    let command = "shoal sweep configs/paper/fig2-constrained.toml --set channel.loss_rate=0,0.1,0.3 --set channel.mean_burst=3 --seeds 20";
+    assert!(
+        readme.contains(&format!("`{command}`")),
+        "README names the command"
+    );
+    let out = s.path("sweep");
+    let mut args: Vec<&str> = command.split(' ').skip(1).collect();
+    args.extend(["-q", "--out", out.to_str().unwrap()]);
+    let o = shoal(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let md = fs::read_to_string(out.join("summary.md")).unwrap();
+    for line in md.lines() {
+        assert!(readme.contains(line), "README lacks {line}");
+    }
+}
