@@ -405,10 +405,12 @@ predictor = "mission"
         // auv2 (the first follower) reports from 10 m further on: its slot is 20 m
         // behind and 30 m to port (north) of the leader.
         let heard = state(1, 100.0, Point::new(160.0 - 20.0, 30.0));
+        let before = e.progress().1;
         assert!(e.fuse(&heard, 100.0, &cur));
         let (s, sd) = e.progress();
-        assert!(s > 150.0 && s < 160.0, "{s}");
-        assert!(sd < 5.0, "{sd}");
+        // A follower's state counts for little (it may be off its slot), but counts.
+        assert!(s > 150.0 && s < 155.0, "{s}");
+        assert!(sd < before, "{sd} {before}");
         // The top leader's own fix is trusted more.
         e.fuse(&state(0, 100.0, Point::new(160.0, 0.0)), 100.0, &cur);
         assert!((e.progress().0 - 160.0).abs() < 1.5, "{:?}", e.progress());
