@@ -1,0 +1,90 @@
+//! shoal's own methods against the paper's, in `shoal sim`, on the missions of
+//! `configs/beyond-paper/` (arcs for the formation, the `mission` estimator, the
+//! `shoal` law): the heading-frame errors of `summary.json` (the slot in its own
+//! leader's true heading frame, after `settle_s`).
+
+use std::fs;
+use std::process::Command;
+
+mod common;
+use common::*;
+
+/// `summary.json`'s followers of a `shoal sim` run of `mission`.
+fn followers(s: &Scratch, mission: &str) -> serde_json::Value {
+    let out = s.path(&mission.replace('/', "-"));
+    let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(["sim", mission, "-q", "--out", out.to_str().unwrap()])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    summary(&out)["followers"].clone()
+}
+
+fn hf(f: &serde_json::Value, id: &str, key: &str) -> f64 {
+    f[id]["heading_frame"][key].as_f64().unwrap()
+}
+
+#[test]
+fn fig2_with_shoals_methods_holds_metres_where_the_paper_law_is_off_by_tens() {
+    let s = Scratch::new("beyond-fig2");
+    let shoal = followers(&s, "configs/beyond-paper/fig2-constrained.toml");
+    let paper = followers(&s, "configs/paper/fig2-constrained.toml");
+    let (rms, max) = (
+        hf(&shoal, "auv2", "rms_error_m"),
+        hf(&shoal, "auv2", "max_error_m"),
+    );
+    assert!(rms <= 3.0 && max <= 12.0, "shoal: rms {rms} m, max {max} m");
+    let paper_rms = hf(&paper, "auv2", "rms_error_m");
+    assert!(
+        paper_rms > 10.0 * rms,
+        "paper {paper_rms} m against {rms} m"
+    );
+    let ideal = followers(&s, "configs/beyond-paper/fig2-ideal.toml");
+    let rms = hf(&ideal, "auv2", "rms_error_m");
+    assert!(rms <= 2.0, "ideal channel: rms {rms} m");
+}
+
+#[test]
+fn a_steady_cross_current_leaves_no_steady_error() {
+    let s = Scratch::new("beyond-current");
+    let file = "configs/beyond-paper/cross-current.toml";
+    // The mission's current is a cross current on its northbound leg.
+    let m = shoal_core::Mission::parse(&fs::read_to_string(root().join(file)).unwrap()).unwrap();
+    assert_eq!(m.sim.current, (0.1, 0.0));
+    let f = followers(&s, file);
+    for axis in ["rms_ex_m", "rms_ey_m"] {
+        let e = hf(&f, "auv2", axis);
+        assert!(e <= 0.5, "{axis}: {e} m");
+    }
+    // The paper's law on the same mission settles off its slot.
+    let paper = fs::read_to_string(root().join(file))
+        .unwrap()
+        .replace("law = \"shoal\"", "law = \"paper\"")
+        .replace("predictor = \"mission\"", "predictor = \"dead-reckoning\"")
+        .replace("turns = \"formation\"", "turns = \"waypoint\"")
+        .replace(
+            "\"../keys/test.key\"",
+            &format!(
+                "{:?}",
+                root().join("configs/keys/test.key").display().to_string()
+            ),
+        );
+    assert!(paper.contains("law = \"paper\""));
+    fs::write(s.path("paper.toml"), paper).unwrap();
+    let p = followers(&s, s.path("paper.toml").to_str().unwrap());
+    assert!(hf(&p, "auv2", "rms_ey_m") > 0.5, "{p}");
+}
+
+#[test]
+fn chain_5_with_shoals_methods_does_not_grow_with_depth() {
+    let s = Scratch::new("beyond-chain5");
+    let f = followers(&s, "configs/beyond-paper/chain-5.toml");
+    let ids = ["auv2", "auv3", "auv4", "auv5"];
+    for id in ids {
+        let rms = hf(&f, id, "rms_error_m");
+        assert!(rms <= 3.0, "{id}: rms {rms} m");
+    }
+    let (first, fourth) = (hf(&f, "auv2", "rms_error_m"), hf(&f, "auv5", "rms_error_m"));
+    assert!(fourth <= 1.5 * first, "fourth {fourth} m, first {first} m");
+}
