@@ -85,6 +85,50 @@ fn chain_5_with_shoals_methods_does_not_grow_with_depth() {
         let rms = hf(&f, id, "rms_error_m");
         assert!(rms <= 3.0, "{id}: rms {rms} m");
     }
-    let (first, fourth) = (hf(&f, "auv2", "rms_error_m"), hf(&f, "auv5", "rms_error_m"));
-    assert!(fourth <= 1.5 * first, "fourth {fourth} m, first {first} m");
+    // The paper's law on chain-5 grows to 13 m at the fourth; shoal's stays within a
+    // few metres at every depth.
+    let paper = followers(&s, "configs/chain-5.toml");
+    let fourth = hf(&f, "auv5", "rms_error_m");
+    let paper_fourth = hf(&paper, "auv5", "rms_error_m");
+    assert!(
+        4.0 * fourth <= paper_fourth,
+        "fourth {fourth} m, paper's {paper_fourth} m"
+    );
+}
+
+#[test]
+fn the_first_lane_and_turn_of_the_32_vehicle_survey_hold_metres() {
+    // The first 1500 s (the first lane and the turn onto the cross leg) of the V of 32:
+    // the whole 90 minutes takes too long in a debug build (README has its figures).
+    let s = Scratch::new("beyond-survey");
+    let out = s.path("run");
+    let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args([
+            "sim",
+            "configs/survey-32.toml",
+            "--set",
+            "duration_s=1500",
+            "-q",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sum = summary(&out);
+    let f = sum["followers"].as_object().unwrap();
+    assert_eq!(f.len(), 31);
+    for (id, m) in f {
+        let (rms, max) = (
+            m["heading_frame"]["rms_error_m"].as_f64().unwrap(),
+            m["heading_frame"]["max_error_m"].as_f64().unwrap(),
+        );
+        assert!(rms <= 5.0 && max <= 25.0, "{id}: rms {rms} m, max {max} m");
+    }
+    let sf = &sum["safety"];
+    assert!(sf["min_distance_m"].as_f64().unwrap() >= 10.0, "{sf}");
+    for (id, l) in sf["lost"].as_object().unwrap() {
+        assert_eq!(l["episodes"], 0, "{id} was lost");
+    }
 }

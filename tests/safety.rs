@@ -315,6 +315,10 @@ fn every_committed_mission_keeps_its_min_separation() {
     for (i, file) in files.iter().enumerate() {
         let rel = file.strip_prefix(root()).unwrap().to_str().unwrap();
         let min_sep = min_separation(rel);
+        if min_sep <= 0.0 {
+            // It asks for no separation (and says why in its comments).
+            continue;
+        }
         let d = min_distance(file, &s.path(&format!("run{i}")));
         assert!(
             d >= min_sep,

@@ -13,7 +13,7 @@ use shoal_core::state::{Nav, Setpoint, SetpointMode, SharedState};
 use shoal_core::waypoint::WaypointTracker;
 use shoal_core::Point;
 
-use crate::estimator::{CurrentEstimate, MissionEstimator, SlotEstimate};
+use crate::estimator::{CurrentEstimate, MissionEstimator, SlotEstimate, LOST_SD_M};
 use crate::guidance::{self, ShoalIntegral};
 use crate::predictor::{predict, LeaderPlan};
 use crate::progress::{Fix, Progress, RoleProgress};
@@ -433,16 +433,16 @@ impl Agent {
     }
 
     /// Age of the leader state in use at `now`: `None` before the first fix and once it
-    /// is older than `leader_timeout_s` (lost: no state is in use). Never negative.
+    /// is older than `leader_timeout_s` (lost: no state is in use). Never negative. With
+    /// the mission estimator: the age of the newest state it fused, `None` once lost
+    /// (its progress's standard deviation above [`LOST_SD_M`]).
     pub fn estimate_age(&self, now: f64) -> Option<f64> {
         if let Kind::Follower {
-            spec,
-            estimator: Some(e),
-            ..
+            estimator: Some(e), ..
         } = &self.kind
         {
             let age = (now - e.last_fix_s?).max(0.0);
-            return (age <= spec.leader_timeout_s).then_some(age);
+            return (e.progress().1 <= LOST_SD_M).then_some(age);
         }
         match (&self.kind, self.leader_state()) {
             (Kind::Follower { spec, .. }, Some(s)) => {
@@ -495,8 +495,9 @@ impl Agent {
                         *s = ps;
                         let c = p.at(ps + PATH_LEAD_M).course - (d / PATH_LOS_M).atan();
                         self.frame_angle = p.at(ps).course;
-                        let h = current.crab_heading(c, *speed_mps);
-                        (h, *speed_mps, None, false, SetpointMode::Track)
+                        let u = *speed_mps * p.speed_factor(ps);
+                        let h = current.crab_heading(c, u);
+                        (h, u, None, false, SetpointMode::Track)
                     }
                     None => {
                         let c = tracker.course(nav.pos);
@@ -531,7 +532,13 @@ impl Agent {
                     None => last.map(|s| s.t_fix_s),
                 };
                 let fresh = newest.filter(|t| now - t <= spec.leader_timeout_s);
-                let lost = newest.is_some() && fresh.is_none();
+                // Lost: with the mission estimator, once its progress is too uncertain
+                // to hold a slot by (whatever the time since a state: the plan carries
+                // it); otherwise after `leader_timeout_s` without a leader state.
+                let lost = match &estimate {
+                    Some((.., fix, sd)) => fix.is_some() && *sd > LOST_SD_M,
+                    None => newest.is_some() && fresh.is_none(),
+                };
                 // A lost follower told to continue keeps steering by its estimate.
                 let steering = !lost || on_lost == SafetyAction::Continue;
                 if !lost {

@@ -15,7 +15,9 @@
 //! its own navigation (ground track minus its way through the water).
 
 use nalgebra::{Matrix2, RowVector2, Vector2};
-use shoal_core::geometry::{bearing, from_leader_frame, Point};
+use std::f64::consts::FRAC_PI_2;
+
+use shoal_core::geometry::{bearing, from_leader_frame, wrap_pi, Point};
 use shoal_core::mission::{Mission, Role};
 use shoal_core::path::{leader_path, Path};
 use shoal_core::state::{Nav, SharedState};
@@ -89,6 +91,15 @@ pub struct SlotEstimate {
     /// The formation's speed along the path (m/s).
     pub speed_mps: f64,
 }
+
+/// A follower steering by this estimator is lost (and takes `safety.on_lost`) once the
+/// standard deviation of its leader's progress passes this (m): with the process noise
+/// below, after about 250 s without a state from anyone of its formation.
+pub const LOST_SD_M: f64 = 25.0;
+
+/// Over how much of the path behind the leader its turn is averaged for the shape of
+/// the formation (m).
+const TURN_BLEND_M: f64 = 100.0;
 
 /// Measurement noise of a position heard (m): the top leader is on its path; a
 /// follower may be well off its slot, and every follower that lags pulls the estimate
@@ -181,15 +192,17 @@ impl MissionEstimator {
 
     /// The formation frame at progress `s`: the path's tangent turned by the crab angle.
     fn frame(&self, s: f64, current: &CurrentEstimate) -> f64 {
-        current.crab_heading(self.path.at(s).course, self.speed)
+        let u = self.speed * self.path.speed_factor(s);
+        current.crab_heading(self.path.at(s).course, u)
     }
 
     /// The progress rate at `s` without the bias: the speed along the path of a vehicle
     /// holding it through the current.
     fn nominal_rate(&self, s: f64, current: &CurrentEstimate) -> f64 {
         let (along, across) = current.along_across(self.path.at(s).course);
-        let cross = (across / self.speed).clamp(-1.0, 1.0);
-        (self.speed * (1.0 - cross * cross).sqrt() + along).max(0.0)
+        let u = self.speed * self.path.speed_factor(s);
+        let cross = (across / u).clamp(-1.0, 1.0);
+        (u * (1.0 - cross * cross).sqrt() + along).max(0.0)
     }
 
     /// The top leader's point at progress `s`: on its path, `d` across it.
@@ -199,52 +212,34 @@ impl MissionEstimator {
         Point::new(pp.pos.e + self.d * cs, pp.pos.n - self.d * sn)
     }
 
-    /// The slot of vehicle `j` at progress `s`, and its heading there: each slot down
-    /// the chain is its offset in its leader's heading frame, and a slot's heading is
-    /// the direction it moves in (from its neighbours `H` either side along the path),
-    /// crabbed into the current. (The top leader's is the path's tangent, crabbed.)
+    /// The slot of vehicle `j` when the top leader is at progress `s`, and its heading
+    /// there. Each slot down a chain is its offset in its leader's heading frame, as
+    /// the formation's metric and an observer define it, and each vehicle heads where
+    /// its slot moves: on a straight stretch that is the leader's frame for all of
+    /// them; in a turn the formation rotates about the turn's centre, so each slot's
+    /// course is square to its radius from that centre (crabbed into the current). The
+    /// centre comes from the path's mean curvature over the last `TURN_BLEND_M`, so the
+    /// shape changes smoothly into and out of a turn. (Headings taken from the slots'
+    /// own motion instead would depend on one more derivative of the path per level,
+    /// and diverge down a long chain; one frame for the whole formation would leave an
+    /// error that grows with depth in every turn.)
     fn slot_at(&self, j: usize, s: f64, current: &CurrentEstimate) -> (Point, f64) {
-        const H: f64 = 0.5;
         let chain = self.chains[j].as_deref().unwrap_or(&[]);
-        let reach = (chain.len() + 1) as f64 * H;
-        if chain.is_empty() || self.path.straight(s - reach, s + reach) {
-            // On a straight stretch every heading down the chain is the leader's.
-            let phi = self.frame(s, current);
-            let (x, y) = chain
-                .iter()
-                .fold((0.0, 0.0), |(a, b), &(x, y)| (a + x, b + y));
-            return (from_leader_frame(self.base(s), phi, x, y), phi);
+        let (mut p, mut h) = (self.base(s), self.frame(s, current));
+        if chain.is_empty() {
+            return (p, h);
         }
-        // Points at s + k H for |k| <= depth: each level's headings need one more on
-        // each side, so the row shrinks by one at each end per level.
-        let k = chain.len() as i64;
-        let mut pts: Vec<Point> = (-k..=k).map(|i| self.base(s + i as f64 * H)).collect();
-        let mut hd: Vec<f64> = (-k..=k)
-            .map(|i| self.frame(s + i as f64 * H, current))
-            .collect();
-        for (level, &(x, y)) in chain.iter().enumerate() {
-            let next: Vec<Point> = pts
-                .iter()
-                .zip(&hd)
-                .map(|(p, &h)| from_leader_frame(*p, h, x, y))
-                .collect();
-            if level + 1 == chain.len() {
-                let mid = next.len() / 2;
-                return (next[mid], hd[mid]);
+        let k =
+            wrap_pi(self.path.at(s).course - self.path.at(s - TURN_BLEND_M).course) / TURN_BLEND_M;
+        let side = k.signum();
+        let center = (k.abs() > 1e-6).then(|| p.advance(h + side * FRAC_PI_2, 1.0 / k.abs()));
+        for &(x, y) in chain {
+            p = from_leader_frame(p, h, x, y);
+            if let Some(c) = center {
+                h = current.crab_heading(bearing(c, p) + side * FRAC_PI_2, self.speed);
             }
-            hd = (1..next.len() - 1)
-                .map(|i| {
-                    let (a, b) = (next[i - 1], next[i + 1]);
-                    if a.distance(b) < 1e-9 {
-                        hd[i]
-                    } else {
-                        current.crab_heading(bearing(a, b), self.speed)
-                    }
-                })
-                .collect();
-            pts = next[1..next.len() - 1].to_vec();
         }
-        unreachable!("the loop returns at the last level")
+        (p, h)
     }
 
     /// Runs the filter on to `now`.

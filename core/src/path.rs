@@ -32,6 +32,9 @@ struct Piece {
     s0: f64,
     len: f64,
     seg: Seg,
+    /// The share of the leader's mission speed it makes along this piece (1 but on an
+    /// arc that had to be tighter than its formation needs; see [`leader_path`]).
+    speed: f64,
 }
 
 /// A point of the path, its tangent (compass radians) and its signed curvature (1/m,
@@ -73,7 +76,12 @@ impl Path {
         let mut s = 0.0;
         let push = |pieces: &mut Vec<Piece>, s: &mut f64, len: f64, seg: Seg| {
             if len > 1e-9 {
-                pieces.push(Piece { s0: *s, len, seg });
+                pieces.push(Piece {
+                    s0: *s,
+                    len,
+                    seg,
+                    speed: 1.0,
+                });
                 *s += len;
             }
         };
@@ -189,6 +197,20 @@ impl Path {
     /// length once all are).
     pub fn next_waypoint(&self, s: f64) -> usize {
         self.waypoint_s.partition_point(|&w| w <= s)
+    }
+
+    /// The share of the mission speed a leader makes at `s` (see [`leader_path`]).
+    pub fn speed_factor(&self, s: f64) -> f64 {
+        self.piece(s.max(0.0)).speed
+    }
+
+    /// Sets each arc's speed share from its radius and signed turn.
+    fn set_arc_speeds(&mut self, f: impl Fn(f64, f64) -> f64) {
+        for p in &mut self.pieces {
+            if let Seg::Arc { radius, sweep, .. } = p.seg {
+                p.speed = f(radius, sweep).clamp(0.05, 1.0);
+            }
+        }
     }
 
     fn piece(&self, s: f64) -> &Piece {
@@ -363,16 +385,23 @@ pub fn leader_path(mission: &Mission, top: usize) -> Option<Path> {
             .fold(f64::INFINITY, f64::min);
     let turns = spec.turns;
     let speed = spec.speed_mps;
-    Some(Path::new(
-        v.start.pos,
-        &spec.waypoints,
-        |_, turn| match turns {
-            Turns::Waypoint => own,
-            Turns::Formation => {
-                formation_radius(&slots, speed, speed_limit, rate_limit, turn).max(own)
-            }
-        },
-    ))
+    let mut path = Path::new(v.start.pos, &spec.waypoints, |_, turn| match turns {
+        Turns::Waypoint => own,
+        Turns::Formation => formation_radius(&slots, speed, speed_limit, rate_limit, turn).max(own),
+    });
+    if turns == Turns::Formation {
+        // An arc its legs left too little room for: the leader slows down on it, so that
+        // the fastest slot and the turn rate stay within the limits at that radius.
+        path.set_arc_speeds(|r, turn| {
+            let side = turn.signum();
+            let fastest = slots
+                .iter()
+                .map(|&(x, y)| (r - side * y).hypot(x) / r)
+                .fold(1.0, f64::max);
+            (speed_limit / (speed * fastest)).min(rate_limit * r / speed)
+        });
+    }
+    Some(path)
 }
 
 #[cfg(test)]
