@@ -10,6 +10,7 @@ use shoal_core::state::SharedState;
 use shoal_core::{Mission, Point};
 use shoal_gateway::Codec;
 
+use crate::output::write_run_dir;
 use crate::sim;
 
 /// Repeats `f` for at least `seconds` (and 3 times); returns (calls, wall seconds, best).
@@ -116,4 +117,62 @@ pub fn all(m: &Mission, codec: &Codec, seconds: f64) {
         total_events as f64 / wall,
         total_events
     );
+}
+
+/// The peak resident memory of this process so far (kB), from `/proc/self/status`.
+fn peak_rss_kb() -> Option<u64> {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()?
+        .lines()
+        .find_map(|l| l.strip_prefix("VmHWM:"))?
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse()
+        .ok()
+}
+
+/// `shoal bench --fleet`: the simulator's speed on the first 2, 8 and all vehicles of
+/// `m` (a fleet mission whose vehicles lead only vehicles listed after them), for
+/// `duration_s` of mission each, without and with writing the run folder (into a
+/// scratch folder, removed after).
+pub fn fleet(m: &Mission, codec: &Codec, seconds: f64, duration_s: f64) -> anyhow::Result<()> {
+    let scratch = std::env::temp_dir().join(format!("shoal-bench-{}", std::process::id()));
+    let mut sizes: Vec<usize> = [2, 8, m.vehicles.len()]
+        .into_iter()
+        .filter(|&n| n <= m.vehicles.len())
+        .collect();
+    sizes.dedup();
+    for n in sizes {
+        let mut fleet = m.clone();
+        fleet.vehicles.truncate(n);
+        fleet.duration_s = duration_s.min(m.duration_s);
+        for write in [false, true] {
+            let mut failed = None;
+            let (runs, wall, best) = repeat(seconds, || {
+                let log = sim::run(&fleet, codec);
+                if write {
+                    if let Err(e) = write_run_dir(&scratch, &fleet, &log) {
+                        failed = Some(e);
+                    }
+                }
+                black_box(log);
+            });
+            if let Some(e) = failed {
+                let _ = std::fs::remove_dir_all(&scratch);
+                return Err(e);
+            }
+            println!(
+                "fleet   {n:>2} vehicles, {} s of {}{}: {runs} runs in {wall:.2} s: {:.0} simulated s per wall s (mean), {:.0} (best run); peak RSS so far {} MB",
+                fleet.duration_s,
+                m.name,
+                if write { ", run folder written" } else { "" },
+                runs as f64 * fleet.duration_s / wall,
+                fleet.duration_s / best,
+                peak_rss_kb().map_or("?".into(), |k| format!("{:.0}", k as f64 / 1024.0)),
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&scratch);
+    Ok(())
 }

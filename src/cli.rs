@@ -98,11 +98,19 @@ enum Command {
     /// model (events per second).
     Bench {
         /// The mission to run.
-        #[arg(default_value = "configs/paper/fig2-constrained.toml")]
-        mission: PathBuf,
+        /// (default configs/paper/fig2-constrained.toml, with --fleet configs/survey-32.toml)
+        mission: Option<PathBuf>,
         /// Wall seconds to spend on each measurement.
         #[arg(long, default_value_t = 2.0, value_name = "S")]
         seconds: f64,
+        /// Instead: the simulator's speed and memory on the first 2, 8 and all vehicles
+        /// of MISSION (default configs/survey-32.toml), without and with writing the
+        /// run folder.
+        #[arg(long)]
+        fleet: bool,
+        /// With --fleet: mission seconds per run.
+        #[arg(long, default_value_t = 900.0, value_name = "S")]
+        fleet_duration_s: f64,
     },
     /// Run the whole system as separate processes over Zenoh: an embedded router,
     /// channel-sim, and one gateway and one agent per vehicle. Writes the run folder of
@@ -269,15 +277,37 @@ fn run(cli: Cli) -> Result<(), Failure> {
         }
         Some(Command::Fleet { command }) => crate::fleet::run(command),
         Some(Command::Sweep(a)) => sweep::run(a),
-        Some(Command::Bench { mission, seconds }) => {
+        Some(Command::Bench {
+            mission,
+            seconds,
+            fleet,
+            fleet_duration_s,
+        }) => {
+            let mission = mission.unwrap_or_else(|| {
+                PathBuf::from(if fleet {
+                    "configs/survey-32.toml"
+                } else {
+                    "configs/paper/fig2-constrained.toml"
+                })
+            });
             let lm = load_mission(&mission).map_err(Failure::BadInput)?;
-            if !seconds.is_finite() || seconds <= 0.0 {
-                return Err(Failure::BadInput(format!(
-                    "--seconds: must be positive, found {seconds}"
-                )));
+            for (flag, v) in [
+                ("--seconds", seconds),
+                ("--fleet-duration-s", fleet_duration_s),
+            ] {
+                if !v.is_finite() || v <= 0.0 {
+                    return Err(Failure::BadInput(format!(
+                        "{flag}: must be positive, found {v}"
+                    )));
+                }
             }
             let (codec, _) = codec_for(&lm, None, 0).map_err(Failure::BadInput)?;
-            bench::all(&lm.mission, &codec, seconds);
+            if fleet {
+                bench::fleet(&lm.mission, &codec, seconds, fleet_duration_s)
+                    .map_err(Failure::Other)?;
+            } else {
+                bench::all(&lm.mission, &codec, seconds);
+            }
             Ok(())
         }
         Some(

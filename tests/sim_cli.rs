@@ -619,3 +619,43 @@ fn a_bad_set_exits_2_names_the_set_and_writes_nothing() {
         assert!(!out.exists(), "{set}: no run folder");
     }
 }
+
+#[test]
+fn bench_fleet_prints_two_eight_and_all_vehicles_with_and_without_the_run_folder() {
+    let o = shoal(&[
+        "bench",
+        "--fleet",
+        "--seconds",
+        "0.01",
+        "--fleet-duration-s",
+        "20",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    let lines: Vec<&str> = text.lines().filter(|l| l.starts_with("fleet")).collect();
+    assert_eq!(lines.len(), 6, "{text}");
+    for (line, (n, written)) in lines.iter().zip([
+        (2, false),
+        (2, true),
+        (8, false),
+        (8, true),
+        (32, false),
+        (32, true),
+    ]) {
+        assert!(
+            line.contains(&format!("{n:>2} vehicles, 20 s of survey-32")),
+            "{line}"
+        );
+        assert_eq!(line.contains("run folder written"), written, "{line}");
+        assert!(line.contains("simulated s per wall s"), "{line}");
+    }
+    // Its scratch folder is gone.
+    let left = fs::read_dir(std::env::temp_dir())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .any(|e| e.file_name().to_string_lossy().starts_with("shoal-bench-"));
+    assert!(!left, "a shoal-bench- folder is left in the temp folder");
+    let bad = shoal(&["bench", "--fleet", "--fleet-duration-s=0"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--fleet-duration-s"));
+}
