@@ -57,6 +57,12 @@ const PAD_FRACTION: f64 = 0.05;
 /// A polyline in plot coordinates.
 type Pts = Vec<(f64, f64)>;
 
+/// Above this many vehicles a plot stops naming each one in a legend: the trajectory
+/// labels each track at its start and leaves out the desired tracks, and the error
+/// plot shows the fleet's median and worst error at each instant instead of every
+/// follower's.
+pub const MAX_NAMED: usize = 10;
+
 fn colour(i: usize) -> RGBColor {
     COLOURS[i % COLOURS.len()]
 }
@@ -194,6 +200,7 @@ fn render_trajectory(title: &str, tracks: &[Track]) -> anyhow::Result<String> {
             .map_err(plot_err)?;
 
         let mut labelled = false;
+        let named = cleaned.len() <= MAX_NAMED;
         for (
             i,
             Track {
@@ -204,6 +211,26 @@ fn render_trajectory(title: &str, tracks: &[Track]) -> anyhow::Result<String> {
         ) in cleaned.iter().enumerate()
         {
             let c = colour(i);
+            if !named {
+                // A fleet: each track in its colour, named at its start; no legend and
+                // no desired tracks, which would hide the tracks themselves.
+                if !points.is_empty() {
+                    // At most about 2000 points a track: an 800-pixel map shows no more.
+                    let every = points.len().div_ceil(2000).max(1);
+                    let thin = points.iter().step_by(every).chain(points.last()).copied();
+                    chart
+                        .draw_series(LineSeries::new(thin, c.stroke_width(1)))
+                        .map_err(plot_err)?;
+                    chart
+                        .draw_series([
+                            Circle::new(points[0], 3, c.filled()).into_dyn(),
+                            Text::new(id.clone(), points[0], (FONT, 10).into_font().color(&c))
+                                .into_dyn(),
+                        ])
+                        .map_err(plot_err)?;
+                }
+                continue;
+            }
             // Desired track first so the actual track is drawn on top of it.
             if !desired.is_empty() {
                 // Dashed, thinner and half-transparent: clearly the reference, not the vehicle.
@@ -260,8 +287,73 @@ fn panel_points(t: &[f64], v: &[f64]) -> Pts {
     finite_points(&t.iter().copied().zip(v.iter().copied()).collect::<Vec<_>>())
 }
 
+/// The fleet's median and worst (largest in magnitude, with its sign) of `v` at each
+/// instant of `series` (which share their instants, as a run's followers do).
+fn fleet_summary(series: &[ErrorSeries], v: impl Fn(&ErrorSeries) -> &[f64]) -> [ErrorSeries; 2] {
+    let n = series
+        .iter()
+        .map(|s| s.t.len().min(v(s).len()))
+        .min()
+        .unwrap_or(0);
+    let t: Vec<f64> = series.first().map_or(Vec::new(), |s| s.t[..n].to_vec());
+    let (mut median, mut worst) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    for k in 0..n {
+        let mut at: Vec<f64> = series
+            .iter()
+            .map(|s| v(s)[k])
+            .filter(|x| x.is_finite())
+            .collect();
+        at.sort_by(f64::total_cmp);
+        median.push(at.get(at.len() / 2).copied().unwrap_or(f64::NAN));
+        worst.push(
+            at.iter()
+                .copied()
+                .max_by(|a, b| a.abs().total_cmp(&b.abs()))
+                .unwrap_or(f64::NAN),
+        );
+    }
+    let count = series.len();
+    [
+        ErrorSeries {
+            id: format!("median of {count}"),
+            t: t.clone(),
+            ex: median.clone(),
+            ey: median,
+        },
+        ErrorSeries {
+            id: format!("worst of {count}"),
+            t,
+            ex: worst.clone(),
+            ey: worst,
+        },
+    ]
+}
+
 fn render_errors(title: &str, series: &[ErrorSeries]) -> anyhow::Result<String> {
     const SIZE: (u32, u32) = (900, 600);
+    if series.len() > MAX_NAMED {
+        // A fleet: the median and the worst follower at each instant, per axis.
+        let [mx, wx] = fleet_summary(series, |s| &s.ex);
+        let [my, wy] = fleet_summary(series, |s| &s.ey);
+        // At most about 3000 instants: a 900-pixel plot shows no more.
+        let every = mx.t.len().div_ceil(3000).max(1);
+        let thin = |v: &[f64]| v.iter().step_by(every).copied().collect::<Vec<f64>>();
+        let merged = [
+            ErrorSeries {
+                t: thin(&mx.t),
+                ex: thin(&mx.ex),
+                ey: thin(&my.ey),
+                id: mx.id,
+            },
+            ErrorSeries {
+                t: thin(&wx.t),
+                ex: thin(&wx.ex),
+                ey: thin(&wy.ey),
+                id: wx.id,
+            },
+        ];
+        return render_errors(title, &merged);
+    }
 
     let ex: Vec<Pts> = series.iter().map(|s| panel_points(&s.t, &s.ex)).collect();
     let ey: Vec<Pts> = series.iter().map(|s| panel_points(&s.t, &s.ey)).collect();
@@ -627,6 +719,48 @@ mod tests {
         ];
         errors_svg(&dir.0.join("e1.svg"), "flat", &flat).unwrap();
         assert!(read(&dir.0.join("e1.svg")).contains("time (s)"));
+    }
+
+    #[test]
+    fn a_fleet_is_drawn_without_a_legend_and_its_errors_as_median_and_worst() {
+        let dir = TempDir::new("fleet");
+        let n = MAX_NAMED + 2;
+        let tracks: Vec<Track> = (0..n)
+            .map(|i| Track {
+                id: format!("v{i}"),
+                points: (0..5000).map(|k| (k as f64, i as f64 * 10.0)).collect(),
+                desired: vec![(0.0, 0.0), (1.0, 1.0)],
+            })
+            .collect();
+        let traj = dir.0.join("t.svg");
+        trajectory_svg(&traj, "fleet", &tracks).unwrap();
+        let svg = std::fs::read_to_string(&traj).unwrap();
+        // Each track named once, at its start; no "desired" legend entries.
+        for i in 0..n {
+            assert_eq!(svg.matches(&format!(">\nv{i}\n<")).count(), 1, "v{i}");
+        }
+        assert!(!svg.contains("desired"));
+        // Thinned: far fewer points than 5000 a track.
+        assert!(svg.len() < 5000 * n * 8, "{} bytes", svg.len());
+        let series: Vec<ErrorSeries> = (0..n)
+            .map(|i| ErrorSeries {
+                id: format!("v{i}"),
+                t: vec![0.0, 1.0, 2.0],
+                ex: vec![i as f64, 0.0, -(i as f64)],
+                ey: vec![0.0; 3],
+            })
+            .collect();
+        let [median, worst] = fleet_summary(&series, |s| &s.ex);
+        assert_eq!(
+            median.ex,
+            vec![(n / 2) as f64, 0.0, -((n - 1 - n / 2) as f64)]
+        );
+        assert_eq!(worst.ex, vec![(n - 1) as f64, 0.0, -((n - 1) as f64)]);
+        let err = dir.0.join("e.svg");
+        errors_svg(&err, "fleet", &series).unwrap();
+        let svg = std::fs::read_to_string(&err).unwrap();
+        assert!(svg.contains(&format!("median of {n}")) && svg.contains(&format!("worst of {n}")));
+        assert!(!svg.contains(">\nv0\n<"));
     }
 
     #[test]
