@@ -68,6 +68,9 @@ pub fn nav_stale_after_s(mission: &Mission) -> f64 {
 /// progress it looks for its next position (m), how far ahead it takes the tangent (for
 /// the autopilot's lag, m), and the line of sight's lookahead across it (m).
 const PATH_WINDOW_M: f64 = 30.0;
+/// A neighbour heard farther than this (m, plus twice the way it may have made since)
+/// is left to the separation's own model: the estimator predicts only those near.
+const NEIGHBOUR_RADIUS_M: f64 = 100.0;
 const PATH_LEAD_M: f64 = 3.0;
 const PATH_LOS_M: f64 = 10.0;
 
@@ -637,6 +640,45 @@ impl Agent {
         // A vehicle whose own navigation has gone stale is stopped: nothing it would
         // steer by can be trusted.
         let mode = if nav_stale { SetpointMode::Stop } else { mode };
+        // Its mission estimator predicts the neighbours of its formation for the
+        // separation it keeps: at their slots, off them by what each was off when
+        // heard, closing at its law's largest correction.
+        if let (
+            SetpointMode::Track,
+            Kind::Follower {
+                estimator: Some(e), ..
+            },
+        ) = (mode, &self.kind)
+        {
+            let sep = &self.separation;
+            let preds: Vec<(usize, Point, (f64, f64))> = sep
+                .heard()
+                .filter(|st| e.has(st.src as usize))
+                .filter(|st| {
+                    let age = (now - st.t_fix_s).max(0.0);
+                    st.pos.distance(nav.pos) <= NEIGHBOUR_RADIUS_M + 2.0 * st.speed_mps * age
+                })
+                .map(|st| {
+                    let j = st.src as usize;
+                    let age = (now - st.t_fix_s).max(0.0);
+                    let (slot, then, mut vel) = e.slot_now_and_then(j, age, &current);
+                    let (de, dn) = (st.pos.e - then.e, st.pos.n - then.n);
+                    let off = de.hypot(dn);
+                    let closing = sep.closing_mps(j);
+                    let left = if off > 1e-9 {
+                        (1.0 - closing * age / off).max(0.0)
+                    } else {
+                        0.0
+                    };
+                    if left > 0.0 {
+                        vel.0 -= closing * de / off;
+                        vel.1 -= closing * dn / off;
+                    }
+                    (j, Point::new(slot.e + de * left, slot.n + dn * left), vel)
+                })
+                .collect();
+            self.separation.set_predictions(preds.into_iter());
+        }
         // Clear of every vehicle it hears, then inside the fence (the fence wins).
         let (heading, speed) = match mode {
             SetpointMode::Track => {

@@ -242,6 +242,26 @@ impl MissionEstimator {
         (p, h)
     }
 
+    /// Whether vehicle `j` is of this formation.
+    pub fn has(&self, j: usize) -> bool {
+        self.chains.get(j).is_some_and(Option::is_some)
+    }
+
+    /// Where vehicle `j`'s slot is now (after [`MissionEstimator::predict`]) and was
+    /// `age` seconds ago (along the path, at the progress rate now), and its velocity.
+    pub fn slot_now_and_then(
+        &self,
+        j: usize,
+        age: f64,
+        current: &CurrentEstimate,
+    ) -> (Point, Point, (f64, f64)) {
+        let s = self.x[0];
+        let rate = (self.nominal_rate(s, current) + self.x[1]).max(0.0);
+        let (now, h) = self.slot_at(j, s, current);
+        let (then, _) = self.slot_at(j, s - rate * age, current);
+        (now, then, (rate * h.sin(), rate * h.cos()))
+    }
+
     /// Runs the filter on to `now`.
     pub fn predict(&mut self, now: f64, current: &CurrentEstimate) {
         let dt = now - self.t;

@@ -132,6 +132,9 @@ pub struct Separation {
     push_mps: f64,
     /// The closing limits of a step (kept to spare an allocation per step).
     limits: Vec<Limit>,
+    /// This step's predictions from the agent's mission estimator, by vehicle (see
+    /// [`Separation::set_predictions`]); where there is one, it replaces the model's.
+    predictions: Vec<Option<(Point, (f64, f64))>>,
 }
 
 /// A closing limit: the direction away from its point, how fast that point may be
@@ -179,6 +182,7 @@ impl Separation {
             forget_after_s: mission.link.max_age_s,
             push_mps: mission.top_leader_speed(index),
             limits: Vec::with_capacity(2 * mission.vehicles.len()),
+            predictions: vec![None; mission.vehicles.len()],
         }
     }
 
@@ -299,6 +303,31 @@ impl Separation {
         }
     }
 
+    /// The newest states held, for the agent to predict from.
+    pub fn heard(&self) -> impl Iterator<Item = &SharedState> {
+        self.heard.iter().flatten()
+    }
+
+    /// Sets this step's predictions of neighbours (position and velocity at `now`) from
+    /// the agent's mission estimator; vehicles without one keep the model's prediction,
+    /// and the margin from a predicted one does not grow with its state's age.
+    pub fn set_predictions(&mut self, preds: impl Iterator<Item = (usize, Point, (f64, f64))>) {
+        self.predictions.iter_mut().for_each(|p| *p = None);
+        for (j, pos, vel) in preds {
+            if let Some(p) = self.predictions.get_mut(j) {
+                *p = Some((pos, vel));
+            }
+        }
+    }
+
+    /// The largest speed correction vehicle `j`'s law makes (0 for a leader).
+    pub fn closing_mps(&self, j: usize) -> f64 {
+        match self.models.get(j) {
+            Some(Model::Follower { closing_mps, .. }) => *closing_mps,
+            _ => 0.0,
+        }
+    }
+
     /// Every neighbour heard within `link.max_age_s`, predicted to `now`, with the
     /// margin this vehicle keeps from it.
     pub fn neighbours<'a>(&'a self, now: f64, me: &'a Own) -> impl Iterator<Item = Neighbour> + 'a {
@@ -308,8 +337,15 @@ impl Separation {
             .flatten()
             .filter(move |s| now - s.t_fix_s <= self.forget_after_s)
             .map(move |s| {
-                let (pos, vel) = self.predict(s, now, me);
-                let age = (now - s.t_fix_s).max(0.0);
+                let estimated = self.predictions[s.src as usize];
+                let (pos, vel) = estimated.unwrap_or_else(|| self.predict(s, now, me));
+                // Dead reckoning's uncertainty grows with the state's age; the mission
+                // estimator's prediction follows the formation, and has none of it.
+                let age = if estimated.is_some() {
+                    0.0
+                } else {
+                    (now - s.t_fix_s).max(0.0)
+                };
                 let (margin_m, band_m) = if s.src > self.me {
                     // It gives way: stand on, with a last-moment margin.
                     (STAND_ON_FRACTION * self.min_m, STAND_ON_FRACTION * band)
