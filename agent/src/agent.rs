@@ -17,7 +17,7 @@ use crate::estimator::{CurrentEstimate, MissionEstimator, SlotEstimate, LOST_SD_
 use crate::guidance::{self, ShoalIntegral};
 use crate::predictor::{predict, LeaderPlan};
 use crate::progress::{Fix, Progress, RoleProgress};
-use crate::separation::Separation;
+use crate::separation::{closing_on_slot, Separation};
 
 /// A follower's own view of its formation error (what `shoal/<id>/formation` carries).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -661,20 +661,10 @@ impl Agent {
                 .map(|st| {
                     let j = st.src as usize;
                     let age = (now - st.t_fix_s).max(0.0);
-                    let (slot, then, mut vel) = e.slot_now_and_then(j, age, &current);
-                    let (de, dn) = (st.pos.e - then.e, st.pos.n - then.n);
-                    let off = de.hypot(dn);
-                    let closing = sep.closing_mps(j);
-                    let left = if off > 1e-9 {
-                        (1.0 - closing * age / off).max(0.0)
-                    } else {
-                        0.0
-                    };
-                    if left > 0.0 {
-                        vel.0 -= closing * de / off;
-                        vel.1 -= closing * dn / off;
-                    }
-                    (j, Point::new(slot.e + de * left, slot.n + dn * left), vel)
+                    let (slot, then, vel) = e.slot_now_and_then(j, age, &current);
+                    let (pos, vel) =
+                        closing_on_slot(st.pos, then, slot, vel, sep.closing_mps(j), age);
+                    (j, pos, vel)
                 })
                 .collect();
             self.separation.set_predictions(preds.into_iter());

@@ -145,6 +145,34 @@ fn velocity(heading: f64, speed: f64) -> (f64, f64) {
     (speed * heading.sin(), speed * heading.cos())
 }
 
+/// A follower heard at `heard` when its slot was at `slot_then`, predicted `age`
+/// seconds on: at its slot `slot_now` (moving at `slot_vel`), still off it by the error
+/// it had at its fix less what closing at `closing_mps` has taken off since. Its
+/// position and velocity.
+pub fn closing_on_slot(
+    heard: Point,
+    slot_then: Point,
+    slot_now: Point,
+    slot_vel: (f64, f64),
+    closing_mps: f64,
+    age: f64,
+) -> (Point, (f64, f64)) {
+    let (ee, en) = (heard.e - slot_then.e, heard.n - slot_then.n);
+    let err = ee.hypot(en);
+    let left = if err > 1e-9 {
+        (1.0 - closing_mps * age / err).max(0.0)
+    } else {
+        0.0
+    };
+    let pos = Point::new(slot_now.e + ee * left, slot_now.n + en * left);
+    let mut vel = slot_vel;
+    if left > 0.0 {
+        vel.0 -= closing_mps * ee / err;
+        vel.1 -= closing_mps * en / err;
+    }
+    (pos, vel)
+}
+
 fn largest_correction(g: &Guidance) -> f64 {
     match *g {
         Guidance::Paper { speed_gain, .. } | Guidance::PaperImproved { speed_gain, .. } => {
@@ -281,23 +309,8 @@ impl Separation {
                 let slot = |(p, frame, _): (Point, f64, (f64, f64))| {
                     from_leader_frame(p, frame, offset.0, offset.1)
                 };
-                let (slot_then, slot_now) = (slot(then), slot(at_now));
-                // The error it had at its fix, closing at its largest correction.
-                let (ee, en) = (s.pos.e - slot_then.e, s.pos.n - slot_then.n);
-                let err = ee.hypot(en);
-                let left = if err > 1e-9 {
-                    (1.0 - closing_mps * age / err).max(0.0)
-                } else {
-                    0.0
-                };
-                let pos = Point::new(slot_now.e + ee * left, slot_now.n + en * left);
                 // The slot moves with its leader (a turning frame aside).
-                let mut vel = at_now.2;
-                if left > 0.0 {
-                    vel.0 -= closing_mps * ee / err;
-                    vel.1 -= closing_mps * en / err;
-                }
-                (pos, vel)
+                closing_on_slot(s.pos, slot(then), slot(at_now), at_now.2, closing_mps, age)
             }
             None => dead_reckoned,
         }
