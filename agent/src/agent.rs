@@ -792,29 +792,7 @@ mod tests {
     use super::*;
     use shoal_core::Point;
 
-    const MISSION: &str = r#"
-name = "t"
-duration_s = 100.0
-[[vehicle]]
-id = "auv1"
-role = "leader"
-start = { e = 0.0, n = 0.0, heading_deg = 90.0 }
-speed_mps = 1.5
-waypoints = [[300.0, 0.0], [300.0, 400.0]]
-[[vehicle]]
-id = "auv2"
-role = "follower"
-leader = "auv1"
-start = { e = -20.0, n = 30.0, heading_deg = 90.0 }
-offset = { x = -20.0, y = -30.0 }
-[[vehicle]]
-id = "auv3"
-role = "follower"
-leader = "auv2"
-start = { e = -40.0, n = 60.0, heading_deg = 90.0 }
-offset = { x = -20.0, y = -30.0 }
-leader_timeout_s = 50.0
-"#;
+    use crate::fixtures::CHAIN_3 as MISSION;
 
     fn nav(t: f64, e: f64, n: f64, heading_deg: f64) -> Nav {
         Nav {

@@ -348,31 +348,22 @@ mod tests {
     use super::*;
     use shoal_core::geometry::wrap_pi;
 
-    const MISSION: &str = r#"
-name = "t"
-duration_s = 600.0
-[[vehicle]]
-id = "auv1"
-role = "leader"
-start = { e = 0.0, n = 0.0, heading_deg = 90.0 }
-speed_mps = 1.5
-waypoints = [[300.0, 0.0], [300.0, 400.0]]
-turns = "formation"
-[[vehicle]]
-id = "auv2"
-role = "follower"
-leader = "auv1"
-start = { e = -20.0, n = 30.0, heading_deg = 90.0 }
-offset = { x = -20.0, y = -30.0 }
-predictor = "mission"
-[[vehicle]]
-id = "auv3"
-role = "follower"
-leader = "auv2"
-start = { e = -40.0, n = 60.0, heading_deg = 90.0 }
-offset = { x = -20.0, y = -30.0 }
-predictor = "mission"
-"#;
+    /// The crate's chain of three, its leader turning on formation arcs and both
+    /// followers on the mission estimator.
+    fn mission() -> Mission {
+        let text = crate::fixtures::CHAIN_3
+            .replace("duration_s = 100.0", "duration_s = 600.0")
+            .replace(
+                "waypoints = [[300.0, 0.0], [300.0, 400.0]]",
+                "waypoints = [[300.0, 0.0], [300.0, 400.0]]\nturns = \"formation\"",
+            )
+            .replace(
+                "offset = { x = -20.0, y = -30.0 }",
+                "offset = { x = -20.0, y = -30.0 }\npredictor = \"mission\"",
+            );
+        assert_eq!(text.matches("predictor = \"mission\"").count(), 2);
+        Mission::parse(&text).unwrap()
+    }
 
     fn state(src: u16, t: f64, p: Point) -> SharedState {
         SharedState {
@@ -411,7 +402,7 @@ predictor = "mission"
 
     #[test]
     fn a_state_from_any_depth_corrects_the_progress_and_the_slots_follow() {
-        let m = Mission::parse(MISSION).unwrap();
+        let m = mission();
         let cur = CurrentEstimate::default();
         let mut e = MissionEstimator::new(&m, 2);
         // 100 s in, the filter alone thinks the leader is 150 m along.
@@ -445,7 +436,7 @@ predictor = "mission"
 
     #[test]
     fn through_the_turn_the_slot_swings_with_the_path_without_a_jump() {
-        let m = Mission::parse(MISSION).unwrap();
+        let m = mission();
         let cur = CurrentEstimate::default();
         let mut e = MissionEstimator::new(&m, 1);
         let mut prev = e.slot(1, &cur).pos;

@@ -4,6 +4,8 @@
 
 pub mod agent;
 pub mod estimator;
+#[cfg(test)]
+mod fixtures;
 pub mod guidance;
 pub mod predictor;
 pub mod progress;
