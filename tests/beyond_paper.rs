@@ -60,9 +60,14 @@ fn a_steady_cross_current_leaves_no_steady_error() {
     // The paper's law on the same mission settles off its slot.
     let paper = fs::read_to_string(root().join(file))
         .unwrap()
-        .replace("law = \"shoal\"", "law = \"paper\"")
-        .replace("predictor = \"mission\"", "predictor = \"dead-reckoning\"")
-        .replace("turns = \"formation\"", "turns = \"waypoint\"")
+        .replace(
+            "offset = { x = -20.0, y = -30.0 }",
+            "offset = { x = -20.0, y = -30.0 }\nguidance = { law = \"paper\" }\npredictor = \"dead-reckoning\"",
+        )
+        .replace(
+            "waypoints = [[0.0, 3000.0]]",
+            "waypoints = [[0.0, 3000.0]]\nturns = \"waypoint\"\nframe = \"paper\"",
+        )
         .replace(
             "\"../keys/test.key\"",
             &format!(
@@ -84,6 +89,12 @@ fn chain_5_with_shoals_methods_does_not_grow_with_depth() {
     for id in ids {
         let rms = hf(&f, id, "rms_error_m");
         assert!(rms <= 3.0, "{id}: rms {rms} m");
+    }
+    // Each slot is its offset in its leader's heading frame, computed once for the
+    // formation: under a metre at every depth (README has the figures).
+    for id in &ids[1..] {
+        let rms = hf(&f, id, "rms_error_m");
+        assert!(rms <= 1.0, "{id}: rms {rms} m");
     }
     // The paper's law on chain-5 grows to 13 m at the fourth; shoal's stays within a
     // few metres at every depth.
@@ -125,6 +136,9 @@ fn the_first_lane_and_turn_of_the_32_vehicle_survey_hold_metres() {
             m["heading_frame"]["max_error_m"].as_f64().unwrap(),
         );
         assert!(rms <= 5.0 && max <= 25.0, "{id}: rms {rms} m, max {max} m");
+        // What the shape computed down each chain gives (README: 1.2 m and 1.9 m at
+        // worst in these 1500 s).
+        assert!(rms <= 2.0 && max <= 5.0, "{id}: rms {rms} m, max {max} m");
     }
     let sf = &sum["safety"];
     assert!(sf["min_distance_m"].as_f64().unwrap() >= 10.0, "{sf}");

@@ -62,6 +62,8 @@ role = "leader"
 start = { e = 0.0, n = 0.0, heading_deg = 90.0, speed_mps = 1.5 }
 speed_mps = 1.5
 waypoints = [[400.0, 0.0], [400.0, 400.0]]
+turns = "waypoint"
+frame = "paper"
 
 [[vehicle]]
 id = "auv2"

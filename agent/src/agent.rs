@@ -7,7 +7,7 @@
 
 use shoal_core::geometry::{bearing, formation_error, from_leader_frame, inside_polygon};
 use shoal_core::mission::SafetyAction;
-use shoal_core::mission::{FollowerSpec, Guidance, Mission, PredictorKind, Role, Turns};
+use shoal_core::mission::{FollowerSpec, Frame, Guidance, Mission, PredictorKind, Role, Turns};
 use shoal_core::path::{leader_path, Path};
 use shoal_core::state::{Nav, Setpoint, SetpointMode, SharedState};
 use shoal_core::waypoint::WaypointTracker;
@@ -85,8 +85,14 @@ enum Kind {
     Leader {
         tracker: WaypointTracker,
         speed_mps: f64,
-        /// With `turns = "formation"`: its planned path and its progress along it.
+        /// With `turns = "formation"` or `frame = "path"`: its planned path and its
+        /// progress along it.
         path: Option<(Path, f64)>,
+        /// Whether it steers along that path (`turns = "formation"`), not at its
+        /// waypoints.
+        on_path: bool,
+        /// The frame it gives its followers.
+        frame: Frame,
     },
     Follower {
         spec: FollowerSpec,
@@ -172,8 +178,10 @@ impl Agent {
             Role::Leader(spec) => Kind::Leader {
                 tracker: WaypointTracker::new(spec, v.start.pos),
                 speed_mps: spec.speed_mps,
-                path: (spec.turns == Turns::Formation)
+                path: (spec.turns == Turns::Formation || spec.frame == Frame::Path)
                     .then(|| (leader_path(mission, index).expect("a leader"), 0.0)),
+                on_path: spec.turns == Turns::Formation,
+                frame: spec.frame,
             },
             Role::Follower(spec) => Kind::Follower {
                 spec: spec.clone(),
@@ -220,17 +228,24 @@ impl Agent {
             abort_asked: false,
             aborted: None,
         };
-        a.frame_angle = a.leader_frame(v.start.pos);
+        a.frame_angle = a.leader_frame(v.start.pos, v.start.heading);
         a
     }
 
-    /// A leader's frame at `pos`: the bearing to its current waypoint, or on a planned
-    /// path its tangent at its progress (the last, for a follower).
-    fn leader_frame(&self, pos: Point) -> f64 {
+    /// A leader's frame at `pos` heading `heading`: the bearing to its current waypoint
+    /// (`paper`), its heading, or its planned path's tangent at its progress (`path`)
+    /// (the last frame, for a follower).
+    fn leader_frame(&self, pos: Point, heading: f64) -> f64 {
         match &self.kind {
             Kind::Leader {
-                path: Some((p, s)), ..
+                frame: Frame::Path,
+                path: Some((p, s)),
+                ..
             } => p.at(*s).course,
+            Kind::Leader {
+                frame: Frame::Heading,
+                ..
+            } => heading,
             Kind::Leader { tracker, .. } => tracker.course(pos),
             Kind::Follower { .. } => self.frame_angle,
         }
@@ -263,7 +278,7 @@ impl Agent {
             }
             _ => {}
         }
-        a.frame_angle = a.leader_frame(nav.pos);
+        a.frame_angle = a.leader_frame(nav.pos, nav.heading);
         a
     }
 
@@ -362,7 +377,7 @@ impl Agent {
                 .project(nav.pos, 0.5 * (from + to), 0.5 * (to - from) + 50.0)
                 .0;
         }
-        a.frame_angle = a.leader_frame(nav.pos);
+        a.frame_angle = a.leader_frame(nav.pos, nav.heading);
         Ok(a)
     }
 
@@ -372,6 +387,7 @@ impl Agent {
         match &self.kind {
             Kind::Leader {
                 path: Some((p, s)),
+                on_path: true,
                 tracker,
                 ..
             } => RoleProgress::Leader {
@@ -487,27 +503,32 @@ impl Agent {
                 tracker,
                 speed_mps,
                 path,
+                on_path,
+                frame,
             } => {
                 tracker.update(nav.pos);
-                match path {
-                    Some((p, s)) => {
+                let along = path.as_mut().map(|(p, s)| {
+                    let (ps, d) = p.project(nav.pos, *s, PATH_WINDOW_M);
+                    *s = ps;
+                    (&*p, ps, d)
+                });
+                let (h, u) = match along {
+                    Some((p, ps, d)) if *on_path => {
                         // Line of sight on its planned path: the tangent a little ahead
                         // (for the autopilot's lag), less the cross-track error over
                         // 10 m, then crabbed into the current.
-                        let (ps, d) = p.project(nav.pos, *s, PATH_WINDOW_M);
-                        *s = ps;
                         let c = p.at(ps + PATH_LEAD_M).course - (d / PATH_LOS_M).atan();
-                        self.frame_angle = p.at(ps).course;
                         let u = *speed_mps * p.speed_factor(ps);
-                        let h = current.crab_heading(c, u);
-                        (h, u, None, false, SetpointMode::Track)
+                        (current.crab_heading(c, u), u)
                     }
-                    None => {
-                        let c = tracker.course(nav.pos);
-                        self.frame_angle = c;
-                        (c, *speed_mps, None, false, SetpointMode::Track)
-                    }
-                }
+                    _ => (tracker.course(nav.pos), *speed_mps),
+                };
+                self.frame_angle = match (frame, along) {
+                    (Frame::Path, Some((p, ps, _))) => p.at(ps).course,
+                    (Frame::Heading, _) => nav.heading,
+                    _ => tracker.course(nav.pos),
+                };
+                (h, u, None, false, SetpointMode::Track)
             }
             Kind::Follower {
                 spec,
@@ -764,8 +785,14 @@ impl Agent {
     pub fn broadcast(&self, tick: u64, now: f64, nav: &Nav) -> Option<SharedState> {
         let frame_angle = match &self.kind {
             Kind::Leader {
-                path: Some((p, s)), ..
+                frame: Frame::Path,
+                path: Some((p, s)),
+                ..
             } => p.at(p.project(nav.pos, *s, PATH_WINDOW_M).0).course,
+            Kind::Leader {
+                frame: Frame::Heading,
+                ..
+            } => nav.heading,
             Kind::Leader { tracker, .. } => {
                 // The waypoint it would switch to at this position, as `step` will.
                 let mut t = tracker.clone();

@@ -15,9 +15,9 @@
 //! its own navigation (ground track minus its way through the water).
 
 use nalgebra::{Matrix2, RowVector2, Vector2};
-use std::f64::consts::FRAC_PI_2;
+use std::sync::{Arc, Mutex, Weak};
 
-use shoal_core::geometry::{bearing, from_leader_frame, wrap_pi, Point};
+use shoal_core::geometry::Point;
 use shoal_core::mission::{Mission, Role};
 use shoal_core::path::{leader_path, Path};
 use shoal_core::state::{Nav, SharedState};
@@ -97,10 +97,6 @@ pub struct SlotEstimate {
 /// below, after about 250 s without a state from anyone of its formation.
 pub const LOST_SD_M: f64 = 25.0;
 
-/// Over how much of the path behind the leader its turn is averaged for the shape of
-/// the formation (m).
-const TURN_BLEND_M: f64 = 100.0;
-
 /// Measurement noise of a position heard (m): the top leader is on its path; a
 /// follower may be well off its slot, and every follower that lags pulls the estimate
 /// back, so the followers of a large formation must not outweigh its leader: their
@@ -113,13 +109,166 @@ const Q_RATE: f64 = 1e-4;
 /// The formation's offset across the path follows the top leader's states by this much.
 const CROSS_GAIN: f64 = 0.3;
 
+/// Sampling step of the formation's slot curves along the top leader's path (m).
+const SHAPE_STEP_M: f64 = 1.0;
+/// A slot's heading is the direction of the chord of its curve over this much either
+/// side (m): the curve of a slot deep in a chain bends sharply where the path's
+/// curvature changes, which no vehicle follows exactly.
+const HEADING_CHORD_M: f64 = 25.0;
+/// How far past the end of the path the curves reach (m); beyond, they hold their end.
+const SHAPE_MARGIN_M: f64 = 500.0;
+
+/// The formation's shape along its top leader's path, in still water and on the path
+/// (`d = 0`): for every vehicle `j` of the formation and every progress `s` (sampled
+/// every [`SHAPE_STEP_M`]), where its slot is and how it heads. Down a chain each slot
+/// is its offset in its leader's heading frame, as the formation's metric and an
+/// observer define it, and that heading is where the leader's own slot moves (the
+/// chord of its curve): a slot abreast and behind swings out as its leader enters a
+/// turn, and one deeper swings with it. The effect of a current (each vehicle crabbed
+/// into it, turning every offset after it) is linear in the current and kept as two
+/// more curves, so a slot under any current estimate costs one lookup. Built once per
+/// mission and shared (the estimators of every follower of `shoal sim` use one).
+struct Shape {
+    top: usize,
+    /// Per vehicle (`None`: not of this formation): `[e, n, cos h, sin h, Ae, An, Be,
+    /// Bn]` at `s = i * SHAPE_STEP_M`.
+    curves: Vec<Option<Vec<[f64; 8]>>>,
+}
+
+impl std::fmt::Debug for Shape {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Shape")
+            .field("top", &self.top)
+            .field(
+                "vehicles",
+                &self.curves.iter().filter(|c| c.is_some()).count(),
+            )
+            .finish()
+    }
+}
+
+impl Shape {
+    fn new(mission: &Mission, top: usize, path: &Path) -> Shape {
+        let n = ((path.end_s() + SHAPE_MARGIN_M) / SHAPE_STEP_M).ceil() as usize + 1;
+        let mut curves: Vec<Option<Vec<[f64; 8]>>> = vec![None; mission.vehicles.len()];
+        curves[top] = Some(
+            (0..n)
+                .map(|i| {
+                    let pp = path.at(i as f64 * SHAPE_STEP_M);
+                    let (sn, cs) = pp.course.sin_cos();
+                    [pp.pos.e, pp.pos.n, cs, sn, 0.0, 0.0, 0.0, 0.0]
+                })
+                .collect(),
+        );
+        // Leaders before followers: each vehicle's curve from its leader's.
+        let mut left: Vec<usize> = (0..mission.vehicles.len())
+            .filter(|&j| j != top && mission.top_leader(j) == top)
+            .collect();
+        while !left.is_empty() {
+            let before = left.len();
+            left.retain(|&j| {
+                let Role::Follower(f) = &mission.vehicles[j].role else {
+                    return false;
+                };
+                let Some(lc) = curves[f.leader_index].as_ref() else {
+                    return true;
+                };
+                let (x, y) = f.offset;
+                let mut c: Vec<[f64; 8]> = lc
+                    .iter()
+                    .map(|l| {
+                        let (cs, sn) = (l[2], l[3]);
+                        // The offset in the leader's frame, and its turn (d/dh).
+                        let d = (x * sn + y * cs, x * cs - y * sn);
+                        let jd = (d.1, -d.0);
+                        [
+                            l[0] + d.0,
+                            l[1] + d.1,
+                            cs,
+                            sn,
+                            l[4] + cs * jd.0,
+                            l[5] + cs * jd.1,
+                            l[6] + sn * jd.0,
+                            l[7] + sn * jd.1,
+                        ]
+                    })
+                    .collect();
+                // Its heading: the chord of its own curve over `HEADING_CHORD_M` of its
+                // own way either side (its leader's where the curve holds still: past
+                // the path's end, or before its start).
+                let pos: Vec<(f64, f64)> = c.iter().map(|q| (q[0], q[1])).collect();
+                let mut way = Vec::with_capacity(n);
+                let mut acc = 0.0;
+                for i in 0..n {
+                    if i > 0 {
+                        acc += (pos[i].0 - pos[i - 1].0).hypot(pos[i].1 - pos[i - 1].1);
+                    }
+                    way.push(acc);
+                }
+                let (mut a, mut b) = (0, 0);
+                for (i, q) in c.iter_mut().enumerate() {
+                    while way[i] - way[a] > HEADING_CHORD_M {
+                        a += 1;
+                    }
+                    b = b.max(i);
+                    while b + 1 < n && way[b] - way[i] < HEADING_CHORD_M {
+                        b += 1;
+                    }
+                    let (de, dn) = (pos[b].0 - pos[a].0, pos[b].1 - pos[a].1);
+                    let len = de.hypot(dn);
+                    if len > 1e-6 {
+                        (q[2], q[3]) = (dn / len, de / len);
+                    }
+                }
+                curves[j] = Some(c);
+                false
+            });
+            assert!(
+                left.len() < before,
+                "a chain that does not end at its top leader"
+            );
+        }
+        Shape { top, curves }
+    }
+
+    /// The shape's point of vehicle `j` at progress `s` (linear between samples,
+    /// clamped to the curve's ends).
+    fn at(&self, j: usize, s: f64) -> [f64; 8] {
+        let c = self.curves[j].as_ref().expect("a vehicle of the formation");
+        let x = (s / SHAPE_STEP_M).clamp(0.0, (c.len() - 1) as f64);
+        let i = (x as usize).min(c.len() - 2);
+        let f = x - i as f64;
+        let (a, b) = (&c[i], &c[i + 1]);
+        std::array::from_fn(|k| a[k] + f * (b[k] - a[k]))
+    }
+
+    /// The shape of mission `mission`'s formation under `top`, built once and shared
+    /// while anyone holds it.
+    fn shared(mission: &Mission, top: usize, path: &Path) -> Arc<Shape> {
+        type Memo = Vec<(Mission, Weak<Shape>)>;
+        static MEMO: Mutex<Memo> = Mutex::new(Vec::new());
+        let mut memo = MEMO.lock().unwrap_or_else(|e| e.into_inner());
+        memo.retain(|(_, w)| w.strong_count() > 0);
+        if let Some(s) = memo
+            .iter()
+            .filter(|(m, _)| m == mission)
+            .filter_map(|(_, w)| w.upgrade())
+            .find(|s| s.top == top)
+        {
+            return s;
+        }
+        let s = Arc::new(Shape::new(mission, top, path));
+        memo.push((mission.clone(), Arc::downgrade(&s)));
+        s
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct MissionEstimator {
     path: Path,
     top: usize,
-    /// Each vehicle's chain of offsets from the top leader down to it (`None`: not of
-    /// this formation; empty for the top leader).
-    chains: Vec<Option<Vec<(f64, f64)>>>,
+    /// The formation's shape along the path.
+    shape: Arc<Shape>,
     /// The top leader's mission speed.
     speed: f64,
     /// `(s, b)` at time `t`, and its covariance.
@@ -142,24 +291,11 @@ impl MissionEstimator {
             Role::Leader(l) => l.speed_mps,
             Role::Follower(_) => unreachable!("top_leader returns a leader"),
         };
-        let chains = (0..mission.vehicles.len())
-            .map(|j| {
-                (mission.top_leader(j) == top).then(|| {
-                    let mut c = Vec::new();
-                    let mut i = j;
-                    while let Role::Follower(f) = &mission.vehicles[i].role {
-                        c.push(f.offset);
-                        i = f.leader_index;
-                    }
-                    c.reverse();
-                    c
-                })
-            })
-            .collect();
+        let shape = Shape::shared(mission, top, &path);
         MissionEstimator {
             path,
             top,
-            chains,
+            shape,
             speed,
             x: Vector2::new(0.0, 0.0),
             p: Matrix2::new(25.0, 0.0, 0.0, 0.04),
@@ -190,12 +326,6 @@ impl MissionEstimator {
         (self.x[0], self.p[(0, 0)].max(0.0).sqrt())
     }
 
-    /// The formation frame at progress `s`: the path's tangent turned by the crab angle.
-    fn frame(&self, s: f64, current: &CurrentEstimate) -> f64 {
-        let u = self.speed * self.path.speed_factor(s);
-        current.crab_heading(self.path.at(s).course, u)
-    }
-
     /// The progress rate at `s` without the bias: the speed along the path of a vehicle
     /// holding it through the current.
     fn nominal_rate(&self, s: f64, current: &CurrentEstimate) -> f64 {
@@ -205,46 +335,27 @@ impl MissionEstimator {
         (u * (1.0 - cross * cross).sqrt() + along).max(0.0)
     }
 
-    /// The top leader's point at progress `s`: on its path, `d` across it.
-    fn base(&self, s: f64) -> Point {
+    /// The slot of vehicle `j` when the top leader is at progress `s`, and its heading
+    /// there: the formation's [`Shape`] moved `d` across the path and turned by the
+    /// current (each vehicle heads into it by its crab angle, which turns the offsets
+    /// of every vehicle after it).
+    fn slot_at(&self, j: usize, s: f64, current: &CurrentEstimate) -> (Point, f64) {
+        let q = self.shape.at(j, s);
         let pp = self.path.at(s);
         let (sn, cs) = pp.course.sin_cos();
-        Point::new(pp.pos.e + self.d * cs, pp.pos.n - self.d * sn)
-    }
-
-    /// The slot of vehicle `j` when the top leader is at progress `s`, and its heading
-    /// there. Each slot down a chain is its offset in its leader's heading frame, as
-    /// the formation's metric and an observer define it, and each vehicle heads where
-    /// its slot moves: on a straight stretch that is the leader's frame for all of
-    /// them; in a turn the formation rotates about the turn's centre, so each slot's
-    /// course is square to its radius from that centre (crabbed into the current). The
-    /// centre comes from the path's mean curvature over the last `TURN_BLEND_M`, so the
-    /// shape changes smoothly into and out of a turn. (Headings taken from the slots'
-    /// own motion instead would depend on one more derivative of the path per level,
-    /// and diverge down a long chain; one frame for the whole formation would leave an
-    /// error that grows with depth in every turn.)
-    fn slot_at(&self, j: usize, s: f64, current: &CurrentEstimate) -> (Point, f64) {
-        let chain = self.chains[j].as_deref().unwrap_or(&[]);
-        let (mut p, mut h) = (self.base(s), self.frame(s, current));
-        if chain.is_empty() {
-            return (p, h);
-        }
-        let k =
-            wrap_pi(self.path.at(s).course - self.path.at(s - TURN_BLEND_M).course) / TURN_BLEND_M;
-        let side = k.signum();
-        let center = (k.abs() > 1e-6).then(|| p.advance(h + side * FRAC_PI_2, 1.0 / k.abs()));
-        for &(x, y) in chain {
-            p = from_leader_frame(p, h, x, y);
-            if let Some(c) = center {
-                h = current.crab_heading(bearing(c, p) + side * FRAC_PI_2, self.speed);
-            }
-        }
-        (p, h)
+        let u = (self.speed * self.path.speed_factor(s)).max(1e-3);
+        let (ce, cn) = (current.c.0 / u, current.c.1 / u);
+        let pos = Point::new(
+            q[0] + self.d * cs - (ce * q[4] - cn * q[6]),
+            q[1] - self.d * sn - (ce * q[5] - cn * q[7]),
+        );
+        let h = q[3].atan2(q[2]);
+        (pos, current.crab_heading(h, u))
     }
 
     /// Whether vehicle `j` is of this formation.
     pub fn has(&self, j: usize) -> bool {
-        self.chains.get(j).is_some_and(Option::is_some)
+        self.shape.curves.get(j).is_some_and(Option::is_some)
     }
 
     /// Where vehicle `j`'s slot is now (after [`MissionEstimator::predict`]) and was
@@ -282,7 +393,7 @@ impl MissionEstimator {
     /// Returns whether it was fused.
     pub fn fuse(&mut self, st: &SharedState, now: f64, current: &CurrentEstimate) -> bool {
         let j = st.src as usize;
-        if self.chains.get(j).is_none_or(Option::is_none) {
+        if !self.has(j) {
             return false;
         }
         let age = (now - st.t_fix_s).max(0.0);
@@ -354,13 +465,10 @@ mod tests {
         let text = crate::fixtures::CHAIN_3
             .replace("duration_s = 100.0", "duration_s = 600.0")
             .replace(
-                "waypoints = [[300.0, 0.0], [300.0, 400.0]]",
-                "waypoints = [[300.0, 0.0], [300.0, 400.0]]\nturns = \"formation\"",
+                "turns = \"waypoint\"\nframe = \"paper\"",
+                "turns = \"formation\"",
             )
-            .replace(
-                "offset = { x = -20.0, y = -30.0 }",
-                "offset = { x = -20.0, y = -30.0 }\npredictor = \"mission\"",
-            );
+            .replace("predictor = \"dead-reckoning\"", "predictor = \"mission\"");
         assert_eq!(text.matches("predictor = \"mission\"").count(), 2);
         Mission::parse(&text).unwrap()
     }
@@ -405,21 +513,21 @@ mod tests {
         let m = mission();
         let cur = CurrentEstimate::default();
         let mut e = MissionEstimator::new(&m, 2);
-        // 100 s in, the filter alone thinks the leader is 150 m along.
-        e.predict(100.0, &cur);
-        assert!((e.progress().0 - 150.0).abs() < 1e-9);
+        // 60 s in, the filter alone thinks the leader is 90 m along (on the first leg).
+        e.predict(60.0, &cur);
+        assert!((e.progress().0 - 90.0).abs() < 1e-9);
         // auv2 (the first follower) reports from 10 m further on: its slot is 20 m
         // behind and 30 m to port (north) of the leader.
-        let heard = state(1, 100.0, Point::new(160.0 - 20.0, 30.0));
+        let heard = state(1, 60.0, Point::new(100.0 - 20.0, 30.0));
         let before = e.progress().1;
-        assert!(e.fuse(&heard, 100.0, &cur));
+        assert!(e.fuse(&heard, 60.0, &cur));
         let (s, sd) = e.progress();
         // A follower's state counts for little (it may be off its slot), but counts.
-        assert!(s > 150.0 && s < 155.0, "{s}");
+        assert!(s > 90.0 && s < 95.0, "{s}");
         assert!(sd < before, "{sd} {before}");
         // The top leader's own fix is trusted more.
-        e.fuse(&state(0, 100.0, Point::new(160.0, 0.0)), 100.0, &cur);
-        assert!((e.progress().0 - 160.0).abs() < 1.5, "{:?}", e.progress());
+        e.fuse(&state(0, 60.0, Point::new(100.0, 0.0)), 60.0, &cur);
+        assert!((e.progress().0 - 100.0).abs() < 1.5, "{:?}", e.progress());
         // auv3's slot: 40 m behind, 60 m to port of the leader's path point.
         let s3 = e.slot(2, &cur);
         let s0 = e.slot(0, &cur);
@@ -432,6 +540,28 @@ mod tests {
         );
         // A state from outside the formation is not fused.
         assert!(!e.fuse(&state(7, 100.0, Point::new(0.0, 0.0)), 100.0, &cur));
+    }
+
+    #[test]
+    fn in_a_turn_each_slot_is_its_offset_in_its_leaders_heading_frame() {
+        let m = mission();
+        let cur = CurrentEstimate::default();
+        let mut e = MissionEstimator::new(&m, 2);
+        // The middle of the arc at the first waypoint, well inside it.
+        e.x[0] = e.path.waypoint_s()[0];
+        assert!(e.path.at(e.x[0]).curvature.abs() > 1e-3);
+        let slots: Vec<SlotEstimate> = (0..3).map(|j| e.slot(j, &cur)).collect();
+        for k in 1..3 {
+            let (l, f) = (&slots[k - 1], &slots[k]);
+            let want = shoal_core::geometry::from_leader_frame(l.pos, l.frame_angle, -20.0, -30.0);
+            assert!(f.pos.distance(want) < 0.05, "{k}: {f:?} against {want:?}");
+            // Each heads where its slot moves.
+            let course = f.vel.0.atan2(f.vel.1);
+            assert!(wrap_pi(course - f.frame_angle).abs() < 0.01, "{k}: {f:?}");
+        }
+        // The formation turns as one: deeper slots head further round (to port of the
+        // leader here, whose turn is to port).
+        assert!(wrap_pi(slots[2].frame_angle - slots[0].frame_angle).abs() > 0.01);
     }
 
     #[test]

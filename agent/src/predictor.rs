@@ -140,6 +140,7 @@ mod tests {
                 waypoints: vec![Point::new(300.0, 0.0), Point::new(300.0, 400.0)],
                 arrival_radius_m: 5.0,
                 turns: shoal_core::mission::Turns::Waypoint,
+                frame: shoal_core::mission::Frame::Paper,
             },
             start: Point::new(0.0, 0.0),
         };

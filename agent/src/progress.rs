@@ -339,12 +339,16 @@ role = "leader"
 start = { e = 0.0, n = 0.0, heading_deg = 90.0 }
 speed_mps = 1.5
 waypoints = [[300.0, 0.0], [300.0, 400.0]]
+turns = "waypoint"
+frame = "paper"
 [[vehicle]]
 id = "auv2"
 role = "follower"
 leader = "auv1"
 start = { e = -20.0, n = 30.0, heading_deg = 90.0 }
 offset = { x = -20.0, y = -30.0 }
+guidance = { law = "paper" }
+predictor = "dead-reckoning"
 leader_timeout_s = 50.0
 "#;
 

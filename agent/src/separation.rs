@@ -482,18 +482,24 @@ role = "leader"
 start = { e = 0.0, n = 0.0, heading_deg = 90.0 }
 speed_mps = 1.5
 waypoints = [[1000.0, 0.0]]
+turns = "waypoint"
+frame = "paper"
 [[vehicle]]
 id = "auv2"
 role = "follower"
 leader = "auv1"
 start = { e = -20.0, n = 30.0, heading_deg = 90.0 }
 offset = { x = -20.0, y = -30.0 }
+guidance = { law = "paper" }
+predictor = "dead-reckoning"
 [[vehicle]]
 id = "auv3"
 role = "follower"
 leader = "auv1"
 start = { e = -20.0, n = -30.0, heading_deg = 90.0 }
 offset = { x = -20.0, y = 30.0 }
+guidance = { law = "paper" }
+predictor = "dead-reckoning"
 "#;
 
     fn mission(extra: &str) -> Mission {

@@ -8,7 +8,7 @@ use std::fmt::Write as _;
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::{formation_error, from_leader_frame, rad_to_compass_deg, Point};
-use crate::mission::{ChannelKind, MacKind, Mission, Role, SafetyAction, Turns};
+use crate::mission::{ChannelKind, Frame, MacKind, Mission, Role, SafetyAction};
 use crate::path::leader_path;
 use crate::topics::ModeName;
 use crate::waypoint::WaypointTracker;
@@ -528,9 +528,9 @@ fn round4(x: f64) -> f64 {
 }
 
 /// Computes every follower's true errors (against the true state of its leader, in the
-/// true frame: the top leader's true bearing to its current waypoint, or with `turns =
-/// "formation"` its planned path's tangent where it is along it; and in its leader's
-/// true heading frame) and the summary.
+/// true frame of the top leader's `frame`: its true bearing to its current waypoint,
+/// its true heading, or its planned path's tangent where it is along it; and in its
+/// leader's true heading frame) and the summary.
 pub fn analyse(mission: &Mission, log: &RunLog) -> Report {
     let n = mission.vehicles.len();
     let ticks = log.ticks();
@@ -540,26 +540,32 @@ pub fn analyse(mission: &Mission, log: &RunLog) -> Report {
         let Role::Leader(spec) = &v.role else {
             continue;
         };
-        if spec.turns == Turns::Formation {
-            // A leader on its planned path: the path's tangent at its progress (the
-            // bearing to a waypoint its arcs pass wide of would never switch).
-            let path = leader_path(mission, i).expect("a leader");
-            let mut s = 0.0;
-            frame[i] = (0..ticks)
-                .map(|k| {
-                    s = path.project(log.sample(k, i).pos, s, 30.0).0;
-                    path.at(s).course
-                })
-                .collect();
-        } else {
-            let mut tr = WaypointTracker::new(spec, v.start.pos);
-            frame[i] = (0..ticks)
-                .map(|k| {
-                    let p = log.sample(k, i).pos;
-                    tr.update(p);
-                    tr.course(p)
-                })
-                .collect();
+        match spec.frame {
+            Frame::Path => {
+                // The planned path's tangent at its progress (the bearing to a waypoint
+                // its arcs pass wide of would never switch).
+                let path = leader_path(mission, i).expect("a leader");
+                let mut s = 0.0;
+                frame[i] = (0..ticks)
+                    .map(|k| {
+                        s = path.project(log.sample(k, i).pos, s, 30.0).0;
+                        path.at(s).course
+                    })
+                    .collect();
+            }
+            Frame::Heading => {
+                frame[i] = (0..ticks).map(|k| log.sample(k, i).heading).collect();
+            }
+            Frame::Paper => {
+                let mut tr = WaypointTracker::new(spec, v.start.pos);
+                frame[i] = (0..ticks)
+                    .map(|k| {
+                        let p = log.sample(k, i).pos;
+                        tr.update(p);
+                        tr.course(p)
+                    })
+                    .collect();
+            }
         }
     }
     let mut series = Vec::new();

@@ -125,6 +125,7 @@ mod tests {
             waypoints: vec![Point::new(300.0, 0.0), Point::new(300.0, 400.0)],
             arrival_radius_m: 5.0,
             turns: crate::mission::Turns::Waypoint,
+            frame: crate::mission::Frame::Paper,
         }
     }
 
@@ -181,6 +182,7 @@ mod tests {
             waypoints: vec![Point::new(100.0, 0.0), Point::new(100.0, 0.0)],
             arrival_radius_m: 5.0,
             turns: crate::mission::Turns::Waypoint,
+            frame: crate::mission::Frame::Paper,
         };
         let mut t = WaypointTracker::new(&s, Point::new(0.0, 0.0));
         t.update(Point::new(100.0, 0.0));

@@ -1,6 +1,6 @@
 //! Data-driven mission validation cases: a mission string in, the reported fields out.
 
-use shoal_core::mission::{ChannelKind, Guidance, PredictorKind, Role, EXAMPLE};
+use shoal_core::mission::{ChannelKind, Frame, Guidance, Law, PredictorKind, Role, Turns, EXAMPLE};
 use shoal_core::Mission;
 
 const BASE: &str = r#"
@@ -54,8 +54,16 @@ fn minimal_mission_gets_documented_defaults() {
         panic!()
     };
     assert_eq!(f.leader_index, 0);
-    assert_eq!(f.predictor, PredictorKind::DeadReckoning);
-    assert!(matches!(f.guidance, Guidance::Paper { lookahead_m, .. } if lookahead_m == 10.0));
+    // shoal's own methods for a mission that names none.
+    assert_eq!(f.predictor, PredictorKind::Mission);
+    assert!(
+        matches!(f.guidance, Guidance::Shoal { kp, ki, max_correction_mps }
+        if (kp, ki, max_correction_mps) == (0.08, 0.001, 1.0))
+    );
+    let Role::Leader(l) = &m.vehicles[0].role else {
+        panic!()
+    };
+    assert_eq!((l.turns, l.frame), (Turns::Formation, Frame::Path));
     assert_eq!(m.steps_per_control(), 2);
     assert_eq!(m.control_ticks(), 1000);
     assert_eq!(m.period_ticks(), 200);
@@ -106,19 +114,54 @@ fn the_printed_example_is_a_valid_mission_of_defaults() {
         panic!()
     };
     assert_eq!(l.arrival_radius_m, d::ARRIVAL_RADIUS_M);
+    assert_eq!((l.turns, l.frame), (d::TURNS, d::FRAME));
     assert_eq!(m.vehicles[1].start.speed_mps, d::START_SPEED_MPS);
     let Role::Follower(f) = &m.vehicles[1].role else {
         panic!()
     };
     assert_eq!(
         f.guidance,
-        Guidance::Paper {
-            lookahead_m: d::LOOKAHEAD_M,
-            speed_gain: d::SPEED_GAIN
+        Guidance::Shoal {
+            kp: d::SHOAL_KP,
+            ki: d::SHOAL_KI,
+            max_correction_mps: d::SHOAL_MAX_CORRECTION_MPS
         }
     );
-    assert_eq!(f.predictor, PredictorKind::DeadReckoning);
+    assert_eq!(d::LAW, Law::Shoal);
+    assert_eq!(f.predictor, d::PREDICTOR);
     assert_eq!(f.leader_timeout_s, d::LEADER_TIMEOUT_S);
+}
+
+#[test]
+fn a_frame_that_does_not_fit_the_turns_or_the_predictor_is_refused() {
+    // The paper's frame on formation arcs: the leader never reaches its waypoints.
+    let paper_frame = BASE.replacen("waypoints =", "frame = \"paper\"\nwaypoints =", 1);
+    assert_error(
+        &paper_frame,
+        "vehicle[0].frame: frame = \"paper\" is the bearing",
+    );
+    assert_error(&paper_frame, "turns = \"formation\" (the default)");
+    // With waypoint turns the paper's frame is fine, but not under the mission
+    // estimator (the default predictor), which places slots in the path frame.
+    let waypoint = BASE.replacen(
+        "waypoints =",
+        "frame = \"paper\"\nturns = \"waypoint\"\nwaypoints =",
+        1,
+    );
+    assert_error(&waypoint, "vehicle[1].role: predictor \"mission\" (the default) places slots in the path frame, and its top leader auv1 has frame = \"paper\"");
+    let named = waypoint.replace(
+        "offset = { x = -20.0, y = -30.0 }",
+        "offset = { x = -20.0, y = -30.0 }\npredictor = \"dead-reckoning\"\nguidance = { law = \"paper\" }",
+    );
+    let m = Mission::parse(&named).unwrap();
+    let Role::Leader(l) = &m.vehicles[0].role else {
+        panic!()
+    };
+    assert_eq!((l.turns, l.frame), (Turns::Waypoint, Frame::Paper));
+    assert_error(
+        &BASE.replacen("waypoints =", "frame = \"north\"\nwaypoints =", 1),
+        "vehicle[0].frame",
+    );
 }
 
 #[test]

@@ -1,7 +1,9 @@
 //! Every default of an optional mission field, in one place: `parse.rs` reads them and
 //! `example.toml` (printed by `shoal --example`) writes them out, which a test checks.
 
-use super::schema::{ChannelKind, Law, MacKind, PredictorKind, SafetyAction, Turns, VehicleModel};
+use super::schema::{
+    ChannelKind, Frame, Law, MacKind, PredictorKind, SafetyAction, Turns, VehicleModel,
+};
 
 pub const SEED: u64 = 1;
 pub const DT_S: f64 = 0.05;
@@ -21,7 +23,8 @@ pub const LOSS_RATE: f64 = 0.03;
 pub const MEAN_BURST: f64 = 3.0;
 pub const ARRIVAL_RADIUS_M: f64 = 5.0;
 pub const START_SPEED_MPS: f64 = 0.0;
-pub const LAW: Law = Law::Paper;
+/// shoal's own law for a mission that names none (the paper configs name `paper`).
+pub const LAW: Law = Law::Shoal;
 pub const LOOKAHEAD_M: f64 = 10.0;
 /// The paper's `chi = (3 / pi) atan(.)`.
 pub const SPEED_GAIN: f64 = 3.0 / std::f64::consts::PI;
@@ -32,9 +35,12 @@ pub const KA: f64 = 5.0;
 pub const SHOAL_KP: f64 = 0.08;
 pub const SHOAL_KI: f64 = 0.001;
 pub const SHOAL_MAX_CORRECTION_MPS: f64 = 1.0;
-/// The paper's turns, for missions that name none.
-pub const TURNS: Turns = Turns::Waypoint;
-pub const PREDICTOR: PredictorKind = PredictorKind::DeadReckoning;
+/// shoal's turns (arcs wide enough for every slot), for missions that name none.
+pub const TURNS: Turns = Turns::Formation;
+/// shoal's frame: the planned path's tangent, which does not leap at a waypoint.
+pub const FRAME: Frame = Frame::Path;
+/// shoal's predictor: the mission estimator, fed by every state heard.
+pub const PREDICTOR: PredictorKind = PredictorKind::Mission;
 pub const LEADER_TIMEOUT_S: f64 = 120.0;
 /// The UWM2000's payload rate (Table I of the paper).
 pub const BIT_RATE_BPS: f64 = 6600.0;

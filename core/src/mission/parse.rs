@@ -636,7 +636,13 @@ fn read_vehicle(i: usize, v: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<V
     let role_name = v.req_str("role", errs);
     let role = role_name.and_then(|r| RoleKind::NAMES.parse(r));
     let common = ["id", "role", "start", "model", "slot_offset_s"];
-    let leader_keys = ["speed_mps", "waypoints", "arrival_radius_m", "turns"];
+    let leader_keys = [
+        "speed_mps",
+        "waypoints",
+        "arrival_radius_m",
+        "turns",
+        "frame",
+    ];
     let follower_keys = [
         "leader",
         "offset",
@@ -753,11 +759,27 @@ fn read_leader(v: &Obj, model: Option<&VehicleModel>, errs: &mut Errors) -> Opti
         }
     }
     let turns = pick(v, "turns", &Turns::NAMES, defaults::TURNS, errs);
+    let frame = pick(v, "frame", &Frame::NAMES, defaults::FRAME, errs);
+    if let (Some(Turns::Formation), Some(Frame::Paper)) = (turns, frame) {
+        errs.push(
+            v.at("frame"),
+            format!(
+                "frame = \"{}\" is the bearing to the waypoint the leader steers at, and with turns = \"{}\"{} it passes wide of its waypoints; use \"{}\" or \"{}\", or turns = \"{}\"",
+                Frame::Paper.name(),
+                Turns::Formation.name(),
+                if v.has("turns") { "" } else { " (the default)" },
+                Frame::Path.name(),
+                Frame::Heading.name(),
+                Turns::Waypoint.name()
+            ),
+        );
+    }
     Some(LeaderSpec {
         speed_mps: speed?,
         waypoints: wps,
         arrival_radius_m: radius?,
         turns: turns?,
+        frame: frame?,
     })
 }
 

@@ -294,6 +294,37 @@ pub struct LeaderSpec {
     pub arrival_radius_m: f64,
     /// How it turns at a waypoint.
     pub turns: Turns,
+    /// The frame its followers' offsets are in.
+    pub frame: Frame,
+}
+
+/// The frame a leader gives its followers' offsets (`frame` in the file): the x axis of
+/// the offset `{ x, y }` points along this course.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Frame {
+    /// The paper's: the bearing from the leader to its current waypoint (it leaps at a
+    /// waypoint switch).
+    Paper,
+    /// The leader's own heading.
+    Heading,
+    /// The tangent of the leader's planned path (arcs included,
+    /// `shoal_core::path::leader_path`) where it is along it.
+    Path,
+}
+
+impl Frame {
+    pub const NAMES: NameTable<Frame> = NameTable {
+        what: "frame",
+        names: &[
+            ("paper", Frame::Paper),
+            ("heading", Frame::Heading),
+            ("path", Frame::Path),
+        ],
+    };
+
+    pub fn name(&self) -> &'static str {
+        Self::NAMES.name(*self)
+    }
 }
 
 /// How a top leader turns at its waypoints (`turns` in the file).

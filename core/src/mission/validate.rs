@@ -185,6 +185,51 @@ pub(super) fn fleet(
             }
         }
     }
+    // The mission predictor places every slot in the top leader's path frame.
+    for (i, v) in vobjs.iter().enumerate() {
+        let Some(mut top) = leader_of[i] else {
+            continue;
+        };
+        let mut hops = 0;
+        while let Some(j) = leader_of[top] {
+            top = j;
+            hops += 1;
+            if hops > vobjs.len() {
+                break; // a cycle, reported above
+            }
+        }
+        let predictor = match v.table.get("predictor").and_then(|p| p.as_str()) {
+            Some(p) => PredictorKind::NAMES.parse(p),
+            None => Some(super::defaults::PREDICTOR),
+        };
+        let frame = match vobjs[top].table.get("frame").and_then(|f| f.as_str()) {
+            Some(f) => Frame::NAMES.parse(f),
+            None => Some(super::defaults::FRAME),
+        };
+        if let (Some(PredictorKind::Mission), Some(f)) = (predictor, frame) {
+            if f != Frame::Path {
+                let named = if v.has("predictor") {
+                    "".to_string()
+                } else {
+                    " (the default)".to_string()
+                };
+                errs.push(
+                    if v.has("predictor") {
+                        v.at("predictor")
+                    } else {
+                        v.at("role")
+                    },
+                    format!(
+                        "predictor \"{}\"{named} places slots in the path frame, and its top leader {} has frame = \"{}\"; name another predictor or use frame = \"{}\"",
+                        PredictorKind::Mission.name(),
+                        ids[top].unwrap_or("?"),
+                        f.name(),
+                        Frame::Path.name()
+                    ),
+                );
+            }
+        }
+    }
     if let Some(c) = channel {
         for v in vobjs {
             if let Some(off) = v.table.get("slot_offset_s").and_then(value_f64) {
