@@ -659,3 +659,47 @@ fn bench_fleet_prints_two_eight_and_all_vehicles_with_and_without_the_run_folder
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--fleet-duration-s"));
 }
+
+/// A mission with an `[origin]` and its plan and geofence in latitude and longitude
+/// runs like any other: the formation holds inside the fence.
+#[test]
+fn a_mission_given_in_latitude_and_longitude_runs() {
+    let s = Scratch::new("latlon");
+    let file = "configs/geo/lake-latlon.toml";
+    let text = fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join(file)).unwrap();
+    assert!(text.contains("[origin]") && text.contains("{ lat_deg = 46.4900, lon_deg = 6.6640 }"));
+    let sum = sim(file, &s.path("run"));
+    for id in ["auv2", "auv3"] {
+        let hf = sum["followers"][id]["heading_frame"]["rms_error_m"]
+            .as_f64()
+            .unwrap();
+        assert!(hf < 1.0, "{id}: {hf} m");
+    }
+    let safety = &sum["safety"];
+    assert_eq!(safety["geofence_outside_s"].as_f64(), Some(0.0), "{safety}");
+    assert!(
+        safety["min_distance_m"].as_f64().unwrap() >= 10.0,
+        "{safety}"
+    );
+    // The leader flew the whole plan: its last leg runs west along 46.49 N, and at the
+    // end it is past the last waypoint (the origin's longitude) on that line.
+    let trace = fs::read_to_string(s.path("run/trace.csv")).unwrap();
+    let last: Vec<f64> = trace
+        .lines()
+        .rfind(|l| l.split(',').nth(1) == Some("auv1"))
+        .unwrap()
+        .split(',')
+        .skip(2)
+        .take(2)
+        .map(|x| x.parse().unwrap())
+        .collect();
+    let origin = shoal_core::geodesy::Origin {
+        lat_deg: 46.5,
+        lon_deg: 6.63,
+    };
+    let end = origin.to_local(46.49, 6.63);
+    assert!(
+        last[0] < end.e && (last[1] - end.n).abs() < 30.0,
+        "auv1 ends at {last:?}, the plan's last waypoint is {end:?}"
+    );
+}

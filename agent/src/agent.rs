@@ -38,6 +38,9 @@ pub struct Output {
     pub lost: bool,
     /// Age of the leader state in use after this step (see [`Agent::estimate_age`]).
     pub estimate_age_s: Option<f64>,
+    /// With the mission estimator: the standard deviation of its top leader's progress
+    /// along the path after this step (m).
+    pub estimate_sd_m: Option<f64>,
     /// The navigation feed has not moved on for [`NAV_STALE_PERIODS`] control periods
     /// (it stopped or froze): a fault, reported, and the vehicle is commanded to stop.
     pub nav_stale: bool,
@@ -724,6 +727,12 @@ impl Agent {
             formation,
             lost,
             estimate_age_s: self.estimate_age(now),
+            estimate_sd_m: match &self.kind {
+                Kind::Follower {
+                    estimator: Some(e), ..
+                } => Some(e.progress().1),
+                _ => None,
+            },
             nav_stale,
             rejected_states: self.rejected_states,
             aborted: self.aborted.is_some(),
@@ -1117,6 +1126,43 @@ mod tests {
         let alone = Agent::new(&m, 2).step(10.0, &far, &[auv2]);
         let near = Agent::new(&m, 2).step(10.0, &far, &[auv2, auv1]);
         assert_eq!(near.setpoint, alone.setpoint);
+    }
+
+    #[test]
+    fn the_mission_estimators_uncertainty_is_reported_grows_without_fixes_and_shrinks_with_one() {
+        let text = MISSION
+            .replace("turns = \"waypoint\"\nframe = \"paper\"", "")
+            .replace("predictor = \"dead-reckoning\"", "predictor = \"mission\"");
+        let m = Mission::parse(&text).unwrap();
+        let l = Agent::new(&m, 0);
+        let mut f = Agent::new(&m, 1);
+        let sd0 = f
+            .step(0.0, &nav(0.0, -20.0, 30.0, 90.0), &[])
+            .estimate_sd_m
+            .expect("the mission estimator reports its uncertainty");
+        let sd1 = f
+            .step(100.0, &nav(100.0, 130.0, 30.0, 90.0), &[])
+            .estimate_sd_m
+            .unwrap();
+        assert!(
+            sd1 > sd0,
+            "{sd1} after 100 s without a fix, {sd0} at the start"
+        );
+        let ls = l
+            .broadcast(1000, 100.0, &nav(100.0, 150.0, 0.0, 90.0))
+            .unwrap();
+        let out = f.step(100.1, &nav(100.1, 130.1, 30.0, 90.0), &[ls]);
+        let sd2 = out.estimate_sd_m.unwrap();
+        assert!(
+            sd2 < 0.5 * sd1 && sd2 < 1.5,
+            "{sd2} after its leader's fix, {sd1} before"
+        );
+        // The other predictors have no such figure.
+        let mut d = Agent::new(&Mission::parse(MISSION).unwrap(), 1);
+        assert_eq!(
+            d.step(0.0, &nav(0.0, -20.0, 30.0, 90.0), &[]).estimate_sd_m,
+            None
+        );
     }
 
     #[test]

@@ -4,6 +4,7 @@
 //! off the water) and [`World::set`] (the setpoints of the tick, then the dynamics to
 //! the next tick). `shoal sim` and the `channel-sim` process drive the same world.
 
+use shoal_core::geodesy::Origin;
 use shoal_core::mission::Mission;
 use shoal_core::record::LinkEvent;
 use shoal_core::state::{Nav, Setpoint, SetpointMode};
@@ -24,6 +25,8 @@ pub struct World {
     duration_s: f64,
     /// Frames offered but not yet on the water: each goes on at its own stamp.
     offered: Vec<Frame>,
+    /// The mission's `[origin]`: navigation then also says where it is on the globe.
+    origin: Option<Origin>,
 }
 
 /// Frames offered ahead of their stamp wait at most this many (a real-time run's
@@ -44,6 +47,7 @@ impl World {
             current: m.sim.current,
             duration_s: m.duration_s,
             offered: Vec::new(),
+            origin: m.origin,
         }
     }
 
@@ -97,7 +101,7 @@ impl World {
                 SetpointMode::Stop => ModeName::Stop,
             }),
             setpoint_expired: expired,
-            ..NavMsg::from(nav)
+            ..NavMsg::located(nav, self.origin.as_ref())
         }
     }
 
@@ -125,5 +129,71 @@ impl World {
     /// The end of the mission: frames still in the water are lost `in-flight`.
     pub fn finish(&mut self, events: &mut Vec<LinkEvent>) {
         self.channel.finish(self.duration_s, events);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shoal_core::Point;
+
+    fn mission(origin: &str) -> Mission {
+        Mission::parse(&format!(
+            r#"
+name = "t"
+duration_s = 100.0
+{origin}
+[[vehicle]]
+id = "auv1"
+role = "leader"
+start = {{ e = 0.0, n = 0.0, heading_deg = 90.0 }}
+speed_mps = 1.5
+waypoints = [[10000.0, 0.0]]
+"#
+        ))
+        .unwrap()
+    }
+
+    #[test]
+    fn navigation_says_where_it_is_on_the_globe_to_a_centimetre_over_10_km() {
+        let m = mission("[origin]\nlat_deg = 46.5\nlon_deg = 6.63");
+        let origin = m.origin.unwrap();
+        let world = World::new(&m);
+        for k in 0..=100 {
+            let a = k as f64 * 0.37;
+            let d = 100.0 * k as f64;
+            let nav = Nav {
+                t_s: k as f64,
+                pos: Point::new(d * a.sin(), d * a.cos()),
+                heading: 0.0,
+                speed_mps: 1.5,
+            };
+            let msg = world.nav_msg(0, &nav);
+            // As the bus carries it: JSON.
+            let json = serde_json::to_string(&msg).unwrap();
+            let back: NavMsg = serde_json::from_str(&json).unwrap();
+            let (lat, lon) = (back.lat_deg.unwrap(), back.lon_deg.unwrap());
+            let q = origin.to_local(lat, lon);
+            let local = Point::new(back.e_m, back.n_m);
+            assert!(
+                q.distance(local) < 0.01,
+                "{d} m out: {local:?} against {q:?}"
+            );
+        }
+        // Without an origin the payload is as it was: no latitude, no longitude.
+        let plain = World::new(&mission("")).nav_msg(
+            0,
+            &Nav {
+                t_s: 0.0,
+                pos: Point::new(5.0, 5.0),
+                heading: 0.0,
+                speed_mps: 1.0,
+            },
+        );
+        let v = serde_json::to_value(plain).unwrap();
+        assert!(
+            v.get("lat_deg").is_none() && v.get("lon_deg").is_none(),
+            "{v}"
+        );
     }
 }

@@ -3,6 +3,7 @@
 //! (metrics, trace and summary) shared by `shoal sim` and the multi-process runtime.
 
 pub mod bus;
+pub mod geodesy;
 pub mod geometry;
 pub mod mission;
 pub mod path;

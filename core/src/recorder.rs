@@ -246,6 +246,8 @@ offset = { x = -10.0, y = 0.0 }
             speed_mps: 1.0,
             autopilot: None,
             setpoint_expired: false,
+            lat_deg: None,
+            lon_deg: None,
         }
     }
 

@@ -171,6 +171,27 @@ pub struct NavMsg {
     pub autopilot: Option<ModeName>,
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub setpoint_expired: bool,
+    /// With the mission's `[origin]`: where `e_m`, `n_m` is on the globe (WGS84
+    /// degrees, see `shoal_core::geodesy`); absent without one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lat_deg: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lon_deg: Option<f64>,
+}
+
+impl NavMsg {
+    /// `nav` with its latitude and longitude when there is an `origin`.
+    pub fn located(nav: &Nav, origin: Option<&crate::geodesy::Origin>) -> NavMsg {
+        let (lat_deg, lon_deg) = match origin.map(|o| o.to_lat_lon(nav.pos)) {
+            Some((la, lo)) => (Some(la), Some(lo)),
+            None => (None, None),
+        };
+        NavMsg {
+            lat_deg,
+            lon_deg,
+            ..NavMsg::from(nav)
+        }
+    }
 }
 
 impl From<&Nav> for NavMsg {
@@ -183,6 +204,8 @@ impl From<&Nav> for NavMsg {
             speed_mps: n.speed_mps,
             autopilot: None,
             setpoint_expired: false,
+            lat_deg: None,
+            lon_deg: None,
         }
     }
 }
@@ -281,6 +304,11 @@ pub struct FormationMsg {
     pub ex_m: Option<f64>,
     pub ey_m: Option<f64>,
     pub estimate_age_s: Option<f64>,
+    /// With the `mission` predictor: the standard deviation of its estimate of the top
+    /// leader's progress along the path (m; it is lost above 25 m). Absent with the
+    /// other predictors.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimate_sd_m: Option<f64>,
     /// No fix for longer than `leader_timeout_s`: holding heading at the mission speed.
     pub lost: bool,
     /// The follower's navigation feed has stood still for longer than the agent allows
@@ -546,6 +574,8 @@ mod tests {
             speed_mps: 1.5,
             autopilot: None,
             setpoint_expired: false,
+            lat_deg: None,
+            lon_deg: None,
         })
         .unwrap();
         let keys: Vec<&str> = nav
@@ -592,6 +622,7 @@ mod tests {
             ex_m: None,
             ey_m: Some(0.5),
             estimate_age_s: None,
+            estimate_sd_m: None,
             lost: false,
             nav_stale: false,
             rejected_states: 0,

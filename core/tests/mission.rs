@@ -544,3 +544,48 @@ fn shape_errors_carry_line_and_column_and_semantic_ones_do_not() {
     assert!(e.errors[0].at.is_some_and(|l| l.line >= 2), "{e:?}");
     assert!(e.with_file("m.toml").starts_with("m.toml:"), "{e}");
 }
+
+#[test]
+fn an_origin_places_the_mission_on_the_globe_and_takes_latitude_longitude_points() {
+    use shoal_core::geodesy::Origin;
+    let o = Origin {
+        lat_deg: 46.5,
+        lon_deg: 6.63,
+    };
+    let text = BASE.replace(
+        "waypoints = [[300.0, 0.0], [300.0, 400.0]]",
+        "waypoints = [{ lat_deg = 46.5, lon_deg = 6.64 }, [300.0, 400.0]]",
+    ) + "[origin]\nlat_deg = 46.5\nlon_deg = 6.63\n[safety]\ngeofence = [{ lat_deg = 46.49, lon_deg = 6.62 }, { lat_deg = 46.49, lon_deg = 6.66 }, [2000.0, 2000.0], [-2000.0, 2000.0]]\n";
+    let m = Mission::parse(&text).unwrap();
+    assert_eq!(m.origin, Some(o));
+    let Role::Leader(l) = &m.vehicles[0].role else {
+        panic!()
+    };
+    // 0.01 degrees of longitude east at 46.5 N: about 767 m.
+    assert_eq!(l.waypoints[0], o.to_local(46.5, 6.64));
+    assert!((l.waypoints[0].e - 767.0).abs() < 2.0 && l.waypoints[0].n.abs() < 0.1);
+    assert_eq!(l.waypoints[1], shoal_core::Point::new(300.0, 400.0));
+    let fence = m.safety.geofence.as_ref().unwrap();
+    assert_eq!(fence[0], o.to_local(46.49, 6.62));
+    // No origin, no latitude and longitude; bad values are named.
+    let no_origin = BASE.replace(
+        "waypoints = [[300.0, 0.0], [300.0, 400.0]]",
+        "waypoints = [{ lat_deg = 46.5, lon_deg = 6.64 }]",
+    );
+    assert_error(
+        &no_origin,
+        "vehicle[0].waypoints[0]: a point in latitude and longitude needs the mission's [origin]",
+    );
+    assert_error(
+        &(BASE.to_string() + "[origin]\nlat_deg = 95.0\nlon_deg = 6.63\n"),
+        "origin.lat_deg: expected -85 to 85 degrees, found 95",
+    );
+    assert_error(
+        &(BASE.to_string() + "[origin]\nlat_deg = 46.5\n"),
+        "origin.lon_deg",
+    );
+    assert_error(
+        &text.replace("lon_deg = 6.64 }", "lon = 6.64 }"),
+        "vehicle[0].waypoints[0]: expected { lat_deg, lon_deg }",
+    );
+}

@@ -73,10 +73,14 @@ fn examples() -> Vec<Value> {
         "slot": 0, "hex": "00ff"});
     vec![
         json!({"t_s": 1.0, "e_m": 2.0, "n_m": 3.0, "heading_deg": 90.0, "speed_mps": 1.5}),
+        json!({"t_s": 1.0, "e_m": 2.0, "n_m": 3.0, "heading_deg": 90.0, "speed_mps": 1.5,
+            "lat_deg": 46.45, "lon_deg": 6.55}),
         json!({"t_s": 1.0, "heading_deg": 90.0, "speed_mps": 1.5, "mode": "hold",
             "hold_e_m": 1.0, "hold_n_m": 2.0, "valid_until_s": 6.0}),
         json!({"t_s": 1.0, "leader": "auv1", "ex_m": 0.5, "ey_m": null,
             "estimate_age_s": 2.0, "lost": false}),
+        json!({"t_s": 1.0, "leader": "auv1", "ex_m": 0.5, "ey_m": 0.25,
+            "estimate_age_s": 2.0, "estimate_sd_m": 1.5, "lost": false}),
         state.clone(),
         frame.clone(),
         json!({"tick": 7, "items": [state.clone()]}),

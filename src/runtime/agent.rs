@@ -50,7 +50,7 @@ pub fn interface(id: &str) -> String {
          {}  {{tick, items: [state], abort}}: the states its gateway accepted at a tick, and the abort once taken\n  \
          {}  any put: abort (it takes safety.on_end), as its gateway does\n\
          publishes (every control period):\n  {}  {{t_s, heading_deg, speed_mps}} for the autopilot\n  \
-         {}  {{t_s, leader, ex_m, ey_m, estimate_age_s, lost}} (followers)\n  \
+         {}  {{t_s, leader, ex_m, ey_m, estimate_age_s, estimate_sd_m, lost}} (followers; estimate_sd_m with the mission predictor)\n  \
          {}  {{tick, items: [state]}}: the state it would broadcast now, to its gateway\n",
         topics::nav(id),
         topics::received(id),
@@ -263,6 +263,7 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
                 ex_m: out.formation.map(|v| v.ex),
                 ey_m: out.formation.map(|v| v.ey),
                 estimate_age_s: out.estimate_age_s,
+                estimate_sd_m: out.estimate_sd_m.map(|sd| (sd * 1e3).round() / 1e3),
                 lost: out.lost,
                 nav_stale: out.nav_stale,
                 rejected_states: out.rejected_states,

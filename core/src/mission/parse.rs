@@ -2,6 +2,7 @@
 //! enum names), defaults for what is left out, and each value's own checks. Checks that
 //! relate values to each other are in `validate.rs`.
 
+use crate::geodesy::Origin;
 use crate::geometry::{deg_to_rad, Point};
 use crate::toml_read::{join, line_col, value_f64, Errors, FieldError, Located, Obj};
 
@@ -140,9 +141,11 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
             "link",
             "safety",
             "vehicle",
+            "origin",
         ],
         errs,
     );
+    let origin = read_origin(o, errs);
     let name = o.req_str("name", errs).map(str::to_string);
     if let Some(n) = &name {
         let ok = n
@@ -170,12 +173,13 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
     let channel = read_channel(o, &fleet, errs);
     let mac = read_mac(o, errs);
     let link = read_link(o, errs);
-    let safety = read_safety(o, &fleet, duration_s, errs);
+    let origin = origin.as_ref().and_then(|o| o.as_ref());
+    let safety = read_safety(o, &fleet, duration_s, origin, errs);
     let vehicles: Vec<Option<Vehicle>> = fleet
         .tables
         .iter()
         .enumerate()
-        .map(|(i, v)| read_vehicle(i, v, &fleet, errs))
+        .map(|(i, v)| read_vehicle(i, v, &fleet, origin, errs))
         .collect();
 
     validate::timing(
@@ -201,7 +205,45 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
         link: link?,
         safety: safety?,
         vehicles: vehicles.into_iter().collect::<Option<_>>()?,
+        origin: origin.copied(),
     })
+}
+
+/// `[origin]`: `lat_deg` and `lon_deg`, both required (`None` inside when the mission has
+/// none; `None` outside when it is bad). Within 85 degrees of the equator: nearer the
+/// poles a local plane of metres east and north is no longer a sound model.
+fn read_origin(o: &Obj, errs: &mut Errors) -> Option<Option<Origin>> {
+    if !o.has("origin") {
+        return Some(None);
+    }
+    let t = o.table("origin", errs)?;
+    t.allow_only(&["lat_deg", "lon_deg"], errs);
+    let lat = t.req_f64("lat_deg", errs);
+    let lon = t.req_f64("lon_deg", errs);
+    let lat = lat.and_then(|x| {
+        (x.is_finite() && x.abs() <= 85.0).then_some(x).or_else(|| {
+            errs.push(
+                t.at("lat_deg"),
+                format!("expected -85 to 85 degrees, found {x}"),
+            );
+            None
+        })
+    });
+    let lon = lon.and_then(|x| {
+        (x.is_finite() && x.abs() <= 180.0)
+            .then_some(x)
+            .or_else(|| {
+                errs.push(
+                    t.at("lon_deg"),
+                    format!("expected -180 to 180 degrees, found {x}"),
+                );
+                None
+            })
+    });
+    Some(Some(Origin {
+        lat_deg: lat?,
+        lon_deg: lon?,
+    }))
 }
 
 /// `[safety]`. A geofence needs at least three corners; `on_end` is `hold` or `stop`;
@@ -210,6 +252,7 @@ fn read_safety(
     o: &Obj,
     fleet: &Fleet,
     duration_s: Option<f64>,
+    origin: Option<&Origin>,
     errs: &mut Errors,
 ) -> Option<SafetyConfig> {
     let empty = toml::Table::new();
@@ -235,7 +278,7 @@ fn read_safety(
         let corners: Vec<Point> = a
             .iter()
             .enumerate()
-            .filter_map(|(i, p)| read_point(p, &format!("{}[{i}]", s.at("geofence")), errs))
+            .filter_map(|(i, p)| read_point(p, &format!("{}[{i}]", s.at("geofence")), origin, errs))
             .collect();
         if a.len() < 3 {
             errs.push(
@@ -604,7 +647,41 @@ fn read_channel(o: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<ChannelConf
     })
 }
 
-fn read_point(v: &toml::Value, path: &str, errs: &mut Errors) -> Option<Point> {
+/// A point: `[east, north]` in metres, or with an `[origin]` also `{ lat_deg, lon_deg }`.
+fn read_point(
+    v: &toml::Value,
+    path: &str,
+    origin: Option<&Origin>,
+    errs: &mut Errors,
+) -> Option<Point> {
+    if let Some(t) = v.as_table() {
+        let Some(origin) = origin else {
+            errs.push_value(
+                path,
+                "a point in latitude and longitude needs the mission's [origin]",
+            );
+            return None;
+        };
+        let (lat, lon) = (
+            t.get("lat_deg").and_then(value_f64),
+            t.get("lon_deg").and_then(value_f64),
+        );
+        let extra = t.keys().any(|k| k != "lat_deg" && k != "lon_deg");
+        return match (lat, lon) {
+            (Some(lat), Some(lon))
+                if !extra && lat.is_finite() && lon.is_finite() && lat.abs() <= 85.0 =>
+            {
+                Some(origin.to_local(lat, lon))
+            }
+            _ => {
+                errs.push_value(
+                    path,
+                    "expected { lat_deg, lon_deg } as two numbers (degrees, |lat_deg| <= 85)",
+                );
+                None
+            }
+        };
+    }
     match v.as_array().map(|a| a.as_slice()) {
         Some([e, n]) => match (value_f64(e), value_f64(n)) {
             (Some(e), Some(n)) if e.is_finite() && n.is_finite() => Some(Point::new(e, n)),
@@ -622,7 +699,13 @@ fn read_point(v: &toml::Value, path: &str, errs: &mut Errors) -> Option<Point> {
 
 /// Reads vehicle `i`. Its leader is resolved here, against the ids the file gives
 /// (`fleet`), so a follower is built once with its leader's index.
-fn read_vehicle(i: usize, v: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<Vehicle> {
+fn read_vehicle(
+    i: usize,
+    v: &Obj,
+    fleet: &Fleet,
+    origin: Option<&Origin>,
+    errs: &mut Errors,
+) -> Option<Vehicle> {
     let before = errs.len();
     let id = v.req_str("id", errs).map(str::to_string);
     if let Some(id) = &id {
@@ -700,7 +783,7 @@ fn read_vehicle(i: usize, v: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<V
     let slot_offset_s = v.f64("slot_offset_s", errs);
 
     let role = match role {
-        Some(RoleKind::Leader) => read_leader(v, model.as_ref(), errs).map(Role::Leader),
+        Some(RoleKind::Leader) => read_leader(v, model.as_ref(), origin, errs).map(Role::Leader),
         Some(RoleKind::Follower) => read_follower(i, v, fleet, errs).map(Role::Follower),
         None => {
             if let Some(r) = role_name {
@@ -721,7 +804,12 @@ fn read_vehicle(i: usize, v: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<V
     })
 }
 
-fn read_leader(v: &Obj, model: Option<&VehicleModel>, errs: &mut Errors) -> Option<LeaderSpec> {
+fn read_leader(
+    v: &Obj,
+    model: Option<&VehicleModel>,
+    origin: Option<&Origin>,
+    errs: &mut Errors,
+) -> Option<LeaderSpec> {
     let speed = positive(v.at("speed_mps"), v.req_f64("speed_mps", errs), errs);
     let radius = positive(
         v.at("arrival_radius_m"),
@@ -741,7 +829,7 @@ fn read_leader(v: &Obj, model: Option<&VehicleModel>, errs: &mut Errors) -> Opti
         }
         for (i, p) in a.iter().enumerate() {
             let path = format!("{}[{i}]", v.at("waypoints"));
-            if let Some(p) = read_point(p, &path, errs) {
+            if let Some(p) = read_point(p, &path, origin, errs) {
                 validate::within_codec_range(path, p, errs);
                 wps.push(p);
             }

@@ -59,6 +59,8 @@ pub struct Mission {
     pub link: LinkConfig,
     pub safety: SafetyConfig,
     pub vehicles: Vec<Vehicle>,
+    /// `[origin]`: where `(0, 0)` is on the globe, when the mission says.
+    pub origin: Option<crate::geodesy::Origin>,
 }
 
 /// What a vehicle does when the formation cannot be kept (`on_lost`, `on_end`).
