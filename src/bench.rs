@@ -10,8 +10,9 @@ use shoal_core::state::SharedState;
 use shoal_core::{Mission, Point};
 use shoal_gateway::Codec;
 
-use crate::output::write_run_dir;
+use crate::output::sim_run_dir;
 use crate::sim;
+use shoal_core::analysis::Analysis;
 
 /// Repeats `f` for at least `seconds` (and 3 times); returns (calls, wall seconds, best).
 fn repeat(seconds: f64, mut f: impl FnMut()) -> (u64, f64, f64) {
@@ -150,13 +151,19 @@ pub fn fleet(m: &Mission, codec: &Codec, seconds: f64, duration_s: f64) -> anyho
         for write in [false, true] {
             let mut failed = None;
             let (runs, wall, best) = repeat(seconds, || {
-                let log = sim::run(&fleet, codec);
-                if write {
-                    if let Err(e) = write_run_dir(&scratch, &fleet, &log) {
-                        failed = Some(e);
+                let done = if write {
+                    sim_run_dir(&scratch, &fleet, codec)
+                } else {
+                    Analysis::new(&fleet, None)
+                        .and_then(|a| sim::analyse(&fleet, codec, a))
+                        .map_err(anyhow::Error::from)
+                };
+                match done {
+                    Ok(report) => {
+                        black_box(report);
                     }
+                    Err(e) => failed = Some(e),
                 }
-                black_box(log);
             });
             if let Some(e) = failed {
                 let _ = std::fs::remove_dir_all(&scratch);

@@ -11,9 +11,9 @@ use shoal_core::mission::EXAMPLE;
 
 use crate::error::Failure;
 use crate::link::{codec_for, load_mission};
-use crate::output::{check_run_dir, metrics_table, run_dir, write_run_dir, MISSION_AS_RUN};
+use crate::output::{check_run_dir, metrics_table, run_dir, sim_run_dir, MISSION_AS_RUN};
 use crate::set::{Base, Set};
-use crate::{bench, sim, sweep};
+use crate::{bench, sweep};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -246,8 +246,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 eprintln!("warning: {w}");
             }
             let t0 = Instant::now();
-            let log = sim::run(m, &codec);
-            let report = write_run_dir(&dir, m, &log)
+            let report = sim_run_dir(&dir, m, &codec)
                 .with_context(|| format!("writing the run folder {}", dir.display()))?;
             if !sets.is_empty() {
                 let p = dir.join(MISSION_AS_RUN);

@@ -2,14 +2,17 @@
 //! written from a run's record by the same code for `shoal sim` and `shoal up`.
 
 use std::fs;
+use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
+use shoal_core::analysis::Analysis;
 use shoal_core::mission::Role;
-use shoal_core::record::{analyse, events_jsonl, summary_json, trace_csv, Report, RunLog};
+use shoal_core::record::{analyse_writing, events_jsonl, summary_json, LinkEvent, Report, RunLog};
 use shoal_core::Mission;
+use shoal_gateway::Codec;
 
-use crate::plots::{errors_svg, trajectory_svg, ErrorSeries, Track};
+use crate::plots::{errors_svg, fleet_errors_svg, trajectory_svg, ErrorSeries, Track};
 
 /// The files a run writes; a folder holding one of them may be replaced by a new run.
 pub const RUN_FILES: [&str; 5] = [
@@ -58,9 +61,36 @@ pub fn check_run_dir(dir: &Path) -> Result<()> {
 /// Replaces the run folder in `dir` with the one of `log`; returns the report.
 pub fn write_run_dir(dir: &Path, mission: &Mission, log: &RunLog) -> Result<Report> {
     clear_run_dir(dir)?;
-    let report = analyse(mission, log);
-    write_run_files(dir, mission, log, &report)?;
+    let report = analyse_log(dir, mission, log)?;
+    write_run_files(dir, mission, &log.events, &report)?;
     Ok(report)
+}
+
+/// Replaces the run folder in `dir` with a `shoal sim` run of `mission`, written as it
+/// runs (the trace row by row, never whole in memory); returns the report.
+pub fn sim_run_dir(dir: &Path, mission: &Mission, codec: &Codec) -> Result<Report> {
+    clear_run_dir(dir)?;
+    let (trace, p) = open_trace(dir)?;
+    let analysis = Analysis::new(mission, Some(trace))
+        .with_context(|| format!("{}: cannot write", p.display()))?;
+    let mut events = Vec::new();
+    let report = crate::sim::analyse_keeping(mission, codec, analysis, &mut events)
+        .with_context(|| format!("{}: cannot write", p.display()))?;
+    write_run_files(dir, mission, &events, &report)?;
+    Ok(report)
+}
+
+/// The report of a recorded run, writing its `trace.csv` into `dir` as it goes.
+pub fn analyse_log(dir: &Path, mission: &Mission, log: &RunLog) -> Result<Report> {
+    let (trace, p) = open_trace(dir)?;
+    analyse_writing(mission, log, Some(trace))
+        .with_context(|| format!("{}: cannot write", p.display()))
+}
+
+fn open_trace(dir: &Path) -> Result<(Box<dyn Write>, PathBuf)> {
+    let p = dir.join("trace.csv");
+    let f = fs::File::create(&p).with_context(|| format!("{}: cannot write", p.display()))?;
+    Ok((Box::new(BufWriter::new(f)), p))
 }
 
 /// Makes `dir` ready for a new run: removes the files an earlier run wrote there (the
@@ -83,28 +113,28 @@ pub fn clear_run_dir(dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Writes the run's files into `dir` (which exists), leaving anything else there.
-pub fn write_run_files(dir: &Path, mission: &Mission, log: &RunLog, report: &Report) -> Result<()> {
+/// Writes the run's files but `trace.csv` (written as the run was analysed) into `dir`
+/// (which exists), leaving anything else there.
+pub fn write_run_files(
+    dir: &Path,
+    mission: &Mission,
+    events: &[LinkEvent],
+    report: &Report,
+) -> Result<()> {
     let write = |name: &str, text: String| {
         let p = dir.join(name);
         fs::write(&p, text).with_context(|| format!("{}: cannot write", p.display()))
     };
     write("summary.json", summary_json(&report.summary))?;
-    write("trace.csv", trace_csv(mission, log, report))?;
-    write("events.jsonl", events_jsonl(mission, log))?;
+    write("events.jsonl", events_jsonl(mission, events))?;
 
     let mut tracks: Vec<Track> = mission
         .vehicles
         .iter()
-        .enumerate()
-        .map(|(i, v)| Track {
+        .zip(&report.tracks)
+        .map(|(v, points)| Track {
             id: v.id.clone(),
-            points: (0..log.ticks())
-                .map(|k| {
-                    let p = log.sample(k, i).pos;
-                    (p.e, p.n)
-                })
-                .collect(),
+            points: points.clone(),
             desired: Vec::new(),
         })
         .collect();
@@ -120,7 +150,10 @@ pub fn write_run_files(dir: &Path, mission: &Mission, log: &RunLog, report: &Rep
     }
     let title = format!("{} (seed {})", mission.name, mission.seed);
     trajectory_svg(&dir.join("trajectory.svg"), &title, &tracks)?;
-    errors_svg(&dir.join("errors.svg"), &title, &errors)?;
+    match &report.fleet {
+        Some(f) => fleet_errors_svg(&dir.join("errors.svg"), &title, f)?,
+        None => errors_svg(&dir.join("errors.svg"), &title, &errors)?,
+    }
     Ok(())
 }
 

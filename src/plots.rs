@@ -7,6 +7,7 @@
 //! features plotters sizes labels with a built-in width estimate, so no font crate is
 //! needed.
 
+use shoal_core::analysis::{median_and_worst, FleetErrors};
 use std::path::Path;
 
 use anyhow::Context;
@@ -60,8 +61,8 @@ type Pts = Vec<(f64, f64)>;
 /// Above this many vehicles a plot stops naming each one in a legend: the trajectory
 /// labels each track at its start and leaves out the desired tracks, and the error
 /// plot shows the fleet's median and worst error at each instant instead of every
-/// follower's.
-pub const MAX_NAMED: usize = 10;
+/// follower's (the run's analysis keeps no more for a fleet).
+pub use shoal_core::analysis::MAX_NAMED;
 
 fn colour(i: usize) -> RGBColor {
     COLOURS[i % COLOURS.len()]
@@ -77,6 +78,14 @@ pub fn trajectory_svg(path: &Path, title: &str, tracks: &[Track]) -> anyhow::Res
 /// Renders the formation errors (900x600, ex over ey sharing the time axis) to `path`.
 pub fn errors_svg(path: &Path, title: &str, series: &[ErrorSeries]) -> anyhow::Result<()> {
     let svg = render_errors(title, series)
+        .with_context(|| format!("rendering error plot {}", path.display()))?;
+    std::fs::write(path, svg).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Renders a fleet's errors (see [`FleetErrors`]) as [`errors_svg`] does for more than
+/// [`MAX_NAMED`] followers.
+pub fn fleet_errors_svg(path: &Path, title: &str, fleet: &FleetErrors) -> anyhow::Result<()> {
+    let svg = render_fleet_errors(title, fleet)
         .with_context(|| format!("rendering error plot {}", path.display()))?;
     std::fs::write(path, svg).with_context(|| format!("writing {}", path.display()))
 }
@@ -287,72 +296,62 @@ fn panel_points(t: &[f64], v: &[f64]) -> Pts {
     finite_points(&t.iter().copied().zip(v.iter().copied()).collect::<Vec<_>>())
 }
 
-/// The fleet's median and worst (largest in magnitude, with its sign) of `v` at each
-/// instant of `series` (which share their instants, as a run's followers do).
-fn fleet_summary(series: &[ErrorSeries], v: impl Fn(&ErrorSeries) -> &[f64]) -> [ErrorSeries; 2] {
+/// The fleet's median and worst (largest in magnitude, with its sign) of each axis at
+/// each instant of `series` (which share their instants, as a run's followers do).
+fn fleet_summary(series: &[ErrorSeries]) -> FleetErrors {
     let n = series
         .iter()
-        .map(|s| s.t.len().min(v(s).len()))
+        .map(|s| s.t.len().min(s.ex.len()).min(s.ey.len()))
         .min()
         .unwrap_or(0);
-    let t: Vec<f64> = series.first().map_or(Vec::new(), |s| s.t[..n].to_vec());
-    let (mut median, mut worst) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    let mut f = FleetErrors {
+        followers: series.len(),
+        t_s: series.first().map_or(Vec::new(), |s| s.t[..n].to_vec()),
+        ..Default::default()
+    };
+    let mut at = Vec::with_capacity(series.len());
     for k in 0..n {
-        let mut at: Vec<f64> = series
-            .iter()
-            .map(|s| v(s)[k])
-            .filter(|x| x.is_finite())
-            .collect();
-        at.sort_by(f64::total_cmp);
-        median.push(at.get(at.len() / 2).copied().unwrap_or(f64::NAN));
-        worst.push(
-            at.iter()
-                .copied()
-                .max_by(|a, b| a.abs().total_cmp(&b.abs()))
-                .unwrap_or(f64::NAN),
-        );
+        at.clear();
+        at.extend(series.iter().map(|s| s.ex[k]));
+        let (m, w) = median_and_worst(&mut at);
+        f.ex_median.push(m);
+        f.ex_worst.push(w);
+        at.clear();
+        at.extend(series.iter().map(|s| s.ey[k]));
+        let (m, w) = median_and_worst(&mut at);
+        f.ey_median.push(m);
+        f.ey_worst.push(w);
     }
-    let count = series.len();
-    [
+    f
+}
+
+/// A fleet's errors: the median and the worst follower at each instant, per axis.
+fn render_fleet_errors(title: &str, f: &FleetErrors) -> anyhow::Result<String> {
+    // At most about 3000 instants: a 900-pixel plot shows no more.
+    let every = f.t_s.len().div_ceil(3000).max(1);
+    let thin = |v: &[f64]| v.iter().step_by(every).copied().collect::<Vec<f64>>();
+    let count = f.followers;
+    let merged = [
         ErrorSeries {
+            t: thin(&f.t_s),
+            ex: thin(&f.ex_median),
+            ey: thin(&f.ey_median),
             id: format!("median of {count}"),
-            t: t.clone(),
-            ex: median.clone(),
-            ey: median,
         },
         ErrorSeries {
+            t: thin(&f.t_s),
+            ex: thin(&f.ex_worst),
+            ey: thin(&f.ey_worst),
             id: format!("worst of {count}"),
-            t,
-            ex: worst.clone(),
-            ey: worst,
         },
-    ]
+    ];
+    render_errors(title, &merged)
 }
 
 fn render_errors(title: &str, series: &[ErrorSeries]) -> anyhow::Result<String> {
     const SIZE: (u32, u32) = (900, 600);
     if series.len() > MAX_NAMED {
-        // A fleet: the median and the worst follower at each instant, per axis.
-        let [mx, wx] = fleet_summary(series, |s| &s.ex);
-        let [my, wy] = fleet_summary(series, |s| &s.ey);
-        // At most about 3000 instants: a 900-pixel plot shows no more.
-        let every = mx.t.len().div_ceil(3000).max(1);
-        let thin = |v: &[f64]| v.iter().step_by(every).copied().collect::<Vec<f64>>();
-        let merged = [
-            ErrorSeries {
-                t: thin(&mx.t),
-                ex: thin(&mx.ex),
-                ey: thin(&my.ey),
-                id: mx.id,
-            },
-            ErrorSeries {
-                t: thin(&wx.t),
-                ex: thin(&wx.ex),
-                ey: thin(&wy.ey),
-                id: wx.id,
-            },
-        ];
-        return render_errors(title, &merged);
+        return render_fleet_errors(title, &fleet_summary(series));
     }
 
     let ex: Vec<Pts> = series.iter().map(|s| panel_points(&s.t, &s.ex)).collect();
@@ -750,12 +749,13 @@ mod tests {
                 ey: vec![0.0; 3],
             })
             .collect();
-        let [median, worst] = fleet_summary(&series, |s| &s.ex);
+        let fleet = fleet_summary(&series);
         assert_eq!(
-            median.ex,
+            fleet.ex_median,
             vec![(n / 2) as f64, 0.0, -((n - 1 - n / 2) as f64)]
         );
-        assert_eq!(worst.ex, vec![(n - 1) as f64, 0.0, -((n - 1) as f64)]);
+        assert_eq!(fleet.ex_worst, vec![(n - 1) as f64, 0.0, -((n - 1) as f64)]);
+        assert_eq!((fleet.ey_median[1], fleet.followers), (0.0, n));
         let err = dir.0.join("e.svg");
         errors_svg(&err, "fleet", &series).unwrap();
         let svg = std::fs::read_to_string(&err).unwrap();

@@ -5,8 +5,9 @@
 
 use shoal_agent::Agent;
 use shoal_channel_sim::{Delivery, World};
+use shoal_core::analysis::Analysis;
 use shoal_core::mission::Role;
-use shoal_core::record::RunLog;
+use shoal_core::record::{LinkEvent, RunLog, Sample};
 use shoal_core::recorder::{Recorder, Report};
 use shoal_core::state::{Nav, SharedState};
 use shoal_core::topics::SetpointMsg;
@@ -20,6 +21,51 @@ use crate::bus::{frame_of, heard_of, rx_msg, state_msg, state_of, tx_msg};
 /// `N = duration_s / control_period_s`, so a 420 s mission broadcasting every 20 s sends
 /// 21 states and its last sample is at 419.9 s.
 pub fn run(mission: &Mission, codec: &Codec) -> RunLog {
+    let mut samples = Vec::with_capacity(mission.control_ticks() as usize * mission.vehicles.len());
+    let events = run_with(mission, codec, |row| samples.extend_from_slice(row));
+    RunLog {
+        vehicles: mission.vehicles.len(),
+        samples,
+        events,
+    }
+}
+
+/// Runs `mission` through `analysis` (which writes the trace as it goes when it has
+/// one) and returns the report: the whole run is never in memory.
+pub fn analyse(
+    mission: &Mission,
+    codec: &Codec,
+    analysis: Analysis,
+) -> std::io::Result<shoal_core::record::Report> {
+    analyse_keeping(mission, codec, analysis, &mut Vec::new())
+}
+
+/// [`analyse`], keeping the run's frame events (in their canonical order) in `events`.
+pub fn analyse_keeping(
+    mission: &Mission,
+    codec: &Codec,
+    mut analysis: Analysis,
+    events: &mut Vec<LinkEvent>,
+) -> std::io::Result<shoal_core::record::Report> {
+    let mut failed = None;
+    *events = run_with(mission, codec, |row| {
+        if failed.is_none() {
+            failed = analysis.push(row).err();
+        }
+    });
+    match failed {
+        Some(e) => Err(e),
+        None => analysis.finish(events),
+    }
+}
+
+/// Runs `mission` to its end, handing each tick's samples (one per vehicle) to `tick`
+/// as the tick completes, and returns the frame events in their canonical order.
+pub fn run_with(
+    mission: &Mission,
+    codec: &Codec,
+    mut tick: impl FnMut(&[Sample]),
+) -> Vec<LinkEvent> {
     let m = mission;
     let n = m.vehicles.len();
     let mut agents: Vec<Agent> = (0..n).map(|i| Agent::new(m, i)).collect();
@@ -103,8 +149,11 @@ pub fn run(mission: &Mission, codec: &Codec) -> RunLog {
             }
         }
         world.set(t, &setpoints);
+        rec.drain_complete(m, &mut tick);
     }
     world.finish(&mut events);
     rec.events(events);
-    rec.into_log(m, false).0
+    let (log, _) = rec.into_log(m, false);
+    debug_assert!(log.samples.is_empty(), "every tick was handed on");
+    log.events
 }

@@ -17,11 +17,12 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use clap::Args;
 use rayon::prelude::*;
-use shoal_core::record::{analyse, summary_json};
+use shoal_core::analysis::Analysis;
+use shoal_core::record::summary_json;
 
 use crate::error::Failure;
 use crate::link::{codec_for, LoadedMission};
-use crate::output::{write_run_files, MISSION_AS_RUN};
+use crate::output::{sim_run_dir, MISSION_AS_RUN};
 use crate::plots::{sweep_svg, SweepLine};
 use crate::set::{split_values, Base, Set};
 use crate::sim;
@@ -227,16 +228,18 @@ fn measured(summary: &str) -> Measured {
 
 fn run_one(job: &Job, index: usize, runs_dir: Option<&Path>) -> Result<Measured> {
     let m = &job.lm.mission;
-    let log = sim::run(m, &job.codec);
-    let report = analyse(m, &log);
-    if let Some(runs) = runs_dir {
+    let report = if let Some(runs) = runs_dir {
         let dir = runs.join(format!("run-{index:04}"));
         fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
-        write_run_files(&dir, m, &log, &report)
+        let report = sim_run_dir(&dir, m, &job.codec)
             .with_context(|| format!("writing the run folder {}", dir.display()))?;
         let p = dir.join(MISSION_AS_RUN);
         fs::write(&p, &job.lm.text).with_context(|| format!("{}: cannot write", p.display()))?;
-    }
+        report
+    } else {
+        // No trace and no plots kept: nothing of the run but its figures.
+        sim::analyse(m, &job.codec, Analysis::new(m, None)?)?
+    };
     Ok(measured(&summary_json(&report.summary)))
 }
 

@@ -2,6 +2,7 @@
 //! conventions, vehicle states and messages, waypoint tracking, and the run record
 //! (metrics, trace and summary) shared by `shoal sim` and the multi-process runtime.
 
+pub mod analysis;
 pub mod bus;
 pub mod geodesy;
 pub mod geometry;

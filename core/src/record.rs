@@ -3,15 +3,13 @@
 //! runtime both fill a [`RunLog`] and hand it here, so their run folders agree.
 
 use std::collections::BTreeMap;
-use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::{formation_error, from_leader_frame, rad_to_compass_deg, Point};
-use crate::mission::{ChannelKind, Frame, MacKind, Mission, Role, SafetyAction};
-use crate::path::leader_path;
+use crate::analysis::{Analysis, FleetErrors};
+use crate::geometry::{rad_to_compass_deg, Point};
+use crate::mission::{ChannelKind, MacKind, Mission, Role};
 use crate::topics::ModeName;
-use crate::waypoint::WaypointTracker;
 
 /// One vehicle at one control tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -336,39 +334,7 @@ pub struct VehicleFaults {
 
 /// Every vehicle's [`VehicleFaults`].
 pub fn faults(mission: &Mission, log: &RunLog) -> BTreeMap<String, VehicleFaults> {
-    let cp = mission.sim.control_period_s;
-    let mut out: Vec<VehicleFaults> = (0..mission.vehicles.len())
-        .map(|_| VehicleFaults {
-            rejected_frames: DropReason::ALL
-                .iter()
-                .filter(|r| r.is_rejection())
-                .map(|r| (r.name(), 0))
-                .collect(),
-            ..Default::default()
-        })
-        .collect();
-    for e in &log.events {
-        if let LinkEventKind::Drop(r) = e.kind {
-            if let (true, Some(f)) = (r.is_rejection(), out.get_mut(e.dst as usize)) {
-                *f.rejected_frames.entry(r.name()).or_default() += 1;
-            }
-        }
-    }
-    for (i, f) in out.iter_mut().enumerate() {
-        let mut stale = 0u64;
-        for k in 0..log.ticks() {
-            let s = log.sample(k, i);
-            stale += u64::from(s.nav_stale);
-            f.rejected_states = f.rejected_states.max(s.rejected_states);
-        }
-        f.nav_stale_s = round4(stale as f64 * cp);
-    }
-    mission
-        .vehicles
-        .iter()
-        .map(|v| v.id.clone())
-        .zip(out)
-        .collect()
+    analyse(mission, log).summary.faults
 }
 
 /// `summary.json`'s `safety`: what the envelope saw over the whole run (`settle_s` not
@@ -407,89 +373,7 @@ pub struct LostCount {
 
 /// The run's safety figures (see [`SafetySummary`]).
 pub fn safety(mission: &Mission, log: &RunLog) -> SafetySummary {
-    let n = mission.vehicles.len();
-    let cp = mission.sim.control_period_s;
-    let mut out = SafetySummary::default();
-    let mut best: Option<(f64, usize, usize, usize)> = None;
-    let fence = mission.safety.geofence.as_deref();
-    for k in 0..log.ticks() {
-        for a in 0..n {
-            let pa = log.sample(k, a).pos;
-            for b in a + 1..n {
-                let d = pa.distance(log.sample(k, b).pos);
-                if best.is_none_or(|(bd, ..)| d < bd) {
-                    best = Some((d, a, b, k));
-                }
-            }
-            if let Some(poly) = fence {
-                let out_m = crate::geometry::outside_distance(poly, pa);
-                if out_m > 0.0 {
-                    out.geofence_outside_s += cp;
-                    out.geofence_max_outside_m = out.geofence_max_outside_m.max(out_m);
-                }
-            }
-        }
-    }
-    if let Some((d, a, b, k)) = best {
-        out.min_distance_m = Some(round4(d));
-        out.min_distance_pair = Some([
-            mission.vehicles[a].id.clone(),
-            mission.vehicles[b].id.clone(),
-        ]);
-        out.min_distance_t_s = Some(round4(mission.tick_time(k as u64)));
-    }
-    out.geofence_outside_s = round4(out.geofence_outside_s);
-    out.geofence_max_outside_m = round4(out.geofence_max_outside_m);
-    for (i, v) in mission.vehicles.iter().enumerate() {
-        if !matches!(v.role, Role::Follower(_)) {
-            continue;
-        }
-        let (mut lost, mut expired) = (LostCount::default(), 0u64);
-        let (mut was_lost, mut was_expired) = (false, false);
-        for k in 0..log.ticks() {
-            let s = log.sample(k, i);
-            if s.lost {
-                lost.seconds += cp;
-                lost.episodes += u64::from(!was_lost);
-            }
-            expired += u64::from(s.setpoint_expired && !was_expired);
-            (was_lost, was_expired) = (s.lost, s.setpoint_expired);
-        }
-        lost.seconds = round4(lost.seconds);
-        out.lost.insert(v.id.clone(), lost);
-        out.expired_setpoints.insert(v.id.clone(), expired);
-    }
-    let took = |i: usize| {
-        log.events
-            .iter()
-            .filter(|e| matches!(e.kind, LinkEventKind::Abort(_)) && e.dst as usize == i)
-            .map(|e| e.t_s)
-            .min_by(f64::total_cmp)
-    };
-    out.aborted_at_s = (0..n).filter_map(took).min_by(f64::total_cmp).map(round4);
-    if out.aborted_at_s.is_some() {
-        let on_end = match mission.safety.on_end {
-            SafetyAction::Stop => ModeName::Stop,
-            _ => ModeName::Hold,
-        };
-        for (i, v) in mission.vehicles.iter().enumerate() {
-            // The first tick from which every sample to the end is in `on_end`, at or
-            // after the vehicle took the abort.
-            let since = took(i).and_then(|t0| {
-                let mut first = None;
-                for k in (0..log.ticks()).rev() {
-                    let t = mission.tick_time(k as u64);
-                    if t + 1e-9 < t0 || log.sample(k, i).autopilot != Some(on_end) {
-                        break;
-                    }
-                    first = Some(t);
-                }
-                first
-            });
-            out.on_end_s.insert(v.id.clone(), since.map(round4));
-        }
-    }
-    out
+    analyse(mission, log).summary.safety
 }
 
 /// Figures of a multi-process run.
@@ -520,163 +404,65 @@ pub struct FollowerSeries {
 #[derive(Debug, Clone)]
 pub struct Report {
     pub summary: Summary,
+    /// Every follower's errors over time, for a run of at most
+    /// [`crate::analysis::MAX_NAMED`] followers (their desired positions too with at
+    /// most that many vehicles); none for a fleet.
     pub series: Vec<FollowerSeries>,
+    /// A fleet's errors at each instant (more than `MAX_NAMED` followers).
+    pub fleet: Option<FleetErrors>,
+    /// Every vehicle's true track, `(e, n)` per tick.
+    pub tracks: Vec<Vec<(f64, f64)>>,
 }
 
-fn round4(x: f64) -> f64 {
+pub(crate) fn round4(x: f64) -> f64 {
     (x * 1e4).round() / 1e4
 }
 
 /// Computes every follower's true errors (against the true state of its leader, in the
 /// true frame of the top leader's `frame`: its true bearing to its current waypoint,
 /// its true heading, or its planned path's tangent where it is along it; and in its
-/// leader's true heading frame) and the summary.
+/// leader's true heading frame) and the summary, from a whole log (see
+/// [`crate::analysis::Analysis`], which does it tick by tick).
 pub fn analyse(mission: &Mission, log: &RunLog) -> Report {
-    let n = mission.vehicles.len();
-    let ticks = log.ticks();
-    // The true frame angle of every top leader at every tick, from its true track.
-    let mut frame: Vec<Vec<f64>> = vec![Vec::new(); n];
-    for (i, v) in mission.vehicles.iter().enumerate() {
-        let Role::Leader(spec) = &v.role else {
-            continue;
-        };
-        match spec.frame {
-            Frame::Path => {
-                // The planned path's tangent at its progress (the bearing to a waypoint
-                // its arcs pass wide of would never switch).
-                let path = leader_path(mission, i).expect("a leader");
-                let mut s = 0.0;
-                frame[i] = (0..ticks)
-                    .map(|k| {
-                        s = path.project(log.sample(k, i).pos, s, 30.0).0;
-                        path.at(s).course
-                    })
-                    .collect();
-            }
-            Frame::Heading => {
-                frame[i] = (0..ticks).map(|k| log.sample(k, i).heading).collect();
-            }
-            Frame::Paper => {
-                let mut tr = WaypointTracker::new(spec, v.start.pos);
-                frame[i] = (0..ticks)
-                    .map(|k| {
-                        let p = log.sample(k, i).pos;
-                        tr.update(p);
-                        tr.course(p)
-                    })
-                    .collect();
-            }
-        }
+    analyse_writing(mission, log, None).expect("no trace to write")
+}
+
+/// [`analyse`], writing `trace.csv` to `trace` as it goes.
+pub fn analyse_writing<'a>(
+    mission: &'a Mission,
+    log: &RunLog,
+    trace: Option<Box<dyn std::io::Write + 'a>>,
+) -> std::io::Result<Report> {
+    let mut a = Analysis::new(mission, trace)?;
+    for row in log.samples.chunks(log.vehicles.max(1)) {
+        a.push(row)?;
     }
-    let mut series = Vec::new();
-    let mut followers = BTreeMap::new();
+    a.finish(&log.events)
+}
+
+/// Every follower's link from its leader (and with acoustic `poll` its requests back),
+/// by `"leader->follower"`.
+pub(crate) fn account_links(
+    mission: &Mission,
+    events: &[LinkEvent],
+) -> BTreeMap<String, LinkCount> {
     let mut links = BTreeMap::new();
     for (i, v) in mission.vehicles.iter().enumerate() {
         let Role::Follower(f) = &v.role else { continue };
-        let top = mission.top_leader(i);
-        let mut s = FollowerSeries {
-            vehicle: i,
-            ..Default::default()
-        };
-        let mut heading: Errors = (Vec::with_capacity(ticks), Vec::with_capacity(ticks));
-        for (k, &th) in frame[top].iter().enumerate() {
-            let l = log.sample(k, f.leader_index);
-            let (lp, me) = (l.pos, log.sample(k, i).pos);
-            let (hx, hy) = formation_error(lp, l.heading, f.offset, me);
-            heading.0.push(hx);
-            heading.1.push(hy);
-            let (ex, ey) = formation_error(lp, th, f.offset, me);
-            s.t_s.push(mission.tick_time(k as u64));
-            s.ex.push(ex);
-            s.ey.push(ey);
-            s.desired
-                .push(from_leader_frame(lp, th, f.offset.0, f.offset.1));
-        }
-        followers.insert(v.id.clone(), metrics(mission, &s, &f.leader, &heading));
-        let mut link = count_link(log, f.leader_index as u16, i as u16);
+        let mut link = count_link(events, f.leader_index as u16, i as u16);
         if mission.mac.kind == MacKind::Poll && mission.channel.kind == ChannelKind::Acoustic {
-            link.requests = Some(count_requests(log, i as u16, f.leader_index as u16));
+            link.requests = Some(count_requests(events, i as u16, f.leader_index as u16));
         }
         links.insert(format!("{}->{}", f.leader, v.id), link);
-        series.push(s);
     }
-    Report {
-        summary: Summary {
-            mission: mission.name.clone(),
-            seed: mission.seed,
-            duration_s: mission.duration_s,
-            followers,
-            links,
-            restarts: BTreeMap::new(),
-            runtime: None,
-            safety: safety(mission, log),
-            faults: faults(mission, log),
-        },
-        series,
-    }
-}
-
-fn metrics(
-    mission: &Mission,
-    s: &FollowerSeries,
-    leader: &str,
-    heading: &Errors,
-) -> FollowerMetrics {
-    let paper = frame_metrics(mission, &s.t_s, &s.ex, &s.ey);
-    FollowerMetrics {
-        leader: leader.to_string(),
-        rms_ex_m: paper.rms_ex_m,
-        rms_ey_m: paper.rms_ey_m,
-        rms_error_m: paper.rms_error_m,
-        max_error_m: paper.max_error_m,
-        p95_error_m: paper.p95_error_m,
-        final_error_m: paper.final_error_m,
-        heading_frame: frame_metrics(mission, &s.t_s, &heading.0, &heading.1),
-    }
-}
-
-/// A follower's errors `(ex, ey)` at every tick against one definition of its slot.
-type Errors = (Vec<f64>, Vec<f64>);
-
-/// RMS (per axis and of the distance), max, nearest-rank p95 and final error over the
-/// ticks at or after `settle_s`; the final one is the last tick's.
-fn frame_metrics(mission: &Mission, t_s: &[f64], ex: &[f64], ey: &[f64]) -> FrameMetrics {
-    let settle = mission.metrics.settle_s;
-    let (mut sx, mut sy, mut count) = (0.0, 0.0, 0usize);
-    let mut errs = Vec::new();
-    for k in 0..t_s.len() {
-        if t_s[k] + 1e-9 >= settle {
-            sx += ex[k] * ex[k];
-            sy += ey[k] * ey[k];
-            count += 1;
-            errs.push(ex[k].hypot(ey[k]));
-        }
-    }
-    let c = count.max(1) as f64;
-    errs.sort_by(f64::total_cmp);
-    let p95 = if errs.is_empty() {
-        0.0
-    } else {
-        // Nearest-rank percentile.
-        errs[((0.95 * errs.len() as f64).ceil() as usize).clamp(1, errs.len()) - 1]
-    };
-    let last = t_s.len().checked_sub(1);
-    FrameMetrics {
-        rms_ex_m: round4((sx / c).sqrt()),
-        rms_ey_m: round4((sy / c).sqrt()),
-        rms_error_m: round4(((sx + sy) / c).sqrt()),
-        max_error_m: round4(errs.last().copied().unwrap_or(0.0)),
-        p95_error_m: round4(p95),
-        final_error_m: round4(last.map_or(0.0, |k| ex[k].hypot(ey[k]))),
-    }
+    links
 }
 
 /// State frames on the directed link `src -> dst`: every transmission of `src` counts
 /// as sent; each is either delivered to `dst` or lost, so `delivered + lost = sent`.
-fn count_link(log: &RunLog, src: u16, dst: u16) -> LinkCount {
+fn count_link(events: &[LinkEvent], src: u16, dst: u16) -> LinkCount {
     let mut c = LinkCount::default();
-    for e in log
-        .events
+    for e in events
         .iter()
         .filter(|e| e.src == src && e.frame == FrameKind::State)
     {
@@ -725,10 +511,9 @@ fn account_serial(
 pub const SERIAL_LOSS: &str = "serial";
 
 /// Poll requests from `src` to the leader `dst` it asks.
-fn count_requests(log: &RunLog, src: u16, dst: u16) -> FrameCount {
+fn count_requests(events: &[LinkEvent], src: u16, dst: u16) -> FrameCount {
     let mut c = FrameCount::default();
-    for e in log
-        .events
+    for e in events
         .iter()
         .filter(|e| e.src == src && e.dst == dst && e.frame == FrameKind::Request)
     {
@@ -747,46 +532,16 @@ fn count_requests(log: &RunLog, src: u16, dst: u16) -> FrameCount {
     c
 }
 
-/// The run's `trace.csv`: a row per vehicle per control tick, in time then mission order.
-pub fn trace_csv(mission: &Mission, log: &RunLog, report: &Report) -> String {
-    let n = mission.vehicles.len();
-    let ticks = log.ticks();
-    let mut errs: Vec<Option<&FollowerSeries>> = vec![None; n];
-    for s in &report.series {
-        errs[s.vehicle] = Some(s);
-    }
-    let mut out = String::with_capacity(ticks * n * 64 + 80);
-    out.push_str("t_s,id,e_m,n_m,heading_deg,speed_mps,ex_m,ey_m,estimate_age_s\n");
-    for k in 0..ticks {
-        let t = mission.tick_time(k as u64);
-        for (i, v) in mission.vehicles.iter().enumerate() {
-            let s = log.sample(k, i);
-            let _ = write!(
-                out,
-                "{t:.3},{},{:.3},{:.3},{:.2},{:.3},",
-                v.id,
-                s.pos.e,
-                s.pos.n,
-                heading_2dp(s.heading),
-                s.speed_mps
-            );
-            match errs[i] {
-                Some(fs) => {
-                    let _ = write!(out, "{:.3},{:.3},", fs.ex[k], fs.ey[k]);
-                    if let Some(a) = s.estimate_age_s {
-                        let _ = write!(out, "{a:.3}");
-                    }
-                }
-                None => out.push_str(",,"),
-            }
-            out.push('\n');
-        }
-    }
-    out
+/// The run's `trace.csv` (a row per vehicle per control tick, in time then mission
+/// order) as text, from a whole log.
+pub fn trace_csv(mission: &Mission, log: &RunLog) -> String {
+    let mut out = Vec::with_capacity(log.samples.len() * 64 + 80);
+    analyse_writing(mission, log, Some(Box::new(&mut out))).expect("writing to memory");
+    String::from_utf8(out).expect("the trace is ASCII")
 }
 
 /// A compass heading in degrees rounded to 0.01, in [0, 360) after the rounding too.
-fn heading_2dp(h: f64) -> f64 {
+pub(crate) fn heading_2dp(h: f64) -> f64 {
     let d = (rad_to_compass_deg(h) * 100.0).round() / 100.0;
     if d >= 360.0 {
         0.0
@@ -866,9 +621,9 @@ pub fn parse_event(mission: &Mission, v: &serde_json::Value) -> Option<LinkEvent
 
 /// The run's `events.jsonl`: one JSON object per line for every frame event (and every
 /// vehicle's `abort` and every clock report), in the order they happened.
-pub fn events_jsonl(mission: &Mission, log: &RunLog) -> String {
-    let mut out = String::with_capacity(log.events.len() * 96);
-    for e in &log.events {
+pub fn events_jsonl(mission: &Mission, events: &[LinkEvent]) -> String {
+    let mut out = String::with_capacity(events.len() * 96);
+    for e in events {
         out.push_str(&event_json(mission, e).to_string());
         out.push('\n');
     }

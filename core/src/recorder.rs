@@ -1,7 +1,11 @@
 //! The recorder: it takes a run's telemetry as it crosses the bus (each vehicle's
-//! `nav`, each follower's `formation`, frame events) and builds the [`RunLog`] that
-//! `core::record` turns into the run folder. `shoal sim` feeds it from its in-memory
-//! bus, `shoal up` from Zenoh: one recorder, so their run folders agree.
+//! `nav`, each follower's `formation`, frame events) and makes each tick's samples,
+//! which `core::analysis` turns into the run folder. `shoal sim` feeds it from its
+//! in-memory bus and takes every tick as it completes ([`Recorder::drain_complete`]);
+//! `shoal up` feeds it from Zenoh and takes the whole [`RunLog`] at the end, where late
+//! messages may still fill a tick. One recorder, so their run folders agree.
+
+use std::collections::VecDeque;
 
 use crate::bus::tick_of;
 use crate::mission::{Mission, Role};
@@ -10,16 +14,34 @@ use crate::record::DropReason;
 use crate::record::{sort_events, LinkEvent, RunLog, Sample};
 use crate::topics::{FormationMsg, NavMsg};
 
-/// What a recorder has of one vehicle at one tick.
-#[derive(Debug, Clone, Copy, Default)]
+/// What a recorder has of one vehicle at one tick: the sample as far as it came (its
+/// navigation, and the follower's report in `estimate_age_s`, `lost`, `nav_stale` and
+/// `rejected_states`), and which of the two did. One per vehicle and tick of the whole
+/// mission, so it is kept small, and [`Recorder::into_log`] turns the slots into the
+/// log's samples in place.
+#[derive(Debug, Clone, Copy)]
 struct Slot {
-    nav: Option<Sample>,
-    /// `Some(age)` once the follower's formation report of this tick arrived.
-    age: Option<Option<f64>>,
-    lost: bool,
-    nav_stale: bool,
-    rejected_states: u64,
+    s: Sample,
+    has_nav: bool,
+    /// The follower's formation report of this tick arrived.
+    reported: bool,
 }
+
+const EMPTY: Slot = Slot {
+    s: Sample {
+        pos: crate::geometry::Point { e: 0.0, n: 0.0 },
+        heading: 0.0,
+        speed_mps: 0.0,
+        estimate_age_s: None,
+        lost: false,
+        setpoint_expired: false,
+        nav_stale: false,
+        rejected_states: 0,
+        autopilot: None,
+    },
+    has_nav: false,
+    reported: false,
+};
 
 /// What a follower's formation report tells the recorder (beyond its errors, which the
 /// recorder computes from the true positions itself).
@@ -38,7 +60,14 @@ pub struct Recorder {
     control_period_s: f64,
     /// Whether vehicle `i` reports a formation (every follower).
     reports: Vec<bool>,
-    slots: Vec<Slot>,
+    /// The slots of ticks `base..`, tick by tick, vehicle by vehicle: a tick's row is
+    /// made when its first message comes, and [`Recorder::drain_complete`] hands
+    /// complete rows on and drops them.
+    slots: VecDeque<Slot>,
+    base: usize,
+    rows: Rows,
+    /// The row [`Recorder::drain_complete`] hands on (kept: it runs every tick).
+    row: Vec<Sample>,
     events: Vec<LinkEvent>,
     latest_t: f64,
     /// Ticks `0..complete` have every vehicle's nav and every follower's report.
@@ -58,7 +87,10 @@ impl Recorder {
                 .iter()
                 .map(|v| matches!(v.role, Role::Follower(_)))
                 .collect(),
-            slots: vec![Slot::default(); ticks * n],
+            slots: VecDeque::new(),
+            base: 0,
+            rows: Rows::new(m),
+            row: Vec::with_capacity(n),
             events: Vec::new(),
             latest_t: f64::NEG_INFINITY,
             complete: 0,
@@ -72,24 +104,29 @@ impl Recorder {
             return None;
         }
         let k = tick_of(t_s, self.control_period_s) as usize;
-        (k < self.ticks && i < self.n).then(|| &mut self.slots[k * self.n + i])
+        // A tick already handed on (a message too late even for a real-time run) or
+        // past the mission is no slot either.
+        if k < self.base || k >= self.ticks || i >= self.n {
+            return None;
+        }
+        let at = (k - self.base) * self.n + i;
+        if at >= self.slots.len() {
+            self.slots.resize((k - self.base + 1) * self.n, EMPTY);
+        }
+        Some(&mut self.slots[at])
     }
 
     /// Vehicle `i`'s navigation (a message outside the mission's ticks is ignored).
     pub fn nav(&mut self, i: usize, msg: &NavMsg) {
         let nav = msg.to_nav();
-        if let Some(s) = self.slot(msg.t_s, i) {
-            s.nav = Some(Sample {
-                pos: nav.pos,
-                heading: nav.heading,
-                speed_mps: nav.speed_mps,
-                estimate_age_s: None,
-                lost: false,
-                setpoint_expired: msg.setpoint_expired,
-                nav_stale: false,
-                rejected_states: 0,
-                autopilot: msg.autopilot,
-            });
+        if let Some(slot) = self.slot(msg.t_s, i) {
+            let s = &mut slot.s;
+            s.pos = nav.pos;
+            s.heading = nav.heading;
+            s.speed_mps = nav.speed_mps;
+            s.setpoint_expired = msg.setpoint_expired;
+            s.autopilot = msg.autopilot;
+            slot.has_nav = true;
             self.latest_t = self.latest_t.max(msg.t_s);
         }
         self.advance();
@@ -111,11 +148,13 @@ impl Recorder {
 
     /// Follower `i`'s formation report of mission time `t_s`.
     pub fn report(&mut self, i: usize, t_s: f64, r: Report) {
-        if let Some(s) = self.slot(t_s, i) {
-            s.age = Some(r.estimate_age_s);
+        if let Some(slot) = self.slot(t_s, i) {
+            let s = &mut slot.s;
+            s.estimate_age_s = r.estimate_age_s;
             s.lost = r.lost;
             s.nav_stale = r.nav_stale;
             s.rejected_states = r.rejected_states;
+            slot.reported = true;
         }
         self.advance();
     }
@@ -127,11 +166,14 @@ impl Recorder {
 
     fn advance(&mut self) {
         while self.complete < self.ticks {
-            let row = &self.slots[self.complete * self.n..(self.complete + 1) * self.n];
-            let done = row
-                .iter()
-                .zip(&self.reports)
-                .all(|(s, &rep)| s.nav.is_some() && (!rep || s.age.is_some()));
+            let from = (self.complete - self.base) * self.n;
+            if from + self.n > self.slots.len() {
+                break;
+            }
+            let done = (0..self.n).all(|i| {
+                let s = &self.slots[from + i];
+                s.has_nav && (!self.reports[i] || s.reported)
+            });
             if !done {
                 break;
             }
@@ -149,67 +191,102 @@ impl Recorder {
         self.latest_t
     }
 
+    /// Hands every complete tick not handed on yet, in order, to `f` (a sample per
+    /// vehicle, as [`Recorder::into_log`] would make them without `fill`) and forgets
+    /// it: `shoal sim` streams its run this way. [`Recorder::into_log`] then holds the
+    /// ticks after them only.
+    pub fn drain_complete(&mut self, m: &Mission, mut f: impl FnMut(&[Sample])) {
+        let n = self.n;
+        while self.base < self.complete {
+            self.row.clear();
+            for i in 0..n {
+                let slot = self.slots.pop_front().expect("a complete row");
+                let s = self.rows.sample(m, self.base, i, &slot, false);
+                self.row.push(s);
+            }
+            f(&self.row);
+            self.base += 1;
+        }
+    }
+
     /// The run's log. With `fill`, a tick with no navigation of a vehicle repeats its
     /// previous sample (its start before the first) and an age reported at an earlier
     /// tick grows with the time since: what a real-time run does with a late message.
     /// Without it (`shoal sim`, `--lockstep`) every sample must be there. Returns the
     /// log and how many samples were missing.
-    pub fn into_log(self, m: &Mission, fill: bool) -> (RunLog, u64) {
+    pub fn into_log(mut self, m: &Mission, fill: bool) -> (RunLog, u64) {
         let n = self.n;
         let mut log = RunLog::new(n);
-        log.samples.reserve(self.ticks * n);
-        let mut missing = 0u64;
-        let mut prev: Vec<Sample> = m
-            .vehicles
-            .iter()
-            .map(|v| Sample {
-                pos: v.start.pos,
-                heading: v.start.heading,
-                speed_mps: v.start.speed_mps,
-                estimate_age_s: None,
-                lost: false,
-                setpoint_expired: false,
-                nav_stale: false,
-                rejected_states: 0,
-                autopilot: None,
-            })
-            .collect();
-        let mut prev_age: Vec<Option<(f64, Option<f64>)>> = vec![None; n];
-        for k in 0..self.ticks {
-            let t = m.tick_time(k as u64);
-            for i in 0..n {
-                let slot = self.slots[k * n + i];
-                let mut s = match slot.nav {
-                    Some(s) => s,
-                    None => {
-                        missing += 1;
-                        prev[i]
-                    }
-                };
-                let reported = slot.age.is_some();
-                s.lost = slot.lost || (fill && !reported && prev[i].lost);
-                s.nav_stale = slot.nav_stale || (fill && !reported && prev[i].nav_stale);
-                // A running count: a tick without a report keeps the last one.
-                s.rejected_states = if reported {
-                    slot.rejected_states
-                } else {
-                    prev[i].rejected_states
-                };
-                s.estimate_age_s = match slot.age {
-                    Some(age) => {
-                        prev_age[i] = Some((t, age));
-                        age
-                    }
-                    None if fill => prev_age[i].and_then(|(ta, a)| a.map(|a| a + (t - ta))),
-                    None => None,
-                };
-                prev[i] = s;
-                log.samples.push(s);
-            }
+        log.samples.reserve((self.ticks - self.base) * n);
+        self.slots.resize((self.ticks - self.base) * n, EMPTY);
+        for (j, slot) in self.slots.iter().enumerate() {
+            let (k, i) = (self.base + j / n, j % n);
+            log.samples.push(self.rows.sample(m, k, i, slot, fill));
         }
+        let missing = self.rows.missing;
         log.events = self.events;
         sort_events(&mut log.events);
         (log, missing)
+    }
+}
+
+/// What turns a tick's slots into samples needs of the ticks before it: each vehicle's
+/// previous sample (repeated for a tick without navigation, its start before the
+/// first) and when its age was last reported.
+#[derive(Debug, Clone)]
+struct Rows {
+    prev: Vec<Sample>,
+    prev_age: Vec<Option<(f64, Option<f64>)>>,
+    missing: u64,
+}
+
+impl Rows {
+    fn new(m: &Mission) -> Rows {
+        Rows {
+            prev: m
+                .vehicles
+                .iter()
+                .map(|v| Sample {
+                    pos: v.start.pos,
+                    heading: v.start.heading,
+                    speed_mps: v.start.speed_mps,
+                    ..EMPTY.s
+                })
+                .collect(),
+            prev_age: vec![None; m.vehicles.len()],
+            missing: 0,
+        }
+    }
+
+    /// Vehicle `i`'s sample at tick `k` from its slot (see [`Recorder::into_log`]).
+    fn sample(&mut self, m: &Mission, k: usize, i: usize, slot: &Slot, fill: bool) -> Sample {
+        let t = m.tick_time(k as u64);
+        let prev = self.prev[i];
+        let mut s = if slot.has_nav {
+            slot.s
+        } else {
+            self.missing += 1;
+            prev
+        };
+        let reported = slot.reported;
+        s.lost = slot.s.lost || (fill && !reported && prev.lost);
+        s.nav_stale = slot.s.nav_stale || (fill && !reported && prev.nav_stale);
+        // A running count: a tick without a report keeps the last one.
+        s.rejected_states = if reported {
+            slot.s.rejected_states
+        } else {
+            prev.rejected_states
+        };
+        s.estimate_age_s = if reported {
+            self.prev_age[i] = Some((t, slot.s.estimate_age_s));
+            slot.s.estimate_age_s
+        } else if fill {
+            self.prev_age[i].and_then(|(ta, a)| a.map(|a| a + (t - ta)))
+        } else {
+            None
+        };
+        self.prev[i] = s;
+        s
     }
 }
 

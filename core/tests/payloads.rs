@@ -73,20 +73,20 @@ fn examples() -> Vec<Value> {
         "slot": 0, "hex": "00ff"});
     vec![
         json!({"t_s": 1.0, "e_m": 2.0, "n_m": 3.0, "heading_deg": 90.0, "speed_mps": 1.5}),
-        json!({"t_s": 1.0, "e_m": 2.0, "n_m": 3.0, "heading_deg": 90.0, "speed_mps": 1.5,
-            "lat_deg": 46.45, "lon_deg": 6.55}),
         json!({"t_s": 1.0, "heading_deg": 90.0, "speed_mps": 1.5, "mode": "hold",
             "hold_e_m": 1.0, "hold_n_m": 2.0, "valid_until_s": 6.0}),
         json!({"t_s": 1.0, "leader": "auv1", "ex_m": 0.5, "ey_m": null,
             "estimate_age_s": 2.0, "lost": false}),
-        json!({"t_s": 1.0, "leader": "auv1", "ex_m": 0.5, "ey_m": 0.25,
-            "estimate_age_s": 2.0, "estimate_sd_m": 1.5, "lost": false}),
         state.clone(),
         frame.clone(),
         json!({"tick": 7, "items": [state.clone()]}),
         json!({"tick": 7, "items": [state], "abort": {"t_s": 300.0, "origin": "auv1"}}),
         json!({"tick": 7, "items": [frame]}),
         json!({"t_s": 300.0, "reason": "operator"}),
+        json!({"t_s": 1.0, "e_m": 2.0, "n_m": 3.0, "heading_deg": 90.0, "speed_mps": 1.5,
+            "lat_deg": 46.45, "lon_deg": 6.55}),
+        json!({"t_s": 1.0, "leader": "auv1", "ex_m": 0.5, "ey_m": 0.25,
+            "estimate_age_s": 2.0, "estimate_sd_m": 1.5, "lost": false}),
     ]
 }
 
@@ -125,6 +125,12 @@ fn every_example_parses_as_its_type() {
     assert!(parse_payload::<ReceivedMsg>(&b(&e[6])).is_some_and(|r| r.abort.is_some()));
     assert!(parse_payload::<Batch<AcousticMsg>>(&b(&e[7])).is_some());
     assert!(parse_payload::<AbortRequestMsg>(&b(&e[8])).is_some());
+    // With an [origin], navigation says where it is on the globe; with the mission
+    // estimator, the report says how sure it is.
+    let nav = parse_payload::<NavMsg>(&b(&e[9])).unwrap();
+    assert_eq!((nav.lat_deg, nav.lon_deg), (Some(46.45), Some(6.55)));
+    let f = parse_payload::<FormationMsg>(&b(&e[10])).unwrap();
+    assert_eq!(f.estimate_sd_m, Some(1.5));
     // Any JSON object is an abort request (the fields are only logged).
     assert_eq!(
         parse_payload::<AbortRequestMsg>(b"{}"),

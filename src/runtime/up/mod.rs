@@ -20,7 +20,7 @@ use anyhow::{anyhow, Context};
 use clap::Args;
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
-use shoal_core::record::{analyse, RuntimeStats};
+use shoal_core::record::RuntimeStats;
 use shoal_core::Mission;
 
 use self::plan::{plan, LinkPlan, PlanOptions};
@@ -28,7 +28,9 @@ use self::supervisor::{Action, Event, Supervisor};
 use super::recorder::Recorder;
 use super::{set, unix_now, Failure};
 use crate::link::{codec_for, load_mission};
-use crate::output::{check_run_dir, clear_run_dir, metrics_table, run_dir, write_run_files};
+use crate::output::{
+    analyse_log, check_run_dir, clear_run_dir, metrics_table, run_dir, write_run_files,
+};
 
 #[derive(Args, Debug, Clone)]
 pub struct UpArgs {
@@ -472,7 +474,8 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
         )));
     }
     overhead.sort_by(f64::total_cmp);
-    let mut report = analyse(m, &log);
+    let mut report = analyse_log(&dir, m, &log)
+        .with_context(|| format!("writing the run folder {}", dir.display()))?;
     // A lockstep run is `shoal sim`'s run: what only a real-time run has (its timing,
     // its restarts) is not in its record; the restarts are still printed.
     if !args.lockstep {
@@ -487,7 +490,7 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
             missing_samples: missing,
         });
     }
-    write_run_files(&dir, m, &log, &report)
+    write_run_files(&dir, m, &log.events, &report)
         .with_context(|| format!("writing the run folder {}", dir.display()))?;
     print!("{}", metrics_table(m, &report));
     if !restarts.is_empty() {
