@@ -152,7 +152,7 @@ pub fn fleet(m: &Mission, codec: &Codec, seconds: f64, duration_s: f64) -> anyho
             let mut failed = None;
             let (runs, wall, best) = repeat(seconds, || {
                 let done = if write {
-                    sim_run_dir(&scratch, &fleet, codec)
+                    sim_run_dir(&scratch, &fleet, codec, None)
                 } else {
                     Analysis::new(&fleet, None)
                         .and_then(|a| sim::analyse(&fleet, codec, a))

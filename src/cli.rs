@@ -11,7 +11,7 @@ use shoal_core::mission::EXAMPLE;
 
 use crate::error::Failure;
 use crate::link::{codec_for, load_mission};
-use crate::output::{check_run_dir, metrics_table, run_dir, sim_run_dir, MISSION_AS_RUN};
+use crate::output::{check_run_dir, metrics_table, run_dir, sim_run_dir};
 use crate::set::{Base, Set};
 use crate::{bench, sweep};
 
@@ -246,13 +246,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 eprintln!("warning: {w}");
             }
             let t0 = Instant::now();
-            let report = sim_run_dir(&dir, m, &codec)
+            let as_run = (!sets.is_empty()).then_some(lm.text.as_str());
+            let report = sim_run_dir(&dir, m, &codec, as_run)
                 .with_context(|| format!("writing the run folder {}", dir.display()))?;
-            if !sets.is_empty() {
-                let p = dir.join(MISSION_AS_RUN);
-                std::fs::write(&p, &lm.text)
-                    .with_context(|| format!("{}: cannot write", p.display()))?;
-            }
             if !quiet {
                 print!("{}", metrics_table(m, &report));
                 println!(

@@ -47,8 +47,13 @@ pub fn check_run_dir(dir: &Path) -> Result<()> {
     let mut entries =
         fs::read_dir(dir).with_context(|| format!("{}: cannot read", dir.display()))?;
     let empty = entries.next().is_none();
-    // `logs/` marks a `shoal up` run that ended before it wrote its files.
-    if empty || dir.join("logs").is_dir() || RUN_FILES.iter().any(|f| dir.join(f).exists()) {
+    // `logs/` marks a `shoal up` run that ended before it wrote its files, `partial/` a
+    // `shoal sim` run that was interrupted.
+    if empty
+        || dir.join("logs").is_dir()
+        || dir.join(PARTIAL).is_dir()
+        || RUN_FILES.iter().any(|f| dir.join(f).exists())
+    {
         return Ok(());
     }
     bail!(
@@ -66,17 +71,50 @@ pub fn write_run_dir(dir: &Path, mission: &Mission, log: &RunLog) -> Result<Repo
     Ok(report)
 }
 
-/// Replaces the run folder in `dir` with a `shoal sim` run of `mission`, written as it
-/// runs (the trace row by row, never whole in memory); returns the report.
-pub fn sim_run_dir(dir: &Path, mission: &Mission, codec: &Codec) -> Result<Report> {
-    clear_run_dir(dir)?;
-    let (trace, p) = open_trace(dir)?;
+/// Where a `shoal sim` run writes while it runs, inside its run folder.
+pub const PARTIAL: &str = "partial";
+
+/// Replaces the run folder in `dir` with a `shoal sim` run of `mission` (and, when
+/// given, `mission-as-run.toml` holding `as_run`). The run writes into `dir/partial/` as
+/// it runs (the trace row by row, never whole in memory) and its files take the place
+/// of the earlier run's only once it is complete: an interrupted run leaves the earlier
+/// run untouched and its own record up to the interruption in `partial/`. Returns the
+/// report.
+pub fn sim_run_dir(
+    dir: &Path,
+    mission: &Mission,
+    codec: &Codec,
+    as_run: Option<&str>,
+) -> Result<Report> {
+    let partial = dir.join(PARTIAL);
+    if partial.exists() {
+        fs::remove_dir_all(&partial)
+            .with_context(|| format!("{}: cannot remove", partial.display()))?;
+    }
+    fs::create_dir_all(&partial)
+        .with_context(|| format!("{}: cannot create", partial.display()))?;
+    if let Some(text) = as_run {
+        let p = partial.join(MISSION_AS_RUN);
+        fs::write(&p, text).with_context(|| format!("{}: cannot write", p.display()))?;
+    }
+    let (trace, p) = open_trace(&partial)?;
     let analysis = Analysis::new(mission, Some(trace))
         .with_context(|| format!("{}: cannot write", p.display()))?;
     let mut events = Vec::new();
     let report = crate::sim::analyse_keeping(mission, codec, analysis, &mut events)
         .with_context(|| format!("{}: cannot write", p.display()))?;
-    write_run_files(dir, mission, &events, &report)?;
+    write_run_files(&partial, mission, &events, &report)?;
+    // Complete: the earlier run's files go, this run's take their place.
+    clear_run_dir(dir)?;
+    for f in RUN_FILES.iter().chain([&MISSION_AS_RUN]) {
+        let from = partial.join(f);
+        if from.exists() {
+            let to = dir.join(f);
+            fs::rename(&from, &to)
+                .with_context(|| format!("{}: cannot move to {}", from.display(), to.display()))?;
+        }
+    }
+    fs::remove_dir(&partial).with_context(|| format!("{}: cannot remove", partial.display()))?;
     Ok(report)
 }
 

@@ -22,7 +22,7 @@ use shoal_core::record::summary_json;
 
 use crate::error::Failure;
 use crate::link::{codec_for, LoadedMission};
-use crate::output::{sim_run_dir, MISSION_AS_RUN};
+use crate::output::sim_run_dir;
 use crate::plots::{sweep_svg, SweepLine};
 use crate::set::{split_values, Base, Set};
 use crate::sim;
@@ -231,11 +231,8 @@ fn run_one(job: &Job, index: usize, runs_dir: Option<&Path>) -> Result<Measured>
     let report = if let Some(runs) = runs_dir {
         let dir = runs.join(format!("run-{index:04}"));
         fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
-        let report = sim_run_dir(&dir, m, &job.codec)
-            .with_context(|| format!("writing the run folder {}", dir.display()))?;
-        let p = dir.join(MISSION_AS_RUN);
-        fs::write(&p, &job.lm.text).with_context(|| format!("{}: cannot write", p.display()))?;
-        report
+        sim_run_dir(&dir, m, &job.codec, Some(&job.lm.text))
+            .with_context(|| format!("writing the run folder {}", dir.display()))?
     } else {
         // No trace and no plots kept: nothing of the run but its figures.
         sim::analyse(m, &job.codec, Analysis::new(m, None)?)?

@@ -703,3 +703,75 @@ fn a_mission_given_in_latitude_and_longitude_runs() {
         "auv1 ends at {last:?}, the plan's last waypoint is {end:?}"
     );
 }
+
+/// A run writes into `DIR/partial/` as it runs: killed mid-run, it leaves the earlier
+/// run in `DIR` untouched and its own trace up to the kill in `partial/`; the next
+/// complete run replaces both.
+#[test]
+fn an_interrupted_run_leaves_the_earlier_run_untouched_and_its_record_in_partial() {
+    let s = Scratch::new("partial");
+    let out = s.path("run");
+    sim("configs/paper/fig2-constrained.toml", &out);
+    let files = [
+        "summary.json",
+        "trace.csv",
+        "events.jsonl",
+        "trajectory.svg",
+        "errors.svg",
+    ];
+    let before: Vec<Vec<u8>> = files
+        .iter()
+        .map(|f| fs::read(out.join(f)).unwrap())
+        .collect();
+    assert!(!out.join("partial").exists());
+    // The 90-minute survey takes minutes in a debug build: killed once its partial trace
+    // has a few hundred ticks.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(["sim", "configs/survey-32.toml", "--quiet", "--out"])
+        .arg(&out)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .spawn()
+        .unwrap();
+    let partial = out.join("partial/trace.csv");
+    let t0 = std::time::Instant::now();
+    let rows = loop {
+        let n = fs::read_to_string(&partial).map_or(0, |t| t.lines().count());
+        if n > 32 * 300 || t0.elapsed().as_secs() > 120 {
+            break n;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    child.kill().unwrap();
+    let status = child.wait().unwrap();
+    assert!(
+        !status.success(),
+        "the survey finished before it was killed"
+    );
+    assert!(
+        rows > 32 * 300,
+        "{rows} rows in the partial trace after 120 s"
+    );
+    for (f, b) in files.iter().zip(&before) {
+        assert_eq!(&fs::read(out.join(f)).unwrap(), b, "{f} changed");
+    }
+    // The partial trace: the header, then every vehicle's rows tick by tick from 0.
+    let trace = fs::read_to_string(&partial).unwrap();
+    let mut lines = trace.lines();
+    assert_eq!(
+        lines.next(),
+        Some("t_s,id,e_m,n_m,heading_deg,speed_mps,ex_m,ey_m,estimate_age_s")
+    );
+    let first: Vec<&str> = lines.clone().take(32).collect();
+    assert!(first.iter().all(|l| l.starts_with("0.000,")), "{first:?}");
+    let t300 = lines.nth(32 * 299).unwrap();
+    assert!(t300.starts_with("29.900,auv1,"), "{t300}");
+    // A directory holding only an interrupted run's record is a run folder, and the next
+    // complete run takes its place.
+    for f in files {
+        fs::remove_file(out.join(f)).unwrap();
+    }
+    let sum = sim("configs/paper/fig2-constrained.toml", &out);
+    assert_eq!(sum["mission"], "paper-fig2-constrained");
+    assert!(!out.join("partial").exists());
+    assert_eq!(fs::read(out.join("trace.csv")).unwrap(), before[1]);
+}
