@@ -63,14 +63,6 @@ pub fn check_run_dir(dir: &Path) -> Result<()> {
     )
 }
 
-/// Replaces the run folder in `dir` with the one of `log`; returns the report.
-pub fn write_run_dir(dir: &Path, mission: &Mission, log: &RunLog) -> Result<Report> {
-    clear_run_dir(dir)?;
-    let report = analyse_log(dir, mission, log)?;
-    write_run_files(dir, mission, &log.events, &report)?;
-    Ok(report)
-}
-
 /// Where a `shoal sim` run writes while it runs, inside its run folder.
 pub const PARTIAL: &str = "partial";
 

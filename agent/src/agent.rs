@@ -507,7 +507,7 @@ impl Agent {
                 speed_mps,
                 path,
                 on_path,
-                frame,
+                ..
             } => {
                 tracker.update(nav.pos);
                 let along = path.as_mut().map(|(p, s)| {
@@ -525,11 +525,6 @@ impl Agent {
                         (current.crab_heading(c, u), u)
                     }
                     _ => (tracker.course(nav.pos), *speed_mps),
-                };
-                self.frame_angle = match (frame, along) {
-                    (Frame::Path, Some((p, ps, _))) => p.at(ps).course,
-                    (Frame::Heading, _) => nav.heading,
-                    _ => tracker.course(nav.pos),
                 };
                 (h, u, None, false, SetpointMode::Track)
             }
@@ -661,6 +656,10 @@ impl Agent {
                 }
             }
         };
+        // A leader's frame from where it now is along its plan.
+        if self.is_leader() {
+            self.frame_angle = self.leader_frame(nav.pos, nav.heading);
+        }
         // A vehicle whose own navigation has gone stale is stopped: nothing it would
         // steer by can be trusted.
         let mode = if nav_stale { SetpointMode::Stop } else { mode };

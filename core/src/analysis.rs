@@ -141,8 +141,6 @@ pub struct Analysis<'a> {
     /// The top leaders' frame angles at the current tick.
     angle: Vec<f64>,
     followers: Vec<Follower>,
-    /// Each vehicle's follower entry (`None` for a top leader).
-    follower_of: Vec<Option<usize>>,
     fleet: Option<FleetErrors>,
     scratch: Vec<f64>,
     /// This tick's errors in the top leader's frame, per vehicle (kept: every tick).
@@ -187,11 +185,9 @@ impl<'a> Analysis<'a> {
             .filter(|v| matches!(v.role, Role::Follower(_)))
             .count();
         let named = count <= MAX_NAMED;
-        let mut follower_of = vec![None; n];
         let mut followers = Vec::new();
         for (i, v) in mission.vehicles.iter().enumerate() {
             let Role::Follower(f) = &v.role else { continue };
-            follower_of[i] = Some(followers.len());
             followers.push(Follower {
                 vehicle: i,
                 leader: f.leader_index,
@@ -201,7 +197,6 @@ impl<'a> Analysis<'a> {
                 heading: Acc::default(),
                 series: named.then(|| FollowerSeries {
                     vehicle: i,
-                    desired: Vec::new(),
                     ..Default::default()
                 }),
                 lost: LostCount::default(),
@@ -222,7 +217,6 @@ impl<'a> Analysis<'a> {
             frames,
             angle: vec![0.0; n],
             followers,
-            follower_of,
             fleet: (!named).then(|| FleetErrors {
                 followers: count,
                 ..Default::default()
@@ -340,7 +334,7 @@ impl<'a> Analysis<'a> {
                     s.speed_mps
                 )?;
                 match self.errors[i] {
-                    Some((ex, ey)) if self.follower_of[i].is_some() => {
+                    Some((ex, ey)) => {
                         write!(w, "{ex:.3},{ey:.3},")?;
                         if let Some(a) = s.estimate_age_s {
                             write!(w, "{a:.3}")?;
@@ -353,11 +347,6 @@ impl<'a> Analysis<'a> {
         }
         self.ticks += 1;
         Ok(())
-    }
-
-    /// How many ticks it has had.
-    pub fn ticks(&self) -> usize {
-        self.ticks
     }
 
     /// The run's report, with its frame events (any order: they are only counted);

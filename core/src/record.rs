@@ -243,10 +243,6 @@ impl RunLog {
         }
     }
 
-    pub fn ticks(&self) -> usize {
-        self.samples.len().checked_div(self.vehicles).unwrap_or(0)
-    }
-
     pub fn sample(&self, tick: usize, vehicle: usize) -> &Sample {
         &self.samples[tick * self.vehicles + vehicle]
     }
@@ -330,11 +326,6 @@ pub struct VehicleFaults {
     pub rejected_frames: BTreeMap<&'static str, u64>,
     pub rejected_states: u64,
     pub nav_stale_s: f64,
-}
-
-/// Every vehicle's [`VehicleFaults`].
-pub fn faults(mission: &Mission, log: &RunLog) -> BTreeMap<String, VehicleFaults> {
-    analyse(mission, log).summary.faults
 }
 
 /// `summary.json`'s `safety`: what the envelope saw over the whole run (`settle_s` not
@@ -530,14 +521,6 @@ fn count_requests(events: &[LinkEvent], src: u16, dst: u16) -> FrameCount {
     }
     account_serial(&mut c.sent, c.delivered, &mut c.lost, &mut c.drops);
     c
-}
-
-/// The run's `trace.csv` (a row per vehicle per control tick, in time then mission
-/// order) as text, from a whole log.
-pub fn trace_csv(mission: &Mission, log: &RunLog) -> String {
-    let mut out = Vec::with_capacity(log.samples.len() * 64 + 80);
-    analyse_writing(mission, log, Some(Box::new(&mut out))).expect("writing to memory");
-    String::from_utf8(out).expect("the trace is ASCII")
 }
 
 /// A compass heading in degrees rounded to 0.01, in [0, 360) after the rounding too.

@@ -16,9 +16,9 @@ use crate::topics::{FormationMsg, NavMsg};
 
 /// What a recorder has of one vehicle at one tick: the sample as far as it came (its
 /// navigation, and the follower's report in `estimate_age_s`, `lost`, `nav_stale` and
-/// `rejected_states`), and which of the two did. One per vehicle and tick of the whole
-/// mission, so it is kept small, and [`Recorder::into_log`] turns the slots into the
-/// log's samples in place.
+/// `rejected_states`), and which of the two did. One per vehicle and tick not yet
+/// handed on ([`Recorder::drain_complete`]); a `shoal up` run keeps them all until
+/// [`Recorder::into_log`], so it is kept small.
 #[derive(Debug, Clone, Copy)]
 struct Slot {
     s: Sample,
