@@ -15,6 +15,7 @@
 //! its own navigation (ground track minus its way through the water).
 
 use nalgebra::{Matrix2, RowVector2, Vector2};
+use std::cell::Cell;
 use std::sync::{Arc, Mutex, Weak};
 
 use shoal_core::geometry::Point;
@@ -279,6 +280,19 @@ pub struct MissionEstimator {
     d: f64,
     /// The time of the newest state fused.
     pub last_fix_s: Option<f64>,
+    /// The path at the progress last asked for.
+    here: Cell<Option<PathAt>>,
+}
+
+/// The path at progress `s` under current `c`, as the slots need it: the sine and
+/// cosine of its course and the formation's speed through the water there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct PathAt {
+    s: f64,
+    c: (f64, f64),
+    sn: f64,
+    cs: f64,
+    u: f64,
 }
 
 impl MissionEstimator {
@@ -302,6 +316,7 @@ impl MissionEstimator {
             t: 0.0,
             d: 0.0,
             last_fix_s: None,
+            here: Cell::new(None),
         }
     }
 
@@ -326,11 +341,35 @@ impl MissionEstimator {
         (self.x[0], self.p[(0, 0)].max(0.0).sqrt())
     }
 
+    /// What a slot needs of the path at `s` (see [`PathAt`]), kept for the progress
+    /// of the step: every slot asked for at it shares one.
+    fn path_at(&self, s: f64, current: &CurrentEstimate) -> PathAt {
+        if let Some(pa) = self.here.get().filter(|pa| pa.s == s && pa.c == current.c) {
+            return pa;
+        }
+        let pa = self.path_at_once(s, current);
+        self.here.set(Some(pa));
+        pa
+    }
+
+    fn path_at_once(&self, s: f64, current: &CurrentEstimate) -> PathAt {
+        let (course, factor) = self.path.course_and_speed(s);
+        let (sn, cs) = course.sin_cos();
+        PathAt {
+            s,
+            c: current.c,
+            sn,
+            cs,
+            u: self.speed * factor,
+        }
+    }
+
     /// The progress rate at `s` without the bias: the speed along the path of a vehicle
     /// holding it through the current.
     fn nominal_rate(&self, s: f64, current: &CurrentEstimate) -> f64 {
-        let (along, across) = current.along_across(self.path.at(s).course);
-        let u = self.speed * self.path.speed_factor(s);
+        let pa = self.path_at(s, current);
+        let (c, u) = (current.c, pa.u);
+        let (along, across) = (c.0 * pa.sn + c.1 * pa.cs, c.0 * pa.cs - c.1 * pa.sn);
         let cross = (across / u).clamp(-1.0, 1.0);
         (u * (1.0 - cross * cross).sqrt() + along).max(0.0)
     }
@@ -341,16 +380,26 @@ impl MissionEstimator {
     /// of every vehicle after it).
     fn slot_at(&self, j: usize, s: f64, current: &CurrentEstimate) -> (Point, f64) {
         let q = self.shape.at(j, s);
-        let pp = self.path.at(s);
-        let (sn, cs) = pp.course.sin_cos();
-        let u = (self.speed * self.path.speed_factor(s)).max(1e-3);
-        let (ce, cn) = (current.c.0 / u, current.c.1 / u);
-        let pos = Point::new(
-            q[0] + self.d * cs - (ce * q[4] - cn * q[6]),
-            q[1] - self.d * sn - (ce * q[5] - cn * q[7]),
-        );
+        let pa = self.path_at(s, current);
+        let u = pa.u.max(1e-3);
         let h = q[3].atan2(q[2]);
-        (pos, current.crab_heading(h, u))
+        (self.slot_pos(&q, &pa, current), current.crab_heading(h, u))
+    }
+
+    /// [`MissionEstimator::slot_at`]'s position alone, at a progress other than the
+    /// step's (whose path is not kept).
+    fn slot_pos_at(&self, j: usize, s: f64, current: &CurrentEstimate) -> Point {
+        let pa = self.path_at_once(s, current);
+        self.slot_pos(&self.shape.at(j, s), &pa, current)
+    }
+
+    fn slot_pos(&self, q: &[f64; 8], pa: &PathAt, current: &CurrentEstimate) -> Point {
+        let u = pa.u.max(1e-3);
+        let (ce, cn) = (current.c.0 / u, current.c.1 / u);
+        Point::new(
+            q[0] + self.d * pa.cs - (ce * q[4] - cn * q[6]),
+            q[1] - self.d * pa.sn - (ce * q[5] - cn * q[7]),
+        )
     }
 
     /// Whether vehicle `j` is of this formation.
@@ -369,7 +418,7 @@ impl MissionEstimator {
         let s = self.x[0];
         let rate = (self.nominal_rate(s, current) + self.x[1]).max(0.0);
         let (now, h) = self.slot_at(j, s, current);
-        let (then, _) = self.slot_at(j, s - rate * age, current);
+        let then = self.slot_pos_at(j, s - rate * age, current);
         (now, then, (rate * h.sin(), rate * h.cos()))
     }
 
@@ -440,8 +489,8 @@ impl MissionEstimator {
         let rate = (self.nominal_rate(s, current) + self.x[1]).max(0.0);
         let h = 0.5;
         let (a, b) = (
-            self.slot_at(j, s - h, current).0,
-            self.slot_at(j, s + h, current).0,
+            self.slot_pos_at(j, s - h, current),
+            self.slot_pos_at(j, s + h, current),
         );
         let ds = if s - h < 0.0 { s + h } else { 2.0 * h };
         let (pos, frame_angle) = self.slot_at(j, s, current);

@@ -344,37 +344,96 @@ impl Separation {
     /// Every neighbour heard within `link.max_age_s`, predicted to `now`, with the
     /// margin this vehicle keeps from it.
     pub fn neighbours<'a>(&'a self, now: f64, me: &'a Own) -> impl Iterator<Item = Neighbour> + 'a {
-        let band = self.min_m.max(REACTION_S * self.push_mps);
+        self.fresh_states(now)
+            .map(move |s| self.neighbour(s, now, me))
+    }
+
+    fn fresh_states(&self, now: f64) -> impl Iterator<Item = &SharedState> + '_ {
         self.heard
             .iter()
             .flatten()
             .filter(move |s| now - s.t_fix_s <= self.forget_after_s)
-            .map(move |s| {
-                let estimated = self.predictions[s.src as usize];
-                let (pos, vel) = estimated.unwrap_or_else(|| self.predict(s, now, me));
-                // Dead reckoning's uncertainty grows with the state's age; the mission
-                // estimator's prediction follows the formation, and has none of it.
-                let age = if estimated.is_some() {
-                    0.0
+    }
+
+    fn band_m(&self) -> f64 {
+        self.min_m.max(REACTION_S * self.push_mps)
+    }
+
+    /// The margin kept from the sender of `s` and its band, for a prediction `age`
+    /// seconds old.
+    fn margin_and_band(&self, s: &SharedState, age: f64) -> (f64, f64) {
+        let band = self.band_m();
+        if s.src > self.me {
+            // It gives way: stand on, with a last-moment margin.
+            (STAND_ON_FRACTION * self.min_m, STAND_ON_FRACTION * band)
+        } else {
+            let inflation = (DR_UNCERTAINTY * s.speed_mps * age).min(self.min_m);
+            (self.min_m + inflation, band)
+        }
+    }
+
+    /// The sender of `s` predicted to `now`, with the margin kept from it.
+    fn neighbour(&self, s: &SharedState, now: f64, me: &Own) -> Neighbour {
+        let estimated = self.predictions[s.src as usize];
+        let (pos, vel) = estimated.unwrap_or_else(|| self.predict(s, now, me));
+        // Dead reckoning's uncertainty grows with the state's age; the mission
+        // estimator's prediction follows the formation, and has none of it.
+        let age = if estimated.is_some() {
+            0.0
+        } else {
+            (now - s.t_fix_s).max(0.0)
+        };
+        let (margin_m, band_m) = self.margin_and_band(s, age);
+        Neighbour {
+            src: s.src,
+            pos,
+            vel,
+            heard_at: s.pos,
+            margin_m,
+            band_m,
+        }
+    }
+
+    /// Without predicting it: a speed (m/s) that the vehicle at `own` may move at
+    /// without any closing limit from the sender of `s` binding, whatever the model's
+    /// prediction of it at `now` turns out to be. `None` for a neighbour predicted by
+    /// the mission estimator (no bound on it is known here).
+    ///
+    /// The model's prediction of a follower is its slot closed on at `closing_mps`: it
+    /// is at most `(v + closing_mps) * age + 2 |offset|` from where it was heard, `v`
+    /// the larger of its own speed and its leader's (the slot's leader moves along its
+    /// plan or heading at that speed, its frame turns the offset at most half a circle),
+    /// and moves at most at `v + closing_mps`; a top leader is at most `speed * age`
+    /// from where it was heard. Every point that a limit is taken from (the prediction,
+    /// or the segment back to where it was heard) is therefore at least `d` (below)
+    /// away, and a limit binds at a velocity no faster than its closing allowance less
+    /// the neighbour's speed.
+    fn free_speed(&self, s: &SharedState, now: f64, own: Point, own_speed: f64) -> Option<f64> {
+        if self.predictions[s.src as usize].is_some() {
+            return None;
+        }
+        let elapsed = (now - s.t_fix_s).abs();
+        let (speed_ub, reach) = match self.models.get(s.src as usize) {
+            Some(&Model::Follower {
+                leader,
+                offset,
+                closing_mps,
+                ..
+            }) => {
+                let leader_speed = if leader == self.me as usize {
+                    own_speed
                 } else {
-                    (now - s.t_fix_s).max(0.0)
+                    self.fresh(leader, now).map_or(0.0, |k| k.speed_mps)
                 };
-                let (margin_m, band_m) = if s.src > self.me {
-                    // It gives way: stand on, with a last-moment margin.
-                    (STAND_ON_FRACTION * self.min_m, STAND_ON_FRACTION * band)
-                } else {
-                    let inflation = (DR_UNCERTAINTY * s.speed_mps * age).min(self.min_m);
-                    (self.min_m + inflation, band)
-                };
-                Neighbour {
-                    src: s.src,
-                    pos,
-                    vel,
-                    heard_at: s.pos,
-                    margin_m,
-                    band_m,
-                }
-            })
+                let v = leader_speed.max(s.speed_mps) + closing_mps;
+                (v, v * elapsed + 2.0 * offset.0.hypot(offset.1))
+            }
+            _ => (s.speed_mps, s.speed_mps * elapsed),
+        };
+        let d = own.distance(s.pos) - reach - 1e-3;
+        let (margin, band) = self.margin_and_band(s, (now - s.t_fix_s).max(0.0));
+        let allowed = (self.push_mps * (d - margin) / band).max(-self.push_mps);
+        Some(allowed - speed_ub)
     }
 
     /// Guidance's `heading` and `speed` for a vehicle whose navigation is `nav` and
@@ -392,6 +451,32 @@ impl Separation {
         if self.min_m <= 0.0 {
             return (heading, speed);
         }
+        // Neighbours far enough that no limit of theirs can bind at a speed up to
+        // `skip_below` are not predicted at all; should the correction reach that speed
+        // after all, it is done again with every neighbour, so the result is exactly
+        // what predicting them all gives.
+        let skip_below = 2.0 * speed.max(self.push_mps) + 1.0;
+        let (out, fastest, skipped) = self.correct(now, nav, frame, heading, speed, skip_below);
+        if fastest < skipped {
+            out
+        } else {
+            self.correct(now, nav, frame, heading, speed, f64::INFINITY)
+                .0
+        }
+    }
+
+    /// [`Separation::keep_clear`] with the neighbours whose free speed is at least
+    /// `skip_below` left out: the corrected heading and speed, the fastest velocity it
+    /// passed through, and the smallest free speed of those left out (infinite for none).
+    fn correct(
+        &mut self,
+        now: f64,
+        nav: &Nav,
+        frame: f64,
+        heading: f64,
+        speed: f64,
+        skip_below: f64,
+    ) -> ((f64, f64), f64, f64) {
         let me = Own::new(nav, frame);
         let own = nav.pos;
         let mut limits = std::mem::take(&mut self.limits);
@@ -410,7 +495,16 @@ impl Separation {
             };
             (away, (push * (d - margin) / band).max(-push), vel)
         };
-        for nb in self.neighbours(now, &me) {
+        let mut skipped = f64::INFINITY;
+        let own_speed = nav.speed_mps;
+        for s in self.fresh_states(now) {
+            if let Some(free) = self.free_speed(s, now, own, own_speed) {
+                if free >= skip_below {
+                    skipped = skipped.min(free);
+                    continue;
+                }
+            }
+            let nb = self.neighbour(s, now, &me);
             limits.push(limit(nb.pos, nb.vel, nb.margin_m, nb.band_m));
             // Anywhere from where it was heard to where it is predicted, standing.
             let (se, sn) = (nb.pos.e - nb.heard_at.e, nb.pos.n - nb.heard_at.n);
@@ -425,6 +519,7 @@ impl Separation {
             limits.push(limit(on_segment, (0.0, 0.0), nb.margin_m, nb.band_m));
         }
         let (mut ve, mut vn) = velocity(heading, speed);
+        let mut fastest = speed.abs();
         let mut bound = false;
         for _ in 0..2 {
             for &(a, allowed, vel) in &limits {
@@ -433,6 +528,7 @@ impl Separation {
                     ve += (closing - allowed) * a.0;
                     vn += (closing - allowed) * a.1;
                     bound = true;
+                    fastest = fastest.max(ve.hypot(vn));
                 }
             }
         }
@@ -461,11 +557,8 @@ impl Separation {
             }
         }
         self.limits = limits;
-        if bound {
-            (h, u)
-        } else {
-            (heading, speed)
-        }
+        let out = if bound { (h, u) } else { (heading, speed) };
+        (out, fastest, skipped)
     }
 }
 
@@ -606,6 +699,84 @@ predictor = "dead-reckoning"
         assert!(
             shoal_core::geometry::wrap_pi(h - EAST) < -0.1 && u == 0.0,
             "{h} {u}"
+        );
+    }
+
+    #[test]
+    fn neighbours_left_unpredicted_change_nothing_not_a_bit() {
+        // A fleet of states around the vehicle, near and far, old and new, on every
+        // heading: leaving out those that cannot bind gives exactly what predicting
+        // them all does, near the threshold and well inside it.
+        let text = (4..33).fold(MISSION.to_string(), |t, k| {
+            t + &format!(
+                "[[vehicle]]\nid = \"auv{k}\"\nrole = \"follower\"\nleader = \"auv{}\"\n\
+                 start = {{ e = 0.0, n = 0.0, heading_deg = 90.0 }}\n\
+                 offset = {{ x = -15.0, y = 15.0 }}\nguidance = {{ law = \"paper\" }}\n\
+                 predictor = \"dead-reckoning\"\n",
+                k - 1
+            )
+        });
+        let m = Mission::parse(&text).unwrap();
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut skipped, mut bound) = (0, 0);
+        for me in [0usize, 1, 17, 31] {
+            let mut s = Separation::new(&m, me);
+            for round in 0..40 {
+                let now = 100.0 + round as f64;
+                for src in 0..32u16 {
+                    let r = 5.0 + 400.0 * next().powi(2);
+                    let a = 2.0 * PI * next();
+                    s.hear(&state(
+                        src,
+                        now - 60.0 * next(),
+                        r * a.sin(),
+                        r * a.cos(),
+                        360.0 * next(),
+                        2.5 * next(),
+                    ));
+                }
+                let nv = nav(now, 0.0, 0.0, 360.0 * next(), 2.5 * next());
+                // The bound itself: no point a limit is taken from is nearer than it
+                // says, nor does the prediction move faster.
+                let me_now = Own::new(&nv, EAST);
+                let states: Vec<SharedState> = s.fresh_states(now).copied().collect();
+                for st in &states {
+                    let free = s.free_speed(st, now, nv.pos, nv.speed_mps).unwrap();
+                    let nb = s.neighbour(st, now, &me_now);
+                    let (se, sn) = (nb.pos.e - nb.heard_at.e, nb.pos.n - nb.heard_at.n);
+                    let nearest = (0..=100)
+                        .map(|k| {
+                            let u = k as f64 / 100.0;
+                            let p = Point::new(nb.heard_at.e + u * se, nb.heard_at.n + u * sn);
+                            p.distance(nv.pos)
+                        })
+                        .fold(f64::INFINITY, f64::min);
+                    let allowed =
+                        (s.push_mps * (nearest - nb.margin_m) / nb.band_m).max(-s.push_mps);
+                    let speed = nb.vel.0.hypot(nb.vel.1);
+                    assert!(
+                        allowed - speed >= free - 1e-9,
+                        "{st:?}: {allowed} {speed} {free}"
+                    );
+                }
+                let (h, u) = (2.0 * PI * next(), 2.5 * next());
+                let got = s.keep_clear(now, &nv, EAST, h, u);
+                let all = s.correct(now, &nv, EAST, h, u, f64::INFINITY).0;
+                assert_eq!(got, all, "vehicle {me} round {round}");
+                let (_, _, least) = s.correct(now, &nv, EAST, h, u, 2.0 * u.max(1.5) + 1.0);
+                skipped += usize::from(least.is_finite());
+                bound += usize::from(all != (h, u));
+            }
+        }
+        assert!(
+            skipped > 100 && bound > 20,
+            "{skipped} skipped, {bound} bound"
         );
     }
 

@@ -224,6 +224,25 @@ impl Path {
         matches!(p.seg, Seg::Line { .. }) && b <= p.s0 + p.len
     }
 
+    /// The course at `s` and the speed share there: exactly [`Path::at`]'s course and
+    /// [`Path::speed_factor`], without the position's trigonometry.
+    pub fn course_and_speed(&self, s: f64) -> (f64, f64) {
+        let s = s.max(0.0);
+        let p = self.piece(s);
+        let course = match p.seg {
+            Seg::Line { course, .. } => course,
+            Seg::Arc {
+                radius, a0, sweep, ..
+            } => {
+                let u = (s - p.s0).min(p.len);
+                let side = sweep.signum();
+                let ang = a0 + side * u / radius;
+                wrap_2pi(ang + side * std::f64::consts::FRAC_PI_2)
+            }
+        };
+        (course, p.speed)
+    }
+
     /// The point at `s` (clamped to the start before 0).
     pub fn at(&self, s: f64) -> PathPoint {
         let s = s.max(0.0);
@@ -450,6 +469,27 @@ mod tests {
         assert!(close(p.at(p.end_s() + 100.0).pos, Point::new(300.0, 500.0)));
         assert_eq!(p.next_waypoint(100.0), 0);
         assert_eq!(p.next_waypoint(p.end_s() + 1.0), 2);
+    }
+
+    #[test]
+    fn the_course_alone_is_exactly_the_points_course() {
+        let p = Path::new(
+            Point::new(0.0, 0.0),
+            &[
+                Point::new(300.0, 0.0),
+                Point::new(300.0, 400.0),
+                Point::new(0.0, 380.0),
+            ],
+            |_, _| 60.0,
+        );
+        for k in -10..12_000 {
+            let s = k as f64 * 0.1;
+            assert_eq!(
+                p.course_and_speed(s),
+                (p.at(s).course, p.speed_factor(s)),
+                "{s}"
+            );
+        }
     }
 
     #[test]
