@@ -38,7 +38,7 @@ struct Cli {
 enum Command {
     /// Run a whole mission in one process, in lockstep, deterministic for its seed.
     ///
-    /// Writes summary.json, trace.csv, events.jsonl, trajectory.svg and errors.svg into
+    /// Writes summary.json, trace.csv, events.jsonl, run.mcap, trajectory.svg and errors.svg into
     /// DIR (default runs/<name>/) and prints each follower's metrics. An existing DIR is
     /// replaced only if it is empty or an earlier run folder. Warnings (no key, a slot
     /// plan whose slots may overlap) go to stderr.

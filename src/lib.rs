@@ -1,7 +1,7 @@
 //! The shoal shells: the `shoal` command line (sim, bench, up, fleet, and the runtime
 //! processes), the fleet generator, the Zenoh runtime, the lockstep simulator that
 //! composes the agent, gateway and channel-sim cores, the mission and key loader, and
-//! the run-folder writer.
+//! the run-folder writer and its MCAP record.
 
 pub mod bench;
 pub mod bus;
@@ -9,6 +9,7 @@ pub mod cli;
 pub mod error;
 pub mod fleet;
 pub mod link;
+pub mod mcap_log;
 pub mod output;
 pub mod plots;
 pub mod runtime;

@@ -1,4 +1,4 @@
-//! The run folder: `summary.json`, `trace.csv`, `events.jsonl`, `trajectory.svg` and `errors.svg`,
+//! The run folder: `summary.json`, `trace.csv`, `events.jsonl`, `run.mcap`, `trajectory.svg` and `errors.svg`,
 //! written from a run's record by the same code for `shoal sim` and `shoal up`.
 
 use std::fs;
@@ -12,13 +12,15 @@ use shoal_core::record::{analyse_writing, events_jsonl, summary_json, LinkEvent,
 use shoal_core::Mission;
 use shoal_gateway::Codec;
 
+use crate::mcap_log::{McapLog, RUN_MCAP};
 use crate::plots::{errors_svg, fleet_errors_svg, trajectory_svg, ErrorSeries, Track};
 
 /// The files a run writes; a folder holding one of them may be replaced by a new run.
-pub const RUN_FILES: [&str; 5] = [
+pub const RUN_FILES: [&str; 6] = [
     "summary.json",
     "trace.csv",
     "events.jsonl",
+    crate::mcap_log::RUN_MCAP,
     "trajectory.svg",
     "errors.svg",
 ];
@@ -90,8 +92,10 @@ pub fn sim_run_dir(
         fs::write(&p, text).with_context(|| format!("{}: cannot write", p.display()))?;
     }
     let (trace, p) = open_trace(&partial)?;
+    let mcap = McapLog::create(&partial.join(RUN_MCAP), mission)?;
     let analysis = Analysis::new(mission, Some(trace))
-        .with_context(|| format!("{}: cannot write", p.display()))?;
+        .with_context(|| format!("{}: cannot write", p.display()))?
+        .with_sink(Box::new(mcap));
     let mut events = Vec::new();
     let report = crate::sim::analyse_keeping(mission, codec, analysis, &mut events)
         .with_context(|| format!("{}: cannot write", p.display()))?;
@@ -113,8 +117,14 @@ pub fn sim_run_dir(
 /// The report of a recorded run, writing its `trace.csv` into `dir` as it goes.
 pub fn analyse_log(dir: &Path, mission: &Mission, log: &RunLog) -> Result<Report> {
     let (trace, p) = open_trace(dir)?;
-    analyse_writing(mission, log, Some(trace))
-        .with_context(|| format!("{}: cannot write", p.display()))
+    let mcap = McapLog::create(&dir.join(RUN_MCAP), mission)?;
+    analyse_writing(mission, log, Some(trace), Some(Box::new(mcap))).with_context(|| {
+        format!(
+            "{}: cannot write {} or {RUN_MCAP}",
+            p.display(),
+            dir.display()
+        )
+    })
 }
 
 fn open_trace(dir: &Path) -> Result<(Box<dyn Write>, PathBuf)> {

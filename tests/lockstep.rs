@@ -13,7 +13,7 @@ mod common;
 use common::*;
 use nix::sys::signal::Signal;
 
-const RUN_FILES: [&str; 3] = ["summary.json", "trace.csv", "events.jsonl"];
+const RUN_FILES: [&str; 4] = ["summary.json", "trace.csv", "events.jsonl", "run.mcap"];
 
 fn up_lockstep(mission: &str, out: &Path, port: u16) -> Child {
     Command::new(env!("CARGO_BIN_EXE_shoal"))

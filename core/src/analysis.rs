@@ -7,7 +7,7 @@
 use std::collections::BTreeMap;
 use std::io::Write;
 
-use crate::geometry::{formation_error, from_leader_frame, outside_distance};
+use crate::geometry::{formation_error, from_leader_frame, outside_distance, Point};
 use crate::mission::{Frame, Mission, Role, SafetyAction};
 use crate::path::{leader_path, Path};
 use crate::record::{
@@ -46,6 +46,20 @@ pub fn median_and_worst(at: &mut Vec<f64>) -> (f64, f64) {
             .max_by(|a, b| a.abs().total_cmp(&b.abs()))
             .unwrap_or(f64::NAN),
     )
+}
+
+/// Where else a run's record goes as it is analysed (`run.mcap`): each tick's samples
+/// with every follower's error and slot in its top leader's frame (`None` for a
+/// leader), exactly as `trace.csv` has them, then the run's events.
+pub trait TickSink {
+    fn tick(
+        &mut self,
+        t_s: f64,
+        row: &[Sample],
+        errors: &[Option<(f64, f64)>],
+        slots: &[Option<Point>],
+    ) -> std::io::Result<()>;
+    fn finish(&mut self, events: &[LinkEvent]) -> std::io::Result<()>;
 }
 
 /// How a top leader's true frame is taken from its true track.
@@ -156,6 +170,9 @@ pub struct Analysis<'a> {
     rejected: Vec<u64>,
     tracks: Vec<Vec<(f64, f64)>>,
     trace: Option<Box<dyn Write + 'a>>,
+    sink: Option<Box<dyn TickSink + 'a>>,
+    /// This tick's slots in the top leader's frame, per vehicle (kept for the sink).
+    slots: Vec<Option<Point>>,
 }
 
 impl<'a> Analysis<'a> {
@@ -235,7 +252,15 @@ impl<'a> Analysis<'a> {
             rejected: vec![0; n],
             tracks: vec![Vec::new(); n],
             trace,
+            sink: None,
+            slots: vec![None; n],
         })
+    }
+
+    /// This analysis, handing each tick (and at the end the events) to `sink` too.
+    pub fn with_sink(mut self, sink: Box<dyn TickSink + 'a>) -> Self {
+        self.sink = Some(sink);
+        self
     }
 
     /// The next tick's samples, one per vehicle in mission order.
@@ -246,6 +271,7 @@ impl<'a> Analysis<'a> {
         let t = m.tick_time(k as u64);
         let settled = t + 1e-9 >= self.settle_s;
         let desired = self.n <= MAX_NAMED;
+        let slots = self.sink.is_some();
         for (i, f) in self.frames.iter_mut().enumerate() {
             if let Some(f) = f {
                 self.angle[i] = f.angle(&row[i]);
@@ -260,6 +286,9 @@ impl<'a> Analysis<'a> {
             let (ex, ey) = formation_error(l.pos, th, f.offset, me.pos);
             f.paper.push(settled, ex, ey);
             self.errors[f.vehicle] = Some((ex, ey));
+            if slots {
+                self.slots[f.vehicle] = Some(from_leader_frame(l.pos, th, f.offset.0, f.offset.1));
+            }
             if let Some(s) = f.series.as_mut() {
                 s.t_s.push(t);
                 s.ex.push(ex);
@@ -345,6 +374,9 @@ impl<'a> Analysis<'a> {
                 w.write_all(b"\n")?;
             }
         }
+        if let Some(sink) = self.sink.as_mut() {
+            sink.tick(t, row, &self.errors, &self.slots)?;
+        }
         self.ticks += 1;
         Ok(())
     }
@@ -354,6 +386,9 @@ impl<'a> Analysis<'a> {
     pub fn finish(mut self, events: &[LinkEvent]) -> std::io::Result<Report> {
         if let Some(w) = self.trace.as_mut() {
             w.flush()?;
+        }
+        if let Some(sink) = self.sink.as_mut() {
+            sink.finish(events)?;
         }
         let m = self.mission;
         let cp = m.sim.control_period_s;

@@ -415,16 +415,20 @@ pub(crate) fn round4(x: f64) -> f64 {
 /// leader's true heading frame) and the summary, from a whole log (see
 /// [`crate::analysis::Analysis`], which does it tick by tick).
 pub fn analyse(mission: &Mission, log: &RunLog) -> Report {
-    analyse_writing(mission, log, None).expect("no trace to write")
+    analyse_writing(mission, log, None, None).expect("no trace to write")
 }
 
-/// [`analyse`], writing `trace.csv` to `trace` as it goes.
+/// [`analyse`], writing `trace.csv` to `trace` and each tick to `sink` as it goes.
 pub fn analyse_writing<'a>(
     mission: &'a Mission,
     log: &RunLog,
     trace: Option<Box<dyn std::io::Write + 'a>>,
+    sink: Option<Box<dyn crate::analysis::TickSink + 'a>>,
 ) -> std::io::Result<Report> {
     let mut a = Analysis::new(mission, trace)?;
+    if let Some(sink) = sink {
+        a = a.with_sink(sink);
+    }
     for row in log.samples.chunks(log.vehicles.max(1)) {
         a.push(row)?;
     }

@@ -193,3 +193,198 @@ pub fn abort_scenario(dir: &Path, edit: impl Fn(String) -> String) -> String {
     fs::write(&file, edit(text)).unwrap();
     file.to_str().unwrap().to_string()
 }
+
+/// A Python with the `mcap` package (Foxglove's own reader, independent of the Rust
+/// crate that writes `run.mcap`): a virtual environment under the target folder, made
+/// once with `pip install mcap` (and `python3` itself installed with apt-get when it is
+/// missing and we are root). Panics, loudly, when none can be had.
+pub fn python_with_mcap() -> PathBuf {
+    static VENV: Mutex<Option<PathBuf>> = Mutex::new(None);
+    let mut held = VENV.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(p) = held.as_ref() {
+        return p.clone();
+    }
+    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("mcap-venv");
+    let py = venv.join("bin/python");
+    let has_mcap = |py: &Path| {
+        Command::new(py)
+            .args(["-c", "import mcap.reader"])
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    if !has_mcap(&py) {
+        let venv_ok = |venv: &Path| {
+            Command::new("python3")
+                .args(["-m", "venv", "--clear"])
+                .arg(venv)
+                .status()
+                .is_ok_and(|s| s.success())
+        };
+        if !venv_ok(&venv) {
+            // No python3, or no venv module (Debian splits it out).
+            let st = Command::new("apt-get")
+                .args(["install", "-y", "-qq", "python3", "python3-venv"])
+                .status();
+            if !st.is_ok_and(|s| s.success()) {
+                let _ = Command::new("apt-get").args(["update", "-qq"]).status();
+                let _ = Command::new("apt-get")
+                    .args(["install", "-y", "-qq", "python3", "python3-venv"])
+                    .status();
+            }
+            assert!(
+                venv_ok(&venv),
+                "cannot make a Python virtual environment at {} (python3 with venv is \
+                 needed to read run.mcap with the independent reader)",
+                venv.display()
+            );
+        }
+        let o = Command::new(&py)
+            .args([
+                "-m",
+                "pip",
+                "install",
+                "--quiet",
+                "--disable-pip-version-check",
+                "mcap",
+            ])
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success() && has_mcap(&py),
+            "pip install mcap failed:\n{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+    *held = Some(py.clone());
+    py
+}
+
+/// What Foxglove's Python reader finds in `run.mcap` of run folder `dir`: per topic, its
+/// schema name and encoding, its message encoding, its message count, the sum of
+/// `e_m` and of `n_m` over its messages (nav topics), and whether every message is
+/// JSON; and whether the file has its summary section (a complete file).
+pub fn read_mcap(dir: &Path) -> serde_json::Value {
+    const SCRIPT: &str = r#"
+import json, sys
+from mcap.reader import make_reader
+topics = {}
+with open(sys.argv[1], "rb") as f:
+    r = make_reader(f)
+    complete = r.get_summary() is not None
+    for schema, channel, message in r.iter_messages(log_time_order=False):
+        t = topics.setdefault(channel.topic, {
+            "schema": schema.name if schema else None,
+            "schema_encoding": schema.encoding if schema else None,
+            "schema_is_json": True,
+            "encoding": channel.message_encoding,
+            "count": 0, "e_sum": 0.0, "n_sum": 0.0, "json": True,
+        })
+        if schema is not None:
+            try:
+                json.loads(schema.data)
+            except ValueError:
+                t["schema_is_json"] = False
+        t["count"] += 1
+        try:
+            m = json.loads(message.data)
+        except ValueError:
+            t["json"] = False
+            continue
+        if "e_m" in m:
+            t["e_sum"] += m["e_m"]
+            t["n_sum"] += m["n_m"]
+print(json.dumps({"complete": complete, "topics": topics}))
+"#;
+    let o = Command::new(python_with_mcap())
+        .args(["-c", SCRIPT])
+        .arg(dir.join("run.mcap"))
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "the mcap reader failed on {}:\n{}",
+        dir.display(),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+/// Checks run folder `dir`'s `run.mcap` against its `trace.csv` and `events.jsonl`
+/// with the independent reader: a nav message per trace row of each vehicle (and the
+/// same positions), a formation error per follower row, a link message per event, and
+/// with an origin a location fix per vehicle and second, as the scene has.
+pub fn assert_mcap_matches_run(dir: &Path, has_origin: bool) {
+    let r = read_mcap(dir);
+    assert_eq!(r["complete"], true, "{}: no summary section", dir.display());
+    let topics = r["topics"].as_object().unwrap();
+    let topic = |name: &str| {
+        topics
+            .get(name)
+            .unwrap_or_else(|| panic!("{}: no {name} in run.mcap", dir.display()))
+    };
+    let trace = fs::read_to_string(dir.join("trace.csv")).unwrap();
+    let mut rows: std::collections::BTreeMap<String, (u64, u64, f64, f64)> = Default::default();
+    let mut times = std::collections::BTreeSet::new();
+    for line in trace.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let r = rows.entry(f[1].to_string()).or_default();
+        r.0 += 1;
+        r.1 += u64::from(!f[6].is_empty());
+        r.2 += f[2].parse::<f64>().unwrap();
+        r.3 += f[3].parse::<f64>().unwrap();
+        times.insert(f[0].to_string());
+    }
+    assert!(!rows.is_empty());
+    for t in topics.values() {
+        assert_eq!(t["encoding"], "json", "{t}");
+        assert_eq!(t["schema_encoding"], "jsonschema", "{t}");
+        assert_eq!(t["schema_is_json"], true, "{t}");
+        assert_eq!(t["json"], true, "{t}");
+    }
+    let seconds = times.iter().filter(|t| t.ends_with(".000")).count() as u64;
+    for (id, (n, errors, e, nn)) in &rows {
+        let nav = topic(&format!("/shoal/{id}/nav"));
+        assert_eq!(nav["schema"], "shoal.Nav");
+        assert_eq!(nav["count"], *n, "{id}: nav messages against trace rows");
+        // Each number is to the millimetre in both.
+        let slack = 0.0011 * *n as f64;
+        assert!(
+            (nav["e_sum"].as_f64().unwrap() - e).abs() < slack,
+            "{id}: e_m"
+        );
+        assert!(
+            (nav["n_sum"].as_f64().unwrap() - nn).abs() < slack,
+            "{id}: n_m"
+        );
+        let fe = topics.get(&format!("/shoal/{id}/formation_error"));
+        if *errors > 0 {
+            let fe = fe.unwrap();
+            assert_eq!(fe["schema"], "shoal.FormationError");
+            assert_eq!(
+                fe["count"], *errors,
+                "{id}: formation errors against trace rows"
+            );
+        } else {
+            assert!(fe.is_none(), "{id} is a leader");
+        }
+        let loc = topics.get(&format!("/shoal/{id}/location"));
+        if has_origin {
+            let loc = loc.unwrap();
+            assert_eq!(loc["schema"], "foxglove.LocationFix");
+            assert_eq!(loc["count"], seconds, "{id}: a fix per second");
+        } else {
+            assert!(loc.is_none(), "no origin, no location");
+        }
+    }
+    let events = fs::read_to_string(dir.join("events.jsonl")).unwrap();
+    let link = topic("/shoal/link");
+    assert_eq!(link["schema"], "shoal.LinkEvent");
+    assert_eq!(
+        link["count"],
+        events.lines().count() as u64,
+        "a link message per event"
+    );
+    let scene = topic("/shoal/scene");
+    assert_eq!(scene["schema"], "foxglove.SceneUpdate");
+    assert_eq!(scene["count"], seconds);
+}
