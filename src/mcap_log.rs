@@ -488,7 +488,8 @@ impl<W: Write + Seek> TickSink for McapLog<'_, W> {
     fn finish(&mut self, events: &[LinkEvent]) -> std::io::Result<()> {
         for e in events {
             let v = event_json(self.mission, e);
-            self.put(self.link, e.t_s, &v)?;
+            // At the microsecond events.jsonl gives (what `shoal up` has of it).
+            self.put(self.link, (e.t_s * 1e6).round() / 1e6, &v)?;
         }
         self.w.finish().map_err(io)?;
         Ok(())

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use shoal_core::analysis::Analysis;
 use shoal_core::mission::Role;
-use shoal_core::record::{analyse_writing, events_jsonl, summary_json, LinkEvent, Report, RunLog};
+use shoal_core::record::{events_jsonl, summary_json, LinkEvent, Report, Sample};
 use shoal_core::Mission;
 use shoal_gateway::Codec;
 
@@ -80,13 +80,7 @@ pub fn sim_run_dir(
     codec: &Codec,
     as_run: Option<&str>,
 ) -> Result<Report> {
-    let partial = dir.join(PARTIAL);
-    if partial.exists() {
-        fs::remove_dir_all(&partial)
-            .with_context(|| format!("{}: cannot remove", partial.display()))?;
-    }
-    fs::create_dir_all(&partial)
-        .with_context(|| format!("{}: cannot create", partial.display()))?;
+    let partial = fresh_partial(dir)?;
     if let Some(text) = as_run {
         let p = partial.join(MISSION_AS_RUN);
         fs::write(&p, text).with_context(|| format!("{}: cannot write", p.display()))?;
@@ -100,9 +94,29 @@ pub fn sim_run_dir(
     let report = crate::sim::analyse_keeping(mission, codec, analysis, &mut events)
         .with_context(|| format!("{}: cannot write", p.display()))?;
     write_run_files(&partial, mission, &events, &report)?;
-    // Complete: the earlier run's files go, this run's take their place.
+    promote(dir, &partial)?;
+    Ok(report)
+}
+
+/// A new, empty `dir/partial/` (an interrupted run's there before goes).
+pub fn fresh_partial(dir: &Path) -> Result<PathBuf> {
+    let partial = dir.join(PARTIAL);
+    if partial.exists() {
+        fs::remove_dir_all(&partial)
+            .with_context(|| format!("{}: cannot remove", partial.display()))?;
+    }
+    fs::create_dir_all(&partial)
+        .with_context(|| format!("{}: cannot create", partial.display()))?;
+    Ok(partial)
+}
+
+/// A complete run in `partial` takes the place of the earlier run in `dir`: the earlier
+/// run's files go (see [`clear_run_dir`]), this run's files and its `logs/`, `tty/` and
+/// `state/` move in, and `partial` goes.
+pub fn promote(dir: &Path, partial: &Path) -> Result<()> {
     clear_run_dir(dir)?;
-    for f in RUN_FILES.iter().chain([&MISSION_AS_RUN]) {
+    let subs = ["logs", "tty", "state"];
+    for f in RUN_FILES.iter().chain([&MISSION_AS_RUN]).chain(&subs) {
         let from = partial.join(f);
         if from.exists() {
             let to = dir.join(f);
@@ -110,21 +124,140 @@ pub fn sim_run_dir(
                 .with_context(|| format!("{}: cannot move to {}", from.display(), to.display()))?;
         }
     }
-    fs::remove_dir(&partial).with_context(|| format!("{}: cannot remove", partial.display()))?;
-    Ok(report)
+    fs::remove_dir_all(partial).with_context(|| format!("{}: cannot remove", partial.display()))
 }
 
-/// The report of a recorded run, writing its `trace.csv` into `dir` as it goes.
-pub fn analyse_log(dir: &Path, mission: &Mission, log: &RunLog) -> Result<Report> {
-    let (trace, p) = open_trace(dir)?;
-    let mcap = McapLog::create(&dir.join(RUN_MCAP), mission)?;
-    analyse_writing(mission, log, Some(trace), Some(Box::new(mcap))).with_context(|| {
-        format!(
-            "{}: cannot write {} or {RUN_MCAP}",
-            p.display(),
-            dir.display()
-        )
-    })
+/// A file written as a run goes: buffered, and on each flush also synced to the disk if
+/// the last sync is older than [`SYNC_EVERY`], so a crash of the machine loses at most
+/// that much of it.
+pub struct Synced {
+    w: BufWriter<fs::File>,
+    last: std::time::Instant,
+}
+
+/// How often a streamed record is synced to the disk.
+pub const SYNC_EVERY: std::time::Duration = std::time::Duration::from_secs(5);
+
+impl Synced {
+    pub fn create(p: &Path) -> Result<Synced> {
+        let f = fs::File::create(p).with_context(|| format!("{}: cannot write", p.display()))?;
+        Ok(Synced {
+            w: BufWriter::new(f),
+            last: std::time::Instant::now(),
+        })
+    }
+}
+
+impl Write for Synced {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.w.write(buf)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.w.flush()?;
+        if self.last.elapsed() >= SYNC_EVERY {
+            self.w.get_ref().sync_data()?;
+            self.last = std::time::Instant::now();
+        }
+        Ok(())
+    }
+}
+
+/// A run's record written as it goes, on a thread of its own that owns the analysis:
+/// `trace.csv` and `run.mcap` from each tick's samples, `events.jsonl` from the events
+/// in the order they come (rewritten in canonical order by [`write_run_files`] at the
+/// end). `shoal up` streams its run into `partial/` this way, so a run killed however
+/// leaves its record up to its last flush.
+pub struct RunStream {
+    tx: std::sync::mpsc::Sender<StreamMsg>,
+    handle: std::thread::JoinHandle<Result<Report>>,
+}
+
+enum StreamMsg {
+    /// Whole ticks, a sample per vehicle each.
+    Rows(Vec<Sample>),
+    Events(Vec<LinkEvent>),
+    Flush,
+    /// Every event of the run, for the report.
+    Finish(Vec<LinkEvent>),
+}
+
+impl RunStream {
+    pub fn start(dir: &Path, mission: &Mission) -> Result<RunStream> {
+        let (tx, rx) = std::sync::mpsc::channel::<StreamMsg>();
+        let m = mission.clone();
+        let trace_p = dir.join("trace.csv");
+        let events_p = dir.join("events.jsonl");
+        let mcap_p = dir.join(RUN_MCAP);
+        // Open everything here, so a folder that cannot be written fails the start.
+        let trace = Synced::create(&trace_p)?;
+        let mut events = Synced::create(&events_p)?;
+        let mcap = std::fs::File::create(&mcap_p)
+            .with_context(|| format!("{}: cannot write", mcap_p.display()))?;
+        let handle = std::thread::Builder::new()
+            .name("run-record".into())
+            .spawn(move || -> Result<Report> {
+                let n = m.vehicles.len();
+                let mcap = McapLog::new(BufWriter::new(mcap), &m)?;
+                let mut a = Analysis::new(&m, Some(Box::new(trace)))
+                    .with_context(|| format!("{}: cannot write", trace_p.display()))?
+                    .with_sink(Box::new(mcap));
+                let io = |e: std::io::Error, p: &Path| anyhow::anyhow!("{}: {e}", p.display());
+                for msg in rx {
+                    match msg {
+                        StreamMsg::Rows(rows) => {
+                            for row in rows.chunks(n) {
+                                a.push(row).map_err(|e| io(e, &trace_p))?;
+                            }
+                        }
+                        StreamMsg::Events(evs) => {
+                            for e in &evs {
+                                writeln!(events, "{}", shoal_core::record::event_json(&m, e))
+                                    .map_err(|e| io(e, &events_p))?;
+                            }
+                        }
+                        StreamMsg::Flush => {
+                            a.flush().map_err(|e| io(e, &trace_p))?;
+                            events.flush().map_err(|e| io(e, &events_p))?;
+                        }
+                        StreamMsg::Finish(all) => {
+                            events.flush().map_err(|e| io(e, &events_p))?;
+                            return a.finish(&all).map_err(|e| io(e, &trace_p));
+                        }
+                    }
+                }
+                anyhow::bail!("the run's record was dropped before its end")
+            })
+            .context("starting the run's record")?;
+        Ok(RunStream { tx, handle })
+    }
+
+    /// Whole ticks' samples, in order.
+    pub fn rows(&self, rows: Vec<Sample>) {
+        if !rows.is_empty() {
+            let _ = self.tx.send(StreamMsg::Rows(rows));
+        }
+    }
+
+    pub fn events(&self, evs: Vec<LinkEvent>) {
+        if !evs.is_empty() {
+            let _ = self.tx.send(StreamMsg::Events(evs));
+        }
+    }
+
+    /// Puts what has come so far into the files (and on the disk, every [`SYNC_EVERY`]).
+    pub fn flush(&self) {
+        let _ = self.tx.send(StreamMsg::Flush);
+    }
+
+    /// The run's report, once every tick has been handed on; `events` are all of them.
+    pub fn finish(self, events: Vec<LinkEvent>) -> Result<Report> {
+        let _ = self.tx.send(StreamMsg::Finish(events));
+        drop(self.tx);
+        match self.handle.join() {
+            Ok(r) => r,
+            Err(_) => anyhow::bail!("the run's record panicked"),
+        }
+    }
 }
 
 fn open_trace(dir: &Path) -> Result<(Box<dyn Write>, PathBuf)> {

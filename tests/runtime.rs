@@ -6,6 +6,8 @@ use std::fs;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
+use std::os::unix::process::ExitStatusExt;
+
 mod common;
 use common::*;
 use nix::sys::signal::Signal;
@@ -371,7 +373,8 @@ fn a_second_death_stops_the_run_and_names_the_child() {
         std::thread::sleep(Duration::from_millis(100));
     };
     // Wait until the restarted agent has resumed (it logs so), however loaded the machine.
-    let log = s.path("up/logs/agent-auv1.log");
+    // (A run works in its folder's partial/ until it is complete.)
+    let log = s.path("up/partial/logs/agent-auv1.log");
     let t0 = Instant::now();
     while !fs::read_to_string(&log)
         .unwrap_or_default()
@@ -531,6 +534,95 @@ fn sigint_stops_every_process_and_exits_130() {
         String::from_utf8_lossy(&o.stderr)
     );
     assert_no_process_left(port);
+    // What it recorded is in partial/, its summary marked as such; nothing in the run
+    // folder itself.
+    let sum = summary(&s.path("up/partial"));
+    assert_eq!(sum["partial"], true, "{sum}");
+    assert!(s.path("up/partial/trace.csv").is_file());
+    assert!(!s.path("up/summary.json").exists());
+}
+
+/// Rows of a streamed file that were written whole (a killed writer may have left the
+/// last one unfinished).
+fn whole_lines(text: &str) -> Vec<&str> {
+    let mut lines: Vec<&str> = text.split_inclusive('\n').collect();
+    if lines.last().is_some_and(|l| !l.ends_with('\n')) {
+        lines.pop();
+    }
+    lines
+        .into_iter()
+        .map(|l| l.trim_end_matches('\n'))
+        .collect()
+}
+
+#[test]
+fn a_killed_shoal_up_leaves_its_record_so_far_and_the_earlier_run_untouched() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new("sigkill");
+    let mission = "configs/paper/fig2-constrained.toml";
+    let out = s.path("up");
+    // An earlier, complete run in the same folder.
+    sim(mission, &out);
+    let files = [
+        "summary.json",
+        "trace.csv",
+        "events.jsonl",
+        "run.mcap",
+        "errors.svg",
+    ];
+    let before: Vec<Vec<u8>> = files
+        .iter()
+        .map(|f| fs::read(out.join(f)).unwrap())
+        .collect();
+    let port = free_port();
+    let child = up(mission, &out, port, "20");
+    wait_for_pid(port, "channel-sim ", Duration::from_secs(10));
+    // Mission time 0 is 2 s after the children start; half of its 420 s at warp 20 is
+    // 10.5 s later.
+    std::thread::sleep(Duration::from_millis(12_500));
+    kill(child.id() as i32, Signal::SIGKILL);
+    let o = wait_up(child, &out, Duration::from_secs(10));
+    assert_eq!(o.status.signal(), Some(9));
+    // Its children go by themselves.
+    assert_no_process_left(port);
+    for (f, b) in files.iter().zip(&before) {
+        assert!(
+            &fs::read(out.join(f)).unwrap() == b,
+            "{f}: the earlier run's was changed"
+        );
+    }
+    // At least the first 40 % of the mission in the trace, every row whole but maybe
+    // the last, and in the events (the exchange every 20 s: the last at most a period
+    // before that).
+    let trace = fs::read_to_string(out.join("partial/trace.csv")).unwrap();
+    let rows = whole_lines(&trace);
+    assert!(rows[0].starts_with("t_s,id,"), "{}", rows[0]);
+    let last_t: f64 = rows
+        .last()
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(last_t >= 0.4 * 420.0, "the trace ends at {last_t} s");
+    for r in &rows[1..] {
+        assert_eq!(r.split(',').count(), 9, "{r}");
+    }
+    let events = fs::read_to_string(out.join("partial/events.jsonl")).unwrap();
+    let last_event = whole_lines(&events)
+        .iter()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["t_s"]
+                .as_f64()
+                .unwrap()
+        })
+        .fold(0.0, f64::max);
+    assert!(
+        last_event >= 0.4 * 420.0 - 20.0,
+        "the events end at {last_event} s"
+    );
+    assert!(out.join("partial/logs/agent-auv2.log").is_file());
 }
 
 #[test]

@@ -381,6 +381,14 @@ impl<'a> Analysis<'a> {
         Ok(())
     }
 
+    /// Puts the trace so far into its file.
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        match self.trace.as_mut() {
+            Some(w) => w.flush(),
+            None => Ok(()),
+        }
+    }
+
     /// The run's report, with its frame events (any order: they are only counted);
     /// the trace is flushed.
     pub fn finish(mut self, events: &[LinkEvent]) -> std::io::Result<Report> {
@@ -476,6 +484,7 @@ impl<'a> Analysis<'a> {
                 duration_s: m.duration_s,
                 followers,
                 links: account_links(m, events),
+                partial: false,
                 restarts: BTreeMap::new(),
                 runtime: None,
                 safety,

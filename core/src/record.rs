@@ -306,6 +306,10 @@ pub struct Summary {
     pub duration_s: f64,
     pub followers: BTreeMap<String, FollowerMetrics>,
     pub links: BTreeMap<String, LinkCount>,
+    /// The run was interrupted: this summary is of its record up to then (`shoal up`'s
+    /// `partial/summary.json`). Absent for a complete run.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub partial: bool,
     /// Processes that died and were restarted (`shoal up` only), by name.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub restarts: BTreeMap<String, u32>,
@@ -415,20 +419,16 @@ pub(crate) fn round4(x: f64) -> f64 {
 /// leader's true heading frame) and the summary, from a whole log (see
 /// [`crate::analysis::Analysis`], which does it tick by tick).
 pub fn analyse(mission: &Mission, log: &RunLog) -> Report {
-    analyse_writing(mission, log, None, None).expect("no trace to write")
+    analyse_writing(mission, log, None).expect("no trace to write")
 }
 
-/// [`analyse`], writing `trace.csv` to `trace` and each tick to `sink` as it goes.
+/// [`analyse`], writing `trace.csv` to `trace` as it goes.
 pub fn analyse_writing<'a>(
     mission: &'a Mission,
     log: &RunLog,
     trace: Option<Box<dyn std::io::Write + 'a>>,
-    sink: Option<Box<dyn crate::analysis::TickSink + 'a>>,
 ) -> std::io::Result<Report> {
     let mut a = Analysis::new(mission, trace)?;
-    if let Some(sink) = sink {
-        a = a.with_sink(sink);
-    }
     for row in log.samples.chunks(log.vehicles.max(1)) {
         a.push(row)?;
     }

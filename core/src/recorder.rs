@@ -2,8 +2,10 @@
 //! `nav`, each follower's `formation`, frame events) and makes each tick's samples,
 //! which `core::analysis` turns into the run folder. `shoal sim` feeds it from its
 //! in-memory bus and takes every tick as it completes ([`Recorder::drain_complete`]);
-//! `shoal up` feeds it from Zenoh and takes the whole [`RunLog`] at the end, where late
-//! messages may still fill a tick. One recorder, so their run folders agree.
+//! `shoal up` feeds it from Zenoh and takes each tick once it is complete or, in real
+//! time, once it is old enough that a late message is given up on
+//! ([`Recorder::drain_settled`]), and the rest at the end ([`Recorder::into_log`]). One
+//! recorder, so their run folders agree.
 
 use std::collections::VecDeque;
 
@@ -69,6 +71,8 @@ pub struct Recorder {
     /// The row [`Recorder::drain_complete`] hands on (kept: it runs every tick).
     row: Vec<Sample>,
     events: Vec<LinkEvent>,
+    /// How many of `events` [`Recorder::new_events`] has handed on.
+    events_taken: usize,
     latest_t: f64,
     /// Ticks `0..complete` have every vehicle's nav and every follower's report.
     complete: usize,
@@ -92,6 +96,7 @@ impl Recorder {
             rows: Rows::new(m),
             row: Vec::with_capacity(n),
             events: Vec::new(),
+            events_taken: 0,
             latest_t: f64::NEG_INFINITY,
             complete: 0,
         }
@@ -195,18 +200,51 @@ impl Recorder {
     /// vehicle, as [`Recorder::into_log`] would make them without `fill`) and forgets
     /// it: `shoal sim` streams its run this way. [`Recorder::into_log`] then holds the
     /// ticks after them only.
-    pub fn drain_complete(&mut self, m: &Mission, mut f: impl FnMut(&[Sample])) {
+    pub fn drain_complete(&mut self, m: &Mission, f: impl FnMut(&[Sample])) {
+        self.drain_settled(m, 0, false, f);
+    }
+
+    /// [`Recorder::drain_complete`], and with `fill` also every tick before `before`
+    /// that is still incomplete, filled as [`Recorder::into_log`] fills (a sample that
+    /// comes for it later is ignored): how `shoal up` streams a real-time run, whose
+    /// late or lost messages must not hold its record back.
+    pub fn drain_settled(
+        &mut self,
+        m: &Mission,
+        before: usize,
+        fill: bool,
+        mut f: impl FnMut(&[Sample]),
+    ) {
         let n = self.n;
-        while self.base < self.complete {
+        let upto = if fill {
+            self.complete.max(before.min(self.ticks))
+        } else {
+            self.complete
+        };
+        if self.slots.len() < (upto.max(self.base) - self.base) * n {
+            self.slots.resize((upto - self.base) * n, EMPTY);
+        }
+        while self.base < upto {
             self.row.clear();
             for i in 0..n {
-                let slot = self.slots.pop_front().expect("a complete row");
-                let s = self.rows.sample(m, self.base, i, &slot, false);
+                let slot = self.slots.pop_front().expect("a row");
+                let s = self.rows.sample(m, self.base, i, &slot, fill);
                 self.row.push(s);
             }
             f(&self.row);
             self.base += 1;
         }
+        if self.complete < self.base {
+            self.complete = self.base;
+            self.advance();
+        }
+    }
+
+    /// The events received since the last call (in the order they came).
+    pub fn new_events(&mut self) -> &[LinkEvent] {
+        let from = self.events_taken.min(self.events.len());
+        self.events_taken = self.events.len();
+        &self.events[from..]
     }
 
     /// The run's log. With `fill`, a tick with no navigation of a vehicle repeats its
@@ -373,5 +411,57 @@ offset = { x = -10.0, y = 0.0 }
         assert!(!f["b"].rejected_frames.contains_key("burst"));
         assert_eq!(f["a"].rejected_frames.values().sum::<u64>(), 0);
         assert_eq!(f["a"].nav_stale_s, 0.0);
+    }
+
+    #[test]
+    fn a_stream_settles_late_ticks_by_filling_and_the_log_holds_the_rest() {
+        let m = Mission::parse(MISSION).unwrap();
+        let mut rec = Recorder::new(&m);
+        // Ticks 0..6: the leader's nav every tick, the follower's only at 0 and 4.
+        for k in 0..6 {
+            let t = m.tick_time(k);
+            rec.nav(0, &nav(t, t));
+            if k == 0 || k == 4 {
+                rec.nav(1, &nav(t, t - 10.0 + 0.5));
+                rec.report(1, t, Report::default());
+            }
+        }
+        assert_eq!(rec.complete_ticks(), 1);
+        let mut rows = Vec::new();
+        // Without fill only the complete tick goes.
+        rec.drain_settled(&m, 4, false, |r| rows.push(r.to_vec()));
+        assert_eq!(rows.len(), 1);
+        // With fill every tick before 4: the follower's last sample repeats.
+        rec.drain_settled(&m, 4, true, |r| rows.push(r.to_vec()));
+        assert_eq!(rows.len(), 4);
+        assert_eq!(rows[3][1].pos.e, -9.5, "tick 0's position, repeated");
+        assert_eq!(rows[3][0].pos.e, m.tick_time(3));
+        // Tick 4 is complete now; a late message for a settled tick changes nothing.
+        assert_eq!(rec.complete_ticks(), 5);
+        rec.nav(1, &nav(m.tick_time(2), 123.0));
+        rec.drain_settled(&m, 0, true, |r| rows.push(r.to_vec()));
+        assert_eq!(rows.len(), 5);
+        assert_eq!(rows[4][1].pos.e, m.tick_time(4) - 9.5);
+        let (log, missing) = rec.into_log(&m, true);
+        assert_eq!(log.samples.len(), (m.control_ticks() as usize - 5) * 2);
+        // Ticks 1, 2, 3 of the follower, and from 5 on the follower and then both.
+        let after = m.control_ticks() - 5;
+        assert_eq!(missing, 3 + after + (after - 1));
+        // The events: each handed on once.
+        let ev = LinkEvent {
+            t_s: 0.2,
+            src: 0,
+            dst: 1,
+            seq: 1,
+            bytes: 23,
+            frame: crate::record::FrameKind::State,
+            kind: LinkEventKind::Rx,
+        };
+        let mut r2 = Recorder::new(&m);
+        r2.events([ev]);
+        assert_eq!(r2.new_events().len(), 1);
+        assert_eq!(r2.new_events().len(), 0);
+        r2.events([ev, ev]);
+        assert_eq!(r2.new_events().len(), 2);
     }
 }

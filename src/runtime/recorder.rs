@@ -2,18 +2,22 @@
 //! formation reports, frame events) and feeds the pure `core::recorder::Recorder`, the
 //! one `shoal sim` feeds, so both write their run folder with the same code. Under
 //! `--lockstep` it is part of the barrier: it says on `topics::RECORDED` how far it has
-//! every sample, and the world never runs more than two ticks ahead of it.
+//! every sample, and the world never runs more than two ticks ahead of it. The record
+//! streams into the run's `partial/` folder as it goes ([`Recorder::stream_into`]).
 
 use std::collections::BTreeSet;
 use std::sync::{Arc, Mutex};
 
-use shoal_core::bus::{Batch, RecordedMsg};
-use shoal_core::record::{parse_event, RunLog};
+use std::path::Path;
+
+use shoal_core::bus::{tick_of, Batch, RecordedMsg};
+use shoal_core::record::{parse_event, LinkEvent, Report, Sample};
 use shoal_core::recorder;
 use shoal_core::topics::{self, FormationMsg, NavMsg};
 use shoal_core::Mission;
 
 use super::{key_vehicle, subscribe_json, Bus};
+use crate::output::RunStream;
 
 struct Rec {
     core: recorder::Recorder,
@@ -25,6 +29,45 @@ struct Rec {
     /// What it last said on `topics::RECORDED`, and where it says it (a task that puts).
     announced: usize,
     announce: Option<tokio::sync::mpsc::UnboundedSender<u64>>,
+    /// Where the run's record streams to, once [`Recorder::stream_into`] is called.
+    stream: Option<Stream>,
+}
+
+struct Stream {
+    out: RunStream,
+    /// A real-time run fills a sample that has not come `lag_s` mission seconds after
+    /// the newest; a lockstep run waits for every one.
+    fill: bool,
+    lag_s: f64,
+    rows: Vec<Sample>,
+}
+
+/// How often the record is handed on to its files (wall time).
+const STREAM_EVERY: std::time::Duration = std::time::Duration::from_millis(250);
+
+/// Hands every settled tick and the new events on to the stream.
+fn pump(g: &mut Rec, m: &Mission) {
+    let Some(st) = g.stream.as_mut() else { return };
+    let latest = g.core.latest_t();
+    let before = if latest.is_finite() {
+        let t = latest - st.lag_s;
+        if t < 0.0 {
+            0
+        } else {
+            tick_of(t, m.sim.control_period_s) as usize
+        }
+    } else {
+        0
+    };
+    let mut rows = std::mem::take(&mut st.rows);
+    rows.clear();
+    g.core
+        .drain_settled(m, before, st.fill, |row| rows.extend_from_slice(row));
+    let evs = g.core.new_events().to_vec();
+    let st = g.stream.as_mut().expect("checked above");
+    st.out.rows(rows);
+    st.out.events(evs);
+    st.out.flush();
 }
 
 #[derive(Clone)]
@@ -66,6 +109,7 @@ impl Recorder {
                 overhead: Vec::new(),
                 announced: 0,
                 announce,
+                stream: None,
             })),
             mission: Arc::new(mission.clone()),
         };
@@ -129,11 +173,49 @@ impl Recorder {
         self.inner.lock().unwrap().core.complete_ticks()
     }
 
-    /// The run's log (with `fill`, a late or lost sample repeats the previous one), how
-    /// many samples were missing, and the link overheads (mission seconds).
-    pub fn into_log(&self, fill: bool) -> (RunLog, u64, Vec<f64>) {
-        let g = self.inner.lock().unwrap();
-        let (log, missing) = g.core.clone().into_log(&self.mission, fill);
-        (log, missing, g.overhead.clone())
+    /// Streams the run's record into `dir` from now on (see [`RunStream`]), every
+    /// [`STREAM_EVERY`]: with `fill` (real time) a tick is handed on once complete or
+    /// `lag_s` mission seconds older than the newest navigation, whichever is first;
+    /// without, once complete.
+    pub fn stream_into(&self, dir: &Path, fill: bool, lag_s: f64) -> anyhow::Result<()> {
+        let out = RunStream::start(dir, &self.mission)?;
+        self.inner.lock().unwrap().stream = Some(Stream {
+            out,
+            fill,
+            lag_s,
+            rows: Vec::new(),
+        });
+        let r = self.clone();
+        tokio::spawn(async move {
+            loop {
+                tokio::time::sleep(STREAM_EVERY).await;
+                let mut g = r.inner.lock().unwrap();
+                if g.stream.is_none() {
+                    break;
+                }
+                pump(&mut g, &r.mission);
+            }
+        });
+        Ok(())
+    }
+
+    /// Ends the stream: the ticks not handed on yet go (filled, in a real-time run), and
+    /// the record's files are complete. Returns the report, how many samples were
+    /// missing, the link overheads (mission seconds) and every event in canonical
+    /// order.
+    pub fn finish(&self) -> anyhow::Result<(Report, u64, Vec<f64>, Vec<LinkEvent>)> {
+        let (st, log, missing, overhead) = {
+            let mut g = self.inner.lock().unwrap();
+            pump(&mut g, &self.mission);
+            let st = g
+                .stream
+                .take()
+                .ok_or_else(|| anyhow::anyhow!("the run's record was not started"))?;
+            let (log, missing) = g.core.clone().into_log(&self.mission, st.fill);
+            (st, log, missing, g.overhead.clone())
+        };
+        st.out.rows(log.samples);
+        let report = st.out.finish(log.events.clone())?;
+        Ok((report, missing, overhead, log.events))
     }
 }

@@ -29,7 +29,7 @@ use super::recorder::Recorder;
 use super::{set, unix_now, Failure};
 use crate::link::{codec_for, load_mission};
 use crate::output::{
-    analyse_log, check_run_dir, clear_run_dir, metrics_table, run_dir, write_run_files,
+    check_run_dir, fresh_partial, metrics_table, promote, run_dir, write_run_files,
 };
 
 #[derive(Args, Debug, Clone)]
@@ -173,6 +173,36 @@ pub fn main(args: UpArgs) -> i32 {
     }
 }
 
+/// How long (wall seconds) a real-time run's record waits for a late sample before it
+/// fills it with the vehicle's previous one and hands the tick on.
+pub const LAG_WALL_S: f64 = 1.0;
+
+/// An interrupted run's record: what `partial/` holds, completed where this process
+/// still can (the ticks not handed on yet, `events.jsonl` in canonical order, the plots)
+/// with `summary.json` marked `"partial": true`.
+fn keep_partial(recorder: &Recorder, m: &Mission, work: &Path) {
+    match recorder.finish() {
+        Ok((report, _, _, events)) => write_partial(work, m, &events, report),
+        Err(e) => tracing::warn!(
+            "the run's record in {} is incomplete: {e:#}",
+            work.display()
+        ),
+    }
+}
+
+fn write_partial(
+    work: &Path,
+    m: &Mission,
+    events: &[shoal_core::record::LinkEvent],
+    mut report: shoal_core::record::Report,
+) {
+    report.summary.partial = true;
+    match write_run_files(work, m, events, &report) {
+        Ok(()) => eprintln!("shoal up: the run's record so far is in {}", work.display()),
+        Err(e) => tracing::warn!("writing the partial record in {}: {e:#}", work.display()),
+    }
+}
+
 fn percentile(sorted: &[f64], q: f64) -> f64 {
     if sorted.is_empty() {
         return 0.0;
@@ -270,20 +300,23 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
     };
     println!("shoal up: zenoh router listening on {endpoint}");
 
-    clear_run_dir(&dir)?;
-    let logs = dir.join("logs");
+    // The run works in `partial/`; the earlier run in `dir` stays until this one is
+    // complete.
+    let work = fresh_partial(&dir)?;
+    let logs = work.join("logs");
     fs::create_dir_all(&logs).with_context(|| format!("{}: cannot create", logs.display()))?;
     let recorder = Recorder::start(&bus, m).await?;
+    recorder.stream_into(&work, !args.lockstep, LAG_WALL_S * args.warp)?;
 
     // Mission time 0 comes a moment after the children start, so all are connected.
     // Two seconds of wall time for 3N+1 processes to start and connect on two cores.
     let epoch = unix_now() + 2.0;
-    let ttys = dir.join("tty");
+    let ttys = work.join("tty");
     if emu {
         fs::create_dir_all(&ttys).with_context(|| format!("{}: cannot create", ttys.display()))?;
     }
     // The agents' progress files: a restarted agent resumes from its own.
-    let state = dir.join("state");
+    let state = work.join("state");
     fs::create_dir_all(&state).with_context(|| format!("{}: cannot create", state.display()))?;
     let specs = plan(&PlanOptions {
         vehicles: m.vehicles.iter().map(|v| v.id.clone()).collect(),
@@ -447,6 +480,7 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
             };
             stop_all(procs, Duration::from_secs(3));
             let _ = session.close().await;
+            keep_partial(&recorder, m, &work);
             return Err(failure);
         }
     }
@@ -456,17 +490,19 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
     }
     // Let the last telemetry arrive.
     tokio::time::sleep(Duration::from_millis(300)).await;
-    let (log, missing, mut overhead) = recorder.into_log(!args.lockstep);
+    let (mut report, missing, mut overhead, events) = recorder.finish()?;
     let _ = session.close().await;
     let _ = fs::remove_dir_all(&ttys);
     let expected = m.control_ticks() * m.vehicles.len() as u64;
     if args.lockstep && missing > 0 {
+        write_partial(&work, m, &events, report);
         return Err(Failure::Other(anyhow!(
             "--lockstep: the recorder is missing {missing} of {expected} navigation samples; see {}",
             logs.display()
         )));
     }
     if missing * 10 > expected {
+        write_partial(&work, m, &events, report);
         return Err(Failure::Other(anyhow!(
             "the recorder missed {missing} of {expected} navigation samples (more than 10 %): \
              the run is not trustworthy; see {}",
@@ -474,8 +510,6 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
         )));
     }
     overhead.sort_by(f64::total_cmp);
-    let mut report = analyse_log(&dir, m, &log)
-        .with_context(|| format!("writing the run folder {}", dir.display()))?;
     // A lockstep run is `shoal sim`'s run: what only a real-time run has (its timing,
     // its restarts) is not in its record; the restarts are still printed.
     if !args.lockstep {
@@ -490,8 +524,9 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
             missing_samples: missing,
         });
     }
-    write_run_files(&dir, m, &log.events, &report)
-        .with_context(|| format!("writing the run folder {}", dir.display()))?;
+    write_run_files(&work, m, &events, &report)
+        .with_context(|| format!("writing the run folder {}", work.display()))?;
+    promote(&dir, &work).with_context(|| format!("completing the run folder {}", dir.display()))?;
     print!("{}", metrics_table(m, &report));
     if !restarts.is_empty() {
         println!("restarted: {restarts:?}");
