@@ -151,6 +151,22 @@ enum Command {
     /// reachable, puts once and exits. Exit status: 0 when the put is done, 1 if no
     /// session or no subscriber within the timeout, 2 for bad input.
     Abort(crate::runtime::abort::AbortArgs),
+    /// Record what reaches this host of a run, into a run folder.
+    ///
+    /// Subscribes to every vehicle's nav, formation and gateway events and the simulated
+    /// channel's events (with --vehicle, only those vehicles' own: a recorder on a
+    /// vehicle), and keeps them as shoal up's recorder does: streamed into DIR/partial/
+    /// (default runs/<name>-record/), with telemetry.jsonl (every message as it came,
+    /// what shoal merge joins), and moved into DIR once the mission's last tick is in
+    /// and --idle-s seconds pass without a message. SIGINT or SIGTERM leaves the record
+    /// so far in DIR/partial/ with summary.json marked partial (exit 130 or 143).
+    Record(crate::runtime::record::RecordArgs),
+    /// Join the records of one run (shore and vehicles) into one run folder.
+    ///
+    /// Reads each DIR's telemetry.jsonl (or DIR/partial/telemetry.jsonl) and writes the
+    /// run folder (default runs/<name>-merged/) of every sample any of them has, each
+    /// frame event once, with the usual files, metrics and plots.
+    Merge(crate::runtime::record::MergeArgs),
     /// A UWM2000 modem emulated on a pseudo-terminal (the same as the `uwm2000-emu`
     /// binary).
     #[command(name = "uwm2000-emu")]
@@ -193,6 +209,8 @@ pub fn main() -> i32 {
         Some(Command::Uwm2000Emu(a)) => return crate::runtime::emu::main(a),
         Some(Command::Bus { command }) => return crate::runtime::bus_tool::main(command),
         Some(Command::Abort(a)) => return crate::runtime::abort::main(a),
+        Some(Command::Record(a)) => return crate::runtime::record::record_main(a),
+        Some(Command::Merge(a)) => return crate::runtime::record::merge_main(a),
         _ => {}
     }
     match run(cli) {
@@ -313,6 +331,8 @@ fn run(cli: Cli) -> Result<(), Failure> {
             | Command::Router(_)
             | Command::Bus { .. }
             | Command::Abort(_)
+            | Command::Record(_)
+            | Command::Merge(_)
             | Command::Uwm2000Emu(_),
         ) => {
             unreachable!("dispatched in main")

@@ -8,12 +8,16 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use shoal_core::analysis::Analysis;
 use shoal_core::mission::Role;
-use shoal_core::record::{events_jsonl, summary_json, LinkEvent, Report, Sample};
+use shoal_core::record::{
+    events_jsonl, summary_json, FrameKind, LinkEvent, LinkEventKind, Report, Sample,
+};
 use shoal_core::Mission;
 use shoal_gateway::Codec;
 
 use crate::mcap_log::{McapLog, RUN_MCAP};
-use crate::plots::{errors_svg, fleet_errors_svg, trajectory_svg, ErrorSeries, Track};
+use crate::plots::{
+    errors_svg_shaded, fleet_errors_svg, trajectory_svg_marked, ErrorSeries, Marks, Track,
+};
 
 /// The files a run writes; a folder holding one of them may be replaced by a new run.
 pub const RUN_FILES: [&str; 6] = [
@@ -29,6 +33,10 @@ pub const RUN_FILES: [&str; 6] = [
 /// sweep --keep-runs`): the file with the sets applied, byte for byte the text that was
 /// run. An earlier run's copy is removed with the other run files.
 pub const MISSION_AS_RUN: &str = "mission-as-run.toml";
+
+/// What else a run folder may hold, replaced with it: the mission as run, and a
+/// recorder's raw telemetry (`shoal record`).
+pub const EXTRA_FILES: [&str; 2] = [MISSION_AS_RUN, "telemetry.jsonl"];
 
 /// The run folder for `mission`: `--out` if given, else `runs/<name>/`.
 pub fn run_dir(mission: &Mission, out: Option<&Path>) -> PathBuf {
@@ -111,12 +119,12 @@ pub fn fresh_partial(dir: &Path) -> Result<PathBuf> {
 }
 
 /// A complete run in `partial` takes the place of the earlier run in `dir`: the earlier
-/// run's files go (see [`clear_run_dir`]), this run's files and its `logs/`, `tty/` and
-/// `state/` move in, and `partial` goes.
+/// run's files go (see [`clear_run_dir`]), this run's files and its `logs/`, `tty/`,
+/// `state/` and `vehicles/` move in, and `partial` goes.
 pub fn promote(dir: &Path, partial: &Path) -> Result<()> {
     clear_run_dir(dir)?;
-    let subs = ["logs", "tty", "state"];
-    for f in RUN_FILES.iter().chain([&MISSION_AS_RUN]).chain(&subs) {
+    let subs = ["logs", "tty", "state", "vehicles"];
+    for f in RUN_FILES.iter().chain(&EXTRA_FILES).chain(&subs) {
         let from = partial.join(f);
         if from.exists() {
             let to = dir.join(f);
@@ -267,17 +275,17 @@ fn open_trace(dir: &Path) -> Result<(Box<dyn Write>, PathBuf)> {
 }
 
 /// Makes `dir` ready for a new run: removes the files an earlier run wrote there (the
-/// run files, `mission-as-run.toml`, `logs/`, `tty/` and `state/`), creating `dir` if needed. Anything else in it is left
+/// run files, `mission-as-run.toml`, `logs/`, `tty/`, `state/` and `vehicles/`), creating `dir` if needed. Anything else in it is left
 /// alone: a mistyped `--out` must never wipe unrelated work.
 pub fn clear_run_dir(dir: &Path) -> Result<()> {
     fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
-    for f in RUN_FILES.iter().chain([&MISSION_AS_RUN]) {
+    for f in RUN_FILES.iter().chain(&EXTRA_FILES) {
         let p = dir.join(f);
         if p.exists() {
             fs::remove_file(&p).with_context(|| format!("{}: cannot remove", p.display()))?;
         }
     }
-    for sub in ["logs", "tty", "state"] {
+    for sub in ["logs", "tty", "state", "vehicles"] {
         let p = dir.join(sub);
         if p.is_dir() {
             fs::remove_dir_all(&p).with_context(|| format!("{}: cannot remove", p.display()))?;
@@ -322,12 +330,75 @@ pub fn write_run_files(
         });
     }
     let title = format!("{} (seed {})", mission.name, mission.seed);
-    trajectory_svg(&dir.join("trajectory.svg"), &title, &tracks)?;
+    let marks = plot_marks(mission, events, &report.tracks);
+    trajectory_svg_marked(&dir.join("trajectory.svg"), &title, &tracks, &marks)?;
+    let windows = &marks.outage_windows;
     match &report.fleet {
-        Some(f) => fleet_errors_svg(&dir.join("errors.svg"), &title, f)?,
-        None => errors_svg(&dir.join("errors.svg"), &title, &errors)?,
+        Some(f) => fleet_errors_svg(&dir.join("errors.svg"), &title, f, windows)?,
+        None => errors_svg_shaded(&dir.join("errors.svg"), &title, &errors, windows)?,
     }
     Ok(())
+}
+
+/// What the plots mark besides the tracks: every leader's waypoints, the scripted
+/// outages (their windows; and the stretch of each follower's track while its
+/// leader's link is out), and where each follower was when a state from its leader
+/// reached it (`tracks` holds a position per control tick).
+pub fn plot_marks(mission: &Mission, events: &[LinkEvent], tracks: &[Vec<(f64, f64)>]) -> Marks {
+    let cp = mission.sim.control_period_s;
+    let at = |track: &Vec<(f64, f64)>, t: f64| {
+        let k = (t / cp).round().max(0.0) as usize;
+        track.get(k.min(track.len().saturating_sub(1))).copied()
+    };
+    let mut marks = Marks::default();
+    for v in &mission.vehicles {
+        if let Role::Leader(l) = &v.role {
+            marks
+                .waypoints
+                .extend(l.waypoints.iter().map(|p| (p.e, p.n)));
+        }
+    }
+    let mut windows: Vec<(f64, f64)> = mission
+        .channel
+        .outages
+        .iter()
+        .map(|o| (o.from_s, o.to_s))
+        .collect();
+    windows.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    windows.dedup();
+    marks.outage_windows = windows;
+    for (i, (v, track)) in mission.vehicles.iter().zip(tracks).enumerate() {
+        let mut stretches = Vec::new();
+        let mut fixes = Vec::new();
+        if let Role::Follower(f) = &v.role {
+            let l = f.leader_index;
+            for o in &mission.channel.outages {
+                if o.link.is_none_or(|link| link == (l, i)) {
+                    let (a, b) = (
+                        (o.from_s / cp).ceil() as usize,
+                        (o.to_s / cp).ceil() as usize,
+                    );
+                    let b = b.min(track.len());
+                    if a < b {
+                        stretches.push(track[a..b].to_vec());
+                    }
+                }
+            }
+            fixes = events
+                .iter()
+                .filter(|e| {
+                    e.kind == LinkEventKind::Rx
+                        && e.frame == FrameKind::State
+                        && e.dst as usize == i
+                        && e.src as usize == l
+                })
+                .filter_map(|e| at(track, e.t_s))
+                .collect();
+        }
+        marks.outage_stretches.push(stretches);
+        marks.fixes.push(fixes);
+    }
+    marks
 }
 
 /// The follower table printed after a run.

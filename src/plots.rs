@@ -68,27 +68,69 @@ fn colour(i: usize) -> RGBColor {
     COLOURS[i % COLOURS.len()]
 }
 
+/// What a run adds to its plots beyond the tracks and errors: the leaders' waypoints,
+/// the scripted outages' time windows, and per track (in the tracks' order) the
+/// stretches of it during an outage of its leader's link and the points where a fix
+/// from its leader reached it.
+#[derive(Debug, Clone, Default)]
+pub struct Marks {
+    pub waypoints: Vec<(f64, f64)>,
+    pub outage_windows: Vec<(f64, f64)>,
+    pub outage_stretches: Vec<Vec<Vec<(f64, f64)>>>,
+    pub fixes: Vec<Vec<(f64, f64)>>,
+}
+
 /// Renders the trajectory map (800x800, equal metres per pixel on both axes) to `path`.
 pub fn trajectory_svg(path: &Path, title: &str, tracks: &[Track]) -> anyhow::Result<()> {
-    let svg = render_trajectory(title, tracks)
+    trajectory_svg_marked(path, title, tracks, &Marks::default())
+}
+
+/// [`trajectory_svg`] with the run's waypoints (black crosses), outage stretches (grey
+/// bands under the tracks) and fixes (dots on the tracks; not for a fleet, where they
+/// would hide the tracks).
+pub fn trajectory_svg_marked(
+    path: &Path,
+    title: &str,
+    tracks: &[Track],
+    marks: &Marks,
+) -> anyhow::Result<()> {
+    let svg = render_trajectory(title, tracks, marks)
         .with_context(|| format!("rendering trajectory plot {}", path.display()))?;
     std::fs::write(path, svg).with_context(|| format!("writing {}", path.display()))
 }
 
 /// Renders the formation errors (900x600, ex over ey sharing the time axis) to `path`.
 pub fn errors_svg(path: &Path, title: &str, series: &[ErrorSeries]) -> anyhow::Result<()> {
-    let svg = render_errors(title, series)
+    errors_svg_shaded(path, title, series, &[])
+}
+
+/// [`errors_svg`] with the time windows `outages` shaded grey.
+pub fn errors_svg_shaded(
+    path: &Path,
+    title: &str,
+    series: &[ErrorSeries],
+    outages: &[(f64, f64)],
+) -> anyhow::Result<()> {
+    let svg = render_errors(title, series, outages)
         .with_context(|| format!("rendering error plot {}", path.display()))?;
     std::fs::write(path, svg).with_context(|| format!("writing {}", path.display()))
 }
 
 /// Renders a fleet's errors (see [`FleetErrors`]) as [`errors_svg`] does for more than
-/// [`MAX_NAMED`] followers.
-pub fn fleet_errors_svg(path: &Path, title: &str, fleet: &FleetErrors) -> anyhow::Result<()> {
-    let svg = render_fleet_errors(title, fleet)
+/// [`MAX_NAMED`] followers, with the time windows `outages` shaded.
+pub fn fleet_errors_svg(
+    path: &Path,
+    title: &str,
+    fleet: &FleetErrors,
+    outages: &[(f64, f64)],
+) -> anyhow::Result<()> {
+    let svg = render_fleet_errors(title, fleet, outages)
         .with_context(|| format!("rendering error plot {}", path.display()))?;
     std::fs::write(path, svg).with_context(|| format!("writing {}", path.display()))
 }
+
+/// The grey of outages, in both plots.
+const OUTAGE_GREY: RGBColor = RGBColor(120, 120, 120);
 
 /// Plotters reports errors generic over the backend; flattening them to text keeps the
 /// `anyhow` conversion independent of plotters' exact error bounds.
@@ -156,7 +198,7 @@ fn tick_label(v: f64, span: f64) -> String {
     <RangedCoordf64 as ValueFormatter<f64>>::format(&v)
 }
 
-fn render_trajectory(title: &str, tracks: &[Track]) -> anyhow::Result<String> {
+fn render_trajectory(title: &str, tracks: &[Track], marks: &Marks) -> anyhow::Result<String> {
     const SIZE: (u32, u32) = (800, 800);
     const X_LABEL_PX: u32 = 50;
     const Y_LABEL_PX: u32 = 70;
@@ -169,9 +211,11 @@ fn render_trajectory(title: &str, tracks: &[Track]) -> anyhow::Result<String> {
             desired: finite_points(&t.desired),
         })
         .collect();
+    let waypoints = finite_points(&marks.waypoints);
     let all = cleaned
         .iter()
-        .flat_map(|t| t.points.iter().chain(t.desired.iter()).copied());
+        .flat_map(|t| t.points.iter().chain(t.desired.iter()).copied())
+        .chain(waypoints.iter().copied());
     let xs = bounds(all.clone().map(|(x, _)| x));
     let ys = bounds(all.map(|(_, y)| y));
 
@@ -210,6 +254,41 @@ fn render_trajectory(title: &str, tracks: &[Track]) -> anyhow::Result<String> {
 
         let mut labelled = false;
         let named = cleaned.len() <= MAX_NAMED;
+        // Outage stretches first, as grey bands the tracks are drawn over.
+        let band = OUTAGE_GREY
+            .mix(0.35)
+            .stroke_width(if named { 9 } else { 6 });
+        let mut outage_named = false;
+        let mut fixes_named = false;
+        for stretch in marks.outage_stretches.iter().flatten() {
+            let pts = finite_points(stretch);
+            if pts.is_empty() {
+                continue;
+            }
+            let anno = chart
+                .draw_series(LineSeries::new(pts, band))
+                .map_err(plot_err)?;
+            if named && !outage_named {
+                anno.label("outage")
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], band));
+                outage_named = true;
+                labelled = true;
+            }
+        }
+        if !waypoints.is_empty() {
+            let anno = chart
+                .draw_series(
+                    waypoints
+                        .iter()
+                        .map(|&p| Cross::new(p, 6, BLACK.stroke_width(2))),
+                )
+                .map_err(plot_err)?;
+            if named {
+                anno.label("waypoint")
+                    .legend(|(x, y)| Cross::new((x + 10, y), 5, BLACK.stroke_width(2)));
+                labelled = true;
+            }
+        }
         for (
             i,
             Track {
@@ -267,6 +346,20 @@ fn render_trajectory(title: &str, tracks: &[Track]) -> anyhow::Result<String> {
                 chart
                     .draw_series(std::iter::once(Circle::new(points[0], 4, c.filled())))
                     .map_err(plot_err)?;
+            }
+            if let Some(fixes) = marks.fixes.get(i) {
+                let fixes = finite_points(fixes);
+                if !fixes.is_empty() {
+                    let dot = BLACK.filled();
+                    let anno = chart
+                        .draw_series(fixes.into_iter().map(|p| Circle::new(p, 3, dot)))
+                        .map_err(plot_err)?;
+                    if !fixes_named {
+                        anno.label("fix received")
+                            .legend(move |(x, y)| Circle::new((x + 10, y), 3, dot));
+                        fixes_named = true;
+                    }
+                }
             }
         }
         if labelled {
@@ -326,7 +419,11 @@ fn fleet_summary(series: &[ErrorSeries]) -> FleetErrors {
 }
 
 /// A fleet's errors: the median and the worst follower at each instant, per axis.
-fn render_fleet_errors(title: &str, f: &FleetErrors) -> anyhow::Result<String> {
+fn render_fleet_errors(
+    title: &str,
+    f: &FleetErrors,
+    outages: &[(f64, f64)],
+) -> anyhow::Result<String> {
     // At most about 3000 instants: a 900-pixel plot shows no more.
     let every = f.t_s.len().div_ceil(3000).max(1);
     let thin = |v: &[f64]| v.iter().step_by(every).copied().collect::<Vec<f64>>();
@@ -345,13 +442,17 @@ fn render_fleet_errors(title: &str, f: &FleetErrors) -> anyhow::Result<String> {
             id: format!("worst of {count}"),
         },
     ];
-    render_errors(title, &merged)
+    render_errors(title, &merged, outages)
 }
 
-fn render_errors(title: &str, series: &[ErrorSeries]) -> anyhow::Result<String> {
+fn render_errors(
+    title: &str,
+    series: &[ErrorSeries],
+    outages: &[(f64, f64)],
+) -> anyhow::Result<String> {
     const SIZE: (u32, u32) = (900, 600);
     if series.len() > MAX_NAMED {
-        return render_fleet_errors(title, &fleet_summary(series));
+        return render_fleet_errors(title, &fleet_summary(series), outages);
     }
 
     let ex: Vec<Pts> = series.iter().map(|s| panel_points(&s.t, &s.ex)).collect();
@@ -370,8 +471,8 @@ fn render_errors(title: &str, series: &[ErrorSeries]) -> anyhow::Result<String> 
         // extra height to keep the two plotting areas about the same size.
         let (top, bottom) = area.split_vertically(h.saturating_sub(20) / 2);
         // The top panel carries the legend, the bottom one names the shared time axis.
-        draw_panel(&top, series, &ex, "ex (m)", t_range, true)?;
-        draw_panel(&bottom, series, &ey, "ey (m)", t_range, false)?;
+        draw_panel(&top, series, &ex, "ex (m)", t_range, true, outages)?;
+        draw_panel(&bottom, series, &ey, "ey (m)", t_range, false, outages)?;
         root.present().map_err(plot_err)?;
     }
     Ok(svg)
@@ -386,6 +487,7 @@ fn draw_panel(
     y_desc: &str,
     t_range: (f64, f64),
     top: bool,
+    outages: &[(f64, f64)],
 ) -> anyhow::Result<()> {
     const Y_LABEL_PX: u32 = 70;
     // The bottom panel needs room for the axis description under the tick labels.
@@ -416,13 +518,34 @@ fn draw_panel(
     }
     mesh.draw().map_err(plot_err)?;
 
+    let mut labelled = false;
+    // Outages first, as grey bands the errors are drawn over.
+    let shade = OUTAGE_GREY.mix(0.18).filled();
+    let windows: Vec<(f64, f64)> = outages
+        .iter()
+        .map(|&(a, b)| (a.max(t_range.0), b.min(t_range.1)))
+        .filter(|(a, b)| a.is_finite() && b.is_finite() && b > a)
+        .collect();
+    if !windows.is_empty() {
+        let anno = chart
+            .draw_series(
+                windows
+                    .iter()
+                    .map(|&(a, b)| Rectangle::new([(a, v0), (b, v1)], shade)),
+            )
+            .map_err(plot_err)?;
+        if with_legend {
+            anno.label("outage")
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], shade));
+            labelled = true;
+        }
+    }
     chart
         .draw_series(LineSeries::new(
             [(t_range.0, 0.0), (t_range.1, 0.0)],
             BLACK.mix(0.6).stroke_width(1),
         ))
         .map_err(plot_err)?;
-    let mut labelled = false;
     for (i, (s, points)) in series.iter().zip(data.iter()).enumerate() {
         if points.is_empty() {
             continue;
@@ -673,6 +796,39 @@ mod tests {
             std::fs::read(&errs).unwrap(),
             std::fs::read(&errs2).unwrap()
         );
+    }
+
+    #[test]
+    fn outages_waypoints_and_fixes_are_marked() {
+        let dir = TempDir::new("marks");
+        let marks = Marks {
+            waypoints: vec![(300.0, 0.0), (300.0, 200.0)],
+            outage_windows: vec![(20.0, 30.0), (60.0, 100.0)],
+            outage_stretches: vec![vec![], vec![vec![(10.0, 5.0), (40.0, 5.0)]]],
+            fixes: vec![vec![], vec![(20.0, 5.0), (50.0, 6.0)]],
+        };
+        let traj = dir.0.join("t.svg");
+        trajectory_svg_marked(&traj, "marked", &tracks(), &marks).unwrap();
+        let svg = read(&traj);
+        for label in ["outage", "waypoint", "fix received"] {
+            assert!(
+                svg.contains(&format!(">\n{label}\n<")),
+                "{label} in the legend"
+            );
+        }
+        // Without marks, none of it.
+        let plain = dir.0.join("p.svg");
+        trajectory_svg(&plain, "marked", &tracks()).unwrap();
+        assert!(!read(&plain).contains(">\noutage\n<"));
+        assert!(svg.len() > read(&plain).len());
+        let errs = dir.0.join("e.svg");
+        errors_svg_shaded(&errs, "marked", &errors(), &marks.outage_windows).unwrap();
+        let e = read(&errs);
+        assert!(e.contains(">\noutage\n<"));
+        // One shaded band per panel (the second window is past the run's end), and the
+        // legend's swatch.
+        let grey = "fill=\"#787878\"";
+        assert_eq!(e.matches(grey).count(), 3, "{}", e.matches(grey).count());
     }
 
     #[test]

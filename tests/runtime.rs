@@ -1337,3 +1337,120 @@ fn forged_and_faulty_inputs_are_counted_and_every_process_runs_on() {
     }
     assert_no_process_left(port);
 }
+
+#[test]
+fn the_vehicles_own_records_merge_into_the_runs_metrics() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new("merge");
+    let mission = "configs/paper/fig2-constrained.toml";
+    let port = free_port();
+    let o = wait_up(
+        up_with(mission, &s.path("up"), port, "20", &["--record-vehicles"]),
+        &s.path("up"),
+        Duration::from_secs(120),
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_no_process_left(port);
+    // Each vehicle's recorder kept its own side: its telemetry, and a run folder.
+    for id in ["auv1", "auv2"] {
+        let v = s.path(&format!("up/vehicles/{id}"));
+        let raw = fs::read_to_string(v.join("telemetry.jsonl")).unwrap();
+        assert!(
+            raw.lines().count() > 4000,
+            "{id}: {} lines",
+            raw.lines().count()
+        );
+        assert!(
+            raw.lines().all(|l| l.contains(&format!("\"shoal/{id}/"))),
+            "{id}'s recorder took another vehicle's keys"
+        );
+        assert!(v.join("summary.json").is_file());
+    }
+    let merged = s.path("merged");
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(["merge", mission])
+        .arg(s.path("up/vehicles/auv1"))
+        .arg(s.path("up/vehicles/auv2"))
+        .arg("--out")
+        .arg(&merged)
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let (a, b) = (summary(&merged), summary(&s.path("up")));
+    for key in ["rms_error_m", "max_error_m", "final_error_m"] {
+        let (x, y) = (
+            a["followers"]["auv2"][key].as_f64().unwrap(),
+            b["followers"]["auv2"][key].as_f64().unwrap(),
+        );
+        assert!(
+            (x - y).abs() <= 1e-3 * y.abs().max(1.0),
+            "{key}: merged {x}, run {y}"
+        );
+    }
+    let rows = |d: &std::path::Path| {
+        fs::read_to_string(d.join("trace.csv"))
+            .unwrap()
+            .lines()
+            .count()
+    };
+    assert_eq!(rows(&merged), rows(&s.path("up")));
+    assert!(merged.join("run.mcap").is_file() && merged.join("trajectory.svg").is_file());
+    // A folder without a record is bad input, and nothing is written.
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(["merge", mission])
+        .arg(s.path("nothing-here"))
+        .arg("--out")
+        .arg(s.path("merged2"))
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert_eq!(st.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&st.stderr).contains("telemetry.jsonl"));
+    assert!(!s.path("merged2").exists());
+}
+
+#[test]
+fn a_shore_recorder_stopped_mid_run_keeps_its_record_so_far() {
+    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let s = Scratch::new("record-stop");
+    let mission = "configs/paper/fig2-constrained.toml";
+    let port = free_port();
+    let child = up(mission, &s.path("up"), port, "5");
+    wait_for_pid(port, "channel-sim ", Duration::from_secs(10));
+    let out = s.path("shore");
+    let rec = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(["record", mission, "--warp", "5", "--connect"])
+        .arg(format!("tcp/127.0.0.1:{port}"))
+        .arg("--out")
+        .arg(&out)
+        .current_dir(root())
+        .stdout(fs::File::create(s.path("shore.stdout")).unwrap())
+        .stderr(fs::File::create(s.path("shore.stderr")).unwrap())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(6));
+    kill(rec.id() as i32, Signal::SIGINT);
+    let o = wait_up(rec, &s.path("shore"), Duration::from_secs(20));
+    assert_eq!(
+        o.status.code(),
+        Some(130),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let sum = summary(&out.join("partial"));
+    assert_eq!(sum["partial"], true, "{sum}");
+    let raw = fs::read_to_string(out.join("partial/telemetry.jsonl")).unwrap();
+    // Both vehicles' navigation, and the channel's events, as they came.
+    for key in ["shoal/auv1/nav", "shoal/auv2/nav", "shoal/auv2/formation"] {
+        assert!(raw.contains(&format!("\"key\":\"{key}\"")), "{key}");
+    }
+    assert!(!out.join("summary.json").exists(), "nothing promoted");
+    kill(child.id() as i32, Signal::SIGINT);
+    let _ = wait_up(child, &s.path("up"), Duration::from_secs(30));
+    assert_no_process_left(port);
+}

@@ -9,6 +9,7 @@ pub mod bus_tool;
 pub mod channel_sim;
 pub mod emu;
 pub mod gateway;
+pub mod record;
 pub mod recorder;
 pub mod router;
 pub mod serial;

@@ -14,10 +14,13 @@ use shoal_core::bus::{tick_of, Batch, RecordedMsg};
 use shoal_core::record::{parse_event, LinkEvent, Report, Sample};
 use shoal_core::recorder;
 use shoal_core::topics::{self, FormationMsg, NavMsg};
+use std::io::Write;
+
+use anyhow::Context;
 use shoal_core::Mission;
 
 use super::{key_vehicle, subscribe_json, Bus};
-use crate::output::RunStream;
+use crate::output::{RunStream, Synced};
 
 struct Rec {
     core: recorder::Recorder,
@@ -31,6 +34,12 @@ struct Rec {
     announce: Option<tokio::sync::mpsc::UnboundedSender<u64>>,
     /// Where the run's record streams to, once [`Recorder::stream_into`] is called.
     stream: Option<Stream>,
+    /// The vehicles it takes (see [`RecordOptions::only`]).
+    only: Option<Vec<usize>>,
+    /// `telemetry.jsonl`, while it can be written.
+    raw: Option<Synced>,
+    /// How many messages it has taken.
+    taken: u64,
 }
 
 struct Stream {
@@ -68,6 +77,12 @@ fn pump(g: &mut Rec, m: &Mission) {
     st.out.rows(rows);
     st.out.events(evs);
     st.out.flush();
+    if let Some(raw) = g.raw.as_mut() {
+        if let Err(e) = raw.flush() {
+            tracing::warn!("telemetry.jsonl: {e}; the raw record stops here");
+            g.raw = None;
+        }
+    }
 }
 
 #[derive(Clone)]
@@ -88,8 +103,115 @@ fn announce_progress(g: &mut Rec) {
     }
 }
 
+/// Which of a run's telemetry a recorder takes: every vehicle's (the shore's, `shoal
+/// up`'s), or only some vehicles' own (a recorder on a vehicle).
+#[derive(Debug, Clone, Default)]
+pub struct RecordOptions {
+    /// The vehicles (indices) whose keys it takes; `None` for all, and then the
+    /// simulated channel's events too.
+    pub only: Option<Vec<usize>>,
+    /// Where it appends every message it takes, as it takes it (`telemetry.jsonl`):
+    /// what `shoal merge` joins.
+    pub raw: Option<std::path::PathBuf>,
+}
+
+/// The keys a recorder subscribes to.
+const RECORDED_KEYS: [&str; 4] = [
+    topics::ALL_NAV,
+    topics::ALL_FORMATION,
+    topics::CHANNEL_EVENTS,
+    topics::ALL_GATEWAY_EVENTS,
+];
+
+/// A line of `telemetry.jsonl`: a message's key and payload as they crossed the bus.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+pub struct RawLine {
+    pub key: String,
+    pub payload: serde_json::Value,
+}
+
+impl Rec {
+    /// Takes one message of key `key`; returns whether it was the recorder's.
+    fn take(&mut self, m: &Mission, key: &str, payload: serde_json::Value) -> bool {
+        let vehicle = key_vehicle(key).and_then(|id| m.vehicle_index(id));
+        let wanted = match (&self.only, vehicle) {
+            (None, _) => true,
+            (Some(only), Some(i)) => only.contains(&i),
+            (Some(_), None) => false,
+        };
+        if !wanted {
+            return false;
+        }
+        let taken = if key.ends_with("/nav") {
+            match (vehicle, serde_json::from_value::<NavMsg>(payload.clone())) {
+                (Some(i), Ok(msg)) => {
+                    self.core.nav(i, &msg);
+                    true
+                }
+                _ => false,
+            }
+        } else if key.ends_with("/formation") {
+            match (
+                vehicle,
+                serde_json::from_value::<FormationMsg>(payload.clone()),
+            ) {
+                (Some(i), Ok(msg)) => {
+                    self.core.formation(i, &msg);
+                    true
+                }
+                _ => false,
+            }
+        } else if key == topics::CHANNEL_EVENTS || key.ends_with("/gateway/events") {
+            match serde_json::from_value::<Batch<serde_json::Value>>(payload.clone()) {
+                Ok(batch) if self.seen.insert((key.to_string(), batch.tick)) => {
+                    for v in &batch.items {
+                        let Some(e) = parse_event(m, v) else {
+                            continue;
+                        };
+                        if let Some(h) = v.get("handled_s").and_then(|x| x.as_f64()) {
+                            self.overhead.push(h - e.t_s);
+                        }
+                        self.core.events([e]);
+                    }
+                    true
+                }
+                _ => false,
+            }
+        } else {
+            false
+        };
+        if taken {
+            self.taken += 1;
+            announce_progress(self);
+            if let Some(raw) = self.raw.as_mut() {
+                let line = RawLine {
+                    key: key.to_string(),
+                    payload,
+                };
+                if let Err(e) = serde_json::to_writer(&mut *raw, &line)
+                    .map_err(std::io::Error::from)
+                    .and_then(|()| raw.write_all(b"\n"))
+                {
+                    tracing::warn!("telemetry.jsonl: {e}; the raw record stops here");
+                    self.raw = None;
+                }
+            }
+        }
+        taken
+    }
+}
+
 impl Recorder {
     pub async fn start(bus: &Bus, mission: &Mission) -> anyhow::Result<Recorder> {
+        Self::start_with(bus, mission, RecordOptions::default()).await
+    }
+
+    /// A recorder of what `opts` says.
+    pub async fn start_with(
+        bus: &Bus,
+        mission: &Mission,
+        opts: RecordOptions,
+    ) -> anyhow::Result<Recorder> {
         // Subscriber callbacks run on Zenoh's threads: they hand the tick to a task of
         // ours, which puts it.
         let announce = bus.lockstep.then(|| {
@@ -102,7 +224,28 @@ impl Recorder {
             });
             tx
         });
-        let rec = Recorder {
+        let raw = match &opts.raw {
+            Some(p) => Some(Synced::create(p)?),
+            None => None,
+        };
+        let rec = Recorder::offline(mission, opts.only, raw, announce);
+        for key in RECORDED_KEYS {
+            let r = rec.clone();
+            subscribe_json(&bus.session, key, move |key, v: serde_json::Value| {
+                r.inner.lock().unwrap().take(&r.mission, key, v);
+            })
+            .await?;
+        }
+        Ok(rec)
+    }
+
+    fn offline(
+        mission: &Mission,
+        only: Option<Vec<usize>>,
+        raw: Option<Synced>,
+        announce: Option<tokio::sync::mpsc::UnboundedSender<u64>>,
+    ) -> Recorder {
+        Recorder {
             inner: Arc::new(Mutex::new(Rec {
                 core: recorder::Recorder::new(mission),
                 seen: BTreeSet::new(),
@@ -110,57 +253,56 @@ impl Recorder {
                 announced: 0,
                 announce,
                 stream: None,
+                only,
+                raw,
+                taken: 0,
             })),
             mission: Arc::new(mission.clone()),
-        };
-        let index = |m: &Mission, key: &str| key_vehicle(key).and_then(|id| m.vehicle_index(id));
-
-        let r = rec.clone();
-        subscribe_json(&bus.session, topics::ALL_NAV, move |key, msg: NavMsg| {
-            if let Some(i) = index(&r.mission, key) {
-                let mut g = r.inner.lock().unwrap();
-                g.core.nav(i, &msg);
-                announce_progress(&mut g);
-            }
-        })
-        .await?;
-        let r = rec.clone();
-        subscribe_json(
-            &bus.session,
-            topics::ALL_FORMATION,
-            move |key, msg: FormationMsg| {
-                if let Some(i) = index(&r.mission, key) {
-                    let mut g = r.inner.lock().unwrap();
-                    g.core.formation(i, &msg);
-                    announce_progress(&mut g);
-                }
-            },
-        )
-        .await?;
-        for key in [topics::CHANNEL_EVENTS, topics::ALL_GATEWAY_EVENTS] {
-            let r = rec.clone();
-            subscribe_json(
-                &bus.session,
-                key,
-                move |key, batch: Batch<serde_json::Value>| {
-                    let mut g = r.inner.lock().unwrap();
-                    if !g.seen.insert((key.to_string(), batch.tick)) {
-                        return;
-                    }
-                    for v in &batch.items {
-                        let Some(e) = parse_event(&r.mission, v) else {
-                            continue;
-                        };
-                        if let Some(h) = v.get("handled_s").and_then(|x| x.as_f64()) {
-                            g.overhead.push(h - e.t_s);
-                        }
-                        g.core.events([e]);
-                    }
-                },
-            )
-            .await?;
         }
-        Ok(rec)
+    }
+
+    /// A recorder fed from `telemetry.jsonl` files (what [`RecordOptions::raw`] writes),
+    /// one after another: `shoal merge`. A frame event in more than one (a gateway's,
+    /// recorded on its vehicle and ashore) is taken once; a line cut short (the last of
+    /// a record killed mid-write) or of another mission's vehicle is skipped. Returns
+    /// the recorder and how many lines each file gave it.
+    pub fn from_raw(
+        mission: &Mission,
+        files: &[std::path::PathBuf],
+    ) -> anyhow::Result<(Recorder, Vec<usize>)> {
+        let rec = Recorder::offline(mission, None, None, None);
+        let mut counts = Vec::new();
+        {
+            let mut g = rec.inner.lock().unwrap();
+            for f in files {
+                let text = std::fs::read_to_string(f)
+                    .with_context(|| format!("{}: cannot read", f.display()))?;
+                let mut n = 0;
+                for line in text.lines() {
+                    let Ok(l) = serde_json::from_str::<RawLine>(line) else {
+                        continue;
+                    };
+                    // A batch of events: the same batch from another record is the same
+                    // events (`seen` keeps it once).
+                    n += usize::from(g.take(mission, &l.key, l.payload));
+                }
+                counts.push(n);
+            }
+        }
+        Ok((rec, counts))
+    }
+
+    /// How many messages it has taken so far.
+    pub fn taken(&self) -> u64 {
+        self.inner.lock().unwrap().taken
+    }
+
+    /// Every tick (filled where a sample is missing) and every event, of a recorder
+    /// that was not streamed ([`Recorder::from_raw`]), and how many samples were
+    /// missing.
+    pub fn into_rows(&self) -> (shoal_core::record::RunLog, u64) {
+        let g = self.inner.lock().unwrap();
+        g.core.clone().into_log(&self.mission, true)
     }
 
     /// The newest mission time seen in the navigation.

@@ -68,6 +68,11 @@ pub struct UpArgs {
     /// run folder is then `shoal sim`'s, byte for byte. Not with --warp or --link emu.
     #[arg(long, conflicts_with = "warp")]
     pub lockstep: bool,
+    /// Also run, per vehicle, its own recorder (`shoal record --vehicle ID`, into
+    /// DIR/vehicles/ID/): that vehicle's side of the run, as a recorder on the vehicle
+    /// keeps it; `shoal merge` joins them. Not with --lockstep.
+    #[arg(long, conflicts_with = "lockstep")]
+    pub record_vehicles: bool,
 }
 
 /// One child process of the run.
@@ -330,6 +335,7 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
         ttys: ttys.clone(),
         state,
         lockstep: args.lockstep,
+        vehicle_records: args.record_vehicles.then(|| work.join("vehicles")),
     });
     let mut children = Children(Vec::new());
     let procs = &mut children.0;

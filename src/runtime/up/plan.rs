@@ -45,7 +45,14 @@ pub struct PlanOptions {
     pub state: PathBuf,
     /// Every process advances tick by tick on its inputs (`--lockstep`).
     pub lockstep: bool,
+    /// Where each vehicle's own recorder writes (`--record-vehicles`): one `shoal
+    /// record --vehicle ID` per vehicle into `<this>/ID/`; `None` for none.
+    pub vehicle_records: Option<PathBuf>,
 }
+
+/// The name prefix of a vehicle's recorder: its death does not stop the run, and it is
+/// not restarted (its folder keeps what it recorded).
+pub const RECORDER: &str = "record-";
 
 /// One process of the run.
 #[derive(Debug, Clone, PartialEq)]
@@ -99,6 +106,23 @@ pub fn plan(o: &PlanOptions) -> Vec<ProcSpec> {
         let mut a = common(o, "agent", Some(id));
         a.extend(["--state-dir".into(), path_arg(&o.state)]);
         procs.push(spec(format!("agent-{id}"), a));
+        if let Some(dir) = &o.vehicle_records {
+            let r = vec![
+                "record".into(),
+                "--vehicle".into(),
+                id.clone(),
+                path_arg(&o.mission_path),
+                "--connect".into(),
+                o.endpoint.clone(),
+                "--warp".into(),
+                format!("{}", o.warp),
+                "--idle-s".into(),
+                "1".into(),
+                "--out".into(),
+                path_arg(&dir.join(id)),
+            ];
+            procs.push(spec(format!("{RECORDER}{id}"), r));
+        }
     }
     procs
 }
@@ -148,6 +172,7 @@ mod tests {
             ttys: "run/tty".into(),
             state: "run/state".into(),
             lockstep: false,
+            vehicle_records: None,
         }
     }
 

@@ -7,7 +7,7 @@
 use std::collections::BTreeMap;
 use std::process::ExitStatus;
 
-use super::plan::WORLD;
+use super::plan::{RECORDER, WORLD};
 
 /// Wall seconds to wait for the children to end on their own after the mission.
 pub const GRACE_S: f64 = 5.0;
@@ -93,6 +93,13 @@ impl Supervisor {
         // Exit 0 is a child that finished its mission: never restart it. After the
         // mission, a vehicle process's exit status no longer matters.
         if status.success() || (over && name != WORLD) {
+            return Action::KeepGoing;
+        }
+        // A vehicle's recorder: what it recorded stays in its folder; the run goes on.
+        if name.starts_with(RECORDER) {
+            tracing::warn!(
+                "{name} died ({status}) at mission time {t:.1} s; its record so far is kept"
+            );
             return Action::KeepGoing;
         }
         if name == WORLD {

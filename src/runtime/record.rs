@@ -1,0 +1,253 @@
+//! `shoal record` and `shoal merge`: a run's record kept wherever its telemetry reaches,
+//! and the records of one run joined after it.
+//!
+//! `shoal record MISSION (--connect ENDPOINT | --zenoh CONFIG) [--out DIR] [--warp W]
+//! [--vehicle ID]...` subscribes to the run's telemetry (every vehicle's `nav`,
+//! `formation` and gateway events, and the simulated channel's events; with `--vehicle`
+//! only those vehicles' own) and keeps it as `shoal up`'s recorder does, with the same
+//! code: streamed into `DIR/partial/` (with `telemetry.jsonl`, every message as it
+//! came), moved into `DIR` once the mission's last tick is in and `--idle-s` wall
+//! seconds have passed without a message, or at SIGINT/SIGTERM left in `partial/` with
+//! `summary.json` marked partial. On the shore it records what crosses the IP link; on
+//! a vehicle (`--vehicle` its own id, connected to its own router) it records that
+//! vehicle's side of everything, which no dive interrupts.
+//!
+//! `shoal merge MISSION DIR... [--out DIR]` joins the `telemetry.jsonl` of the records
+//! given (each DIR a record folder, or its `partial/`) into one run folder: every
+//! sample any of them has, every frame event once.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{anyhow, Context};
+use clap::Args;
+use shoal_core::Mission;
+
+use super::recorder::{RecordOptions, Recorder};
+use super::{zenoh_config, Failure};
+use crate::link::load_mission;
+use crate::output::{
+    check_run_dir, fresh_partial, metrics_table, promote, run_dir, write_run_files, RunStream,
+    PARTIAL,
+};
+
+/// The raw record's file name in a record folder.
+pub const TELEMETRY: &str = crate::output::EXTRA_FILES[1];
+
+#[derive(Args, Debug, Clone)]
+#[command(group(clap::ArgGroup::new("session").required(true).args(["connect", "zenoh"])))]
+pub struct RecordArgs {
+    /// The mission file (TOML) of the run.
+    pub mission: PathBuf,
+    /// Connect to this Zenoh endpoint as a client: `shoal up`'s `--listen` endpoint, the
+    /// shore router on its host, or a vehicle's own router.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Option<String>,
+    /// A Zenoh JSON5 client config instead (a TLS link with the host's certificate).
+    /// Multicast scouting is turned off whatever the file says.
+    #[arg(long, value_name = "CONFIG")]
+    pub zenoh: Option<PathBuf>,
+    /// The record folder to write (default: runs/<mission name>-record/).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// The run's time acceleration (mission seconds per wall second): a sample more than
+    /// a wall second late is given up on.
+    #[arg(long, default_value_t = 1.0, value_name = "W")]
+    pub warp: f64,
+    /// Record only this vehicle's own telemetry (repeatable): a recorder on a vehicle.
+    #[arg(long, value_name = "ID")]
+    pub vehicle: Vec<String>,
+    /// Once the mission's last tick is in, end after this many wall seconds without a
+    /// message.
+    #[arg(long, default_value_t = 5.0, value_name = "S")]
+    pub idle_s: f64,
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct MergeArgs {
+    /// The mission file (TOML) of the run.
+    pub mission: PathBuf,
+    /// The record folders to join (each a `shoal record` or `shoal up` folder, or its
+    /// `partial/`), at least one.
+    #[arg(required = true, value_name = "DIR")]
+    pub records: Vec<PathBuf>,
+    /// The run folder to write (default: runs/<mission name>-merged/).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+pub fn record_main(args: RecordArgs) -> i32 {
+    super::init_tracing();
+    match super::block_on(record(args)) {
+        Ok(()) => 0,
+        Err(f) => f.exit_code("shoal record"),
+    }
+}
+
+pub fn merge_main(args: MergeArgs) -> i32 {
+    match merge(args) {
+        Ok(()) => 0,
+        Err(f) => f.exit_code_bare(),
+    }
+}
+
+fn default_dir(m: &Mission, out: Option<&Path>, suffix: &str) -> PathBuf {
+    match out {
+        Some(o) => o.to_path_buf(),
+        None => run_dir(m, None).with_file_name(format!("{}-{suffix}", m.name)),
+    }
+}
+
+async fn record(args: RecordArgs) -> Result<(), Failure> {
+    if !args.warp.is_finite() || args.warp <= 0.0 {
+        return Err(Failure::BadInput(format!(
+            "--warp: must be a positive number, found {}",
+            args.warp
+        )));
+    }
+    if !args.idle_s.is_finite() || args.idle_s < 0.0 {
+        return Err(Failure::BadInput(format!(
+            "--idle-s: must be a number of seconds, found {}",
+            args.idle_s
+        )));
+    }
+    let lm = load_mission(&args.mission).map_err(Failure::BadInput)?;
+    let m: &Mission = &lm.mission;
+    let only = if args.vehicle.is_empty() {
+        None
+    } else {
+        let mut only = Vec::new();
+        for id in &args.vehicle {
+            only.push(super::vehicle_index(m, &args.mission, id)?);
+        }
+        Some(only)
+    };
+    let dir = default_dir(m, args.out.as_deref(), "record");
+    check_run_dir(&dir).map_err(|e| Failure::BadInput(format!("{e:#}")))?;
+    let cfg = zenoh_config(args.zenoh.as_deref(), args.connect.as_deref()).map_err(|e| {
+        Failure::BadInput(match &args.connect {
+            Some(c) => format!("--connect: \"{c}\": not a Zenoh endpoint: {e:#}"),
+            None => format!("{e:#}"),
+        })
+    })?;
+    let session = zenoh::open(cfg)
+        .await
+        .map_err(|e| anyhow!("opening the Zenoh session: {e}"))?;
+    let work = fresh_partial(&dir)?;
+    let bus = super::Bus {
+        session: session.clone(),
+        lockstep: false,
+    };
+    let opts = RecordOptions {
+        only: only.clone(),
+        raw: Some(work.join(TELEMETRY)),
+    };
+    let recorder = Recorder::start_with(&bus, m, opts).await?;
+    recorder.stream_into(&work, true, super::up::LAG_WALL_S * args.warp)?;
+    tracing::info!(
+        "recording {} into {}{}",
+        m.name,
+        work.display(),
+        match &only {
+            Some(_) => format!(" (vehicles {})", args.vehicle.join(", ")),
+            None => String::new(),
+        }
+    );
+    // Done once the mission's last tick is in and nothing has come for --idle-s.
+    let last_t = m.tick_time(m.control_ticks().saturating_sub(1));
+    let idle = Duration::from_secs_f64(args.idle_s);
+    let done = async {
+        let (mut seen, mut since) = (recorder.taken(), Instant::now());
+        loop {
+            tokio::time::sleep(Duration::from_millis(200)).await;
+            let now = recorder.taken();
+            if now != seen {
+                (seen, since) = (now, Instant::now());
+            } else if recorder.latest_t() >= last_t - 1e-9 && since.elapsed() >= idle {
+                return;
+            }
+        }
+    };
+    let stopped = tokio::select! {
+        _ = done => None,
+        sig = super::stop_signal(false) => Some(sig),
+    };
+    let _ = session.close().await;
+    let (mut report, missing, _, events) = recorder.finish()?;
+    let expected = m.control_ticks() * only.as_ref().map_or(m.vehicles.len(), Vec::len) as u64;
+    if let Some(sig) = stopped {
+        report.summary.partial = true;
+        write_run_files(&work, m, &events, &report)?;
+        eprintln!(
+            "shoal record: stopped; the record so far is in {}",
+            work.display()
+        );
+        return Err(Failure::Signal(sig));
+    }
+    // A vehicle's own record has no other vehicle's samples: its run folder is only
+    // what it is, and `shoal merge` makes the run's.
+    if only.is_none() && missing * 10 > expected {
+        report.summary.partial = true;
+        write_run_files(&work, m, &events, &report)?;
+        return Err(Failure::Other(anyhow!(
+            "the record missed {missing} of {expected} navigation samples (more than 10 %); \
+             what it has is in {}",
+            work.display()
+        )));
+    }
+    write_run_files(&work, m, &events, &report)?;
+    promote(&dir, &work)?;
+    if only.is_none() {
+        print!("{}", metrics_table(m, &report));
+    }
+    println!("{}: recorded into {}", m.name, dir.display());
+    Ok(())
+}
+
+fn merge(args: MergeArgs) -> Result<(), Failure> {
+    let lm = load_mission(&args.mission).map_err(Failure::BadInput)?;
+    let m: &Mission = &lm.mission;
+    let mut files = Vec::new();
+    for d in &args.records {
+        // A complete record, else the one its run left in partial/.
+        let f = [d.join(TELEMETRY), d.join(PARTIAL).join(TELEMETRY)]
+            .into_iter()
+            .find(|f| f.is_file())
+            .ok_or_else(|| {
+                Failure::BadInput(format!(
+                    "{}: no {TELEMETRY} (nor {PARTIAL}/{TELEMETRY}): not a record folder",
+                    d.display()
+                ))
+            })?;
+        files.push(f);
+    }
+    let dir = default_dir(m, args.out.as_deref(), "merged");
+    check_run_dir(&dir).map_err(|e| Failure::BadInput(format!("{e:#}")))?;
+    let (recorder, counts) = Recorder::from_raw(m, &files)?;
+    for (f, n) in files.iter().zip(&counts) {
+        eprintln!("shoal merge: {}: {n} messages", f.display());
+    }
+    let work = fresh_partial(&dir)?;
+    let (log, missing) = recorder.into_rows();
+    let out = RunStream::start(&work, m)?;
+    out.rows(log.samples);
+    let report = out
+        .finish(log.events.clone())
+        .with_context(|| format!("writing {}", work.display()))?;
+    write_run_files(&work, m, &log.events, &report)?;
+    promote(&dir, &work)?;
+    print!("{}", metrics_table(m, &report));
+    if missing > 0 {
+        eprintln!(
+            "shoal merge: {missing} of {} navigation samples are in none of the records (each repeats its vehicle's previous)",
+            m.control_ticks() * m.vehicles.len() as u64
+        );
+    }
+    println!(
+        "{}: merged {} records into {}",
+        m.name,
+        files.len(),
+        dir.display()
+    );
+    Ok(())
+}
