@@ -275,11 +275,14 @@ impl Recorder {
         {
             let mut g = rec.inner.lock().unwrap();
             for f in files {
-                let text = std::fs::read_to_string(f)
+                use std::io::BufRead;
+                let file = std::fs::File::open(f)
                     .with_context(|| format!("{}: cannot read", f.display()))?;
                 let mut n = 0;
-                for line in text.lines() {
-                    let Ok(l) = serde_json::from_str::<RawLine>(line) else {
+                // Line by line: a shore's record of a big fleet is hundreds of MB.
+                for line in std::io::BufReader::new(file).lines() {
+                    let line = line.with_context(|| format!("{}: cannot read", f.display()))?;
+                    let Ok(l) = serde_json::from_str::<RawLine>(&line) else {
                         continue;
                     };
                     // A batch of events: the same batch from another record is the same
