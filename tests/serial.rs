@@ -25,22 +25,27 @@ fn the_dry_run_over_emulated_modems_matches_shoal_sim() {
     let mission = "configs/paper/fig2-constrained.toml";
     sim(mission, &s.path("sim"));
     let port = free_port();
+    // Warp 5, not the other emu tests' 10: this one compares with shoal sim, and the
+    // paper law's error doubles when one fix is missed. At warp 10 on two loaded cores
+    // a wall stall of a few hundred ms put a poll answer on the water while the next
+    // request arrived (half-duplex, both lost), one run in a few.
     let o = wait_up(
-        up_with(mission, &s.path("up"), port, "10", &["--link", "emu"]),
+        up_with(mission, &s.path("up"), port, "5", &["--link", "emu"]),
         &s.path("up"),
-        Duration::from_secs(150),
+        Duration::from_secs(240),
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let (a, b) = (
-        rms(&summary(&s.path("up")), "auv2"),
-        rms(&summary(&s.path("sim")), "auv2"),
-    );
+    let (up_sum, sim_sum) = (summary(&s.path("up")), summary(&s.path("sim")));
+    let (a, b) = (rms(&up_sum, "auv2"), rms(&sim_sum, "auv2"));
     assert!(
         (a - b).abs() <= (0.2 * b).max(1.0),
-        "--link emu rms {a} against shoal sim {b}"
+        "--link emu rms {a} against shoal sim {b}; link {} against {}; runtime {}",
+        up_sum["links"],
+        sim_sum["links"],
+        up_sum["runtime"]
     );
     // The codec's frame size, and the raw serial log of both directions.
-    let sum = summary(&s.path("up"));
+    let sum = up_sum;
     assert_eq!(sum["links"]["auv1->auv2"]["frame_bytes"].as_u64(), Some(23));
     let log = std::fs::read_to_string(s.path("up/logs/serial-auv2.log")).unwrap();
     assert!(

@@ -128,6 +128,8 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
     let mut events = Vec::new();
     let mut navs = Vec::with_capacity(n);
     let mut arrived = Vec::new();
+    // Which vehicles' autopilots are stopped on an expired setpoint (logged as it changes).
+    let mut expired = vec![false; n];
     let everyone = vec![true; n];
     // The world starts at mission time 0 whenever it is started: it is the reference.
     let mut k = 0u64;
@@ -160,7 +162,16 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
                         .collect(),
                     ..Default::default()
                 };
-                for (key, msg) in &out.nav {
+                for (i, (key, msg)) in out.nav.iter().enumerate() {
+                    if msg.setpoint_expired != expired[i] {
+                        expired[i] = msg.setpoint_expired;
+                        let id = &m.vehicles[i].id;
+                        if msg.setpoint_expired {
+                            tracing::warn!("channel-sim: {id}'s track setpoint expired at {t:.1} s: its autopilot stops it");
+                        } else {
+                            tracing::info!("channel-sim: {id} has a setpoint again at {t:.1} s");
+                        }
+                    }
                     bus.put(key, msg).await;
                 }
                 // Phase 3 in: every gateway's frames of this tick, in mission order (real

@@ -10,6 +10,7 @@ use std::sync::{Arc, Mutex};
 
 use std::path::Path;
 
+use serde::Deserialize;
 use shoal_core::bus::{tick_of, Batch, RecordedMsg};
 use shoal_core::record::{parse_event, LinkEvent, Report, Sample};
 use shoal_core::recorder;
@@ -143,7 +144,7 @@ impl Rec {
             return false;
         }
         let taken = if key.ends_with("/nav") {
-            match (vehicle, serde_json::from_value::<NavMsg>(payload.clone())) {
+            match (vehicle, NavMsg::deserialize(&payload)) {
                 (Some(i), Ok(msg)) => {
                     self.core.nav(i, &msg);
                     true
@@ -151,10 +152,7 @@ impl Rec {
                 _ => false,
             }
         } else if key.ends_with("/formation") {
-            match (
-                vehicle,
-                serde_json::from_value::<FormationMsg>(payload.clone()),
-            ) {
+            match (vehicle, FormationMsg::deserialize(&payload)) {
                 (Some(i), Ok(msg)) => {
                     self.core.formation(i, &msg);
                     true
@@ -162,7 +160,7 @@ impl Rec {
                 _ => false,
             }
         } else if key == topics::CHANNEL_EVENTS || key.ends_with("/gateway/events") {
-            match serde_json::from_value::<Batch<serde_json::Value>>(payload.clone()) {
+            match Batch::<serde_json::Value>::deserialize(&payload) {
                 Ok(batch) if self.seen.insert((key.to_string(), batch.tick)) => {
                     for v in &batch.items {
                         let Some(e) = parse_event(m, v) else {
