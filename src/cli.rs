@@ -167,6 +167,18 @@ enum Command {
     /// run folder (default runs/<name>-merged/) of every sample any of them has, each
     /// frame event once, with the usual files, metrics and plots.
     Merge(crate::runtime::record::MergeArgs),
+    /// Watch a run live in the browser, or replay a run folder.
+    ///
+    /// With a mission file and --connect ENDPOINT (or --zenoh CONFIG): subscribes to the
+    /// run's navigation, formation reports, gateway events and status and serves a page
+    /// at http://ADDR/ (--http, default 127.0.0.1:8080; everything embedded, nothing
+    /// fetched from elsewhere) that draws the map with every vehicle, its track, its
+    /// slot and its leader as its agent estimates them, the acoustic exchanges as they
+    /// happen (and losses), each follower's error and estimate age, each gateway's link
+    /// and the mission clock. With a run folder: replays its trace.csv and events.jsonl
+    /// at --speed mission seconds per wall second. Runs until SIGINT or SIGTERM (exit
+    /// 130 or 143); exit 2 for bad input.
+    View(crate::runtime::view::ViewArgs),
     /// A UWM2000 modem emulated on a pseudo-terminal (the same as the `uwm2000-emu`
     /// binary).
     #[command(name = "uwm2000-emu")]
@@ -211,6 +223,7 @@ pub fn main() -> i32 {
         Some(Command::Abort(a)) => return crate::runtime::abort::main(a),
         Some(Command::Record(a)) => return crate::runtime::record::record_main(a),
         Some(Command::Merge(a)) => return crate::runtime::record::merge_main(a),
+        Some(Command::View(a)) => return crate::runtime::view::main(a),
         _ => {}
     }
     match run(cli) {
@@ -333,6 +346,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             | Command::Abort(_)
             | Command::Record(_)
             | Command::Merge(_)
+            | Command::View(_)
             | Command::Uwm2000Emu(_),
         ) => {
             unreachable!("dispatched in main")

@@ -25,6 +25,9 @@ pub struct FormationView {
     pub ex: f64,
     pub ey: f64,
     pub estimate_age_s: f64,
+    /// Where it estimates its leader is now, and the slot it steers for.
+    pub leader: Point,
+    pub slot: Point,
 }
 
 /// What one control step produces.
@@ -632,6 +635,8 @@ impl Agent {
                             ex,
                             ey,
                             estimate_age_s: age,
+                            leader: leader.pos,
+                            slot: slot.pos,
                         };
                         (h, u, Some(view), lost, SetpointMode::Track)
                     }

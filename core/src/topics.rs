@@ -45,6 +45,8 @@ pub const ALL_EMU_COMMAND: &str = "shoal/*/emu/command";
 pub const ALL_EMU_STATUS: &str = "shoal/*/emu/status";
 /// Every vehicle's `abort`.
 pub const ALL_ABORT: &str = "shoal/*/abort";
+/// Every vehicle's `mission`.
+pub const ALL_MISSION: &str = "shoal/*/mission";
 
 /// The key of vehicle `id` from a wildcard form: its single `*` becomes the id.
 fn of_vehicle(all: &str, id: &str) -> String {
@@ -104,6 +106,13 @@ pub fn abort(id: &str) -> String {
     of_vehicle(ALL_ABORT, id)
 }
 
+/// `shoal/<id>/mission`: the mission file its agent runs ([`MissionMsg`]), put when the
+/// agent starts and every few seconds, so that a recorder or a view that knows nothing
+/// but an endpoint learns which mission it sees.
+pub fn mission(id: &str) -> String {
+    of_vehicle(ALL_MISSION, id)
+}
+
 /// The vehicle id in a `shoal/<id>/...` key; `None` for any other key (such as
 /// [`CHANNEL_EVENTS`]), an empty id, or a wildcard in the id's place.
 pub fn vehicle_of(key: &str) -> Option<&str> {
@@ -117,7 +126,7 @@ pub const CHANNEL_EVENTS: &str = "shoal-sim/channel/events";
 pub const RECORDED: &str = "shoal-sim/recorder/recorded";
 
 /// Key expressions that may cross between hosts (shore, other vehicles).
-pub const TELEMETRY: [&str; 7] = [
+pub const TELEMETRY: [&str; 8] = [
     ALL_NAV,
     ALL_SETPOINT,
     ALL_FORMATION,
@@ -125,6 +134,7 @@ pub const TELEMETRY: [&str; 7] = [
     ALL_GATEWAY_EVENTS,
     ALL_EMU_COMMAND,
     ALL_EMU_STATUS,
+    ALL_MISSION,
 ];
 /// Key expressions that must never leave a vehicle's host.
 pub const VEHICLE_LOCAL: [&str; 4] = [ALL_STATE, ALL_RECEIVED, ALL_ACOUSTIC, ALL_ABORT];
@@ -320,6 +330,23 @@ pub struct FormationMsg {
     /// absent when none).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub rejected_states: u64,
+    /// Where the agent estimates its leader is now, and the slot it steers for (metres
+    /// east and north; absent with `ex_m` null): what a live view draws.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub leader_e_m: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub leader_n_m: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slot_e_m: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slot_n_m: Option<f64>,
+}
+
+/// `shoal/<id>/mission`: the mission's name and its file's text, byte for byte.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MissionMsg {
+    pub name: String,
+    pub toml: String,
 }
 
 /// The largest bus payload a process parses: every payload of `core::topics` is well under
@@ -478,7 +505,7 @@ mod tests {
     /// Every key function of this module with its wildcard form. The source scan in
     /// `every_key_function_is_listed` keeps this table complete.
     type KeyFn = fn(&str) -> String;
-    const KEYS: [(&str, KeyFn, &str); 12] = [
+    const KEYS: [(&str, KeyFn, &str); 13] = [
         ("nav", nav, ALL_NAV),
         ("setpoint", setpoint, ALL_SETPOINT),
         ("formation", formation, ALL_FORMATION),
@@ -491,6 +518,7 @@ mod tests {
         ("emu_command", emu_command, ALL_EMU_COMMAND),
         ("emu_status", emu_status, ALL_EMU_STATUS),
         ("abort", abort, ALL_ABORT),
+        ("mission", mission, ALL_MISSION),
     ];
 
     #[test]
@@ -626,6 +654,10 @@ mod tests {
             lost: false,
             nav_stale: false,
             rejected_states: 0,
+            leader_e_m: None,
+            leader_n_m: None,
+            slot_e_m: None,
+            slot_n_m: None,
         })
         .unwrap();
         assert_eq!(f["leader"], "auv1");

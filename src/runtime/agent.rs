@@ -117,6 +117,22 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
     })
     .await?;
 
+    // Which mission this is, for whoever connects knowing only an endpoint (a
+    // recorder, a view): now and every few seconds, as a late subscriber needs it.
+    {
+        let b = bus.clone();
+        let key = topics::mission(&id);
+        let msg = topics::MissionMsg {
+            name: m.name.clone(),
+            toml: lm.text.clone(),
+        };
+        tokio::spawn(async move {
+            loop {
+                super::put_json(&b.session, &key, &msg).await;
+                tokio::time::sleep(super::MISSION_EVERY).await;
+            }
+        });
+    }
     let leader_id = match &m.vehicles[me].role {
         Role::Follower(f) => Some(f.leader.clone()),
         Role::Leader(_) => None,
@@ -143,6 +159,7 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
         let mut last_state: Option<Batch<StateMsg>> = None;
         let mut last_out: Option<(SetpointMsg, Option<FormationMsg>)> = None;
         let mut last_nav = None;
+        let mut nav_was_stale = false;
         while k < ticks {
             // Phase 1 in: the navigation of tick k.
             let nav = if lockstep {
@@ -253,6 +270,17 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
             }
             // Phase 6: the step.
             let out = a.step(t, &nav, &accepted);
+            if out.nav_stale != nav_was_stale {
+                nav_was_stale = out.nav_stale;
+                if out.nav_stale {
+                    tracing::warn!(
+                        "agent {id}: its navigation is stale at {t:.1} s (the newest is of {:.1} s); commanding stop until it moves on",
+                        nav.t_s
+                    );
+                } else {
+                    tracing::info!("agent {id}: its navigation moves on again at {t:.1} s");
+                }
+            }
             // Its progress, on every change (written by a thread of its own).
             if let Some(bytes) = keeper.changed(a, t) {
                 writer.put(bytes);
@@ -267,6 +295,10 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
                 lost: out.lost,
                 nav_stale: out.nav_stale,
                 rejected_states: out.rejected_states,
+                leader_e_m: out.formation.map(|v| mm3(v.leader.e)),
+                leader_n_m: out.formation.map(|v| mm3(v.leader.n)),
+                slot_e_m: out.formation.map(|v| mm3(v.slot.e)),
+                slot_n_m: out.formation.map(|v| mm3(v.slot.n)),
             });
             // The report first: under --lockstep the world waits for the setpoint, and the
             // recorder for the report, so both are in before the next tick.
@@ -313,6 +345,11 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
         farewell,
     )
     .await
+}
+
+/// A position to the millimetre, as the bus carries it.
+fn mm3(x: f64) -> f64 {
+    (x * 1e3).round() / 1e3
 }
 
 /// Publishes the outputs of the tick in progress again (under --lockstep, when an input

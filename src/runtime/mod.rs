@@ -15,6 +15,7 @@ pub mod router;
 pub mod serial;
 pub mod state_dir;
 pub mod up;
+pub mod view;
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
@@ -184,23 +185,28 @@ pub async fn sleep_until(clock: &MissionClock, t: f64) {
 /// Resolves when the process should stop: SIGINT, SIGTERM, or (with
 /// `--exit-with-parent`) the parent process gone. Returns the signal number (0 for a
 /// vanished parent).
-pub async fn stop_signal(exit_with_parent: bool) -> i32 {
+///
+/// The handlers are installed when this is called, not when it is first awaited, so a
+/// signal that comes between the two is not lost (nor kills the process unhandled).
+pub fn stop_signal(exit_with_parent: bool) -> impl std::future::Future<Output = i32> {
     use tokio::signal::unix::{signal, SignalKind};
     let mut int = signal(SignalKind::interrupt()).expect("SIGINT handler");
     let mut term = signal(SignalKind::terminate()).expect("SIGTERM handler");
     let parent = std::os::unix::process::parent_id();
-    let orphaned = async move {
-        loop {
-            tokio::time::sleep(Duration::from_millis(200)).await;
-            if exit_with_parent && std::os::unix::process::parent_id() != parent {
-                return;
+    async move {
+        let orphaned = async move {
+            loop {
+                tokio::time::sleep(Duration::from_millis(200)).await;
+                if exit_with_parent && std::os::unix::process::parent_id() != parent {
+                    return;
+                }
             }
+        };
+        tokio::select! {
+            _ = int.recv() => 2,
+            _ = term.recv() => 15,
+            _ = orphaned => 0,
         }
-    };
-    tokio::select! {
-        _ = int.recv() => 2,
-        _ = term.recv() => 15,
-        _ = orphaned => 0,
     }
 }
 
@@ -449,6 +455,63 @@ where
         .background()
         .await
         .map_err(|e| anyhow!("subscribing to {key}: {e}"))
+}
+
+/// How often an agent puts its mission on `shoal/<id>/mission` (wall time).
+pub const MISSION_EVERY: Duration = Duration::from_secs(3);
+
+/// How long a recorder or view given no mission file waits to hear one.
+pub const MISSION_WAIT: Duration = Duration::from_secs(30);
+
+/// The mission a run's agents put on `shoal/*/mission`, for a process given only an
+/// endpoint: the first that parses, named by the key it came on. Exit 1 (not bad input:
+/// the command line was fine) when none comes within [`MISSION_WAIT`].
+pub async fn heard_mission(
+    session: &zenoh::Session,
+) -> Result<crate::link::LoadedMission, Failure> {
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+    let sub = session
+        .declare_subscriber(topics::ALL_MISSION)
+        .callback(move |s| {
+            if s.payload().len() <= topics::MAX_PAYLOAD_BYTES {
+                if let Some(m) =
+                    topics::parse_payload::<topics::MissionMsg>(&s.payload().to_bytes())
+                {
+                    let _ = tx.send((s.key_expr().to_string(), m));
+                }
+            }
+        })
+        .await
+        .map_err(|e| anyhow!("subscribing to {}: {e}", topics::ALL_MISSION))?;
+    let deadline = tokio::time::Instant::now() + MISSION_WAIT;
+    let got = loop {
+        match tokio::time::timeout_at(deadline, rx.recv()).await {
+            Ok(Some((key, msg))) => match shoal_core::Mission::parse(&msg.toml) {
+                Ok(mission) => {
+                    break crate::link::LoadedMission {
+                        path: PathBuf::from(key),
+                        text: msg.toml,
+                        mission,
+                    }
+                }
+                Err(e) => tracing::warn!("{key}: not a mission shoal can run: {}", e.with_file(&key)),
+            },
+            _ => {
+                return Err(Failure::Other(anyhow!(
+                    "no mission heard on {} within {} s (is a run's agent reachable from here?): give the mission file",
+                    topics::ALL_MISSION,
+                    MISSION_WAIT.as_secs()
+                )))
+            }
+        }
+    };
+    let _ = sub.undeclare().await;
+    tracing::info!(
+        "mission {} heard on {}",
+        got.mission.name,
+        got.path.display()
+    );
+    Ok(got)
 }
 
 /// Subscribes to a vehicle's `shoal/<id>/abort` for the rest of the session: every put

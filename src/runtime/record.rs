@@ -1,8 +1,9 @@
 //! `shoal record` and `shoal merge`: a run's record kept wherever its telemetry reaches,
 //! and the records of one run joined after it.
 //!
-//! `shoal record MISSION (--connect ENDPOINT | --zenoh CONFIG) [--out DIR] [--warp W]
-//! [--vehicle ID]...` subscribes to the run's telemetry (every vehicle's `nav`,
+//! `shoal record [MISSION] (--connect ENDPOINT | --zenoh CONFIG) [--out DIR] [--warp W]
+//! [--vehicle ID]...` (without MISSION: the one the run's agents put on
+//! `shoal/*/mission`) subscribes to the run's telemetry (every vehicle's `nav`,
 //! `formation` and gateway events, and the simulated channel's events; with `--vehicle`
 //! only those vehicles' own) and keeps it as `shoal up`'s recorder does, with the same
 //! code: streamed into `DIR/partial/` (with `telemetry.jsonl`, every message as it
@@ -12,7 +13,8 @@
 //! a vehicle (`--vehicle` its own id, connected to its own router) it records that
 //! vehicle's side of everything, which no dive interrupts.
 //!
-//! `shoal merge MISSION DIR... [--out DIR]` joins the `telemetry.jsonl` of the records
+//! `shoal merge [MISSION] DIR... [--out DIR]` (without MISSION: the
+//! `mission-as-run.toml` a record holds) joins the `telemetry.jsonl` of the records
 //! given (each DIR a record folder, or its `partial/`) into one run folder: every
 //! sample any of them has, every frame event once.
 
@@ -28,7 +30,7 @@ use super::{zenoh_config, Failure};
 use crate::link::load_mission;
 use crate::output::{
     check_run_dir, fresh_partial, metrics_table, promote, run_dir, write_run_files, RunStream,
-    PARTIAL,
+    MISSION_AS_RUN, PARTIAL,
 };
 
 /// The raw record's file name in a record folder.
@@ -37,8 +39,9 @@ pub const TELEMETRY: &str = crate::output::EXTRA_FILES[1];
 #[derive(Args, Debug, Clone)]
 #[command(group(clap::ArgGroup::new("session").required(true).args(["connect", "zenoh"])))]
 pub struct RecordArgs {
-    /// The mission file (TOML) of the run.
-    pub mission: PathBuf,
+    /// The mission file (TOML) of the run. Without it, the mission the run's agents put
+    /// on `shoal/*/mission` (waited for up to 30 s).
+    pub mission: Option<PathBuf>,
     /// Connect to this Zenoh endpoint as a client: `shoal up`'s `--listen` endpoint, the
     /// shore router on its host, or a vehicle's own router.
     #[arg(long, value_name = "ENDPOINT")]
@@ -65,12 +68,11 @@ pub struct RecordArgs {
 
 #[derive(Args, Debug, Clone)]
 pub struct MergeArgs {
-    /// The mission file (TOML) of the run.
-    pub mission: PathBuf,
-    /// The record folders to join (each a `shoal record` or `shoal up` folder, or its
-    /// `partial/`), at least one.
-    #[arg(required = true, value_name = "DIR")]
-    pub records: Vec<PathBuf>,
+    /// The mission file (TOML) of the run, if the first is a file; then the record
+    /// folders to join (each a `shoal record` folder, or its `partial/`), at least one.
+    /// Without a mission file, the `mission-as-run.toml` a record holds.
+    #[arg(required = true, value_name = "[MISSION] DIR")]
+    pub paths: Vec<PathBuf>,
     /// The run folder to write (default: runs/<mission name>-merged/).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -111,19 +113,15 @@ async fn record(args: RecordArgs) -> Result<(), Failure> {
             args.idle_s
         )));
     }
-    let lm = load_mission(&args.mission).map_err(Failure::BadInput)?;
-    let m: &Mission = &lm.mission;
-    let only = if args.vehicle.is_empty() {
-        None
-    } else {
-        let mut only = Vec::new();
-        for id in &args.vehicle {
-            only.push(super::vehicle_index(m, &args.mission, id)?);
-        }
-        Some(only)
+    let stop = super::stop_signal(false);
+    tokio::pin!(stop);
+    let given = match &args.mission {
+        Some(p) => Some(load_mission(p).map_err(Failure::BadInput)?),
+        None => None,
     };
-    let dir = default_dir(m, args.out.as_deref(), "record");
-    check_run_dir(&dir).map_err(|e| Failure::BadInput(format!("{e:#}")))?;
+    if let Some(out) = &args.out {
+        check_run_dir(out).map_err(|e| Failure::BadInput(format!("{e:#}")))?;
+    }
     let cfg = zenoh_config(args.zenoh.as_deref(), args.connect.as_deref()).map_err(|e| {
         Failure::BadInput(match &args.connect {
             Some(c) => format!("--connect: \"{c}\": not a Zenoh endpoint: {e:#}"),
@@ -133,7 +131,31 @@ async fn record(args: RecordArgs) -> Result<(), Failure> {
     let session = zenoh::open(cfg)
         .await
         .map_err(|e| anyhow!("opening the Zenoh session: {e}"))?;
+    let lm = match given {
+        Some(lm) => lm,
+        // Told to stop while it waits: nothing was recorded or served yet.
+        None => tokio::select! {
+            lm = super::heard_mission(&session) => lm?,
+            sig = &mut stop => return Err(Failure::Signal(sig)),
+        },
+    };
+    let m: &Mission = &lm.mission;
+    let only = if args.vehicle.is_empty() {
+        None
+    } else {
+        let mut only = Vec::new();
+        for id in &args.vehicle {
+            only.push(super::vehicle_index(m, &lm.path, id)?);
+        }
+        Some(only)
+    };
+    let dir = default_dir(m, args.out.as_deref(), "record");
+    check_run_dir(&dir).map_err(|e| Failure::BadInput(format!("{e:#}")))?;
     let work = fresh_partial(&dir)?;
+    // The mission it recorded, so that `shoal merge` and `shoal view` need no other.
+    let as_run = work.join(MISSION_AS_RUN);
+    std::fs::write(&as_run, &lm.text)
+        .with_context(|| format!("{}: cannot write", as_run.display()))?;
     let bus = super::Bus {
         session: session.clone(),
         lockstep: false,
@@ -170,7 +192,7 @@ async fn record(args: RecordArgs) -> Result<(), Failure> {
     };
     let stopped = tokio::select! {
         _ = done => None,
-        sig = super::stop_signal(false) => Some(sig),
+        sig = &mut stop => Some(sig),
     };
     let _ = session.close().await;
     let (mut report, missing, _, events) = recorder.finish()?;
@@ -205,10 +227,37 @@ async fn record(args: RecordArgs) -> Result<(), Failure> {
 }
 
 fn merge(args: MergeArgs) -> Result<(), Failure> {
-    let lm = load_mission(&args.mission).map_err(Failure::BadInput)?;
+    let (mission, records) = match args.paths.split_first() {
+        Some((first, rest)) if first.is_file() => (Some(first.clone()), rest.to_vec()),
+        _ => (None, args.paths.clone()),
+    };
+    if records.is_empty() {
+        return Err(Failure::BadInput(
+            "no record folder given: shoal merge [MISSION] DIR...".into(),
+        ));
+    }
+    let mission = match mission {
+        Some(m) => m,
+        // The mission a record kept (`shoal record` writes it beside its telemetry).
+        None => records
+            .iter()
+            .flat_map(|d| [d.join(MISSION_AS_RUN), d.join(PARTIAL).join(MISSION_AS_RUN)])
+            .find(|f| f.is_file())
+            .ok_or_else(|| {
+                Failure::BadInput(format!(
+                    "no mission file given and no {MISSION_AS_RUN} in {}: give the mission file first",
+                    records
+                        .iter()
+                        .map(|d| d.display().to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ))
+            })?,
+    };
+    let lm = load_mission(&mission).map_err(Failure::BadInput)?;
     let m: &Mission = &lm.mission;
     let mut files = Vec::new();
-    for d in &args.records {
+    for d in &records {
         // A complete record, else the one its run left in partial/.
         let f = [d.join(TELEMETRY), d.join(PARTIAL).join(TELEMETRY)]
             .into_iter()

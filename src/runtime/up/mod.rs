@@ -73,6 +73,13 @@ pub struct UpArgs {
     /// keeps it; `shoal merge` joins them. Not with --lockstep.
     #[arg(long, conflicts_with = "lockstep")]
     pub record_vehicles: bool,
+    /// Serve the live view of the run (`shoal view`'s page) on --view-http and print
+    /// its address.
+    #[arg(long)]
+    pub view: bool,
+    /// Where --view serves its page (ADDR:PORT; port 0 for a free one).
+    #[arg(long, default_value = crate::runtime::view::DEFAULT_HTTP, value_name = "ADDR", requires = "view")]
+    pub view_http: String,
 }
 
 /// One child process of the run.
@@ -304,6 +311,16 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
         lockstep: args.lockstep,
     };
     println!("shoal up: zenoh router listening on {endpoint}");
+    // Before anything is written: an address it cannot serve on is bad input.
+    if args.view {
+        let hub = crate::runtime::view::Hub::new(crate::runtime::view::Feed::new(m, "live"));
+        let bound = hub
+            .serve(&args.view_http)
+            .await
+            .map_err(|e| Failure::BadInput(format!("--view-http: {e:#}")))?;
+        hub.subscribe(&session).await?;
+        println!("shoal up: live view at http://{bound}/");
+    }
 
     // The run works in `partial/`; the earlier run in `dir` stays until this one is
     // complete.
