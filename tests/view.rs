@@ -501,6 +501,13 @@ fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
         {
             tokio::time::sleep(Duration::from_millis(500)).await;
         }
+        // Zoomed to the fleet, as an operator watching the turn would have it.
+        cdp.call(
+            "Runtime.evaluate",
+            json!({"expression": "document.getElementById('follow').click(); true"}),
+        )
+        .await;
+        tokio::time::sleep(Duration::from_millis(600)).await;
         let shot = cdp
             .call("Page.captureScreenshot", json!({"format": "png"}))
             .await;
