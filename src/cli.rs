@@ -169,8 +169,9 @@ enum Command {
     Merge(crate::runtime::record::MergeArgs),
     /// Watch a run live in the browser, or replay a run folder.
     ///
-    /// With a mission file and --connect ENDPOINT (or --zenoh CONFIG): subscribes to the
-    /// run's navigation, formation reports, gateway events and status and serves a page
+    /// With --connect ENDPOINT (or --zenoh CONFIG), and the run's mission file (else the
+    /// mission its agents put on shoal/ID/mission): subscribes to the run's navigation,
+    /// formation reports, gateway events and status and serves a page
     /// at http://ADDR/ (--http, default 127.0.0.1:8080; everything embedded, nothing
     /// fetched from elsewhere) that draws the map with every vehicle, its track, its
     /// slot and its leader as its agent estimates them, the acoustic exchanges as they

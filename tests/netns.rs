@@ -4,7 +4,9 @@
 //! in 192.0.2.0/24, each host running its generated router config and the commands of
 //! its generated systemd units. A whole mission runs; the shore's link goes down for
 //! part of it (the dive) while the formation carries on through the water; an attacker
-//! tries four credentials. Needs root (CI runs as root). Where network namespaces are
+//! tries four credentials. Each vehicle records its own side and the shore what reaches
+//! it; merged after the trial, the records hold every vehicle's samples for the whole
+//! mission, the dive included. Needs root (CI runs as root). Where network namespaces are
 //! unavailable the test fails loudly, unless SHOAL_SKIP_NETNS=1 says to skip it.
 //!
 //! By hand: `cargo test --test netns -- --nocapture` as root; the host logs are kept in
@@ -451,6 +453,50 @@ fn a_fleet_in_network_namespaces_dives_and_keeps_attackers_out() {
         &local,
         &["shoal/auv2/gateway/events", "shoal/auv2/formation"],
     );
+    // The records: each vehicle keeps its own side on board (the runbook's command,
+    // with the mission file), and the shore records what reaches it, knowing only its
+    // router (the mission comes from the agents, on shoal/*/mission).
+    let records = scratch.path("records");
+    let warp = WARP.to_string();
+    let mission_file = fleet.join("mission.toml");
+    for id in ["auv1", "auv2"] {
+        let out = records.join(id);
+        let cmd: Vec<String> = [
+            SHOAL,
+            "record",
+            mission_file.to_str().unwrap(),
+            "--vehicle",
+            id,
+        ]
+        .into_iter()
+        .chain(local)
+        .chain([
+            "--warp",
+            &warp,
+            "--idle-s",
+            "3",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .map(String::from)
+        .collect();
+        net.spawn(id, &format!("{id}-record"), &cmd);
+    }
+    let shore_out = records.join("shore");
+    let cmd: Vec<String> = [SHOAL, "record"]
+        .into_iter()
+        .chain(local)
+        .chain([
+            "--warp",
+            &warp,
+            "--idle-s",
+            "3",
+            "--out",
+            shore_out.to_str().unwrap(),
+        ])
+        .map(String::from)
+        .collect();
+    net.spawn("shore", "shore-record", &cmd);
     for (host, _, units) in HOSTS {
         for unit in units {
             let cmd = unit_command(&fleet, &logs, &format!("{host}-{unit}.service"), epoch);
@@ -757,4 +803,99 @@ fn a_fleet_in_network_namespaces_dives_and_keeps_attackers_out() {
         .unwrap()
         .hypot(last["ey_m"].as_f64().unwrap());
     assert!(err < 15.0, "auv2 ended {err:.1} m from its slot: {last}");
+
+    // The records. Each vehicle's is complete: the dive did not touch it.
+    let ended = |net: &mut Net, name: &str| {
+        let t0 = Instant::now();
+        loop {
+            if let Some(s) = net.proc(name).try_wait().unwrap() {
+                break s;
+            }
+            assert!(
+                t0.elapsed() < Duration::from_secs(60),
+                "{name} did not end; logs in {}",
+                logs.display()
+            );
+            std::thread::sleep(Duration::from_millis(200));
+        }
+    };
+    for id in ["auv1", "auv2"] {
+        let st = ended(&mut net, &format!("{id}-record"));
+        assert!(
+            st.success(),
+            "{id}-record: {st}; logs in {}",
+            logs.display()
+        );
+        assert!(records.join(id).join("telemetry.jsonl").is_file(), "{id}");
+    }
+    // The shore's lacks the dive: more than 10 % of the samples, so it ends with exit
+    // 1 and leaves its record in partial/.
+    let st = ended(&mut net, "shore-record");
+    assert_eq!(
+        st.code(),
+        Some(1),
+        "shore-record; logs in {}",
+        logs.display()
+    );
+    let shore_raw = fs::read_to_string(records.join("shore/partial/telemetry.jsonl")).unwrap();
+    let shore_navs_in_dive = shore_raw
+        .lines()
+        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
+        .filter(|v| {
+            v["key"] == "shoal/auv1/nav"
+                && v["payload"]["t_s"]
+                    .as_f64()
+                    .is_some_and(|t| t > DIVE.0 + 10.0 && t < DIVE.1 - 10.0)
+        })
+        .count();
+    assert_eq!(shore_navs_in_dive, 0, "the shore recorded the dive");
+    // Merged after the trial (the mission is the one the records kept): every
+    // vehicle's samples for the whole mission.
+    let merged = scratch.path("merged");
+    let o = Command::new(SHOAL)
+        .arg("merge")
+        .args([
+            records.join("auv1"),
+            records.join("auv2"),
+            shore_out.clone(),
+        ])
+        .arg("--out")
+        .arg(&merged)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(!err.contains("in none of the records"), "{err}");
+    let ticks = (DURATION_S / 0.1).round() as usize;
+    let trace = fs::read_to_string(merged.join("trace.csv")).unwrap();
+    assert_eq!(trace.lines().count(), 1 + 2 * ticks, "merged trace rows");
+    let in_dive = trace
+        .lines()
+        .filter(|l| {
+            l.split(',')
+                .next()
+                .and_then(|t| t.parse::<f64>().ok())
+                .is_some_and(|t| t > DIVE.0 && t < DIVE.1)
+        })
+        .count();
+    assert!(
+        in_dive >= 2 * ((DIVE.1 - DIVE.0) / 0.1) as usize - 2,
+        "{in_dive} rows in the dive"
+    );
+    let sum: Value =
+        serde_json::from_str(&fs::read_to_string(merged.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(sum["partial"], Value::Null, "{sum}");
+    assert!(sum["followers"]["auv2"]["rms_error_m"].is_number(), "{sum}");
+    // Each vehicle's side of the link, from its own gateway's record (the shore never
+    // sees the simulated water): what auv1 sent, and what auv2 heard of it.
+    let link = &sum["links"]["auv1->auv2"];
+    let (sent, delivered) = (
+        link["sent"].as_u64().unwrap(),
+        link["delivered"].as_u64().unwrap(),
+    );
+    let all_periods = (DURATION_S / PERIOD_S) as u64;
+    assert!(
+        sent >= all_periods - 1 && delivered >= all_periods - 2,
+        "{link}"
+    );
 }

@@ -1412,8 +1412,22 @@ fn the_vehicles_own_records_merge_into_the_runs_metrics() {
             .count()
     };
     assert_eq!(rows(&merged), rows(&s.path("up")));
+    // The frames each vehicle sent, from its own gateway's record: the counts the
+    // water gave the run.
+    for link in ["sent", "delivered"] {
+        assert_eq!(
+            a["links"]["auv1->auv2"][link], b["links"]["auv1->auv2"][link],
+            "{link}: {} against {}",
+            a["links"], b["links"]
+        );
+    }
+    assert_eq!(
+        a["links"]["auv1->auv2"]["requests"]["sent"],
+        b["links"]["auv1->auv2"]["requests"]["sent"]
+    );
     assert!(merged.join("run.mcap").is_file() && merged.join("trajectory.svg").is_file());
     // A folder without a record is bad input, and nothing is written.
+    fs::create_dir_all(s.path("nothing-here")).unwrap();
     let st = std::process::Command::new(env!("CARGO_BIN_EXE_shoal"))
         .args(["merge", mission])
         .arg(s.path("nothing-here"))
@@ -1437,6 +1451,16 @@ fn the_vehicles_own_records_merge_into_the_runs_metrics() {
     assert_eq!(st.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&st.stderr).contains("no mission file given"));
     assert!(!s.path("merged2").exists());
+    // A path that is not there (a mistyped mission) is named as such.
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(["merge", "configs/no-such-mission.toml"])
+        .arg(s.path("up/vehicles/auv1"))
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert_eq!(st.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&st.stderr)
+        .contains("configs/no-such-mission.toml: no such file or folder"));
 }
 
 #[test]

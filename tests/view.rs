@@ -84,21 +84,37 @@ fn host_of(url: &str) -> String {
         .to_string()
 }
 
-fn stop(mut c: Child) -> std::process::ExitStatus {
-    nix::sys::signal::kill(
-        nix::unistd::Pid::from_raw(c.id() as i32),
-        nix::sys::signal::Signal::SIGINT,
-    )
-    .unwrap();
-    let t0 = Instant::now();
-    loop {
-        if let Some(st) = c.try_wait().unwrap() {
-            return st;
+/// A `shoal view` child: stopped with SIGINT by [`Kid::stop`], killed if a failing
+/// test drops it first (a view runs until it is told to stop).
+struct Kid(Option<Child>);
+
+impl Kid {
+    fn stop(&mut self) -> std::process::ExitStatus {
+        let mut c = self.0.take().expect("running");
+        nix::sys::signal::kill(
+            nix::unistd::Pid::from_raw(c.id() as i32),
+            nix::sys::signal::Signal::SIGINT,
+        )
+        .unwrap();
+        let t0 = Instant::now();
+        loop {
+            if let Some(st) = c.try_wait().unwrap() {
+                return st;
+            }
+            if t0.elapsed() > Duration::from_secs(10) {
+                let _ = c.kill();
+            }
+            std::thread::sleep(Duration::from_millis(50));
         }
-        if t0.elapsed() > Duration::from_secs(10) {
+    }
+}
+
+impl Drop for Kid {
+    fn drop(&mut self) {
+        if let Some(c) = &mut self.0 {
             let _ = c.kill();
+            let _ = c.wait();
         }
-        std::thread::sleep(Duration::from_millis(50));
     }
 }
 
@@ -124,16 +140,17 @@ fn a_replay_serves_the_page_and_feeds_the_run_over_its_websocket() {
         .stderr(fs::File::create(s.path("view.stderr")).unwrap())
         .spawn()
         .unwrap();
+    let mut child = Kid(Some(child));
     let url = wait_url(&out, "replaying", Duration::from_secs(30));
     let addr = host_of(&url);
     // The page itself, with its script, from the binary.
     let (code, body) = get(&addr, "/");
     assert_eq!(code, 200);
     assert!(body.contains("<canvas id=\"map\">") && body.contains("window.shoalView"));
-    assert!(
-        !body.contains("http://") && !body.contains("https://"),
-        "the page fetches nothing"
-    );
+    // Nothing fetched from elsewhere: no script, style or image source, no link.
+    for outside in ["http://", "https://", " src=", "<link", "url(", "import "] {
+        assert!(!body.contains(outside), "the page has {outside}");
+    }
     // The feed: the hello with the mission, then both vehicles' navigation and the
     // follower's reports from trace.csv, and the link's events.
     let got = runtime().block_on(async {
@@ -185,7 +202,7 @@ fn a_replay_serves_the_page_and_feeds_the_run_over_its_websocket() {
         nav["n"].as_f64().unwrap()
     );
     assert!(trace.contains(&row), "{row}");
-    assert_eq!(stop(child).code(), Some(130));
+    assert_eq!(child.stop().code(), Some(130));
     // Without its mission file (a shoal sim run holds none): the vehicles of its trace
     // and the leaders of its summary, no plan.
     let child = Command::new(env!("CARGO_BIN_EXE_shoal"))
@@ -197,6 +214,7 @@ fn a_replay_serves_the_page_and_feeds_the_run_over_its_websocket() {
         .stderr(fs::File::create(s.path("view2.stderr")).unwrap())
         .spawn()
         .unwrap();
+    let mut child = Kid(Some(child));
     let addr = host_of(&wait_url(
         &s.path("view2.stdout"),
         "replaying",
@@ -216,11 +234,11 @@ fn a_replay_serves_the_page_and_feeds_the_run_over_its_websocket() {
         hello["vehicles"],
         json!([{"id": "auv1", "role": "leader"}, {"id": "auv2", "role": "follower", "leader": "auv1"}])
     );
-    assert_eq!(stop(child).code(), Some(130));
+    assert_eq!(child.stop().code(), Some(130));
 }
 
 #[test]
-fn bad_input_to_shoal_view_is_exit_2_and_nothing_is_served() {
+fn bad_input_to_shoal_view_is_exit_2_and_says_what_was_wrong() {
     let s = Scratch::new("view-bad");
     let run = |args: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_shoal"))
@@ -247,8 +265,9 @@ fn bad_input_to_shoal_view_is_exit_2_and_nothing_is_served() {
         ),
         // An address it cannot serve on.
         (
-            vec!["--connect", "tcp/127.0.0.1:1", "--http", "192.0.2.1:99999"],
-            "--http",
+            // (An address of no interface here: the test network's, unassigned.)
+            vec!["--connect", "tcp/127.0.0.1:1", "--http", "192.0.2.1:8080"],
+            "cannot listen there",
         ),
     ];
     for (args, want) in cases {
@@ -398,6 +417,7 @@ fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
         .stderr(fs::File::create(s.path("outside.stderr")).unwrap())
         .spawn()
         .unwrap();
+    let mut outside = Kid(Some(outside));
     let outside_addr = host_of(&wait_url(
         &s.path("outside.stdout"),
         "live at",
@@ -425,7 +445,7 @@ fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
     });
     assert_eq!(hello["mission"], "chain-5");
     assert!(nav["e"].is_number(), "{nav}");
-    assert_eq!(stop(outside).code(), Some(130));
+    assert_eq!(outside.stop().code(), Some(130));
     let devtools = free_port();
     let profile = s.path("chromium-profile");
     use std::os::unix::process::CommandExt;
@@ -471,7 +491,7 @@ fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
         );
         std::thread::sleep(Duration::from_millis(200));
     };
-    let (first, second, png) = runtime().block_on(async {
+    let (first, second, late, png) = runtime().block_on(async {
         let (ws, _) = tokio_tungstenite::connect_async(page_ws.as_str())
             .await
             .unwrap();
@@ -496,11 +516,14 @@ fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
         let second = cdp.snapshot().await;
         // The picture for docs/ once the chain has taken its first turns.
         let t0 = Instant::now();
-        while cdp.snapshot().await["t"].as_f64().unwrap_or(0.0) < 450.0
-            && t0.elapsed() < Duration::from_secs(40)
-        {
+        let late = loop {
+            let snap = cdp.snapshot().await;
+            if snap["t"].as_f64().unwrap_or(0.0) >= 450.0 || t0.elapsed() > Duration::from_secs(40)
+            {
+                break snap;
+            }
             tokio::time::sleep(Duration::from_millis(500)).await;
-        }
+        };
         // Zoomed to the fleet, as an operator watching the turn would have it.
         cdp.call(
             "Runtime.evaluate",
@@ -515,7 +538,7 @@ fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
         let png = base64::engine::general_purpose::STANDARD
             .decode(shot["data"].as_str().unwrap())
             .unwrap();
-        (first, second, png)
+        (first, second, late, png)
     });
     drop(chrome);
     // What the page says it shows: the mission, its five vehicles in the table, and
@@ -541,12 +564,13 @@ fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
             "{id}: its track grows"
         );
     }
-    // Followers are drawn with the slot their agents steer for, once they have a fix.
-    let slots = ["auv2", "auv3", "auv4", "auv5"]
-        .iter()
-        .filter(|id| second["vehicles"][**id]["slot"] == true)
-        .count();
-    assert!(slots >= 1, "{second}");
+    // By the first turn every follower is drawn with the slot its agent steers for,
+    // and the page is on the live feed.
+    assert!(late["t"].as_f64() >= Some(450.0), "{late}");
+    assert_eq!(late["live"], true, "{late}");
+    for id in ["auv2", "auv3", "auv4", "auv5"] {
+        assert_eq!(late["vehicles"][id]["slot"], true, "{id}: {late}");
+    }
     assert!(
         png.starts_with(b"\x89PNG") && png.len() > 10_000,
         "{} bytes",

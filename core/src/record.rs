@@ -184,6 +184,12 @@ pub enum LinkEventKind {
         reason: DropReason,
         offset_ms: i64,
     },
+    /// `src`'s gateway handed this frame to its link (the modem, or the simulated
+    /// water): its own record of what it sent, with the fields of the frame's `Tx`
+    /// (`dst == src` for a broadcast). `Tx` is the water's record of the same frame
+    /// leaving; a record without the water's (a vehicle's own, a real lake) counts what
+    /// was sent from these.
+    Sent,
 }
 
 /// A frame event on a directed link (`Tx` is logged once per transmission, with
@@ -218,6 +224,29 @@ impl LinkEvent {
             self.bytes,
         )
     }
+}
+
+/// A gateway's own `sent` events are its record of the frames it handed to its link;
+/// the water's `tx` records the same frames leaving. A run's record keeps one event per
+/// transmission: the water's `tx` where it has them for that sender and frame kind (a
+/// simulated run, a record of one ashore), else the gateway's, as `tx` (a vehicle's own
+/// record, a trial on real modems). So `events.jsonl` holds `tx`, never `sent`.
+pub fn resolve_sent(events: &mut Vec<LinkEvent>) {
+    let water: std::collections::BTreeSet<(u16, FrameKind)> = events
+        .iter()
+        .filter(|e| e.kind == LinkEventKind::Tx)
+        .map(|e| (e.src, e.frame))
+        .collect();
+    events.retain_mut(|e| {
+        if e.kind != LinkEventKind::Sent {
+            return true;
+        }
+        if water.contains(&(e.src, e.frame)) {
+            return false;
+        }
+        e.kind = LinkEventKind::Tx;
+        true
+    });
 }
 
 /// Sorts `events` into their canonical order (see [`LinkEvent::order_key`]).
@@ -514,6 +543,7 @@ fn count_requests(events: &[LinkEvent], src: u16, dst: u16) -> FrameCount {
     {
         match e.kind {
             LinkEventKind::Tx => c.sent += 1,
+            LinkEventKind::Sent => {}
             LinkEventKind::Rx => c.delivered += 1,
             LinkEventKind::Drop(r) => {
                 c.lost += 1;
@@ -543,13 +573,14 @@ pub fn event_json(mission: &Mission, e: &LinkEvent) -> serde_json::Value {
     let id = |i: u16| mission.vehicles[i as usize].id.as_str();
     let (event, reason) = match e.kind {
         LinkEventKind::Tx => ("tx", None),
+        LinkEventKind::Sent => ("sent", None),
         LinkEventKind::Rx => ("rx", None),
         LinkEventKind::Drop(r) => ("drop", Some(r.name())),
         LinkEventKind::Abort(c) => ("abort", Some(c.name())),
         LinkEventKind::ClockSkew { reason, .. } => ("clock-skew", Some(reason.name())),
     };
     let dst = match e.kind {
-        LinkEventKind::Tx if e.dst == e.src => None,
+        LinkEventKind::Tx | LinkEventKind::Sent if e.dst == e.src => None,
         _ => Some(id(e.dst)),
     };
     let mut obj = serde_json::json!({
@@ -583,6 +614,7 @@ pub fn parse_event(mission: &Mission, v: &serde_json::Value) -> Option<LinkEvent
     };
     let kind = match v.get("event")?.as_str()? {
         "tx" => LinkEventKind::Tx,
+        "sent" => LinkEventKind::Sent,
         "rx" => LinkEventKind::Rx,
         "drop" => LinkEventKind::Drop(reason()?),
         "abort" => {
@@ -627,6 +659,40 @@ pub fn summary_json(summary: &Summary) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_gateways_sent_events_stand_for_the_water_only_where_it_has_none() {
+        let ev = |src: u16, frame: FrameKind, kind: LinkEventKind| LinkEvent {
+            t_s: 1.0,
+            src,
+            dst: src,
+            seq: 7,
+            bytes: 23,
+            frame,
+            kind,
+        };
+        use FrameKind::{Request, State};
+        use LinkEventKind::{Rx, Sent, Tx};
+        let mut events = vec![
+            // Vehicle 0's states went on the water: its own record of them goes.
+            ev(0, State, Tx),
+            ev(0, State, Sent),
+            // Nothing of the water for its requests, nor for vehicle 1: theirs stay, as tx.
+            ev(0, Request, Sent),
+            ev(1, State, Sent),
+            ev(1, State, Rx),
+        ];
+        resolve_sent(&mut events);
+        assert_eq!(
+            events,
+            vec![
+                ev(0, State, Tx),
+                ev(0, Request, Tx),
+                ev(1, State, Tx),
+                ev(1, State, Rx)
+            ]
+        );
+    }
 
     #[test]
     fn events_round_trip_through_json() {

@@ -240,11 +240,17 @@ impl Recorder {
         }
     }
 
-    /// The events received since the last call (in the order they came).
-    pub fn new_events(&mut self) -> &[LinkEvent] {
+    /// The events received since the last call (in the order they came), but the
+    /// gateways' own `sent` events: which of those the record keeps is known only at
+    /// its end ([`crate::record::resolve_sent`]).
+    pub fn new_events(&mut self) -> Vec<LinkEvent> {
         let from = self.events_taken.min(self.events.len());
         self.events_taken = self.events.len();
-        &self.events[from..]
+        self.events[from..]
+            .iter()
+            .filter(|e| e.kind != crate::record::LinkEventKind::Sent)
+            .copied()
+            .collect()
     }
 
     /// The run's log. With `fill`, a tick with no navigation of a vehicle repeats its
@@ -263,6 +269,7 @@ impl Recorder {
         }
         let missing = self.rows.missing;
         log.events = self.events;
+        crate::record::resolve_sent(&mut log.events);
         sort_events(&mut log.events);
         (log, missing)
     }

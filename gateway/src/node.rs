@@ -120,6 +120,9 @@ pub struct GatewayNode {
     abort_unsent: bool,
     abort_event: Option<LinkEvent>,
     abort_airtime_s: f64,
+    /// The frame it handed to its link at the last `transmit`, as a `sent` event (logged
+    /// at the next `hear`, in the same tick): its own record of its side of the link.
+    sent_event: Option<LinkEvent>,
     /// What the frames' times say of the clocks.
     clock: ClockWatch,
 }
@@ -159,6 +162,7 @@ impl GatewayNode {
             abort: None,
             abort_unsent: false,
             abort_event: None,
+            sent_event: None,
             abort_airtime_s,
             clock: ClockWatch::new(mission),
         }
@@ -297,6 +301,15 @@ impl GatewayNode {
             self.oversize += 1;
             return None;
         }
+        self.sent_event = Some(LinkEvent {
+            t_s: now,
+            src: self.me,
+            dst: frame.dst.unwrap_or(self.me),
+            seq: frame.seq,
+            bytes: frame.bytes.len() as u32,
+            frame: frame.kind,
+            kind: LinkEventKind::Sent,
+        });
         Some(frame)
     }
 
@@ -316,6 +329,7 @@ impl GatewayNode {
         frames: impl IntoIterator<Item = Heard>,
     ) -> HeardOutput {
         let mut out = HeardOutput::default();
+        out.events.extend(self.sent_event.take());
         out.events.extend(self.abort_event.take());
         self.clock.tick(now);
         for f in frames {
@@ -475,6 +489,21 @@ offset = { x = -20.0, y = 0.0 }
             .transmit(0, 0.0, None)
             .expect("request at its slot");
         assert_eq!((req.kind, req.dst), (FrameKind::Request, Some(0)));
+        // Its own record of what it sent, in the events of the same tick's hear.
+        let own = follower.hear(0, 0.0, []);
+        assert_eq!(
+            own.events,
+            vec![LinkEvent {
+                t_s: 0.0,
+                src: 1,
+                dst: 0,
+                seq: req.seq,
+                bytes: req.bytes.len() as u32,
+                frame: FrameKind::Request,
+                kind: LinkEventKind::Sent,
+            }]
+        );
+        assert!(follower.hear(1, 0.1, []).events.is_empty(), "once");
         let heard = Heard {
             t_s: 0.2,
             src: Some(1),

@@ -127,9 +127,10 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
             toml: lm.text.clone(),
         };
         tokio::spawn(async move {
+            let started = std::time::Instant::now();
             loop {
                 super::put_json(&b.session, &key, &msg).await;
-                tokio::time::sleep(super::MISSION_EVERY).await;
+                tokio::time::sleep(super::mission_every(started.elapsed())).await;
             }
         });
     }

@@ -341,8 +341,11 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
                                 "gateway {id}: frames from {} dropped for their time: {hint}",
                                 m.vehicles[e.src as usize].id
                             );
-                        } else if !lockstep {
-                            // When the gateway handled it, for the link-overhead figures.
+                        } else if !lockstep
+                            && matches!(e.kind, LinkEventKind::Rx | LinkEventKind::Drop(_))
+                        {
+                            // When the gateway handled a frame it heard, for the
+                            // link-overhead figures.
                             v["handled_s"] = handled_s.into();
                         }
                         v

@@ -457,8 +457,17 @@ where
         .map_err(|e| anyhow!("subscribing to {key}: {e}"))
 }
 
-/// How often an agent puts its mission on `shoal/<id>/mission` (wall time).
-pub const MISSION_EVERY: Duration = Duration::from_secs(3);
+/// How often an agent puts its mission on `shoal/<id>/mission` (wall time), `up` after
+/// it started: every 3 s for the first minute, when recorders and views are being
+/// started beside it, then every 10 s (32 vehicles' 6 kB survey then costs the shore
+/// link 20 kB/s, half their navigation's).
+pub fn mission_every(up: Duration) -> Duration {
+    if up < Duration::from_secs(60) {
+        Duration::from_secs(3)
+    } else {
+        Duration::from_secs(10)
+    }
+}
 
 /// How long a recorder or view given no mission file waits to hear one.
 pub const MISSION_WAIT: Duration = Duration::from_secs(30);
@@ -473,12 +482,17 @@ pub async fn heard_mission(
     let sub = session
         .declare_subscriber(topics::ALL_MISSION)
         .callback(move |s| {
-            if s.payload().len() <= topics::MAX_PAYLOAD_BYTES {
-                if let Some(m) =
-                    topics::parse_payload::<topics::MissionMsg>(&s.payload().to_bytes())
-                {
-                    let _ = tx.send((s.key_expr().to_string(), m));
-                }
+            if s.payload().len() > topics::MAX_PAYLOAD_BYTES {
+                tracing::warn!(
+                    "{}: a mission of {} bytes, over the {} a payload may have: skipped",
+                    s.key_expr(),
+                    s.payload().len(),
+                    topics::MAX_PAYLOAD_BYTES
+                );
+            } else if let Some(m) =
+                topics::parse_payload::<topics::MissionMsg>(&s.payload().to_bytes())
+            {
+                let _ = tx.send((s.key_expr().to_string(), m));
             }
         })
         .await

@@ -128,9 +128,11 @@ async fn record(args: RecordArgs) -> Result<(), Failure> {
             None => format!("{e:#}"),
         })
     })?;
-    let session = zenoh::open(cfg)
-        .await
-        .map_err(|e| anyhow!("opening the Zenoh session: {e}"))?;
+    // Told to stop before a session is open: nothing was recorded, nothing is touched.
+    let session = tokio::select! {
+        s = zenoh::open(cfg) => s.map_err(|e| anyhow!("opening the Zenoh session: {e}"))?,
+        sig = &mut stop => return Err(Failure::Signal(sig)),
+    };
     let lm = match given {
         Some(lm) => lm,
         // Told to stop while it waits: nothing was recorded or served yet.
@@ -151,6 +153,7 @@ async fn record(args: RecordArgs) -> Result<(), Failure> {
     };
     let dir = default_dir(m, args.out.as_deref(), "record");
     check_run_dir(&dir).map_err(|e| Failure::BadInput(format!("{e:#}")))?;
+    keep_earlier_partial(&dir)?;
     let work = fresh_partial(&dir)?;
     // The mission it recorded, so that `shoal merge` and `shoal view` need no other.
     let as_run = work.join(MISSION_AS_RUN);
@@ -226,7 +229,40 @@ async fn record(args: RecordArgs) -> Result<(), Failure> {
     Ok(())
 }
 
+/// A recorder restarted into its folder (a crash, a reboot mid-trial) must not lose what
+/// it recorded before: an earlier `partial/` with a raw record moves to the first free
+/// `partial-N/`, which `shoal merge` takes like any record folder.
+fn keep_earlier_partial(dir: &Path) -> anyhow::Result<()> {
+    let earlier = dir.join(PARTIAL);
+    if !earlier.join(TELEMETRY).is_file() {
+        return Ok(());
+    }
+    let kept = (1..)
+        .map(|n| dir.join(format!("{PARTIAL}-{n}")))
+        .find(|p| !p.exists())
+        .expect("a free name");
+    std::fs::rename(&earlier, &kept).with_context(|| {
+        format!(
+            "{}: cannot keep it as {}",
+            earlier.display(),
+            kept.display()
+        )
+    })?;
+    tracing::warn!(
+        "{}: an earlier record was interrupted here; kept as {} (give it to shoal merge)",
+        earlier.display(),
+        kept.display()
+    );
+    Ok(())
+}
+
 fn merge(args: MergeArgs) -> Result<(), Failure> {
+    if let Some(p) = args.paths.iter().find(|p| !p.exists()) {
+        return Err(Failure::BadInput(format!(
+            "{}: no such file or folder",
+            p.display()
+        )));
+    }
     let (mission, records) = match args.paths.split_first() {
         Some((first, rest)) if first.is_file() => (Some(first.clone()), rest.to_vec()),
         _ => (None, args.paths.clone()),
@@ -236,23 +272,38 @@ fn merge(args: MergeArgs) -> Result<(), Failure> {
             "no record folder given: shoal merge [MISSION] DIR...".into(),
         ));
     }
+    // The missions the records kept (`shoal record` writes it beside its telemetry):
+    // records of one run keep the same.
+    let kept: Vec<PathBuf> = records
+        .iter()
+        .flat_map(|d| [d.join(MISSION_AS_RUN), d.join(PARTIAL).join(MISSION_AS_RUN)])
+        .filter(|f| f.is_file())
+        .collect();
+    if mission.is_none() {
+        let texts: Vec<String> = kept
+            .iter()
+            .map(|f| std::fs::read_to_string(f).unwrap_or_default())
+            .collect();
+        if let Some(i) = texts.iter().position(|t| *t != texts[0]) {
+            return Err(Failure::BadInput(format!(
+                "{} and {} are different missions: these are not the records of one run (give the mission file first to merge them anyway)",
+                kept[0].display(),
+                kept[i].display()
+            )));
+        }
+    }
     let mission = match mission {
         Some(m) => m,
-        // The mission a record kept (`shoal record` writes it beside its telemetry).
-        None => records
-            .iter()
-            .flat_map(|d| [d.join(MISSION_AS_RUN), d.join(PARTIAL).join(MISSION_AS_RUN)])
-            .find(|f| f.is_file())
-            .ok_or_else(|| {
-                Failure::BadInput(format!(
-                    "no mission file given and no {MISSION_AS_RUN} in {}: give the mission file first",
-                    records
-                        .iter()
-                        .map(|d| d.display().to_string())
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                ))
-            })?,
+        None => kept.first().cloned().ok_or_else(|| {
+            Failure::BadInput(format!(
+                "no mission file given and no {MISSION_AS_RUN} in {}: give the mission file first",
+                records
+                    .iter()
+                    .map(|d| d.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ))
+        })?,
     };
     let lm = load_mission(&mission).map_err(Failure::BadInput)?;
     let m: &Mission = &lm.mission;
@@ -278,6 +329,10 @@ fn merge(args: MergeArgs) -> Result<(), Failure> {
     }
     let work = fresh_partial(&dir)?;
     let (log, missing) = recorder.into_rows();
+    // The mission, kept with the run (`shoal view` draws its plan from it).
+    let as_run = work.join(MISSION_AS_RUN);
+    std::fs::write(&as_run, &lm.text)
+        .with_context(|| format!("{}: cannot write", as_run.display()))?;
     let out = RunStream::start(&work, m)?;
     out.rows(log.samples);
     let report = out
@@ -299,4 +354,29 @@ fn merge(args: MergeArgs) -> Result<(), Failure> {
         dir.display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_recorder_restarted_into_its_folder_keeps_the_earlier_record() {
+        let d = std::env::temp_dir().join(format!("shoal-keep-partial-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        let raw = |p: &Path| p.join(TELEMETRY);
+        for (n, line) in [(1, "first\n"), (2, "second\n")] {
+            std::fs::create_dir_all(d.join(PARTIAL)).unwrap();
+            std::fs::write(raw(&d.join(PARTIAL)), line).unwrap();
+            keep_earlier_partial(&d).unwrap();
+            assert!(!d.join(PARTIAL).exists());
+            let kept = d.join(format!("{PARTIAL}-{n}"));
+            assert_eq!(std::fs::read_to_string(raw(&kept)).unwrap(), line);
+        }
+        // A partial/ without a raw record (a run's, not a recorder's) is left as it is.
+        std::fs::create_dir_all(d.join(PARTIAL)).unwrap();
+        keep_earlier_partial(&d).unwrap();
+        assert!(d.join(PARTIAL).is_dir() && !d.join(format!("{PARTIAL}-3")).exists());
+        std::fs::remove_dir_all(&d).unwrap();
+    }
 }

@@ -73,7 +73,7 @@ fn pump(g: &mut Rec, m: &Mission) {
     rows.clear();
     g.core
         .drain_settled(m, before, st.fill, |row| rows.extend_from_slice(row));
-    let evs = g.core.new_events().to_vec();
+    let evs = g.core.new_events();
     let st = g.stream.as_mut().expect("checked above");
     st.out.rows(rows);
     st.out.events(evs);

@@ -77,7 +77,18 @@ pub struct Feed {
     /// the wall time of its last ones sent live.
     kept: Vec<[f64; 2]>,
     sent: Vec<[Option<Instant>; 2]>,
+    /// Per vehicle: its newest nav and report not sent live (thinned), sent once
+    /// [`LIVE_EVERY`] has passed ([`Feed::flush`]), so a page ends on the last one.
+    held: Vec<[Option<Arc<str>>; 2]>,
+    /// Event batches already taken, by key and tick (a lockstep process sends one again
+    /// while an input is late), and how many events the history holds.
+    seen: std::collections::BTreeSet<(String, u64)>,
+    events_kept: usize,
 }
+
+/// At most this many link events are kept for pages that connect later (the newest
+/// are sent live whatever the count).
+pub const MAX_KEPT_EVENTS: usize = 50_000;
 
 /// How often, at most, a vehicle's navigation (and its report) goes to the page live.
 pub const LIVE_EVERY: Duration = Duration::from_millis(100);
@@ -128,6 +139,9 @@ impl Feed {
             history: Vec::new(),
             kept: vec![[f64::NEG_INFINITY; 2]; n],
             sent: vec![[None; 2]; n],
+            held: vec![[None, None]; n],
+            seen: Default::default(),
+            events_kept: 0,
         }
     }
 
@@ -199,8 +213,29 @@ impl Feed {
         let live = self.sent[i][which].is_none_or(|w| now.duration_since(w) >= LIVE_EVERY);
         if live {
             self.sent[i][which] = Some(now);
+            self.held[i][which] = None;
+        } else {
+            self.held[i][which] = Some(msg.clone());
         }
         Some(Out { msg, live })
+    }
+
+    /// The samples held back by thinning whose [`LIVE_EVERY`] has passed at `now` (all
+    /// of them with `all`, at the end of a replay): the newest of each vehicle.
+    pub fn flush(&mut self, now: Instant, all: bool) -> Vec<Out> {
+        let mut out = Vec::new();
+        for (held, sent) in self.held.iter_mut().zip(&mut self.sent) {
+            for which in 0..2 {
+                let due = all || sent[which].is_none_or(|w| now.duration_since(w) >= LIVE_EVERY);
+                if due {
+                    if let Some(msg) = held[which].take() {
+                        sent[which] = Some(now);
+                        out.push(Out { msg, live: true });
+                    }
+                }
+            }
+        }
+        out
     }
 
     /// A message from the bus (`key` and its JSON payload) at wall time `now`: what to
@@ -246,6 +281,12 @@ impl Feed {
             }];
         }
         if key == topics::CHANNEL_EVENTS || key.ends_with("/gateway/events") {
+            let tick = v.get("tick").and_then(Value::as_u64);
+            if let Some(tick) = tick {
+                if !self.seen.insert((key.to_string(), tick)) {
+                    return vec![];
+                }
+            }
             let items = v.get("items").and_then(Value::as_array);
             return items
                 .into_iter()
@@ -259,12 +300,17 @@ impl Feed {
     /// One `events.jsonl` object.
     pub fn event(&mut self, e: &Value) -> Option<Out> {
         let kind = e.get("event")?.as_str()?;
+        // Only the mission's vehicles: anything else is not this run's.
+        self.index(e.get("src")?.as_str()?)?;
         let msg = json!({
             "type": "event", "event": kind, "t": e.get("t_s")?, "src": e.get("src")?,
             "dst": e.get("dst"), "kind": e.get("kind"), "reason": e.get("reason"),
         });
         let msg: Arc<str> = msg.to_string().into();
-        self.history.push(msg.clone());
+        if self.events_kept < MAX_KEPT_EVENTS {
+            self.events_kept += 1;
+            self.history.push(msg.clone());
+        }
         Some(Out { msg, live: true })
     }
 
@@ -326,6 +372,19 @@ impl Hub {
         }
     }
 
+    /// Sends, every [`LIVE_EVERY`], what thinning held back (for as long as the process
+    /// runs).
+    pub fn start_flushing(&self) {
+        let hub = self.clone();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(LIVE_EVERY);
+            loop {
+                tick.tick().await;
+                hub.with(|f| f.flush(Instant::now(), false));
+            }
+        });
+    }
+
     /// Subscribes to the run's telemetry on `session`.
     pub async fn subscribe(&self, session: &zenoh::Session) -> anyhow::Result<()> {
         for key in [
@@ -355,6 +414,7 @@ impl Hub {
     /// Serves the page on a bound listener.
     pub fn serve_on(&self, listener: tokio::net::TcpListener) -> anyhow::Result<SocketAddr> {
         let bound = listener.local_addr()?;
+        self.start_flushing();
         let app = axum::Router::new()
             .route("/", get(|| async { Html(PAGE) }))
             .route("/ws", get(ws))
@@ -372,13 +432,15 @@ async fn ws(upgrade: WebSocketUpgrade, State(hub): State<Hub>) -> impl IntoRespo
     upgrade.on_upgrade(move |socket| page(socket, hub))
 }
 
-/// One page: the hello, the history, then everything live. A page too slow to keep up
-/// misses messages (it is told how many) rather than holding the run back.
+/// One page: the hello, the history, a `live` marker (what follows is happening now),
+/// then everything live. A page too slow to keep up misses messages (it is told how
+/// many) rather than holding the run back; a page that closes ends its task at once.
 async fn page(mut socket: WebSocket, hub: Hub) {
     let (first, mut rx) = {
         let g = hub.feed.lock().unwrap();
         let mut first = vec![g.hello()];
         first.extend(g.history().iter().cloned());
+        first.push(r#"{"type":"live"}"#.into());
         (first, hub.tx.subscribe())
     };
     for m in first {
@@ -387,12 +449,19 @@ async fn page(mut socket: WebSocket, hub: Hub) {
         }
     }
     loop {
-        let m: Arc<str> = match rx.recv().await {
-            Ok(m) => m,
-            Err(broadcast::error::RecvError::Lagged(n)) => {
-                json!({"type": "lagged", "missed": n}).to_string().into()
-            }
-            Err(broadcast::error::RecvError::Closed) => return,
+        let m: Arc<str> = tokio::select! {
+            got = rx.recv() => match got {
+                Ok(m) => m,
+                Err(broadcast::error::RecvError::Lagged(n)) => {
+                    json!({"type": "lagged", "missed": n}).to_string().into()
+                }
+                Err(broadcast::error::RecvError::Closed) => return,
+            },
+            from_page = socket.recv() => match from_page {
+                // The page sends nothing but closes and pings.
+                Some(Ok(Message::Close(_))) | None | Some(Err(_)) => return,
+                Some(Ok(_)) => continue,
+            },
         };
         if socket.send(Message::Text(m.as_ref().into())).await.is_err() {
             return;
@@ -431,9 +500,19 @@ async fn view(args: ViewArgs) -> Result<(), Failure> {
             None => "give a run folder to replay, or --connect ENDPOINT or --zenoh CONFIG to view a run live".into(),
         }));
     }
-    let given = match &args.source {
-        Some(p) => Some(load_mission(p).map_err(Failure::BadInput)?),
-        None => None,
+    if args.speed != 10.0 {
+        return Err(Failure::BadInput(
+            "--speed: a replay's; a live run goes at its own warp".into(),
+        ));
+    }
+    let given = match (&args.source, &args.mission) {
+        (Some(_), Some(_)) => {
+            return Err(Failure::BadInput(
+                "give the mission once: as the first argument or with --mission".into(),
+            ))
+        }
+        (Some(p), None) | (None, Some(p)) => Some(load_mission(p).map_err(Failure::BadInput)?),
+        (None, None) => None,
     };
     let cfg = zenoh_config(args.zenoh.as_deref(), args.connect.as_deref()).map_err(|e| {
         Failure::BadInput(match &args.connect {
@@ -447,9 +526,10 @@ async fn view(args: ViewArgs) -> Result<(), Failure> {
         .map_err(|e| {
             Failure::BadInput(format!("--http: {}: cannot listen there: {e}", args.http))
         })?;
-    let session = zenoh::open(cfg)
-        .await
-        .map_err(|e| anyhow!("opening the Zenoh session: {e}"))?;
+    let session = tokio::select! {
+        s = zenoh::open(cfg) => s.map_err(|e| anyhow!("opening the Zenoh session: {e}"))?,
+        sig = &mut stop => return Err(Failure::Signal(sig)),
+    };
     let lm = match given {
         Some(lm) => lm,
         // Told to stop while it waits: nothing was recorded or served yet.
@@ -503,7 +583,7 @@ async fn replay(args: &ViewArgs, dir: &Path, mut stop: Stop) -> Result<(), Failu
         )));
     }
     let feed = replay_feed(args, dir)?;
-    let events = read_events(&dir.join("events.jsonl"))?;
+    let events = dir.join("events.jsonl");
     let hub = Hub::new(feed);
     let bound = hub
         .serve(&args.http)
@@ -535,20 +615,20 @@ async fn replay(args: &ViewArgs, dir: &Path, mut stop: Stop) -> Result<(), Failu
     }
 }
 
-fn read_events(p: &Path) -> Result<Vec<Value>, Failure> {
-    let Ok(text) = std::fs::read_to_string(p) else {
-        return Ok(vec![]);
-    };
-    Ok(text
-        .lines()
-        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
-        .collect())
-}
-
-/// Plays the trace (line by line: a fleet's is hundreds of MB) and the events in
-/// mission order, `speed` mission seconds per wall second.
-fn play(hub: &Hub, trace: &Path, events: &[Value], speed: f64) -> anyhow::Result<()> {
+/// Plays the trace and the events (each line by line: a fleet's trace is hundreds of
+/// MB) in mission order, `speed` mission seconds per wall second.
+fn play(hub: &Hub, trace: &Path, events: &Path, speed: f64) -> anyhow::Result<()> {
     use std::io::BufRead;
+    // No events.jsonl: a replay of the tracks alone.
+    let events: Box<dyn Iterator<Item = Value>> = match std::fs::File::open(events) {
+        Ok(f) => Box::new(
+            std::io::BufReader::new(f)
+                .lines()
+                .map_while(Result::ok)
+                .filter_map(|l| serde_json::from_str::<Value>(&l).ok()),
+        ),
+        Err(_) => Box::new(std::iter::empty()),
+    };
     let f =
         std::fs::File::open(trace).with_context(|| format!("{}: cannot read", trace.display()))?;
     let mut lines = std::io::BufReader::new(f).lines();
@@ -556,7 +636,7 @@ fn play(hub: &Hub, trace: &Path, events: &[Value], speed: f64) -> anyhow::Result
     let header: Vec<&str> = header.split(',').collect();
     let t_col = header.iter().position(|h| *h == "t_s").unwrap_or(0);
     let start = Instant::now();
-    let mut ev = events.iter().peekable();
+    let mut ev = events.peekable();
     for line in lines {
         let line = line?;
         let row: Vec<&str> = line.split(',').collect();
@@ -573,13 +653,15 @@ fn play(hub: &Hub, trace: &Path, events: &[Value], speed: f64) -> anyhow::Result
                 .and_then(Value::as_f64)
                 .is_some_and(|et| et <= t)
         }) {
-            hub.with(|f| f.event(e).into_iter().collect());
+            hub.with(|f| f.event(&e).into_iter().collect());
         }
         hub.with(|f| f.trace_row(&header, &row, Instant::now()));
     }
     for e in ev {
-        hub.with(|f| f.event(e).into_iter().collect());
+        hub.with(|f| f.event(&e).into_iter().collect());
     }
+    // The end: every vehicle's last sample, whatever the thinning held back.
+    hub.with(|f| f.flush(Instant::now(), true));
     Ok(())
 }
 
@@ -642,6 +724,21 @@ offset = { x = -20.0, y = 0.0 }
                 t0
             )
             .is_empty());
+        // The same batch again (a lockstep process resends while an input is late) is
+        // nothing; an event of a vehicle the mission lacks is nothing.
+        assert!(f.bus(topics::CHANNEL_EVENTS, &ev, t0).is_empty());
+        let stranger = json!({"tick": 4, "items": [{"event": "tx", "t_s": 0.4, "src": "auv9", "kind": "state"}]});
+        assert!(f.bus(topics::CHANNEL_EVENTS, &stranger, t0).is_empty());
+        assert_eq!(f.history().len(), 6);
+        // The last navigation held back by thinning (4.9 s, at 490 ms) goes once its
+        // 100 ms are up, and only then.
+        let last = t0 + Duration::from_millis(490);
+        assert!(f.flush(last, false).is_empty());
+        let out = f.flush(last + LIVE_EVERY, false);
+        assert_eq!(out.len(), 1);
+        let v: Value = serde_json::from_str(&out[0].msg).unwrap();
+        assert_eq!(v["t"].as_f64(), Some(4.9));
+        assert!(f.flush(last + 2 * LIVE_EVERY, true).is_empty());
         // A report carries the agent's own estimates, as the page draws them.
         let rep = json!({"t_s": 1.0, "leader": "auv1", "ex_m": 0.5, "ey_m": -0.2, "estimate_age_s": 1.0,
             "lost": false, "leader_e_m": 10.0, "leader_n_m": 1.0, "slot_e_m": -10.0, "slot_n_m": 1.0});
