@@ -26,7 +26,7 @@ use serde::Serialize;
 use shoal_core::analysis::TickSink;
 use shoal_core::geodesy::Origin;
 use shoal_core::mission::Role;
-use shoal_core::record::{event_json, LinkEvent, Sample};
+use shoal_core::record::{record_event_json, LinkEvent, Sample};
 use shoal_core::state::Nav;
 use shoal_core::topics::NavMsg;
 use shoal_core::{Mission, Point};
@@ -487,7 +487,7 @@ impl<W: Write + Seek> TickSink for McapLog<'_, W> {
 
     fn finish(&mut self, events: &[LinkEvent]) -> std::io::Result<()> {
         for e in events {
-            let v = event_json(self.mission, e);
+            let v = record_event_json(self.mission, e);
             // At the microsecond events.jsonl gives (what `shoal up` has of it).
             self.put(self.link, (e.t_s * 1e6).round() / 1e6, &v)?;
         }

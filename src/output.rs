@@ -219,8 +219,12 @@ impl RunStream {
                         }
                         StreamMsg::Events(evs) => {
                             for e in &evs {
-                                writeln!(events, "{}", shoal_core::record::event_json(&m, e))
-                                    .map_err(|e| io(e, &events_p))?;
+                                writeln!(
+                                    events,
+                                    "{}",
+                                    shoal_core::record::record_event_json(&m, e)
+                                )
+                                .map_err(|e| io(e, &events_p))?;
                             }
                         }
                         StreamMsg::Flush => {

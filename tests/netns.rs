@@ -458,45 +458,32 @@ fn a_fleet_in_network_namespaces_dives_and_keeps_attackers_out() {
     // router (the mission comes from the agents, on shoal/*/mission).
     let records = scratch.path("records");
     let warp = WARP.to_string();
+    let record = |first: &[&str], out: &Path| -> Vec<String> {
+        [SHOAL, "record"]
+            .iter()
+            .chain(first)
+            .chain(&local)
+            .chain(&[
+                "--warp",
+                &warp,
+                "--idle-s",
+                "3",
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .map(|s| s.to_string())
+            .collect()
+    };
     let mission_file = fleet.join("mission.toml");
     for id in ["auv1", "auv2"] {
-        let out = records.join(id);
-        let cmd: Vec<String> = [
-            SHOAL,
-            "record",
-            mission_file.to_str().unwrap(),
-            "--vehicle",
-            id,
-        ]
-        .into_iter()
-        .chain(local)
-        .chain([
-            "--warp",
-            &warp,
-            "--idle-s",
-            "3",
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .map(String::from)
-        .collect();
+        let cmd = record(
+            &[mission_file.to_str().unwrap(), "--vehicle", id],
+            &records.join(id),
+        );
         net.spawn(id, &format!("{id}-record"), &cmd);
     }
     let shore_out = records.join("shore");
-    let cmd: Vec<String> = [SHOAL, "record"]
-        .into_iter()
-        .chain(local)
-        .chain([
-            "--warp",
-            &warp,
-            "--idle-s",
-            "3",
-            "--out",
-            shore_out.to_str().unwrap(),
-        ])
-        .map(String::from)
-        .collect();
-    net.spawn("shore", "shore-record", &cmd);
+    net.spawn("shore", "shore-record", &record(&[], &shore_out));
     for (host, _, units) in HOSTS {
         for unit in units {
             let cmd = unit_command(&fleet, &logs, &format!("{host}-{unit}.service"), epoch);

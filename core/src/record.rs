@@ -167,7 +167,8 @@ impl AbortCause {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
 pub enum LinkEventKind {
-    /// A state frame left `src` (logged once per transmission, `dst` = `src`).
+    /// A frame left `src`, as the water records it (once per transmission; `dst` =
+    /// `src` for a broadcast, the polled leader for a request).
     Tx,
     Rx,
     Drop(DropReason),
@@ -229,24 +230,19 @@ impl LinkEvent {
 /// A gateway's own `sent` events are its record of the frames it handed to its link;
 /// the water's `tx` records the same frames leaving. A run's record keeps one event per
 /// transmission: the water's `tx` where it has them for that sender and frame kind (a
-/// simulated run, a record of one ashore), else the gateway's, as `tx` (a vehicle's own
-/// record, a trial on real modems). So `events.jsonl` holds `tx`, never `sent`.
+/// simulated run, a record of one ashore), else the gateway's `sent`, which the record's
+/// files show as `tx` ([`record_event_json`]) and the link counts count as sent (a
+/// vehicle's own record, a trial on real modems). (By sender and frame kind, not frame
+/// by frame: over a serial modem the water's `tx` is of the modem's packet, numbered by
+/// the modem; a record with the water's events for part of the run only counts the
+/// frames of that part.)
 pub fn resolve_sent(events: &mut Vec<LinkEvent>) {
     let water: std::collections::BTreeSet<(u16, FrameKind)> = events
         .iter()
         .filter(|e| e.kind == LinkEventKind::Tx)
         .map(|e| (e.src, e.frame))
         .collect();
-    events.retain_mut(|e| {
-        if e.kind != LinkEventKind::Sent {
-            return true;
-        }
-        if water.contains(&(e.src, e.frame)) {
-            return false;
-        }
-        e.kind = LinkEventKind::Tx;
-        true
-    });
+    events.retain(|e| e.kind != LinkEventKind::Sent || !water.contains(&(e.src, e.frame)));
 }
 
 /// Sorts `events` into their canonical order (see [`LinkEvent::order_key`]).
@@ -486,12 +482,14 @@ pub(crate) fn account_links(
 /// as sent; each is either delivered to `dst` or lost, so `delivered + lost = sent`.
 fn count_link(events: &[LinkEvent], src: u16, dst: u16) -> LinkCount {
     let mut c = LinkCount::default();
+    let mut from_gateway = false;
     for e in events
         .iter()
         .filter(|e| e.src == src && e.frame == FrameKind::State)
     {
         match e.kind {
-            LinkEventKind::Tx => {
+            LinkEventKind::Tx | LinkEventKind::Sent => {
+                from_gateway |= e.kind == LinkEventKind::Sent;
                 c.sent += 1;
                 // On a serial link the water carries the framed bytes; the codec's own
                 // size is what the receiving gateway decoded, so that wins below.
@@ -510,7 +508,13 @@ fn count_link(events: &[LinkEvent], src: u16, dst: u16) -> LinkCount {
             _ => {}
         }
     }
-    account_serial(&mut c.sent, c.delivered, &mut c.lost, &mut c.drops);
+    account_unseen(
+        from_gateway,
+        &mut c.sent,
+        c.delivered,
+        &mut c.lost,
+        &mut c.drops,
+    );
     c
 }
 
@@ -518,7 +522,12 @@ fn count_link(events: &[LinkEvent], src: u16, dst: u16) -> LinkCount {
 /// serial line (or sent while its port was gone) never reaches the gateway as a frame,
 /// so nothing can name it. They are lost with reason `serial`, so that
 /// `delivered + lost = sent` holds on every link.
-fn account_serial(
+/// In a record without the water's events (`from_gateway`: the transmissions are the
+/// senders' own `sent`), a frame with no outcome at its receiver was lost somewhere
+/// on the way that no record saw (the water: outage, range, collision, burst; or a
+/// serial line): reason `unheard`.
+fn account_unseen(
+    from_gateway: bool,
     sent: &mut u64,
     delivered: u64,
     lost: &mut u64,
@@ -527,23 +536,32 @@ fn account_serial(
     if delivered + *lost < *sent {
         let n = *sent - delivered - *lost;
         *lost += n;
-        *drops.entry(SERIAL_LOSS).or_default() += n;
+        let reason = if from_gateway { UNHEARD } else { SERIAL_LOSS };
+        *drops.entry(reason).or_default() += n;
     }
 }
 
-/// The drop reason of a frame that vanished on a serial line (see `account_serial`).
+/// The drop reason of a frame that vanished on a serial line (see `account_unseen`).
 pub const SERIAL_LOSS: &str = "serial";
+
+/// The drop reason of a frame that only its sender's record has, and no receiver
+/// (see `account_unseen`).
+pub const UNHEARD: &str = "unheard";
 
 /// Poll requests from `src` to the leader `dst` it asks.
 fn count_requests(events: &[LinkEvent], src: u16, dst: u16) -> FrameCount {
     let mut c = FrameCount::default();
+    let mut from_gateway = false;
     for e in events
         .iter()
         .filter(|e| e.src == src && e.dst == dst && e.frame == FrameKind::Request)
     {
         match e.kind {
             LinkEventKind::Tx => c.sent += 1,
-            LinkEventKind::Sent => {}
+            LinkEventKind::Sent => {
+                from_gateway = true;
+                c.sent += 1;
+            }
             LinkEventKind::Rx => c.delivered += 1,
             LinkEventKind::Drop(r) => {
                 c.lost += 1;
@@ -553,7 +571,13 @@ fn count_requests(events: &[LinkEvent], src: u16, dst: u16) -> FrameCount {
             LinkEventKind::ClockSkew { .. } => {}
         }
     }
-    account_serial(&mut c.sent, c.delivered, &mut c.lost, &mut c.drops);
+    account_unseen(
+        from_gateway,
+        &mut c.sent,
+        c.delivered,
+        &mut c.lost,
+        &mut c.drops,
+    );
     c
 }
 
@@ -601,6 +625,16 @@ pub fn event_json(mission: &Mission, e: &LinkEvent) -> serde_json::Value {
     obj
 }
 
+/// One event as a run's record writes it (`events.jsonl`, `run.mcap`): a gateway's own
+/// `sent` that stands for the frame's transmission ([`resolve_sent`]) is its `tx`.
+pub fn record_event_json(mission: &Mission, e: &LinkEvent) -> serde_json::Value {
+    let mut v = event_json(mission, e);
+    if e.kind == LinkEventKind::Sent {
+        v["event"] = "tx".into();
+    }
+    v
+}
+
 /// The inverse of [`event_json`]; `None` for an object that is not one.
 pub fn parse_event(mission: &Mission, v: &serde_json::Value) -> Option<LinkEvent> {
     let idx = |k: &str| -> Option<u16> {
@@ -643,7 +677,7 @@ pub fn parse_event(mission: &Mission, v: &serde_json::Value) -> Option<LinkEvent
 pub fn events_jsonl(mission: &Mission, events: &[LinkEvent]) -> String {
     let mut out = String::with_capacity(events.len() * 96);
     for e in events {
-        out.push_str(&event_json(mission, e).to_string());
+        out.push_str(&record_event_json(mission, e).to_string());
         out.push('\n');
     }
     out
@@ -687,11 +721,23 @@ mod tests {
             events,
             vec![
                 ev(0, State, Tx),
-                ev(0, Request, Tx),
-                ev(1, State, Tx),
+                ev(0, Request, Sent),
+                ev(1, State, Sent),
                 ev(1, State, Rx)
             ]
         );
+        // The record's files show the one that stands as a tx.
+        let m = Mission::parse(crate::mission::EXAMPLE).unwrap();
+        assert_eq!(record_event_json(&m, &events[1])["event"], "tx");
+        assert_eq!(event_json(&m, &events[1])["event"], "sent");
+        // Counted as sent; one heard, one that no record saw arrive: `unheard`.
+        let mut e2 = ev(1, State, Sent);
+        e2.seq = 8;
+        let mut rx = ev(1, State, Rx);
+        rx.dst = 0;
+        let c = count_link(&[ev(1, State, Sent), rx, e2], 1, 0);
+        assert_eq!((c.sent, c.delivered, c.lost), (2, 1, 1));
+        assert_eq!(c.drops.get(UNHEARD), Some(&1));
     }
 
     #[test]

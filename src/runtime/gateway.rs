@@ -54,7 +54,7 @@ pub fn interface(id: &str) -> String {
          {}  the vehicle's navigation (only to find the tick when it joins a --lockstep run late)\n  \
          {}  any put: abort the mission (its agent takes safety.on_end; its modem sends an abort frame at its next transmit opportunity)\n\
          publishes:\n  {}  {{tick, items: [frame]}}: frames for the simulated water when medium access allows\n  \
-         {}  {{tick, items: [state], abort}}: accepted states, and the abort once taken, to the agent\n  {}  {{tick, items: [event]}}: rx or drop, with its reason, per frame heard; abort when it takes one\n  \
+         {}  {{tick, items: [state], abort}}: accepted states, and the abort once taken, to the agent\n  {}  {{tick, items: [event]}}: rx or drop, with its reason, per frame heard; sent per frame it hands to its link; abort when it takes one\n  \
          {}  {{t_s, link, frames_in, frames_out, drops, last_error, clock}} every mission second\n",
         topics::state(id),
         topics::acoustic_rx(id),

@@ -528,6 +528,42 @@ pub async fn heard_mission(
     Ok(got)
 }
 
+/// A client's Zenoh config from `--zenoh` or `--connect`; a bad one is bad input, named
+/// by its flag.
+pub fn client_config(
+    zenoh: Option<&Path>,
+    connect: Option<&str>,
+) -> Result<zenoh::Config, Failure> {
+    zenoh_config(zenoh, connect).map_err(|e| {
+        Failure::BadInput(match connect {
+            Some(c) => format!("--connect: \"{c}\": not a Zenoh endpoint: {e:#}"),
+            None => format!("{e:#}"),
+        })
+    })
+}
+
+/// Opens the session, then takes the mission: `given`, else the one the run's agents put
+/// ([`heard_mission`]). Told to stop meanwhile (`stop`, installed by the caller before
+/// anything else), it returns the signal: nothing was recorded or served yet.
+pub async fn session_and_mission(
+    cfg: zenoh::Config,
+    given: Option<crate::link::LoadedMission>,
+    stop: &mut (impl std::future::Future<Output = i32> + Unpin),
+) -> Result<(zenoh::Session, crate::link::LoadedMission), Failure> {
+    let session = tokio::select! {
+        s = zenoh::open(cfg) => s.map_err(|e| anyhow!("opening the Zenoh session: {e}"))?,
+        sig = &mut *stop => return Err(Failure::Signal(sig)),
+    };
+    let lm = match given {
+        Some(lm) => lm,
+        None => tokio::select! {
+            lm = heard_mission(&session) => lm?,
+            sig = &mut *stop => return Err(Failure::Signal(sig)),
+        },
+    };
+    Ok((session, lm))
+}
+
 /// Subscribes to a vehicle's `shoal/<id>/abort` for the rest of the session: every put
 /// is an abort request, whatever its payload (a malformed one must not keep a vehicle
 /// from stopping); `f` gets the payload as `AbortRequestMsg` when it is one (for the

@@ -26,7 +26,7 @@ use clap::Args;
 use shoal_core::Mission;
 
 use super::recorder::{RecordOptions, Recorder};
-use super::{zenoh_config, Failure};
+use super::Failure;
 use crate::link::load_mission;
 use crate::output::{
     check_run_dir, fresh_partial, metrics_table, promote, run_dir, write_run_files, RunStream,
@@ -122,25 +122,9 @@ async fn record(args: RecordArgs) -> Result<(), Failure> {
     if let Some(out) = &args.out {
         check_run_dir(out).map_err(|e| Failure::BadInput(format!("{e:#}")))?;
     }
-    let cfg = zenoh_config(args.zenoh.as_deref(), args.connect.as_deref()).map_err(|e| {
-        Failure::BadInput(match &args.connect {
-            Some(c) => format!("--connect: \"{c}\": not a Zenoh endpoint: {e:#}"),
-            None => format!("{e:#}"),
-        })
-    })?;
-    // Told to stop before a session is open: nothing was recorded, nothing is touched.
-    let session = tokio::select! {
-        s = zenoh::open(cfg) => s.map_err(|e| anyhow!("opening the Zenoh session: {e}"))?,
-        sig = &mut stop => return Err(Failure::Signal(sig)),
-    };
-    let lm = match given {
-        Some(lm) => lm,
-        // Told to stop while it waits: nothing was recorded or served yet.
-        None => tokio::select! {
-            lm = super::heard_mission(&session) => lm?,
-            sig = &mut stop => return Err(Failure::Signal(sig)),
-        },
-    };
+    let cfg = super::client_config(args.zenoh.as_deref(), args.connect.as_deref())?;
+    // (Told to stop before it has a session and a mission: nothing is touched.)
+    let (session, lm) = super::session_and_mission(cfg, given, &mut stop).await?;
     let m: &Mission = &lm.mission;
     let only = if args.vehicle.is_empty() {
         None
@@ -256,6 +240,23 @@ fn keep_earlier_partial(dir: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The raw records of `dir`'s `partial-N/` folders ([`keep_earlier_partial`]), by N.
+fn earlier_partials(dir: &Path) -> Vec<PathBuf> {
+    let mut found: Vec<(u32, PathBuf)> = std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| {
+            let name = e.file_name().into_string().ok()?;
+            let n = name.strip_prefix(&format!("{PARTIAL}-"))?.parse().ok()?;
+            let raw = e.path().join(TELEMETRY);
+            raw.is_file().then_some((n, raw))
+        })
+        .collect();
+    found.sort();
+    found.into_iter().map(|(_, p)| p).collect()
+}
+
 fn merge(args: MergeArgs) -> Result<(), Failure> {
     if let Some(p) = args.paths.iter().find(|p| !p.exists()) {
         return Err(Failure::BadInput(format!(
@@ -320,6 +321,8 @@ fn merge(args: MergeArgs) -> Result<(), Failure> {
                 ))
             })?;
         files.push(f);
+        // And what a recorder restarted into this folder kept of its earlier start.
+        files.extend(earlier_partials(d));
     }
     let dir = default_dir(m, args.out.as_deref(), "merged");
     check_run_dir(&dir).map_err(|e| Failure::BadInput(format!("{e:#}")))?;
@@ -373,6 +376,14 @@ mod tests {
             let kept = d.join(format!("{PARTIAL}-{n}"));
             assert_eq!(std::fs::read_to_string(raw(&kept)).unwrap(), line);
         }
+        // shoal merge takes both, in order.
+        assert_eq!(
+            earlier_partials(&d),
+            vec![
+                raw(&d.join(format!("{PARTIAL}-1"))),
+                raw(&d.join(format!("{PARTIAL}-2")))
+            ]
+        );
         // A partial/ without a raw record (a run's, not a recorder's) is left as it is.
         std::fs::create_dir_all(d.join(PARTIAL)).unwrap();
         keep_earlier_partial(&d).unwrap();

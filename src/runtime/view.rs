@@ -28,7 +28,7 @@ use shoal_core::topics;
 use shoal_core::Mission;
 use tokio::sync::broadcast;
 
-use super::{zenoh_config, Failure};
+use super::Failure;
 use crate::link::load_mission;
 
 /// The page: HTML, CSS and script in one file, compiled into the binary.
@@ -83,12 +83,13 @@ pub struct Feed {
     /// Event batches already taken, by key and tick (a lockstep process sends one again
     /// while an input is late), and how many events the history holds.
     seen: std::collections::BTreeSet<(String, u64)>,
-    events_kept: usize,
+    /// The newest events heard or lost (not transmissions: a page lists the past, it
+    /// does not animate it), for pages that connect later.
+    events: std::collections::VecDeque<Arc<str>>,
 }
 
-/// At most this many link events are kept for pages that connect later (the newest
-/// are sent live whatever the count).
-pub const MAX_KEPT_EVENTS: usize = 50_000;
+/// How many of the newest events a page that connects later is sent.
+pub const MAX_KEPT_EVENTS: usize = 2_000;
 
 /// How often, at most, a vehicle's navigation (and its report) goes to the page live.
 pub const LIVE_EVERY: Duration = Duration::from_millis(100);
@@ -141,7 +142,7 @@ impl Feed {
             sent: vec![[None; 2]; n],
             held: vec![[None, None]; n],
             seen: Default::default(),
-            events_kept: 0,
+            events: Default::default(),
         }
     }
 
@@ -193,9 +194,10 @@ impl Feed {
         self.hello.clone()
     }
 
-    /// The history a page that connects now is sent after the hello.
-    pub fn history(&self) -> &[Arc<str>] {
-        &self.history
+    /// The history a page that connects now is sent after the hello: the tracks, then
+    /// the newest events.
+    pub fn history(&self) -> impl Iterator<Item = &Arc<str>> {
+        self.history.iter().chain(&self.events)
     }
 
     fn index(&self, id: &str) -> Option<usize> {
@@ -307,9 +309,11 @@ impl Feed {
             "dst": e.get("dst"), "kind": e.get("kind"), "reason": e.get("reason"),
         });
         let msg: Arc<str> = msg.to_string().into();
-        if self.events_kept < MAX_KEPT_EVENTS {
-            self.events_kept += 1;
-            self.history.push(msg.clone());
+        if kind != "tx" && kind != "sent" {
+            if self.events.len() == MAX_KEPT_EVENTS {
+                self.events.pop_front();
+            }
+            self.events.push_back(msg.clone());
         }
         Some(Out { msg, live: true })
     }
@@ -439,7 +443,7 @@ async fn page(mut socket: WebSocket, hub: Hub) {
     let (first, mut rx) = {
         let g = hub.feed.lock().unwrap();
         let mut first = vec![g.hello()];
-        first.extend(g.history().iter().cloned());
+        first.extend(g.history().cloned());
         first.push(r#"{"type":"live"}"#.into());
         (first, hub.tx.subscribe())
     };
@@ -514,30 +518,14 @@ async fn view(args: ViewArgs) -> Result<(), Failure> {
         (Some(p), None) | (None, Some(p)) => Some(load_mission(p).map_err(Failure::BadInput)?),
         (None, None) => None,
     };
-    let cfg = zenoh_config(args.zenoh.as_deref(), args.connect.as_deref()).map_err(|e| {
-        Failure::BadInput(match &args.connect {
-            Some(c) => format!("--connect: \"{c}\": not a Zenoh endpoint: {e:#}"),
-            None => format!("{e:#}"),
-        })
-    })?;
+    let cfg = super::client_config(args.zenoh.as_deref(), args.connect.as_deref())?;
     // The address first: one it cannot serve on is bad input, found before anything.
     let listener = tokio::net::TcpListener::bind(&args.http)
         .await
         .map_err(|e| {
             Failure::BadInput(format!("--http: {}: cannot listen there: {e}", args.http))
         })?;
-    let session = tokio::select! {
-        s = zenoh::open(cfg) => s.map_err(|e| anyhow!("opening the Zenoh session: {e}"))?,
-        sig = &mut stop => return Err(Failure::Signal(sig)),
-    };
-    let lm = match given {
-        Some(lm) => lm,
-        // Told to stop while it waits: nothing was recorded or served yet.
-        None => tokio::select! {
-            lm = super::heard_mission(&session) => lm?,
-            sig = &mut stop => return Err(Failure::Signal(sig)),
-        },
-    };
+    let (session, lm) = super::session_and_mission(cfg, given, &mut stop).await?;
     let hub = Hub::new(Feed::new(&lm.mission, "live"));
     hub.subscribe(&session).await?;
     let bound = hub.serve_on(listener)?;
@@ -711,12 +699,13 @@ offset = { x = -20.0, y = 0.0 }
         // Live once every 100 ms of wall time: at 0, 100, ..., 400 ms.
         assert_eq!(live, 5);
         // Kept once a mission second: at 0, 1, 2, 3, 4 s.
-        assert_eq!(f.history().len(), 5);
-        // Events are all kept and all live; a vehicle the mission lacks is nothing.
-        let ev = json!({"tick": 3, "items": [{"event": "tx", "t_s": 0.3, "src": "auv1", "kind": "state"}]});
+        assert_eq!(f.history().count(), 5);
+        // Events heard or lost are kept and live (transmissions only live); a vehicle
+        // the mission lacks is nothing.
+        let ev = json!({"tick": 3, "items": [{"event": "rx", "t_s": 0.3, "src": "auv1", "dst": "auv2", "kind": "state"}]});
         let out = f.bus(topics::CHANNEL_EVENTS, &ev, t0);
         assert!(out.len() == 1 && out[0].live);
-        assert_eq!(f.history().len(), 6);
+        assert_eq!(f.history().count(), 6);
         assert!(f
             .bus(
                 "shoal/auv9/nav",
@@ -729,7 +718,7 @@ offset = { x = -20.0, y = 0.0 }
         assert!(f.bus(topics::CHANNEL_EVENTS, &ev, t0).is_empty());
         let stranger = json!({"tick": 4, "items": [{"event": "tx", "t_s": 0.4, "src": "auv9", "kind": "state"}]});
         assert!(f.bus(topics::CHANNEL_EVENTS, &stranger, t0).is_empty());
-        assert_eq!(f.history().len(), 6);
+        assert_eq!(f.history().count(), 6);
         // The last navigation held back by thinning (4.9 s, at 490 ms) goes once its
         // 100 ms are up, and only then.
         let last = t0 + Duration::from_millis(490);
