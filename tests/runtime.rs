@@ -1428,26 +1428,23 @@ fn the_vehicles_own_records_merge_into_the_runs_metrics() {
     assert!(merged.join("run.mcap").is_file() && merged.join("trajectory.svg").is_file());
     // A folder without a record is bad input, and nothing is written.
     fs::create_dir_all(s.path("nothing-here")).unwrap();
-    let st = std::process::Command::new(env!("CARGO_BIN_EXE_shoal"))
-        .args(["merge", mission])
-        .arg(s.path("nothing-here"))
-        .arg("--out")
-        .arg(s.path("merged2"))
-        .current_dir(root())
-        .output()
-        .unwrap();
+    let merge_nothing = |mission: Option<&str>| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_shoal"))
+            .arg("merge")
+            .args(mission)
+            .arg(s.path("nothing-here"))
+            .arg("--out")
+            .arg(s.path("merged2"))
+            .current_dir(root())
+            .output()
+            .unwrap()
+    };
+    let st = merge_nothing(Some(mission));
     assert_eq!(st.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&st.stderr).contains("telemetry.jsonl"));
     assert!(!s.path("merged2").exists());
     // Without a mission file, a folder that kept none is bad input too.
-    let st = std::process::Command::new(env!("CARGO_BIN_EXE_shoal"))
-        .arg("merge")
-        .arg(s.path("nothing-here"))
-        .arg("--out")
-        .arg(s.path("merged2"))
-        .current_dir(root())
-        .output()
-        .unwrap();
+    let st = merge_nothing(None);
     assert_eq!(st.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&st.stderr).contains("no mission file given"));
     assert!(!s.path("merged2").exists());

@@ -448,6 +448,7 @@ fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
     assert_eq!(outside.stop().code(), Some(130));
     let devtools = free_port();
     let profile = s.path("chromium-profile");
+    fs::create_dir_all(&profile).unwrap();
     use std::os::unix::process::CommandExt;
     let chrome = Command::new(&browser)
         .args([
@@ -461,6 +462,9 @@ fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
         .arg(format!("--remote-debugging-port={devtools}"))
         .arg(format!("--user-data-dir={}", profile.display()))
         .arg(&url)
+        // Its own temporary folders in the scratch folder too, removed with it (a
+        // killed Chromium cannot remove them itself).
+        .env("TMPDIR", &profile)
         .stdout(fs::File::create(s.path("chromium.log")).unwrap())
         .stderr(Stdio::from(
             fs::File::create(s.path("chromium.err")).unwrap(),
