@@ -91,10 +91,15 @@ fn chain_5_with_shoals_methods_does_not_grow_with_depth() {
         assert!(rms <= 3.0, "{id}: rms {rms} m");
     }
     // Each slot is its offset in its leader's heading frame, computed once for the
-    // formation: under a metre at every depth (README has the figures).
+    // formation, and the leader turns with smooth curvature: the error does not grow
+    // down the chain (README: 0.05 m at the first and at the fourth).
+    let first = hf(&f, "auv2", "rms_error_m");
     for id in &ids[1..] {
         let rms = hf(&f, id, "rms_error_m");
-        assert!(rms <= 1.0, "{id}: rms {rms} m");
+        assert!(
+            rms <= 1.5 * first,
+            "{id}: rms {rms} m, the first's {first} m"
+        );
     }
     // The paper's law on chain-5 grows to 13 m at the fourth; shoal's stays within a
     // few metres at every depth.

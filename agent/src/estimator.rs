@@ -116,7 +116,9 @@ const SHAPE_STEP_M: f64 = 1.0;
 /// side (m): the curve of a slot deep in a chain bends sharply where the path's
 /// curvature changes, which no vehicle follows exactly.
 const HEADING_CHORD_M: f64 = 25.0;
-/// How far past the end of the path the curves reach (m); beyond, they hold their end.
+/// How far past the end of the path the curves are sampled (m); beyond, where the path
+/// is the final leg's straight line on, every curve goes on along it (a leader holds
+/// its final course, so its followers must too).
 const SHAPE_MARGIN_M: f64 = 500.0;
 
 /// The formation's shape along its top leader's path, in still water and on the path
@@ -134,6 +136,8 @@ struct Shape {
     /// Per vehicle (`None`: not of this formation): `[e, n, cos h, sin h, Ae, An, Be,
     /// Bn]` at `s = i * SHAPE_STEP_M`.
     curves: Vec<Option<Vec<[f64; 8]>>>,
+    /// The east and north components of the path's course past its samples.
+    tail: (f64, f64),
 }
 
 impl std::fmt::Debug for Shape {
@@ -229,13 +233,21 @@ impl Shape {
                 "a chain that does not end at its top leader"
             );
         }
-        Shape { top, curves }
+        let tail = path.at((n - 1) as f64 * SHAPE_STEP_M).course.sin_cos();
+        Shape { top, curves, tail }
     }
 
     /// The shape's point of vehicle `j` at progress `s` (linear between samples,
-    /// clamped to the curve's ends).
+    /// clamped to the curve's start, and past its end on along the path's course).
     fn at(&self, j: usize, s: f64) -> [f64; 8] {
         let c = self.curves[j].as_ref().expect("a vehicle of the formation");
+        let end = (c.len() - 1) as f64 * SHAPE_STEP_M;
+        if s > end {
+            let mut q = c[c.len() - 1];
+            q[0] += (s - end) * self.tail.0;
+            q[1] += (s - end) * self.tail.1;
+            return q;
+        }
         let x = (s / SHAPE_STEP_M).clamp(0.0, (c.len() - 1) as f64);
         let i = (x as usize).min(c.len() - 2);
         let f = x - i as f64;
@@ -517,8 +529,14 @@ mod tests {
                 "turns = \"waypoint\"\nframe = \"paper\"",
                 "turns = \"formation\"",
             )
-            .replace("predictor = \"dead-reckoning\"", "predictor = \"mission\"");
+            .replace("predictor = \"dead-reckoning\"", "predictor = \"mission\"")
+            // A first leg long enough for the smooth turn to start well after 100 m.
+            .replace(
+                "[[300.0, 0.0], [300.0, 400.0]]",
+                "[[1000.0, 0.0], [1000.0, 400.0]]",
+            );
         assert_eq!(text.matches("predictor = \"mission\"").count(), 2);
+        assert!(text.contains("[1000.0, 400.0]"));
         Mission::parse(&text).unwrap()
     }
 
@@ -614,18 +632,49 @@ mod tests {
     }
 
     #[test]
+    fn past_the_end_of_the_plan_the_slots_go_on_with_their_leader() {
+        // The final leg runs north to (1000, 400); a leader holds that course past it,
+        // beyond the sampled shape (500 m) too, and each slot stays its offset.
+        let m = mission();
+        let cur = CurrentEstimate::default();
+        let mut e = MissionEstimator::new(&m, 2);
+        for far in [100.0, 499.0, 800.0, 3000.0] {
+            e.x[0] = e.path.end_s() + far;
+            let top = e.slot(0, &cur);
+            assert!(
+                (top.pos.n - (400.0 + far)).abs() < 1e-6 && (top.pos.e - 1000.0).abs() < 1e-6,
+                "{far}: {top:?}"
+            );
+            let slots: Vec<SlotEstimate> = (0..3).map(|j| e.slot(j, &cur)).collect();
+            for k in 1..3 {
+                let (l, f) = (&slots[k - 1], &slots[k]);
+                let want =
+                    shoal_core::geometry::from_leader_frame(l.pos, l.frame_angle, -20.0, -30.0);
+                assert!(
+                    f.pos.distance(want) < 1e-6,
+                    "{far} {k}: {f:?} against {want:?}"
+                );
+                assert!(f.vel.0.abs() < 1e-6 && f.vel.1 > 1.0, "{far} {k}: {f:?}");
+            }
+        }
+    }
+
+    #[test]
     fn through_the_turn_the_slot_swings_with_the_path_without_a_jump() {
         let m = mission();
         let cur = CurrentEstimate::default();
         let mut e = MissionEstimator::new(&m, 1);
         let mut prev = e.slot(1, &cur).pos;
-        for k in 1..4000 {
+        let mut turned = 0.0f64;
+        for k in 1..10_000 {
             e.predict(k as f64 * 0.1, &cur);
+            turned = turned.max(e.path.at(e.x[0]).curvature.abs());
             let q = e.slot(1, &cur);
             // Never faster than the outer slot may go (with its margin), never a leap.
             let step = q.pos.distance(prev);
             assert!(step <= 0.1 * 2.25 + 1e-6, "at {k}: {step}");
             prev = q.pos;
         }
+        assert!(turned > 1e-3, "the leader's progress went through the turn");
     }
 }

@@ -1,5 +1,6 @@
-//! A top leader's planned path with arcs: its waypoint plan from its start position,
-//! with a circular arc at every interior waypoint, parametrised by arc length `s`.
+//! A top leader's planned path with turns: its waypoint plan from its start position,
+//! with a circular arc or a smooth turn (curvature ramped up and down, see
+//! [`Path::with_ramps`]) at every interior waypoint, parametrised by arc length `s`.
 //!
 //! A leader with `turns = "formation"` follows it (see `shoal_agent::path`), every
 //! follower predicts its formation along it (the `mission` predictor), and the run
@@ -12,8 +13,121 @@ use crate::mission::{Mission, Role, Turns};
 /// Beyond the final waypoint the path goes on this far (m): further than any mission.
 const TAIL_M: f64 = 1.0e7;
 
+/// Shorter ramps than this make a circular arc instead (m).
+const MIN_RAMP_M: f64 = 1.0;
+
+/// Spacing of a smooth turn's tabulated points (m).
+const KNOT_M: f64 = 0.5;
+
+/// The smooth step of a smooth turn's curvature: 0 at 0, 1 at 1, its first three
+/// derivatives 0 at both ends.
+fn step7(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * x * x * (35.0 + x * (-84.0 + x * (70.0 - 20.0 * x)))
+}
+
+/// The integral of [`step7`] from 0 to `x` (1/2 at 1).
+fn step7_integral(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * x * x * x * (7.0 + x * (-14.0 + x * (10.0 - 2.5 * x)))
+}
+
+/// A smooth turn's curvature share (0 to 1) and turned angle over its peak curvature
+/// (m) at `u` along it.
+fn smooth_profile(ramp: f64, hold: f64, u: f64) -> (f64, f64) {
+    if ramp <= 0.0 {
+        return (1.0, u.clamp(0.0, hold));
+    }
+    if u < ramp {
+        (step7(u / ramp), ramp * step7_integral(u / ramp))
+    } else if u < ramp + hold {
+        (1.0, 0.5 * ramp + (u - ramp))
+    } else {
+        let x = ((u - ramp - hold) / ramp).min(1.0);
+        (
+            step7(1.0 - x),
+            0.5 * ramp + hold + ramp * (0.5 - step7_integral(1.0 - x)),
+        )
+    }
+}
+
+/// A smooth turn by `turn` (radians, unsigned) whose curvature peaks at no more than
+/// `1 / radius`, with ramps of `ramp_per_radius * radius`: `(kappa, ramp, hold)`.
+fn smooth_turn(radius: f64, turn: f64, ramp_per_radius: f64) -> (f64, f64, f64) {
+    let ramp = ramp_per_radius * radius;
+    if turn >= ramp_per_radius {
+        (1.0 / radius, ramp, (turn - ramp_per_radius) * radius)
+    } else {
+        // Turned angle = kappa * (ramp + hold).
+        (turn / ramp, ramp, 0.0)
+    }
+}
+
+/// How far before the corner a smooth turn by `turn` (unsigned) starts, and after it
+/// ends: it is symmetric, so the two are equal.
+fn smooth_tangent(kappa: f64, ramp: f64, hold: f64, turn: f64) -> f64 {
+    // 400 steps: within millimetres of the tabulated turn.
+    let len = 2.0 * ramp + hold;
+    let du = len / 400.0;
+    let mut end = Point::new(0.0, 0.0);
+    let heading = |u: f64| kappa * smooth_profile(ramp, hold, u).1;
+    for i in 0..400 {
+        let u = i as f64 * du;
+        end = end.advance(
+            heading(u + 0.5 * du),
+            chord(du, heading(u + du) - heading(u)),
+        );
+    }
+    // Heading north and turning to starboard: ahead is n, to starboard e. The corner
+    // is on the first leg at `t`, where the final leg through `end` (heading `turn`)
+    // crosses it.
+    end.n - end.e / turn.tan()
+}
+
+/// The chord of a piece of curve `len` long that turns by `turned` (radians): exact for
+/// a circular arc, within micrometres for a smooth turn's half-metre steps.
+fn chord(len: f64, turned: f64) -> f64 {
+    let h = 0.5 * turned;
+    if h.abs() < 1e-6 {
+        len * (1.0 - h * h / 6.0)
+    } else {
+        len * h.sin() / h
+    }
+}
+
+/// The points every [`KNOT_M`] of a smooth turn from `a` (and its end as the last).
+fn smooth_table(a: Point, course: f64, side: f64, kappa: f64, ramp: f64, hold: f64) -> Vec<Point> {
+    let len = 2.0 * ramp + hold;
+    let n = (len / KNOT_M).ceil().max(1.0) as usize;
+    let heading = |u: f64| course + side * kappa * smooth_profile(ramp, hold, u).1;
+    let mut pts = Vec::with_capacity(n + 1);
+    let mut q = a;
+    pts.push(q);
+    for i in 0..n {
+        let (u0, u1) = (i as f64 * KNOT_M, ((i + 1) as f64 * KNOT_M).min(len));
+        q = q.advance(
+            heading(0.5 * (u0 + u1)),
+            chord(u1 - u0, heading(u1) - heading(u0)),
+        );
+        pts.push(q);
+    }
+    pts
+}
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Seg {
+    /// A turn starting along compass `course`, whose curvature rises smoothly from 0
+    /// to `kappa` (1/m) over `ramp`, holds for `hold` and falls back to 0 over `ramp`,
+    /// to starboard when `side` is 1 and to port when -1; its points every [`KNOT_M`]
+    /// (from where it starts) are `Path::tables[table]`.
+    Smooth {
+        course: f64,
+        side: f64,
+        kappa: f64,
+        ramp: f64,
+        hold: f64,
+        table: usize,
+    },
     /// From `a` along compass `course`.
     Line { a: Point, course: f64 },
     /// Around `center` at `radius`, starting at compass bearing `a0` from the centre,
@@ -49,6 +163,8 @@ pub struct PathPoint {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Path {
     pieces: Vec<Piece>,
+    /// The tabulated points of each smooth turn.
+    tables: Vec<Vec<Point>>,
     /// Along the path, where each waypoint is passed: the middle of its arc (or the
     /// waypoint itself without one).
     waypoint_s: Vec<f64>,
@@ -62,6 +178,22 @@ impl Path {
     /// An arc that does not fit in half of each adjacent leg (all of the first leg and
     /// of the final one) is shrunk until it does. Repeated points are skipped.
     pub fn new(start: Point, waypoints: &[Point], radius: impl Fn(usize, f64) -> f64) -> Path {
+        Path::with_ramps(start, waypoints, radius, 0.0)
+    }
+
+    /// As [`Path::new`], but with `ramp_per_radius > 0` each turn is smooth: its
+    /// curvature rises from 0 to at most `1 / radius` over `ramp_per_radius * radius` of
+    /// the path (a 7th-order smooth step: curvature and its first three derivatives are
+    /// continuous), holds, and falls back as smoothly, so that no vehicle down a chain is
+    /// asked to change its heading or turn rate at once. A turn smaller than
+    /// `ramp_per_radius` radians has no hold and a gentler peak. A turn that does not fit
+    /// its legs is scaled down (tighter peak) until it does.
+    pub fn with_ramps(
+        start: Point,
+        waypoints: &[Point],
+        radius: impl Fn(usize, f64) -> f64,
+        ramp_per_radius: f64,
+    ) -> Path {
         // The plan's distinct points, each with the waypoint index it came from.
         let mut pts: Vec<(Point, Option<usize>)> = vec![(start, None)];
         for (i, &w) in waypoints.iter().enumerate() {
@@ -72,6 +204,7 @@ impl Path {
             }
         }
         let mut pieces = Vec::new();
+        let mut tables = Vec::new();
         let mut waypoint_s = vec![0.0; waypoints.len()];
         let mut s = 0.0;
         let push = |pieces: &mut Vec<Piece>, s: &mut f64, len: f64, seg: Seg| {
@@ -92,6 +225,7 @@ impl Path {
             push(&mut pieces, &mut s, TAIL_M, Seg::Line { a: start, course });
             return Path {
                 pieces,
+                tables,
                 waypoint_s,
                 end_s: 0.0,
             };
@@ -101,6 +235,8 @@ impl Path {
         let length: Vec<f64> = (0..legs).map(|i| pts[i].0.distance(pts[i + 1].0)).collect();
         // The tangent length and radius of the arc at each interior point 1..legs.
         let mut arc = vec![(0.0, 0.0, 0.0); pts.len()];
+        // With ramps, each turn's peak curvature, ramp and hold lengths.
+        let mut smooth: Vec<Option<(f64, f64, f64)>> = vec![None; pts.len()];
         for k in 1..legs {
             let turn = wrap_pi(course[k] - course[k - 1]);
             let half = (turn.abs() / 2.0).tan();
@@ -109,16 +245,47 @@ impl Path {
             }
             let wp = pts[k].1.unwrap_or(0);
             let r = radius(wp, turn).max(0.0);
-            let room_in = if k == 1 {
-                length[0]
-            } else {
-                length[k - 1] / 2.0
-            };
-            let room_out = if k + 1 == legs {
-                length[k]
-            } else {
-                length[k] / 2.0
-            };
+            let (room_in, room_out) = (
+                if k == 1 {
+                    length[0]
+                } else {
+                    length[k - 1] / 2.0
+                },
+                if k + 1 == legs {
+                    length[k]
+                } else {
+                    length[k] / 2.0
+                },
+            );
+            if ramp_per_radius > 0.0 && r > 0.0 && turn.abs() < 0.95 * std::f64::consts::PI {
+                // The longest ramps up to `ramp_per_radius` with which the turn fits its
+                // legs at peak curvature `1 / r`; none (a circular arc, below) if even
+                // that does not fit.
+                let room = room_in.min(room_out);
+                let tangent = |rho: f64| {
+                    let (kappa, ramp, hold) = smooth_turn(r, turn.abs(), rho);
+                    smooth_tangent(kappa, ramp, hold, turn.abs())
+                };
+                let mut rho = ramp_per_radius;
+                if tangent(rho) > room {
+                    let (mut lo, mut hi) = (0.0, rho);
+                    for _ in 0..20 {
+                        let mid = 0.5 * (lo + hi);
+                        if tangent(mid) > room {
+                            hi = mid;
+                        } else {
+                            lo = mid;
+                        }
+                    }
+                    rho = lo;
+                }
+                if rho * r >= MIN_RAMP_M {
+                    let (kappa, ramp, hold) = smooth_turn(r, turn.abs(), rho);
+                    smooth[k] = Some((kappa, ramp, hold));
+                    arc[k] = (tangent(rho), r, turn);
+                    continue;
+                }
+            }
             let t = (r * half).min(room_in).min(room_out);
             arc[k] = (t, t / half, turn);
         }
@@ -140,7 +307,30 @@ impl Path {
             if let Some(wp) = pts[k + 1].1 {
                 waypoint_s[wp] = s;
             }
-            if k + 1 < legs && arc[k + 1].0 > 0.0 {
+            if let (true, Some((kappa, ramp, hold))) = (k + 1 < legs, smooth[k + 1]) {
+                let turn = arc[k + 1].2;
+                let side = turn.signum();
+                let table = smooth_table(end, c, side, kappa, ramp, hold);
+                let len = 2.0 * ramp + hold;
+                if let Some(wp) = pts[k + 1].1 {
+                    waypoint_s[wp] = s + len / 2.0;
+                }
+                from = *table.last().expect("a table has its end");
+                push(
+                    &mut pieces,
+                    &mut s,
+                    len,
+                    Seg::Smooth {
+                        course: c,
+                        side,
+                        kappa,
+                        ramp,
+                        hold,
+                        table: tables.len(),
+                    },
+                );
+                tables.push(table);
+            } else if k + 1 < legs && arc[k + 1].0 > 0.0 {
                 let (t, r, turn) = arc[k + 1];
                 let side = if turn > 0.0 { 1.0 } else { -1.0 };
                 let center = end.advance(c + side * std::f64::consts::FRAC_PI_2, r);
@@ -178,6 +368,7 @@ impl Path {
         );
         Path {
             pieces,
+            tables,
             waypoint_s,
             end_s,
         }
@@ -207,8 +398,10 @@ impl Path {
     /// Sets each arc's speed share from its radius and signed turn.
     fn set_arc_speeds(&mut self, f: impl Fn(f64, f64) -> f64) {
         for p in &mut self.pieces {
-            if let Seg::Arc { radius, sweep, .. } = p.seg {
-                p.speed = f(radius, sweep).clamp(0.05, 1.0);
+            match p.seg {
+                Seg::Arc { radius, sweep, .. } => p.speed = f(radius, sweep).clamp(0.05, 1.0),
+                Seg::Smooth { side, kappa, .. } => p.speed = f(1.0 / kappa, side).clamp(0.05, 1.0),
+                Seg::Line { .. } => {}
             }
         }
     }
@@ -239,6 +432,17 @@ impl Path {
                 let ang = a0 + side * u / radius;
                 wrap_2pi(ang + side * std::f64::consts::FRAC_PI_2)
             }
+            Seg::Smooth {
+                course,
+                side,
+                kappa,
+                ramp,
+                hold,
+                ..
+            } => {
+                let u = (s - p.s0).min(p.len);
+                wrap_2pi(course + side * kappa * smooth_profile(ramp, hold, u).1)
+            }
         };
         (course, p.speed)
     }
@@ -266,6 +470,29 @@ impl Path {
                     pos: center.advance(ang, radius),
                     course: wrap_2pi(ang + side * std::f64::consts::FRAC_PI_2),
                     curvature: side / radius,
+                }
+            }
+            Seg::Smooth {
+                course,
+                side,
+                kappa,
+                ramp,
+                hold,
+                table,
+            } => {
+                let tb = &self.tables[table];
+                // From the knot before u, along the heading halfway to it.
+                let i = ((u / KNOT_M) as usize).min(tb.len() - 2);
+                let du = u - i as f64 * KNOT_M;
+                let heading = |u: f64| course + side * kappa * smooth_profile(ramp, hold, u).1;
+                let (share, turned) = smooth_profile(ramp, hold, u);
+                PathPoint {
+                    pos: tb[i].advance(
+                        heading(u - 0.5 * du),
+                        chord(du, heading(u) - heading(u - du)),
+                    ),
+                    course: wrap_2pi(course + side * kappa * turned),
+                    curvature: side * kappa * share,
                 }
             }
         }
@@ -299,6 +526,40 @@ impl Path {
                     let mid = a0 + sweep / 2.0;
                     let from_mid = side * wrap_pi(bearing(center, p) - mid);
                     ((sweep.abs() / 2.0 + from_mid) * radius).clamp(u0, u1)
+                }
+                Seg::Smooth { table, .. } => {
+                    // The nearest of at most 33 of its points in the window, then
+                    // along the tangent until the foot of the perpendicular.
+                    let tb = &self.tables[table];
+                    let last = tb.len() - 2;
+                    let (i0, i1) = (
+                        ((u0 / KNOT_M) as usize).min(last),
+                        ((u1 / KNOT_M).ceil() as usize).min(last),
+                    );
+                    let stride = ((i1 - i0) / 32).max(1);
+                    let mut best = (f64::INFINITY, i0);
+                    let mut i = i0;
+                    loop {
+                        let d = tb[i].distance(p);
+                        if d < best.0 {
+                            best = (d, i);
+                        }
+                        if i == i1 {
+                            break;
+                        }
+                        i = (i + stride).min(i1);
+                    }
+                    let mut u = (best.1 as f64 * KNOT_M).clamp(u0, u1);
+                    for _ in 0..6 {
+                        let q = self.at(pc.s0 + u);
+                        let (sn, cs) = q.course.sin_cos();
+                        let step = (p.e - q.pos.e) * sn + (p.n - q.pos.n) * cs;
+                        u = (u + step).clamp(u0, u1);
+                        if step.abs() < 1e-6 {
+                            break;
+                        }
+                    }
+                    u
                 }
             };
             let q = self.at(pc.s0 + u).pos;
@@ -369,9 +630,19 @@ pub fn formation_radius(
 pub const SPEED_MARGIN: f64 = 0.9;
 pub const RATE_MARGIN: f64 = 0.8;
 
+/// A formation turn's curvature ramps, in radii of its formation (see
+/// [`Path::with_ramps`]): a right angle is then one smooth bump of curvature, peaking
+/// at about half the formation's limit, six radii long. Each vehicle down a chain turns
+/// with a derivative more of its leader's heading, so a chain is only as smooth as its
+/// top leader's curvature: with circular arcs chain-5's fourth follower had 5.5 times
+/// the first one's error, and with these ramps about as much as the first (README).
+pub const RAMP_PER_RADIUS: f64 = 3.0;
+
 /// The planned path of top leader `top` as every vehicle of the mission computes it.
-/// With `turns = "formation"` each arc is [`formation_radius`] for the slots of every
-/// vehicle it leads (directly or down a chain); with the paper's turns the arcs have
+/// With `turns = "formation"` each turn is smooth (ramps of [`RAMP_PER_RADIUS`]), its
+/// curvature never beyond [`formation_radius`] for the slots of every vehicle it leads
+/// (directly or down a chain), and a circular arc of that radius where its legs leave
+/// no room for ramps; with the paper's turns the arcs have
 /// the leader's own tightest radius (speed over its top turn rate, `K * rudder_max`),
 /// which is about the track it makes when it turns at a waypoint. `None` for a follower.
 pub fn leader_path(mission: &Mission, top: usize) -> Option<Path> {
@@ -404,10 +675,21 @@ pub fn leader_path(mission: &Mission, top: usize) -> Option<Path> {
             .fold(f64::INFINITY, f64::min);
     let turns = spec.turns;
     let speed = spec.speed_mps;
-    let mut path = Path::new(v.start.pos, &spec.waypoints, |_, turn| match turns {
-        Turns::Waypoint => own,
-        Turns::Formation => formation_radius(&slots, speed, speed_limit, rate_limit, turn).max(own),
-    });
+    let ramp = match turns {
+        Turns::Waypoint => 0.0,
+        Turns::Formation => RAMP_PER_RADIUS,
+    };
+    let mut path = Path::with_ramps(
+        v.start.pos,
+        &spec.waypoints,
+        |_, turn| match turns {
+            Turns::Waypoint => own,
+            Turns::Formation => {
+                formation_radius(&slots, speed, speed_limit, rate_limit, turn).max(own)
+            }
+        },
+        ramp,
+    );
     if turns == Turns::Formation {
         // An arc its legs left too little room for: the leader slows down on it, so that
         // the fastest slot and the turn rate stay within the limits at that radius.
@@ -426,7 +708,7 @@ pub fn leader_path(mission: &Mission, top: usize) -> Option<Path> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::f64::consts::FRAC_PI_2;
+    use std::f64::consts::{FRAC_PI_2, PI};
 
     fn close(a: Point, b: Point) -> bool {
         a.distance(b) < 1e-6
@@ -525,6 +807,111 @@ mod tests {
         assert!((s - 250.0).abs() < 1.0, "first lane: {s}");
         let (s, _) = lm.project(Point::new(10.0, 250.0), 780.0, 100.0);
         assert!(s > 700.0, "second lane: {s}");
+    }
+
+    /// A right angle east then north, with ramps of `rho` radii of 60 m.
+    fn smooth_corner(rho: f64) -> Path {
+        Path::with_ramps(
+            Point::new(0.0, 0.0),
+            &[Point::new(600.0, 0.0), Point::new(600.0, 800.0)],
+            |_, _| 60.0,
+            rho,
+        )
+    }
+
+    #[test]
+    fn a_smooth_turn_joins_both_legs_with_continuous_curvature() {
+        for rho in [0.5, 1.0, 3.0] {
+            let p = smooth_corner(rho);
+            let mid = p.waypoint_s()[0];
+            // It starts on the first leg and ends on the second, heading north.
+            let (mut prev, mut peak) = (p.at(0.0), 0.0f64);
+            let mut k = 1;
+            while (k as f64) * 0.25 < p.end_s() {
+                let q = p.at(k as f64 * 0.25);
+                // No jump in position, course or curvature (a left turn: negative).
+                assert!(
+                    q.pos.distance(prev.pos) <= 0.25 + 1e-9,
+                    "{rho}: {q:?} {prev:?}"
+                );
+                assert!(wrap_pi(q.course - prev.course).abs() <= 0.25 / 60.0 + 1e-9);
+                // The smooth step's slope is at most 35/16.
+                let dk = 0.25 * 35.0 / 16.0 / (60.0 * rho * 60.0);
+                assert!(
+                    (q.curvature - prev.curvature).abs() <= dk,
+                    "{rho}: {q:?} {prev:?}"
+                );
+                assert!(q.curvature <= 1e-12 && q.curvature >= -1.0 / 60.0 - 1e-12);
+                assert_eq!(p.course_and_speed(q_s(k)).0, q.course);
+                peak = peak.max(-q.curvature);
+                prev = q;
+                k += 1;
+            }
+            assert!(peak > 0.5 / 60.0, "{rho}: peak {peak}");
+            let end = p.at(p.end_s());
+            assert!(close(end.pos, Point::new(600.0, 800.0)), "{rho}: {end:?}");
+            assert!(end.course.abs() < 1e-9 || (end.course - 2.0 * PI).abs() < 1e-9);
+            assert_eq!(end.curvature, 0.0);
+            // Symmetric about the corner's bisector: its middle is on it.
+            let m = p.at(mid).pos;
+            assert!(((600.0 - m.e) - m.n).abs() < 1e-3, "{rho}: {m:?}");
+            // Ramps as long as asked: the curvature rises over rho radii.
+            let start = p.pieces[1].s0;
+            assert!(p.at(start + 0.5 * rho * 60.0).curvature < 0.0);
+            assert!(p.at(start - 0.5).curvature == 0.0);
+        }
+    }
+
+    fn q_s(k: usize) -> f64 {
+        k as f64 * 0.25
+    }
+
+    #[test]
+    fn a_smooth_turn_projects_onto_itself() {
+        let p = smooth_corner(3.0);
+        let start = p.pieces[1].s0;
+        for u in [1.0, 40.0, 150.0, 300.0] {
+            let q = p.at(start + u);
+            let (sn, cs) = q.course.sin_cos();
+            // 4 m to port of the turn (to the inside of this left turn).
+            let off = Point::new(q.pos.e - 4.0 * cs, q.pos.n + 4.0 * sn);
+            let (s, d) = p.project(off, start + u + 20.0, 60.0);
+            assert!((s - (start + u)).abs() < 1e-3, "{u}: {s}");
+            assert!((d + 4.0).abs() < 1e-3, "{u}: {d}");
+        }
+    }
+
+    #[test]
+    fn ramps_shrink_where_the_legs_leave_no_room_and_vanish_where_even_an_arc_does_not_fit() {
+        // A 200 m leg leaves 100 m to each of its turns: too little for three radii of
+        // ramps at 60 m, enough for shorter ones at the same peak.
+        let p = Path::with_ramps(
+            Point::new(0.0, 0.0),
+            &[
+                Point::new(0.0, 500.0),
+                Point::new(200.0, 500.0),
+                Point::new(200.0, 0.0),
+            ],
+            |_, _| 60.0,
+            3.0,
+        );
+        let peak = (0..4000)
+            .map(|k| p.at(k as f64 * 0.25).curvature)
+            .fold(0.0, f64::max);
+        assert!((peak - 1.0 / 60.0).abs() < 1e-9, "{peak}");
+        // A cross leg of 40 m: no room for ramps; the arc shrinks as before.
+        let p = Path::with_ramps(
+            Point::new(0.0, 0.0),
+            &[
+                Point::new(0.0, 100.0),
+                Point::new(40.0, 100.0),
+                Point::new(40.0, 0.0),
+            ],
+            |_, _| 500.0,
+            3.0,
+        );
+        let q = p.at(p.waypoint_s()[0]);
+        assert!((q.curvature - 1.0 / 20.0).abs() < 1e-9, "{q:?}");
     }
 
     #[test]

@@ -35,7 +35,7 @@ pub const KA: f64 = 5.0;
 pub const SHOAL_KP: f64 = 0.08;
 pub const SHOAL_KI: f64 = 0.001;
 pub const SHOAL_MAX_CORRECTION_MPS: f64 = 1.0;
-/// shoal's turns (arcs wide enough for every slot), for missions that name none.
+/// shoal's turns (smooth, gentle enough for every slot), for missions that name none.
 pub const TURNS: Turns = Turns::Formation;
 /// shoal's frame: the planned path's tangent, which does not leap at a waypoint.
 pub const FRAME: Frame = Frame::Path;
