@@ -9,10 +9,13 @@
 //! | topic | schema | what | when |
 //! | --- | --- | --- | --- |
 //! | `/shoal/<id>/nav` | `shoal.Nav` | the vehicle's `nav` payload (docs/interface.md) | every control tick |
+//! | `/shoal/<id>/setpoint` | `shoal.Setpoint` | the setpoint its agent gave (the `setpoint` payload, docs/interface.md) | every control tick it came for |
+//! | `/shoal/<id>/gateway_status` | `shoal.GatewayStatus` | its gateway's `gateway/status`: link up or down, frames in and out, frames dropped, the clock watch's verdict | every mission second it came for |
 //! | `/shoal/<id>/formation_error` | `shoal.FormationError` | a follower's true error in its top leader's frame and its estimate age (`trace.csv`'s `ex_m`, `ey_m`, `estimate_age_s`), lost or not | every control tick |
 //! | `/shoal/link` | `shoal.LinkEvent` | every line of `events.jsonl` | at its time |
 //! | `/shoal/<id>/location` | `foxglove.LocationFix` | the vehicle on the globe (only with `[origin]`) | every second |
 //! | `/shoal/scene` | `foxglove.SceneUpdate` | every vehicle (an arrow along its heading, and its name) and every follower's slot, in frame `enu` (x east, y north) | every second |
+//! | `/shoal/exchanges` | `foxglove.SceneUpdate` | the acoustic exchanges: a line from sender to receiver per directed link with a frame received (green) or lost (red) in that second, each shown for 5 s | each second with one |
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -26,9 +29,9 @@ use serde::Serialize;
 use shoal_core::analysis::TickSink;
 use shoal_core::geodesy::Origin;
 use shoal_core::mission::Role;
-use shoal_core::record::{record_event_json, LinkEvent, Sample};
+use shoal_core::record::{record_event_json, LinkEvent, LinkEventKind, Sample};
 use shoal_core::state::Nav;
-use shoal_core::topics::NavMsg;
+use shoal_core::topics::{NavMsg, SetpointMsg};
 use shoal_core::{Mission, Point};
 
 /// The file's name in the run folder.
@@ -38,6 +41,10 @@ pub const RUN_MCAP: &str = "run.mcap";
 pub const SCENE_FRAME: &str = "enu";
 
 const NAV_SCHEMA: &str = r#"{"title":"shoal.Nav","description":"A vehicle's navigation, as the nav key carries it","type":"object","properties":{"t_s":{"type":"number","description":"mission time (s)"},"e_m":{"type":"number","description":"east of the mission origin (m)"},"n_m":{"type":"number","description":"north of the mission origin (m)"},"heading_deg":{"type":"number","description":"compass heading (degrees)"},"speed_mps":{"type":"number","description":"speed through the water (m/s)"},"autopilot":{"type":"string","enum":["track","hold","stop"]},"setpoint_expired":{"type":"boolean"},"lat_deg":{"type":"number"},"lon_deg":{"type":"number"}},"required":["t_s","e_m","n_m","heading_deg","speed_mps"]}"#;
+
+const SETPOINT_SCHEMA: &str = r#"{"title":"shoal.Setpoint","description":"What a vehicle's agent asks of its autopilot, as the setpoint key carries it","type":"object","properties":{"t_s":{"type":"number","description":"mission time of the tick it was given at (s)"},"heading_deg":{"type":"number","description":"compass heading to steer (degrees)"},"speed_mps":{"type":"number","description":"speed through the water (m/s)"},"mode":{"type":"string","enum":["track","hold","stop"]},"valid_until_s":{"type":"number","description":"mission time after which the autopilot drops it"},"hold_e_m":{"type":"number","description":"where a hold loiters, east (m)"},"hold_n_m":{"type":"number","description":"where a hold loiters, north (m)"}},"required":["t_s","heading_deg","speed_mps","mode"]}"#;
+
+const GATEWAY_SCHEMA: &str = r#"{"title":"shoal.GatewayStatus","description":"A vehicle's gateway status (the gateway/status key, less its drops by reason, last error and clock detail)","type":"object","properties":{"t_s":{"type":"number"},"link":{"type":"string","enum":["up","down"],"description":"the modem's port, or the simulated water"},"frames_in":{"type":"integer","description":"frames heard from the link so far"},"frames_out":{"type":"integer","description":"frames handed to the link so far"},"dropped":{"type":"integer","description":"frames dropped so far, every reason"},"clock_suspect":{"type":"boolean","description":"some source's clock looks apart from this one"}},"required":["t_s","link","frames_in","frames_out","dropped","clock_suspect"]}"#;
 
 const FORMATION_SCHEMA: &str = r#"{"title":"shoal.FormationError","description":"A follower's true error from its slot in its top leader's frame (trace.csv)","type":"object","properties":{"t_s":{"type":"number"},"ex_m":{"type":"number","description":"along the frame, positive ahead of the slot (m)"},"ey_m":{"type":"number","description":"across the frame, positive to starboard of the slot (m)"},"estimate_age_s":{"type":["number","null"],"description":"age of the leader state it steers by (s); null before the first"},"lost":{"type":"boolean"}},"required":["t_s","ex_m","ey_m","estimate_age_s","lost"]}"#;
 
@@ -49,6 +56,7 @@ const TIME: &str = r#"{"type":"object","properties":{"sec":{"type":"integer","mi
 const VECTOR3: &str = r#"{"title":"foxglove.Vector3","type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}},"required":["x","y","z"]}"#;
 const QUATERNION: &str = r#"{"title":"foxglove.Quaternion","type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"},"w":{"type":"number"}},"required":["x","y","z","w"]}"#;
 const COLOR: &str = r#"{"title":"foxglove.Color","type":"object","properties":{"r":{"type":"number"},"g":{"type":"number"},"b":{"type":"number"},"a":{"type":"number"}},"required":["r","g","b","a"]}"#;
+const POINT3: &str = r#"{"title":"foxglove.Point3","type":"object","properties":{"x":{"type":"number"},"y":{"type":"number"},"z":{"type":"number"}},"required":["x","y","z"]}"#;
 
 fn location_schema() -> String {
     format!(
@@ -69,8 +77,11 @@ fn scene_schema() -> String {
     let text = format!(
         r#"{{"title":"foxglove.TextPrimitive","type":"object","properties":{{"pose":{pose},"billboard":{{"type":"boolean"}},"font_size":{{"type":"number"}},"scale_invariant":{{"type":"boolean"}},"color":{COLOR},"text":{{"type":"string"}}}},"required":["pose","billboard","font_size","scale_invariant","color","text"]}}"#
     );
+    let line = format!(
+        r#"{{"title":"foxglove.LinePrimitive","type":"object","properties":{{"type":{{"type":"integer","enum":[0,1,2]}},"pose":{pose},"thickness":{{"type":"number"}},"scale_invariant":{{"type":"boolean"}},"points":{{"type":"array","items":{POINT3}}},"color":{COLOR},"colors":{{"type":"array","items":{COLOR}}},"indices":{{"type":"array","items":{{"type":"integer","minimum":0}}}}}},"required":["type","pose","thickness","scale_invariant","points","color","colors","indices"]}}"#
+    );
     let entity = format!(
-        r#"{{"title":"foxglove.SceneEntity","type":"object","properties":{{"timestamp":{TIME},"frame_id":{{"type":"string"}},"id":{{"type":"string"}},"lifetime":{TIME},"frame_locked":{{"type":"boolean"}},"arrows":{{"type":"array","items":{arrow}}},"cubes":{{"type":"array","items":{cube}}},"texts":{{"type":"array","items":{text}}}}},"required":["timestamp","frame_id","id","lifetime","frame_locked"]}}"#
+        r#"{{"title":"foxglove.SceneEntity","type":"object","properties":{{"timestamp":{TIME},"frame_id":{{"type":"string"}},"id":{{"type":"string"}},"lifetime":{TIME},"frame_locked":{{"type":"boolean"}},"arrows":{{"type":"array","items":{arrow}}},"cubes":{{"type":"array","items":{cube}}},"texts":{{"type":"array","items":{text}}},"lines":{{"type":"array","items":{line}}}}},"required":["timestamp","frame_id","id","lifetime","frame_locked"]}}"#
     );
     format!(
         r#"{{"title":"foxglove.SceneUpdate","description":"An update to the entities displayed in a 3D scene","type":"object","properties":{{"deletions":{{"type":"array","items":{{"type":"object"}}}},"entities":{{"type":"array","items":{entity}}}}},"required":["deletions","entities"]}}"#
@@ -153,6 +164,25 @@ struct Text {
     color: Color,
     text: String,
 }
+#[derive(Serialize, Clone, Copy)]
+struct Point3 {
+    x: f64,
+    y: f64,
+    z: f64,
+}
+#[derive(Serialize)]
+struct Line {
+    /// 2: a list of segments, each two points.
+    #[serde(rename = "type")]
+    kind: u8,
+    pose: Pose,
+    thickness: f64,
+    scale_invariant: bool,
+    points: Vec<Point3>,
+    color: Color,
+    colors: Vec<Color>,
+    indices: Vec<u32>,
+}
 #[derive(Serialize)]
 struct Entity {
     timestamp: Time,
@@ -166,6 +196,8 @@ struct Entity {
     cubes: Vec<Cube>,
     #[serde(skip_serializing_if = "Vec::is_empty")]
     texts: Vec<Text>,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    lines: Vec<Line>,
 }
 #[derive(Serialize)]
 struct SceneUpdate {
@@ -198,6 +230,16 @@ fn color(r: f64, g: f64, b: f64, a: f64) -> Color {
 
 /// A `/shoal/<id>/formation_error` message.
 #[derive(serde::Serialize)]
+struct GatewayStatus {
+    t_s: f64,
+    link: &'static str,
+    frames_in: u64,
+    frames_out: u64,
+    dropped: u64,
+    clock_suspect: bool,
+}
+
+#[derive(serde::Serialize)]
 struct FormationError {
     t_s: f64,
     ex_m: f64,
@@ -212,10 +254,17 @@ pub struct McapLog<'a, W: Write + Seek> {
     mission: &'a Mission,
     origin: Option<Origin>,
     nav: Vec<u16>,
+    setpoint: Vec<u16>,
+    gateway: Vec<u16>,
     formation: Vec<Option<u16>>,
     location: Option<Vec<u16>>,
     link: u16,
     scene: u16,
+    exchanges: u16,
+    /// Every vehicle's position at each scene update (`n` per update), and when: where
+    /// the exchanges are drawn.
+    track_t: Vec<f64>,
+    track: Vec<Point>,
     /// Control ticks per second (the location and scene channels' period).
     per_second: u64,
     tick: u64,
@@ -250,13 +299,29 @@ impl<'a, W: Write + Seek> McapLog<'a, W> {
         };
         let nav_s = json_schema(&mut w, "shoal.Nav", NAV_SCHEMA)?;
         let form_s = json_schema(&mut w, "shoal.FormationError", FORMATION_SCHEMA)?;
+        let setpoint_s = json_schema(&mut w, "shoal.Setpoint", SETPOINT_SCHEMA)?;
+        let gateway_s = json_schema(&mut w, "shoal.GatewayStatus", GATEWAY_SCHEMA)?;
         let link_s = json_schema(&mut w, "shoal.LinkEvent", LINK_SCHEMA)?;
         let scene_s = json_schema(&mut w, "foxglove.SceneUpdate", &scene_schema())?;
         let none = BTreeMap::new();
         let mut nav = Vec::new();
+        let mut setpoint = Vec::new();
+        let mut gateway = Vec::new();
         let mut formation = Vec::new();
         for v in &mission.vehicles {
             nav.push(w.add_channel(nav_s, &format!("/shoal/{}/nav", v.id), "json", &none)?);
+            setpoint.push(w.add_channel(
+                setpoint_s,
+                &format!("/shoal/{}/setpoint", v.id),
+                "json",
+                &none,
+            )?);
+            gateway.push(w.add_channel(
+                gateway_s,
+                &format!("/shoal/{}/gateway_status", v.id),
+                "json",
+                &none,
+            )?);
             formation.push(match v.role {
                 Role::Follower(_) => Some(w.add_channel(
                     form_s,
@@ -285,6 +350,7 @@ impl<'a, W: Write + Seek> McapLog<'a, W> {
         };
         let link = w.add_channel(link_s, "/shoal/link", "json", &none)?;
         let scene = w.add_channel(scene_s, "/shoal/scene", "json", &none)?;
+        let exchanges = w.add_channel(scene_s, "/shoal/exchanges", "json", &none)?;
         let meta = BTreeMap::from([
             ("mission".to_string(), mission.name.clone()),
             ("seed".to_string(), mission.seed.to_string()),
@@ -302,10 +368,15 @@ impl<'a, W: Write + Seek> McapLog<'a, W> {
             mission,
             origin: mission.origin,
             nav,
+            setpoint,
+            gateway,
             formation,
             location,
             link,
             scene,
+            exchanges,
+            track_t: Vec::new(),
+            track: Vec::new(),
             per_second: (1.0 / mission.sim.control_period_s).round().max(1.0) as u64,
             tick: 0,
             seq: 0,
@@ -331,6 +402,78 @@ impl<'a, W: Write + Seek> McapLog<'a, W> {
             .map_err(io)
     }
 
+    /// Where vehicle `i` was at `t_s`, between the scene's updates.
+    fn position(&self, i: usize, t_s: f64) -> Point {
+        let n = self.mission.vehicles.len();
+        if self.track_t.is_empty() {
+            return Point::new(0.0, 0.0);
+        }
+        let k = self.track_t.partition_point(|&t| t <= t_s).max(1) - 1;
+        let a = self.track[k * n + i];
+        match self.track_t.get(k + 1) {
+            Some(&t1) if t1 > self.track_t[k] => {
+                let b = self.track[(k + 1) * n + i];
+                let f = ((t_s - self.track_t[k]) / (t1 - self.track_t[k])).clamp(0.0, 1.0);
+                Point::new(a.e + f * (b.e - a.e), a.n + f * (b.n - a.n))
+            }
+            _ => a,
+        }
+    }
+
+    /// A scene update of one second's exchanges: a line per directed link, from the
+    /// sender where it was to the receiver where it was at the event, green for a
+    /// frame received and red for one lost, shown for 5 s.
+    fn exchange_update<'e>(&self, events: impl Iterator<Item = &'e LinkEvent>) -> SceneUpdate {
+        let ids = &self.mission.vehicles;
+        let entities = events
+            .map(|e| {
+                let (src, dst) = (e.src as usize, e.dst as usize);
+                // At the microsecond events.jsonl gives (what `shoal up` has of it).
+                let t_s = (e.t_s * 1e6).round() / 1e6;
+                let at = |p: Point| Point3 {
+                    x: round(p.e, 1e2),
+                    y: round(p.n, 1e2),
+                    z: 1.0,
+                };
+                let c = match e.kind {
+                    LinkEventKind::Rx => color(0.2, 0.8, 0.3, 0.9),
+                    _ => color(0.9, 0.2, 0.2, 0.9),
+                };
+                Entity {
+                    timestamp: stamp(t_s),
+                    frame_id: SCENE_FRAME,
+                    id: format!("{}->{}", ids[src].id, ids[dst].id),
+                    lifetime: Time { sec: 5, nsec: 0 },
+                    frame_locked: false,
+                    arrows: Vec::new(),
+                    cubes: Vec::new(),
+                    texts: Vec::new(),
+                    lines: vec![Line {
+                        kind: 2,
+                        pose: Pose {
+                            position: Vector3 {
+                                x: 0.0,
+                                y: 0.0,
+                                z: 0.0,
+                            },
+                            orientation: yaw(0.0),
+                        },
+                        thickness: 2.0,
+                        scale_invariant: true,
+                        points: vec![at(self.position(src, t_s)), at(self.position(dst, t_s))],
+                        color: c,
+                        colors: Vec::new(),
+                        indices: Vec::new(),
+                    }],
+                }
+            })
+            .collect();
+        SceneUpdate {
+            deletions: Vec::new(),
+            entities,
+        }
+    }
+
     fn scene(
         &self,
         t_s: f64,
@@ -351,6 +494,7 @@ impl<'a, W: Write + Seek> McapLog<'a, W> {
             arrows: Vec::new(),
             cubes: Vec::new(),
             texts: Vec::new(),
+            lines: Vec::new(),
         };
         for (i, (v, s)) in m.vehicles.iter().zip(row).enumerate() {
             let leader = matches!(v.role, Role::Leader(_));
@@ -450,6 +594,30 @@ impl<W: Write + Seek> TickSink for McapLog<'_, W> {
                 lon_deg: full.lon_deg.map(|x| round(x, 1e8)),
             };
             self.put(self.nav[i], t_s, &msg)?;
+            if let Some(sp) = &s.setpoint {
+                let r3 = |x: f64| round(x, 1e3);
+                let v = SetpointMsg {
+                    t_s: r3(sp.t_s),
+                    heading_deg: round(sp.heading_deg, 1e2),
+                    speed_mps: r3(sp.speed_mps),
+                    mode: sp.mode,
+                    valid_until_s: sp.valid_until_s.map(r3),
+                    hold_e_m: sp.hold_e_m.map(r3),
+                    hold_n_m: sp.hold_n_m.map(r3),
+                };
+                self.put(self.setpoint[i], t_s, &v)?;
+            }
+            if let Some(l) = &s.link {
+                let v = GatewayStatus {
+                    t_s: round(l.t_s, 1e3),
+                    link: if l.up { "up" } else { "down" },
+                    frames_in: l.frames_in,
+                    frames_out: l.frames_out,
+                    dropped: l.dropped,
+                    clock_suspect: l.clock_suspect,
+                };
+                self.put(self.gateway[i], t_s, &v)?;
+            }
             if let (Some(ch), Some((ex, ey))) = (self.formation[i], errors[i]) {
                 let v = FormationError {
                     t_s: round(t_s, 1e3),
@@ -480,6 +648,8 @@ impl<W: Write + Seek> TickSink for McapLog<'_, W> {
             }
             let scene = self.scene(t_s, row, errors, slots);
             self.put(self.scene, t_s, &scene)?;
+            self.track_t.push(t_s);
+            self.track.extend(row.iter().map(|s| s.pos));
         }
         self.tick += 1;
         Ok(())
@@ -490,6 +660,31 @@ impl<W: Write + Seek> TickSink for McapLog<'_, W> {
             let v = record_event_json(self.mission, e);
             // At the microsecond events.jsonl gives (what `shoal up` has of it).
             self.put(self.link, (e.t_s * 1e6).round() / 1e6, &v)?;
+        }
+        // The exchanges, second by second (of the times events.jsonl gives): the last
+        // event of each directed link that second, received or lost. Written after the
+        // rest (the events come at the end of a run), each at its own time.
+        let n = self.mission.vehicles.len();
+        let mut by_second: BTreeMap<i64, BTreeMap<(u16, u16), &LinkEvent>> = BTreeMap::new();
+        for e in events {
+            // Between two vehicles of the mission (a forged frame may name another).
+            let known = (e.src as usize) < n && (e.dst as usize) < n;
+            if known
+                && e.src != e.dst
+                && matches!(e.kind, LinkEventKind::Rx | LinkEventKind::Drop(_))
+            {
+                let t = (e.t_s * 1e6).round() / 1e6;
+                let links = by_second.entry(t.floor() as i64).or_default();
+                let slot = links.entry((e.src, e.dst)).or_insert(e);
+                if e.t_s >= slot.t_s {
+                    *slot = e;
+                }
+            }
+        }
+        for links in by_second.values() {
+            let update = self.exchange_update(links.values().copied());
+            let t = links.values().map(|e| e.t_s).fold(0.0, f64::max);
+            self.put(self.exchanges, (t * 1e6).round() / 1e6, &update)?;
         }
         self.w.finish().map_err(io)?;
         Ok(())

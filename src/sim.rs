@@ -86,6 +86,9 @@ pub fn run_with(
     let mut accepted: Vec<Vec<SharedState>> = vec![Vec::new(); n];
     let mut setpoints = vec![None; n];
     let ttl = m.safety.setpoint_ttl_s;
+    // What each gateway handed to the water and heard from it, for its status.
+    let (mut frames_out, mut frames_in) = (vec![0u64; n], vec![0u64; n]);
+    let status_every = shoal_core::topics::status_every(m.sim.control_period_s);
 
     for k in 0..m.control_ticks() {
         let t = m.tick_time(k);
@@ -106,6 +109,7 @@ pub fn run_with(
                 .flatten()
                 .and_then(|s| state_of(m, &state_msg(m, &s)));
             if let Some(tx) = nodes[i].transmit(k, t, state) {
+                frames_out[i] += 1;
                 if let Some(f) = frame_of(m, i, &tx_msg(m, i, t, &tx)) {
                     world.transmit(f);
                 }
@@ -114,10 +118,9 @@ pub fn run_with(
         // 4 deliver and 5 accept.
         world.deliver(t, &mut arrived, &mut events);
         for (i, node) in nodes.iter_mut().enumerate() {
-            let heard = arrived
-                .iter()
-                .filter(|d| d.dst as usize == i)
-                .filter_map(|d| heard_of(m, &rx_msg(m, d)));
+            let mine = arrived.iter().filter(|d| d.dst as usize == i);
+            frames_in[i] += mine.clone().count() as u64;
+            let heard = mine.filter_map(|d| heard_of(m, &rx_msg(m, d)));
             let out = node.hear(k, t, heard);
             events.extend(out.events);
             // The abort the gateway took, if any: its agent takes `on_end` at this step.
@@ -130,11 +133,17 @@ pub fn run_with(
                     .iter()
                     .filter_map(|s| state_of(m, &state_msg(m, s))),
             );
+            // Its status once a mission second, as the gateway process puts it.
+            if k.is_multiple_of(status_every) {
+                rec.gateway_status(i, &node.status(t, frames_in[i], frames_out[i], None));
+            }
         }
         // 6 step and 7 set.
         for i in 0..n {
             let out = agents[i].step(t, &seen[i], &accepted[i]);
-            setpoints[i] = Some(SetpointMsg::from(&out.setpoint).to_setpoint(ttl, navs[i].pos));
+            let sp = SetpointMsg::from(&out.setpoint);
+            rec.setpoint(i, &sp);
+            setpoints[i] = Some(sp.to_setpoint(ttl, navs[i].pos));
             if follower[i] {
                 rec.report(
                     i,

@@ -24,7 +24,7 @@ fn shoal_sims_mcap_holds_every_sample_and_event_and_is_deterministic() {
             .status()
             .unwrap();
         assert!(st.success(), "{mission}");
-        assert_mcap_matches_run(&out, origin);
+        assert_mcap_matches_run(&out, origin, true);
         let again = s.path(&format!("{name}-again"));
         let st = std::process::Command::new(env!("CARGO_BIN_EXE_shoal"))
             .args(["sim", mission, "-q", "--set", "duration_s=300", "--out"])

@@ -80,7 +80,7 @@ fn up_reproduces_shoal_sim_and_serves_telemetry_to_an_outside_client() {
         assert!(s.path("up").join(f).is_file(), "{f}");
     }
     // Its MCAP record, read with Foxglove's reader, agrees with its trace and events.
-    assert_mcap_matches_run(&s.path("up"), false);
+    assert_mcap_matches_run(&s.path("up"), false, false);
     for p in [
         "channel-sim",
         "gateway-auv1",

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use crate::analysis::{Analysis, FleetErrors};
 use crate::geometry::{rad_to_compass_deg, Point};
 use crate::mission::{ChannelKind, MacKind, Mission, Role};
-use crate::topics::ModeName;
+use crate::topics::{GatewayStatusMsg, ModeName, SetpointMsg};
 
 /// One vehicle at one control tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -34,6 +34,41 @@ pub struct Sample {
     /// What its autopilot executes, as its frontseat reports it in `nav` (`None`: the
     /// frontseat does not say).
     pub autopilot: Option<ModeName>,
+    /// The setpoint its agent gave at this tick, as the `setpoint` key carried it
+    /// (`None`: none came for it).
+    pub setpoint: Option<SetpointMsg>,
+    /// Its gateway's status at this tick (once a mission second; `None` at the other
+    /// ticks and when none came).
+    pub link: Option<LinkStatus>,
+}
+
+/// A gateway's status as a run's record keeps it: `gateway/status` less its drop
+/// counts by reason (`events.jsonl` has every drop), its last error and its clock
+/// detail.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkStatus {
+    pub t_s: f64,
+    /// Its link (the modem's port, or the simulated water) is up.
+    pub up: bool,
+    pub frames_in: u64,
+    pub frames_out: u64,
+    /// Frames it dropped so far, all reasons.
+    pub dropped: u64,
+    /// Its clock watch finds some source's clock apart from its own.
+    pub clock_suspect: bool,
+}
+
+impl From<&GatewayStatusMsg> for LinkStatus {
+    fn from(m: &GatewayStatusMsg) -> Self {
+        LinkStatus {
+            t_s: m.t_s,
+            up: m.link == "up",
+            frames_in: m.frames_in,
+            frames_out: m.frames_out,
+            dropped: m.drops.values().sum(),
+            clock_suspect: m.clock.suspect,
+        }
+    }
 }
 
 /// Why a frame did not reach an agent.
@@ -845,6 +880,8 @@ mod tests {
             autopilot: Some(mode),
             nav_stale: false,
             rejected_states: 0,
+            setpoint: None,
+            link: None,
         };
         // Ten ticks; vehicle 0 takes the abort at tick 3 and holds from tick 4 on;
         // vehicle 1 takes it at tick 5 but holds only from tick 8 (a lost spell before

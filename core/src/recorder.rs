@@ -1,5 +1,6 @@
 //! The recorder: it takes a run's telemetry as it crosses the bus (each vehicle's
-//! `nav`, each follower's `formation`, frame events) and makes each tick's samples,
+//! `nav` and `setpoint`, each follower's `formation`, frame events) and makes each
+//! tick's samples,
 //! which `core::analysis` turns into the run folder. `shoal sim` feeds it from its
 //! in-memory bus and takes every tick as it completes ([`Recorder::drain_complete`]);
 //! `shoal up` feeds it from Zenoh and takes each tick once it is complete or, in real
@@ -14,17 +15,21 @@ use crate::mission::{Mission, Role};
 #[cfg(test)]
 use crate::record::DropReason;
 use crate::record::{sort_events, LinkEvent, RunLog, Sample};
-use crate::topics::{FormationMsg, NavMsg};
+use crate::topics::{FormationMsg, GatewayStatusMsg, NavMsg, SetpointMsg};
 
 /// What a recorder has of one vehicle at one tick: the sample as far as it came (its
-/// navigation, and the follower's report in `estimate_age_s`, `lost`, `nav_stale` and
-/// `rejected_states`), and which of the two did. One per vehicle and tick not yet
+/// navigation, its agent's setpoint, and the follower's report in `estimate_age_s`,
+/// `lost`, `nav_stale` and `rejected_states`), and which of the three did. One per vehicle and tick not yet
 /// handed on ([`Recorder::drain_complete`]); a `shoal up` run keeps them all until
 /// [`Recorder::into_log`], so it is kept small.
 #[derive(Debug, Clone, Copy)]
 struct Slot {
     s: Sample,
     has_nav: bool,
+    /// The agent's setpoint of this tick arrived.
+    has_setpoint: bool,
+    /// The gateway's status of this tick arrived (due once a mission second).
+    has_link: bool,
     /// The follower's formation report of this tick arrived.
     reported: bool,
 }
@@ -40,8 +45,12 @@ const EMPTY: Slot = Slot {
         nav_stale: false,
         rejected_states: 0,
         autopilot: None,
+        setpoint: None,
+        link: None,
     },
     has_nav: false,
+    has_setpoint: false,
+    has_link: false,
     reported: false,
 };
 
@@ -60,6 +69,8 @@ pub struct Recorder {
     n: usize,
     ticks: usize,
     control_period_s: f64,
+    /// Gateways put their status at the ticks that are multiples of this.
+    status_every: usize,
     /// Whether vehicle `i` reports a formation (every follower).
     reports: Vec<bool>,
     /// The slots of ticks `base..`, tick by tick, vehicle by vehicle: a tick's row is
@@ -86,6 +97,7 @@ impl Recorder {
             n,
             ticks,
             control_period_s: m.sim.control_period_s,
+            status_every: crate::topics::status_every(m.sim.control_period_s) as usize,
             reports: m
                 .vehicles
                 .iter()
@@ -137,6 +149,30 @@ impl Recorder {
         self.advance();
     }
 
+    /// Vehicle `i`'s setpoint, as its agent gave it at tick `msg.t_s`: the first of a
+    /// tick (an agent puts one per tick; one it puts again, or the setpoint it leaves
+    /// the vehicle on when the mission ends, is not that tick's).
+    pub fn setpoint(&mut self, i: usize, msg: &SetpointMsg) {
+        if let Some(slot) = self.slot(msg.t_s, i) {
+            if !slot.has_setpoint {
+                slot.s.setpoint = Some(*msg);
+                slot.has_setpoint = true;
+            }
+        }
+        self.advance();
+    }
+
+    /// Vehicle `i`'s gateway status (the first for its tick).
+    pub fn gateway_status(&mut self, i: usize, msg: &GatewayStatusMsg) {
+        if let Some(slot) = self.slot(msg.t_s, i) {
+            if !slot.has_link {
+                slot.s.link = Some(msg.into());
+                slot.has_link = true;
+            }
+        }
+        self.advance();
+    }
+
     /// Follower `i`'s formation report.
     pub fn formation(&mut self, i: usize, msg: &FormationMsg) {
         self.report(
@@ -175,9 +211,13 @@ impl Recorder {
             if from + self.n > self.slots.len() {
                 break;
             }
+            let status_due = self.complete.is_multiple_of(self.status_every);
             let done = (0..self.n).all(|i| {
                 let s = &self.slots[from + i];
-                s.has_nav && (!self.reports[i] || s.reported)
+                s.has_nav
+                    && s.has_setpoint
+                    && (!self.reports[i] || s.reported)
+                    && (!status_due || s.has_link)
             });
             if !done {
                 break;
@@ -186,7 +226,9 @@ impl Recorder {
         }
     }
 
-    /// How many ticks, from the start, have every sample (what `--lockstep` waits for).
+    /// How many ticks, from the start, have every sample: every vehicle's navigation and
+    /// setpoint, every follower's report, and once a mission second every gateway's
+    /// status (what `--lockstep` waits for).
     pub fn complete_ticks(&self) -> usize {
         self.complete
     }
@@ -313,6 +355,9 @@ impl Rows {
             self.missing += 1;
             prev
         };
+        // This tick's setpoint and status or none: neither is ever repeated.
+        s.setpoint = slot.s.setpoint;
+        s.link = slot.s.link;
         let reported = slot.reported;
         s.lost = slot.s.lost || (fill && !reported && prev.lost);
         s.nav_stale = slot.s.nav_stale || (fill && !reported && prev.nav_stale);
@@ -373,6 +418,30 @@ offset = { x = -10.0, y = 0.0 }
         }
     }
 
+    fn setpoint(t_s: f64) -> SetpointMsg {
+        SetpointMsg {
+            t_s,
+            heading_deg: 90.0,
+            speed_mps: 1.0,
+            mode: crate::topics::ModeName::Track,
+            valid_until_s: None,
+            hold_e_m: None,
+            hold_n_m: None,
+        }
+    }
+
+    fn status(t_s: f64, frames_in: u64) -> GatewayStatusMsg {
+        GatewayStatusMsg {
+            t_s,
+            link: "up".into(),
+            frames_in,
+            frames_out: 0,
+            drops: [("crc".to_string(), 2), ("replay".to_string(), 1)].into(),
+            last_error: None,
+            clock: Default::default(),
+        }
+    }
+
     #[test]
     fn faults_reach_the_summary_and_times_before_the_mission_are_no_tick() {
         let m = Mission::parse(MISSION).unwrap();
@@ -381,6 +450,14 @@ offset = { x = -10.0, y = 0.0 }
             let t = m.tick_time(k);
             rec.nav(0, &nav(t, t));
             rec.nav(1, &nav(t, t - 10.0));
+            rec.setpoint(0, &setpoint(t));
+            rec.setpoint(1, &setpoint(t));
+            if k == 0 {
+                // Due once a second (ten ticks): at tick 0 of this 1 s mission.
+                assert_eq!(rec.complete_ticks(), 0);
+                rec.gateway_status(0, &status(t, 0));
+                rec.gateway_status(1, &status(t, 4));
+            }
             let r = Report {
                 estimate_age_s: None,
                 lost: false,
@@ -407,9 +484,17 @@ offset = { x = -10.0, y = 0.0 }
             // The water losing a frame is no fault of the receiver's input.
             ev(LinkEventKind::Drop(DropReason::Burst)),
         ]);
+        assert_eq!(rec.complete_ticks(), m.control_ticks() as usize);
         let (log, missing) = rec.into_log(&m, false);
         assert_eq!(missing, 0);
         assert_eq!(log.sample(0, 0).pos.e, 0.0, "tick 0 kept its own nav");
+        assert_eq!(log.sample(3, 1).setpoint, Some(setpoint(m.tick_time(3))));
+        let link = log.sample(0, 1).link.expect("tick 0 has the status");
+        assert!(
+            link.up && link.frames_in == 4 && link.dropped == 3,
+            "{link:?}"
+        );
+        assert_eq!(log.sample(1, 1).link, None, "only once a second");
         let f = &analyse(&m, &log).summary.faults;
         assert_eq!(f["b"].rejected_states, 2);
         assert!((f["b"].nav_stale_s - 0.3).abs() < 1e-9, "{:?}", f["b"]);
@@ -428,9 +513,18 @@ offset = { x = -10.0, y = 0.0 }
         for k in 0..6 {
             let t = m.tick_time(k);
             rec.nav(0, &nav(t, t));
+            rec.setpoint(0, &setpoint(t));
+            if k == 0 {
+                rec.gateway_status(0, &status(t, 0));
+                rec.gateway_status(1, &status(t, 0));
+            }
             if k == 0 || k == 4 {
                 rec.nav(1, &nav(t, t - 10.0 + 0.5));
                 rec.report(1, t, Report::default());
+            }
+            // The follower's setpoints come but at tick 4: it is not complete.
+            if k != 4 {
+                rec.setpoint(1, &setpoint(t));
             }
         }
         assert_eq!(rec.complete_ticks(), 1);
@@ -443,14 +537,26 @@ offset = { x = -10.0, y = 0.0 }
         assert_eq!(rows.len(), 4);
         assert_eq!(rows[3][1].pos.e, -9.5, "tick 0's position, repeated");
         assert_eq!(rows[3][0].pos.e, m.tick_time(3));
-        // Tick 4 is complete now; a late message for a settled tick changes nothing.
+        // Tick 4 waits for its setpoint, then is complete (a second one for a tick is
+        // not its own); a late message for a settled tick changes nothing.
+        assert_eq!(rec.complete_ticks(), 4);
+        rec.setpoint(1, &setpoint(m.tick_time(4)));
+        let mut again = setpoint(m.tick_time(4));
+        again.mode = crate::topics::ModeName::Hold;
+        rec.setpoint(1, &again);
         assert_eq!(rec.complete_ticks(), 5);
         rec.nav(1, &nav(m.tick_time(2), 123.0));
         rec.drain_settled(&m, 0, true, |r| rows.push(r.to_vec()));
         assert_eq!(rows.len(), 5);
         assert_eq!(rows[4][1].pos.e, m.tick_time(4) - 9.5);
+        // Filled ticks repeat the position, never a setpoint: ticks 1-3 had theirs.
+        assert!(rows[..5].iter().all(|r| r[1].setpoint.is_some()));
+        assert_eq!(rows[4][1].setpoint, Some(setpoint(m.tick_time(4))));
         let (log, missing) = rec.into_log(&m, true);
         assert_eq!(log.samples.len(), (m.control_ticks() as usize - 5) * 2);
+        // Tick 5 has both setpoints; the ticks after it, filled, have none.
+        assert!(log.samples[..2].iter().all(|s| s.setpoint.is_some()));
+        assert!(log.samples[2..].iter().all(|s| s.setpoint.is_none()));
         // Ticks 1, 2, 3 of the follower, and from 5 on the follower and then both.
         let after = m.control_ticks() - 5;
         assert_eq!(missing, 3 + after + (after - 1));

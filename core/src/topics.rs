@@ -85,6 +85,11 @@ pub fn acoustic_rx(id: &str) -> String {
 pub fn gateway_status(id: &str) -> String {
     of_vehicle(ALL_GATEWAY_STATUS, id)
 }
+/// Every how many control ticks a gateway puts its status (once a mission second):
+/// at the ticks `k` that are multiples of it.
+pub fn status_every(control_period_s: f64) -> u64 {
+    ((1.0 / control_period_s).round() as u64).max(1)
+}
 /// `shoal/<id>/gateway/events`: what the gateway did with each frame (rx or drop).
 pub fn gateway_events(id: &str) -> String {
     of_vehicle(ALL_GATEWAY_EVENTS, id)

@@ -16,6 +16,6 @@ pub mod receiver;
 pub use codec::{Codec, DecodeError, Message};
 pub use key::{check_modem_key, FleetKey, KeyError, LinkKey, ModemKeyError};
 pub use mac::{Due, Mac};
-pub use node::{AbortNotice, GatewayNode, Heard, HeardOutput, TxFrame};
+pub use node::{AbortNotice, GatewayNode, Heard, HeardOutput, SerialHealth, TxFrame};
 pub use queue::SendQueue;
 pub use receiver::Receiver;

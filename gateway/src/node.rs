@@ -23,7 +23,7 @@ use shoal_core::bus::airtime_s;
 use shoal_core::mission::Mission;
 use shoal_core::record::{AbortCause, DropReason, FrameKind, LinkEvent, LinkEventKind};
 use shoal_core::state::SharedState;
-use shoal_core::topics::ClockStatusMsg;
+use shoal_core::topics::{ClockStatusMsg, GatewayStatusMsg};
 
 use crate::clock::{ClockWatch, Seen};
 use crate::codec::{self, Codec, Message};
@@ -403,6 +403,43 @@ impl GatewayNode {
         self.clock.status(now)
     }
 
+    /// The gateway's status at mission time `t` (`gateway/status`, once a mission
+    /// second, [`shoal_core::topics::status_every`]), with the frames it has handed to
+    /// its link and heard from it so far, and with a serial modem its port's state (the
+    /// simulated water is always up).
+    pub fn status(
+        &self,
+        t: f64,
+        frames_in: u64,
+        frames_out: u64,
+        serial: Option<&SerialHealth>,
+    ) -> GatewayStatusMsg {
+        let mut drops: std::collections::BTreeMap<String, u64> = self
+            .drops()
+            .map(|(r, n)| (r.name().to_string(), n))
+            .collect();
+        let (up, last_error) = match serial {
+            None => (true, None),
+            Some(s) => {
+                drops.insert("serial-garbage".into(), s.garbage);
+                drops.insert("unsent".into(), s.unsent);
+                (s.up, s.last_error.clone())
+            }
+        };
+        if self.oversize > 0 {
+            drops.insert("oversize".into(), self.oversize);
+        }
+        GatewayStatusMsg {
+            t_s: t,
+            link: if up { "up" } else { "down" }.into(),
+            frames_in,
+            frames_out,
+            drops,
+            last_error,
+            clock: self.clock_status(t),
+        }
+    }
+
     /// The event of a frame heard: its sender as the link says or the frame claims, or
     /// this vehicle when that is no vehicle of the mission (the log keys links by id).
     fn event(&self, f: &Heard, kind: LinkEventKind) -> LinkEvent {
@@ -427,6 +464,17 @@ impl GatewayNode {
     pub fn drops(&self) -> impl Iterator<Item = (DropReason, u64)> + '_ {
         self.receiver.drops.iter().map(|(r, n)| (*r, *n))
     }
+}
+
+/// A serial modem's port as the gateway's driver sees it (see [`GatewayNode::status`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SerialHealth {
+    pub up: bool,
+    pub last_error: Option<String>,
+    /// Frames that could not be written (port down or write failed).
+    pub unsent: u64,
+    /// Runs of bytes between frame delimiters that did not decode, or were too long.
+    pub garbage: u64,
 }
 
 /// The `clock-skew` event of the frame event `e` that began an episode for `src`.

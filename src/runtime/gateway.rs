@@ -4,7 +4,6 @@
 //! under `--lockstep`, when the tick's inputs are in. The water is channel-sim over
 //! Zenoh (`--link sim`) or a serial modem's driver thread (`--link serial:`/`emu:`).
 
-use std::collections::BTreeMap;
 use std::time::Duration;
 
 use anyhow::anyhow;
@@ -12,9 +11,9 @@ use clap::Args;
 use shoal_core::bus::{tick_of, Batch};
 use shoal_core::record::{event_json, AbortCause, LinkEventKind};
 use shoal_core::state::SharedState;
-use shoal_core::topics::{self, AcousticMsg, GatewayStatusMsg, NavMsg, ReceivedMsg, StateMsg};
+use shoal_core::topics::{self, AcousticMsg, NavMsg, ReceivedMsg, StateMsg};
 use shoal_gateway::node::STATE_WAIT_PERIODS;
-use shoal_gateway::GatewayNode;
+use shoal_gateway::{GatewayNode, SerialHealth};
 
 use super::serial::{self, LinkDriver, LinkSpec};
 use super::{
@@ -196,7 +195,7 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
     };
 
     let ticks = m.control_ticks();
-    let status_every = ((1.0 / cp).round() as u64).max(1);
+    let status_every = topics::status_every(cp);
     let (mut frames_in, mut frames_out) = (0u64, 0u64);
     let mut k = if lockstep {
         0
@@ -377,7 +376,16 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
                 }
                 last_rx = Some((rx, ev));
                 if k.is_multiple_of(status_every) {
-                    let status = status(&node, &serial_state, t, frames_in, frames_out);
+                    let serial = serial_state.as_ref().map(|st| {
+                        let s = st.lock().unwrap();
+                        SerialHealth {
+                            up: s.up,
+                            last_error: s.last_error.clone(),
+                            unsent: s.unsent,
+                            garbage: s.garbage,
+                        }
+                    });
+                    let status = node.status(t, frames_in, frames_out, serial.as_ref());
                     bus.put(&topics::gateway_status(&id), &status).await;
                 }
                 k += 1;
@@ -395,40 +403,6 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
         async {},
     )
     .await
-}
-
-fn status(
-    node: &GatewayNode,
-    serial_state: &Option<std::sync::Arc<std::sync::Mutex<serial::LinkState>>>,
-    t: f64,
-    frames_in: u64,
-    frames_out: u64,
-) -> GatewayStatusMsg {
-    let mut drops: BTreeMap<String, u64> = node
-        .drops()
-        .map(|(r, n)| (r.name().to_string(), n))
-        .collect();
-    let (up, last_error) = match serial_state {
-        None => (true, None),
-        Some(st) => {
-            let s = st.lock().unwrap();
-            drops.insert("serial-garbage".into(), s.garbage);
-            drops.insert("unsent".into(), s.unsent);
-            (s.up, s.last_error.clone())
-        }
-    };
-    if node.oversize > 0 {
-        drops.insert("oversize".into(), node.oversize);
-    }
-    GatewayStatusMsg {
-        t_s: t,
-        link: if up { "up" } else { "down" }.into(),
-        frames_in,
-        frames_out,
-        drops,
-        last_error,
-        clock: node.clock_status(t),
-    }
 }
 
 /// Publishes the outputs of the tick in progress again (under --lockstep, when an input
@@ -476,9 +450,8 @@ offset = { x = -20.0, y = 0.0 }
     fn the_status_payload_says_what_the_frames_times_say_of_the_clocks() {
         let m = shoal_core::Mission::parse(MISSION).unwrap();
         let mut node = GatewayNode::new(&m, 1, Codec::new(None));
-        let json = |node: &GatewayNode, t: f64| {
-            serde_json::to_value(status(node, &None, t, 0, 0)).unwrap()
-        };
+        let json =
+            |node: &GatewayNode, t: f64| serde_json::to_value(node.status(t, 0, 0, None)).unwrap();
         let quiet = json(&node, 0.0);
         assert_eq!(
             quiet["clock"],

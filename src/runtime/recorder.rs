@@ -1,5 +1,5 @@
 //! `shoal up`'s recorder shell: it subscribes to the run's telemetry (navigation,
-//! formation reports, frame events) and feeds the pure `core::recorder::Recorder`, the
+//! setpoints, formation reports, gateway status, frame events) and feeds the pure `core::recorder::Recorder`, the
 //! one `shoal sim` feeds, so both write their run folder with the same code. Under
 //! `--lockstep` it is part of the barrier: it says on `topics::RECORDED` how far it has
 //! every sample, and the world never runs more than two ticks ahead of it. The record
@@ -14,7 +14,7 @@ use serde::Deserialize;
 use shoal_core::bus::{tick_of, Batch, RecordedMsg};
 use shoal_core::record::{parse_event, LinkEvent, Report, Sample};
 use shoal_core::recorder;
-use shoal_core::topics::{self, FormationMsg, NavMsg};
+use shoal_core::topics::{self, FormationMsg, GatewayStatusMsg, NavMsg, SetpointMsg};
 use std::io::Write;
 
 use anyhow::Context;
@@ -117,9 +117,11 @@ pub struct RecordOptions {
 }
 
 /// The keys a recorder subscribes to.
-const RECORDED_KEYS: [&str; 4] = [
+const RECORDED_KEYS: [&str; 6] = [
     topics::ALL_NAV,
+    topics::ALL_SETPOINT,
     topics::ALL_FORMATION,
+    topics::ALL_GATEWAY_STATUS,
     topics::CHANNEL_EVENTS,
     topics::ALL_GATEWAY_EVENTS,
 ];
@@ -147,6 +149,22 @@ impl Rec {
             match (vehicle, NavMsg::deserialize(&payload)) {
                 (Some(i), Ok(msg)) => {
                     self.core.nav(i, &msg);
+                    true
+                }
+                _ => false,
+            }
+        } else if key.ends_with("/setpoint") {
+            match (vehicle, SetpointMsg::deserialize(&payload)) {
+                (Some(i), Ok(msg)) => {
+                    self.core.setpoint(i, &msg);
+                    true
+                }
+                _ => false,
+            }
+        } else if key.ends_with("/gateway/status") {
+            match (vehicle, GatewayStatusMsg::deserialize(&payload)) {
+                (Some(i), Ok(msg)) => {
+                    self.core.gateway_status(i, &msg);
                     true
                 }
                 _ => false,

@@ -278,6 +278,7 @@ with open(sys.argv[1], "rb") as f:
             "schema_is_json": True,
             "encoding": channel.message_encoding,
             "count": 0, "e_sum": 0.0, "n_sum": 0.0, "json": True,
+            "entities": 0, "lines": 0,
         })
         if schema is not None:
             try:
@@ -293,6 +294,9 @@ with open(sys.argv[1], "rb") as f:
         if "e_m" in m:
             t["e_sum"] += m["e_m"]
             t["n_sum"] += m["n_m"]
+        for e in m.get("entities", []):
+            t["entities"] += 1
+            t["lines"] += sum(len(l["points"]) == 2 for l in e.get("lines", []))
 print(json.dumps({"complete": complete, "topics": topics}))
 "#;
     let o = Command::new(python_with_mcap())
@@ -312,8 +316,12 @@ print(json.dumps({"complete": complete, "topics": topics}))
 /// Checks run folder `dir`'s `run.mcap` against its `trace.csv` and `events.jsonl`
 /// with the independent reader: a nav message per trace row of each vehicle (and the
 /// same positions), a formation error per follower row, a link message per event, and
-/// with an origin a location fix per vehicle and second, as the scene has.
-pub fn assert_mcap_matches_run(dir: &Path, has_origin: bool) {
+/// with an origin a location fix per vehicle and second, as the scene has, and a line
+/// per directed link and second with a frame received or lost on the exchanges.
+/// A setpoint per trace row of each vehicle and a gateway status per second with
+/// `all_setpoints` (`shoal sim`, a lockstep run), at least 90 % of them otherwise (a
+/// real-time run's ticks that were filled for lack of a late message have none).
+pub fn assert_mcap_matches_run(dir: &Path, has_origin: bool, all_setpoints: bool) {
     let r = read_mcap(dir);
     assert_eq!(r["complete"], true, "{}: no summary section", dir.display());
     let topics = r["topics"].as_object().unwrap();
@@ -356,6 +364,29 @@ pub fn assert_mcap_matches_run(dir: &Path, has_origin: bool) {
             (nav["n_sum"].as_f64().unwrap() - nn).abs() < slack,
             "{id}: n_m"
         );
+        let sp = topic(&format!("/shoal/{id}/setpoint"));
+        assert_eq!(sp["schema"], "shoal.Setpoint");
+        let got = sp["count"].as_u64().unwrap();
+        if all_setpoints {
+            assert_eq!(got, *n, "{id}: setpoints against trace rows");
+        } else {
+            assert!(
+                got <= *n && 10 * got >= 9 * *n,
+                "{id}: {got} setpoints, {n} rows"
+            );
+        }
+        // The gateway's status once a second (trace rows at whole seconds).
+        let gs = topic(&format!("/shoal/{id}/gateway_status"));
+        assert_eq!(gs["schema"], "shoal.GatewayStatus");
+        let got = gs["count"].as_u64().unwrap();
+        if all_setpoints {
+            assert_eq!(got, seconds, "{id}: a gateway status per second");
+        } else {
+            assert!(
+                got <= seconds && 10 * got >= 9 * seconds,
+                "{id}: {got} statuses"
+            );
+        }
         let fe = topics.get(&format!("/shoal/{id}/formation_error"));
         if *errors > 0 {
             let fe = fe.unwrap();
@@ -387,4 +418,34 @@ pub fn assert_mcap_matches_run(dir: &Path, has_origin: bool) {
     let scene = topic("/shoal/scene");
     assert_eq!(scene["schema"], "foxglove.SceneUpdate");
     assert_eq!(scene["count"], seconds);
+    // The exchanges: an update per second with a frame received or lost between two
+    // vehicles, a line per directed link in it.
+    let mut seconds = std::collections::BTreeSet::new();
+    let mut links = std::collections::BTreeSet::new();
+    for line in events.lines() {
+        let e: serde_json::Value = serde_json::from_str(line).unwrap();
+        let (Some(src), Some(dst)) = (e["src"].as_str(), e["dst"].as_str()) else {
+            continue;
+        };
+        let frame = e["event"] == "rx" || e["event"] == "drop";
+        if frame && src != dst && rows.contains_key(src) && rows.contains_key(dst) {
+            let sec = e["t_s"].as_f64().unwrap().floor() as i64;
+            seconds.insert(sec);
+            links.insert((sec, src.to_string(), dst.to_string()));
+        }
+    }
+    assert!(!links.is_empty(), "{}: no exchange", dir.display());
+    let ex = topic("/shoal/exchanges");
+    assert_eq!(ex["schema"], "foxglove.SceneUpdate");
+    assert_eq!(
+        ex["count"],
+        seconds.len() as u64,
+        "an update per second with exchanges"
+    );
+    assert_eq!(
+        ex["entities"],
+        links.len() as u64,
+        "a line per link and second"
+    );
+    assert_eq!(ex["lines"], links.len() as u64);
 }
