@@ -1,6 +1,7 @@
 //! `shoal up`'s recorder shell: it subscribes to the run's telemetry (navigation,
-//! setpoints, formation reports, gateway status, frame events) and feeds the pure `core::recorder::Recorder`, the
-//! one `shoal sim` feeds, so both write their run folder with the same code. Under
+//! setpoints, formation reports, gateway status, frame events) and feeds the pure
+//! `core::recorder::Recorder`, the one `shoal sim` feeds, so both write their run
+//! folder with the same code. Under
 //! `--lockstep` it is part of the barrier: it says on `topics::RECORDED` how far it has
 //! every sample, and the world never runs more than two ticks ahead of it. The record
 //! streams into the run's `partial/` folder as it goes ([`Recorder::stream_into`]).
