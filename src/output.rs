@@ -319,7 +319,7 @@ pub fn write_run_files(
         .zip(&report.tracks)
         .map(|(v, points)| Track {
             id: v.id.clone(),
-            points: points.clone(),
+            points: points.into(),
             desired: Vec::new(),
         })
         .collect();

@@ -8,6 +8,7 @@
 //! needed.
 
 use shoal_core::analysis::{median_and_worst, FleetErrors};
+use std::borrow::Cow;
 use std::path::Path;
 
 use anyhow::Context;
@@ -17,9 +18,12 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 /// One vehicle's track in local metres (east, north). `desired` is the follower's desired track (its slot), empty for a leader.
-pub struct Track {
+///
+/// The points are borrowed where the caller keeps them (a fleet's tracks are tens of
+/// megabytes: a copy would be the run's peak of memory).
+pub struct Track<'a> {
     pub id: String,
-    pub points: Vec<(f64, f64)>,
+    pub points: Cow<'a, [(f64, f64)]>,
     pub desired: Vec<(f64, f64)>,
 }
 
@@ -141,11 +145,17 @@ fn plot_err<E: std::fmt::Display>(e: E) -> anyhow::Error {
 /// Points with a NaN or infinite coordinate would map to nonsense pixels; a logged run
 /// may contain them (e.g. before a fix), so they are dropped rather than trusted.
 fn finite_points(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
-    points
-        .iter()
-        .copied()
-        .filter(|(x, y)| x.is_finite() && y.is_finite())
-        .collect()
+    finite(points).into_owned()
+}
+
+/// `points` without its non-finite ones, borrowed when every one is finite.
+fn finite(points: &[(f64, f64)]) -> Cow<'_, [(f64, f64)]> {
+    let ok = |&(x, y): &(f64, f64)| x.is_finite() && y.is_finite();
+    if points.iter().all(ok) {
+        Cow::Borrowed(points)
+    } else {
+        Cow::Owned(points.iter().copied().filter(ok).collect())
+    }
 }
 
 /// Min/max of the finite values, `None` if there are none.
@@ -207,7 +217,7 @@ fn render_trajectory(title: &str, tracks: &[Track], marks: &Marks) -> anyhow::Re
         .iter()
         .map(|t| Track {
             id: t.id.clone(),
-            points: finite_points(&t.points),
+            points: finite(&t.points),
             desired: finite_points(&t.desired),
         })
         .collect();
@@ -715,7 +725,7 @@ mod tests {
         }
     }
 
-    fn tracks() -> Vec<Track> {
+    fn tracks() -> Vec<Track<'static>> {
         let leader: Vec<(f64, f64)> = (0..50)
             .map(|i| (f64::from(i) * 2.0, (f64::from(i) * 0.1).sin() * 5.0))
             .collect();
@@ -724,12 +734,12 @@ mod tests {
         vec![
             Track {
                 id: "leader-a".into(),
-                points: leader,
+                points: leader.into(),
                 desired: vec![],
             },
             Track {
                 id: "follower-b".into(),
-                points: follower,
+                points: follower.into(),
                 desired: slot,
             },
         ]
@@ -840,17 +850,17 @@ mod tests {
         let still = vec![
             Track {
                 id: "a".into(),
-                points: vec![(5.0, 5.0)],
+                points: vec![(5.0, 5.0)].into(),
                 desired: vec![(5.0, 5.0)],
             },
             Track {
                 id: "b".into(),
-                points: vec![],
+                points: vec![].into(),
                 desired: vec![],
             },
             Track {
                 id: "c".into(),
-                points: vec![(f64::NAN, 1.0), (5.0, 5.0)],
+                points: vec![(f64::NAN, 1.0), (5.0, 5.0)].into(),
                 desired: vec![],
             },
         ];
@@ -883,7 +893,10 @@ mod tests {
         let tracks: Vec<Track> = (0..n)
             .map(|i| Track {
                 id: format!("v{i}"),
-                points: (0..5000).map(|k| (k as f64, i as f64 * 10.0)).collect(),
+                points: (0..5000)
+                    .map(|k| (k as f64, i as f64 * 10.0))
+                    .collect::<Vec<_>>()
+                    .into(),
                 desired: vec![(0.0, 0.0), (1.0, 1.0)],
             })
             .collect();

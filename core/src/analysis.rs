@@ -87,13 +87,15 @@ impl FrameState {
     }
 }
 
-/// One definition of a follower's slot: its errors' sums after `settle_s`, every error
-/// then (for the max and p95), and the last one.
+/// One definition of a follower's slot: its errors' sums after `settle_s`, their max,
+/// every error then in single precision (for the p95: a 32-vehicle survey keeps 3
+/// million of them), and the last one.
 #[derive(Default)]
 struct Acc {
     sx: f64,
     sy: f64,
-    errs: Vec<f64>,
+    max: f64,
+    errs: Vec<f32>,
     last: Option<(f64, f64)>,
 }
 
@@ -102,7 +104,9 @@ impl Acc {
         if settled {
             self.sx += ex * ex;
             self.sy += ey * ey;
-            self.errs.push(ex.hypot(ey));
+            let e = ex.hypot(ey);
+            self.max = self.max.max(e);
+            self.errs.push(e as f32);
         }
         self.last = Some((ex, ey));
     }
@@ -111,19 +115,19 @@ impl Acc {
     /// the ticks at or after `settle_s`; the final one is the last tick's.
     fn metrics(mut self) -> FrameMetrics {
         let c = self.errs.len().max(1) as f64;
-        self.errs.sort_by(f64::total_cmp);
+        self.errs.sort_by(f32::total_cmp);
         let errs = &self.errs;
         let p95 = if errs.is_empty() {
             0.0
         } else {
             // Nearest-rank percentile.
-            errs[((0.95 * errs.len() as f64).ceil() as usize).clamp(1, errs.len()) - 1]
+            f64::from(errs[((0.95 * errs.len() as f64).ceil() as usize).clamp(1, errs.len()) - 1])
         };
         FrameMetrics {
             rms_ex_m: round4((self.sx / c).sqrt()),
             rms_ey_m: round4((self.sy / c).sqrt()),
             rms_error_m: round4(((self.sx + self.sy) / c).sqrt()),
-            max_error_m: round4(errs.last().copied().unwrap_or(0.0)),
+            max_error_m: round4(self.max),
             p95_error_m: round4(p95),
             final_error_m: round4(self.last.map_or(0.0, |(x, y)| x.hypot(y))),
         }
@@ -250,7 +254,10 @@ impl<'a> Analysis<'a> {
             off_end: vec![None; n],
             stale: vec![0; n],
             rejected: vec![0; n],
-            tracks: vec![Vec::new(); n],
+            // A position per control tick: reserved at once, never grown by copying.
+            tracks: (0..n)
+                .map(|_| Vec::with_capacity(mission.control_ticks() as usize + 1))
+                .collect(),
             trace,
             sink: None,
             slots: vec![None; n],
