@@ -26,12 +26,13 @@ use anyhow::{Context, Result};
 use mcap::records::MessageHeader;
 use mcap::{Compression, WriteOptions, Writer};
 use serde::Serialize;
+use serde_json::ser::Formatter;
 use shoal_core::analysis::TickSink;
 use shoal_core::geodesy::Origin;
 use shoal_core::mission::Role;
 use shoal_core::record::{record_event_json, LinkEvent, LinkEventKind, Sample};
 use shoal_core::state::Nav;
-use shoal_core::topics::{NavMsg, SetpointMsg};
+use shoal_core::topics::{ModeName, NavMsg, SetpointMsg};
 use shoal_core::{Mission, Point};
 
 /// The file's name in the run folder.
@@ -248,6 +249,119 @@ struct FormationError {
     lost: bool,
 }
 
+/// A JSON object written into a buffer field by field, byte for byte as serde_json
+/// writes the same struct (its keys are plain names; its numbers go through serde_json's
+/// own formatter). For the messages of every tick: a fleet's run writes millions.
+struct Obj<'b> {
+    buf: &'b mut Vec<u8>,
+    first: bool,
+}
+
+impl<'b> Obj<'b> {
+    fn new(buf: &'b mut Vec<u8>) -> Self {
+        buf.clear();
+        buf.push(b'{');
+        Obj { buf, first: true }
+    }
+
+    fn key(&mut self, k: &str) -> &mut Vec<u8> {
+        if !self.first {
+            self.buf.push(b',');
+        }
+        self.first = false;
+        self.buf.push(b'"');
+        self.buf.extend_from_slice(k.as_bytes());
+        self.buf.extend_from_slice(b"\":");
+        self.buf
+    }
+
+    fn f64(&mut self, k: &str, x: f64) {
+        let b = self.key(k);
+        if x.is_finite() {
+            // Writing to a Vec cannot fail.
+            let _ = serde_json::ser::CompactFormatter.write_f64(b, x);
+        } else {
+            b.extend_from_slice(b"null");
+        }
+    }
+
+    /// `null` for none, as serde writes an `Option` it does not skip.
+    fn opt_f64(&mut self, k: &str, x: Option<f64>) {
+        match x {
+            Some(x) => self.f64(k, x),
+            None => self.key(k).extend_from_slice(b"null"),
+        }
+    }
+
+    /// Nothing for none, as serde writes an `Option` it skips when none.
+    fn some_f64(&mut self, k: &str, x: Option<f64>) {
+        if let Some(x) = x {
+            self.f64(k, x);
+        }
+    }
+
+    fn bool(&mut self, k: &str, x: bool) {
+        let v: &[u8] = if x { b"true" } else { b"false" };
+        self.key(k).extend_from_slice(v);
+    }
+
+    fn mode(&mut self, k: &str, m: ModeName) {
+        let v: &[u8] = match m {
+            ModeName::Track => b"\"track\"",
+            ModeName::Hold => b"\"hold\"",
+            ModeName::Stop => b"\"stop\"",
+        };
+        self.key(k).extend_from_slice(v);
+    }
+
+    fn end(self) {
+        self.buf.push(b'}');
+    }
+}
+
+/// `m` as serde_json writes it.
+fn nav_json(buf: &mut Vec<u8>, m: &NavMsg) {
+    let mut o = Obj::new(buf);
+    o.f64("t_s", m.t_s);
+    o.f64("e_m", m.e_m);
+    o.f64("n_m", m.n_m);
+    o.f64("heading_deg", m.heading_deg);
+    o.f64("speed_mps", m.speed_mps);
+    if let Some(a) = m.autopilot {
+        o.mode("autopilot", a);
+    }
+    if m.setpoint_expired {
+        o.bool("setpoint_expired", true);
+    }
+    o.some_f64("lat_deg", m.lat_deg);
+    o.some_f64("lon_deg", m.lon_deg);
+    o.end();
+}
+
+/// `m` as serde_json writes it.
+fn setpoint_json(buf: &mut Vec<u8>, m: &SetpointMsg) {
+    let mut o = Obj::new(buf);
+    o.f64("t_s", m.t_s);
+    o.f64("heading_deg", m.heading_deg);
+    o.f64("speed_mps", m.speed_mps);
+    o.mode("mode", m.mode);
+    o.some_f64("valid_until_s", m.valid_until_s);
+    o.some_f64("hold_e_m", m.hold_e_m);
+    o.some_f64("hold_n_m", m.hold_n_m);
+    o.end();
+}
+
+/// `m` as serde_json writes it.
+fn formation_json(buf: &mut Vec<u8>, m: &FormationError) {
+    let mut o = Obj::new(buf);
+    o.f64("t_s", m.t_s);
+    o.f64("ex_m", m.ex_m);
+    o.f64("ey_m", m.ey_m);
+    o.opt_f64("estimate_age_s", m.estimate_age_s);
+    o.bool("lost", m.lost);
+    o.end();
+}
+
 /// The MCAP record of one run (see the module's description).
 pub struct McapLog<'a, W: Write + Seek> {
     w: Writer<W>,
@@ -387,6 +501,11 @@ impl<'a, W: Write + Seek> McapLog<'a, W> {
     fn put(&mut self, channel: u16, t_s: f64, v: &impl serde::Serialize) -> std::io::Result<()> {
         self.buf.clear();
         serde_json::to_writer(&mut self.buf, v)?;
+        self.put_buf(channel, t_s)
+    }
+
+    /// Writes the message in `buf`.
+    fn put_buf(&mut self, channel: u16, t_s: f64) -> std::io::Result<()> {
         self.seq = self.seq.wrapping_add(1);
         let ns = nanos(t_s);
         self.w
@@ -593,7 +712,8 @@ impl<W: Write + Seek> TickSink for McapLog<'_, W> {
                 lat_deg: full.lat_deg.map(|x| round(x, 1e8)),
                 lon_deg: full.lon_deg.map(|x| round(x, 1e8)),
             };
-            self.put(self.nav[i], t_s, &msg)?;
+            nav_json(&mut self.buf, &msg);
+            self.put_buf(self.nav[i], t_s)?;
             if let Some(sp) = &s.setpoint {
                 let r3 = |x: f64| round(x, 1e3);
                 let v = SetpointMsg {
@@ -605,7 +725,8 @@ impl<W: Write + Seek> TickSink for McapLog<'_, W> {
                     hold_e_m: sp.hold_e_m.map(r3),
                     hold_n_m: sp.hold_n_m.map(r3),
                 };
-                self.put(self.setpoint[i], t_s, &v)?;
+                setpoint_json(&mut self.buf, &v);
+                self.put_buf(self.setpoint[i], t_s)?;
             }
             if let Some(l) = &s.link {
                 let v = GatewayStatus {
@@ -626,7 +747,8 @@ impl<W: Write + Seek> TickSink for McapLog<'_, W> {
                     estimate_age_s: s.estimate_age_s.map(|a| round(a, 1e3)),
                     lost: s.lost,
                 };
-                self.put(ch, t_s, &v)?;
+                formation_json(&mut self.buf, &v);
+                self.put_buf(ch, t_s)?;
             }
         }
         if self.tick.is_multiple_of(self.per_second) {
@@ -688,5 +810,62 @@ impl<W: Write + Seek> TickSink for McapLog<'_, W> {
         }
         self.w.finish().map_err(io)?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const NUMBERS: [f64; 8] = [0.0, -0.0, 1.5, -273.125, 1e21, 1.0e-7, 123456.789, f64::NAN];
+
+    fn text(f: impl Fn(&mut Vec<u8>)) -> String {
+        let mut b = Vec::new();
+        f(&mut b);
+        String::from_utf8(b).unwrap()
+    }
+
+    #[test]
+    fn the_tick_messages_are_written_as_serde_writes_them() {
+        let modes = [ModeName::Track, ModeName::Hold, ModeName::Stop];
+        for (k, &x) in NUMBERS.iter().enumerate() {
+            let some = |on: bool| on.then_some(x * 0.5);
+            for flags in 0..16u8 {
+                let on = |bit: u8| flags & (1 << bit) != 0;
+                let nav = NavMsg {
+                    t_s: x,
+                    e_m: -x,
+                    n_m: 2.0 * x,
+                    heading_deg: x / 3.0,
+                    speed_mps: 1.25,
+                    autopilot: on(0).then_some(modes[k % 3]),
+                    setpoint_expired: on(1),
+                    lat_deg: some(on(2)),
+                    lon_deg: some(on(3)),
+                };
+                let want = serde_json::to_string(&nav).unwrap();
+                assert_eq!(text(|b| nav_json(b, &nav)), want);
+                let sp = SetpointMsg {
+                    t_s: x,
+                    heading_deg: 359.99,
+                    speed_mps: -x,
+                    mode: modes[usize::from(flags) % 3],
+                    valid_until_s: some(on(0)),
+                    hold_e_m: some(on(1)),
+                    hold_n_m: some(on(2)),
+                };
+                let want = serde_json::to_string(&sp).unwrap();
+                assert_eq!(text(|b| setpoint_json(b, &sp)), want);
+                let fe = FormationError {
+                    t_s: x,
+                    ex_m: x * 7.0,
+                    ey_m: -0.001,
+                    estimate_age_s: some(on(0)),
+                    lost: on(1),
+                };
+                let want = serde_json::to_string(&fe).unwrap();
+                assert_eq!(text(|b| formation_json(b, &fe)), want);
+            }
+        }
     }
 }

@@ -7,6 +7,7 @@
 use std::collections::BTreeMap;
 use std::io::Write;
 
+use crate::fixed::push_fixed;
 use crate::geometry::{formation_error, from_leader_frame, outside_distance, Point};
 use crate::mission::{Frame, Mission, Role, SafetyAction};
 use crate::path::{leader_path, Path};
@@ -174,6 +175,8 @@ pub struct Analysis<'a> {
     rejected: Vec<u64>,
     tracks: Vec<Vec<(f64, f64)>>,
     trace: Option<Box<dyn Write + 'a>>,
+    /// A trace row being written.
+    line: Vec<u8>,
     sink: Option<Box<dyn TickSink + 'a>>,
     /// This tick's slots in the top leader's frame, per vehicle (kept for the sink).
     slots: Vec<Option<Point>>,
@@ -259,6 +262,7 @@ impl<'a> Analysis<'a> {
                 .map(|_| Vec::with_capacity(mission.control_ticks() as usize + 1))
                 .collect(),
             trace,
+            line: Vec::with_capacity(128),
             sink: None,
             slots: vec![None; n],
         })
@@ -358,27 +362,37 @@ impl<'a> Analysis<'a> {
             self.tracks[a].push((s.pos.e, s.pos.n));
         }
         if let Some(w) = self.trace.as_mut() {
+            let b = &mut self.line;
             for (i, v) in m.vehicles.iter().enumerate() {
                 let s = &row[i];
-                write!(
-                    w,
-                    "{t:.3},{},{:.3},{:.3},{:.2},{:.3},",
-                    v.id,
-                    s.pos.e,
-                    s.pos.n,
-                    heading_2dp(s.heading),
-                    s.speed_mps
-                )?;
+                b.clear();
+                push_fixed(b, t, 3);
+                b.push(b',');
+                b.extend_from_slice(v.id.as_bytes());
+                for (x, decimals) in [
+                    (s.pos.e, 3),
+                    (s.pos.n, 3),
+                    (heading_2dp(s.heading), 2),
+                    (s.speed_mps, 3),
+                ] {
+                    b.push(b',');
+                    push_fixed(b, x, decimals);
+                }
+                b.push(b',');
                 match self.errors[i] {
                     Some((ex, ey)) => {
-                        write!(w, "{ex:.3},{ey:.3},")?;
+                        push_fixed(b, ex, 3);
+                        b.push(b',');
+                        push_fixed(b, ey, 3);
+                        b.push(b',');
                         if let Some(a) = s.estimate_age_s {
-                            write!(w, "{a:.3}")?;
+                            push_fixed(b, a, 3);
                         }
                     }
-                    _ => w.write_all(b",,")?,
+                    _ => b.extend_from_slice(b",,"),
                 }
-                w.write_all(b"\n")?;
+                b.push(b'\n');
+                w.write_all(b)?;
             }
         }
         if let Some(sink) = self.sink.as_mut() {

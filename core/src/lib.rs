@@ -4,6 +4,7 @@
 
 pub mod analysis;
 pub mod bus;
+pub mod fixed;
 pub mod geodesy;
 pub mod geometry;
 pub mod mission;
