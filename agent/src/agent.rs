@@ -160,6 +160,8 @@ pub struct Agent {
     /// first step after that, which every later step repeats.
     abort_asked: bool,
     aborted: Option<Setpoint>,
+    /// The neighbours' predictions of a step (kept: a fleet's step would allocate them).
+    preds: Vec<(usize, Point, (f64, f64))>,
 }
 
 /// Whether a received state's values are ones the codec can carry: finite, positions
@@ -233,6 +235,7 @@ impl Agent {
             rejected_states: 0,
             abort_asked: false,
             aborted: None,
+            preds: Vec::new(),
         };
         a.frame_angle = a.leader_frame(v.start.pos, v.start.heading);
         a
@@ -679,23 +682,27 @@ impl Agent {
         ) = (mode, &self.kind)
         {
             let sep = &self.separation;
-            let preds: Vec<(usize, Point, (f64, f64))> = sep
-                .heard()
-                .filter(|st| e.has(st.src as usize))
-                .filter(|st| {
-                    let age = (now - st.t_fix_s).max(0.0);
-                    st.pos.distance(nav.pos) <= NEIGHBOUR_RADIUS_M + 2.0 * st.speed_mps * age
-                })
-                .map(|st| {
-                    let j = st.src as usize;
-                    let age = (now - st.t_fix_s).max(0.0);
-                    let (slot, then, vel) = e.slot_now_and_then(j, age, &current);
-                    let (pos, vel) =
-                        closing_on_slot(st.pos, then, slot, vel, sep.closing_mps(j), age);
-                    (j, pos, vel)
-                })
-                .collect();
-            self.separation.set_predictions(preds.into_iter());
+            let mut preds = std::mem::take(&mut self.preds);
+            preds.clear();
+            preds.extend(
+                sep.heard()
+                    .filter(|st| e.has(st.src as usize))
+                    .filter(|st| {
+                        let age = (now - st.t_fix_s).max(0.0);
+                        st.pos
+                            .within(nav.pos, NEIGHBOUR_RADIUS_M + 2.0 * st.speed_mps * age)
+                    })
+                    .map(|st| {
+                        let j = st.src as usize;
+                        let age = (now - st.t_fix_s).max(0.0);
+                        let (slot, then, vel) = e.slot_now_and_then(j, age, &current);
+                        let (pos, vel) =
+                            closing_on_slot(st.pos, then, slot, vel, sep.closing_mps(j), age);
+                        (j, pos, vel)
+                    }),
+            );
+            self.separation.set_predictions(preds.iter().copied());
+            self.preds = preds;
         }
         // Clear of every vehicle it hears, then inside the fence (the fence wins).
         let (heading, speed) = match mode {

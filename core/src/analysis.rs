@@ -88,15 +88,13 @@ impl FrameState {
     }
 }
 
-/// One definition of a follower's slot: its errors' sums after `settle_s`, their max,
-/// every error then in single precision (for the p95: a 32-vehicle survey keeps 3
-/// million of them), and the last one.
+/// One definition of a follower's slot: its errors' sums after `settle_s`, every error
+/// then (for the max and p95), and the last one.
 #[derive(Default)]
 struct Acc {
     sx: f64,
     sy: f64,
-    max: f64,
-    errs: Vec<f32>,
+    errs: Vec<f64>,
     last: Option<(f64, f64)>,
 }
 
@@ -105,9 +103,7 @@ impl Acc {
         if settled {
             self.sx += ex * ex;
             self.sy += ey * ey;
-            let e = ex.hypot(ey);
-            self.max = self.max.max(e);
-            self.errs.push(e as f32);
+            self.errs.push(ex.hypot(ey));
         }
         self.last = Some((ex, ey));
     }
@@ -116,19 +112,19 @@ impl Acc {
     /// the ticks at or after `settle_s`; the final one is the last tick's.
     fn metrics(mut self) -> FrameMetrics {
         let c = self.errs.len().max(1) as f64;
-        self.errs.sort_by(f32::total_cmp);
+        self.errs.sort_by(f64::total_cmp);
         let errs = &self.errs;
         let p95 = if errs.is_empty() {
             0.0
         } else {
             // Nearest-rank percentile.
-            f64::from(errs[((0.95 * errs.len() as f64).ceil() as usize).clamp(1, errs.len()) - 1])
+            errs[((0.95 * errs.len() as f64).ceil() as usize).clamp(1, errs.len()) - 1]
         };
         FrameMetrics {
             rms_ex_m: round4((self.sx / c).sqrt()),
             rms_ey_m: round4((self.sy / c).sqrt()),
             rms_error_m: round4(((self.sx + self.sy) / c).sqrt()),
-            max_error_m: round4(self.max),
+            max_error_m: round4(errs.last().copied().unwrap_or(0.0)),
             p95_error_m: round4(p95),
             final_error_m: round4(self.last.map_or(0.0, |(x, y)| x.hypot(y))),
         }
@@ -341,6 +337,10 @@ impl<'a> Analysis<'a> {
         for a in 0..self.n {
             let pa = row[a].pos;
             for (b, sb) in row.iter().enumerate().skip(a + 1) {
+                // Only a pair that may be the closest needs its distance.
+                if self.best.is_some_and(|(bd, ..)| !pa.within(sb.pos, bd)) {
+                    continue;
+                }
                 let d = pa.distance(sb.pos);
                 if self.best.is_none_or(|(bd, ..)| d < bd) {
                     self.best = Some((d, a, b, k));

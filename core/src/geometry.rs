@@ -29,6 +29,22 @@ impl Point {
         (other.e - self.e).hypot(other.n - self.n)
     }
 
+    /// Exactly `self.distance(other) <= r`, without the hypotenuse unless the two are
+    /// within a billionth of `r` (a fleet asks this of every pair at every tick).
+    pub fn within(self, other: Point, r: f64) -> bool {
+        let (dx, dy) = (other.e - self.e, other.n - self.n);
+        let (d2, r2) = (dx * dx + dy * dy, r * r);
+        if r >= 0.0 && r.is_finite() {
+            if d2 < r2 * (1.0 - 1e-9) {
+                return true;
+            }
+            if d2 > r2 * (1.0 + 1e-9) {
+                return false;
+            }
+        }
+        self.distance(other) <= r
+    }
+
     /// The point `dist` metres from `self` along compass angle `course` (radians).
     pub fn advance(self, course: f64, dist: f64) -> Point {
         Point::new(self.e + dist * course.sin(), self.n + dist * course.cos())
@@ -136,6 +152,39 @@ pub fn formation_error(leader: Point, theta: f64, offset: (f64, f64), p: Point) 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn within_is_exactly_the_distance_compared() {
+        let mut seed = 99u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for k in 0..200_000 {
+            let scale = 10f64.powi((k % 9) - 3);
+            let a = Point::new((next() - 0.5) * scale, (next() - 0.5) * scale);
+            let b = Point::new((next() - 0.5) * scale, (next() - 0.5) * scale);
+            let d = a.distance(b);
+            // At the distance itself, a hair either side of it, and anywhere.
+            for r in [
+                d,
+                d * (1.0 + 1e-16),
+                d * (1.0 - 1e-16),
+                next() * scale,
+                -1.0,
+                0.0,
+            ] {
+                assert_eq!(a.within(b, r), d <= r, "{a:?} {b:?} {r}");
+            }
+        }
+        let o = Point::new(0.0, 0.0);
+        assert!(!o.within(Point::new(1e200, 1e200), 1e10));
+        assert!(o.within(Point::new(1e-200, 0.0), 1e-200));
+        assert!(!o.within(Point::new(f64::NAN, 0.0), 1.0));
+        assert!(o.within(Point::new(3.0, 4.0), f64::INFINITY));
+    }
 
     const EPS: f64 = 1e-9;
 
