@@ -260,8 +260,87 @@ struct Obj<'b> {
 impl<'b> Obj<'b> {
     fn new(buf: &'b mut Vec<u8>) -> Self {
         buf.clear();
+        Obj::open(buf)
+    }
+
+    /// An object inside the one being written.
+    fn open(buf: &'b mut Vec<u8>) -> Self {
         buf.push(b'{');
         Obj { buf, first: true }
+    }
+
+    fn u64(&mut self, k: &str, x: u64) {
+        // Writing to a Vec cannot fail.
+        let _ = serde_json::ser::CompactFormatter.write_u64(self.key(k), x);
+    }
+
+    fn str(&mut self, k: &str, x: &str) {
+        let _ = serde_json::to_writer(&mut *self.key(k), x);
+    }
+
+    fn obj(&mut self, k: &str, f: impl FnOnce(&mut Obj)) {
+        let mut o = Obj::open(self.key(k));
+        f(&mut o);
+        o.end();
+    }
+
+    fn list<T>(&mut self, k: &str, items: &[T], f: impl Fn(&mut Obj, &T)) {
+        let b = self.key(k);
+        b.push(b'[');
+        for (i, it) in items.iter().enumerate() {
+            if i > 0 {
+                b.push(b',');
+            }
+            let mut o = Obj::open(b);
+            f(&mut o, it);
+            o.end();
+        }
+        b.push(b']');
+    }
+
+    /// A list it skips when empty, as serde's `skip_serializing_if = "Vec::is_empty"`.
+    fn some_list<T>(&mut self, k: &str, items: &[T], f: impl Fn(&mut Obj, &T)) {
+        if !items.is_empty() {
+            self.list(k, items, f);
+        }
+    }
+
+    fn time(&mut self, k: &str, t: Time) {
+        self.obj(k, |o| {
+            o.u64("sec", t.sec);
+            o.u64("nsec", t.nsec);
+        });
+    }
+
+    fn xyz(&mut self, k: &str, (x, y, z): (f64, f64, f64)) {
+        self.obj(k, |o| {
+            o.f64("x", x);
+            o.f64("y", y);
+            o.f64("z", z);
+        });
+    }
+
+    fn color(&mut self, k: &str, c: Color) {
+        self.obj(k, |o| {
+            o.f64("r", c.r);
+            o.f64("g", c.g);
+            o.f64("b", c.b);
+            o.f64("a", c.a);
+        });
+    }
+
+    fn pose(&mut self, k: &str, p: Pose) {
+        self.obj(k, |o| {
+            let v = p.position;
+            o.xyz("position", (v.x, v.y, v.z));
+            o.obj("orientation", |o| {
+                let q = p.orientation;
+                o.f64("x", q.x);
+                o.f64("y", q.y);
+                o.f64("z", q.z);
+                o.f64("w", q.w);
+            });
+        });
     }
 
     fn key(&mut self, k: &str) -> &mut Vec<u8> {
@@ -348,6 +427,76 @@ fn setpoint_json(buf: &mut Vec<u8>, m: &SetpointMsg) {
     o.some_f64("valid_until_s", m.valid_until_s);
     o.some_f64("hold_e_m", m.hold_e_m);
     o.some_f64("hold_n_m", m.hold_n_m);
+    o.end();
+}
+
+/// `u` as serde_json writes it (a fleet's scene is the record's largest message).
+fn scene_json(buf: &mut Vec<u8>, u: &SceneUpdate) {
+    let mut o = Obj::new(buf);
+    let b = o.key("deletions");
+    b.push(b'[');
+    for (i, &d) in u.deletions.iter().enumerate() {
+        if i > 0 {
+            b.push(b',');
+        }
+        let _ = serde_json::ser::CompactFormatter.write_u8(b, d);
+    }
+    b.push(b']');
+    o.list("entities", &u.entities, |o, e| {
+        o.time("timestamp", e.timestamp);
+        o.str("frame_id", e.frame_id);
+        o.str("id", &e.id);
+        o.time("lifetime", e.lifetime);
+        o.bool("frame_locked", e.frame_locked);
+        o.some_list("arrows", &e.arrows, |o, a| {
+            o.pose("pose", a.pose);
+            o.f64("shaft_length", a.shaft_length);
+            o.f64("shaft_diameter", a.shaft_diameter);
+            o.f64("head_length", a.head_length);
+            o.f64("head_diameter", a.head_diameter);
+            o.color("color", a.color);
+        });
+        o.some_list("cubes", &e.cubes, |o, c| {
+            o.pose("pose", c.pose);
+            o.xyz("size", (c.size.x, c.size.y, c.size.z));
+            o.color("color", c.color);
+        });
+        o.some_list("texts", &e.texts, |o, t| {
+            o.pose("pose", t.pose);
+            o.bool("billboard", t.billboard);
+            o.f64("font_size", t.font_size);
+            o.bool("scale_invariant", t.scale_invariant);
+            o.color("color", t.color);
+            o.str("text", &t.text);
+        });
+        o.some_list("lines", &e.lines, |o, l| {
+            o.u64("type", u64::from(l.kind));
+            o.pose("pose", l.pose);
+            o.f64("thickness", l.thickness);
+            o.bool("scale_invariant", l.scale_invariant);
+            o.list("points", &l.points, |o, p| {
+                o.f64("x", p.x);
+                o.f64("y", p.y);
+                o.f64("z", p.z);
+            });
+            o.color("color", l.color);
+            o.list("colors", &l.colors, |o, &c| {
+                o.f64("r", c.r);
+                o.f64("g", c.g);
+                o.f64("b", c.b);
+                o.f64("a", c.a);
+            });
+            let b = o.key("indices");
+            b.push(b'[');
+            for (i, &k) in l.indices.iter().enumerate() {
+                if i > 0 {
+                    b.push(b',');
+                }
+                let _ = serde_json::ser::CompactFormatter.write_u32(b, k);
+            }
+            b.push(b']');
+        });
+    });
     o.end();
 }
 
@@ -769,7 +918,8 @@ impl<W: Write + Seek> TickSink for McapLog<'_, W> {
                 }
             }
             let scene = self.scene(t_s, row, errors, slots);
-            self.put(self.scene, t_s, &scene)?;
+            scene_json(&mut self.buf, &scene);
+            self.put_buf(self.scene, t_s)?;
             self.track_t.push(t_s);
             self.track.extend(row.iter().map(|s| s.pos));
         }
@@ -806,7 +956,8 @@ impl<W: Write + Seek> TickSink for McapLog<'_, W> {
         for links in by_second.values() {
             let update = self.exchange_update(links.values().copied());
             let t = links.values().map(|e| e.t_s).fold(0.0, f64::max);
-            self.put(self.exchanges, (t * 1e6).round() / 1e6, &update)?;
+            scene_json(&mut self.buf, &update);
+            self.put_buf(self.exchanges, (t * 1e6).round() / 1e6)?;
         }
         self.w.finish().map_err(io)?;
         Ok(())
@@ -823,6 +974,85 @@ mod tests {
         let mut b = Vec::new();
         f(&mut b);
         String::from_utf8(b).unwrap()
+    }
+
+    #[test]
+    fn a_scene_is_written_as_serde_writes_it() {
+        let pose = |x: f64| Pose {
+            position: Vector3 { x, y: -x, z: 0.5 },
+            orientation: yaw(x),
+        };
+        let c = color(0.1, 0.2, 0.3, 1.0);
+        let entity = |id: &str| Entity {
+            timestamp: stamp(12.3456),
+            frame_id: SCENE_FRAME,
+            id: id.into(),
+            lifetime: Time { sec: 5, nsec: 0 },
+            frame_locked: id.len() % 2 == 0,
+            arrows: Vec::new(),
+            cubes: Vec::new(),
+            texts: Vec::new(),
+            lines: Vec::new(),
+        };
+        let mut full = entity("a \"quoted\" \\ name\n");
+        full.arrows.push(Arrow {
+            pose: pose(1.5),
+            shaft_length: 4.0,
+            shaft_diameter: 1.0,
+            head_length: 2.0,
+            head_diameter: f64::NAN,
+            color: c,
+        });
+        full.cubes.push(Cube {
+            pose: pose(-2.25),
+            size: Vector3 {
+                x: 2.0,
+                y: 2.0,
+                z: 2.0,
+            },
+            color: c,
+        });
+        for text in ["auv2 1.2 m", "é ✓"] {
+            full.texts.push(Text {
+                pose: pose(0.0),
+                billboard: true,
+                font_size: 14.0,
+                scale_invariant: false,
+                color: c,
+                text: text.into(),
+            });
+        }
+        for n in [0usize, 2] {
+            full.lines.push(Line {
+                kind: 2,
+                pose: pose(3.0),
+                thickness: 2.0,
+                scale_invariant: true,
+                points: (0..n)
+                    .map(|k| Point3 {
+                        x: k as f64,
+                        y: 1e21,
+                        z: -0.0,
+                    })
+                    .collect(),
+                color: c,
+                colors: vec![c; n],
+                indices: (0..n as u32).collect(),
+            });
+        }
+        for u in [
+            SceneUpdate {
+                deletions: Vec::new(),
+                entities: Vec::new(),
+            },
+            SceneUpdate {
+                deletions: vec![0, 7],
+                entities: vec![entity("auv1"), full, entity("x")],
+            },
+        ] {
+            let want = serde_json::to_string(&u).unwrap();
+            assert_eq!(text(|b| scene_json(b, &u)), want);
+        }
     }
 
     #[test]
