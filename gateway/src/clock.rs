@@ -63,16 +63,24 @@ impl Source {
     }
 
     fn suspect(&self) -> bool {
-        let d = self.drops();
-        d >= MIN_DROPS && 2 * d > self.recent.len()
+        suspect(self.drops(), self.recent.len())
     }
+}
 
-    fn newest_apart(&self) -> Option<(f64, DropReason)> {
-        self.recent.iter().rev().find_map(|(_, s)| match *s {
-            Seen::Apart { offset_s, reason } => Some((offset_s, reason)),
-            Seen::Fine => None,
-        })
-    }
+/// Whether a source with `drops` of its `frames` in the window dropped for their time
+/// is suspect.
+fn suspect(drops: usize, frames: usize) -> bool {
+    drops >= MIN_DROPS && 2 * drops > frames
+}
+
+/// The offset and reason of the newest frame of `frames` dropped for its time.
+fn newest_apart<'a>(
+    frames: impl DoubleEndedIterator<Item = &'a (f64, Seen)>,
+) -> Option<(f64, DropReason)> {
+    frames.rev().find_map(|(_, s)| match *s {
+        Seen::Apart { offset_s, reason } => Some((offset_s, reason)),
+        Seen::Fine => None,
+    })
 }
 
 #[derive(Debug, Clone)]
@@ -133,32 +141,28 @@ impl ClockWatch {
         };
         let mut hints = Vec::new();
         for (i, s) in self.sources.iter().enumerate() {
-            let mut w = Source {
-                recent: s
-                    .recent
-                    .iter()
-                    .filter(|(t, _)| *t > from)
-                    .copied()
-                    .collect(),
-                episode: false,
-            };
-            let Some((offset_s, reason)) = w.newest_apart() else {
+            // The source's frames within the window (counted where they lie: this is
+            // asked of every source of every vehicle every second).
+            let window = s.recent.iter().filter(|(t, _)| *t > from);
+            let Some((offset_s, reason)) = newest_apart(window.clone()) else {
                 continue;
             };
-            let suspect = w.suspect();
-            w.episode = suspect;
+            let (frames, drops) = window.fold((0, 0), |(n, d), (_, seen)| {
+                (n + 1, d + usize::from(matches!(seen, Seen::Apart { .. })))
+            });
+            let suspect = suspect(drops, frames);
             let id = &self.ids[i];
             if suspect {
                 hints.push(self.hint(id, offset_s, reason));
             }
             out.suspect |= suspect;
-            out.time_drops += w.drops() as u64;
+            out.time_drops += drops as u64;
             out.sources.insert(
                 id.clone(),
                 ClockSourceMsg {
                     suspect,
-                    frames: w.recent.len() as u64,
-                    time_drops: w.drops() as u64,
+                    frames: frames as u64,
+                    time_drops: drops as u64,
                     offset_s: (offset_s * 1e3).round() / 1e3,
                     reason: reason.name().to_string(),
                 },
