@@ -988,7 +988,7 @@ mod tests {
             frame_id: SCENE_FRAME,
             id: id.into(),
             lifetime: Time { sec: 5, nsec: 0 },
-            frame_locked: id.len() % 2 == 0,
+            frame_locked: id.len().is_multiple_of(2),
             arrows: Vec::new(),
             cubes: Vec::new(),
             texts: Vec::new(),

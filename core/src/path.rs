@@ -842,7 +842,7 @@ mod tests {
                     "{rho}: {q:?} {prev:?}"
                 );
                 assert!(q.curvature <= 1e-12 && q.curvature >= -1.0 / 60.0 - 1e-12);
-                assert_eq!(p.course_and_speed(q_s(k)).0, q.course);
+                assert_eq!(p.course_and_speed(k as f64 * 0.25).0, q.course);
                 peak = peak.max(-q.curvature);
                 prev = q;
                 k += 1;
@@ -860,10 +860,6 @@ mod tests {
             assert!(p.at(start + 0.5 * rho * 60.0).curvature < 0.0);
             assert!(p.at(start - 0.5).curvature == 0.0);
         }
-    }
-
-    fn q_s(k: usize) -> f64 {
-        k as f64 * 0.25
     }
 
     #[test]

@@ -18,18 +18,15 @@ use crate::record::{sort_events, LinkEvent, RunLog, Sample};
 use crate::topics::{FormationMsg, GatewayStatusMsg, NavMsg, SetpointMsg};
 
 /// What a recorder has of one vehicle at one tick: the sample as far as it came (its
-/// navigation, its agent's setpoint, and the follower's report in `estimate_age_s`,
-/// `lost`, `nav_stale` and `rejected_states`), and which of the three did. One per vehicle and tick not yet
-/// handed on ([`Recorder::drain_complete`]); a `shoal up` run keeps them all until
-/// [`Recorder::into_log`], so it is kept small.
+/// navigation, its agent's setpoint and its gateway's status, each there once it came,
+/// and the follower's report in `estimate_age_s`, `lost`, `nav_stale` and
+/// `rejected_states`), and whether the navigation and the report did. One per vehicle
+/// and tick not yet handed on ([`Recorder::drain_complete`]); a `shoal up` run keeps
+/// them all until [`Recorder::into_log`], so it is kept small.
 #[derive(Debug, Clone, Copy)]
 struct Slot {
     s: Sample,
     has_nav: bool,
-    /// The agent's setpoint of this tick arrived.
-    has_setpoint: bool,
-    /// The gateway's status of this tick arrived (due once a mission second).
-    has_link: bool,
     /// The follower's formation report of this tick arrived.
     reported: bool,
 }
@@ -49,8 +46,6 @@ const EMPTY: Slot = Slot {
         link: None,
     },
     has_nav: false,
-    has_setpoint: false,
-    has_link: false,
     reported: false,
 };
 
@@ -154,9 +149,8 @@ impl Recorder {
     /// the vehicle on when the mission ends, is not that tick's).
     pub fn setpoint(&mut self, i: usize, msg: &SetpointMsg) {
         if let Some(slot) = self.slot(msg.t_s, i) {
-            if !slot.has_setpoint {
+            if slot.s.setpoint.is_none() {
                 slot.s.setpoint = Some(*msg);
-                slot.has_setpoint = true;
             }
         }
         self.advance();
@@ -165,9 +159,8 @@ impl Recorder {
     /// Vehicle `i`'s gateway status (the first for its tick).
     pub fn gateway_status(&mut self, i: usize, msg: &GatewayStatusMsg) {
         if let Some(slot) = self.slot(msg.t_s, i) {
-            if !slot.has_link {
+            if slot.s.link.is_none() {
                 slot.s.link = Some(msg.into());
-                slot.has_link = true;
             }
         }
         self.advance();
@@ -215,9 +208,10 @@ impl Recorder {
             let done = (0..self.n).all(|i| {
                 let s = &self.slots[from + i];
                 s.has_nav
-                    && s.has_setpoint
+                    && s.s.setpoint.is_some()
                     && (!self.reports[i] || s.reported)
-                    && (!status_due || s.has_link)
+                    // The gateway's status is due once a mission second.
+                    && (!status_due || s.s.link.is_some())
             });
             if !done {
                 break;
