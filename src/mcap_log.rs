@@ -312,21 +312,38 @@ impl<'b> Obj<'b> {
         });
     }
 
-    fn xyz(&mut self, k: &str, (x, y, z): (f64, f64, f64)) {
-        self.obj(k, |o| {
-            o.f64("x", x);
-            o.f64("y", y);
-            o.f64("z", z);
-        });
+    fn xyz(&mut self, k: &str, p: (f64, f64, f64)) {
+        self.obj(k, |o| o.xyz_fields(p));
+    }
+
+    fn xyz_fields(&mut self, (x, y, z): (f64, f64, f64)) {
+        self.f64("x", x);
+        self.f64("y", y);
+        self.f64("z", z);
     }
 
     fn color(&mut self, k: &str, c: Color) {
-        self.obj(k, |o| {
-            o.f64("r", c.r);
-            o.f64("g", c.g);
-            o.f64("b", c.b);
-            o.f64("a", c.a);
-        });
+        self.obj(k, |o| o.color_fields(c));
+    }
+
+    fn color_fields(&mut self, c: Color) {
+        self.f64("r", c.r);
+        self.f64("g", c.g);
+        self.f64("b", c.b);
+        self.f64("a", c.a);
+    }
+
+    /// A list of integers.
+    fn ints(&mut self, k: &str, items: impl Iterator<Item = u64>) {
+        let b = self.key(k);
+        b.push(b'[');
+        for (i, x) in items.enumerate() {
+            if i > 0 {
+                b.push(b',');
+            }
+            let _ = serde_json::ser::CompactFormatter.write_u64(b, x);
+        }
+        b.push(b']');
     }
 
     fn pose(&mut self, k: &str, p: Pose) {
@@ -433,15 +450,7 @@ fn setpoint_json(buf: &mut Vec<u8>, m: &SetpointMsg) {
 /// `u` as serde_json writes it (a fleet's scene is the record's largest message).
 fn scene_json(buf: &mut Vec<u8>, u: &SceneUpdate) {
     let mut o = Obj::new(buf);
-    let b = o.key("deletions");
-    b.push(b'[');
-    for (i, &d) in u.deletions.iter().enumerate() {
-        if i > 0 {
-            b.push(b',');
-        }
-        let _ = serde_json::ser::CompactFormatter.write_u8(b, d);
-    }
-    b.push(b']');
+    o.ints("deletions", u.deletions.iter().map(|&d| u64::from(d)));
     o.list("entities", &u.entities, |o, e| {
         o.time("timestamp", e.timestamp);
         o.str("frame_id", e.frame_id);
@@ -474,27 +483,10 @@ fn scene_json(buf: &mut Vec<u8>, u: &SceneUpdate) {
             o.pose("pose", l.pose);
             o.f64("thickness", l.thickness);
             o.bool("scale_invariant", l.scale_invariant);
-            o.list("points", &l.points, |o, p| {
-                o.f64("x", p.x);
-                o.f64("y", p.y);
-                o.f64("z", p.z);
-            });
+            o.list("points", &l.points, |o, p| o.xyz_fields((p.x, p.y, p.z)));
             o.color("color", l.color);
-            o.list("colors", &l.colors, |o, &c| {
-                o.f64("r", c.r);
-                o.f64("g", c.g);
-                o.f64("b", c.b);
-                o.f64("a", c.a);
-            });
-            let b = o.key("indices");
-            b.push(b'[');
-            for (i, &k) in l.indices.iter().enumerate() {
-                if i > 0 {
-                    b.push(b',');
-                }
-                let _ = serde_json::ser::CompactFormatter.write_u32(b, k);
-            }
-            b.push(b']');
+            o.list("colors", &l.colors, |o, &c| o.color_fields(c));
+            o.ints("indices", l.indices.iter().map(|&k| u64::from(k)));
         });
     });
     o.end();
