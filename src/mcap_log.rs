@@ -229,7 +229,7 @@ fn color(r: f64, g: f64, b: f64, a: f64) -> Color {
     Color { r, g, b, a }
 }
 
-/// A `/shoal/<id>/formation_error` message.
+/// A `/shoal/<id>/gateway_status` message.
 #[derive(serde::Serialize)]
 struct GatewayStatus {
     t_s: f64,
@@ -240,6 +240,7 @@ struct GatewayStatus {
     clock_suspect: bool,
 }
 
+/// A `/shoal/<id>/formation_error` message.
 #[derive(serde::Serialize)]
 struct FormationError {
     t_s: f64,

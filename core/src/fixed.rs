@@ -1,10 +1,10 @@
 //! Decimal text of a float to a fixed number of decimals, as `format!("{x:.N}")` writes it,
 //! for the trace's millions of numbers.
 //!
-//! The standard formatter finds the exact decimal expansion of every number; most are
-//! nowhere near a rounding tie, and for those the scaled product rounded to an integer
-//! gives the same digits at a tenth of the cost. Near a tie, for large numbers and for
-//! non-finite ones, the standard formatter writes them.
+//! The standard formatter finds the exact decimal expansion of every number; the scaled
+//! product rounded to an integer gives the same digits at a tenth of the cost, but for
+//! an exact tie (which it leaves to the standard formatter's rounding), for large
+//! numbers and for non-finite ones.
 
 use std::io::Write;
 
@@ -15,12 +15,13 @@ const POW10: [u64; 4] = [1, 10, 100, 1000];
 pub fn push_fixed(out: &mut Vec<u8>, x: f64, decimals: usize) {
     if let Some(&p) = POW10.get(decimals) {
         let scaled = x.abs() * p as f64;
-        // Below 2^32 the product is within 2^-21 of the exact one, so away from a tie
-        // (by 10^-6) both round to the same integer.
-        if scaled < 4_294_967_296.0 {
+        // Below 2^52 every tie k + 1/2 is a double, and rounding to the nearest double
+        // keeps order: the product lands on the same side of a tie as the exact one, or
+        // on the tie itself.
+        if scaled < 4_503_599_627_370_496.0 {
             let floor = scaled.floor();
             let frac = scaled - floor;
-            if (frac - 0.5).abs() > 1e-6 {
+            if frac != 0.5 {
                 let q = floor as u64 + u64::from(frac > 0.5);
                 if x.is_sign_negative() {
                     out.push(b'-');
@@ -45,6 +46,7 @@ pub fn push_fixed(out: &mut Vec<u8>, x: f64, decimals: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     fn fixed(x: f64, d: usize) -> String {
         let mut v = Vec::new();
@@ -52,9 +54,15 @@ mod tests {
         String::from_utf8(v).unwrap()
     }
 
+    fn agrees(x: f64) {
+        for d in 0..5 {
+            assert_eq!(fixed(x, d), format!("{x:.d$}"), "{x:e} to {d} decimals");
+        }
+    }
+
     #[test]
-    fn writes_what_the_standard_formatter_writes() {
-        let mut special = vec![
+    fn writes_what_the_standard_formatter_writes_at_ties_and_edges() {
+        for x in [
             0.0,
             -0.0,
             0.0005,
@@ -70,6 +78,8 @@ mod tests {
             999.9995,
             4_294_967.295_5,
             4_294_967_296.0,
+            4_503_599_627_370_495.5,
+            4_503_599_627_370_496.0,
             1e300,
             -1e300,
             f64::MIN_POSITIVE,
@@ -78,29 +88,29 @@ mod tests {
             f64::INFINITY,
             f64::NEG_INFINITY,
             f64::MAX,
-        ];
-        // Ties and near-ties at every scale, and a spread of ordinary numbers.
+        ] {
+            agrees(x);
+        }
+        // Ties and near-ties at every scale.
         for k in -3000i64..3000 {
             let t = k as f64 / 2000.0;
-            special.extend([t, t + 1e-12, t - 1e-12, t * 1234.5, t * 1e6 + 0.0005]);
-        }
-        let mut seed = 12345u64;
-        for n in 0..50_000 {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            let u = (seed >> 11) as f64 / (1u64 << 53) as f64;
-            let e = ((seed >> 3) % 14) as i32 - 4;
-            special.push((u - 0.5) * 10f64.powi(e));
-            if n % 50 == 0 {
-                // Any bits at all: most are huge or tiny (the slow formatter's own case).
-                special.push(f64::from_bits(seed));
+            for x in [t, t + 1e-12, t - 1e-12, t * 1234.5, t * 1e6 + 0.0005] {
+                agrees(x);
             }
         }
-        for &x in &special {
-            for d in 0..5 {
-                assert_eq!(fixed(x, d), format!("{x:.d$}"), "{x:e} to {d} decimals");
-            }
+    }
+
+    proptest! {
+        #[test]
+        fn writes_what_the_standard_formatter_writes(
+            m in -0.5f64..0.5,
+            e in -4i32..10,
+            bits in any::<u64>(),
+        ) {
+            // Ordinary numbers at every scale the trace has, and any bits at all
+            // (mostly huge or tiny: the standard formatter's own case).
+            agrees(m * 10f64.powi(e));
+            agrees(f64::from_bits(bits));
         }
     }
 }

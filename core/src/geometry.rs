@@ -153,32 +153,26 @@ pub fn formation_error(leader: Point, theta: f64, offset: (f64, f64), p: Point) 
 mod tests {
     use super::*;
 
-    #[test]
-    fn within_is_exactly_the_distance_compared() {
-        let mut seed = 99u64;
-        let mut next = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64
-        };
-        for k in 0..200_000 {
-            let scale = 10f64.powi((k % 9) - 3);
-            let a = Point::new((next() - 0.5) * scale, (next() - 0.5) * scale);
-            let b = Point::new((next() - 0.5) * scale, (next() - 0.5) * scale);
+    proptest::proptest! {
+        #[test]
+        fn within_is_exactly_the_distance_compared(
+            scale_exp in -3i32..6,
+            c in proptest::array::uniform4(-0.5f64..0.5),
+            any_r in 0.0f64..1.0,
+        ) {
+            let scale = 10f64.powi(scale_exp);
+            let a = Point::new(c[0] * scale, c[1] * scale);
+            let b = Point::new(c[2] * scale, c[3] * scale);
             let d = a.distance(b);
             // At the distance itself, a hair either side of it, and anywhere.
-            for r in [
-                d,
-                d * (1.0 + 1e-16),
-                d * (1.0 - 1e-16),
-                next() * scale,
-                -1.0,
-                0.0,
-            ] {
-                assert_eq!(a.within(b, r), d <= r, "{a:?} {b:?} {r}");
+            for r in [d, d * (1.0 + 1e-16), d * (1.0 - 1e-16), any_r * scale, -1.0, 0.0] {
+                proptest::prop_assert_eq!(a.within(b, r), d <= r, "{:?} {:?} {}", a, b, r);
             }
         }
+    }
+
+    #[test]
+    fn within_handles_huge_tiny_and_non_finite() {
         let o = Point::new(0.0, 0.0);
         assert!(!o.within(Point::new(1e200, 1e200), 1e10));
         assert!(o.within(Point::new(1e-200, 0.0), 1e-200));
