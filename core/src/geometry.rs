@@ -45,9 +45,62 @@ impl Point {
         self.distance(other) <= r
     }
 
+    /// The key of the first of `points` nearest to `self`: exactly the one comparing
+    /// their [`Point::distance`]s picks (the first of the smallest), without a
+    /// hypotenuse unless the nearest two are within a billionth of each other (or the
+    /// distances are tiny, huge or not finite). `None` when there are none, or when no
+    /// distance is a number.
+    pub fn nearest<K: Copy>(self, points: impl Iterator<Item = (K, Point)> + Clone) -> Option<K> {
+        // The smallest squared distance and its key, and the smallest of the others.
+        let mut best: Option<(f64, K)> = None;
+        let mut second = f64::INFINITY;
+        for (k, q) in points.clone() {
+            let (dx, dy) = (q.e - self.e, q.n - self.n);
+            let d2 = dx * dx + dy * dy;
+            match best {
+                Some((b, _)) if !(d2 < b) => second = second.min(d2),
+                _ => {
+                    if let Some((b, _)) = best {
+                        second = second.min(b);
+                    }
+                    best = Some((d2, k));
+                }
+            }
+        }
+        let (b, k) = best?;
+        // Squares within a few units of the last place of the exact ones, a hypotenuse
+        // within one: a billionth apart, the two orders agree.
+        if b > 1e-200 && b < 1e200 && second > b * (1.0 + 1e-9) {
+            return Some(k);
+        }
+        let mut best = (f64::INFINITY, None);
+        for (k, q) in points {
+            let d = self.distance(q);
+            if d < best.0 {
+                best = (d, Some(k));
+            }
+        }
+        best.1
+    }
+
     /// The point `dist` metres from `self` along compass angle `course` (radians).
     pub fn advance(self, course: f64, dist: f64) -> Point {
         Point::new(self.e + dist * course.sin(), self.n + dist * course.cos())
+    }
+}
+
+/// Exactly `a.rem_euclid(TAU)`, without its floating remainder for an angle within a
+/// turn of `[0, TAU)` (most of them): there `a`, `a + TAU` or `a - TAU` is the remainder,
+/// the last exactly (Sterbenz).
+fn rem_tau(a: f64) -> f64 {
+    if (0.0..TAU).contains(&a) {
+        a
+    } else if a > -TAU && a < 0.0 {
+        a + TAU
+    } else if (TAU..2.0 * TAU).contains(&a) {
+        a - TAU
+    } else {
+        a.rem_euclid(TAU)
     }
 }
 
@@ -89,7 +142,7 @@ pub fn outside_distance(poly: &[Point], p: Point) -> f64 {
 }
 
 pub fn wrap_pi(a: f64) -> f64 {
-    let w = a.rem_euclid(TAU);
+    let w = rem_tau(a);
     if w > PI {
         w - TAU
     } else {
@@ -99,7 +152,7 @@ pub fn wrap_pi(a: f64) -> f64 {
 
 /// Wraps an angle to [0, 2 pi).
 pub fn wrap_2pi(a: f64) -> f64 {
-    let w = a.rem_euclid(TAU);
+    let w = rem_tau(a);
     // rem_euclid can return TAU itself for tiny negative inputs.
     if w >= TAU {
         0.0
@@ -169,6 +222,91 @@ mod tests {
                 proptest::prop_assert_eq!(a.within(b, r), d <= r, "{:?} {:?} {}", a, b, r);
             }
         }
+    }
+
+    /// The first of the smallest distances, as a loop over hypotenuses finds it.
+    fn nearest_by_hypot(p: Point, pts: &[Point]) -> Option<usize> {
+        let mut best = (f64::INFINITY, None);
+        for (i, q) in pts.iter().enumerate() {
+            let d = p.distance(*q);
+            if d < best.0 {
+                best = (d, Some(i));
+            }
+        }
+        best.1
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn nearest_is_exactly_the_first_of_the_smallest_distances(
+            scale_exp in -3i32..6,
+            p in proptest::array::uniform2(-0.5f64..0.5),
+            pts in proptest::collection::vec(proptest::array::uniform2(-0.5f64..0.5), 0..40),
+            // Copies of earlier points and points at nearly their distance: ties and
+            // near-ties, where the squares could order them otherwise.
+            copies in proptest::collection::vec((0usize..40, 0usize..4), 0..8),
+        ) {
+            let scale = 10f64.powi(scale_exp);
+            let p = Point::new(p[0] * scale, p[1] * scale);
+            let mut pts: Vec<Point> =
+                pts.iter().map(|c| Point::new(c[0] * scale, c[1] * scale)).collect();
+            for (i, how) in copies {
+                if let Some(&q) = pts.get(i) {
+                    let f = [1.0, 1.0 - f64::EPSILON / 2.0, 1.0 + f64::EPSILON, 1.0 - 1e-13][how];
+                    pts.push(Point::new(p.e + (q.e - p.e) * f, p.n + (q.n - p.n) * f));
+                }
+            }
+            let got = p.nearest(pts.iter().copied().enumerate());
+            proptest::prop_assert_eq!(got, nearest_by_hypot(p, &pts), "{:?} {:?}", p, pts);
+        }
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn rem_tau_is_exactly_rem_euclid(turns in -4.0f64..4.0, bits in proptest::num::f64::ANY) {
+            for a in [turns * TAU, bits] {
+                proptest::prop_assert_eq!(rem_tau(a).to_bits(), a.rem_euclid(TAU).to_bits(), "{}", a);
+            }
+        }
+    }
+
+    #[test]
+    fn rem_tau_at_the_edges_of_its_shortcuts() {
+        let up = |x: f64| f64::from_bits(x.to_bits() + 1);
+        let down = |x: f64| f64::from_bits(x.to_bits() - 1);
+        let mut edges = vec![
+            0.0,
+            -0.0,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            -1e-300,
+        ];
+        for t in [TAU, -TAU, 2.0 * TAU, -2.0 * TAU] {
+            edges.extend([t, up(t), down(t)]);
+        }
+        for a in edges {
+            assert_eq!(rem_tau(a).to_bits(), a.rem_euclid(TAU).to_bits(), "{a}");
+        }
+    }
+
+    #[test]
+    fn nearest_handles_ties_tiny_huge_and_non_finite() {
+        let o = Point::new(0.0, 0.0);
+        let near = |pts: &[Point]| o.nearest(pts.iter().copied().enumerate());
+        assert_eq!(near(&[]), None);
+        // An exact tie goes to the first; a point on top of `o` wins.
+        assert_eq!(near(&[Point::new(3.0, 4.0), Point::new(4.0, 3.0)]), Some(0));
+        assert_eq!(near(&[Point::new(1.0, 0.0), o]), Some(1));
+        for pts in [
+            [Point::new(2e-200, 0.0), Point::new(1e-200, 0.0)],
+            [Point::new(2e200, 0.0), Point::new(1e200, 1e200)],
+            [Point::new(f64::NAN, 0.0), Point::new(5.0, 5.0)],
+            [Point::new(f64::INFINITY, 0.0), Point::new(5.0, 5.0)],
+        ] {
+            assert_eq!(near(&pts), nearest_by_hypot(o, &pts), "{pts:?}");
+        }
+        assert_eq!(near(&[Point::new(f64::NAN, 0.0)]), None);
     }
 
     #[test]

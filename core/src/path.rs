@@ -486,11 +486,9 @@ impl Path {
                 let du = u - i as f64 * KNOT_M;
                 let heading = |u: f64| course + side * kappa * smooth_profile(ramp, hold, u).1;
                 let (share, turned) = smooth_profile(ramp, hold, u);
+                let here = course + side * kappa * turned;
                 PathPoint {
-                    pos: tb[i].advance(
-                        heading(u - 0.5 * du),
-                        chord(du, heading(u) - heading(u - du)),
-                    ),
+                    pos: tb[i].advance(heading(u - 0.5 * du), chord(du, here - heading(u - du))),
                     course: wrap_2pi(course + side * kappa * turned),
                     curvature: side * kappa * share,
                 }
@@ -537,19 +535,14 @@ impl Path {
                         ((u1 / KNOT_M).ceil() as usize).min(last),
                     );
                     let stride = ((i1 - i0) / 32).max(1);
-                    let mut best = (f64::INFINITY, i0);
-                    let mut i = i0;
-                    loop {
-                        let d = tb[i].distance(p);
-                        if d < best.0 {
-                            best = (d, i);
-                        }
-                        if i == i1 {
-                            break;
-                        }
-                        i = (i + stride).min(i1);
-                    }
-                    let mut u = (best.1 as f64 * KNOT_M).clamp(u0, u1);
+                    let mut next = Some(i0);
+                    let knots = std::iter::from_fn(move || {
+                        let i = next?;
+                        next = (i != i1).then(|| (i + stride).min(i1));
+                        Some((i, tb[i]))
+                    });
+                    let nearest = p.nearest(knots).unwrap_or(i0);
+                    let mut u = (nearest as f64 * KNOT_M).clamp(u0, u1);
                     for _ in 0..6 {
                         let q = self.at(pc.s0 + u);
                         let (sn, cs) = q.course.sin_cos();
