@@ -78,6 +78,9 @@ enum Model {
         /// The largest speed correction of its guidance (m/s): how fast it closes on
         /// its slot.
         closing_mps: f64,
+        /// Twice the offset's length (m): the farthest its frame's turning moves its
+        /// slot.
+        swing_m: f64,
     },
 }
 
@@ -199,6 +202,7 @@ impl Separation {
                     offset: f.offset,
                     predictor: f.predictor,
                     closing_mps: largest_correction(&f.guidance),
+                    swing_m: 2.0 * f.offset.0.hypot(f.offset.1),
                 },
             })
             .collect();
@@ -299,6 +303,7 @@ impl Separation {
                 offset,
                 predictor,
                 closing_mps,
+                ..
             }) => {
                 let (Some(then), Some(at_now)) = (
                     self.leader_at(leader, predictor, s.t_fix_s, now, me),
@@ -397,7 +402,9 @@ impl Separation {
     /// Without predicting it: a speed (m/s) that the vehicle at `own` may move at
     /// without any closing limit from the sender of `s` binding, whatever the model's
     /// prediction of it at `now` turns out to be. `None` for a neighbour predicted by
-    /// the mission estimator (no bound on it is known here).
+    /// the mission estimator (no bound on it is known here). When that speed is
+    /// clearly `skip_below` or more, `skip_below` itself (a bound the caller takes as
+    /// it would the speed, without the hypotenuse to its sender).
     ///
     /// The model's prediction of a follower is its slot closed on at `closing_mps`: it
     /// is at most `(v + closing_mps) * age + 2 |offset|` from where it was heard, `v`
@@ -408,7 +415,14 @@ impl Separation {
     /// or the segment back to where it was heard) is therefore at least `d` (below)
     /// away, and a limit binds at a velocity no faster than its closing allowance less
     /// the neighbour's speed.
-    fn free_speed(&self, s: &SharedState, now: f64, own: Point, own_speed: f64) -> Option<f64> {
+    fn free_speed(
+        &self,
+        s: &SharedState,
+        now: f64,
+        own: Point,
+        own_speed: f64,
+        skip_below: f64,
+    ) -> Option<f64> {
         if self.predictions[s.src as usize].is_some() {
             return None;
         }
@@ -416,8 +430,8 @@ impl Separation {
         let (speed_ub, reach) = match self.models.get(s.src as usize) {
             Some(&Model::Follower {
                 leader,
-                offset,
                 closing_mps,
+                swing_m,
                 ..
             }) => {
                 let leader_speed = if leader == self.me as usize {
@@ -426,13 +440,22 @@ impl Separation {
                     self.fresh(leader, now).map_or(0.0, |k| k.speed_mps)
                 };
                 let v = leader_speed.max(s.speed_mps) + closing_mps;
-                (v, v * elapsed + 2.0 * offset.0.hypot(offset.1))
+                (v, v * elapsed + swing_m)
             }
             _ => (s.speed_mps, s.speed_mps * elapsed),
         };
-        let d = own.distance(s.pos) - reach - 1e-3;
         let (margin, band) = self.margin_and_band(s, (now - s.t_fix_s).max(0.0));
-        let allowed = (self.push_mps * (d - margin) / band).max(-self.push_mps);
+        let push = self.push_mps;
+        // The free speed below is `skip_below` at distance `clear`; a millionth beyond
+        // it, past any rounding of the sum, it is more.
+        if push > 0.0 && skip_below.is_finite() {
+            let clear = reach + 1e-3 + margin + band * (skip_below + speed_ub) / push;
+            if clear.is_finite() && !own.within(s.pos, clear * (1.0 + 1e-6)) {
+                return Some(skip_below);
+            }
+        }
+        let d = own.distance(s.pos) - reach - 1e-3;
+        let allowed = (push * (d - margin) / band).max(-push);
         Some(allowed - speed_ub)
     }
 
@@ -498,7 +521,7 @@ impl Separation {
         let mut skipped = f64::INFINITY;
         let own_speed = nav.speed_mps;
         for s in self.fresh_states(now) {
-            if let Some(free) = self.free_speed(s, now, own, own_speed) {
+            if let Some(free) = self.free_speed(s, now, own, own_speed, skip_below) {
                 if free >= skip_below {
                     skipped = skipped.min(free);
                     continue;
@@ -724,7 +747,7 @@ predictor = "dead-reckoning"
                 .wrapping_add(1442695040888963407);
             (seed >> 11) as f64 / (1u64 << 53) as f64
         };
-        let (mut skipped, mut bound) = (0, 0);
+        let (mut skipped, mut bound, mut fast) = (0, 0, 0);
         for me in [0usize, 1, 17, 31] {
             let mut s = Separation::new(&m, me);
             for round in 0..40 {
@@ -746,8 +769,15 @@ predictor = "dead-reckoning"
                 // says, nor does the prediction move faster.
                 let me_now = Own::new(&nv, EAST);
                 let states: Vec<SharedState> = s.fresh_states(now).copied().collect();
+                // Exactly, and as the step asks for it (a bound alone when it is more).
+                let frees = |st: &SharedState| {
+                    [f64::INFINITY, 2.0 * nv.speed_mps.max(s.push_mps) + 1.0]
+                        .map(|skip| s.free_speed(st, now, nv.pos, nv.speed_mps, skip).unwrap())
+                };
                 for st in &states {
-                    let free = s.free_speed(st, now, nv.pos, nv.speed_mps).unwrap();
+                    let [exact, free] = frees(st);
+                    assert!(free <= exact, "{st:?}: {free} {exact}");
+                    fast += usize::from(free < exact);
                     let nb = s.neighbour(st, now, &me_now);
                     let (se, sn) = (nb.pos.e - nb.heard_at.e, nb.pos.n - nb.heard_at.n);
                     let nearest = (0..=100)
@@ -761,8 +791,8 @@ predictor = "dead-reckoning"
                         (s.push_mps * (nearest - nb.margin_m) / nb.band_m).max(-s.push_mps);
                     let speed = nb.vel.0.hypot(nb.vel.1);
                     assert!(
-                        allowed - speed >= free - 1e-9,
-                        "{st:?}: {allowed} {speed} {free}"
+                        allowed - speed >= exact - 1e-9,
+                        "{st:?}: {allowed} {speed} {exact}"
                     );
                 }
                 let (h, u) = (2.0 * PI * next(), 2.5 * next());
@@ -775,8 +805,8 @@ predictor = "dead-reckoning"
             }
         }
         assert!(
-            skipped > 100 && bound > 20,
-            "{skipped} skipped, {bound} bound"
+            skipped > 100 && bound > 20 && fast > 100,
+            "{skipped} skipped, {bound} bound, {fast} left at a bound"
         );
     }
 

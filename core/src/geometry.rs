@@ -58,7 +58,9 @@ impl Point {
             let (dx, dy) = (q.e - self.e, q.n - self.n);
             let d2 = dx * dx + dy * dy;
             match best {
-                Some((b, _)) if !(d2 < b) => second = second.min(d2),
+                Some((b, _)) if d2.partial_cmp(&b) != Some(std::cmp::Ordering::Less) => {
+                    second = second.min(d2)
+                }
                 _ => {
                     if let Some((b, _)) = best {
                         second = second.min(b);
