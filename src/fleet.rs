@@ -634,6 +634,19 @@ fn units(fleet: &Fleet, h: &Host) -> Vec<FleetFile> {
                 ),
                 &format!("{env}SupplementaryGroups=dialout\nLogsDirectory=shoal\n"),
             ));
+            // Under water the shore hears nothing: the vehicle keeps its own record of
+            // each trial (a folder per epoch, named for the vehicle so that the folders
+            // copied ashore do not collide), for `shoal merge`. A restart mid-trial
+            // keeps what it had as `partial-N/`; a stop (SIGTERM) leaves `partial/`.
+            out.push(unit(
+                n,
+                "recorder",
+                "the vehicle's own record of the trial",
+                &format!(
+                    "{shoal} record {d}/mission.toml --vehicle {n} --connect {local} --out /var/lib/shoal/records/{n}-${{SHOAL_EPOCH}}"
+                ),
+                &format!("{env}StateDirectory=shoal\nSuccessExitStatus=130 143\n"),
+            ));
         }
         Role::Water => out.push(unit(
             n,
@@ -832,6 +845,7 @@ mod tests {
             "auv1-router.service",
             "auv1-agent.service",
             "auv1-gateway.service",
+            "auv1-recorder.service",
             "auv2.json5",
             "shore.json5",
             "shore.key",
@@ -900,6 +914,18 @@ mod tests {
         let gw = get("auv1-gateway.service");
         assert!(gw.contains("--link serial:/dev/ttyUSB0"), "{gw}");
         assert!(gw.contains("--connect tcp/127.0.0.1:7447"), "{gw}");
+        let rec = get("auv1-recorder.service");
+        for part in [
+            "\nExecStart=/usr/local/bin/shoal record /etc/shoal/mission.toml --vehicle auv1 \
+             --connect tcp/127.0.0.1:7447 --out /var/lib/shoal/records/auv1-${SHOAL_EPOCH}\n",
+            "\nEnvironmentFile=/etc/shoal/mission.env\n",
+            "\nStateDirectory=shoal\n",
+            "\nSuccessExitStatus=130 143\n",
+            "\nAfter=auv1-router.service\n",
+        ] {
+            assert!(rec.contains(part), "{part}: {rec}");
+        }
+        assert!(!out.iter().any(|f| f.name == "shore-recorder.service"));
     }
 
     fn json5_value(s: &str) -> serde_json::Value {

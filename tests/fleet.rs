@@ -60,6 +60,7 @@ fn init_writes_every_host_with_secrets_readable_by_the_owner_only() {
             "-router.service",
             "-agent.service",
             "-gateway.service",
+            "-recorder.service",
         ] {
             want.push(format!("{v}{f}"));
         }

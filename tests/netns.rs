@@ -453,10 +453,15 @@ fn a_fleet_in_network_namespaces_dives_and_keeps_attackers_out() {
         &local,
         &["shoal/auv2/gateway/events", "shoal/auv2/formation"],
     );
-    // The records: each vehicle keeps its own side on board (the runbook's command,
-    // with the mission file), and the shore records what reaches it, knowing only its
-    // router (the mission comes from the agents, on shoal/*/mission).
+    // The records: each vehicle keeps its own side on board (its generated recorder
+    // unit, with the mission file), and the shore records what reaches it, knowing
+    // only its router (the mission comes from the agents, on shoal/*/mission).
     let records = scratch.path("records");
+    let vehicle_record = |id: &str| {
+        logs.join("state")
+            .join("records")
+            .join(format!("{id}-{epoch:.3}"))
+    };
     let warp = WARP.to_string();
     let record = |first: &[&str], out: &Path| -> Vec<String> {
         [SHOAL, "record"]
@@ -474,12 +479,9 @@ fn a_fleet_in_network_namespaces_dives_and_keeps_attackers_out() {
             .map(|s| s.to_string())
             .collect()
     };
-    let mission_file = fleet.join("mission.toml");
     for id in ["auv1", "auv2"] {
-        let cmd = record(
-            &[mission_file.to_str().unwrap(), "--vehicle", id],
-            &records.join(id),
-        );
+        let mut cmd = unit_command(&fleet, &logs, &format!("{id}-recorder.service"), epoch);
+        cmd.extend(["--idle-s".into(), "3".into()]);
         net.spawn(id, &format!("{id}-record"), &cmd);
     }
     let shore_out = records.join("shore");
@@ -813,7 +815,7 @@ fn a_fleet_in_network_namespaces_dives_and_keeps_attackers_out() {
             "{id}-record: {st}; logs in {}",
             logs.display()
         );
-        assert!(records.join(id).join("telemetry.jsonl").is_file(), "{id}");
+        assert!(vehicle_record(id).join("telemetry.jsonl").is_file(), "{id}");
     }
     // The shore's lacks the dive: more than 10 % of the samples, so it ends with exit
     // 1 and leaves its record in partial/.
@@ -842,8 +844,8 @@ fn a_fleet_in_network_namespaces_dives_and_keeps_attackers_out() {
     let o = Command::new(SHOAL)
         .arg("merge")
         .args([
-            records.join("auv1"),
-            records.join("auv2"),
+            vehicle_record("auv1"),
+            vehicle_record("auv2"),
             shore_out.clone(),
         ])
         .arg("--out")
