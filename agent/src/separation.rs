@@ -447,8 +447,10 @@ impl Separation {
         let (margin, band) = self.margin_and_band(s, (now - s.t_fix_s).max(0.0));
         let push = self.push_mps;
         // The free speed below is `skip_below` at distance `clear`; a millionth beyond
-        // it, past any rounding of the sum, it is more.
-        if push > 0.0 && skip_below.is_finite() {
+        // it, past any rounding of the sum, it is more. (Not for a position that is not
+        // a number: its distance is none, and the limits from it bind as below.)
+        let apart = (s.pos.e - own.e, s.pos.n - own.n);
+        if push > 0.0 && skip_below.is_finite() && !apart.0.is_nan() && !apart.1.is_nan() {
             let clear = reach + 1e-3 + margin + band * (skip_below + speed_ub) / push;
             if clear.is_finite() && !own.within(s.pos, clear * (1.0 + 1e-6)) {
                 return Some(skip_below);
@@ -808,6 +810,18 @@ predictor = "dead-reckoning"
             skipped > 100 && bound > 20 && fast > 100,
             "{skipped} skipped, {bound} bound, {fast} left at a bound"
         );
+    }
+
+    #[test]
+    fn a_position_that_is_not_a_number_leaves_no_neighbour_out() {
+        // No distance to the leader: its limits bind (pointing to starboard, closing at
+        // most at -push), as they do when every neighbour is predicted.
+        let mut s = Separation::new(&mission(""), 1);
+        s.hear(&state(0, 0.0, 0.0, 0.0, 90.0, 1.5));
+        let nv = nav(1.0, f64::NAN, 5.0, 90.0, 1.5);
+        let got = s.keep_clear(1.0, &nv, EAST, 1.0, 1.5);
+        assert_eq!(got, s.correct(1.0, &nv, EAST, 1.0, 1.5, f64::INFINITY).0);
+        assert_ne!(got, (1.0, 1.5));
     }
 
     #[test]
