@@ -49,7 +49,7 @@ impl Point {
     /// their [`Point::distance`]s picks (the first of the smallest), without a
     /// hypotenuse unless the nearest two are within a billionth of each other (or the
     /// distances are tiny, huge or not finite). `None` when there are none, or when no
-    /// distance is a number.
+    /// distance is finite.
     pub fn nearest<K: Copy>(self, points: impl Iterator<Item = (K, Point)> + Clone) -> Option<K> {
         // The smallest squared distance and its key, and the smallest of the others.
         let mut best: Option<(f64, K)> = None;
