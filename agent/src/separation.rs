@@ -447,12 +447,10 @@ impl Separation {
         let (margin, band) = self.margin_and_band(s, (now - s.t_fix_s).max(0.0));
         let push = self.push_mps;
         // The free speed below is `skip_below` at distance `clear`; a millionth beyond
-        // it, past any rounding of the sum, it is more. (Not for a position that is not
-        // a number: its distance is none, and the limits from it bind as below.)
-        let apart = (s.pos.e - own.e, s.pos.n - own.n);
-        if push > 0.0 && skip_below.is_finite() && !apart.0.is_nan() && !apart.1.is_nan() {
+        // it, past any rounding of the sum, it is more.
+        if push > 0.0 && skip_below.is_finite() {
             let clear = reach + 1e-3 + margin + band * (skip_below + speed_ub) / push;
-            if clear.is_finite() && !own.within(s.pos, clear * (1.0 + 1e-6)) {
+            if clear.is_finite() && own.beyond(s.pos, clear * (1.0 + 1e-6)) {
                 return Some(skip_below);
             }
         }

@@ -45,6 +45,16 @@ impl Point {
         self.distance(other) <= r
     }
 
+    /// Exactly `self.distance(other) > r`: [`Point::within`]'s negation where the
+    /// distance and `r` are numbers, and false where either is not.
+    pub fn beyond(self, other: Point, r: f64) -> bool {
+        let (dx, dy) = (other.e - self.e, other.n - self.n);
+        if r.is_nan() || dx.is_nan() || dy.is_nan() {
+            return self.distance(other) > r;
+        }
+        !self.within(other, r)
+    }
+
     /// The key of the first of `points` nearest to `self`: exactly the one comparing
     /// their [`Point::distance`]s picks (the first of the smallest), without a
     /// hypotenuse unless the nearest two are within a billionth of each other (or the
@@ -222,6 +232,7 @@ mod tests {
             // At the distance itself, a hair either side of it, and anywhere.
             for r in [d, d * (1.0 + 1e-16), d * (1.0 - 1e-16), any_r * scale, -1.0, 0.0] {
                 proptest::prop_assert_eq!(a.within(b, r), d <= r, "{:?} {:?} {}", a, b, r);
+                proptest::prop_assert_eq!(a.beyond(b, r), d > r, "{:?} {:?} {}", a, b, r);
             }
         }
     }
@@ -318,6 +329,18 @@ mod tests {
         assert!(o.within(Point::new(1e-200, 0.0), 1e-200));
         assert!(!o.within(Point::new(f64::NAN, 0.0), 1.0));
         assert!(o.within(Point::new(3.0, 4.0), f64::INFINITY));
+        // Beyond is the distance compared, not "not within": false without a distance.
+        let nan = Point::new(f64::NAN, 0.0);
+        for (p, r) in [
+            (nan, 1.0),
+            (Point::new(f64::NAN, f64::INFINITY), 1.0),
+            (Point::new(3.0, 4.0), f64::NAN),
+            (Point::new(1e200, 1e200), 1e10),
+            (Point::new(3.0, 4.0), f64::INFINITY),
+        ] {
+            assert_eq!(o.beyond(p, r), o.distance(p) > r, "{p:?} {r}");
+        }
+        assert!(!o.beyond(nan, 1.0) && !o.within(nan, 1.0));
     }
 
     const EPS: f64 = 1e-9;

@@ -55,16 +55,16 @@ struct Source {
 }
 
 impl Source {
-    fn drops(&self) -> usize {
-        self.recent
-            .iter()
-            .filter(|(_, s)| matches!(s, Seen::Apart { .. }))
-            .count()
-    }
-
     fn suspect(&self) -> bool {
-        suspect(self.drops(), self.recent.len())
+        suspect(drops(self.recent.iter()), self.recent.len())
     }
+}
+
+/// How many of `frames` were dropped for their time.
+fn drops<'a>(frames: impl Iterator<Item = &'a (f64, Seen)>) -> usize {
+    frames
+        .filter(|(_, s)| matches!(s, Seen::Apart { .. }))
+        .count()
 }
 
 /// Whether a source with `drops` of its `frames` in the window dropped for their time
@@ -147,9 +147,7 @@ impl ClockWatch {
             let Some((offset_s, reason)) = newest_apart(window.clone()) else {
                 continue;
             };
-            let (frames, drops) = window.fold((0, 0), |(n, d), (_, seen)| {
-                (n + 1, d + usize::from(matches!(seen, Seen::Apart { .. })))
-            });
+            let (frames, drops) = (window.clone().count(), drops(window));
             let suspect = suspect(drops, frames);
             let id = &self.ids[i];
             if suspect {
