@@ -11,7 +11,7 @@ use clap::Args;
 use shoal_core::bus::{tick_of, Batch};
 use shoal_core::record::{event_json, AbortCause, LinkEventKind};
 use shoal_core::state::SharedState;
-use shoal_core::topics::{self, AcousticMsg, NavMsg, ReceivedMsg, StateMsg};
+use shoal_core::topics::{self, AcousticMsg, GatewayStatusMsg, NavMsg, ReceivedMsg, StateMsg};
 use shoal_gateway::node::STATE_WAIT_PERIODS;
 use shoal_gateway::{GatewayNode, SerialHealth};
 
@@ -196,6 +196,10 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
 
     let ticks = m.control_ticks();
     let status_every = topics::status_every(cp);
+    let mut crash_at: Option<u64> = std::env::var(CRASH_AFTER_TICK).ok().and_then(|v| {
+        let (who, k) = v.split_once(':')?;
+        (who == id).then(|| k.parse().ok()).flatten()
+    });
     let (mut frames_in, mut frames_out) = (0u64, 0u64);
     let mut k = if lockstep {
         0
@@ -214,7 +218,7 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
         let mut newest_state: Option<SharedState> = None;
         // The outputs of the tick in progress, published again while an input is late.
         let mut last_tx: Option<Batch<AcousticMsg>> = None;
-        let mut last_rx: Option<(ReceivedMsg, Batch<serde_json::Value>)> = None;
+        let mut last_rx: Option<TickOut> = None;
         if lockstep {
             // Join at the tick the world is at (0 at the start; later when restarted): the
             // world publishes its navigation at the start of each tick, and again while it
@@ -227,6 +231,8 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
             };
             if k > 0 {
                 tracing::info!("gateway {id}: joining the lockstep run at tick {k}");
+                // The drill is for the gateway that started the run only.
+                crash_at = None;
             }
             drop(navs);
         }
@@ -366,16 +372,7 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
                     abort: out.abort.map(|a| abort_msg(m, &a)),
                 };
                 let ev = Batch::new(k, events);
-                // Events first: under --lockstep the recorder has them before the agent's
-                // report of this tick.
-                if lockstep || !ev.items.is_empty() {
-                    bus.put(&topics::gateway_events(&id), &ev).await;
-                }
-                if lockstep || !rx.items.is_empty() || rx.abort.is_some() {
-                    bus.put(&topics::received(&id), &rx).await;
-                }
-                last_rx = Some((rx, ev));
-                if k.is_multiple_of(status_every) {
+                let status = k.is_multiple_of(status_every).then(|| {
                     let serial = serial_state.as_ref().map(|st| {
                         let s = st.lock().unwrap();
                         SerialHealth {
@@ -385,9 +382,28 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
                             garbage: s.garbage,
                         }
                     });
-                    let status = node.status(t, frames_in, frames_out, serial.as_ref());
-                    bus.put(&topics::gateway_status(&id), &status).await;
+                    node.status(t, frames_in, frames_out, serial.as_ref())
+                });
+                // `received` last: it releases the tick (the agent steps on it, the
+                // world moves on once the agent's setpoint is in, and a gateway
+                // restarted after that joins at the next tick), so whatever else of
+                // this tick the barrier waits for (the recorder: the events and, once a
+                // mission second, the status) is already out, in order on the same
+                // session, when it goes. With the status after it, a gateway killed
+                // between the two left the recorder waiting for a status that nobody
+                // would ever send, and the run stuck one tick behind its restart.
+                let out = TickOut { rx, ev, status };
+                out.publish(&bus, &id, lockstep).await;
+                if crash_at == Some(k) {
+                    // A fault drill (docs/runtime.md): dead once its tick is released
+                    // and nothing more, the window in which a restart once stalled the
+                    // run. The pause lets the puts leave the socket (an abort would drop
+                    // them) and the world move on to the next tick.
+                    tracing::warn!("gateway {id}: {CRASH_AFTER_TICK}={id}:{k}: aborting");
+                    tokio::time::sleep(Duration::from_millis(300)).await;
+                    std::process::abort();
                 }
+                last_rx = Some(out);
                 k += 1;
             }
         }
@@ -405,20 +421,44 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
     .await
 }
 
+/// A fault drill for tests, `ID:TICK`: vehicle ID's gateway aborts right after it has
+/// published the outputs of tick TICK (`received` last). `shoal up` hands its environment to the restarted
+/// gateway too, which joins at the next tick and so never reaches it again.
+pub const CRASH_AFTER_TICK: &str = "SHOAL_GATEWAY_CRASH_AFTER_TICK";
+
+/// What the gateway publishes at the end of a tick (phase 5), kept to be published
+/// again while an input of the next is late under --lockstep.
+struct TickOut {
+    rx: ReceivedMsg,
+    ev: Batch<serde_json::Value>,
+    /// Once a mission second.
+    status: Option<GatewayStatusMsg>,
+}
+
+impl TickOut {
+    /// The events, the status, then `received`, which releases the tick: see the loop.
+    /// Real time publishes only what carries something.
+    async fn publish(&self, bus: &Bus, id: &str, lockstep: bool) {
+        if lockstep || !self.ev.items.is_empty() {
+            bus.put(&topics::gateway_events(id), &self.ev).await;
+        }
+        if let Some(st) = &self.status {
+            bus.put(&topics::gateway_status(id), st).await;
+        }
+        if lockstep || !self.rx.items.is_empty() || self.rx.abort.is_some() {
+            bus.put(&topics::received(id), &self.rx).await;
+        }
+    }
+}
+
 /// Publishes the outputs of the tick in progress again (under --lockstep, when an input
 /// is late: whoever missed them gets them; whoever has them ignores them).
-async fn resend(
-    bus: &Bus,
-    id: &str,
-    tx: &Option<Batch<AcousticMsg>>,
-    rx: &Option<(ReceivedMsg, Batch<serde_json::Value>)>,
-) {
+async fn resend(bus: &Bus, id: &str, tx: &Option<Batch<AcousticMsg>>, rx: &Option<TickOut>) {
     if let Some(b) = tx {
         bus.put(&topics::acoustic_tx(id), b).await;
     }
-    if let Some((r, e)) = rx {
-        bus.put(&topics::gateway_events(id), e).await;
-        bus.put(&topics::received(id), r).await;
+    if let Some(out) = rx {
+        out.publish(bus, id, true).await;
     }
 }
 
