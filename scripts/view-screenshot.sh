@@ -5,5 +5,5 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SHOAL_VIEW_SCREENSHOT="$PWD/docs/view.png" \
-  cargo test --locked -p shoal --test view shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium
+  cargo test --locked -p shoal --test it view::shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium
 echo "wrote docs/view.png"

@@ -6,8 +6,7 @@
 use std::fs;
 use std::process::Command;
 
-mod common;
-use common::*;
+use crate::common::*;
 
 /// `summary.json`'s followers of a `shoal sim` run of `mission`.
 fn followers(s: &Scratch, mission: &str) -> serde_json::Value {
@@ -27,6 +26,7 @@ fn hf(f: &serde_json::Value, id: &str, key: &str) -> f64 {
 
 #[test]
 fn fig2_with_shoals_methods_holds_metres_where_the_paper_law_is_off_by_tens() {
+    let _g = shared();
     let s = Scratch::new("beyond-fig2");
     let shoal = followers(&s, "configs/beyond-paper/fig2-constrained.toml");
     let paper = followers(&s, "configs/paper/fig2-constrained.toml");
@@ -47,6 +47,7 @@ fn fig2_with_shoals_methods_holds_metres_where_the_paper_law_is_off_by_tens() {
 
 #[test]
 fn a_steady_cross_current_leaves_no_steady_error() {
+    let _g = shared();
     let s = Scratch::new("beyond-current");
     let file = "configs/beyond-paper/cross-current.toml";
     // The mission's current is a cross current on its northbound leg.
@@ -83,6 +84,7 @@ fn a_steady_cross_current_leaves_no_steady_error() {
 
 #[test]
 fn chain_5_with_shoals_methods_does_not_grow_with_depth() {
+    let _g = shared();
     let s = Scratch::new("beyond-chain5");
     let f = followers(&s, "configs/beyond-paper/chain-5.toml");
     let ids = ["auv2", "auv3", "auv4", "auv5"];
@@ -114,6 +116,7 @@ fn chain_5_with_shoals_methods_does_not_grow_with_depth() {
 
 #[test]
 fn the_first_lane_and_turn_of_the_32_vehicle_survey_hold_metres() {
+    let _g = shared();
     // The first 1500 s (the first lane and the turn onto the cross leg) of the V of 32:
     // the whole 90 minutes takes too long in a debug build (README has its figures).
     let s = Scratch::new("beyond-survey");

@@ -12,8 +12,6 @@
 //! By hand: `cargo test --test netns -- --nocapture` as root; the host logs are kept in
 //! the directory the test prints when it fails.
 
-mod common;
-
 use std::collections::BTreeSet;
 use std::fs;
 use std::io::{BufRead, BufReader};
@@ -22,7 +20,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use common::Scratch;
+use crate::common::{exclusive, Scratch};
 use serde_json::Value;
 
 const SHOAL: &str = env!("CARGO_BIN_EXE_shoal");
@@ -361,6 +359,7 @@ fn fleet_init(dir: &Path, hosts: &[&str]) {
 
 #[test]
 fn a_fleet_in_network_namespaces_dives_and_keeps_attackers_out() {
+    let _g = exclusive();
     if let Err(why) = available() {
         if std::env::var(OPT_OUT).as_deref() == Ok("1") {
             eprintln!(

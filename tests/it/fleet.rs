@@ -6,8 +6,7 @@ use std::os::unix::fs::PermissionsExt;
 use std::path::Path;
 use std::process::{Command, Output};
 
-mod common;
-use common::*;
+use crate::common::*;
 
 fn init(dir: &Path, extra: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_shoal"))
@@ -32,6 +31,7 @@ fn mode(p: &Path) -> u32 {
 
 #[test]
 fn init_writes_every_host_with_secrets_readable_by_the_owner_only() {
+    let _g = shared();
     let s = Scratch::new("fleet-init");
     let dir = s.path("fleet");
     let o = init(&dir, &FLEET);
@@ -102,6 +102,7 @@ fn init_writes_every_host_with_secrets_readable_by_the_owner_only() {
 
 #[test]
 fn bad_input_exits_2_naming_the_flag_and_writes_nothing() {
+    let _g = shared();
     let s = Scratch::new("fleet-bad");
     let cases: [(&[&str], &str); 7] = [
         (&["--vehicle", "auv1", "--shore", "192.0.2.1"], "--vehicle"),
@@ -161,6 +162,7 @@ fn bad_input_exits_2_naming_the_flag_and_writes_nothing() {
 
 #[test]
 fn help_names_every_flag() {
+    let _g = shared();
     let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
         .args(["fleet", "init", "--help"])
         .output()

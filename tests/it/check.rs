@@ -1,12 +1,10 @@
 //! `shoal check`: mission files are validated, every error reported, nothing run.
 
-mod common;
-
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use common::{root, Scratch};
+use crate::common::{root, shared, Scratch};
 
 fn check(files: &[&Path]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_shoal"))
@@ -23,6 +21,7 @@ fn good() -> String {
 
 #[test]
 fn a_syntax_error_names_its_line_and_column() {
+    let _g = shared();
     let s = Scratch::new("check-syntax");
     let f = s.path("m.toml");
     fs::write(&f, "name = \"x\"\nduration_s = 10.0\nseed = = 3\n").unwrap();
@@ -38,6 +37,7 @@ fn a_syntax_error_names_its_line_and_column() {
 
 #[test]
 fn a_misspelt_key_names_its_line_and_column() {
+    let _g = shared();
     let s = Scratch::new("check-key");
     let f = s.path("m.toml");
     let text = good().replace("offset = {", "offest = {");
@@ -57,6 +57,7 @@ fn a_misspelt_key_names_its_line_and_column() {
 
 #[test]
 fn five_semantic_errors_are_all_reported() {
+    let _g = shared();
     let s = Scratch::new("check-five");
     let f = s.path("m.toml");
     let text = good()
@@ -90,6 +91,7 @@ fn five_semantic_errors_are_all_reported() {
 
 #[test]
 fn every_shipped_mission_checks_ok_and_one_bad_file_fails_the_lot() {
+    let _g = shared();
     fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
         for e in fs::read_dir(dir).unwrap().flatten() {
             let p = e.path();

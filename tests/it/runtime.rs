@@ -8,13 +8,12 @@ use std::time::{Duration, Instant};
 
 use std::os::unix::process::ExitStatusExt;
 
-mod common;
-use common::*;
+use crate::common::*;
 use nix::sys::signal::Signal;
 
 #[test]
 fn up_reproduces_shoal_sim_and_serves_telemetry_to_an_outside_client() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let s = Scratch::new("fig2");
     let mission = "configs/paper/fig2-constrained.toml";
     sim(mission, &s.path("sim"));
@@ -105,7 +104,7 @@ fn up_reproduces_shoal_sim_and_serves_telemetry_to_an_outside_client() {
 
 #[test]
 fn a_chain_of_five_holds_its_formation_over_zenoh() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let s = Scratch::new("chain");
     sim("configs/chain-5.toml", &s.path("sim"));
     let port = free_port();
@@ -141,7 +140,7 @@ fn a_chain_of_five_holds_its_formation_over_zenoh() {
 /// time depends on the wall clock; what follows it is asserted from the run record.
 #[test]
 fn shoal_abort_over_ip_puts_a_chain_of_five_in_on_end_within_two_periods() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let s = Scratch::new("abort-ip");
     // The abort scenario without its schedule: the abort comes from the operator.
     let mission = abort_scenario(&s.0, |t| {
@@ -223,6 +222,7 @@ fn shoal_abort_over_ip_puts_a_chain_of_five_in_on_end_within_two_periods() {
 
 #[test]
 fn shoal_abort_refuses_bad_input_and_fails_without_a_router() {
+    let _g = shared();
     let abort = |args: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_shoal"))
             .arg("abort")
@@ -276,7 +276,7 @@ fn shoal_abort_refuses_bad_input_and_fails_without_a_router() {
 
 #[test]
 fn a_hung_agents_vehicle_stops_when_its_last_setpoint_expires() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let s = Scratch::new("hungagent");
     let port = free_port();
     let child = up("configs/chain-5.toml", &s.path("up"), port, "20");
@@ -319,7 +319,7 @@ fn a_hung_agents_vehicle_stops_when_its_last_setpoint_expires() {
 
 #[test]
 fn a_killed_gateway_is_restarted_and_the_run_completes() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let s = Scratch::new("killgw");
     let port = free_port();
     let child = up(
@@ -351,7 +351,7 @@ fn a_killed_gateway_is_restarted_and_the_run_completes() {
 
 #[test]
 fn a_second_death_stops_the_run_and_names_the_child() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let s = Scratch::new("twice");
     let port = free_port();
     let child = up(
@@ -414,7 +414,7 @@ fn a_second_death_stops_the_run_and_names_the_child() {
 fn a_restarted_leader_on_crossing_legs_resumes_the_leg_it_was_on() {
     use shoal_core::mission::Role;
     use shoal_core::waypoint::WaypointTracker;
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let s = Scratch::new("lawnmower");
     let mission = "configs/safety/lawnmower-crossing.toml";
     let port = free_port();
@@ -521,7 +521,7 @@ fn a_restarted_leader_on_crossing_legs_resumes_the_leg_it_was_on() {
 
 #[test]
 fn sigint_stops_every_process_and_exits_130() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let s = Scratch::new("sigint");
     let port = free_port();
     let child = up(
@@ -564,7 +564,7 @@ fn whole_lines(text: &str) -> Vec<&str> {
 
 #[test]
 fn a_killed_shoal_up_leaves_its_record_so_far_and_the_earlier_run_untouched() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let s = Scratch::new("sigkill");
     let mission = "configs/paper/fig2-constrained.toml";
     let out = s.path("up");
@@ -634,7 +634,7 @@ fn a_killed_shoal_up_leaves_its_record_so_far_and_the_earlier_run_untouched() {
 
 #[test]
 fn up_rejects_bad_input_before_starting_anything() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let s = Scratch::new("upbad");
     let out = s.path("out");
     for args in [
@@ -706,6 +706,7 @@ fn up_rejects_bad_input_before_starting_anything() {
 
 #[test]
 fn every_binary_has_help_version_and_interface() {
+    let _g = shared();
     for (bin, args) in [
         (
             env!("CARGO_BIN_EXE_agent"),
@@ -876,7 +877,7 @@ fn drain(
 /// controls first, so an absence means a denial.
 #[test]
 fn lake_trial_access_control_keeps_state_off_the_ip_link() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let s = Scratch::new("lake-acl");
     let dir = s.path("fleet");
     let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
@@ -1090,7 +1091,7 @@ fn lake_trial_access_control_keeps_state_off_the_ip_link() {
 /// acoustic/tx, but cannot read state or formation nor put setpoint or received.
 #[test]
 fn a_water_host_drives_the_simulated_world_and_nothing_else() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let s = Scratch::new("water-acl");
     let dir = s.path("fleet");
     let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
@@ -1181,7 +1182,7 @@ fn a_water_host_drives_the_simulated_world_and_nothing_else() {
 
 #[test]
 fn the_run_stops_when_the_world_dies() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let s = Scratch::new("world");
     let port = free_port();
     let child = up(
@@ -1222,7 +1223,7 @@ fn forged_and_faulty_inputs_are_counted_and_every_process_runs_on() {
     use shoal_core::topics::{AcousticMsg, StateMsg};
     use shoal_gateway::{Codec, FleetKey, LinkKey};
 
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let s = Scratch::new("faults");
     let mission = "configs/tdma-3.toml";
     let warp = 20.0;
@@ -1347,7 +1348,7 @@ fn forged_and_faulty_inputs_are_counted_and_every_process_runs_on() {
 
 #[test]
 fn the_vehicles_own_records_merge_into_the_runs_metrics() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let s = Scratch::new("merge");
     let mission = "configs/paper/fig2-constrained.toml";
     let port = free_port();
@@ -1462,7 +1463,7 @@ fn the_vehicles_own_records_merge_into_the_runs_metrics() {
 
 #[test]
 fn a_shore_recorder_stopped_mid_run_keeps_its_record_so_far() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let s = Scratch::new("record-stop");
     let mission = "configs/paper/fig2-constrained.toml";
     let port = free_port();

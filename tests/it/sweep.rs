@@ -1,13 +1,11 @@
 //! `shoal sweep` from outside: the real binary on a small sweep of the paper's mission,
 //! its files, their independence of the number of jobs, and bad input.
 
-mod common;
-
 use std::fs;
 use std::path::Path;
 use std::process::{Command, Output};
 
-use common::{root, Scratch};
+use crate::common::{root, shared, Scratch};
 
 const MISSION: &str = "configs/paper/fig2-constrained.toml";
 
@@ -83,6 +81,7 @@ fn num(row: &[(String, String)], name: &str) -> f64 {
 
 #[test]
 fn a_small_sweep_writes_a_row_per_run_and_follower_and_loss_hurts() {
+    let _g = shared();
     let s = Scratch::new("sweep-small");
     let out = s.path("sweep");
     let o = small_sweep(&out, &[]);
@@ -198,6 +197,7 @@ fn a_small_sweep_writes_a_row_per_run_and_follower_and_loss_hurts() {
 
 #[test]
 fn the_files_are_the_same_whatever_the_number_of_jobs() {
+    let _g = shared();
     let s = Scratch::new("sweep-jobs");
     small_sweep(&s.path("j1"), &["-j", "1"]);
     small_sweep(&s.path("j2"), &["-j", "2"]);
@@ -218,6 +218,7 @@ fn the_files_are_the_same_whatever_the_number_of_jobs() {
 
 #[test]
 fn a_kept_run_is_shoal_sims_run_of_the_same_mission() {
+    let _g = shared();
     let s = Scratch::new("sweep-keep");
     let out = s.path("sweep");
     let o = shoal(&[
@@ -276,6 +277,7 @@ fn a_kept_run_is_shoal_sims_run_of_the_same_mission() {
 
 #[test]
 fn values_split_at_top_level_commas_only() {
+    let _g = shared();
     let s = Scratch::new("sweep-commas");
     let out = s.path("sweep");
     let o = shoal(&[
@@ -308,6 +310,7 @@ fn values_split_at_top_level_commas_only() {
 
 #[test]
 fn bad_sets_exit_2_name_the_set_and_the_field_and_write_nothing() {
+    let _g = shared();
     let s = Scratch::new("sweep-bad");
     let cases: [(&[&str], &str); 5] = [
         (
@@ -423,6 +426,7 @@ fn bad_sets_exit_2_name_the_set_and_the_field_and_write_nothing() {
 
 #[test]
 fn readme_sweep_table_matches_the_current_code() {
+    let _g = shared();
     let s = Scratch::new("sweep-readme");
     let readme = fs::read_to_string(root().join("README.md")).unwrap();
     let command = "shoal sweep configs/paper/fig2-constrained.toml --set channel.loss_rate=0,0.1,0.3 --set channel.mean_burst=3 --seeds 20";

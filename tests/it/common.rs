@@ -4,11 +4,25 @@
 use std::fs::{self, File};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output};
-use std::sync::Mutex;
+use std::sync::{Mutex, RwLock, RwLockReadGuard, RwLockWriteGuard};
 use std::time::{Duration, Instant};
 
-/// Runs tests that start a whole system one at a time (they share two cores).
-pub static SERIAL: Mutex<()> = Mutex::new(());
+/// Which tests may run together in the one test crate: a test that starts a whole system
+/// (processes on the mission clock, a browser, namespaces) runs alone, [`exclusive`];
+/// every other test takes [`shared`], so the simulations and sweeps that run beside
+/// each other never load the two cores under a real-time run.
+static SERIAL: RwLock<()> = RwLock::new(());
+
+/// The guard of a test that starts a whole system: no other test runs meanwhile.
+pub fn exclusive() -> RwLockWriteGuard<'static, ()> {
+    SERIAL.write().unwrap_or_else(|e| e.into_inner())
+}
+
+/// The guard of every other test: they run beside each other, never beside an
+/// [`exclusive`] one.
+pub fn shared() -> RwLockReadGuard<'static, ()> {
+    SERIAL.read().unwrap_or_else(|e| e.into_inner())
+}
 
 pub fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))

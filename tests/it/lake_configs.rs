@@ -10,8 +10,7 @@ use std::process::Command;
 use serde_json::Value;
 use shoal_core::topics::{self, ALL_ABORT, ALL_ACOUSTIC, ALL_NAV, ALL_SETPOINT};
 
-mod common;
-use common::*;
+use crate::common::*;
 
 /// Every message kind that carries a key's data or asks for it.
 const DATA_MESSAGES: [&str; 6] = [
@@ -338,6 +337,7 @@ fn check_fleet(dir: &Path) -> usize {
 
 #[test]
 fn the_committed_lake_trial_fleet_grants_what_the_trust_model_says() {
+    let _g = shared();
     let dir = root().join("configs/lake-trial");
     assert_eq!(check_fleet(&dir), 2);
     let readme = std::fs::read_to_string(dir.join("README.md")).unwrap();
@@ -346,6 +346,7 @@ fn the_committed_lake_trial_fleet_grants_what_the_trust_model_says() {
 
 #[test]
 fn a_fleet_with_a_water_host_grants_it_the_simulated_world_only() {
+    let _g = shared();
     let s = Scratch::new("fleet-water");
     let dir = s.path("fleet");
     let o = Command::new(env!("CARGO_BIN_EXE_shoal"))

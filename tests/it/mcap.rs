@@ -6,11 +6,11 @@
 
 use std::fs;
 
-mod common;
-use common::*;
+use crate::common::*;
 
 #[test]
 fn shoal_sims_mcap_holds_every_sample_and_event_and_is_deterministic() {
+    let _g = shared();
     let s = Scratch::new("mcap-sim");
     for (name, mission, origin) in [
         ("geo", "configs/geo/lake-latlon.toml", true),

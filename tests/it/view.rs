@@ -1,8 +1,6 @@
 //! `shoal view` and `shoal up --view`: the page, its WebSocket feed, a replay, and the
 //! live view in a real browser (headless Chromium, driven over its DevTools protocol).
 
-mod common;
-
 use std::fs;
 use std::io::{Read, Write};
 use std::net::TcpStream;
@@ -10,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::*;
+use crate::common::*;
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{json, Value};
 use tokio_tungstenite::tungstenite::Message;
@@ -120,6 +118,7 @@ impl Drop for Kid {
 
 #[test]
 fn a_replay_serves_the_page_and_feeds_the_run_over_its_websocket() {
+    let _g = shared();
     let s = Scratch::new("view-replay");
     let mission = "configs/paper/fig2-constrained.toml";
     sim(mission, &s.path("run"));
@@ -239,6 +238,7 @@ fn a_replay_serves_the_page_and_feeds_the_run_over_its_websocket() {
 
 #[test]
 fn bad_input_to_shoal_view_is_exit_2_and_says_what_was_wrong() {
+    let _g = shared();
     let s = Scratch::new("view-bad");
     let run = |args: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_shoal"))
@@ -384,7 +384,7 @@ impl Cdp {
 
 #[test]
 fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let browser = chromium();
     let s = Scratch::new("view-live");
     let port = free_port();

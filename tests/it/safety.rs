@@ -10,8 +10,7 @@ use std::process::{Command, Output};
 
 use shoal_core::Mission;
 
-mod common;
-use common::*;
+use crate::common::*;
 
 fn shoal(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_shoal"))
@@ -41,6 +40,7 @@ fn mission(safety: &str) -> String {
 
 #[test]
 fn the_summary_reports_distances_fence_time_lost_followers_and_expiries() {
+    let _g = shared();
     let s = Scratch::new("safety-summary");
     let file = s.path("m.toml");
     // A fence that the follower starts 10 m outside of (it starts at (-40, 0)).
@@ -81,6 +81,7 @@ fn the_summary_reports_distances_fence_time_lost_followers_and_expiries() {
 
 #[test]
 fn a_waypoint_outside_the_fence_is_refused_and_bad_safety_fields_are_named() {
+    let _g = shared();
     let s = Scratch::new("safety-bad");
     let file = s.path("m.toml");
     let out = s.path("run");
@@ -121,6 +122,7 @@ fn a_waypoint_outside_the_fence_is_refused_and_bad_safety_fields_are_named() {
 
 #[test]
 fn slots_closer_than_the_separation_are_warned_about() {
+    let _g = shared();
     let s = Scratch::new("safety-slots");
     let file = s.path("m.toml");
     fs::write(&file, mission("min_separation_m = 40.0")).unwrap();
@@ -136,6 +138,7 @@ fn slots_closer_than_the_separation_are_warned_about() {
 
 #[test]
 fn a_follower_lost_for_200_s_in_a_turn_holds_inside_the_fence_and_rejoins() {
+    let _g = shared();
     let s = Scratch::new("safety-lost");
     let out = s.path("run");
     let o = shoal(&[
@@ -186,6 +189,7 @@ fn events(dir: &std::path::Path) -> Vec<serde_json::Value> {
 
 #[test]
 fn an_abort_at_300_s_puts_every_vehicle_of_a_chain_of_five_in_on_end_within_two_periods() {
+    let _g = shared();
     let s = Scratch::new("safety-abort");
     let out = s.path("run");
     let file = "configs/safety/abort-chain-5.toml";
@@ -307,6 +311,7 @@ fn missions(dir: &Path, found: &mut Vec<PathBuf>) {
 
 #[test]
 fn every_committed_mission_keeps_its_min_separation() {
+    let _g = shared();
     let s = Scratch::new("safety-every");
     let mut files = Vec::new();
     missions(&root().join("configs"), &mut files);
@@ -329,6 +334,7 @@ fn every_committed_mission_keeps_its_min_separation() {
 
 #[test]
 fn the_lawnmower_with_crossing_legs_runs_home_inside_its_fence() {
+    let _g = shared();
     // The scenario the restart test (tests/runtime.rs) kills the leader in: without a
     // restart its leader surveys, transits back across the lanes, and ends at home.
     let s = Scratch::new("safety-lawnmower");
@@ -366,6 +372,7 @@ fn the_lawnmower_with_crossing_legs_runs_home_inside_its_fence() {
 
 #[test]
 fn two_followers_given_the_same_slot_are_kept_apart() {
+    let _g = shared();
     let s = Scratch::new("safety-same-slot");
     let file = "configs/safety/same-slot.toml";
     let min_sep = min_separation(file);

@@ -6,8 +6,7 @@
 use std::process::Command;
 use std::time::Duration;
 
-mod common;
-use common::*;
+use crate::common::*;
 
 fn drops(link: &serde_json::Value) -> u64 {
     link["drops"]
@@ -20,7 +19,7 @@ fn drops(link: &serde_json::Value) -> u64 {
 
 #[test]
 fn the_dry_run_over_emulated_modems_matches_shoal_sim() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let s = Scratch::new("emu");
     let mission = "configs/paper/fig2-constrained.toml";
     sim(mission, &s.path("sim"));
@@ -57,7 +56,7 @@ fn the_dry_run_over_emulated_modems_matches_shoal_sim() {
 
 #[test]
 fn garbage_and_bit_flips_are_dropped_and_counted_and_the_run_completes() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let s = Scratch::new("noise");
     let port = free_port();
     let o = wait_up(
@@ -112,7 +111,7 @@ fn garbage_and_bit_flips_are_dropped_and_counted_and_the_run_completes() {
 
 #[test]
 fn a_vanishing_port_takes_the_link_down_and_up_without_a_restart() {
-    let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _g = exclusive();
     let s = Scratch::new("vanish");
     let port = free_port();
     let child = up_with(
@@ -171,6 +170,7 @@ fn a_vanishing_port_takes_the_link_down_and_up_without_a_restart() {
 
 #[test]
 fn serial_flags_are_checked_before_anything_starts() {
+    let _g = shared();
     let run = |args: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_gateway"))
             .args([
@@ -210,6 +210,7 @@ fn serial_flags_are_checked_before_anything_starts() {
 
 #[test]
 fn a_real_modem_refuses_a_missing_public_or_readable_key() {
+    let _g = shared();
     use std::os::unix::fs::PermissionsExt;
     let s = Scratch::new("modem-key");
     let mission = std::fs::read_to_string(root().join("configs/paper/fig2-constrained.toml"))

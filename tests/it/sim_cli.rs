@@ -4,6 +4,8 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use crate::common::shared;
+
 fn shoal(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_shoal"))
         .args(args)
@@ -52,6 +54,7 @@ fn follower(summary: &serde_json::Value, id: &str, key: &str) -> f64 {
 
 #[test]
 fn every_paper_config_writes_the_four_files_with_the_interface_fields() {
+    let _g = shared();
     let s = Scratch::new("paper");
     let mut configs: Vec<_> =
         fs::read_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper"))
@@ -145,6 +148,7 @@ fn every_paper_config_writes_the_four_files_with_the_interface_fields() {
 
 #[test]
 fn paper_fig2_reproduces_the_shape_of_the_result() {
+    let _g = shared();
     let s = Scratch::new("fig2");
     let ideal = sim("configs/paper/fig2-ideal.toml", &s.path("ideal"));
     let constrained = sim(
@@ -195,6 +199,7 @@ fn paper_fig2_reproduces_the_shape_of_the_result() {
 
 #[test]
 fn two_runs_are_byte_identical() {
+    let _g = shared();
     let s = Scratch::new("det");
     for cfg in [
         "configs/paper/fig2-constrained.toml",
@@ -220,6 +225,7 @@ fn two_runs_are_byte_identical() {
 
 #[test]
 fn invalid_missions_exit_2_name_the_field_and_touch_nothing() {
+    let _g = shared();
     let s = Scratch::new("bad");
     let good = fs::read_to_string(
         Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper/fig2-constrained.toml"),
@@ -275,6 +281,7 @@ fn invalid_missions_exit_2_name_the_field_and_touch_nothing() {
 
 #[test]
 fn a_folder_that_is_not_a_run_folder_is_not_replaced() {
+    let _g = shared();
     let s = Scratch::new("notrun");
     let dir = s.path("mine");
     fs::create_dir_all(&dir).unwrap();
@@ -312,6 +319,7 @@ fn a_folder_that_is_not_a_run_folder_is_not_replaced() {
 
 #[test]
 fn the_example_is_a_runnable_mission() {
+    let _g = shared();
     let s = Scratch::new("example");
     let o = shoal(&["--example"]);
     assert!(o.status.success());
@@ -324,6 +332,7 @@ fn the_example_is_a_runnable_mission() {
 /// scripts/paper-results.sh when behaviour changes).
 #[test]
 fn readme_paper_table_matches_the_current_code() {
+    let _g = shared();
     let s = Scratch::new("readme");
     let readme =
         fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).unwrap();
@@ -385,6 +394,7 @@ fn count(events: &[serde_json::Value], event: &str, reason: Option<&str>) -> usi
 
 #[test]
 fn tdma_slots_do_not_collide_and_overlapping_slots_do() {
+    let _g = shared();
     let s = Scratch::new("tdma");
     let good = sim("configs/tdma-3.toml", &s.path("good"));
     let ev = events(&s.path("good"));
@@ -430,6 +440,7 @@ fn tdma_slots_do_not_collide_and_overlapping_slots_do() {
 
 #[test]
 fn corrupted_frames_are_dropped_as_crc_and_never_reach_the_agent() {
+    let _g = shared();
     let s = Scratch::new("crc");
     let text =
         fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/tdma-3.toml"))
@@ -460,6 +471,7 @@ fn corrupted_frames_are_dropped_as_crc_and_never_reach_the_agent() {
 
 #[test]
 fn a_bad_key_file_is_bad_input() {
+    let _g = shared();
     let s = Scratch::new("key");
     let key = s.path("short.key");
     fs::write(&key, "0011").unwrap();
@@ -493,6 +505,7 @@ fn a_bad_key_file_is_bad_input() {
 
 #[test]
 fn a_mission_without_a_key_runs_untagged_and_says_so() {
+    let _g = shared();
     let s = Scratch::new("nokey");
     let text =
         fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/tdma-3.toml"))
@@ -521,6 +534,7 @@ fn a_mission_without_a_key_runs_untagged_and_says_so() {
 /// few metres of the ideal channel, where dead reckoning is four times worse.
 #[test]
 fn the_plan_predictor_beats_dead_reckoning_under_the_papers_constraints() {
+    let _g = shared();
     let s = Scratch::new("plan");
     let plan = sim("configs/beyond-paper/fig2-plan.toml", &s.path("plan"));
     let dr = sim("configs/paper/fig2-constrained.toml", &s.path("dr"));
@@ -537,6 +551,7 @@ fn the_plan_predictor_beats_dead_reckoning_under_the_papers_constraints() {
 
 #[test]
 fn set_changes_the_mission_and_the_run_folder_records_it() {
+    let _g = shared();
     let s = Scratch::new("set");
     let cfg = "configs/paper/fig2-constrained.toml";
     let plain = sim(cfg, &s.path("plain"));
@@ -587,6 +602,7 @@ fn set_changes_the_mission_and_the_run_folder_records_it() {
 
 #[test]
 fn a_bad_set_exits_2_names_the_set_and_writes_nothing() {
+    let _g = shared();
     let s = Scratch::new("badset");
     let cfg = "configs/paper/fig2-constrained.toml";
     for (set, expected) in [
@@ -622,6 +638,7 @@ fn a_bad_set_exits_2_names_the_set_and_writes_nothing() {
 
 #[test]
 fn bench_fleet_prints_two_eight_and_all_vehicles_with_and_without_the_run_folder() {
+    let _g = shared();
     let o = shoal(&[
         "bench",
         "--fleet",
@@ -664,6 +681,7 @@ fn bench_fleet_prints_two_eight_and_all_vehicles_with_and_without_the_run_folder
 /// runs like any other: the formation holds inside the fence.
 #[test]
 fn a_mission_given_in_latitude_and_longitude_runs() {
+    let _g = shared();
     let s = Scratch::new("latlon");
     let file = "configs/geo/lake-latlon.toml";
     let text = fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join(file)).unwrap();
@@ -709,6 +727,7 @@ fn a_mission_given_in_latitude_and_longitude_runs() {
 /// complete run replaces both.
 #[test]
 fn an_interrupted_run_leaves_the_earlier_run_untouched_and_its_record_in_partial() {
+    let _g = shared();
     let s = Scratch::new("partial");
     let out = s.path("run");
     sim("configs/paper/fig2-constrained.toml", &out);
