@@ -187,7 +187,7 @@ enum Command {
 }
 
 /// What is worth a warning in a valid mission: no key, a slot plan whose slots may
-/// overlap, slots closer than the minimum separation.
+/// overlap, slots closer than the minimum separation, a field set that has no effect.
 pub(crate) fn warnings(
     lm: &crate::link::LoadedMission,
     key_warning: Option<String>,
@@ -201,6 +201,7 @@ pub(crate) fn warnings(
         .chain(
             plan.into_iter()
                 .chain(m.separation_warnings())
+                .chain(shoal_core::mission::inert_fields(&lm.text, m))
                 .map(|w| format!("{file}: {w}")),
         )
         .collect()

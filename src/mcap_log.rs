@@ -853,6 +853,7 @@ impl<W: Write + Seek> TickSink for McapLog<'_, W> {
                 setpoint_expired: s.setpoint_expired,
                 lat_deg: full.lat_deg.map(|x| round(x, 1e8)),
                 lon_deg: full.lon_deg.map(|x| round(x, 1e8)),
+                sd_m: None,
             };
             nav_json(&mut self.buf, &msg);
             self.put_buf(self.nav[i], t_s)?;
@@ -1065,6 +1066,7 @@ mod tests {
                     setpoint_expired: on(1),
                     lat_deg: some(on(2)),
                     lon_deg: some(on(3)),
+                    sd_m: None,
                 };
                 let want = serde_json::to_string(&nav).unwrap();
                 assert_eq!(text(|b| nav_json(b, &nav)), want);

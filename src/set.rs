@@ -558,7 +558,7 @@ mod tests {
         let sets = [Set::parse("channel.loss_rate=0.01").unwrap()];
         let e = base(&bad).with(&sets, "", "x").err().unwrap();
         assert!(
-            e[0].starts_with("m.toml:42:1: vehicle[0].arival_radius_m: unknown key"),
+            e[0].starts_with("m.toml:46:1: vehicle[0].arival_radius_m: unknown key"),
             "{e:?}"
         );
     }

@@ -96,6 +96,11 @@ pub fn run_with(
         world.nav(t, &mut navs);
         seen.clear();
         for (i, nv) in navs.iter().enumerate() {
+            // Its truth first (a vehicle whose navigation is not perfect), as the world
+            // process puts it.
+            if let Some(truth) = world.truth(i) {
+                rec.truth(i, &world.truth_msg(truth));
+            }
             let msg = world.nav_msg(i, nv);
             rec.nav(i, &msg);
             seen.push(msg.to_nav());
@@ -143,6 +148,8 @@ pub fn run_with(
             let out = agents[i].step(t, &seen[i], &accepted[i]);
             let sp = SetpointMsg::from(&out.setpoint);
             rec.setpoint(i, &sp);
+            // A hold without its point holds where its navigation is (the world
+            // takes hold points as the frontseat's navigation gives them).
             setpoints[i] = Some(sp.to_setpoint(ttl, navs[i].pos));
             if follower[i] {
                 rec.report(
@@ -153,6 +160,7 @@ pub fn run_with(
                         lost: out.lost,
                         nav_stale: out.nav_stale,
                         rejected_states: out.rejected_states,
+                        error: out.formation.map(|v| (v.ex, v.ey)),
                     },
                 );
             }

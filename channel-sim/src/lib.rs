@@ -4,9 +4,11 @@
 
 pub mod channel;
 pub mod modem;
+pub mod navigation;
 pub mod vehicle;
 pub mod world;
 
 pub use channel::{Channel, Delivery, Frame};
+pub use navigation::Navigation;
 pub use vehicle::Vehicle;
 pub use world::World;

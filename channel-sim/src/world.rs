@@ -3,23 +3,37 @@
 //! vehicle's navigation), [`World::transmit`] and [`World::deliver`] (frames on and
 //! off the water) and [`World::set`] (the setpoints of the tick, then the dynamics to
 //! the next tick). `shoal sim` and the `channel-sim` process drive the same world.
+//!
+//! The world keeps each vehicle's true state; what it hands the agents on `nav` is what
+//! the vehicle's navigation system reports (`crate::navigation`), and the water carries
+//! sound between the true positions. A frontseat steers by its own compass: a `track`
+//! heading is held as the compass reads it, so a compass bias turns the true track.
 
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use shoal_core::geodesy::Origin;
-use shoal_core::mission::Mission;
+use shoal_core::mission::{Mission, VehicleModel};
 use shoal_core::record::LinkEvent;
+use shoal_core::seed::link_stream;
 use shoal_core::state::{Nav, Setpoint, SetpointMode};
 use shoal_core::topics::{ModeName, NavMsg};
 use shoal_core::Point;
 
 use crate::channel::{Channel, Delivery, Frame};
+use crate::navigation::Navigation;
 use crate::vehicle::Vehicle;
 
 #[derive(Debug, Clone)]
 pub struct World {
     vehicles: Vec<Vehicle>,
+    /// Each vehicle's navigation system.
+    navigation: Vec<Navigation>,
     channel: Channel,
-    /// Where each vehicle was at the last [`World::nav`]: where frames leave from.
+    /// Where each vehicle truly was at the last [`World::nav`]: where frames leave from.
     positions: Vec<Point>,
+    /// Each vehicle's true navigation at the last [`World::nav`].
+    truth: Vec<Nav>,
+    dt: f64,
     steps: u64,
     current: (f64, f64),
     duration_s: f64,
@@ -33,16 +47,50 @@ pub struct World {
 /// clocks differ by a tick or two; more is a fault, and the earliest offered goes).
 const MAX_OFFERED: usize = 256;
 
+/// Vehicle `v`'s true model: its mission model with `[sim] model_mismatch` applied, a
+/// seeded factor in `[1 - m, 1 + m]` for each of Nomoto K and T, the surge lag and the
+/// top speed (its agent keeps the mission's model). Exactly the model when m is 0.
+pub fn true_model(m: &Mission, v: &shoal_core::mission::Vehicle) -> VehicleModel {
+    let mm = m.sim.model_mismatch;
+    let mut model = v.model.clone();
+    if mm > 0.0 {
+        let mut rng =
+            ChaCha8Rng::seed_from_u64(link_stream(m.seed, "model-mismatch", &v.id, &v.id));
+        let mut factor = || 1.0 + mm * (2.0 * rng.random::<f64>() - 1.0);
+        model.nomoto_k_per_s *= factor();
+        model.nomoto_t_s *= factor();
+        model.surge_tau_s *= factor();
+        model.speed_max_mps *= factor();
+    }
+    model
+}
+
 impl World {
     pub fn new(m: &Mission) -> Self {
         World {
             vehicles: m
                 .vehicles
                 .iter()
-                .map(|v| Vehicle::new(&v.model, &v.start, m.sim.dt_s))
+                .map(|v| Vehicle::new(&true_model(m, v), &v.start, m.sim.dt_s))
+                .collect(),
+            navigation: m
+                .vehicles
+                .iter()
+                .map(|v| {
+                    Navigation::new(
+                        &v.navigation,
+                        m.seed,
+                        &v.id,
+                        v.start.pos,
+                        v.start.heading,
+                        m.sim.dt_s,
+                    )
+                })
                 .collect(),
             channel: Channel::new(m),
             positions: m.vehicles.iter().map(|v| v.start.pos).collect(),
+            truth: Vec::with_capacity(m.vehicles.len()),
+            dt: m.sim.dt_s,
             steps: m.steps_per_control(),
             current: m.sim.current,
             duration_s: m.duration_s,
@@ -51,13 +99,28 @@ impl World {
         }
     }
 
-    /// Phase 1: every vehicle's navigation at mission time `t` (in mission order).
+    /// Phase 1: every vehicle's navigation at mission time `t` (in mission order), as
+    /// its navigation system reports it; [`World::truth`] has where it truly is.
     pub fn nav(&mut self, t: f64, out: &mut Vec<Nav>) {
-        out.clear();
-        out.extend(self.vehicles.iter().map(|v| v.nav(t)));
-        for (p, n) in self.positions.iter_mut().zip(out.iter()) {
+        self.truth.clear();
+        self.truth.extend(self.vehicles.iter().map(|v| v.nav(t)));
+        for (p, n) in self.positions.iter_mut().zip(self.truth.iter()) {
             *p = n.pos;
         }
+        out.clear();
+        out.extend(
+            self.navigation
+                .iter()
+                .zip(&self.truth)
+                .map(|(nv, truth)| nv.report(truth)),
+        );
+    }
+
+    /// Vehicle `i`'s true navigation at the last [`World::nav`], for the recorder (on
+    /// `shoal/<id>/truth`); `None` when its navigation is `perfect` (its `nav` is the
+    /// truth).
+    pub fn truth(&self, i: usize) -> Option<&Nav> {
+        (!self.navigation[i].is_perfect()).then(|| &self.truth[i])
     }
 
     /// Phase 3 (the world's side): a frame a gateway transmits. It goes on the water at
@@ -94,6 +157,7 @@ impl World {
     /// executes and whether it stopped on an expired setpoint.
     pub fn nav_msg(&self, i: usize, nav: &Nav) -> NavMsg {
         let (mode, expired) = self.vehicles[i].autopilot();
+        let navigation = &self.navigation[i];
         NavMsg {
             autopilot: Some(match mode {
                 SetpointMode::Track => ModeName::Track,
@@ -101,27 +165,62 @@ impl World {
                 SetpointMode::Stop => ModeName::Stop,
             }),
             setpoint_expired: expired,
+            sd_m: (!navigation.is_perfect()).then(|| (navigation.sd_m() * 1e3).round() / 1e3),
             ..NavMsg::located(nav, self.origin.as_ref())
         }
     }
 
+    /// Vehicle `i`'s navigation system.
+    pub fn navigation(&self, i: usize) -> &Navigation {
+        &self.navigation[i]
+    }
+
+    /// Vehicle `i`'s true navigation as the recorder takes it on `shoal/<id>/truth`.
+    pub fn truth_msg(&self, nav: &Nav) -> NavMsg {
+        NavMsg::located(nav, self.origin.as_ref())
+    }
+
     /// Phase 7 at mission time `t`: each vehicle's new setpoint goes to its autopilot
+    /// (headings and hold points as its own navigation reads them)
     /// (`None`: none came; the autopilot keeps its last one, as a real one does when its
     /// backseat is silent, a `track` one until it expires), the frontseats decide what
     /// they do by themselves (see `Vehicle::frontseat`), then the dynamics advance one
     /// control period.
     pub fn set(&mut self, t: f64, setpoints: &[Option<Setpoint>]) {
-        for (v, s) in self.vehicles.iter_mut().zip(setpoints) {
+        for ((v, s), nv) in self
+            .vehicles
+            .iter_mut()
+            .zip(setpoints)
+            .zip(&self.navigation)
+        {
             if let Some(s) = s {
-                v.apply(s);
+                // Its autopilot holds the heading as its compass reads it, and a hold
+                // point where its navigation puts it.
+                let mode = match s.mode {
+                    SetpointMode::Hold(p) => SetpointMode::Hold(nv.to_true(p, v.pos())),
+                    m => m,
+                };
+                v.apply(&Setpoint {
+                    heading: s.heading - nv.heading_error(),
+                    mode,
+                    ..*s
+                });
             }
         }
         for v in self.vehicles.iter_mut() {
             v.frontseat(t);
         }
+        let dt = self.dt;
         for _ in 0..self.steps {
-            for v in self.vehicles.iter_mut() {
+            for (v, nv) in self.vehicles.iter_mut().zip(self.navigation.iter_mut()) {
+                let before = v.pos();
                 v.step(self.current);
+                if nv.is_perfect() {
+                    continue;
+                }
+                let after = v.nav(0.0);
+                let ground = ((after.pos.e - before.e) / dt, (after.pos.n - before.n) / dt);
+                nv.step(after.heading, after.speed_mps, ground, after.pos);
             }
         }
     }
@@ -136,6 +235,195 @@ impl World {
 mod tests {
     use super::*;
     use shoal_core::Point;
+
+    /// One vehicle driven east at 1.5 m/s for `secs` with navigation `nav` (a TOML inline
+    /// table's fields), seed `seed`: every tick's (true position, belief, stated sd),
+    /// and the world.
+    fn drive(nav: &str, seed: u64, secs: f64) -> (Vec<(Point, Point, f64)>, World) {
+        drive_in(nav, seed, secs, (0.0, 0.0))
+    }
+
+    /// [`drive`] in a current of `(east, north)` m/s.
+    fn drive_in(
+        nav: &str,
+        seed: u64,
+        secs: f64,
+        current: (f64, f64),
+    ) -> (Vec<(Point, Point, f64)>, World) {
+        let m = Mission::parse(&format!(
+            r#"
+name = "t"
+duration_s = {secs}
+seed = {seed}
+[sim]
+current = {{ e = {}, n = {} }}
+[[vehicle]]
+id = "auv1"
+role = "leader"
+start = {{ e = 0.0, n = 0.0, heading_deg = 90.0, speed_mps = 1.5 }}
+speed_mps = 1.5
+waypoints = [[10000.0, 0.0]]
+navigation = {{ {nav} }}
+"#,
+            current.0, current.1
+        ))
+        .unwrap();
+        let mut world = World::new(&m);
+        let mut navs = Vec::new();
+        let mut out = Vec::new();
+        for k in 0..m.control_ticks() {
+            let t = m.tick_time(k);
+            world.nav(t, &mut navs);
+            let truth = world.truth(0).map_or(navs[0].pos, |n| n.pos);
+            out.push((truth, navs[0].pos, world.navigation(0).sd_m()));
+            let sp = Setpoint {
+                t_s: t,
+                heading: 90f64.to_radians(),
+                speed_mps: 1.5,
+                mode: SetpointMode::Track,
+                valid_until_s: t + 5.0,
+            };
+            world.set(t, &[Some(sp)]);
+        }
+        (out, world)
+    }
+
+    /// Only the named errors: every other spread 0.
+    const QUIET: &str = "start_fix_sd_m = 0.0, heading_bias_sd_deg = 0.0, heading_drift_sd_deg = 0.0, heading_noise_sd_deg = 0.0, speed_scale_sd = 0.0, speed_noise_sd_mps = 0.0, dvl_noise_sd_mps = 0.0, dvl_scale_sd = 0.0";
+
+    fn only(kind: &str, errors: &str) -> String {
+        let mut fields: Vec<String> = QUIET
+            .split(", ")
+            .filter(|f| !errors.contains(f.split(" =").next().unwrap()))
+            .map(String::from)
+            .collect();
+        fields.push(format!("kind = \"{kind}\""));
+        if !errors.is_empty() {
+            fields.push(errors.to_string());
+        }
+        fields.join(", ")
+    }
+
+    fn run_m(track: &[(Point, Point, f64)]) -> f64 {
+        track.windows(2).map(|w| w[0].0.distance(w[1].0)).sum()
+    }
+
+    #[test]
+    fn a_heading_bias_alone_drifts_sin_b_of_the_distance_run() {
+        for seed in 1..=4 {
+            let (track, world) = drive(&only("compass", "heading_bias_sd_deg = 2.0"), seed, 1000.0);
+            let b = world.navigation(0).heading_bias();
+            let (truth, belief, _) = *track.last().unwrap();
+            let want = b.abs().sin() * run_m(&track);
+            let got = truth.distance(belief);
+            assert!(
+                b.abs() > 1e-3,
+                "seed {seed}: a bias of {b} rad tests nothing"
+            );
+            assert!(
+                (got - want).abs() <= 0.05 * want,
+                "seed {seed}: {got:.2} m off, sin(b) d = {want:.2} m"
+            );
+            // The vehicle flies off its believed course, which is the commanded one.
+            assert!(
+                belief.n.abs() < 0.5,
+                "seed {seed}: it believes it is at {belief:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_speed_scale_error_alone_drifts_s_of_the_distance_run() {
+        for seed in 1..=4 {
+            let (track, world) = drive(&only("compass", "speed_scale_sd = 0.05"), seed, 1000.0);
+            let s = world.navigation(0).speed_scale();
+            let (truth, belief, _) = *track.last().unwrap();
+            let want = s.abs() * run_m(&track);
+            let got = truth.distance(belief);
+            assert!(
+                s.abs() > 1e-3,
+                "seed {seed}: a scale error of {s} tests nothing"
+            );
+            assert!(
+                (got - want).abs() <= 0.05 * want,
+                "seed {seed}: {got:.2} m off, s d = {want:.2} m"
+            );
+        }
+    }
+
+    #[test]
+    fn an_unsensed_current_drifts_a_compass_navigation_and_not_a_dvl() {
+        let with_current = |kind: &str| {
+            let (track, _) = drive_in(&only(kind, ""), 1, 1000.0, (0.0, 0.1));
+            let (truth, belief, _) = *track.last().unwrap();
+            truth.distance(belief)
+        };
+        // 0.1 m/s for 1000 s: 100 m unseen by the compass, none by the DVL.
+        assert!((with_current("compass") - 100.0).abs() < 1.0);
+        assert!(with_current("dvl") < 0.01);
+    }
+
+    #[test]
+    fn a_gps_navigation_stays_within_three_sd_and_says_so() {
+        let mut within = 0;
+        let mut all = 0;
+        for seed in 1..=5 {
+            let (track, _) = drive("kind = \"gps\"", seed, 1200.0);
+            for (truth, belief, sd) in &track[10..] {
+                all += 1;
+                within += usize::from(truth.distance(*belief) <= 3.0 * 2.0);
+                // Its stated spread is a fix's and a second's dead reckoning at most.
+                assert!(*sd >= 2.0 && *sd < 2.2, "{sd}");
+            }
+        }
+        // A 2-D normal error of 2 m per axis lies within 6 m 98.9 % of the time.
+        let f = within as f64 / all as f64;
+        assert!(f > 0.97, "{f}");
+    }
+
+    #[test]
+    fn a_model_mismatch_draws_each_vehicles_own_factors_within_its_bounds() {
+        let text = |m: f64| {
+            format!(
+                "name = \"t\"\nduration_s = 100.0\n[sim]\nmodel_mismatch = {m}\n\
+                 [[vehicle]]\nid = \"a\"\nrole = \"leader\"\nstart = {{ e = 0.0, n = 0.0, heading_deg = 0.0 }}\n\
+                 speed_mps = 1.0\nwaypoints = [[0.0, 100.0]]\n\
+                 [[vehicle]]\nid = \"b\"\nrole = \"leader\"\nstart = {{ e = 50.0, n = 0.0, heading_deg = 0.0 }}\n\
+                 speed_mps = 1.0\nwaypoints = [[50.0, 100.0]]\n"
+            )
+        };
+        let m = Mission::parse(&text(0.1)).unwrap();
+        let nominal = VehicleModel::default();
+        let factors = |v: &VehicleModel| {
+            [
+                v.nomoto_k_per_s / nominal.nomoto_k_per_s,
+                v.nomoto_t_s / nominal.nomoto_t_s,
+                v.surge_tau_s / nominal.surge_tau_s,
+                v.speed_max_mps / nominal.speed_max_mps,
+            ]
+        };
+        let (a, b) = (
+            factors(&true_model(&m, &m.vehicles[0])),
+            factors(&true_model(&m, &m.vehicles[1])),
+        );
+        for f in a.iter().chain(&b) {
+            assert!((0.9..=1.1).contains(f) && *f != 1.0, "{f}");
+        }
+        assert_ne!(a, b, "each vehicle draws its own");
+        // The agents keep the mission's model; none at all without a mismatch.
+        assert_eq!(m.vehicles[0].model, nominal);
+        let m0 = Mission::parse(&text(0.0)).unwrap();
+        assert_eq!(true_model(&m0, &m0.vehicles[0]), nominal);
+    }
+
+    #[test]
+    fn perfect_navigation_is_the_truth_and_states_no_uncertainty() {
+        let (track, world) = drive("kind = \"perfect\"", 1, 100.0);
+        assert!(world.truth(0).is_none());
+        for (truth, belief, sd) in track {
+            assert_eq!((truth, sd), (belief, 0.0));
+        }
+    }
 
     fn mission(origin: &str) -> Mission {
         Mission::parse(&format!(

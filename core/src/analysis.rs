@@ -9,7 +9,7 @@ use std::io::Write;
 
 use crate::fixed::push_fixed;
 use crate::geometry::{formation_error, from_leader_frame, outside_distance, Point};
-use crate::mission::{Frame, Mission, Role, SafetyAction};
+use crate::mission::{Frame, Mission, NavKind, Role, SafetyAction};
 use crate::path::{leader_path, Path};
 use crate::record::{
     account_links, heading_2dp, round4, DropReason, FollowerMetrics, FollowerSeries, FrameMetrics,
@@ -138,6 +138,8 @@ struct Follower {
     offset: (f64, f64),
     paper: Acc,
     heading: Acc,
+    /// Its errors as it believed them (with navigation error only).
+    belief: Option<Acc>,
     /// Kept for the plots of a run of at most [`MAX_NAMED`] followers.
     series: Option<FollowerSeries>,
     lost: LostCount,
@@ -176,6 +178,49 @@ pub struct Analysis<'a> {
     sink: Option<Box<dyn TickSink + 'a>>,
     /// This tick's slots in the top leader's frame, per vehicle (kept for the sink).
     slots: Vec<Option<Point>>,
+    /// Per vehicle whose navigation is not perfect: its errors against the truth.
+    nav: Vec<Option<NavAcc>>,
+}
+
+/// A navigation's errors against the truth, accumulated (every sample with a belief).
+#[derive(Debug, Default)]
+struct NavAcc {
+    sum_sq: f64,
+    max: f64,
+    last: f64,
+    n: u64,
+    within: u64,
+    /// Every stated standard deviation, for their median (f32: the mm is plenty).
+    sds: Vec<f32>,
+}
+
+impl NavAcc {
+    fn push(&mut self, truth: Point, b: &crate::record::Belief) {
+        let e = truth.distance(b.pos);
+        self.sum_sq += e * e;
+        self.max = self.max.max(e);
+        self.last = e;
+        self.n += 1;
+        self.within += u64::from(e <= crate::record::RADIUS_95_SD * b.sd_m);
+        self.sds.push(b.sd_m as f32);
+    }
+
+    fn metrics(mut self) -> crate::record::NavigationMetrics {
+        let n = self.n.max(1) as f64;
+        self.sds.sort_by(f32::total_cmp);
+        let median = match self.sds.len() {
+            0 => 0.0,
+            l if l % 2 == 1 => self.sds[l / 2] as f64,
+            l => 0.5 * (self.sds[l / 2 - 1] as f64 + self.sds[l / 2] as f64),
+        };
+        crate::record::NavigationMetrics {
+            rms_error_m: round4((self.sum_sq / n).sqrt()),
+            max_error_m: round4(self.max),
+            final_error_m: round4(self.last),
+            within_95_fraction: round4(self.within as f64 / n),
+            median_sd_m: round4(median),
+        }
+    }
 }
 
 impl<'a> Analysis<'a> {
@@ -205,6 +250,10 @@ impl<'a> Analysis<'a> {
             .filter(|v| matches!(v.role, Role::Follower(_)))
             .count();
         let named = count <= MAX_NAMED;
+        let beliefs = mission
+            .vehicles
+            .iter()
+            .any(|v| v.navigation.kind != NavKind::Perfect);
         let mut followers = Vec::new();
         for (i, v) in mission.vehicles.iter().enumerate() {
             let Role::Follower(f) = &v.role else { continue };
@@ -215,6 +264,7 @@ impl<'a> Analysis<'a> {
                 offset: f.offset,
                 paper: Acc::default(),
                 heading: Acc::default(),
+                belief: beliefs.then(Acc::default),
                 series: named.then(|| FollowerSeries {
                     vehicle: i,
                     ..Default::default()
@@ -225,9 +275,19 @@ impl<'a> Analysis<'a> {
                 was_expired: false,
             });
         }
+        let nav: Vec<Option<NavAcc>> = mission
+            .vehicles
+            .iter()
+            .map(|v| (v.navigation.kind != NavKind::Perfect).then(NavAcc::default))
+            .collect();
         let mut trace = trace;
         if let Some(w) = trace.as_mut() {
-            w.write_all(b"t_s,id,e_m,n_m,heading_deg,speed_mps,ex_m,ey_m,estimate_age_s\n")?;
+            w.write_all(b"t_s,id,e_m,n_m,heading_deg,speed_mps,ex_m,ey_m,estimate_age_s")?;
+            // A mission whose navigation is perfect throughout keeps the paper's columns.
+            if nav.iter().any(Option::is_some) {
+                w.write_all(b",nav_e_m,nav_n_m,nav_sd_m")?;
+            }
+            w.write_all(b"\n")?;
         }
         Ok(Analysis {
             mission,
@@ -261,6 +321,7 @@ impl<'a> Analysis<'a> {
             line: Vec::with_capacity(128),
             sink: None,
             slots: vec![None; n],
+            nav,
         })
     }
 
@@ -293,6 +354,9 @@ impl<'a> Analysis<'a> {
             let (ex, ey) = formation_error(l.pos, th, f.offset, me.pos);
             f.paper.push(settled, ex, ey);
             self.errors[f.vehicle] = Some((ex, ey));
+            if let (Some(acc), Some((bx, by))) = (f.belief.as_mut(), me.believed_error) {
+                acc.push(settled, bx, by);
+            }
             if slots {
                 self.slots[f.vehicle] = Some(from_leader_frame(l.pos, th, f.offset.0, f.offset.1));
             }
@@ -360,7 +424,11 @@ impl<'a> Analysis<'a> {
             self.stale[a] += u64::from(s.nav_stale);
             self.rejected[a] = self.rejected[a].max(s.rejected_states);
             self.tracks[a].push((s.pos.e, s.pos.n));
+            if let (Some(acc), Some(b)) = (self.nav[a].as_mut(), s.belief.as_ref()) {
+                acc.push(s.pos, b);
+            }
         }
+        let beliefs = self.nav.iter().any(Option::is_some);
         if let Some(w) = self.trace.as_mut() {
             let b = &mut self.line;
             for (i, v) in m.vehicles.iter().enumerate() {
@@ -390,6 +458,17 @@ impl<'a> Analysis<'a> {
                         }
                     }
                     _ => b.extend_from_slice(b",,"),
+                }
+                if beliefs {
+                    match &s.belief {
+                        Some(n) => {
+                            for (x, decimals) in [(n.pos.e, 3), (n.pos.n, 3), (n.sd_m, 3)] {
+                                b.push(b',');
+                                push_fixed(b, x, decimals);
+                            }
+                        }
+                        None => b.extend_from_slice(b",,,"),
+                    }
                 }
                 b.push(b'\n');
                 w.write_all(b)?;
@@ -439,6 +518,7 @@ impl<'a> Analysis<'a> {
                     p95_error_m: paper.p95_error_m,
                     final_error_m: paper.final_error_m,
                     heading_frame: f.heading.metrics(),
+                    belief: f.belief.map(Acc::metrics),
                 },
             );
             let mut lost = f.lost;
@@ -514,6 +594,12 @@ impl<'a> Analysis<'a> {
                     .iter()
                     .map(|v| v.id.clone())
                     .zip(faults)
+                    .collect(),
+                navigation: m
+                    .vehicles
+                    .iter()
+                    .zip(self.nav)
+                    .filter_map(|(v, acc)| Some((v.id.clone(), acc?.metrics())))
                     .collect(),
             },
             series,

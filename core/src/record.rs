@@ -14,7 +14,16 @@ use crate::topics::{GatewayStatusMsg, ModeName, SetpointMsg};
 /// One vehicle at one control tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sample {
+    /// Where the vehicle truly was: the simulated world's truth when it sent one
+    /// (`shoal/<id>/truth`), else its navigation (a `perfect` one, or a real trial's,
+    /// which has no truth).
     pub pos: Point,
+    /// What its navigation believed, when that is not `pos`: the position it reported
+    /// and the uncertainty it stated with it (`None` for a `perfect` navigation).
+    pub belief: Option<Belief>,
+    /// A follower's errors `(ex, ey)` as its agent believed them (its formation
+    /// report; `None` without a report or a leader state).
+    pub believed_error: Option<(f64, f64)>,
     /// Compass radians.
     pub heading: f64,
     pub speed_mps: f64,
@@ -40,6 +49,14 @@ pub struct Sample {
     /// Its gateway's status at this tick (once a mission second; `None` at the other
     /// ticks and when none came).
     pub link: Option<LinkStatus>,
+}
+
+/// A vehicle's navigation as it believed it: the position it reported, and the
+/// uncertainty it stated (one axis's standard deviation, m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Belief {
+    pub pos: Point,
+    pub sd_m: f64,
 }
 
 /// A gateway's status as a run's record keeps it: `gateway/status` less its drop
@@ -322,6 +339,11 @@ pub struct FollowerMetrics {
     /// frame: what an observer of the formation sees, and what does not jump at a
     /// waypoint switch.
     pub heading_frame: FrameMetrics,
+    /// The same errors as the follower believed them (its navigation against its
+    /// estimate of its leader, from its formation reports): present when some vehicle's
+    /// navigation is not `perfect`, where they are not the truth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub belief: Option<FrameMetrics>,
 }
 
 /// A follower's errors against one definition of its slot, after `settle_s`.
@@ -379,7 +401,30 @@ pub struct Summary {
     pub safety: SafetySummary,
     /// Every vehicle: the faulty inputs its processes refused or noticed.
     pub faults: BTreeMap<String, VehicleFaults>,
+    /// Every vehicle whose navigation is not `perfect`: how far its navigation was from
+    /// the truth, and how honest the uncertainty it stated was. Absent when every
+    /// vehicle's navigation is perfect.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub navigation: BTreeMap<String, NavigationMetrics>,
 }
+
+/// `summary.json`'s `navigation.<id>`: the horizontal distance between where the
+/// vehicle's navigation put it and where it truly was, over every sample (`settle_s`
+/// not applied), and the share of samples whose error lay within 2.45 times the
+/// standard deviation it stated (the radius that holds 95 % of a circular 2-D normal
+/// error: an honest navigation scores about 0.95).
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct NavigationMetrics {
+    pub rms_error_m: f64,
+    pub max_error_m: f64,
+    pub final_error_m: f64,
+    pub within_95_fraction: f64,
+    /// The median of the standard deviations it stated (m).
+    pub median_sd_m: f64,
+}
+
+/// The 2-D 95 % radius in standard deviations of one axis: sqrt(-2 ln 0.05).
+pub const RADIUS_95_SD: f64 = 2.4477;
 
 /// `summary.json`'s `faults` of one vehicle: frames its gateway refused, by reason
 /// (every reason of [`DropReason::is_rejection`], zero or not), states its agent
@@ -872,6 +917,8 @@ mod tests {
         let cp = m.sim.control_period_s;
         let sample = |mode| Sample {
             pos: Point::new(0.0, 0.0),
+            belief: None,
+            believed_error: None,
             heading: 0.0,
             speed_mps: 0.0,
             estimate_age_s: None,

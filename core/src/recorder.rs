@@ -14,7 +14,7 @@ use crate::bus::tick_of;
 use crate::mission::{Mission, Role};
 #[cfg(test)]
 use crate::record::DropReason;
-use crate::record::{sort_events, LinkEvent, RunLog, Sample};
+use crate::record::{sort_events, Belief, LinkEvent, RunLog, Sample};
 use crate::topics::{FormationMsg, GatewayStatusMsg, NavMsg, SetpointMsg};
 
 /// What a recorder has of one vehicle at one tick: the sample as far as it came (its
@@ -27,6 +27,8 @@ use crate::topics::{FormationMsg, GatewayStatusMsg, NavMsg, SetpointMsg};
 struct Slot {
     s: Sample,
     has_nav: bool,
+    /// The world's truth of this tick came: `s.pos` is it, the navigation `s.belief`.
+    has_truth: bool,
     /// The follower's formation report of this tick arrived.
     reported: bool,
 }
@@ -34,6 +36,8 @@ struct Slot {
 const EMPTY: Slot = Slot {
     s: Sample {
         pos: crate::geometry::Point { e: 0.0, n: 0.0 },
+        belief: None,
+        believed_error: None,
         heading: 0.0,
         speed_mps: 0.0,
         estimate_age_s: None,
@@ -46,6 +50,7 @@ const EMPTY: Slot = Slot {
         link: None,
     },
     has_nav: false,
+    has_truth: false,
     reported: false,
 };
 
@@ -57,6 +62,9 @@ pub struct Report {
     pub lost: bool,
     pub nav_stale: bool,
     pub rejected_states: u64,
+    /// Its errors `(ex, ey)` as it believes them (its navigation against its estimate
+    /// of its leader), when it has a leader state.
+    pub error: Option<(f64, f64)>,
 }
 
 #[derive(Debug, Clone)]
@@ -82,6 +90,8 @@ pub struct Recorder {
     latest_t: f64,
     /// Ticks `0..complete` have every vehicle's nav and every follower's report.
     complete: usize,
+    /// A truth came (`shoal/<id>/truth`).
+    truth: bool,
 }
 
 impl Recorder {
@@ -106,6 +116,7 @@ impl Recorder {
             events_taken: 0,
             latest_t: f64::NEG_INFINITY,
             complete: 0,
+            truth: false,
         }
     }
 
@@ -129,19 +140,45 @@ impl Recorder {
     }
 
     /// Vehicle `i`'s navigation (a message outside the mission's ticks is ignored).
+    /// With a stated uncertainty it is also the vehicle's belief; without a truth for
+    /// its tick it is where the vehicle is taken to be.
     pub fn nav(&mut self, i: usize, msg: &NavMsg) {
         let nav = msg.to_nav();
         if let Some(slot) = self.slot(msg.t_s, i) {
             let s = &mut slot.s;
-            s.pos = nav.pos;
-            s.heading = nav.heading;
-            s.speed_mps = nav.speed_mps;
+            s.belief = msg.sd_m.map(|sd_m| Belief { pos: nav.pos, sd_m });
+            if !slot.has_truth {
+                s.pos = nav.pos;
+                s.heading = nav.heading;
+                s.speed_mps = nav.speed_mps;
+            }
             s.setpoint_expired = msg.setpoint_expired;
             s.autopilot = msg.autopilot;
             slot.has_nav = true;
             self.latest_t = self.latest_t.max(msg.t_s);
         }
         self.advance();
+    }
+
+    /// Vehicle `i`'s true navigation (`shoal/<id>/truth`, the simulated world's): where
+    /// the run's figures take it to be. The world puts it before the vehicle's `nav`,
+    /// so a tick with its navigation has its truth (when the vehicle has one).
+    pub fn truth(&mut self, i: usize, msg: &NavMsg) {
+        let nav = msg.to_nav();
+        if let Some(slot) = self.slot(msg.t_s, i) {
+            let s = &mut slot.s;
+            s.pos = nav.pos;
+            s.heading = nav.heading;
+            s.speed_mps = nav.speed_mps;
+            slot.has_truth = true;
+        }
+        self.truth = true;
+    }
+
+    /// Whether any truth came: without one (a real trial), the run's positions and
+    /// errors are the vehicles' own navigation.
+    pub fn has_truth(&self) -> bool {
+        self.truth
     }
 
     /// Vehicle `i`'s setpoint, as its agent gave it at tick `msg.t_s`: the first of a
@@ -176,6 +213,7 @@ impl Recorder {
                 lost: msg.lost,
                 nav_stale: msg.nav_stale,
                 rejected_states: msg.rejected_states,
+                error: msg.ex_m.zip(msg.ey_m),
             },
         );
     }
@@ -188,6 +226,7 @@ impl Recorder {
             s.lost = r.lost;
             s.nav_stale = r.nav_stale;
             s.rejected_states = r.rejected_states;
+            s.believed_error = r.error;
             slot.reported = true;
         }
         self.advance();
@@ -361,6 +400,11 @@ impl Rows {
         } else {
             prev.rejected_states
         };
+        s.believed_error = if reported {
+            slot.s.believed_error
+        } else {
+            None
+        };
         s.estimate_age_s = if reported {
             self.prev_age[i] = Some((t, slot.s.estimate_age_s));
             slot.s.estimate_age_s
@@ -409,6 +453,7 @@ offset = { x = -10.0, y = 0.0 }
             setpoint_expired: false,
             lat_deg: None,
             lon_deg: None,
+            sd_m: None,
         }
     }
 
@@ -457,6 +502,7 @@ offset = { x = -10.0, y = 0.0 }
                 lost: false,
                 nav_stale: (3..6).contains(&k),
                 rejected_states: k.min(2),
+                error: None,
             };
             rec.report(1, t, r);
         }

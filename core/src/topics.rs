@@ -20,6 +20,8 @@ use crate::state::{Nav, Setpoint, SetpointMode, SharedState};
 
 /// Every vehicle's `nav`.
 pub const ALL_NAV: &str = "shoal/*/nav";
+/// Every simulated vehicle's `truth`.
+pub const ALL_TRUTH: &str = "shoal/*/truth";
 /// Every vehicle's `setpoint`.
 pub const ALL_SETPOINT: &str = "shoal/*/setpoint";
 /// Every vehicle's `formation`.
@@ -56,6 +58,12 @@ fn of_vehicle(all: &str, id: &str) -> String {
 /// `shoal/<id>/nav`: the vehicle's navigation (simulated vehicle or autopilot bridge).
 pub fn nav(id: &str) -> String {
     of_vehicle(ALL_NAV, id)
+}
+/// `shoal/<id>/truth`: where a simulated vehicle truly is (a [`NavMsg`]), from the
+/// simulated world to the recorder only, for a vehicle whose navigation is not
+/// `perfect`. Simulation only: no agent reads it, and a real trial has none.
+pub fn truth(id: &str) -> String {
+    of_vehicle(ALL_TRUTH, id)
 }
 /// `shoal/<id>/setpoint`: what the agent asks of the vehicle's autopilot.
 pub fn setpoint(id: &str) -> String {
@@ -143,6 +151,11 @@ pub const TELEMETRY: [&str; 8] = [
 ];
 /// Key expressions that must never leave a vehicle's host.
 pub const VEHICLE_LOCAL: [&str; 4] = [ALL_STATE, ALL_RECEIVED, ALL_ACOUSTIC, ALL_ABORT];
+/// Key expressions of the simulated world alone, granted to no vehicle: where each
+/// simulated vehicle truly is. A vehicle's router grants it to nobody (its agent must
+/// never steer by the truth), and the fleet's routers carry it nowhere, so a multi-host
+/// bench trial's shore records belief only; `shoal up` on one host records it.
+pub const SIMULATION: [&str; 1] = [ALL_TRUTH];
 /// The vehicle-local keys the shore may put (in only: nobody off the host reads them),
 /// and the only thing off the host that may steer a vehicle: the abort.
 pub const SHORE_COMMANDS: [&str; 1] = [ALL_ABORT];
@@ -192,6 +205,11 @@ pub struct NavMsg {
     pub lat_deg: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lon_deg: Option<f64>,
+    /// The uncertainty the navigation states with the position: one axis's standard
+    /// deviation (m); absent from a navigation that states none (a simulated `perfect`
+    /// one, or a frontseat that does not say).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sd_m: Option<f64>,
 }
 
 impl NavMsg {
@@ -221,6 +239,7 @@ impl From<&Nav> for NavMsg {
             setpoint_expired: false,
             lat_deg: None,
             lon_deg: None,
+            sd_m: None,
         }
     }
 }
@@ -510,8 +529,9 @@ mod tests {
     /// Every key function of this module with its wildcard form. The source scan in
     /// `every_key_function_is_listed` keeps this table complete.
     type KeyFn = fn(&str) -> String;
-    const KEYS: [(&str, KeyFn, &str); 13] = [
+    const KEYS: [(&str, KeyFn, &str); 14] = [
         ("nav", nav, ALL_NAV),
+        ("truth", truth, ALL_TRUTH),
         ("setpoint", setpoint, ALL_SETPOINT),
         ("formation", formation, ALL_FORMATION),
         ("state", state, ALL_STATE),
@@ -557,10 +577,11 @@ mod tests {
         for (name, _, all) in KEYS {
             let tele = TELEMETRY.iter().filter(|p| includes(p, all)).count();
             let local = VEHICLE_LOCAL.iter().filter(|p| includes(p, all)).count();
-            assert_eq!((tele + local, tele.min(local)), (1, 0), "{name}: {all}");
+            let sim = SIMULATION.iter().filter(|p| includes(p, all)).count();
+            assert_eq!(tele + local + sim, 1, "{name}: {all}");
         }
         // Nor does either list name a key that no function makes.
-        for p in TELEMETRY.iter().chain(&VEHICLE_LOCAL) {
+        for p in TELEMETRY.iter().chain(&VEHICLE_LOCAL).chain(&SIMULATION) {
             assert!(KEYS.iter().any(|k| includes(p, k.2)), "{p} matches no key");
         }
         for p in VEHICLE_INPUTS {
@@ -609,6 +630,7 @@ mod tests {
             setpoint_expired: false,
             lat_deg: None,
             lon_deg: None,
+            sd_m: None,
         })
         .unwrap();
         let keys: Vec<&str> = nav

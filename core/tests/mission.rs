@@ -79,6 +79,7 @@ fn the_printed_example_is_a_valid_mission_of_defaults() {
         (m.sim.dt_s, m.sim.control_period_s, m.sim.current),
         (d::DT_S, d::CONTROL_PERIOD_S, (0.0, 0.0))
     );
+    assert_eq!(m.sim.model_mismatch, d::MODEL_MISMATCH);
     assert_eq!(m.metrics.settle_s, d::SETTLE_S);
     let c = &m.channel;
     assert_eq!(c.kind, ChannelKind::Acoustic);
@@ -109,6 +110,7 @@ fn the_printed_example_is_a_valid_mission_of_defaults() {
     for v in &m.vehicles {
         assert_eq!(v.model, Default::default());
         assert_eq!(v.slot_offset_s, None);
+        assert_eq!(v.navigation, Default::default());
     }
     let Role::Leader(l) = &m.vehicles[0].role else {
         panic!()
@@ -194,7 +196,7 @@ fn misspelt_keys_are_reported_everywhere_at_once() {
     );
     assert_error(
         &format!("{BASE}[sim]\ndt = 0.1\n"),
-        "sim.dt: unknown key (expected one of: dt_s, control_period_s, current)",
+        "sim.dt: unknown key (expected one of: dt_s, control_period_s, current, model_mismatch)",
     );
 }
 
@@ -497,7 +499,13 @@ fn every_enum_name_is_shown_in_the_example() {
         .chain(RoleKind::NAMES.names.iter().map(|n| n.0))
         .chain(Law::NAMES.names.iter().map(|n| n.0))
         .chain(PredictorKind::NAMES.names.iter().map(|n| n.0))
-        .chain(Turns::NAMES.names.iter().map(|n| n.0));
+        .chain(Turns::NAMES.names.iter().map(|n| n.0))
+        .chain(
+            shoal_core::mission::NavKind::NAMES
+                .names
+                .iter()
+                .map(|n| n.0),
+        );
     for n in names {
         assert!(
             EXAMPLE.contains(&format!("\"{n}\"")),

@@ -34,7 +34,8 @@ pub fn interface() -> String {
          subscribes:\n  shoal/*/setpoint  {{t_s, heading_deg, speed_mps}}: each vehicle's autopilot command\n  \
          shoal/*/acoustic/tx  {{tick, items: [frame]}}: frames the gateways put on the water\n  \
          {}  {{tick}}: how far the recorder has recorded (--lockstep only)\n\
-         publishes (every control period):\n  shoal/<id>/nav  {{t_s, e_m, n_m, heading_deg, speed_mps}} for every vehicle\n  \
+         publishes (every control period):\n  shoal/<id>/truth  {{t_s, e_m, n_m, heading_deg, speed_mps}}: where a vehicle whose navigation is not perfect truly is, before its nav (for the recorder only)\n  \
+         shoal/<id>/nav  {{t_s, e_m, n_m, heading_deg, speed_mps[, sd_m]}} for every vehicle: what its navigation reports, and the uncertainty it states (sd_m, unless perfect)\n  \
          shoal/<id>/acoustic/rx  {{tick, items: [frame]}}: frames delivered to each gateway after the channel's delay\n  \
          {}  {{tick, items: [event]}}: every frame event of the water (tx, and drops with their reason)\n",
         topics::RECORDED,
@@ -51,6 +52,8 @@ pub fn main(args: ChannelSimArgs) -> i32 {
 /// late under --lockstep (whoever missed it gets it; whoever has it ignores it).
 #[derive(Default)]
 struct Outputs {
+    /// Each vehicle's truth (those whose navigation is not perfect), then its `nav`.
+    truth: Vec<(String, NavMsg)>,
     nav: Vec<(String, NavMsg)>,
     rx: Vec<(String, Batch<AcousticMsg>)>,
     events: Option<Batch<serde_json::Value>>,
@@ -58,6 +61,9 @@ struct Outputs {
 
 impl Outputs {
     async fn publish(&self, bus: &Bus) {
+        for (key, msg) in &self.truth {
+            bus.put(key, msg).await;
+        }
         for (key, msg) in &self.nav {
             bus.put(key, msg).await;
         }
@@ -154,6 +160,15 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
                 // Phase 1: navigation.
                 world.nav(t, &mut navs);
                 let mut out = Outputs {
+                    truth: m
+                        .vehicles
+                        .iter()
+                        .enumerate()
+                        .filter_map(|(i, v)| {
+                            let truth = world.truth(i)?;
+                            Some((topics::truth(&v.id), world.truth_msg(truth)))
+                        })
+                        .collect(),
                     nav: navs
                         .iter()
                         .zip(&m.vehicles)
@@ -162,6 +177,10 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
                         .collect(),
                     ..Default::default()
                 };
+                // The truth first: the recorder has it when the navigation comes.
+                for (key, msg) in &out.truth {
+                    bus.put(key, msg).await;
+                }
                 for (i, (key, msg)) in out.nav.iter().enumerate() {
                     if msg.setpoint_expired != expired[i] {
                         expired[i] = msg.setpoint_expired;

@@ -331,6 +331,12 @@ fn merge(args: MergeArgs) -> Result<(), Failure> {
         eprintln!("shoal merge: {}: {n} messages", f.display());
     }
     let work = fresh_partial(&dir)?;
+    // Only a simulated world sends the truth; a real trial's records have none.
+    if !recorder.has_truth() {
+        eprintln!(
+            "shoal merge: no truth in these records: every position and error below is the vehicles' own navigation (on a real trial their belief, not where they truly were)"
+        );
+    }
     let (log, missing) = recorder.into_rows();
     // The mission, kept with the run (`shoal view` draws its plan from it).
     let as_run = work.join(MISSION_AS_RUN);

@@ -118,7 +118,8 @@ pub struct RecordOptions {
 }
 
 /// The keys a recorder subscribes to.
-const RECORDED_KEYS: [&str; 6] = [
+const RECORDED_KEYS: [&str; 7] = [
+    topics::ALL_TRUTH,
     topics::ALL_NAV,
     topics::ALL_SETPOINT,
     topics::ALL_FORMATION,
@@ -146,7 +147,15 @@ impl Rec {
         if !wanted {
             return false;
         }
-        let taken = if key.ends_with("/nav") {
+        let taken = if key.ends_with("/truth") {
+            match (vehicle, NavMsg::deserialize(&payload)) {
+                (Some(i), Ok(msg)) => {
+                    self.core.truth(i, &msg);
+                    true
+                }
+                _ => false,
+            }
+        } else if key.ends_with("/nav") {
             match (vehicle, NavMsg::deserialize(&payload)) {
                 (Some(i), Ok(msg)) => {
                     self.core.nav(i, &msg);
@@ -328,6 +337,12 @@ impl Recorder {
     /// The newest mission time seen in the navigation.
     pub fn latest_t(&self) -> f64 {
         self.inner.lock().unwrap().core.latest_t()
+    }
+
+    /// Whether any truth (`shoal/<id>/truth`) came: without one, every position is the
+    /// vehicles' own navigation.
+    pub fn has_truth(&self) -> bool {
+        self.inner.lock().unwrap().core.has_truth()
     }
 
     /// How many ticks, from the start, have every sample.

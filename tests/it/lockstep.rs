@@ -44,6 +44,8 @@ fn lockstep_runs_write_shoal_sims_run_folder_byte_for_byte() {
         ("fig2", "configs/paper/fig2-constrained.toml"),
         ("tdma3", "configs/tdma-3.toml"),
         ("chain5", "configs/chain-5.toml"),
+        // Navigation error: the world's truth on its own key, before each nav.
+        ("mixed3", "configs/navigation/mixed-3.toml"),
     ] {
         let s = Scratch::new(&format!("lockstep-{name}"));
         sim(mission, &s.path("sim"));

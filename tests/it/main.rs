@@ -12,6 +12,7 @@ mod fleet;
 mod lake_configs;
 mod lockstep;
 mod mcap;
+mod navigation;
 mod netns;
 mod runtime;
 mod safety;

@@ -1390,11 +1390,11 @@ fn the_vehicles_own_records_merge_into_the_runs_metrics() {
         .current_dir(root())
         .output()
         .unwrap();
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
+    let said = String::from_utf8_lossy(&st.stderr);
+    assert!(st.status.success(), "{said}");
+    // Navigation is perfect here, so the world sent no truth, and merge says whose
+    // positions it has.
+    assert!(said.contains("no truth in these records"), "{said}");
     let (a, b) = (summary(&merged), summary(&s.path("up")));
     for key in ["rms_error_m", "max_error_m", "final_error_m"] {
         let (x, y) = (

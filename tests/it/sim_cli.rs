@@ -241,7 +241,7 @@ fn invalid_missions_exit_2_name_the_field_and_touch_nothing() {
         ),
         ("negative-period", good.replace("period_s = 20.0", "period_s = -20.0"), "channel.period_s: must be positive"),
         // A shape error: its line and column come between the file and the field.
-        ("misspelt", good.replace("arrival_radius_m", "arival_radius_m"), ":42:1: vehicle[0].arival_radius_m: unknown key"),
+        ("misspelt", good.replace("arrival_radius_m", "arival_radius_m"), ":46:1: vehicle[0].arival_radius_m: unknown key"),
     ];
     // An existing run folder must be left untouched by a bad run.
     let existing = s.path("existing");

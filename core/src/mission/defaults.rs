@@ -2,7 +2,8 @@
 //! `example.toml` (printed by `shoal --example`) writes them out, which a test checks.
 
 use super::schema::{
-    ChannelKind, Frame, Law, MacKind, PredictorKind, SafetyAction, Turns, VehicleModel,
+    ChannelKind, Frame, Law, MacKind, NavKind, NavigationConfig, PredictorKind, SafetyAction,
+    Turns, VehicleModel,
 };
 
 pub const SEED: u64 = 1;
@@ -10,6 +11,11 @@ pub const DT_S: f64 = 0.05;
 /// No water current (m/s east, m/s north).
 pub const CURRENT: (f64, f64) = (0.0, 0.0);
 pub const CONTROL_PERIOD_S: f64 = 0.1;
+/// `[sim] model_mismatch`: 0 (every vehicle is its model) until the configs and README
+/// tables that assume it are moved to 0.1.
+pub const MODEL_MISMATCH: f64 = 0.0;
+/// Its upper bound: a vehicle off its model by half is another vehicle.
+pub const MODEL_MISMATCH_LIMIT: f64 = 0.5;
 pub const SETTLE_S: f64 = 60.0;
 /// The paper's UWM2000 exchange period.
 pub const PERIOD_S: f64 = 20.0;
@@ -99,3 +105,49 @@ pub const SETPOINT_TTL_S: f64 = 5.0;
 pub const ON_LOST: SafetyAction = SafetyAction::Hold;
 /// `[safety]`: what every vehicle does at mission end and on abort.
 pub const ON_END: SafetyAction = SafetyAction::Hold;
+
+/// `[navigation]`: what a simulated vehicle's navigation gets wrong. The kind stays
+/// `perfect` (the paper's world) until the configs and README tables that assume it are
+/// moved to `compass`.
+pub const NAV_KIND: NavKind = NavKind::Perfect;
+/// A GPS fix at the surface before the dive (a consumer receiver's 2 m, 1 sigma).
+pub const START_FIX_SD_M: f64 = 2.0;
+/// A fluxgate compass after calibration in a small AUV: a bias of about 2 degrees
+/// (1 sigma), drifting by 0.5 degrees over minutes, 0.3 degrees of noise.
+pub const HEADING_BIAS_SD_DEG: f64 = 2.0;
+pub const HEADING_DRIFT_SD_DEG: f64 = 0.5;
+pub const HEADING_DRIFT_TAU_S: f64 = 300.0;
+pub const HEADING_NOISE_SD_DEG: f64 = 0.3;
+/// A propeller-turns or paddle-wheel speed log: 5 % scale error, 0.05 m/s noise.
+pub const SPEED_SCALE_SD: f64 = 0.05;
+pub const SPEED_NOISE_SD_MPS: f64 = 0.05;
+/// The current a compass navigation assumes it may not see: a lake's 0.05 m/s.
+pub const CURRENT_SD_MPS: f64 = 0.05;
+/// A small DVL (Teledyne Pathfinder / Nortek DVL500 class): 0.4 cm/s noise, 1 % scale.
+pub const DVL_NOISE_SD_MPS: f64 = 0.004;
+pub const DVL_SCALE_SD: f64 = 0.01;
+/// A consumer GPS: 2 m error correlated over a minute, a fix a second.
+pub const GPS_SD_M: f64 = 2.0;
+pub const GPS_TAU_S: f64 = 60.0;
+pub const GPS_PERIOD_S: f64 = 1.0;
+
+impl Default for NavigationConfig {
+    fn default() -> Self {
+        Self {
+            kind: NAV_KIND,
+            start_fix_sd_m: START_FIX_SD_M,
+            heading_bias_sd_deg: HEADING_BIAS_SD_DEG,
+            heading_drift_sd_deg: HEADING_DRIFT_SD_DEG,
+            heading_drift_tau_s: HEADING_DRIFT_TAU_S,
+            heading_noise_sd_deg: HEADING_NOISE_SD_DEG,
+            speed_scale_sd: SPEED_SCALE_SD,
+            speed_noise_sd_mps: SPEED_NOISE_SD_MPS,
+            current_sd_mps: CURRENT_SD_MPS,
+            dvl_noise_sd_mps: DVL_NOISE_SD_MPS,
+            dvl_scale_sd: DVL_SCALE_SD,
+            gps_sd_m: GPS_SD_M,
+            gps_tau_s: GPS_TAU_S,
+            gps_period_s: GPS_PERIOD_S,
+        }
+    }
+}

@@ -17,6 +17,7 @@
 
 /// Defaults for every optional field. `shoal --example` prints them (see [`EXAMPLE`]).
 pub mod defaults;
+mod inert;
 mod parse;
 mod schema;
 mod validate;
@@ -27,6 +28,7 @@ pub use crate::toml_read::{FieldError, Location};
 // The limits the frame codec imposes, defined with its field widths in `wire`.
 pub use crate::wire::{MAX_COORD_M, MAX_DURATION_S, MAX_SPEED_MPS, MAX_VEHICLES, TIME_RES_S};
 pub use defaults::marczak_sound_speed;
+pub use inert::inert_fields;
 pub use schema::*;
 
 /// Dynamics steps a run may take (bounds memory and time).

@@ -142,10 +142,12 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
             "safety",
             "vehicle",
             "origin",
+            "navigation",
         ],
         errs,
     );
     let origin = read_origin(o, errs);
+    let navigation = read_navigation(o, &NavigationConfig::default(), errs);
     let name = o.req_str("name", errs).map(str::to_string);
     if let Some(n) = &name {
         let ok = n
@@ -179,7 +181,7 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
         .tables
         .iter()
         .enumerate()
-        .map(|(i, v)| read_vehicle(i, v, &fleet, origin, errs))
+        .map(|(i, v)| read_vehicle(i, v, &fleet, origin, navigation.as_ref(), errs))
         .collect();
 
     validate::timing(
@@ -414,9 +416,24 @@ fn read_sim(o: &Obj, errs: &mut Errors) -> Option<SimConfig> {
             dt_s: defaults::DT_S,
             control_period_s: defaults::CONTROL_PERIOD_S,
             current: defaults::CURRENT,
+            model_mismatch: defaults::MODEL_MISMATCH,
         });
     };
-    s.allow_only(&["dt_s", "control_period_s", "current"], errs);
+    s.allow_only(
+        &["dt_s", "control_period_s", "current", "model_mismatch"],
+        errs,
+    );
+    let mismatch = at_most(
+        s.at("model_mismatch"),
+        non_negative(
+            s.at("model_mismatch"),
+            s.f64("model_mismatch", errs)
+                .or(Some(defaults::MODEL_MISMATCH)),
+            errs,
+        ),
+        defaults::MODEL_MISMATCH_LIMIT,
+        errs,
+    );
     let dt = positive(
         s.at("dt_s"),
         s.f64("dt_s", errs).or(Some(defaults::DT_S)),
@@ -451,6 +468,7 @@ fn read_sim(o: &Obj, errs: &mut Errors) -> Option<SimConfig> {
         dt_s: dt?,
         control_period_s: cp?,
         current,
+        model_mismatch: mismatch?,
     })
 }
 
@@ -704,6 +722,7 @@ fn read_vehicle(
     v: &Obj,
     fleet: &Fleet,
     origin: Option<&Origin>,
+    navigation: Option<&NavigationConfig>,
     errs: &mut Errors,
 ) -> Option<Vehicle> {
     let before = errs.len();
@@ -718,7 +737,14 @@ fn read_vehicle(
     }
     let role_name = v.req_str("role", errs);
     let role = role_name.and_then(|r| RoleKind::NAMES.parse(r));
-    let common = ["id", "role", "start", "model", "slot_offset_s"];
+    let common = [
+        "id",
+        "role",
+        "start",
+        "model",
+        "slot_offset_s",
+        "navigation",
+    ];
     let leader_keys = [
         "speed_mps",
         "waypoints",
@@ -781,6 +807,8 @@ fn read_vehicle(
     }
     let model = read_model(v, errs);
     let slot_offset_s = v.f64("slot_offset_s", errs);
+    // Over the mission's `[navigation]` (when that is bad, it is reported there).
+    let navigation = navigation.and_then(|base| read_navigation(v, base, errs));
 
     let role = match role {
         Some(RoleKind::Leader) => read_leader(v, model.as_ref(), origin, errs).map(Role::Leader),
@@ -801,6 +829,65 @@ fn read_vehicle(
         model: model?,
         role: role?,
         slot_offset_s,
+        navigation: navigation?,
+    })
+}
+
+/// `navigation` of `o` (the mission's `[navigation]`, or a vehicle's own), each field
+/// over `base`: the defaults, or the mission's for a vehicle.
+fn read_navigation(
+    o: &Obj,
+    base: &NavigationConfig,
+    errs: &mut Errors,
+) -> Option<NavigationConfig> {
+    let Some(t) = o.table("navigation", errs) else {
+        return (!o.has("navigation")).then(|| base.clone());
+    };
+    t.allow_only(
+        &[
+            "kind",
+            "start_fix_sd_m",
+            "heading_bias_sd_deg",
+            "heading_drift_sd_deg",
+            "heading_drift_tau_s",
+            "heading_noise_sd_deg",
+            "speed_scale_sd",
+            "speed_noise_sd_mps",
+            "current_sd_mps",
+            "dvl_noise_sd_mps",
+            "dvl_scale_sd",
+            "gps_sd_m",
+            "gps_tau_s",
+            "gps_period_s",
+        ],
+        errs,
+    );
+    let kind = pick(&t, "kind", &NavKind::NAMES, base.kind, errs);
+    let nn = |key: &str, dv: f64, errs: &mut Errors| {
+        non_negative(t.at(key), t.f64(key, errs).or(Some(dv)), errs)
+    };
+    let pos = |key: &str, dv: f64, errs: &mut Errors| {
+        positive(t.at(key), t.f64(key, errs).or(Some(dv)), errs)
+    };
+    // A fraction: a scale error of 100 % or more is no speed log.
+    let fraction =
+        |key: &str, dv: f64, errs: &mut Errors| at_most(t.at(key), nn(key, dv, errs), 0.5, errs);
+    let b = base;
+    Some(NavigationConfig {
+        kind: kind?,
+        start_fix_sd_m: nn("start_fix_sd_m", b.start_fix_sd_m, errs)?,
+        heading_bias_sd_deg: nn("heading_bias_sd_deg", b.heading_bias_sd_deg, errs)?,
+        heading_drift_sd_deg: nn("heading_drift_sd_deg", b.heading_drift_sd_deg, errs)?,
+        heading_drift_tau_s: pos("heading_drift_tau_s", b.heading_drift_tau_s, errs)?,
+        heading_noise_sd_deg: nn("heading_noise_sd_deg", b.heading_noise_sd_deg, errs)?,
+        speed_scale_sd: fraction("speed_scale_sd", b.speed_scale_sd, errs)?,
+        speed_noise_sd_mps: nn("speed_noise_sd_mps", b.speed_noise_sd_mps, errs)?,
+        current_sd_mps: nn("current_sd_mps", b.current_sd_mps, errs)?,
+        dvl_noise_sd_mps: nn("dvl_noise_sd_mps", b.dvl_noise_sd_mps, errs)?,
+        dvl_scale_sd: fraction("dvl_scale_sd", b.dvl_scale_sd, errs)?,
+        gps_sd_m: nn("gps_sd_m", b.gps_sd_m, errs)?,
+        gps_tau_s: pos("gps_tau_s", b.gps_tau_s, errs)?,
+        gps_period_s: pos("gps_period_s", b.gps_period_s, errs)?,
     })
 }
 

@@ -148,12 +148,81 @@ pub struct LinkConfig {
     pub clock_skew_s: f64,
 }
 
+/// What a vehicle's navigation system is (`navigation.kind`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NavKind {
+    /// It knows its true position, heading and speed (the paper's world).
+    Perfect,
+    /// Dead reckoning from a compass and a speed log through the water: a heading bias,
+    /// drift and noise, a speed scale error and noise; the current is not sensed.
+    Compass,
+    /// Dead reckoning from a compass and a Doppler velocity log: velocity over ground
+    /// (the current is sensed), with the compass's heading errors.
+    Dvl,
+    /// A surface vehicle with GPS: a fix every `gps_period_s` with Gauss-Markov error,
+    /// dead reckoning by compass between fixes.
+    Gps,
+}
+
+impl NavKind {
+    pub const NAMES: NameTable<NavKind> = NameTable {
+        what: "navigation kind",
+        names: &[
+            ("perfect", NavKind::Perfect),
+            ("compass", NavKind::Compass),
+            ("dvl", NavKind::Dvl),
+            ("gps", NavKind::Gps),
+        ],
+    };
+
+    pub fn name(&self) -> &'static str {
+        Self::NAMES.name(*self)
+    }
+}
+
+/// `[navigation]`, and per vehicle `navigation = { ... }` over it: a simulated vehicle's
+/// navigation system, what it gets wrong and the uncertainty it states. Standard
+/// deviations of one axis; every draw comes from the mission seed, per vehicle and
+/// purpose (`channel-sim`'s `navigation`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NavigationConfig {
+    pub kind: NavKind,
+    /// The fix it starts from (every kind but `perfect`), m.
+    pub start_fix_sd_m: f64,
+    /// A constant heading bias drawn per vehicle, degrees.
+    pub heading_bias_sd_deg: f64,
+    /// A slow first-order Gauss-Markov heading drift: its steady spread (degrees) and
+    /// time constant (s).
+    pub heading_drift_sd_deg: f64,
+    pub heading_drift_tau_s: f64,
+    /// White heading noise per sample, degrees.
+    pub heading_noise_sd_deg: f64,
+    /// A speed log's scale error drawn per vehicle (a fraction), and white noise (m/s).
+    pub speed_scale_sd: f64,
+    pub speed_noise_sd_mps: f64,
+    /// The current a `compass` navigation cannot see, as its stated uncertainty assumes
+    /// it (m/s per axis).
+    pub current_sd_mps: f64,
+    /// A DVL's white noise (m/s) and scale error (a fraction, drawn per vehicle).
+    pub dvl_noise_sd_mps: f64,
+    pub dvl_scale_sd: f64,
+    /// GPS: the fix error's spread (m) and time constant (s), and the time between
+    /// fixes (s).
+    pub gps_sd_m: f64,
+    pub gps_tau_s: f64,
+    pub gps_period_s: f64,
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimConfig {
     pub dt_s: f64,
     pub control_period_s: f64,
     /// Uniform water current (m/s east, m/s north).
     pub current: (f64, f64),
+    /// Each simulated vehicle's true Nomoto K and T, surge lag and top speed are its
+    /// model's times a seeded factor in `[1 - m, 1 + m]`; its agent keeps the nominal
+    /// model. 0: every vehicle is its model.
+    pub model_mismatch: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -251,6 +320,9 @@ pub struct Vehicle {
     pub role: Role,
     /// Medium-access slot offset within each period (default: spread evenly).
     pub slot_offset_s: Option<f64>,
+    /// Its navigation system in simulation (the mission's `[navigation]` with the
+    /// vehicle's own `navigation` fields over it).
+    pub navigation: NavigationConfig,
 }
 
 #[derive(Debug, Clone, PartialEq)]

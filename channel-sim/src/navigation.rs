@@ -1,0 +1,272 @@
+//! A simulated vehicle's navigation system, pure: what it reports of where it is, and
+//! the uncertainty it states, from the vehicle's true motion and seeded errors. The
+//! world hands the agents this, never the truth (`[navigation]` in the mission file).
+//!
+//! - `perfect`: the truth, uncertainty 0.
+//! - `compass`: dead reckoning through the water from a compass (a bias drawn per
+//!   vehicle, a first-order Gauss-Markov drift, white noise) and a speed log (a scale
+//!   error drawn per vehicle, white noise). The current is not sensed: the vehicle
+//!   believes it moves as it steers.
+//! - `dvl`: the same compass, and velocity over ground from a DVL (a scale error drawn
+//!   per vehicle, white noise): the current is sensed.
+//! - `gps`: a fix every `gps_period_s`, the truth off by a 2-D first-order Gauss-Markov
+//!   error; dead reckoning by compass between fixes.
+//!
+//! Every kind but `perfect` starts from a fix off by `start_fix_sd_m`. The stated
+//! uncertainty is one axis's standard deviation: the fix's, growing with the distance
+//! run since (by the spread of the heading and speed errors) and, for `compass`, with
+//! the time since (by `current_sd_mps`, the current it cannot see); a GPS fix resets it.
+//! Each vehicle's draws come from its own streams of the mission seed
+//! (`core::seed::link_stream`, keyed by its id), so runs reproduce exactly.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use shoal_core::geometry::wrap_2pi;
+use shoal_core::mission::{NavKind, NavigationConfig};
+use shoal_core::seed::link_stream;
+use shoal_core::state::Nav;
+use shoal_core::Point;
+
+/// One vehicle's navigation system.
+#[derive(Debug, Clone)]
+pub struct Navigation {
+    kind: NavKind,
+    /// The draws of each step (noise, drift, GPS error).
+    rng: ChaCha8Rng,
+    /// Where it believes it is.
+    pos: Point,
+    /// Per vehicle, drawn once: heading bias (rad), speed log and DVL scale errors.
+    bias: f64,
+    speed_scale: f64,
+    dvl_scale: f64,
+    /// The heading drift now (rad), its decay per step and the innovation's spread.
+    drift: f64,
+    drift_decay: f64,
+    drift_sd: f64,
+    /// The heading and the speed through the water measured at the last step.
+    heading: f64,
+    speed_mps: f64,
+    noise_heading: f64,
+    noise_speed: f64,
+    noise_dvl: f64,
+    /// The GPS error now (m, east and north), its decay per fix and innovation spread.
+    gps_err: (f64, f64),
+    gps_decay: f64,
+    gps_sd: f64,
+    gps_period_s: f64,
+    /// A fix's stated spread (the error's steady one).
+    gps_fix_sd: f64,
+    next_fix_s: f64,
+    /// The stated uncertainty: the last fix's spread, and the distance run (m) and time
+    /// (s) since it.
+    fix_sd: f64,
+    run_m: f64,
+    since_s: f64,
+    /// Spread per metre run, and of the unseen current per second.
+    per_m: f64,
+    per_s: f64,
+    dt: f64,
+    t_s: f64,
+}
+
+/// A standard normal draw (Box-Muller on two uniforms in (0, 1]).
+fn normal(rng: &mut ChaCha8Rng) -> f64 {
+    let u1: f64 = 1.0 - rng.random::<f64>();
+    let u2: f64 = rng.random::<f64>();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+impl Navigation {
+    /// Vehicle `id`'s navigation, starting at true position `start` with true heading
+    /// `heading` at mission time 0, stepping every `dt` seconds.
+    pub fn new(
+        cfg: &NavigationConfig,
+        seed: u64,
+        id: &str,
+        start: Point,
+        heading: f64,
+        dt: f64,
+    ) -> Self {
+        let mut once = ChaCha8Rng::seed_from_u64(link_stream(seed, "nav-errors", id, id));
+        let rng = ChaCha8Rng::seed_from_u64(link_stream(seed, "nav-noise", id, id));
+        let perfect = cfg.kind == NavKind::Perfect;
+        // Drawn in one fixed order whatever the kind, so a kind's draws do not depend
+        // on which others exist.
+        let fix = (normal(&mut once), normal(&mut once));
+        let bias = normal(&mut once) * cfg.heading_bias_sd_deg.to_radians();
+        let speed_scale = normal(&mut once) * cfg.speed_scale_sd;
+        let dvl_scale = normal(&mut once) * cfg.dvl_scale_sd;
+        let drift = normal(&mut once) * cfg.heading_drift_sd_deg.to_radians();
+        let gps0 = (normal(&mut once), normal(&mut once));
+        let fix_sd = if perfect { 0.0 } else { cfg.start_fix_sd_m };
+        let pos = Point::new(start.e + fix.0 * fix_sd, start.n + fix.1 * fix_sd);
+        let drift_decay = (-dt / cfg.heading_drift_tau_s).exp();
+        let drift_sd_rad = cfg.heading_drift_sd_deg.to_radians();
+        let gps_decay = (-cfg.gps_period_s / cfg.gps_tau_s).exp();
+        // Spread per metre run: the heading's (bias and drift) across the track, the
+        // scale error's along it, as one axis of a circle.
+        let heading_sd = cfg.heading_bias_sd_deg.to_radians().hypot(drift_sd_rad);
+        let scale_sd = match cfg.kind {
+            NavKind::Dvl => cfg.dvl_scale_sd,
+            _ => cfg.speed_scale_sd,
+        };
+        let per_m = if perfect {
+            0.0
+        } else {
+            ((heading_sd.powi(2) + scale_sd.powi(2)) / 2.0).sqrt()
+        };
+        let per_s = match cfg.kind {
+            NavKind::Compass | NavKind::Gps => cfg.current_sd_mps,
+            NavKind::Dvl | NavKind::Perfect => 0.0,
+        };
+        Navigation {
+            kind: cfg.kind,
+            rng,
+            pos,
+            bias,
+            speed_scale,
+            dvl_scale,
+            drift,
+            drift_decay,
+            drift_sd: drift_sd_rad * (1.0 - drift_decay * drift_decay).sqrt(),
+            heading: wrap_2pi(heading + bias + drift),
+            speed_mps: 0.0,
+            noise_heading: cfg.heading_noise_sd_deg.to_radians(),
+            noise_speed: cfg.speed_noise_sd_mps,
+            noise_dvl: cfg.dvl_noise_sd_mps,
+            gps_err: (gps0.0 * cfg.gps_sd_m, gps0.1 * cfg.gps_sd_m),
+            gps_decay,
+            gps_sd: cfg.gps_sd_m * (1.0 - gps_decay * gps_decay).sqrt(),
+            gps_period_s: cfg.gps_period_s,
+            gps_fix_sd: cfg.gps_sd_m,
+            next_fix_s: 0.0,
+            fix_sd,
+            run_m: 0.0,
+            since_s: 0.0,
+            per_m,
+            per_s,
+            dt,
+            t_s: 0.0,
+        }
+    }
+
+    pub fn is_perfect(&self) -> bool {
+        self.kind == NavKind::Perfect
+    }
+
+    /// One dynamics step of the vehicle, which moved at `speed_mps` through the water on
+    /// true heading `heading` (compass radians) and over ground by `ground` (m/s east,
+    /// north), and is now truly at `truth`: the navigation integrates what it measured.
+    pub fn step(&mut self, heading: f64, speed_mps: f64, ground: (f64, f64), truth: Point) {
+        self.t_s += self.dt;
+        if self.kind == NavKind::Perfect {
+            self.pos = truth;
+            self.heading = heading;
+            return;
+        }
+        let rng = &mut self.rng;
+        self.drift = self.drift * self.drift_decay + self.drift_sd * normal(rng);
+        let err = self.bias + self.drift + self.noise_heading * normal(rng);
+        self.heading = wrap_2pi(heading + err);
+        let v = match self.kind {
+            NavKind::Dvl => {
+                // Over ground, turned by the compass's error, scaled, with noise.
+                let (s, c) = err.sin_cos();
+                let k = 1.0 + self.dvl_scale;
+                (
+                    k * (ground.0 * c + ground.1 * s) + self.noise_dvl * normal(rng),
+                    k * (ground.1 * c - ground.0 * s) + self.noise_dvl * normal(rng),
+                )
+            }
+            _ => {
+                let u = speed_mps * (1.0 + self.speed_scale) + self.noise_speed * normal(rng);
+                let (s, c) = self.heading.sin_cos();
+                (u * s, u * c)
+            }
+        };
+        self.speed_mps = speed_mps
+            * (1.0
+                + match self.kind {
+                    NavKind::Dvl => self.dvl_scale,
+                    _ => self.speed_scale,
+                });
+        self.pos = Point::new(self.pos.e + v.0 * self.dt, self.pos.n + v.1 * self.dt);
+        self.run_m += v.0.hypot(v.1) * self.dt;
+        self.since_s += self.dt;
+        if self.kind == NavKind::Gps && self.t_s + 1e-9 >= self.next_fix_s {
+            let rng = &mut self.rng;
+            self.gps_err = (
+                self.gps_err.0 * self.gps_decay + self.gps_sd * normal(rng),
+                self.gps_err.1 * self.gps_decay + self.gps_sd * normal(rng),
+            );
+            self.pos = Point::new(truth.e + self.gps_err.0, truth.n + self.gps_err.1);
+            self.next_fix_s += self.gps_period_s;
+            self.fix_sd = self.gps_fix_sd;
+            self.run_m = 0.0;
+            self.since_s = 0.0;
+        }
+    }
+
+    /// The compass's slow error now (bias and drift, rad): the frontseat holds the
+    /// heading as the compass reads it, so the vehicle truly steers this much to port
+    /// of what it was asked. 0 for `perfect`.
+    pub fn heading_error(&self) -> f64 {
+        if self.kind == NavKind::Perfect {
+            0.0
+        } else {
+            self.bias + self.drift
+        }
+    }
+
+    /// Where point `p` of its navigation's frame truly is, for a vehicle truly at
+    /// `truth`: its navigation's error now taken off.
+    pub fn to_true(&self, p: Point, truth: Point) -> Point {
+        if self.kind == NavKind::Perfect {
+            return p;
+        }
+        Point::new(p.e - (self.pos.e - truth.e), p.n - (self.pos.n - truth.n))
+    }
+
+    /// The heading bias drawn for this vehicle (rad; what a test of the error model
+    /// compares with).
+    pub fn heading_bias(&self) -> f64 {
+        self.bias
+    }
+
+    /// The speed log's (or the DVL's) scale error drawn for this vehicle.
+    pub fn speed_scale(&self) -> f64 {
+        match self.kind {
+            NavKind::Dvl => self.dvl_scale,
+            _ => self.speed_scale,
+        }
+    }
+
+    /// The stated uncertainty now: one axis's standard deviation (m).
+    pub fn sd_m(&self) -> f64 {
+        (self.fix_sd.powi(2)
+            + (self.per_m * self.run_m).powi(2)
+            + (self.per_s * self.since_s).powi(2))
+        .sqrt()
+    }
+
+    /// What it reports at mission time `t_s` of a vehicle whose true navigation is
+    /// `truth`: its position, its heading as the compass reads it and the speed through
+    /// the water as its log (or DVL) reads it; the truth itself when `perfect`.
+    pub fn report(&self, truth: &Nav) -> Nav {
+        if self.kind == NavKind::Perfect || self.t_s == 0.0 {
+            // Before its first step a vehicle is where it starts, off by its fix.
+            let mut n = *truth;
+            if self.kind != NavKind::Perfect {
+                n.pos = self.pos;
+                n.heading = self.heading;
+            }
+            return n;
+        }
+        Nav {
+            t_s: truth.t_s,
+            pos: self.pos,
+            heading: self.heading,
+            speed_mps: self.speed_mps,
+        }
+    }
+}
