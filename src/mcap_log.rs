@@ -839,6 +839,7 @@ impl<W: Write + Seek> TickSink for McapLog<'_, W> {
                 pos: s.pos,
                 heading: s.heading,
                 speed_mps: s.speed_mps,
+                sd_m: 0.0,
             };
             // To trace.csv's precision (and the globe's to a millimetre): the record's
             // numbers, not the float noise under them (which compresses badly).

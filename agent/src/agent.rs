@@ -5,10 +5,13 @@
 //! every vehicle it hears: its leader's to follow, everyone's to keep clear of
 //! (`crate::separation`).
 
-use shoal_core::geometry::{bearing, formation_error, from_leader_frame, inside_polygon};
+use shoal_core::geometry::{
+    bearing, formation_error, from_leader_frame, inside_polygon, nearest_on_boundary,
+};
 use shoal_core::mission::SafetyAction;
 use shoal_core::mission::{FollowerSpec, Frame, Guidance, Mission, PredictorKind, Role, Turns};
 use shoal_core::path::{leader_path, Path};
+use shoal_core::record::RADIUS_95_SD;
 use shoal_core::state::{Nav, Setpoint, SetpointMode, SharedState};
 use shoal_core::waypoint::WaypointTracker;
 use shoal_core::Point;
@@ -146,6 +149,10 @@ pub struct Agent {
     /// The operating area (`safety.geofence`) and its centroid, where a vehicle heads
     /// when its course would take it out.
     fence: Option<(Vec<Point>, Point)>,
+    /// How far inside the fence a follower whose slot lies beyond it (or near its
+    /// edge) holds instead: its turning radius at the formation's speed (m), to which
+    /// each step adds the 95 % radius of the uncertainty its navigation states.
+    fence_margin_m: f64,
     /// The time window a received state is checked against.
     max_age_s: f64,
     clock_skew_s: f64,
@@ -227,6 +234,10 @@ impl Agent {
                 });
                 (f, c)
             }),
+            fence_margin_m: {
+                let m = &v.model;
+                mission.top_leader_speed(index) / (m.nomoto_k_per_s * m.rudder_max_deg.to_radians())
+            },
             max_age_s: mission.link.max_age_s,
             clock_skew_s: mission.link.clock_skew_s,
             nav_stale_after_s: nav_stale_after_s(mission),
@@ -605,9 +616,21 @@ impl Agent {
                             (leader, slot, est.age_s)
                         }),
                 };
+                // A turn inside, and what its navigation may be off by.
+                let fence = self
+                    .fence
+                    .as_ref()
+                    .map(|(f, _)| (f.as_slice(), self.fence_margin_m + RADIUS_95_SD * nav.sd_m));
                 match target {
                     Some((leader, slot, age)) => {
                         *hold_heading = None;
+                        // A slot beyond the fence (or nearer its edge than a turn) is
+                        // steered for at the nearest point a turn inside, sliding along
+                        // the edge as the formation goes on: never out and back.
+                        let slot = match fence {
+                            Some((f, margin)) => slot_inside(f, &slot, margin),
+                            None => slot,
+                        };
                         let (ex, ey) =
                             formation_error(leader.pos, leader.frame_angle, spec.offset, nav.pos);
                         let (h, u) = match spec.guidance {
@@ -759,7 +782,15 @@ impl Agent {
             return heading;
         };
         let ahead = nav.pos.advance(heading, FENCE_LOOKAHEAD_M);
-        if inside_polygon(fence, nav.pos) && inside_polygon(fence, ahead) {
+        // Inside with room for what its navigation may be off by (the 2-D 95 % radius
+        // of the uncertainty it states; none for a navigation that states none).
+        let room = RADIUS_95_SD * nav.sd_m;
+        let inside = |p: Point| {
+            inside_polygon(fence, p)
+                && (room <= 0.0
+                    || nearest_on_boundary(fence, p).is_some_and(|b| p.distance(b) >= room))
+        };
+        if inside(nav.pos) && inside(ahead) {
             heading
         } else {
             bearing(nav.pos, *centroid)
@@ -834,6 +865,44 @@ impl Agent {
     }
 }
 
+/// The slot to steer for instead of `slot` so that it lies at least `margin` inside the
+/// fence `fence`: unchanged when it already does; otherwise the nearest point of the
+/// fence's edge moved `margin` inward, its velocity along that edge only (so a follower
+/// whose slot runs outside holds the inside track beside it, and slides along with the
+/// formation). For a convex fence the point is inside; near a reflex corner it may lie
+/// nearer another edge, which the lookahead of `keep_inside` still guards.
+pub fn slot_inside(fence: &[Point], slot: &SlotEstimate, margin: f64) -> SlotEstimate {
+    let Some(b) = nearest_on_boundary(fence, slot.pos) else {
+        return *slot;
+    };
+    let inside = inside_polygon(fence, slot.pos);
+    let d = slot.pos.distance(b);
+    if inside && d >= margin {
+        return *slot;
+    }
+    // The inward normal at the edge: from the slot to the edge when outside, from the
+    // edge to the slot when inside; on the edge itself, towards the fence's middle.
+    let (ne, nn) = if d > 1e-9 {
+        let s = if inside { 1.0 } else { -1.0 };
+        (s * (slot.pos.e - b.e) / d, s * (slot.pos.n - b.n) / d)
+    } else {
+        let c = fence.iter().fold(Point::new(0.0, 0.0), |a, p| {
+            Point::new(
+                a.e + p.e / fence.len() as f64,
+                a.n + p.n / fence.len() as f64,
+            )
+        });
+        let l = b.distance(c).max(1e-9);
+        ((c.e - b.e) / l, (c.n - b.n) / l)
+    };
+    let across = slot.vel.0 * ne + slot.vel.1 * nn;
+    SlotEstimate {
+        pos: Point::new(b.e + margin * ne, b.n + margin * nn),
+        vel: (slot.vel.0 - across * ne, slot.vel.1 - across * nn),
+        ..*slot
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -841,12 +910,45 @@ mod tests {
 
     use crate::fixtures::CHAIN_3 as MISSION;
 
+    #[test]
+    fn a_slot_beyond_the_fence_is_held_a_margin_inside_sliding_along_the_edge() {
+        let fence = [
+            Point::new(0.0, 0.0),
+            Point::new(1000.0, 0.0),
+            Point::new(1000.0, 500.0),
+            Point::new(0.0, 500.0),
+        ];
+        let slot = |e, n, vel| SlotEstimate {
+            pos: Point::new(e, n),
+            frame_angle: 0.0,
+            vel,
+            speed_mps: 1.5,
+        };
+        // 30 m beyond the south edge, moving east and south: held 17 m inside, east only.
+        let s = slot_inside(&fence, &slot(400.0, -30.0, (1.5, -0.5)), 17.0);
+        assert!(s.pos.distance(Point::new(400.0, 17.0)) < 1e-9, "{s:?}");
+        assert!(
+            (s.vel.0 - 1.5).abs() < 1e-12 && s.vel.1.abs() < 1e-12,
+            "{s:?}"
+        );
+        // Inside but nearer the edge than the margin: pushed in to it.
+        let s = slot_inside(&fence, &slot(400.0, 5.0, (1.5, 0.0)), 17.0);
+        assert!(s.pos.distance(Point::new(400.0, 17.0)) < 1e-9, "{s:?}");
+        // Well inside: as it was.
+        let inner = slot(400.0, 200.0, (1.5, -0.5));
+        assert_eq!(slot_inside(&fence, &inner, 17.0), inner);
+        // Beyond a corner: held inside along the diagonal.
+        let s = slot_inside(&fence, &slot(-30.0, -40.0, (0.0, 0.0)), 10.0);
+        assert!(inside_polygon(&fence, s.pos), "{s:?}");
+    }
+
     fn nav(t: f64, e: f64, n: f64, heading_deg: f64) -> Nav {
         Nav {
             t_s: t,
             pos: Point::new(e, n),
             heading: heading_deg.to_radians(),
             speed_mps: 1.5,
+            sd_m: 0.0,
         }
     }
 

@@ -563,6 +563,7 @@ mod tests {
                 pos: Point::new(0.1 * t, (1.5 - 0.05) * t),
                 heading: 0.0,
                 speed_mps: 1.5,
+                sd_m: 0.0,
             });
         }
         assert!(

@@ -358,6 +358,7 @@ leader_timeout_s = 50.0
             pos: Point::new(e, n),
             heading: hdg_deg.to_radians(),
             speed_mps: 1.5,
+            sd_m: 0.0,
         }
     }
 

@@ -640,6 +640,7 @@ predictor = "dead-reckoning"
             pos: Point::new(e, n),
             heading: heading_deg.to_radians(),
             speed_mps: speed,
+            sd_m: 0.0,
         }
     }
 

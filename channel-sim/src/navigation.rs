@@ -259,6 +259,7 @@ impl Navigation {
             if self.kind != NavKind::Perfect {
                 n.pos = self.pos;
                 n.heading = self.heading;
+                n.sd_m = self.sd_m();
             }
             return n;
         }
@@ -267,6 +268,7 @@ impl Navigation {
             pos: self.pos,
             heading: self.heading,
             speed_mps: self.speed_mps,
+            sd_m: self.sd_m(),
         }
     }
 }

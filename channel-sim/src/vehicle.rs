@@ -148,6 +148,7 @@ impl Vehicle {
             pos: self.pos,
             heading: self.heading,
             speed_mps: self.speed,
+            sd_m: 0.0,
         }
     }
 

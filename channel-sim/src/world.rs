@@ -455,6 +455,7 @@ waypoints = [[10000.0, 0.0]]
                 pos: Point::new(d * a.sin(), d * a.cos()),
                 heading: 0.0,
                 speed_mps: 1.5,
+                sd_m: 0.0,
             };
             let msg = world.nav_msg(0, &nav);
             // As the bus carries it: JSON.
@@ -476,6 +477,7 @@ waypoints = [[10000.0, 0.0]]
                 pos: Point::new(5.0, 5.0),
                 heading: 0.0,
                 speed_mps: 1.0,
+                sd_m: 0.0,
             },
         );
         let v = serde_json::to_value(plain).unwrap();

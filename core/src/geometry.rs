@@ -138,7 +138,16 @@ pub fn outside_distance(poly: &[Point], p: Point) -> f64 {
     if poly.len() < 3 || inside_polygon(poly, p) {
         return 0.0;
     }
-    let mut best = f64::INFINITY;
+    nearest_on_boundary(poly, p).map_or(0.0, |b| p.distance(b))
+}
+
+/// The point of the polygon's edges nearest `p` (the first of equals; `None` for a
+/// polygon of fewer than 3 corners).
+pub fn nearest_on_boundary(poly: &[Point], p: Point) -> Option<Point> {
+    if poly.len() < 3 {
+        return None;
+    }
+    let mut best: Option<(f64, Point)> = None;
     for i in 0..poly.len() {
         let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
         let (dx, dy) = (b.e - a.e, b.n - a.n);
@@ -148,9 +157,13 @@ pub fn outside_distance(poly: &[Point], p: Point) -> f64 {
         } else {
             0.0
         };
-        best = best.min(p.distance(Point::new(a.e + u * dx, a.n + u * dy)));
+        let q = Point::new(a.e + u * dx, a.n + u * dy);
+        let d = p.distance(q);
+        if best.is_none_or(|(bd, _)| d < bd) {
+            best = Some((d, q));
+        }
     }
-    best
+    best.map(|(_, q)| q)
 }
 
 pub fn wrap_pi(a: f64) -> f64 {

@@ -12,6 +12,9 @@ pub struct Nav {
     pub heading: f64,
     /// Surge speed through the water (m/s).
     pub speed_mps: f64,
+    /// The uncertainty the navigation states with the position: one axis's standard
+    /// deviation (m); 0 for one that states none (`nav`'s `sd_m` absent).
+    pub sd_m: f64,
 }
 
 /// What a setpoint asks the autopilot to do.

@@ -251,6 +251,7 @@ impl NavMsg {
             pos: Point::new(self.e_m, self.n_m),
             heading: deg_to_rad(self.heading_deg),
             speed_mps: self.speed_mps,
+            sd_m: self.sd_m.unwrap_or(0.0),
         }
     }
 }

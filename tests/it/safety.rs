@@ -396,3 +396,38 @@ fn two_followers_given_the_same_slot_are_kept_apart() {
         "without keeping they come within {apart} m (kept: {kept} m)"
     );
 }
+
+#[test]
+fn a_follower_whose_slot_lies_outside_the_fence_holds_a_turn_inside_it() {
+    let _g = shared();
+    let s = Scratch::new("safety-slot-outside");
+    let out = s.path("run");
+    let o = shoal(&[
+        "sim",
+        "configs/safety/slot-outside-fence.toml",
+        "-q",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sf = &summary(&out)["safety"];
+    // Never out by the truth (it went 42 m out before), and it holds the inside track:
+    // its slot is 30 m beyond the edge, and it keeps a turn (17 m) inside it.
+    assert_eq!(sf["geofence_outside_s"], 0.0, "{sf}");
+    let trace = fs::read_to_string(out.join("trace.csv")).unwrap();
+    let souths: Vec<f64> = trace
+        .lines()
+        .filter(|l| l.contains(",auv2,"))
+        .filter_map(|l| l.split(',').nth(3)?.parse().ok())
+        .skip(3000)
+        .collect();
+    let (lo, hi) = souths
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &n| {
+            (a.min(n), b.max(n))
+        });
+    assert!(
+        lo > -50.0 && hi < -25.0,
+        "auv2 between {lo} and {hi} m north"
+    );
+}
