@@ -431,3 +431,47 @@ fn a_follower_whose_slot_lies_outside_the_fence_holds_a_turn_inside_it() {
         "auv2 between {lo} and {hi} m north"
     );
 }
+
+#[test]
+fn every_safety_mission_stays_inside_its_fence_by_the_truth_with_compass_navigation() {
+    let _g = shared();
+    let s = Scratch::new("safety-compass");
+    let mut files = Vec::new();
+    missions(&root().join("configs/safety"), &mut files);
+    files.sort();
+    for (i, file) in files.iter().enumerate() {
+        let rel = file.strip_prefix(root()).unwrap().to_str().unwrap();
+        let seeds: &[&str] = if rel.ends_with("slot-outside-fence.toml") {
+            // Its navigation drifts 20-40 m over the leg, seed by seed.
+            &["seed=1", "seed=2", "seed=3"]
+        } else {
+            &["seed=1"]
+        };
+        for seed in seeds {
+            let out = s.path(&format!("run{i}-{seed}"));
+            let o = shoal(&[
+                "sim",
+                rel,
+                "-q",
+                "--set",
+                "navigation.kind=\"compass\"",
+                "--set",
+                seed,
+                "--out",
+                out.to_str().unwrap(),
+            ]);
+            assert!(
+                o.status.success(),
+                "{rel}: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+            let sum = summary(&out);
+            let out_m = sum["safety"]["geofence_max_outside_m"].as_f64().unwrap();
+            assert!(out_m <= 5.0, "{rel} {seed}: {out_m} m outside by the truth");
+            assert!(
+                sum["navigation"].as_object().is_some_and(|n| !n.is_empty()),
+                "{rel}"
+            );
+        }
+    }
+}
