@@ -14,8 +14,9 @@
 //!
 //! Every kind but `perfect` starts from a fix off by `start_fix_sd_m`. The stated
 //! uncertainty is one axis's standard deviation: the fix's, growing with the distance
-//! run since (by the spread of the heading and speed errors) and, for `compass`, with
-//! the time since (by `current_sd_mps`, the current it cannot see); a GPS fix resets it.
+//! run since (by the spread of the heading and speed errors) and, for `compass` and for
+//! `gps` between fixes, with the time since (by `current_sd_mps`, the current it cannot
+//! see); a GPS fix resets it.
 //! Each vehicle's draws come from its own streams of the mission seed
 //! (`core::seed::link_stream`, keyed by its id), so runs reproduce exactly.
 

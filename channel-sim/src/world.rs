@@ -220,7 +220,10 @@ impl World {
                 }
                 let after = v.nav(0.0);
                 let ground = ((after.pos.e - before.e) / dt, (after.pos.n - before.n) / dt);
-                nv.step(after.heading, after.speed_mps, ground, after.pos);
+                // What it made through the water over the step (the mean surge speed
+                // the dynamics moved it by, not the speed at the step's end).
+                let through = (ground.0 - self.current.0).hypot(ground.1 - self.current.1);
+                nv.step(after.heading, through, ground, after.pos);
             }
         }
     }
@@ -274,7 +277,8 @@ navigation = {{ {nav} }}
         for k in 0..m.control_ticks() {
             let t = m.tick_time(k);
             world.nav(t, &mut navs);
-            let truth = world.truth(0).map_or(navs[0].pos, |n| n.pos);
+            // The world's own truth (its `truth` key is only for imperfect navigation).
+            let truth = world.positions[0];
             out.push((truth, navs[0].pos, world.navigation(0).sd_m()));
             let sp = Setpoint {
                 t_s: t,

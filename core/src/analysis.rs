@@ -599,7 +599,11 @@ impl<'a> Analysis<'a> {
                     .vehicles
                     .iter()
                     .zip(self.nav)
-                    .filter_map(|(v, acc)| Some((v.id.clone(), acc?.metrics())))
+                    .filter_map(|(v, acc)| {
+                        // None without a truth to judge it by (a real trial's record).
+                        let acc = acc.filter(|a| a.n > 0)?;
+                        Some((v.id.clone(), acc.metrics()))
+                    })
                     .collect(),
             },
             series,

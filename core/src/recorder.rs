@@ -388,6 +388,11 @@ impl Rows {
             self.missing += 1;
             prev
         };
+        // A belief only beside a truth: without one (a real trial, or a truth that
+        // never came) the position is the navigation itself, and no error can be told.
+        if !slot.has_truth {
+            s.belief = None;
+        }
         // This tick's setpoint and status or none: neither is ever repeated.
         s.setpoint = slot.s.setpoint;
         s.link = slot.s.link;
@@ -543,6 +548,44 @@ offset = { x = -10.0, y = 0.0 }
         assert!(!f["b"].rejected_frames.contains_key("burst"));
         assert_eq!(f["a"].rejected_frames.values().sum::<u64>(), 0);
         assert_eq!(f["a"].nav_stale_s, 0.0);
+    }
+
+    #[test]
+    fn the_truth_is_the_position_and_a_belief_is_kept_only_beside_it() {
+        let m = Mission::parse(MISSION).unwrap();
+        let mut rec = Recorder::new(&m);
+        let believed = |t, e| NavMsg {
+            sd_m: Some(2.0),
+            ..nav(t, e)
+        };
+        for k in 0..2 {
+            let t = m.tick_time(k);
+            // Vehicle a: its truth (then its navigation, 3 m off); b: a navigation
+            // that states an uncertainty, and no truth (a real trial's).
+            if k == 1 {
+                rec.truth(0, &nav(t, 100.0));
+            }
+            rec.nav(0, &believed(t, 103.0));
+            rec.nav(1, &believed(t, 50.0));
+            for i in 0..2 {
+                rec.setpoint(i, &setpoint(t));
+                rec.gateway_status(i, &status(t, 0));
+            }
+            rec.report(1, t, Report::default());
+        }
+        let mut rows = Vec::new();
+        rec.drain_complete(&m, |r| rows.push(r.to_vec()));
+        assert_eq!(rows.len(), 2);
+        // Tick 0 had no truth: the navigation is the position, and no belief is told.
+        assert_eq!((rows[0][0].pos.e, rows[0][0].belief), (103.0, None));
+        // Tick 1: the truth is the position, the navigation its belief.
+        assert_eq!(rows[1][0].pos.e, 100.0);
+        assert_eq!(
+            rows[1][0].belief.map(|b| (b.pos.e, b.sd_m)),
+            Some((103.0, 2.0))
+        );
+        assert_eq!((rows[1][1].pos.e, rows[1][1].belief), (50.0, None));
+        assert!(rec.has_truth());
     }
 
     #[test]

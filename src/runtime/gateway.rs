@@ -198,7 +198,11 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
     let status_every = topics::status_every(cp);
     let mut crash_at: Option<u64> = std::env::var(CRASH_AFTER_TICK).ok().and_then(|v| {
         let (who, k) = v.split_once(':')?;
-        (who == id).then(|| k.parse().ok()).flatten()
+        // Past tick 0: a restart that joins at tick 0 could not tell it already fired.
+        (who == id)
+            .then(|| k.parse().ok())
+            .flatten()
+            .filter(|&k| k > 0)
     });
     let (mut frames_in, mut frames_out) = (0u64, 0u64);
     let mut k = if lockstep {
@@ -393,16 +397,7 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
                 // between the two left the recorder waiting for a status that nobody
                 // would ever send, and the run stuck one tick behind its restart.
                 let out = TickOut { rx, ev, status };
-                out.publish(&bus, &id, lockstep).await;
-                if crash_at == Some(k) {
-                    // A fault drill (docs/runtime.md): dead once its tick is released
-                    // and nothing more, the window in which a restart once stalled the
-                    // run. The pause lets the puts leave the socket (an abort would drop
-                    // them) and the world move on to the next tick.
-                    tracing::warn!("gateway {id}: {CRASH_AFTER_TICK}={id}:{k}: aborting");
-                    tokio::time::sleep(Duration::from_millis(300)).await;
-                    std::process::abort();
-                }
+                out.publish(&bus, &id, lockstep, crash_at == Some(k)).await;
                 last_rx = Some(out);
                 k += 1;
             }
@@ -437,8 +432,10 @@ struct TickOut {
 
 impl TickOut {
     /// The events, the status, then `received`, which releases the tick: see the loop.
-    /// Real time publishes only what carries something.
-    async fn publish(&self, bus: &Bus, id: &str, lockstep: bool) {
+    /// Real time publishes only what carries something. With `crash` (the fault drill
+    /// of [`CRASH_AFTER_TICK`]) the process aborts the moment `received` is out, so the
+    /// drill catches anything of the tick put after it.
+    async fn publish(&self, bus: &Bus, id: &str, lockstep: bool, crash: bool) {
         if lockstep || !self.ev.items.is_empty() {
             bus.put(&topics::gateway_events(id), &self.ev).await;
         }
@@ -447,6 +444,17 @@ impl TickOut {
         }
         if lockstep || !self.rx.items.is_empty() || self.rx.abort.is_some() {
             bus.put(&topics::received(id), &self.rx).await;
+            if crash {
+                // Right after `received`: whatever of the tick would be put after it
+                // is never sent. The pause lets the puts leave the socket (an abort
+                // would drop them) and the world move on to the next tick.
+                tracing::warn!(
+                    "gateway {id}: {CRASH_AFTER_TICK}={id}:{}: aborting",
+                    self.rx.tick
+                );
+                tokio::time::sleep(Duration::from_millis(300)).await;
+                std::process::abort();
+            }
         }
     }
 }
@@ -458,7 +466,7 @@ async fn resend(bus: &Bus, id: &str, tx: &Option<Batch<AcousticMsg>>, rx: &Optio
         bus.put(&topics::acoustic_tx(id), b).await;
     }
     if let Some(out) = rx {
-        out.publish(bus, id, true).await;
+        out.publish(bus, id, true, false).await;
     }
 }
 

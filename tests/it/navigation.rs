@@ -37,8 +37,9 @@ fn a_run_reports_each_navigation_against_the_truth_and_its_figures_are_true() {
     // auv2 the current it cannot see (0.05 m/s for 600 s is 30 m).
     assert!(rms("auv2") > 5.0 && rms("auv3") > 2.0, "{nav}");
     for id in ["asv1", "auv2", "auv3"] {
+        // Honest enough to mean something in one run (the pool is the script's).
         let w = within(id);
-        assert!((0.0..=1.0).contains(&w), "{id}: {w}");
+        assert!(w > 0.5, "{id}: {w}");
         assert!(nav[id]["median_sd_m"].as_f64().unwrap() > 0.0, "{nav}");
     }
     // What the followers believed of their errors: metres, where the truth is tens.

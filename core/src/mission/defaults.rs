@@ -121,7 +121,8 @@ pub const HEADING_NOISE_SD_DEG: f64 = 0.3;
 /// A propeller-turns or paddle-wheel speed log: 5 % scale error, 0.05 m/s noise.
 pub const SPEED_SCALE_SD: f64 = 0.05;
 pub const SPEED_NOISE_SD_MPS: f64 = 0.05;
-/// The current a compass navigation assumes it may not see: a lake's 0.05 m/s.
+/// The current a compass navigation (gps between fixes) assumes it may not see: a
+/// lake's 0.05 m/s.
 pub const CURRENT_SD_MPS: f64 = 0.05;
 /// A small DVL (Teledyne Pathfinder / Nortek DVL500 class): 0.4 cm/s noise, 1 % scale.
 pub const DVL_NOISE_SD_MPS: f64 = 0.004;

@@ -200,8 +200,8 @@ pub struct NavigationConfig {
     /// A speed log's scale error drawn per vehicle (a fraction), and white noise (m/s).
     pub speed_scale_sd: f64,
     pub speed_noise_sd_mps: f64,
-    /// The current a `compass` navigation cannot see, as its stated uncertainty assumes
-    /// it (m/s per axis).
+    /// The current a `compass` navigation (and `gps` between its fixes) cannot see, as
+    /// its stated uncertainty assumes it (m/s per axis).
     pub current_sd_mps: f64,
     /// A DVL's white noise (m/s) and scale error (a fraction, drawn per vehicle).
     pub dvl_noise_sd_mps: f64,
