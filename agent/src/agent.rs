@@ -617,10 +617,13 @@ impl Agent {
                         }),
                 };
                 // A turn inside, and what its navigation may be off by.
-                let fence = self
-                    .fence
-                    .as_ref()
-                    .map(|(f, _)| (f.as_slice(), self.fence_margin_m + RADIUS_95_SD * nav.sd_m));
+                let fence = self.fence.as_ref().map(|(f, c)| {
+                    (
+                        f.as_slice(),
+                        *c,
+                        self.fence_margin_m + RADIUS_95_SD * nav.sd_m,
+                    )
+                });
                 match target {
                     Some((leader, slot, age)) => {
                         *hold_heading = None;
@@ -628,7 +631,7 @@ impl Agent {
                         // steered for at the nearest point a turn inside, sliding along
                         // the edge as the formation goes on: never out and back.
                         let slot = match fence {
-                            Some((f, margin)) => slot_inside(f, &slot, margin),
+                            Some((f, c, margin)) => slot_inside(f, c, &slot, margin),
                             None => slot,
                         };
                         let (ex, ey) =
@@ -866,12 +869,18 @@ impl Agent {
 }
 
 /// The slot to steer for instead of `slot` so that it lies at least `margin` inside the
-/// fence `fence`: unchanged when it already does; otherwise the nearest point of the
-/// fence's edge moved `margin` inward, its velocity along that edge only (so a follower
+/// fence `fence` (whose corners' mean is `centroid`, as the agent keeps it): unchanged
+/// when it already does; otherwise the nearest point of the fence's edge moved `margin`
+/// inward, its velocity along that edge only (so a follower
 /// whose slot runs outside holds the inside track beside it, and slides along with the
 /// formation). For a convex fence the point is inside; near a reflex corner it may lie
 /// nearer another edge, which the lookahead of `keep_inside` still guards.
-pub fn slot_inside(fence: &[Point], slot: &SlotEstimate, margin: f64) -> SlotEstimate {
+pub fn slot_inside(
+    fence: &[Point],
+    centroid: Point,
+    slot: &SlotEstimate,
+    margin: f64,
+) -> SlotEstimate {
     let Some(b) = nearest_on_boundary(fence, slot.pos) else {
         return *slot;
     };
@@ -886,14 +895,8 @@ pub fn slot_inside(fence: &[Point], slot: &SlotEstimate, margin: f64) -> SlotEst
         let s = if inside { 1.0 } else { -1.0 };
         (s * (slot.pos.e - b.e) / d, s * (slot.pos.n - b.n) / d)
     } else {
-        let c = fence.iter().fold(Point::new(0.0, 0.0), |a, p| {
-            Point::new(
-                a.e + p.e / fence.len() as f64,
-                a.n + p.n / fence.len() as f64,
-            )
-        });
-        let l = b.distance(c).max(1e-9);
-        ((c.e - b.e) / l, (c.n - b.n) / l)
+        let l = b.distance(centroid).max(1e-9);
+        ((centroid.e - b.e) / l, (centroid.n - b.n) / l)
     };
     let across = slot.vel.0 * ne + slot.vel.1 * nn;
     SlotEstimate {
@@ -918,6 +921,7 @@ mod tests {
             Point::new(1000.0, 500.0),
             Point::new(0.0, 500.0),
         ];
+        let mid = Point::new(500.0, 250.0);
         let slot = |e, n, vel| SlotEstimate {
             pos: Point::new(e, n),
             frame_angle: 0.0,
@@ -925,20 +929,20 @@ mod tests {
             speed_mps: 1.5,
         };
         // 30 m beyond the south edge, moving east and south: held 17 m inside, east only.
-        let s = slot_inside(&fence, &slot(400.0, -30.0, (1.5, -0.5)), 17.0);
+        let s = slot_inside(&fence, mid, &slot(400.0, -30.0, (1.5, -0.5)), 17.0);
         assert!(s.pos.distance(Point::new(400.0, 17.0)) < 1e-9, "{s:?}");
         assert!(
             (s.vel.0 - 1.5).abs() < 1e-12 && s.vel.1.abs() < 1e-12,
             "{s:?}"
         );
         // Inside but nearer the edge than the margin: pushed in to it.
-        let s = slot_inside(&fence, &slot(400.0, 5.0, (1.5, 0.0)), 17.0);
+        let s = slot_inside(&fence, mid, &slot(400.0, 5.0, (1.5, 0.0)), 17.0);
         assert!(s.pos.distance(Point::new(400.0, 17.0)) < 1e-9, "{s:?}");
         // Well inside: as it was.
         let inner = slot(400.0, 200.0, (1.5, -0.5));
-        assert_eq!(slot_inside(&fence, &inner, 17.0), inner);
+        assert_eq!(slot_inside(&fence, mid, &inner, 17.0), inner);
         // Beyond a corner: held inside along the diagonal.
-        let s = slot_inside(&fence, &slot(-30.0, -40.0, (0.0, 0.0)), 10.0);
+        let s = slot_inside(&fence, mid, &slot(-30.0, -40.0, (0.0, 0.0)), 10.0);
         assert!(inside_polygon(&fence, s.pos), "{s:?}");
     }
 

@@ -62,13 +62,22 @@ impl Drop for Scratch {
 /// `shoal sim MISSION -q --out OUT`, which must succeed: the reference a runtime run is
 /// compared with.
 pub fn sim(mission: &str, out: &Path) {
-    let st = Command::new(env!("CARGO_BIN_EXE_shoal"))
-        .args(["sim", mission, "-q", "--out"])
-        .arg(out)
-        .current_dir(root())
-        .status()
-        .unwrap();
-    assert!(st.success(), "shoal sim {mission}");
+    sim_set(mission, out, &[]);
+}
+
+/// [`sim`] with `--set KEY=VALUE` for each of `sets`.
+pub fn sim_set(mission: &str, out: &Path, sets: &[&str]) {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_shoal"));
+    c.args(["sim", mission, "-q", "--out"]).arg(out);
+    for s in sets {
+        c.args(["--set", s]);
+    }
+    let o = c.current_dir(root()).output().unwrap();
+    assert!(
+        o.status.success(),
+        "shoal sim {mission} {sets:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 /// `shoal up` on a fresh port, not waited for.

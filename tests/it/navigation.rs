@@ -10,17 +10,6 @@ use crate::common::*;
 
 const MIXED: &str = "configs/navigation/mixed-3.toml";
 
-/// `shoal sim MISSION -q --out OUT [--set ...]`, which must succeed.
-fn sim_set(mission: &str, out: &std::path::Path, sets: &[&str]) {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_shoal"));
-    c.args(["sim", mission, "-q", "--out"]).arg(out);
-    for s in sets {
-        c.args(["--set", s]);
-    }
-    let o = c.current_dir(root()).output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-}
-
 #[test]
 fn a_run_reports_each_navigation_against_the_truth_and_its_figures_are_true() {
     let _g = shared();

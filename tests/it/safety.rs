@@ -402,14 +402,7 @@ fn a_follower_whose_slot_lies_outside_the_fence_holds_a_turn_inside_it() {
     let _g = shared();
     let s = Scratch::new("safety-slot-outside");
     let out = s.path("run");
-    let o = shoal(&[
-        "sim",
-        "configs/safety/slot-outside-fence.toml",
-        "-q",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    sim("configs/safety/slot-outside-fence.toml", &out);
     let sf = &summary(&out)["safety"];
     // Never out by the truth (it went 42 m out before), and it holds the inside track:
     // its slot is 30 m beyond the edge, and it keeps a turn (17 m) inside it.
@@ -449,22 +442,7 @@ fn every_safety_mission_stays_inside_its_fence_by_the_truth_with_compass_navigat
         };
         for seed in seeds {
             let out = s.path(&format!("run{i}-{seed}"));
-            let o = shoal(&[
-                "sim",
-                rel,
-                "-q",
-                "--set",
-                "navigation.kind=\"compass\"",
-                "--set",
-                seed,
-                "--out",
-                out.to_str().unwrap(),
-            ]);
-            assert!(
-                o.status.success(),
-                "{rel}: {}",
-                String::from_utf8_lossy(&o.stderr)
-            );
+            sim_set(rel, &out, &["navigation.kind=\"compass\"", seed]);
             let sum = summary(&out);
             let out_m = sum["safety"]["geofence_max_outside_m"].as_f64().unwrap();
             assert!(out_m <= 5.0, "{rel} {seed}: {out_m} m outside by the truth");
