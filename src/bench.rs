@@ -49,6 +49,8 @@ pub fn all(m: &Mission, codec: &Codec, seconds: f64) {
         heading: 1.2,
         speed_mps: 1.5,
         frame_angle: 1.1,
+        depth_m: 0.0,
+        sd_m: 0.0,
     };
     const BATCH: u64 = 10_000;
     let (n, wall, _) = repeat(seconds / 2.0, || {
@@ -85,6 +87,7 @@ pub fn all(m: &Mission, codec: &Codec, seconds: f64) {
     let positions: Vec<Point> = (0..m.vehicles.len())
         .map(|i| Point::new(40.0 * i as f64, 0.0))
         .collect();
+    let depths = vec![0.0; positions.len()];
     let mut events = Vec::new();
     let mut out = Vec::new();
     let mut total_events = 0u64;
@@ -104,6 +107,7 @@ pub fn all(m: &Mission, codec: &Codec, seconds: f64) {
                     bytes: frame.clone(),
                 },
                 &positions,
+                &depths,
                 &mut events,
             );
             ch.deliver_until(t + 0.5, &mut out, &mut events);

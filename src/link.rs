@@ -47,7 +47,7 @@ pub fn codec_for(
 ) -> Result<(Codec, Option<String>), String> {
     let Some(path) = key_path(m, key_override) else {
         return Ok((
-            Codec::new(None),
+            Codec::new(None).extended(m.mission.extended_frames()),
             Some(format!(
                 "{}: no link.key_file and no --key: frames carry no authentication tag, so any \
                  modem in range can inject states",
@@ -70,7 +70,8 @@ pub fn codec_for(
     let fleet = FleetKey::parse(&text)
         .map_err(|e| format!("{}: {field}: {}: {e}", m.path.display(), path.display()))?;
     Ok((
-        Codec::new(Some(LinkKey::derive(&fleet, &m.text, epoch))),
+        Codec::new(Some(LinkKey::derive(&fleet, &m.text, epoch)))
+            .extended(m.mission.extended_frames()),
         None,
     ))
 }

@@ -840,6 +840,7 @@ impl<W: Write + Seek> TickSink for McapLog<'_, W> {
                 heading: s.heading,
                 speed_mps: s.speed_mps,
                 sd_m: 0.0,
+                depth_m: 0.0,
             };
             // To trace.csv's precision (and the globe's to a millimetre): the record's
             // numbers, not the float noise under them (which compresses badly).
@@ -855,6 +856,7 @@ impl<W: Write + Seek> TickSink for McapLog<'_, W> {
                 lat_deg: full.lat_deg.map(|x| round(x, 1e8)),
                 lon_deg: full.lon_deg.map(|x| round(x, 1e8)),
                 sd_m: None,
+                depth_m: None,
             };
             nav_json(&mut self.buf, &msg);
             self.put_buf(self.nav[i], t_s)?;
@@ -868,6 +870,7 @@ impl<W: Write + Seek> TickSink for McapLog<'_, W> {
                     valid_until_s: sp.valid_until_s.map(r3),
                     hold_e_m: sp.hold_e_m.map(r3),
                     hold_n_m: sp.hold_n_m.map(r3),
+                    depth_m: None,
                 };
                 setpoint_json(&mut self.buf, &v);
                 self.put_buf(self.setpoint[i], t_s)?;
@@ -1068,6 +1071,7 @@ mod tests {
                     lat_deg: some(on(2)),
                     lon_deg: some(on(3)),
                     sd_m: None,
+                    depth_m: None,
                 };
                 let want = serde_json::to_string(&nav).unwrap();
                 assert_eq!(text(|b| nav_json(b, &nav)), want);
@@ -1079,6 +1083,7 @@ mod tests {
                     valid_until_s: some(on(0)),
                     hold_e_m: some(on(1)),
                     hold_n_m: some(on(2)),
+                    depth_m: None,
                 };
                 let want = serde_json::to_string(&sp).unwrap();
                 assert_eq!(text(|b| setpoint_json(b, &sp)), want);

@@ -139,6 +139,8 @@ pub struct Agent {
     reference: Option<(f64, f64)>,
     /// How long each `track` setpoint it sends stays valid (`safety.setpoint_ttl_s`).
     setpoint_ttl_s: f64,
+    /// The depth it holds (`Mission::depth`).
+    depth_m: f64,
     /// The newest navigation time seen, and when (its own clock) the feed last moved on.
     nav_newest_s: f64,
     nav_moved_at_s: f64,
@@ -224,6 +226,7 @@ impl Agent {
             frame_angle: v.start.heading,
             reference: None,
             setpoint_ttl_s: mission.safety.setpoint_ttl_s,
+            depth_m: mission.depth(index),
             nav_newest_s: f64::NEG_INFINITY,
             nav_moved_at_s: f64::NEG_INFINITY,
             on_end: mission.safety.on_end,
@@ -744,6 +747,7 @@ impl Agent {
             heading,
             speed_mps: speed,
             mode,
+            depth_m: self.depth_m,
             valid_until_s: match mode {
                 SetpointMode::Track => now + self.setpoint_ttl_s,
                 _ => f64::INFINITY,
@@ -820,6 +824,8 @@ impl Agent {
                 SafetyAction::Stop => SetpointMode::Stop,
                 _ => SetpointMode::Hold(nav.pos),
             },
+            // A hold keeps its depth; a stop surfaces.
+            depth_m: self.depth_m,
             valid_until_s: f64::INFINITY,
         }
     }
@@ -864,6 +870,8 @@ impl Agent {
             heading: self.reference.map_or(nav.heading, |r| r.0),
             speed_mps: self.reference.map_or(self.commanded_speed, |r| r.1),
             frame_angle,
+            depth_m: nav.depth_m,
+            sd_m: nav.sd_m,
         })
     }
 }
@@ -953,6 +961,7 @@ mod tests {
             heading: heading_deg.to_radians(),
             speed_mps: 1.5,
             sd_m: 0.0,
+            depth_m: 0.0,
         }
     }
 
@@ -1222,6 +1231,8 @@ mod tests {
             heading: 90f64.to_radians(),
             speed_mps: 1.5,
             frame_angle: 90f64.to_radians(),
+            depth_m: 0.0,
+            sd_m: 0.0,
         };
         let auv1 = SharedState {
             src: 0,

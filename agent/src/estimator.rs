@@ -549,6 +549,8 @@ mod tests {
             heading: 0.0,
             speed_mps: 1.5,
             frame_angle: 0.0,
+            depth_m: 0.0,
+            sd_m: 0.0,
         }
     }
 
@@ -564,6 +566,7 @@ mod tests {
                 heading: 0.0,
                 speed_mps: 1.5,
                 sd_m: 0.0,
+                depth_m: 0.0,
             });
         }
         assert!(

@@ -107,6 +107,8 @@ mod tests {
             heading: PI / 2.0,
             speed_mps: 1.5,
             frame_angle: PI / 2.0,
+            depth_m: 0.0,
+            sd_m: 0.0,
         }
     }
 
@@ -141,6 +143,7 @@ mod tests {
                 arrival_radius_m: 5.0,
                 turns: shoal_core::mission::Turns::Waypoint,
                 frame: shoal_core::mission::Frame::Paper,
+                depth_m: 0.0,
             },
             start: Point::new(0.0, 0.0),
         };

@@ -76,6 +76,15 @@ pub struct Fix {
     pub heading_rad: f64,
     pub speed_mps: f64,
     pub frame_rad: f64,
+    /// Absent (0) in a progress file of the paper's frame.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub depth_m: f64,
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub sd_m: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 impl Fix {
@@ -88,6 +97,8 @@ impl Fix {
             heading_rad: s.heading,
             speed_mps: s.speed_mps,
             frame_rad: s.frame_angle,
+            depth_m: s.depth_m,
+            sd_m: s.sd_m,
         }
     }
 
@@ -100,6 +111,8 @@ impl Fix {
             heading: self.heading_rad,
             speed_mps: self.speed_mps,
             frame_angle: self.frame_rad,
+            depth_m: self.depth_m,
+            sd_m: self.sd_m,
         }
     }
 }
@@ -359,6 +372,7 @@ leader_timeout_s = 50.0
             heading: hdg_deg.to_radians(),
             speed_mps: 1.5,
             sd_m: 0.0,
+            depth_m: 0.0,
         }
     }
 

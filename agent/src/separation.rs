@@ -24,6 +24,19 @@
 //! stops): the whole segment from where it was heard to where it is predicted is kept
 //! clear too, as a vehicle that might be anywhere on it.
 //!
+//! **Its own uncertainty, and theirs.** Each vehicle's navigation states its
+//! uncertainty, and states carry the sender's (the extended frame): the berth grows by
+//! 1.96 times their combined standard deviation (the 95 % bound of the error along the
+//! line between them), within the same cap of `min_separation_m` as the prediction's
+//! inflation. Beyond that cap a formation laid out for the plan would be pushed apart
+//! for an error nobody can see; cooperative ranging is what bounds it.
+//!
+//! **Depth.** Separation is a 3-D distance. A neighbour's depth is somewhere between
+//! the depth it was heard at and the depth the mission has it hold (where its depth
+//! loop takes it); a neighbour at least `min_separation_m` above or below at every such
+//! depth is no limit at all, and a nearer one is kept at the horizontal distance that
+//! makes the 3-D one the margin.
+//!
 //! **Right of way.** The vehicle later in the mission's list gives way: it keeps the
 //! margin above from the vehicles before it. The one before it stands on: it keeps only
 //! `STAND_ON_FRACTION` of `min_separation_m` from vehicles after it, a last-moment
@@ -138,7 +151,16 @@ pub struct Separation {
     /// This step's predictions from the agent's mission estimator, by vehicle (see
     /// [`Separation::set_predictions`]); where there is one, it replaces the model's.
     predictions: Vec<Option<(Point, (f64, f64))>>,
+    /// The depth each vehicle holds (`Mission::depth`).
+    depths: Vec<f64>,
+    /// This vehicle's depth and stated uncertainty at the step being corrected.
+    own_depth_m: f64,
+    own_sd_m: f64,
 }
+
+/// The factor on a combined standard deviation for the 95 % bound of the error along
+/// one line (the separation's direction).
+pub const SD_95_1D: f64 = 1.96;
 
 /// A closing limit: the direction away from its point, how fast that point may be
 /// closed on, and the point's velocity.
@@ -215,7 +237,24 @@ impl Separation {
             push_mps: mission.top_leader_speed(index),
             limits: Vec::with_capacity(2 * mission.vehicles.len()),
             predictions: vec![None; mission.vehicles.len()],
+            depths: (0..mission.vehicles.len())
+                .map(|i| mission.depth(i))
+                .collect(),
+            own_depth_m: 0.0,
+            own_sd_m: 0.0,
         }
+    }
+
+    /// How far above or below this vehicle the sender of `s` is at least: the nearest
+    /// depth between where it was heard and the depth its mission has it hold.
+    fn vertical_gap(&self, s: &SharedState) -> f64 {
+        let target = self
+            .depths
+            .get(s.src as usize)
+            .copied()
+            .unwrap_or(s.depth_m);
+        let (lo, hi) = (s.depth_m.min(target), s.depth_m.max(target));
+        (lo - self.own_depth_m).max(self.own_depth_m - hi).max(0.0)
     }
 
     /// Keeps `s` if it is newer than the state held from its sender; its own states and
@@ -368,12 +407,29 @@ impl Separation {
     /// seconds old.
     fn margin_and_band(&self, s: &SharedState, age: f64) -> (f64, f64) {
         let band = self.band_m();
+        let dz = self.vertical_gap(s);
+        // The horizontal distance at which the 3-D one is `m`.
+        let across = |m: f64| {
+            if dz > 0.0 {
+                (m * m - dz * dz).max(0.0).sqrt()
+            } else {
+                m
+            }
+        };
         if s.src > self.me {
             // It gives way: stand on, with a last-moment margin.
-            (STAND_ON_FRACTION * self.min_m, STAND_ON_FRACTION * band)
+            (
+                across(STAND_ON_FRACTION * self.min_m),
+                STAND_ON_FRACTION * band,
+            )
         } else {
-            let inflation = (DR_UNCERTAINTY * s.speed_mps * age).min(self.min_m);
-            (self.min_m + inflation, band)
+            let uncertainty = if self.own_sd_m > 0.0 || s.sd_m > 0.0 {
+                SD_95_1D * self.own_sd_m.hypot(s.sd_m)
+            } else {
+                0.0
+            };
+            let inflation = (DR_UNCERTAINTY * s.speed_mps * age + uncertainty).min(self.min_m);
+            (across(self.min_m) + inflation, band)
         }
     }
 
@@ -474,6 +530,7 @@ impl Separation {
         if self.min_m <= 0.0 {
             return (heading, speed);
         }
+        (self.own_depth_m, self.own_sd_m) = (nav.depth_m, nav.sd_m);
         // Neighbours far enough that no limit of theirs can bind at a speed up to
         // `skip_below` are not predicted at all; should the correction reach that speed
         // after all, it is done again with every neighbour, so the result is exactly
@@ -521,6 +578,10 @@ impl Separation {
         let mut skipped = f64::INFINITY;
         let own_speed = nav.speed_mps;
         for s in self.fresh_states(now) {
+            if self.vertical_gap(s) >= self.min_m {
+                // Above or below it by the separation, wherever its depth loop is.
+                continue;
+            }
             if let Some(free) = self.free_speed(s, now, own, own_speed, skip_below) {
                 if free >= skip_below {
                     skipped = skipped.min(free);
@@ -631,6 +692,8 @@ predictor = "dead-reckoning"
             heading: heading_deg.to_radians(),
             speed_mps: speed,
             frame_angle: heading_deg.to_radians(),
+            depth_m: 0.0,
+            sd_m: 0.0,
         }
     }
 
@@ -641,6 +704,7 @@ predictor = "dead-reckoning"
             heading: heading_deg.to_radians(),
             speed_mps: speed,
             sd_m: 0.0,
+            depth_m: 0.0,
         }
     }
 

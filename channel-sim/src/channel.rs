@@ -155,10 +155,17 @@ impl Channel {
         shoal_core::bus::airtime_s(&self.cfg, bytes)
     }
 
-    /// Puts `frame` on the water from `positions[frame.src]` towards every other vehicle.
+    /// Puts `frame` on the water from `positions[frame.src]` (at `depths[frame.src]`)
+    /// towards every other vehicle: sound travels the slant range between them.
     /// Logs the transmission, and the losses known at once (`range`, `outage`); the
     /// rest is decided when each reception ends ([`Channel::deliver_until`]).
-    pub fn transmit(&mut self, frame: Frame, positions: &[Point], events: &mut Vec<LinkEvent>) {
+    pub fn transmit(
+        &mut self,
+        frame: Frame,
+        positions: &[Point],
+        depths: &[f64],
+        events: &mut Vec<LinkEvent>,
+    ) {
         let src = frame.src as usize;
         let t = frame.t_send_s;
         let air = self.airtime_s(frame.bytes.len());
@@ -184,7 +191,9 @@ impl Channel {
             // Draw for every slot whatever else happens, so the link's stream stays keyed
             // by slot index.
             let burst = self.links[src * self.n + dst].lost(frame.slot);
-            let dist = positions[src].distance(positions[dst]);
+            let dist = positions[src]
+                .distance(positions[dst])
+                .hypot(depths[src] - depths[dst]);
             let drop = if self.cfg.outages.iter().any(|o| o.covers(t, src, dst)) {
                 Some(DropReason::Outage)
             } else if dist > self.cfg.range_m {
@@ -382,7 +391,7 @@ mod tests {
         assert!((c.airtime_s(23) - 0.2).abs() < 1e-12);
         let mut ev = Vec::new();
         let pos = [Point::new(0.0, 0.0), Point::new(0.0, 750.0)];
-        c.transmit(frame(0, 10.0), &pos, &mut ev);
+        c.transmit(frame(0, 10.0), &pos, &vec![0.0; pos.len()], &mut ev);
         let mut out = Vec::new();
         c.deliver_until(11.19, &mut out, &mut ev);
         assert!(out.is_empty());
@@ -404,11 +413,12 @@ mod tests {
         c.transmit(
             frame(0, 0.0),
             &[Point::new(0.0, 0.0), Point::new(0.0, 101.0)],
+            &[0.0; 3],
             &mut ev,
         );
         let near = [Point::new(0.0, 0.0), Point::new(0.0, 10.0)];
-        c.transmit(frame(3, 60.0), &near, &mut ev);
-        c.transmit(frame(5, 100.0), &near, &mut ev);
+        c.transmit(frame(3, 60.0), &near, &[0.0; 2], &mut ev);
+        c.transmit(frame(5, 100.0), &near, &[0.0; 2], &mut ev);
         let mut out = Vec::new();
         c.deliver_until(1000.0, &mut out, &mut ev);
         assert_eq!(
@@ -430,7 +440,12 @@ mod tests {
         };
         let mut c = Channel::new(&m);
         let mut ev = Vec::new();
-        c.transmit(frame(0, 0.0), &[Point::new(0.0, 0.0); 3], &mut ev);
+        c.transmit(
+            frame(0, 0.0),
+            &[Point::new(0.0, 0.0); 3],
+            &[0.0; 3],
+            &mut ev,
+        );
         let mut out = Vec::new();
         c.deliver_until(10.0, &mut out, &mut ev);
         assert_eq!(drops(&ev), vec![(2, DropReason::Outage)]);
@@ -448,8 +463,8 @@ mod tests {
             Point::new(0.0, 300.0),
             Point::new(0.0, 150.0),
         ];
-        c.transmit(frame_from(0, 0, 10.0), &pos, &mut ev);
-        c.transmit(frame_from(1, 0, 10.1), &pos, &mut ev);
+        c.transmit(frame_from(0, 0, 10.0), &pos, &vec![0.0; pos.len()], &mut ev);
+        c.transmit(frame_from(1, 0, 10.1), &pos, &vec![0.0; pos.len()], &mut ev);
         let mut out = Vec::new();
         c.deliver_until(20.0, &mut out, &mut ev);
         let at_c: Vec<_> = drops(&ev).into_iter().filter(|d| d.0 == 2).collect();
@@ -476,8 +491,8 @@ mod tests {
         let mut ev = Vec::new();
         let pos = [Point::new(0.0, 0.0), Point::new(0.0, 1000.0)];
         // a's frame reaches b from 0.68 to 0.81 s; b transmits from 0.7 s.
-        c.transmit(frame_from(0, 0, 0.0), &pos, &mut ev);
-        c.transmit(frame_from(1, 0, 0.7), &pos, &mut ev);
+        c.transmit(frame_from(0, 0, 0.0), &pos, &vec![0.0; pos.len()], &mut ev);
+        c.transmit(frame_from(1, 0, 0.7), &pos, &vec![0.0; pos.len()], &mut ev);
         let mut out = Vec::new();
         c.deliver_until(10.0, &mut out, &mut ev);
         assert_eq!(drops(&ev), vec![(1, DropReason::HalfDuplex)]);
@@ -487,8 +502,8 @@ mod tests {
             "a had finished: it hears b"
         );
         // Well apart, both arrive.
-        c.transmit(frame_from(0, 1, 20.0), &pos, &mut ev);
-        c.transmit(frame_from(1, 1, 30.0), &pos, &mut ev);
+        c.transmit(frame_from(0, 1, 20.0), &pos, &vec![0.0; pos.len()], &mut ev);
+        c.transmit(frame_from(1, 1, 30.0), &pos, &vec![0.0; pos.len()], &mut ev);
         c.deliver_until(40.0, &mut out, &mut ev);
         assert_eq!(out.len(), 3);
     }
@@ -501,7 +516,12 @@ mod tests {
         let mut out = Vec::new();
         let pos = [Point::new(0.0, 0.0), Point::new(0.0, 10.0)];
         for k in 0..200 {
-            c.transmit(frame(k, k as f64 * 20.0), &pos, &mut ev);
+            c.transmit(
+                frame(k, k as f64 * 20.0),
+                &pos,
+                &vec![0.0; pos.len()],
+                &mut ev,
+            );
             c.deliver_until(k as f64 * 20.0 + 10.0, &mut out, &mut ev);
         }
         let flipped: u32 = out
@@ -531,6 +551,7 @@ mod tests {
             c.transmit(
                 frame(k, k as f64),
                 &[Point::new(0.0, 0.0), Point::new(0.0, 5000.0)],
+                &[0.0; 3],
                 &mut ev,
             );
             c.deliver_until(k as f64, &mut out, &mut ev);
@@ -573,7 +594,12 @@ mod tests {
         let mut out = Vec::new();
         let pos = [Point::new(0.0, 0.0), Point::new(0.0, 10.0)];
         for k in 0..100 {
-            c.transmit(frame(k, k as f64 * 20.0), &pos, &mut ev);
+            c.transmit(
+                frame(k, k as f64 * 20.0),
+                &pos,
+                &vec![0.0; pos.len()],
+                &mut ev,
+            );
             c.deliver_until(k as f64 * 20.0 + 10.0, &mut out, &mut ev);
         }
         let d = drops(&ev);
@@ -593,7 +619,12 @@ mod tests {
             let pos = vec![Point::new(0.0, 0.0); m.vehicles.len()];
             let mut got = Vec::new();
             for s in 0..200u64 {
-                c.transmit(frame(s, s as f64 * 20.0), &pos, &mut ev);
+                c.transmit(
+                    frame(s, s as f64 * 20.0),
+                    &pos,
+                    &vec![0.0; pos.len()],
+                    &mut ev,
+                );
                 out.clear();
                 c.deliver_until(s as f64 * 20.0 + 1.0, &mut out, &mut ev);
                 got.push(out.iter().any(|d| d.dst == 1));
@@ -622,6 +653,7 @@ mod tests {
         c.transmit(
             frame(0, 0.0),
             &[Point::new(0.0, 0.0), Point::new(0.0, 1000.0)],
+            &[0.0; 3],
             &mut ev,
         );
         c.finish(100.0, &mut ev);

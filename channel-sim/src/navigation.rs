@@ -270,6 +270,8 @@ impl Navigation {
             heading: self.heading,
             speed_mps: self.speed_mps,
             sd_m: self.sd_m(),
+            // A pressure sensor: centimetres, far below what matters here.
+            depth_m: truth.depth_m,
         }
     }
 }

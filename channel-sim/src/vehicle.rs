@@ -1,7 +1,9 @@
 //! The vehicle model and its autopilot (the frontseat): 3-DOF horizontal kinematics,
 //! a first-order Nomoto yaw response to a limited rudder, a PID on the wrapped heading
-//! error driving the rudder, a first-order surge lag towards the commanded speed, and
-//! an optional uniform water current.
+//! error driving the rudder, a first-order surge lag towards the commanded speed, an
+//! optional uniform water current, and a first-order depth response with a limited
+//! vertical speed (decoupled from the horizontal motion, as a small AUV's depth loop
+//! on its elevators nearly is).
 
 use shoal_core::geometry::{wrap_2pi, wrap_pi};
 use shoal_core::mission::{Start, VehicleModel};
@@ -20,6 +22,9 @@ pub struct Vehicle {
     heading: f64,
     yaw_rate: f64,
     speed: f64,
+    depth: f64,
+    cmd_depth: f64,
+    depth_decay: f64,
     integral: f64,
     cmd_heading: f64,
     cmd_speed: f64,
@@ -50,6 +55,9 @@ impl Vehicle {
             heading: wrap_2pi(start.heading),
             yaw_rate: 0.0,
             speed,
+            depth: 0.0,
+            cmd_depth: 0.0,
+            depth_decay: (-dt / model.depth_tau_s).exp(),
             integral: 0.0,
             cmd_heading: wrap_2pi(start.heading),
             cmd_speed: speed,
@@ -60,6 +68,14 @@ impl Vehicle {
         }
     }
 
+    /// This vehicle starting at `depth_m` and holding it until commanded otherwise:
+    /// shoal's run begins after the dive.
+    pub fn at_depth(mut self, depth_m: f64) -> Self {
+        self.depth = depth_m;
+        self.cmd_depth = depth_m;
+        self
+    }
+
     /// A new setpoint from the backseat. Kept until the next one, as a real autopilot
     /// keeps its last setpoint when the backseat falls silent; a `track` setpoint only
     /// until its `valid_until_s`.
@@ -67,6 +83,10 @@ impl Vehicle {
         self.mode = sp.mode;
         self.valid_until_s = sp.valid_until_s;
         self.expired = false;
+        self.cmd_depth = match sp.mode {
+            SetpointMode::Stop => 0.0,
+            _ => sp.depth_m.clamp(0.0, self.m.max_depth_m),
+        };
         if sp.mode == SetpointMode::Track {
             self.command(sp.heading, sp.speed_mps);
         }
@@ -88,6 +108,8 @@ impl Vehicle {
             SetpointMode::Stop => {
                 self.cmd_heading = self.heading;
                 self.cmd_speed = 0.0;
+                // Zero thrust: it rises to the surface.
+                self.cmd_depth = 0.0;
             }
             SetpointMode::Hold(p) => {
                 let d = self.pos.distance(p);
@@ -140,6 +162,10 @@ impl Vehicle {
             self.pos.e + (u * s + current.0) * dt,
             self.pos.n + (u * c + current.1) * dt,
         );
+        // Depth: first order towards the command, the vertical speed limited.
+        let z_next = self.cmd_depth + (self.depth - self.cmd_depth) * self.depth_decay;
+        let w = self.m.max_vertical_speed_mps * dt;
+        self.depth = (self.depth + (z_next - self.depth).clamp(-w, w)).max(0.0);
     }
 
     pub fn nav(&self, t_s: f64) -> Nav {
@@ -149,6 +175,7 @@ impl Vehicle {
             heading: self.heading,
             speed_mps: self.speed,
             sd_m: 0.0,
+            depth_m: self.depth,
         }
     }
 
@@ -192,6 +219,7 @@ mod tests {
             heading: 90f64.to_radians(),
             speed_mps: 1.5,
             mode: SetpointMode::Track,
+            depth_m: 0.0,
             valid_until_s,
         }
     }
@@ -290,6 +318,39 @@ mod tests {
             v.step((0.0, 0.0));
         }
         assert!(v.nav(0.0).speed_mps >= 0.0);
+    }
+
+    #[test]
+    fn depth_follows_a_first_order_response_at_a_limited_vertical_speed_and_stop_surfaces() {
+        let m = VehicleModel::default();
+        let mut v = Vehicle::new(&m, &start(90.0, 1.5), 0.05);
+        v.apply(&Setpoint {
+            depth_m: 10.0,
+            ..track(0.0, f64::INFINITY)
+        });
+        // 10 m at 0.5 m/s: the rate limit holds it for most of the way.
+        run(&mut v, 0.0, 10.0);
+        let z = v.nav(10.0).depth_m;
+        assert!(
+            (z - 5.0).abs() < 1e-6,
+            "rate-limited dive: {z} m after 10 s"
+        );
+        run(&mut v, 10.0, 60.0);
+        assert!((v.nav(70.0).depth_m - 10.0).abs() < 0.01, "settled");
+        v.apply(&Setpoint {
+            mode: SetpointMode::Stop,
+            depth_m: 10.0,
+            ..track(70.0, f64::INFINITY)
+        });
+        run(&mut v, 70.0, 60.0);
+        assert!(v.nav(130.0).depth_m < 0.01, "a stop surfaces");
+        // Never below its rating, never above the surface.
+        v.apply(&Setpoint {
+            depth_m: 500.0,
+            ..track(130.0, f64::INFINITY)
+        });
+        run(&mut v, 130.0, 600.0);
+        assert!((v.nav(730.0).depth_m - m.max_depth_m).abs() < 0.01);
     }
 
     #[test]

@@ -29,8 +29,10 @@ pub struct World {
     /// Each vehicle's navigation system.
     navigation: Vec<Navigation>,
     channel: Channel,
-    /// Where each vehicle truly was at the last [`World::nav`]: where frames leave from.
+    /// Where each vehicle truly was at the last [`World::nav`], and at what depth: where
+    /// frames leave from.
     positions: Vec<Point>,
+    depths: Vec<f64>,
     /// Each vehicle's true navigation at the last [`World::nav`].
     truth: Vec<Nav>,
     dt: f64,
@@ -71,7 +73,10 @@ impl World {
             vehicles: m
                 .vehicles
                 .iter()
-                .map(|v| Vehicle::new(&true_model(m, v), &v.start, m.sim.dt_s))
+                .enumerate()
+                .map(|(i, v)| {
+                    Vehicle::new(&true_model(m, v), &v.start, m.sim.dt_s).at_depth(m.depth(i))
+                })
                 .collect(),
             navigation: m
                 .vehicles
@@ -89,6 +94,7 @@ impl World {
                 .collect(),
             channel: Channel::new(m),
             positions: m.vehicles.iter().map(|v| v.start.pos).collect(),
+            depths: (0..m.vehicles.len()).map(|i| m.depth(i)).collect(),
             truth: Vec::with_capacity(m.vehicles.len()),
             dt: m.sim.dt_s,
             steps: m.steps_per_control(),
@@ -104,8 +110,14 @@ impl World {
     pub fn nav(&mut self, t: f64, out: &mut Vec<Nav>) {
         self.truth.clear();
         self.truth.extend(self.vehicles.iter().map(|v| v.nav(t)));
-        for (p, n) in self.positions.iter_mut().zip(self.truth.iter()) {
+        for ((p, z), n) in self
+            .positions
+            .iter_mut()
+            .zip(self.depths.iter_mut())
+            .zip(self.truth.iter())
+        {
             *p = n.pos;
+            *z = n.depth_m;
         }
         out.clear();
         out.extend(
@@ -146,7 +158,8 @@ impl World {
                 .drain(..later.unwrap_or(self.offered.len()))
                 .collect();
             for f in due {
-                self.channel.transmit(f, &self.positions, events);
+                self.channel
+                    .transmit(f, &self.positions, &self.depths, events);
             }
         }
         out.clear();
@@ -286,6 +299,7 @@ navigation = {{ {nav} }}
                 speed_mps: 1.5,
                 mode: SetpointMode::Track,
                 valid_until_s: t + 5.0,
+                depth_m: 0.0,
             };
             world.set(t, &[Some(sp)]);
         }
@@ -460,6 +474,7 @@ waypoints = [[10000.0, 0.0]]
                 heading: 0.0,
                 speed_mps: 1.5,
                 sd_m: 0.0,
+                depth_m: 0.0,
             };
             let msg = world.nav_msg(0, &nav);
             // As the bus carries it: JSON.
@@ -482,6 +497,7 @@ waypoints = [[10000.0, 0.0]]
                 heading: 0.0,
                 speed_mps: 1.0,
                 sd_m: 0.0,
+                depth_m: 0.0,
             },
         );
         let v = serde_json::to_value(plain).unwrap();

@@ -140,6 +140,9 @@ struct Follower {
     heading: Acc,
     /// Its errors as it believed them (with navigation error only).
     belief: Option<Acc>,
+    /// With depth: the depth its slot is at, and the squares' sum, count and largest
+    /// error after `settle_s`.
+    depth: Option<(f64, f64, u64, f64)>,
     /// Kept for the plots of a run of at most [`MAX_NAMED`] followers.
     series: Option<FollowerSeries>,
     lost: LostCount,
@@ -180,6 +183,8 @@ pub struct Analysis<'a> {
     slots: Vec<Option<Point>>,
     /// Per vehicle whose navigation is not perfect: its errors against the truth.
     nav: Vec<Option<NavAcc>>,
+    /// Some vehicle flies below the surface (`Mission::has_depth`).
+    has_depth: bool,
 }
 
 /// A navigation's errors against the truth, accumulated (every sample with a belief).
@@ -265,6 +270,7 @@ impl<'a> Analysis<'a> {
                 paper: Acc::default(),
                 heading: Acc::default(),
                 belief: beliefs.then(Acc::default),
+                depth: mission.has_depth().then(|| (mission.depth(i), 0.0, 0, 0.0)),
                 series: named.then(|| FollowerSeries {
                     vehicle: i,
                     ..Default::default()
@@ -283,9 +289,18 @@ impl<'a> Analysis<'a> {
         let mut trace = trace;
         if let Some(w) = trace.as_mut() {
             w.write_all(b"t_s,id,e_m,n_m,heading_deg,speed_mps,ex_m,ey_m,estimate_age_s")?;
-            // A mission whose navigation is perfect throughout keeps the paper's columns.
+            // A mission at the surface with perfect navigation throughout keeps the
+            // paper's columns.
+            let depth = mission.has_depth();
+            if depth {
+                w.write_all(b",depth_m")?;
+            }
             if nav.iter().any(Option::is_some) {
-                w.write_all(b",nav_e_m,nav_n_m,nav_sd_m")?;
+                w.write_all(if depth {
+                    b",nav_e_m,nav_n_m,nav_depth_m,nav_sd_m".as_slice()
+                } else {
+                    b",nav_e_m,nav_n_m,nav_sd_m".as_slice()
+                })?;
             }
             w.write_all(b"\n")?;
         }
@@ -322,6 +337,7 @@ impl<'a> Analysis<'a> {
             sink: None,
             slots: vec![None; n],
             nav,
+            has_depth: mission.has_depth(),
         })
     }
 
@@ -356,6 +372,12 @@ impl<'a> Analysis<'a> {
             self.errors[f.vehicle] = Some((ex, ey));
             if let (Some(acc), Some((bx, by))) = (f.belief.as_mut(), me.believed_error) {
                 acc.push(settled, bx, by);
+            }
+            if let (Some((slot, sum2, count, worst)), true) = (f.depth.as_mut(), settled) {
+                let e = me.depth_m - *slot;
+                *sum2 += e * e;
+                *count += 1;
+                *worst = worst.max(e.abs());
             }
             if slots {
                 self.slots[f.vehicle] = Some(from_leader_frame(l.pos, th, f.offset.0, f.offset.1));
@@ -405,7 +427,8 @@ impl<'a> Analysis<'a> {
                 if self.best.is_some_and(|(bd, ..)| !pa.within(sb.pos, bd)) {
                     continue;
                 }
-                let d = pa.distance(sb.pos);
+                // In 3-D: the horizontal distance is never more.
+                let d = pa.distance(sb.pos).hypot(row[a].depth_m - sb.depth_m);
                 if self.best.is_none_or(|(bd, ..)| d < bd) {
                     self.best = Some((d, a, b, k));
                 }
@@ -429,6 +452,7 @@ impl<'a> Analysis<'a> {
             }
         }
         let beliefs = self.nav.iter().any(Option::is_some);
+        let depth = self.has_depth;
         if let Some(w) = self.trace.as_mut() {
             let b = &mut self.line;
             for (i, v) in m.vehicles.iter().enumerate() {
@@ -459,14 +483,25 @@ impl<'a> Analysis<'a> {
                     }
                     _ => b.extend_from_slice(b",,"),
                 }
+                if depth {
+                    b.push(b',');
+                    push_fixed(b, s.depth_m, 3);
+                }
                 if beliefs {
                     match &s.belief {
                         Some(n) => {
-                            for (x, decimals) in [(n.pos.e, 3), (n.pos.n, 3), (n.sd_m, 3)] {
+                            for (x, decimals) in [(n.pos.e, 3), (n.pos.n, 3)] {
                                 b.push(b',');
                                 push_fixed(b, x, decimals);
                             }
+                            if depth {
+                                b.push(b',');
+                                push_fixed(b, n.depth_m, 3);
+                            }
+                            b.push(b',');
+                            push_fixed(b, n.sd_m, 3);
                         }
+                        None if depth => b.extend_from_slice(b",,,,"),
                         None => b.extend_from_slice(b",,,"),
                     }
                 }
@@ -519,6 +554,12 @@ impl<'a> Analysis<'a> {
                     final_error_m: paper.final_error_m,
                     heading_frame: f.heading.metrics(),
                     belief: f.belief.map(Acc::metrics),
+                    depth: f
+                        .depth
+                        .map(|(_, sum2, count, worst)| crate::record::DepthMetrics {
+                            rms_error_m: round4((sum2 / count.max(1) as f64).sqrt()),
+                            max_error_m: round4(worst),
+                        }),
                 },
             );
             let mut lost = f.lost;

@@ -18,6 +18,8 @@ pub struct Sample {
     /// (`shoal/<id>/truth`), else its navigation (a `perfect` one, or a real trial's,
     /// which has no truth).
     pub pos: Point,
+    /// Its depth (m), from the same source as `pos`.
+    pub depth_m: f64,
     /// What its navigation believed, when that is not `pos`: the position it reported
     /// and the uncertainty it stated with it (`None` for a `perfect` navigation).
     pub belief: Option<Belief>,
@@ -57,6 +59,7 @@ pub struct Sample {
 pub struct Belief {
     pub pos: Point,
     pub sd_m: f64,
+    pub depth_m: f64,
 }
 
 /// A gateway's status as a run's record keeps it: `gateway/status` less its drop
@@ -344,6 +347,17 @@ pub struct FollowerMetrics {
     /// navigation is not `perfect`, where they are not the truth.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub belief: Option<FrameMetrics>,
+    /// Its depth against the depth its slot is at (`Mission::depth`), after
+    /// `settle_s`: present when the mission has depth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub depth: Option<DepthMetrics>,
+}
+
+/// A follower's depth error (true depth less its slot's), after `settle_s`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DepthMetrics {
+    pub rms_error_m: f64,
+    pub max_error_m: f64,
 }
 
 /// A follower's errors against one definition of its slot, after `settle_s`.
@@ -917,6 +931,7 @@ mod tests {
         let cp = m.sim.control_period_s;
         let sample = |mode| Sample {
             pos: Point::new(0.0, 0.0),
+            depth_m: 0.0,
             belief: None,
             believed_error: None,
             heading: 0.0,

@@ -36,6 +36,7 @@ struct Slot {
 const EMPTY: Slot = Slot {
     s: Sample {
         pos: crate::geometry::Point { e: 0.0, n: 0.0 },
+        depth_m: 0.0,
         belief: None,
         believed_error: None,
         heading: 0.0,
@@ -146,9 +147,14 @@ impl Recorder {
         let nav = msg.to_nav();
         if let Some(slot) = self.slot(msg.t_s, i) {
             let s = &mut slot.s;
-            s.belief = msg.sd_m.map(|sd_m| Belief { pos: nav.pos, sd_m });
+            s.belief = msg.sd_m.map(|sd_m| Belief {
+                pos: nav.pos,
+                sd_m,
+                depth_m: nav.depth_m,
+            });
             if !slot.has_truth {
                 s.pos = nav.pos;
+                s.depth_m = nav.depth_m;
                 s.heading = nav.heading;
                 s.speed_mps = nav.speed_mps;
             }
@@ -168,6 +174,7 @@ impl Recorder {
         if let Some(slot) = self.slot(msg.t_s, i) {
             let s = &mut slot.s;
             s.pos = nav.pos;
+            s.depth_m = nav.depth_m;
             s.heading = nav.heading;
             s.speed_mps = nav.speed_mps;
             slot.has_truth = true;
@@ -366,8 +373,10 @@ impl Rows {
             prev: m
                 .vehicles
                 .iter()
-                .map(|v| Sample {
+                .enumerate()
+                .map(|(i, v)| Sample {
                     pos: v.start.pos,
+                    depth_m: m.depth(i),
                     heading: v.start.heading,
                     speed_mps: v.start.speed_mps,
                     ..EMPTY.s
@@ -459,6 +468,7 @@ offset = { x = -10.0, y = 0.0 }
             lat_deg: None,
             lon_deg: None,
             sd_m: None,
+            depth_m: None,
         }
     }
 
@@ -471,6 +481,7 @@ offset = { x = -10.0, y = 0.0 }
             valid_until_s: None,
             hold_e_m: None,
             hold_n_m: None,
+            depth_m: None,
         }
     }
 

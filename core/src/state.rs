@@ -15,6 +15,8 @@ pub struct Nav {
     /// The uncertainty the navigation states with the position: one axis's standard
     /// deviation (m); 0 for one that states none (`nav`'s `sd_m` absent).
     pub sd_m: f64,
+    /// Depth below the surface (m; 0 at the surface, `nav`'s `depth_m` absent).
+    pub depth_m: f64,
 }
 
 /// What a setpoint asks the autopilot to do.
@@ -25,7 +27,7 @@ pub enum SetpointMode {
     Track,
     /// Loiter around this point, by itself, until told otherwise (it does not expire).
     Hold(Point),
-    /// Zero thrust (at sea the vehicle surfaces); it does not expire.
+    /// Zero thrust: the vehicle rises to the surface; it does not expire.
     Stop,
 }
 
@@ -47,6 +49,8 @@ pub struct Setpoint {
     pub heading: f64,
     pub speed_mps: f64,
     pub mode: SetpointMode,
+    /// The depth to hold (m; for `Track` and `Hold`: a `Stop` surfaces).
+    pub depth_m: f64,
     /// Mission time after which a `Track` setpoint is dropped (infinite for the others).
     pub valid_until_s: f64,
 }
@@ -66,4 +70,8 @@ pub struct SharedState {
     pub speed_mps: f64,
     /// The leader-frame angle (compass radians) that its followers place their slots in.
     pub frame_angle: f64,
+    /// Its depth (m) and the uncertainty its navigation stated (one axis's standard
+    /// deviation, m): both 0 in the paper's frame, which carries neither.
+    pub depth_m: f64,
+    pub sd_m: f64,
 }

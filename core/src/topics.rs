@@ -210,6 +210,14 @@ pub struct NavMsg {
     /// one, or a frontseat that does not say).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sd_m: Option<f64>,
+    /// Depth (m); absent at the surface (a surface vehicle's, or one not yet dived).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_m: Option<f64>,
+}
+
+/// A depth as a message field: absent at the surface.
+fn depth_field(depth_m: f64) -> Option<f64> {
+    (depth_m != 0.0).then_some(depth_m)
 }
 
 impl NavMsg {
@@ -240,6 +248,7 @@ impl From<&Nav> for NavMsg {
             lat_deg: None,
             lon_deg: None,
             sd_m: None,
+            depth_m: depth_field(n.depth_m),
         }
     }
 }
@@ -252,6 +261,7 @@ impl NavMsg {
             heading: deg_to_rad(self.heading_deg),
             speed_mps: self.speed_mps,
             sd_m: self.sd_m.unwrap_or(0.0),
+            depth_m: self.depth_m.unwrap_or(0.0),
         }
     }
 }
@@ -273,6 +283,9 @@ pub struct SetpointMsg {
     pub hold_e_m: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hold_n_m: Option<f64>,
+    /// The depth to hold (m); absent: the surface.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_m: Option<f64>,
 }
 
 /// A setpoint mode's name on the bus.
@@ -303,6 +316,7 @@ impl SetpointMsg {
             heading: deg_to_rad(self.heading_deg),
             speed_mps: self.speed_mps,
             mode,
+            depth_m: self.depth_m.unwrap_or(0.0),
             valid_until_s: match mode {
                 SetpointMode::Track => self.valid_until_s.unwrap_or(self.t_s + ttl_s),
                 _ => f64::INFINITY,
@@ -326,6 +340,7 @@ impl From<&Setpoint> for SetpointMsg {
             valid_until_s: s.valid_until_s.is_finite().then_some(s.valid_until_s),
             hold_e_m: hold.map(|p| p.e),
             hold_n_m: hold.map(|p| p.n),
+            depth_m: depth_field(s.depth_m),
         }
     }
 }
@@ -402,6 +417,12 @@ pub struct StateMsg {
     pub heading_deg: f64,
     pub speed_mps: f64,
     pub frame_deg: f64,
+    /// Depth (m) and the sender's stated uncertainty (m): absent when 0 (the paper's
+    /// frame carries neither).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_m: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sd_m: Option<f64>,
 }
 
 impl StateMsg {
@@ -415,6 +436,8 @@ impl StateMsg {
             heading_deg: s.heading.to_degrees(),
             speed_mps: s.speed_mps,
             frame_deg: s.frame_angle.to_degrees(),
+            depth_m: depth_field(s.depth_m),
+            sd_m: (s.sd_m != 0.0).then_some(s.sd_m),
         }
     }
 
@@ -427,6 +450,8 @@ impl StateMsg {
             heading: deg_to_rad(self.heading_deg),
             speed_mps: self.speed_mps,
             frame_angle: deg_to_rad(self.frame_deg),
+            depth_m: self.depth_m.unwrap_or(0.0),
+            sd_m: self.sd_m.unwrap_or(0.0),
         }
     }
 }
@@ -632,6 +657,7 @@ mod tests {
             lat_deg: None,
             lon_deg: None,
             sd_m: None,
+            depth_m: None,
         })
         .unwrap();
         let keys: Vec<&str> = nav
@@ -651,6 +677,7 @@ mod tests {
             speed_mps: 1.5,
             mode: SetpointMode::Track,
             valid_until_s: 7.0,
+            depth_m: 0.0,
         }))
         .unwrap();
         for k in ["t_s", "heading_deg", "speed_mps"] {

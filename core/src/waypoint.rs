@@ -126,6 +126,7 @@ mod tests {
             arrival_radius_m: 5.0,
             turns: crate::mission::Turns::Waypoint,
             frame: crate::mission::Frame::Paper,
+            depth_m: 0.0,
         }
     }
 
@@ -183,6 +184,7 @@ mod tests {
             arrival_radius_m: 5.0,
             turns: crate::mission::Turns::Waypoint,
             frame: crate::mission::Frame::Paper,
+            depth_m: 0.0,
         };
         let mut t = WaypointTracker::new(&s, Point::new(0.0, 0.0));
         t.update(Point::new(100.0, 0.0));

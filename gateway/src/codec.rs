@@ -5,7 +5,7 @@
 //!
 //! | field | bits | resolution | range |
 //! | --- | --- | --- | --- |
-//! | type | 3 | 0 = state, 1 = poll request, 2 = abort | |
+//! | type | 3 | 0 = state, 1 = poll request, 2 = abort, 3 = extended state | |
 //! | source id | 5 | vehicle index in the mission | 0-31 |
 //! | **state**: seq | 8 | sequence number mod 256 | |
 //! | time of fix | 24 | 0.01 s | 0-167 772.15 s |
@@ -14,6 +14,9 @@
 //! | speed | 10 | 0.01 m/s | 0-10.23 m/s |
 //! | frame angle | 12 | 360/4096 ° | [0, 360) |
 //! | padding | 6 | zero | |
+//! | **extended state**: the state's fields to frame angle, then | | | |
+//! | depth | 12 | 0.1 m | 0-409.5 m |
+//! | stated uncertainty | 10 | 0.1 m (one axis's standard deviation, saturating) | 0-102.3 m |
 //! | **request**: target id | 5 | the leader asked | 0-31 |
 //! | seq | 8 | | |
 //! | time sent | 24 | 0.01 s | |
@@ -25,7 +28,9 @@
 //!
 //! then the tag (6 bytes, when a key is set) over the bytes before it, then the CRC-16
 //! (X.25) over everything before it. A state frame is 15 + 6 + 2 = 23 bytes with a key
-//! and 17 without; a request, and an abort, is 6 + 6 + 2 = 14 or 8. Values outside a field's range
+//! and 17 without; an extended state 17 + 6 + 2 = 25 or 19 (a mission with depth or with
+//! navigation error sends these, the paper's world the 23-byte state; a codec takes
+//! only its mission's kind); a request, and an abort, is 6 + 6 + 2 = 14 or 8. Values outside a field's range
 //! saturate at its bounds (the mission validator keeps missions inside them).
 //!
 //! The widths and resolutions live in [`shoal_core::wire`], next to the mission limits
@@ -41,8 +46,10 @@ use shoal_core::Point;
 use crate::key::LinkKey;
 
 use shoal_core::wire::{
-    ABORT_PAD_BITS, ANGLE_BITS, ANGLE_STEPS, ID_BITS, ID_MAX, POS_BITS, POS_MAX, REQUEST_PAD_BITS,
-    SEQ_BITS, SEQ_MASK, SPEED_BITS, SPEED_MAX, STATE_PAD_BITS, TIME_BITS, TIME_MAX, TYPE_BITS,
+    ABORT_PAD_BITS, ANGLE_BITS, ANGLE_STEPS, DEPTH_BITS, DEPTH_MAX, DEPTH_RES_M, ID_BITS, ID_MAX,
+    POS_BITS, POS_MAX, REQUEST_PAD_BITS, SD_BITS, SD_MAX, SD_RES_M, SEQ_BITS, SEQ_MASK, SPEED_BITS,
+    SPEED_MAX, STATE_EXT_BODY_LEN, STATE_EXT_PAD_BITS, STATE_PAD_BITS, TIME_BITS, TIME_MAX,
+    TYPE_BITS,
 };
 // Re-exported so the codec's users need not know where the layout is defined.
 pub use shoal_core::wire::{
@@ -53,6 +60,9 @@ pub use shoal_core::wire::{
 const TYPE_STATE: u8 = 0;
 const TYPE_REQUEST: u8 = 1;
 const TYPE_ABORT: u8 = 2;
+/// A state with depth and the sender's stated uncertainty (missions with depth or
+/// navigation error; the paper's world keeps `TYPE_STATE`).
+const TYPE_STATE_EXT: u8 = 3;
 
 const X25: crc::Crc<u16> = crc::Crc::<u16>::new(&crc::CRC_16_IBM_SDLC);
 
@@ -110,7 +120,7 @@ pub fn peek(bytes: &[u8]) -> Option<(shoal_core::record::FrameKind, u16, Option<
     let b0 = *bytes.first()?;
     let src = (b0 as u32 & ID_MAX) as u16;
     match b0 >> ID_BITS {
-        TYPE_STATE => Some((FrameKind::State, src, None)),
+        TYPE_STATE | TYPE_STATE_EXT => Some((FrameKind::State, src, None)),
         TYPE_REQUEST => Some((
             FrameKind::Request,
             src,
@@ -122,15 +132,38 @@ pub fn peek(bytes: &[u8]) -> Option<(shoal_core::record::FrameKind, u16, Option<
     }
 }
 
-/// The codec of one mission: with a link key, frames carry a tag.
+/// The codec of one mission: with a link key, frames carry a tag; with `extended`,
+/// states are the extended frame (depth and stated uncertainty, two bytes more).
 #[derive(Debug, Clone)]
 pub struct Codec {
     key: Option<LinkKey>,
+    extended: bool,
 }
 
 impl Codec {
     pub fn new(key: Option<LinkKey>) -> Self {
-        Self { key }
+        Self {
+            key,
+            extended: false,
+        }
+    }
+
+    /// This codec, its states extended or not (`Mission::extended_frames`).
+    pub fn extended(mut self, on: bool) -> Self {
+        self.extended = on;
+        self
+    }
+
+    pub fn is_extended(&self) -> bool {
+        self.extended
+    }
+
+    fn state_body_len(&self) -> usize {
+        if self.extended {
+            STATE_EXT_BODY_LEN
+        } else {
+            STATE_BODY_LEN
+        }
     }
 
     pub fn has_key(&self) -> bool {
@@ -139,7 +172,7 @@ impl Codec {
 
     /// Size of an encoded state frame.
     pub fn state_len(&self) -> usize {
-        STATE_BODY_LEN + self.tag_len() + CRC_LEN
+        self.state_body_len() + self.tag_len() + CRC_LEN
     }
 
     pub fn request_len(&self) -> usize {
@@ -175,7 +208,12 @@ impl Codec {
         let put = |w: &mut BitWriter<Vec<u8>, BigEndian>, bits: u32, v: u32| {
             w.write(bits, v).expect("write to Vec");
         };
-        put(&mut w, TYPE_BITS, TYPE_STATE as u32);
+        let ty = if self.extended {
+            TYPE_STATE_EXT
+        } else {
+            TYPE_STATE
+        };
+        put(&mut w, TYPE_BITS, ty as u32);
         put(&mut w, ID_BITS, (s.src as u32).min(ID_MAX));
         put(&mut w, SEQ_BITS, s.seq & SEQ_MASK);
         put(&mut w, TIME_BITS, quant_time(s.t_fix_s));
@@ -192,7 +230,15 @@ impl Codec {
                 .clamp(0.0, SPEED_MAX as f64)) as u32,
         );
         put(&mut w, ANGLE_BITS, quant_angle(s.frame_angle));
-        put(&mut w, STATE_PAD_BITS, 0);
+        if self.extended {
+            let steps =
+                |v: f64, res: f64, max: u32| (v / res).round().clamp(0.0, max as f64) as u32;
+            put(&mut w, DEPTH_BITS, steps(s.depth_m, DEPTH_RES_M, DEPTH_MAX));
+            put(&mut w, SD_BITS, steps(s.sd_m, SD_RES_M, SD_MAX));
+            put(&mut w, STATE_EXT_PAD_BITS, 0);
+        } else {
+            put(&mut w, STATE_PAD_BITS, 0);
+        }
         debug_assert!(w.byte_aligned());
         self.seal(w.into_writer())
     }
@@ -247,15 +293,23 @@ impl Codec {
             }
         }
         let mut r = BitReader::endian(Cursor::new(body), BigEndian);
-        parse(&mut r, body_len).ok_or(DecodeError::Field)
+        parse(&mut r, body_len, self.extended).ok_or(DecodeError::Field)
     }
 }
 
-fn parse(r: &mut BitReader<Cursor<&[u8]>, BigEndian>, body_len: usize) -> Option<Message> {
+/// A mission's codec takes only its own kind of state frame (`extended` or not): the
+/// other is a frame from another mission.
+fn parse(
+    r: &mut BitReader<Cursor<&[u8]>, BigEndian>,
+    body_len: usize,
+    extended: bool,
+) -> Option<Message> {
     let ty: u8 = r.read(TYPE_BITS).ok()?;
     let src: u16 = r.read(ID_BITS).ok()?;
     match (ty, body_len) {
-        (TYPE_STATE, STATE_BODY_LEN) => {
+        (TYPE_STATE, STATE_BODY_LEN) | (TYPE_STATE_EXT, STATE_EXT_BODY_LEN)
+            if (ty == TYPE_STATE_EXT) == extended =>
+        {
             let seq: u32 = r.read(SEQ_BITS).ok()?;
             let t: u32 = r.read(TIME_BITS).ok()?;
             let e: i32 = r.read_signed(POS_BITS).ok()?;
@@ -263,8 +317,18 @@ fn parse(r: &mut BitReader<Cursor<&[u8]>, BigEndian>, body_len: usize) -> Option
             let h: u32 = r.read(ANGLE_BITS).ok()?;
             let u: u32 = r.read(SPEED_BITS).ok()?;
             let fa: u32 = r.read(ANGLE_BITS).ok()?;
-            let pad: u8 = r.read(STATE_PAD_BITS).ok()?;
-            if pad != 0 {
+            let (mut depth_m, mut sd_m) = (0.0, 0.0);
+            if extended {
+                let d: u32 = r.read(DEPTH_BITS).ok()?;
+                let sd: u32 = r.read(SD_BITS).ok()?;
+                (depth_m, sd_m) = (d as f64 * DEPTH_RES_M, sd as f64 * SD_RES_M);
+            }
+            let pad_bits = if extended {
+                STATE_EXT_PAD_BITS
+            } else {
+                STATE_PAD_BITS
+            };
+            if pad_bits > 0 && r.read::<u8>(pad_bits).ok()? != 0 {
                 return None;
             }
             Some(Message::State(SharedState {
@@ -275,6 +339,8 @@ fn parse(r: &mut BitReader<Cursor<&[u8]>, BigEndian>, body_len: usize) -> Option
                 heading: h as f64 * ANGLE_RES_RAD,
                 speed_mps: u as f64 * SPEED_RES_MPS,
                 frame_angle: fa as f64 * ANGLE_RES_RAD,
+                depth_m,
+                sd_m,
             }))
         }
         (TYPE_REQUEST, REQUEST_BODY_LEN) => {

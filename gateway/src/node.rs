@@ -129,6 +129,7 @@ pub struct GatewayNode {
 
 impl GatewayNode {
     pub fn new(mission: &Mission, me: usize, codec: Codec) -> Self {
+        let codec = codec.extended(mission.extended_frames());
         let state_airtime_s = airtime_s(&mission.channel, codec.state_len());
         let request_airtime_s = airtime_s(&mission.channel, codec.request_len());
         let abort_airtime_s = airtime_s(&mission.channel, codec.abort_len());
@@ -521,6 +522,8 @@ offset = { x = -20.0, y = 0.0 }
             heading: 1.0,
             speed_mps: 1.5,
             frame_angle: 1.0,
+            depth_m: 0.0,
+            sd_m: 0.0,
         }
     }
 

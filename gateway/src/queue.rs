@@ -41,6 +41,8 @@ mod tests {
             heading: 0.0,
             speed_mps: 1.0,
             frame_angle: 0.0,
+            depth_m: 0.0,
+            sd_m: 0.0,
         }
     }
 

@@ -46,6 +46,8 @@ fn state(t: f64) -> SharedState {
         heading: 1.0,
         speed_mps: 1.5,
         frame_angle: 1.2,
+        depth_m: 0.0,
+        sd_m: 0.0,
     }
 }
 
@@ -73,7 +75,7 @@ proptest! {
         keyed in any::<bool>(),
     ) {
         let c = if keyed { codec() } else { Codec::new(None) };
-        let s = SharedState { src, seq, t_fix_s: t, pos: Point::new(e, n), heading, speed_mps: speed, frame_angle: frame };
+        let s = SharedState { src, seq, t_fix_s: t, pos: Point::new(e, n), heading, speed_mps: speed, frame_angle: frame, depth_m: 0.0, sd_m: 0.0, };
         let Ok(Message::State(d)) = c.decode(&c.encode_state(&s)) else { panic!("decodes") };
         prop_assert_eq!(d.src, src);
         prop_assert_eq!(d.seq, seq & 0xff);
@@ -425,6 +427,8 @@ fn mission_limits_fit_the_codec_fields() {
                 heading: 6.0,
                 speed_mps: MAX_SPEED_MPS,
                 frame_angle: 0.5,
+                depth_m: 0.0,
+                sd_m: 0.0,
             };
             let bytes = c.encode_state(&s);
             assert_eq!(bytes.len(), c.state_len());

@@ -55,6 +55,8 @@ fn state(src: u16, t_fix_s: f64) -> SharedState {
         heading: 1.0,
         speed_mps: 1.5,
         frame_angle: 1.0,
+        depth_m: 0.0,
+        sd_m: 0.0,
     }
 }
 
@@ -453,7 +455,7 @@ proptest! {
             let heard_frames = batch.iter().map(|&(src, seq, t_fix, e, no, h, u, t_heard)| {
                 let s = SharedState {
                     src, seq, t_fix_s: t_fix, pos: Point::new(e, no), heading: h,
-                    speed_mps: u, frame_angle: h,
+                    speed_mps: u, frame_angle: h, depth_m: 0.0, sd_m: 0.0,
                 };
                 heard(t_heard, c.encode_state(&s))
             });

@@ -517,6 +517,8 @@ offset = { x = -20.0, y = 0.0 }
                 heading: 0.0,
                 speed_mps: 1.0,
                 frame_angle: 0.0,
+                depth_m: 0.0,
+                sd_m: 0.0,
             };
             let heard = Heard {
                 t_s: now,

@@ -8,6 +8,7 @@ mod common;
 
 mod beyond_paper;
 mod check;
+mod depth;
 mod fleet;
 mod lake_configs;
 mod lockstep;

@@ -1258,6 +1258,8 @@ fn forged_and_faulty_inputs_are_counted_and_every_process_runs_on() {
         heading: 0.0,
         speed_mps: 1.5,
         frame_angle: 0.0,
+        depth_m: 0.0,
+        sd_m: 0.0,
     };
     runtime().block_on(async {
         let z = client(port).await;

@@ -74,6 +74,14 @@ pub const SPEED_MAX_MPS: f64 = 2.5;
 pub const HEADING_KP: f64 = 2.0;
 pub const HEADING_KI: f64 = 0.02;
 pub const HEADING_KD: f64 = 1.0;
+/// Depth: a small AUV rated to 100 m (Iver3, EcoMapper), diving or rising at most
+/// 0.5 m/s, its depth loop settling in about three times 5 s.
+pub const MAX_DEPTH_M: f64 = 100.0;
+pub const DEPTH_TAU_S: f64 = 5.0;
+pub const MAX_VERTICAL_SPEED_MPS: f64 = 0.5;
+/// A leader at the surface; a follower's slot at its leader's depth.
+pub const DEPTH_M: f64 = 0.0;
+pub const OFFSET_Z_M: f64 = 0.0;
 
 /// The default sound speed: fresh water (m/s) at temperature `t_c` (°C), Marczak (1997).
 pub fn marczak_sound_speed(t_c: f64) -> f64 {
@@ -93,6 +101,9 @@ impl Default for VehicleModel {
             heading_kp: HEADING_KP,
             heading_ki: HEADING_KI,
             heading_kd: HEADING_KD,
+            max_depth_m: MAX_DEPTH_M,
+            depth_tau_s: DEPTH_TAU_S,
+            max_vertical_speed_mps: MAX_VERTICAL_SPEED_MPS,
         }
     }
 }

@@ -196,7 +196,7 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
     if !errs.is_empty() {
         return None;
     }
-    Some(Mission {
+    let mission = Mission {
         name: name?,
         duration_s: duration_s?,
         seed,
@@ -208,7 +208,9 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
         safety: safety?,
         vehicles: vehicles.into_iter().collect::<Option<_>>()?,
         origin: origin.copied(),
-    })
+    };
+    validate::depths(&mission, &fleet, errs);
+    errs.is_empty().then_some(mission)
 }
 
 /// `[origin]`: `lat_deg` and `lon_deg`, both required (`None` inside when the mission has
@@ -751,6 +753,7 @@ fn read_vehicle(
         "arrival_radius_m",
         "turns",
         "frame",
+        "depth_m",
     ];
     let follower_keys = [
         "leader",
@@ -933,6 +936,11 @@ fn read_leader(
             );
         }
     }
+    let depth = non_negative(
+        v.at("depth_m"),
+        v.f64("depth_m", errs).or(Some(defaults::DEPTH_M)),
+        errs,
+    );
     let turns = pick(v, "turns", &Turns::NAMES, defaults::TURNS, errs);
     let frame = pick(v, "frame", &Frame::NAMES, defaults::FRAME, errs);
     if let (Some(Turns::Formation), Some(Frame::Paper)) = (turns, frame) {
@@ -955,6 +963,7 @@ fn read_leader(
         arrival_radius_m: radius?,
         turns: turns?,
         frame: frame?,
+        depth_m: depth?,
     })
 }
 
@@ -976,8 +985,9 @@ fn read_follower(i: usize, v: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<
         None
     };
     let offset = v.req_table("offset", errs).and_then(|o| {
-        o.allow_only(&["x", "y"], errs);
-        Some((o.req_f64("x", errs)?, o.req_f64("y", errs)?))
+        o.allow_only(&["x", "y", "z"], errs);
+        let z = o.f64("z", errs).unwrap_or(defaults::OFFSET_Z_M);
+        Some((o.req_f64("x", errs)?, o.req_f64("y", errs)?, z))
     });
     let guidance = read_guidance(v, errs);
     let predictor = pick(
@@ -1003,7 +1013,8 @@ fn read_follower(i: usize, v: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<
     Some(FollowerSpec {
         leader,
         leader_index,
-        offset: offset?,
+        offset: offset.map(|(x, y, _)| (x, y))?,
+        offset_z: offset?.2,
         guidance: guidance?,
         predictor: predictor?,
         leader_timeout_s: timeout?,
@@ -1097,6 +1108,9 @@ fn read_model(v: &Obj, errs: &mut Errors) -> Option<VehicleModel> {
             "heading_kp",
             "heading_ki",
             "heading_kd",
+            "max_depth_m",
+            "depth_tau_s",
+            "max_vertical_speed_mps",
         ],
         errs,
     );
@@ -1119,5 +1133,12 @@ fn read_model(v: &Obj, errs: &mut Errors) -> Option<VehicleModel> {
         heading_kp: pos("heading_kp", d.heading_kp, errs)?,
         heading_ki: nn("heading_ki", d.heading_ki, errs)?,
         heading_kd: nn("heading_kd", d.heading_kd, errs)?,
+        max_depth_m: validate::codec_depth(
+            m.at("max_depth_m"),
+            nn("max_depth_m", d.max_depth_m, errs)?,
+            errs,
+        )?,
+        depth_tau_s: pos("depth_tau_s", d.depth_tau_s, errs)?,
+        max_vertical_speed_mps: pos("max_vertical_speed_mps", d.max_vertical_speed_mps, errs)?,
     })
 }

@@ -310,6 +310,12 @@ pub struct VehicleModel {
     pub heading_kp: f64,
     pub heading_ki: f64,
     pub heading_kd: f64,
+    /// The deepest the vehicle may go (m): no depth slot below it is accepted.
+    pub max_depth_m: f64,
+    /// Its depth response: first order with this time constant (s), its vertical speed
+    /// limited to `max_vertical_speed_mps`.
+    pub depth_tau_s: f64,
+    pub max_vertical_speed_mps: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -370,6 +376,8 @@ pub struct LeaderSpec {
     pub turns: Turns,
     /// The frame its followers' offsets are in.
     pub frame: Frame,
+    /// The depth it holds (m; 0, the surface, by default).
+    pub depth_m: f64,
 }
 
 /// The frame a leader gives its followers' offsets (`frame` in the file): the x axis of
@@ -434,6 +442,8 @@ pub struct FollowerSpec {
     pub leader_index: usize,
     /// The paper's D: x ahead, y to starboard, metres.
     pub offset: (f64, f64),
+    /// The slot's depth below its leader's (m; negative is shallower).
+    pub offset_z: f64,
     pub guidance: Guidance,
     pub predictor: PredictorKind,
     pub leader_timeout_s: f64,
@@ -594,6 +604,39 @@ impl Mission {
         (x, y)
     }
 
+    /// The depth vehicle `i` holds (m): its top leader's `depth_m` plus the `z` offsets
+    /// down its chain. Every vehicle reads it from the mission, so it commands the same
+    /// depth whatever the link does.
+    pub fn depth(&self, mut i: usize) -> f64 {
+        let mut z = 0.0;
+        loop {
+            match &self.vehicles[i].role {
+                Role::Follower(f) => {
+                    z += f.offset_z;
+                    i = f.leader_index;
+                }
+                Role::Leader(l) => return z + l.depth_m,
+            }
+        }
+    }
+
+    /// Whether any vehicle flies below the surface: then the world, the trace and the
+    /// frames carry depth.
+    pub fn has_depth(&self) -> bool {
+        (0..self.vehicles.len()).any(|i| self.depth(i) != 0.0)
+    }
+
+    /// Whether state frames carry depth and the sender's stated uncertainty (the
+    /// extended state frame): with depth, or with any navigation but `perfect`. The
+    /// paper's world keeps its 23-byte frame.
+    pub fn extended_frames(&self) -> bool {
+        self.has_depth()
+            || self
+                .vehicles
+                .iter()
+                .any(|v| v.navigation.kind != NavKind::Perfect)
+    }
+
     /// Pairs of vehicles of one formation whose slots are closer than
     /// `safety.min_separation_m` (a warning: the agents keep them apart, but the plan
     /// asks for the impossible).
@@ -606,7 +649,8 @@ impl Mission {
                     continue;
                 }
                 let (pa, pb) = (self.slot_offset(a), self.slot_offset(b));
-                let d = (pa.0 - pb.0).hypot(pa.1 - pb.1);
+                let dz = self.depth(a) - self.depth(b);
+                let d = (pa.0 - pb.0).hypot(pa.1 - pb.1).hypot(dz);
                 if d < self.safety.min_separation_m {
                     out.push(format!(
                         "the slots of {} and {} are {d:.1} m apart, closer than safety.min_separation_m ({} m)",

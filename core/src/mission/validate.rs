@@ -33,6 +33,52 @@ pub(super) fn codec_speed(path: String, v: f64, errs: &mut Errors) -> Option<f64
     Some(v)
 }
 
+/// A depth rating the codec's depth field holds.
+pub(super) fn codec_depth(path: String, v: f64, errs: &mut Errors) -> Option<f64> {
+    if v > crate::wire::MAX_DEPTH_M {
+        errs.push(
+            path,
+            format!(
+                "at most {} m (the frame codec's depth field), found {v}",
+                crate::wire::MAX_DEPTH_M
+            ),
+        );
+        return None;
+    }
+    Some(v)
+}
+
+/// Every vehicle's depth (its top leader's `depth_m` and the `z` offsets down its
+/// chain): not above the surface and not below its own `model.max_depth_m`, reported at
+/// the field that sets it.
+pub(super) fn depths(m: &Mission, fleet: &Fleet, errs: &mut Errors) {
+    for (i, v) in m.vehicles.iter().enumerate() {
+        let depth = m.depth(i);
+        let obj = &fleet.tables[i];
+        let path = match &v.role {
+            Role::Leader(_) => obj.at("depth_m"),
+            Role::Follower(_) => format!("{}.z", obj.at("offset")),
+        };
+        if depth < 0.0 {
+            errs.push(
+                path,
+                format!(
+                    "puts {} {:.1} m above the surface (its leader's depth plus z); a slot must be at or below it",
+                    v.id, -depth
+                ),
+            );
+        } else if depth > v.model.max_depth_m {
+            errs.push(
+                path,
+                format!(
+                    "puts {} at {depth} m, below its model.max_depth_m ({} m)",
+                    v.id, v.model.max_depth_m
+                ),
+            );
+        }
+    }
+}
+
 /// The mission's length against the codec's clock, the step counts and the periods.
 pub(super) fn timing(
     duration_s: Option<f64>,
