@@ -66,6 +66,39 @@ fn state_frame_is_at_most_24_bytes_with_its_tag() {
     assert_eq!(Codec::new(None).encode_abort(1, 0, 3, 20.0).len(), 8);
 }
 
+#[test]
+fn the_extended_state_carries_depth_and_uncertainty_in_two_bytes_more_and_only_its_own_kind_decodes() {
+    let ext = codec().extended(true);
+    let s = SharedState {
+        depth_m: 15.04,
+        sd_m: 3.26,
+        ..state(20.0)
+    };
+    let bytes = ext.encode_state(&s);
+    assert_eq!((bytes.len(), ext.state_len()), (25, 25));
+    assert_eq!(Codec::new(None).extended(true).encode_state(&s).len(), 19);
+    assert_eq!(bytes[0] >> 5, 3, "type 3: the extended state");
+    let Ok(Message::State(d)) = ext.decode(&bytes) else {
+        panic!("decodes")
+    };
+    assert!((d.depth_m - 15.0).abs() < 1e-9 && (d.sd_m - 3.3).abs() < 1e-9, "{d:?}");
+    assert_eq!((d.pos, d.t_fix_s), (Point::new(123.5, -67.9), 20.0));
+    // A stated uncertainty beyond the field saturates; a depth too (validation keeps
+    // missions within 400 m).
+    let far = ext.encode_state(&SharedState {
+        sd_m: 500.0,
+        depth_m: 900.0,
+        ..s
+    });
+    let Ok(Message::State(d)) = ext.decode(&far) else {
+        panic!("decodes")
+    };
+    assert!((d.sd_m - 102.3).abs() < 1e-9 && (d.depth_m - 409.5).abs() < 1e-9);
+    // Each mission's codec takes only its own kind of state: the other is malformed.
+    assert!(codec().decode(&bytes).is_err());
+    assert!(ext.decode(&codec().encode_state(&s)).is_err());
+}
+
 proptest! {
     #[test]
     fn state_round_trips_within_resolution(
