@@ -37,7 +37,13 @@ pub const SWEEP_FILES: [&str; 5] = [
 ];
 
 /// The metrics `summary.csv`, `summary.md` and the plot summarise (those present).
-pub const HEADLINE: [&str; 3] = ["rms_error_m", "max_error_m", "heading_frame.rms_error_m"];
+pub const HEADLINE: [&str; 4] = [
+    "rms_error_m",
+    "max_error_m",
+    "heading_frame.rms_error_m",
+    // With navigation error: the same as the followers believed it.
+    "belief.rms_error_m",
+];
 
 #[derive(Args, Debug)]
 pub struct SweepArgs {

@@ -37,7 +37,7 @@ pub struct World {
     truth: Vec<Nav>,
     dt: f64,
     steps: u64,
-    current: (f64, f64),
+    sim: shoal_core::mission::SimConfig,
     duration_s: f64,
     /// Frames offered but not yet on the water: each goes on at its own stamp.
     offered: Vec<Frame>,
@@ -98,7 +98,7 @@ impl World {
             truth: Vec::with_capacity(m.vehicles.len()),
             dt: m.sim.dt_s,
             steps: m.steps_per_control(),
-            current: m.sim.current,
+            sim: m.sim.clone(),
             duration_s: m.duration_s,
             offered: Vec::new(),
             origin: m.origin,
@@ -227,7 +227,12 @@ impl World {
         for _ in 0..self.steps {
             for (v, nv) in self.vehicles.iter_mut().zip(self.navigation.iter_mut()) {
                 let before = v.pos();
-                v.step(self.current);
+                let current = if self.sim.uniform_current() {
+                    self.sim.current
+                } else {
+                    self.sim.current_at(before)
+                };
+                v.step(current);
                 if nv.is_perfect() {
                     continue;
                 }
@@ -235,7 +240,7 @@ impl World {
                 let ground = ((after.pos.e - before.e) / dt, (after.pos.n - before.n) / dt);
                 // What it made through the water over the step (the mean surge speed
                 // the dynamics moved it by, not the speed at the step's end).
-                let through = (ground.0 - self.current.0).hypot(ground.1 - self.current.1);
+                let through = (ground.0 - current.0).hypot(ground.1 - current.1);
                 nv.step(after.heading, through, ground, after.pos);
             }
         }
@@ -266,13 +271,24 @@ mod tests {
         secs: f64,
         current: (f64, f64),
     ) -> (Vec<(Point, Point, f64)>, World) {
+        drive_sim(
+            nav,
+            seed,
+            secs,
+            &format!("current = {{ e = {}, n = {} }}", current.0, current.1),
+        )
+    }
+
+    /// [`drive`] with `sim` as the `[sim]` table's fields (the vehicle its model).
+    fn drive_sim(nav: &str, seed: u64, secs: f64, sim: &str) -> (Vec<(Point, Point, f64)>, World) {
         let m = Mission::parse(&format!(
             r#"
 name = "t"
 duration_s = {secs}
 seed = {seed}
 [sim]
-current = {{ e = {}, n = {} }}
+model_mismatch = 0.0
+{sim}
 [[vehicle]]
 id = "auv1"
 role = "leader"
@@ -280,8 +296,7 @@ start = {{ e = 0.0, n = 0.0, heading_deg = 90.0, speed_mps = 1.5 }}
 speed_mps = 1.5
 waypoints = [[10000.0, 0.0]]
 navigation = {{ {nav} }}
-"#,
-            current.0, current.1
+"#
         ))
         .unwrap();
         let mut world = World::new(&m);
@@ -367,6 +382,22 @@ navigation = {{ {nav} }}
                 "seed {seed}: {got:.2} m off, s d = {want:.2} m"
             );
         }
+    }
+
+    #[test]
+    fn a_current_that_grows_across_the_area_drifts_a_vehicle_by_where_it_is() {
+        // The north current grows by 0.1 m/s per km east; eastbound at 1.5 m/s for
+        // 1000 s, the drift north is 0.1 * 1.5 * t^2 / 2000 = 75 m.
+        let (track, _) = drive_sim(
+            "kind = \"perfect\"",
+            1,
+            1000.0,
+            "current_gradient = { dn_de = 0.1 }",
+        );
+        let (truth, _, _) = *track.last().unwrap();
+        assert!((truth.n - 75.0).abs() < 0.05 * 75.0, "{truth:?}");
+        let (uniform, _) = drive_sim("kind = \"perfect\"", 1, 1000.0, "");
+        assert!(uniform.last().unwrap().0.n.abs() < 1e-6);
     }
 
     #[test]

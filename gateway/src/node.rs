@@ -584,6 +584,7 @@ offset = { x = -20.0, y = 0.0 }
         assert_eq!(
             late.accepted,
             vec![Codec::new(None)
+                .extended(true)
                 .decode(&ans.bytes)
                 .map(|m| match m {
                     Message::State(s) => s,

@@ -39,7 +39,9 @@ const ME: usize = 1;
 
 fn codec() -> Codec {
     let fleet = FleetKey::parse(include_str!("../../configs/keys/test.key")).unwrap();
-    Codec::new(Some(LinkKey::derive(&fleet, MISSION, 0)))
+    // The mission's own kind of state frame, as its node decodes.
+    let extended = Mission::parse(MISSION).unwrap().extended_frames();
+    Codec::new(Some(LinkKey::derive(&fleet, MISSION, 0))).extended(extended)
 }
 
 fn node() -> GatewayNode {

@@ -525,7 +525,9 @@ offset = { x = -20.0, y = 0.0 }
                 src: Some(0),
                 kind: None,
                 seq: p as u32,
-                bytes: Codec::new(None).encode_state(&s),
+                bytes: Codec::new(None)
+                    .extended(m.extended_frames())
+                    .encode_state(&s),
             };
             node.hear(p * 200, now, [heard]);
         }

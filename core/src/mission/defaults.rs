@@ -10,10 +10,12 @@ pub const SEED: u64 = 1;
 pub const DT_S: f64 = 0.05;
 /// No water current (m/s east, m/s north).
 pub const CURRENT: (f64, f64) = (0.0, 0.0);
+/// A uniform current: no gradient (m/s per km).
+pub const CURRENT_GRADIENT: [[f64; 2]; 2] = [[0.0; 2]; 2];
 pub const CONTROL_PERIOD_S: f64 = 0.1;
-/// `[sim] model_mismatch`: 0 (every vehicle is its model) until the configs and README
-/// tables that assume it are moved to 0.1.
-pub const MODEL_MISMATCH: f64 = 0.0;
+/// `[sim] model_mismatch`: real vehicles differ from their nominal model by 10 % and
+/// more (the paper's configs, and those of README's earlier sections, name 0).
+pub const MODEL_MISMATCH: f64 = 0.1;
 /// Its upper bound: a vehicle off its model by half is another vehicle.
 pub const MODEL_MISMATCH_LIMIT: f64 = 0.5;
 pub const SETTLE_S: f64 = 60.0;
@@ -117,10 +119,10 @@ pub const ON_LOST: SafetyAction = SafetyAction::Hold;
 /// `[safety]`: what every vehicle does at mission end and on abort.
 pub const ON_END: SafetyAction = SafetyAction::Hold;
 
-/// `[navigation]`: what a simulated vehicle's navigation gets wrong. The kind stays
-/// `perfect` (the paper's world) until the configs and README tables that assume it are
-/// moved to `compass`.
-pub const NAV_KIND: NavKind = NavKind::Perfect;
+/// `[navigation]`: what a simulated vehicle's navigation gets wrong: a compass and a
+/// speed log, what a small AUV under water has (the paper's configs, and those of
+/// README's earlier sections, name `perfect`).
+pub const NAV_KIND: NavKind = NavKind::Compass;
 /// A GPS fix at the surface before the dive (a consumer receiver's 2 m, 1 sigma).
 pub const START_FIX_SD_M: f64 = 2.0;
 /// A fluxgate compass after calibration in a small AUV: a bias of about 2 degrees

@@ -418,11 +418,18 @@ fn read_sim(o: &Obj, errs: &mut Errors) -> Option<SimConfig> {
             dt_s: defaults::DT_S,
             control_period_s: defaults::CONTROL_PERIOD_S,
             current: defaults::CURRENT,
+            current_gradient: defaults::CURRENT_GRADIENT,
             model_mismatch: defaults::MODEL_MISMATCH,
         });
     };
     s.allow_only(
-        &["dt_s", "control_period_s", "current", "model_mismatch"],
+        &[
+            "dt_s",
+            "control_period_s",
+            "current",
+            "current_gradient",
+            "model_mismatch",
+        ],
         errs,
     );
     let mismatch = at_most(
@@ -466,10 +473,21 @@ fn read_sim(o: &Obj, errs: &mut Errors) -> Option<SimConfig> {
         }
         None => defaults::CURRENT,
     };
+    let mut gradient = defaults::CURRENT_GRADIENT;
+    if let Some(g) = s.table("current_gradient", errs) {
+        let keys = ["de_de", "de_dn", "dn_de", "dn_dn"];
+        g.allow_only(&keys, errs);
+        for (k, key) in keys.iter().enumerate() {
+            if let Some(x) = g.f64(key, errs) {
+                gradient[k / 2][k % 2] = x;
+            }
+        }
+    }
     Some(SimConfig {
         dt_s: dt?,
         control_period_s: cp?,
         current,
+        current_gradient: gradient,
         model_mismatch: mismatch?,
     })
 }

@@ -217,12 +217,34 @@ pub struct NavigationConfig {
 pub struct SimConfig {
     pub dt_s: f64,
     pub control_period_s: f64,
-    /// Uniform water current (m/s east, m/s north).
+    /// The water current at the origin (m/s east, m/s north)...
     pub current: (f64, f64),
+    /// ...and how it changes across the area, in m/s per km: `[[de_de, de_dn], [dn_de,
+    /// dn_dn]]` (the east component per km east and per km north, then the north one's);
+    /// zero (a uniform current) by default. See [`SimConfig::current_at`].
+    pub current_gradient: [[f64; 2]; 2],
     /// Each simulated vehicle's true Nomoto K and T, surge lag and top speed are its
     /// model's times a seeded factor in `[1 - m, 1 + m]`; its agent keeps the nominal
     /// model. 0: every vehicle is its model.
     pub model_mismatch: f64,
+}
+
+impl SimConfig {
+    /// The current (m/s east, north) at `p`: `current` plus the gradient times where `p`
+    /// is (km east and north of the origin).
+    pub fn current_at(&self, p: Point) -> (f64, f64) {
+        let [[ee, en], [ne, nn]] = self.current_gradient;
+        let (e, n) = (p.e / 1000.0, p.n / 1000.0);
+        (
+            self.current.0 + ee * e + en * n,
+            self.current.1 + ne * e + nn * n,
+        )
+    }
+
+    /// Whether the current is the same everywhere.
+    pub fn uniform_current(&self) -> bool {
+        self.current_gradient == [[0.0; 2]; 2]
+    }
 }
 
 #[derive(Debug, Clone, PartialEq)]
