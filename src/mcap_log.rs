@@ -9,6 +9,7 @@
 //! | topic | schema | what | when |
 //! | --- | --- | --- | --- |
 //! | `/shoal/<id>/nav` | `shoal.Nav` | the vehicle's `nav` payload (docs/interface.md) | every control tick |
+//! | `/shoal/<id>/belief` | `shoal.Belief` | where the vehicle's navigation put it and the uncertainty it stated, beside the truth on `nav` (only for a vehicle whose navigation is not `perfect`) | every control tick |
 //! | `/shoal/<id>/setpoint` | `shoal.Setpoint` | the setpoint its agent gave (the `setpoint` payload, docs/interface.md) | every control tick it came for |
 //! | `/shoal/<id>/gateway_status` | `shoal.GatewayStatus` | its gateway's `gateway/status`: link up or down, frames in and out, frames dropped, the clock watch's verdict | every mission second it came for |
 //! | `/shoal/<id>/formation_error` | `shoal.FormationError` | a follower's true error in its top leader's frame and its estimate age (`trace.csv`'s `ex_m`, `ey_m`, `estimate_age_s`), lost or not | every control tick |
@@ -41,9 +42,11 @@ pub const RUN_MCAP: &str = "run.mcap";
 /// The frame of the scene's positions: east, north, up from the mission's `(0, 0)`.
 pub const SCENE_FRAME: &str = "enu";
 
-const NAV_SCHEMA: &str = r#"{"title":"shoal.Nav","description":"A vehicle's navigation, as the nav key carries it","type":"object","properties":{"t_s":{"type":"number","description":"mission time (s)"},"e_m":{"type":"number","description":"east of the mission origin (m)"},"n_m":{"type":"number","description":"north of the mission origin (m)"},"heading_deg":{"type":"number","description":"compass heading (degrees)"},"speed_mps":{"type":"number","description":"speed through the water (m/s)"},"autopilot":{"type":"string","enum":["track","hold","stop"]},"setpoint_expired":{"type":"boolean"},"lat_deg":{"type":"number"},"lon_deg":{"type":"number"}},"required":["t_s","e_m","n_m","heading_deg","speed_mps"]}"#;
+const NAV_SCHEMA: &str = r#"{"title":"shoal.Nav","description":"A vehicle's navigation, as the nav key carries it","type":"object","properties":{"t_s":{"type":"number","description":"mission time (s)"},"e_m":{"type":"number","description":"east of the mission origin (m)"},"n_m":{"type":"number","description":"north of the mission origin (m)"},"heading_deg":{"type":"number","description":"compass heading (degrees)"},"speed_mps":{"type":"number","description":"speed through the water (m/s)"},"autopilot":{"type":"string","enum":["track","hold","stop"]},"setpoint_expired":{"type":"boolean"},"lat_deg":{"type":"number"},"lon_deg":{"type":"number"},"depth_m":{"type":"number","description":"depth below the surface (m); absent at the surface"}},"required":["t_s","e_m","n_m","heading_deg","speed_mps"]}"#;
 
-const SETPOINT_SCHEMA: &str = r#"{"title":"shoal.Setpoint","description":"What a vehicle's agent asks of its autopilot, as the setpoint key carries it","type":"object","properties":{"t_s":{"type":"number","description":"mission time of the tick it was given at (s)"},"heading_deg":{"type":"number","description":"compass heading to steer (degrees)"},"speed_mps":{"type":"number","description":"speed through the water (m/s)"},"mode":{"type":"string","enum":["track","hold","stop"]},"valid_until_s":{"type":"number","description":"mission time after which the autopilot drops it"},"hold_e_m":{"type":"number","description":"where a hold loiters, east (m)"},"hold_n_m":{"type":"number","description":"where a hold loiters, north (m)"}},"required":["t_s","heading_deg","speed_mps","mode"]}"#;
+const BELIEF_SCHEMA: &str = r#"{"title":"shoal.Belief","description":"Where a vehicle's navigation put it, and the uncertainty it stated (the nav topic has the truth)","type":"object","properties":{"t_s":{"type":"number","description":"mission time (s)"},"e_m":{"type":"number","description":"east of the mission origin (m)"},"n_m":{"type":"number","description":"north of the mission origin (m)"},"depth_m":{"type":"number","description":"depth below the surface (m); absent at the surface"},"sd_m":{"type":"number","description":"the stated uncertainty: one axis's standard deviation (m)"}},"required":["t_s","e_m","n_m","sd_m"]}"#;
+
+const SETPOINT_SCHEMA: &str = r#"{"title":"shoal.Setpoint","description":"What a vehicle's agent asks of its autopilot, as the setpoint key carries it","type":"object","properties":{"t_s":{"type":"number","description":"mission time of the tick it was given at (s)"},"heading_deg":{"type":"number","description":"compass heading to steer (degrees)"},"speed_mps":{"type":"number","description":"speed through the water (m/s)"},"mode":{"type":"string","enum":["track","hold","stop"]},"valid_until_s":{"type":"number","description":"mission time after which the autopilot drops it"},"hold_e_m":{"type":"number","description":"where a hold loiters, east (m)"},"hold_n_m":{"type":"number","description":"where a hold loiters, north (m)"},"depth_m":{"type":"number","description":"the depth to hold (m); absent: the surface"}},"required":["t_s","heading_deg","speed_mps","mode"]}"#;
 
 const GATEWAY_SCHEMA: &str = r#"{"title":"shoal.GatewayStatus","description":"A vehicle's gateway status (the gateway/status key, less its drops by reason, last error and clock detail)","type":"object","properties":{"t_s":{"type":"number"},"link":{"type":"string","enum":["up","down"],"description":"the modem's port, or the simulated water"},"frames_in":{"type":"integer","description":"frames heard from the link so far"},"frames_out":{"type":"integer","description":"frames handed to the link so far"},"dropped":{"type":"integer","description":"frames dropped so far, every reason"},"clock_suspect":{"type":"boolean","description":"some source's clock looks apart from this one"}},"required":["t_s","link","frames_in","frames_out","dropped","clock_suspect"]}"#;
 
@@ -432,6 +435,7 @@ fn nav_json(buf: &mut Vec<u8>, m: &NavMsg) {
     }
     o.some_f64("lat_deg", m.lat_deg);
     o.some_f64("lon_deg", m.lon_deg);
+    o.some_f64("depth_m", m.depth_m);
     o.end();
 }
 
@@ -445,6 +449,7 @@ fn setpoint_json(buf: &mut Vec<u8>, m: &SetpointMsg) {
     o.some_f64("valid_until_s", m.valid_until_s);
     o.some_f64("hold_e_m", m.hold_e_m);
     o.some_f64("hold_n_m", m.hold_n_m);
+    o.some_f64("depth_m", m.depth_m);
     o.end();
 }
 
@@ -510,6 +515,8 @@ pub struct McapLog<'a, W: Write + Seek> {
     mission: &'a Mission,
     origin: Option<Origin>,
     nav: Vec<u16>,
+    /// Per vehicle whose navigation is not `perfect`.
+    belief: Vec<Option<u16>>,
     setpoint: Vec<u16>,
     gateway: Vec<u16>,
     formation: Vec<Option<u16>>,
@@ -554,6 +561,14 @@ impl<'a, W: Write + Seek> McapLog<'a, W> {
             w.add_schema(name, "jsonschema", text.as_bytes())
         };
         let nav_s = json_schema(&mut w, "shoal.Nav", NAV_SCHEMA)?;
+        let imperfect = |v: &shoal_core::mission::Vehicle| {
+            v.navigation.kind != shoal_core::mission::NavKind::Perfect
+        };
+        let belief_s = if mission.vehicles.iter().any(imperfect) {
+            Some(json_schema(&mut w, "shoal.Belief", BELIEF_SCHEMA)?)
+        } else {
+            None
+        };
         let form_s = json_schema(&mut w, "shoal.FormationError", FORMATION_SCHEMA)?;
         let setpoint_s = json_schema(&mut w, "shoal.Setpoint", SETPOINT_SCHEMA)?;
         let gateway_s = json_schema(&mut w, "shoal.GatewayStatus", GATEWAY_SCHEMA)?;
@@ -561,11 +576,18 @@ impl<'a, W: Write + Seek> McapLog<'a, W> {
         let scene_s = json_schema(&mut w, "foxglove.SceneUpdate", &scene_schema())?;
         let none = BTreeMap::new();
         let mut nav = Vec::new();
+        let mut belief = Vec::new();
         let mut setpoint = Vec::new();
         let mut gateway = Vec::new();
         let mut formation = Vec::new();
         for v in &mission.vehicles {
             nav.push(w.add_channel(nav_s, &format!("/shoal/{}/nav", v.id), "json", &none)?);
+            belief.push(match belief_s {
+                Some(s) if imperfect(v) => {
+                    Some(w.add_channel(s, &format!("/shoal/{}/belief", v.id), "json", &none)?)
+                }
+                _ => None,
+            });
             setpoint.push(w.add_channel(
                 setpoint_s,
                 &format!("/shoal/{}/setpoint", v.id),
@@ -627,6 +649,7 @@ impl<'a, W: Write + Seek> McapLog<'a, W> {
             setpoint,
             gateway,
             formation,
+            belief,
             location,
             link,
             scene,
@@ -856,10 +879,22 @@ impl<W: Write + Seek> TickSink for McapLog<'_, W> {
                 lat_deg: full.lat_deg.map(|x| round(x, 1e8)),
                 lon_deg: full.lon_deg.map(|x| round(x, 1e8)),
                 sd_m: None,
-                depth_m: None,
+                depth_m: (s.depth_m != 0.0).then(|| round(s.depth_m, 1e3)),
             };
             nav_json(&mut self.buf, &msg);
             self.put_buf(self.nav[i], t_s)?;
+            if let (Some(ch), Some(b)) = (self.belief[i], &s.belief) {
+                let mut o = Obj::new(&mut self.buf);
+                o.f64("t_s", round(t_s, 1e3));
+                o.f64("e_m", round(b.pos.e, 1e3));
+                o.f64("n_m", round(b.pos.n, 1e3));
+                if b.depth_m != 0.0 {
+                    o.f64("depth_m", round(b.depth_m, 1e3));
+                }
+                o.f64("sd_m", round(b.sd_m, 1e3));
+                o.end();
+                self.put_buf(ch, t_s)?;
+            }
             if let Some(sp) = &s.setpoint {
                 let r3 = |x: f64| round(x, 1e3);
                 let v = SetpointMsg {
@@ -870,7 +905,7 @@ impl<W: Write + Seek> TickSink for McapLog<'_, W> {
                     valid_until_s: sp.valid_until_s.map(r3),
                     hold_e_m: sp.hold_e_m.map(r3),
                     hold_n_m: sp.hold_n_m.map(r3),
-                    depth_m: None,
+                    depth_m: sp.depth_m.map(r3),
                 };
                 setpoint_json(&mut self.buf, &v);
                 self.put_buf(self.setpoint[i], t_s)?;

@@ -196,7 +196,7 @@ fn misspelt_keys_are_reported_everywhere_at_once() {
     );
     assert_error(
         &format!("{BASE}[sim]\ndt = 0.1\n"),
-        "sim.dt: unknown key (expected one of: dt_s, control_period_s, current, model_mismatch)",
+        "sim.dt: unknown key (expected one of: dt_s, control_period_s, current, current_gradient, model_mismatch)",
     );
 }
 

@@ -67,7 +67,8 @@ fn state_frame_is_at_most_24_bytes_with_its_tag() {
 }
 
 #[test]
-fn the_extended_state_carries_depth_and_uncertainty_in_two_bytes_more_and_only_its_own_kind_decodes() {
+fn the_extended_state_carries_depth_and_uncertainty_in_two_bytes_more_and_only_its_own_kind_decodes(
+) {
     let ext = codec().extended(true);
     let s = SharedState {
         depth_m: 15.04,
@@ -81,7 +82,10 @@ fn the_extended_state_carries_depth_and_uncertainty_in_two_bytes_more_and_only_i
     let Ok(Message::State(d)) = ext.decode(&bytes) else {
         panic!("decodes")
     };
-    assert!((d.depth_m - 15.0).abs() < 1e-9 && (d.sd_m - 3.3).abs() < 1e-9, "{d:?}");
+    assert!(
+        (d.depth_m - 15.0).abs() < 1e-9 && (d.sd_m - 3.3).abs() < 1e-9,
+        "{d:?}"
+    );
     assert_eq!((d.pos, d.t_fix_s), (Point::new(123.5, -67.9), 20.0));
     // A stated uncertainty beyond the field saturates; a depth too (validation keeps
     // missions within 400 m).

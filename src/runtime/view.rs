@@ -86,6 +86,9 @@ pub struct Feed {
     /// The newest events heard or lost (not transmissions: a page lists the past, it
     /// does not animate it), for pages that connect later.
     events: std::collections::VecDeque<Arc<str>>,
+    /// Per vehicle: the newest truth heard (simulation only: `shoal/<id>/truth`), its
+    /// time and position, which the vehicle's `nav` of the same tick is drawn against.
+    truth: Vec<Option<(f64, f64, f64)>>,
 }
 
 /// How many of the newest events a page that connects later is sent.
@@ -143,6 +146,7 @@ impl Feed {
             held: vec![[None, None]; n],
             seen: Default::default(),
             events: Default::default(),
+            truth: vec![None; n],
         }
     }
 
@@ -245,15 +249,29 @@ impl Feed {
     pub fn bus(&mut self, key: &str, v: &Value, now: Instant) -> Vec<Out> {
         let vehicle = super::key_vehicle(key).and_then(|id| self.index(id));
         let f = |k: &str| v.get(k).and_then(Value::as_f64);
+        if key.ends_with("/truth") {
+            if let (Some(i), Some(t), Some(e), Some(n)) = (vehicle, f("t_s"), f("e_m"), f("n_m")) {
+                self.truth[i] = Some((t, e, n));
+            }
+            return vec![];
+        }
         if key.ends_with("/nav") {
             let (Some(i), Some(t), Some(e), Some(n)) = (vehicle, f("t_s"), f("e_m"), f("n_m"))
             else {
                 return vec![];
             };
+            // Where the simulated world has the vehicle truly, with its navigation's
+            // belief beside it (as the record keeps them); else where it says it is.
+            let (pos, belief) = match (self.truth[i], f("sd_m")) {
+                (Some((tt, te, tn)), Some(sd)) if (tt - t).abs() < 1e-6 => {
+                    ((te, tn), json!([r3(e), r3(n), r3(sd)]))
+                }
+                _ => ((e, n), Value::Null),
+            };
             let msg = json!({
-                "type": "nav", "id": self.ids[i], "t": t, "e": r3(e), "n": r3(n),
+                "type": "nav", "id": self.ids[i], "t": t, "e": r3(pos.0), "n": r3(pos.1),
                 "heading": f("heading_deg"), "speed": f("speed_mps"),
-                "autopilot": v.get("autopilot"),
+                "autopilot": v.get("autopilot"), "belief": belief,
             });
             return self.sample(i, 0, t, msg, now).into_iter().collect();
         }
@@ -334,9 +352,13 @@ impl Feed {
         let (Some(t), Some(e), Some(n)) = (num("t_s"), num("e_m"), num("n_m")) else {
             return vec![];
         };
+        let belief = match (num("nav_e_m"), num("nav_n_m"), num("nav_sd_m")) {
+            (Some(be), Some(bn), Some(sd)) => json!([be, bn, sd]),
+            _ => Value::Null,
+        };
         let nav = json!({
             "type": "nav", "id": self.ids[i], "t": t, "e": e, "n": n,
-            "heading": num("heading_deg"), "speed": num("speed_mps"),
+            "heading": num("heading_deg"), "speed": num("speed_mps"), "belief": belief,
         });
         let mut out: Vec<Out> = self.sample(i, 0, t, nav, now).into_iter().collect();
         if num("ex_m").is_some() || num("estimate_age_s").is_some() {
@@ -392,6 +414,9 @@ impl Hub {
     /// Subscribes to the run's telemetry on `session`.
     pub async fn subscribe(&self, session: &zenoh::Session) -> anyhow::Result<()> {
         for key in [
+            // The truth before the nav of its tick (simulation only; nobody sends it on a
+            // real trial).
+            topics::ALL_TRUTH,
             topics::ALL_NAV,
             topics::ALL_FORMATION,
             topics::ALL_GATEWAY_STATUS,
@@ -773,6 +798,41 @@ offset = { x = -20.0, y = 0.0 }
         assert_eq!(
             (v["ex"].as_f64(), v["age"].as_f64()),
             (Some(0.4), Some(2.0))
+        );
+    }
+
+    #[test]
+    fn a_vehicle_is_drawn_where_it_truly_is_with_its_navigations_belief_beside_it() {
+        let m = mission();
+        let t0 = Instant::now();
+        // Live: the world's truth, then the nav of the same tick with a stated spread.
+        let mut f = Feed::new(&m, "live");
+        let truth =
+            json!({"t_s": 1.0, "e_m": 10.0, "n_m": 0.0, "heading_deg": 90.0, "speed_mps": 1.5});
+        assert!(f.bus("shoal/auv2/truth", &truth, t0).is_empty());
+        let nav = json!({"t_s": 1.0, "e_m": 13.0, "n_m": 4.0, "heading_deg": 91.0, "speed_mps": 1.5, "sd_m": 2.5});
+        let out = f.bus("shoal/auv2/nav", &nav, t0);
+        let v: Value = serde_json::from_str(&out[0].msg).unwrap();
+        assert_eq!((v["e"].as_f64(), v["n"].as_f64()), (Some(10.0), Some(0.0)));
+        assert_eq!(v["belief"], json!([13.0, 4.0, 2.5]));
+        // A nav with no truth for its tick (a real trial) is where the vehicle is.
+        let later = json!({"t_s": 1.1, "e_m": 13.1, "n_m": 4.0, "heading_deg": 91.0, "speed_mps": 1.5, "sd_m": 2.5});
+        let out = f.bus("shoal/auv2/nav", &later, t0 + LIVE_EVERY);
+        let v: Value = serde_json::from_str(&out[0].msg).unwrap();
+        assert_eq!(
+            (v["e"].as_f64(), v["belief"].clone()),
+            (Some(13.1), Value::Null)
+        );
+        // Replay: the trace's truth and its navigation columns.
+        let mut f = Feed::new(&m, "replay");
+        let header = "t_s,id,e_m,n_m,heading_deg,speed_mps,ex_m,ey_m,estimate_age_s,nav_e_m,nav_n_m,nav_sd_m";
+        let header: Vec<&str> = header.split(',').collect();
+        let row = "0.000,auv1,1.0,2.0,90.00,1.500,,,,3.0,4.0,2.0";
+        let out = f.trace_row(&header, &row.split(',').collect::<Vec<_>>(), t0);
+        let v: Value = serde_json::from_str(&out[0].msg).unwrap();
+        assert_eq!(
+            (v["e"].as_f64(), v["belief"].clone()),
+            (Some(1.0), json!([3.0, 4.0, 2.0]))
         );
     }
 }

@@ -1,7 +1,8 @@
 //! shoal's own methods against the paper's, in `shoal sim`, on the missions of
 //! `configs/beyond-paper/` (arcs for the formation, the `mission` estimator, the
 //! `shoal` law): the heading-frame errors of `summary.json` (the slot in its own
-//! leader's true heading frame, after `settle_s`).
+//! leader's true heading frame, after `settle_s`), in the paper's world (every vehicle
+//! knows where it is and is its model: `common::PAPERS_WORLD`).
 
 use std::fs;
 use std::process::Command;
@@ -13,6 +14,7 @@ fn followers(s: &Scratch, mission: &str) -> serde_json::Value {
     let out = s.path(&mission.replace('/', "-"));
     let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
         .args(["sim", mission, "-q", "--out", out.to_str().unwrap()])
+        .args(PAPERS_WORLD.iter().flat_map(|s| ["--set", s]))
         .current_dir(root())
         .output()
         .unwrap();
@@ -131,6 +133,7 @@ fn the_first_lane_and_turn_of_the_32_vehicle_survey_hold_metres() {
             "--out",
             out.to_str().unwrap(),
         ])
+        .args(PAPERS_WORLD.iter().flat_map(|s| ["--set", s]))
         .current_dir(root())
         .output()
         .unwrap();

@@ -59,6 +59,33 @@ impl Drop for Scratch {
     }
 }
 
+/// `--set`s that put a mission that takes shoal's defaults (compass navigation, a 10 %
+/// model mismatch) in the paper's world: every vehicle knows where it is and is its
+/// model. Guidance is compared there (README "Beyond the paper").
+pub const PAPERS_WORLD: [&str; 3] = [
+    "navigation.kind=\"perfect\"",
+    "vehicle.*.navigation.kind=\"perfect\"",
+    "sim.model_mismatch=0.0",
+];
+
+/// `shoal sim MISSION --set SET` for each `(SET, WANT)` of `cases`: each must exit 2
+/// with WANT in its message and make no run folder.
+pub fn assert_sim_refuses(mission: &str, s: &Scratch, cases: &[(&str, &str)]) {
+    for (set, want) in cases {
+        let out = s.path("never");
+        let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
+            .args(["sim", mission, "-q", "--set", set, "--out"])
+            .arg(&out)
+            .current_dir(root())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{set}: {err}");
+        assert!(err.contains(want), "{set}: {err}");
+        assert!(!out.exists(), "{set}: a run folder was made");
+    }
+}
+
 /// `shoal sim MISSION -q --out OUT`, which must succeed: the reference a runtime run is
 /// compared with.
 pub fn sim(mission: &str, out: &Path) {
@@ -428,6 +455,34 @@ pub fn assert_mcap_matches_run(dir: &Path, has_origin: bool, all_setpoints: bool
             assert_eq!(loc["count"], seconds, "{id}: a fix per second");
         } else {
             assert!(loc.is_none(), "no origin, no location");
+        }
+    }
+    // Where each navigation put its vehicle, beside the truth: a message per trace row
+    // with a navigation (a vehicle whose navigation is not perfect).
+    let header: Vec<&str> = trace.lines().next().unwrap().split(',').collect();
+    if let Some(col) = header.iter().position(|c| *c == "nav_e_m") {
+        let mut beliefs: std::collections::BTreeMap<&str, (u64, f64)> = Default::default();
+        for line in trace.lines().skip(1) {
+            let f: Vec<&str> = line.split(',').collect();
+            if !f[col].is_empty() {
+                let b = beliefs.entry(f[1]).or_default();
+                b.0 += 1;
+                b.1 += f[col].parse::<f64>().unwrap();
+            }
+        }
+        assert!(
+            !beliefs.is_empty(),
+            "{}: no navigation in the trace",
+            dir.display()
+        );
+        for (id, (n, e)) in beliefs {
+            let b = topic(&format!("/shoal/{id}/belief"));
+            assert_eq!(b["schema"], "shoal.Belief");
+            assert_eq!(b["count"], n, "{id}: beliefs against trace rows");
+            assert!(
+                (b["e_sum"].as_f64().unwrap() - e).abs() < 0.0011 * n as f64,
+                "{id}"
+            );
         }
     }
     let events = fs::read_to_string(dir.join("events.jsonl")).unwrap();

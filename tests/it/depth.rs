@@ -4,7 +4,6 @@
 //! flown is refused with its field named.
 
 use std::fs;
-use std::process::Command;
 
 use crate::common::*;
 
@@ -95,34 +94,26 @@ fn two_vehicles_on_one_horizontal_slot_ten_metres_apart_in_depth_need_no_separat
 fn a_depth_that_cannot_be_flown_is_refused_with_its_field_named_and_nothing_runs() {
     let _g = shared();
     let s = Scratch::new("depth-bad");
-    for (set, want) in [
-        (
-            "vehicle.asv1.depth_m=-1.0",
-            "vehicle.asv1.depth_m: must be zero or more, found -1",
-        ),
-        (
-            "vehicle.auv2.offset={ x = -30.0, y = -30.0, z = -2.0 }",
-            "vehicle.auv2.offset.z: puts auv2 2.0 m above the surface",
-        ),
-        (
-            "vehicle.auv4.offset={ x = -60.0, y = 0.0, z = 150.0 }",
-            "vehicle.auv4.offset.z: puts auv4 at 150 m, below its model.max_depth_m (100 m)",
-        ),
-        (
-            "vehicle.auv2.model={ max_depth_m = 500.0 }",
-            "vehicle.auv2.model.max_depth_m: at most 400 m (the frame codec's depth field)",
-        ),
-    ] {
-        let out = s.path("never");
-        let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
-            .args(["sim", LAKE, "-q", "--set", set, "--out"])
-            .arg(&out)
-            .current_dir(root())
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{set}: {err}");
-        assert!(err.contains(want), "{set}: {err}");
-        assert!(!out.exists(), "{set}: a run folder was made");
-    }
+    assert_sim_refuses(
+        LAKE,
+        &s,
+        &[
+            (
+                "vehicle.asv1.depth_m=-1.0",
+                "vehicle.asv1.depth_m: must be zero or more, found -1",
+            ),
+            (
+                "vehicle.auv2.offset={ x = -30.0, y = -30.0, z = -2.0 }",
+                "vehicle.auv2.offset.z: puts auv2 2.0 m above the surface",
+            ),
+            (
+                "vehicle.auv4.offset={ x = -60.0, y = 0.0, z = 150.0 }",
+                "vehicle.auv4.offset.z: puts auv4 at 150 m, below its model.max_depth_m (100 m)",
+            ),
+            (
+                "vehicle.auv2.model={ max_depth_m = 500.0 }",
+                "vehicle.auv2.model.max_depth_m: at most 400 m (the frame codec's depth field)",
+            ),
+        ],
+    );
 }

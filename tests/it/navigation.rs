@@ -103,36 +103,28 @@ fn the_same_seed_gives_the_same_navigation_and_another_seed_another() {
 fn a_bad_navigation_field_is_named_and_nothing_runs() {
     let _g = shared();
     let s = Scratch::new("nav-bad");
-    for (set, want) in [
-        (
-            "navigation.kind=\"ins\"",
-            "navigation.kind: unknown navigation kind \"ins\"",
-        ),
-        (
-            "navigation.gps_tau_s=0.0",
-            "navigation.gps_tau_s: must be positive",
-        ),
-        (
-            "vehicle.auv2.navigation.heading_bias_sd_deg=-1.0",
-            "heading_bias_sd_deg: must be zero or more",
-        ),
-        (
-            "navigation.speed_scale_sd=0.9",
-            "navigation.speed_scale_sd: must be at most 0.5",
-        ),
-    ] {
-        let out = s.path("never");
-        let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
-            .args(["sim", MIXED, "-q", "--set", set, "--out"])
-            .arg(&out)
-            .current_dir(root())
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{set}: {err}");
-        assert!(err.contains(want), "{set}: {err}");
-        assert!(!out.exists(), "{set}: a run folder was made");
-    }
+    assert_sim_refuses(
+        MIXED,
+        &s,
+        &[
+            (
+                "navigation.kind=\"ins\"",
+                "navigation.kind: unknown navigation kind \"ins\"",
+            ),
+            (
+                "navigation.gps_tau_s=0.0",
+                "navigation.gps_tau_s: must be positive",
+            ),
+            (
+                "vehicle.auv2.navigation.heading_bias_sd_deg=-1.0",
+                "heading_bias_sd_deg: must be zero or more",
+            ),
+            (
+                "navigation.speed_scale_sd=0.9",
+                "navigation.speed_scale_sd: must be at most 0.5",
+            ),
+        ],
+    );
 }
 
 #[test]
@@ -166,11 +158,17 @@ fn shoal_check_warns_of_a_navigation_field_that_has_no_effect() {
         )),
         "{err}"
     );
-    // The committed mission itself sets nothing idle.
+    // The committed mission itself sets nothing idle; that its separation is kept
+    // between believed positions (its three vehicles are at the surface) it is told.
     let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
         .args(["check", MIXED])
         .current_dir(root())
         .output()
         .unwrap();
-    assert!(o.status.success() && o.stderr.is_empty(), "{o:?}");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success() && !err.contains("no effect"), "{o:?}");
+    assert!(
+        err.contains("safety.min_separation_m (10 m) is kept between where the vehicles' navigation puts them: with navigation error (asv1 has \"gps\")"),
+        "{err}"
+    );
 }

@@ -280,15 +280,18 @@ fn min_separation(file: &str) -> f64 {
         .min_separation_m
 }
 
-/// The smallest true distance between two vehicles over a `shoal sim` run of `mission`.
-fn min_distance(mission: &Path, out: &Path) -> f64 {
-    let o = shoal(&[
+/// The smallest true distance between two vehicles over a `shoal sim` run of `mission`
+/// with `--set` each of `sets`.
+fn min_distance(mission: &Path, out: &Path, sets: &[&str]) -> f64 {
+    let mut args = vec![
         "sim",
         mission.to_str().unwrap(),
         "-q",
         "--out",
         out.to_str().unwrap(),
-    ]);
+    ];
+    args.extend(sets.iter().flat_map(|s| ["--set", s]));
+    let o = shoal(&args);
     assert!(
         o.status.success(),
         "{}: {}",
@@ -324,11 +327,24 @@ fn every_committed_mission_keeps_its_min_separation() {
             // It asks for no separation (and says why in its comments).
             continue;
         }
-        let d = min_distance(file, &s.path(&format!("run{i}")));
-        assert!(
-            d >= min_sep,
-            "{rel}: two vehicles came within {d} m, closer than its min_separation_m ({min_sep} m)"
-        );
+        let text = fs::read_to_string(file).unwrap();
+        let warned = Mission::parse(&text).unwrap().believed_separation_warning();
+        if warned.is_none() {
+            // Perfect navigation, or vehicles kept apart by depth: by the truth.
+            let d = min_distance(file, &s.path(&format!("run{i}")), &[]);
+            assert!(
+                d >= min_sep,
+                "{rel}: two vehicles came within {d} m, closer than its min_separation_m ({min_sep} m)"
+            );
+        } else {
+            // With navigation error separation is kept between believed positions, and
+            // `shoal check` says so: the keeping itself is judged in the paper's world.
+            let d = min_distance(file, &s.path(&format!("run{i}")), &PAPERS_WORLD);
+            assert!(
+                d >= min_sep,
+                "{rel} in the paper's world: two vehicles came within {d} m, closer than its min_separation_m ({min_sep} m)"
+            );
+        }
     }
 }
 
@@ -377,7 +393,7 @@ fn two_followers_given_the_same_slot_are_kept_apart() {
     let file = "configs/safety/same-slot.toml";
     let min_sep = min_separation(file);
     assert_eq!(min_sep, 10.0);
-    let kept = min_distance(&root().join(file), &s.path("kept"));
+    let kept = min_distance(&root().join(file), &s.path("kept"), &[]);
     assert!(kept >= min_sep / 2.0, "kept {kept} m apart");
     // The same mission with separation keeping off: they meet in the slot.
     let key = root().join("configs/keys/test.key");
@@ -390,7 +406,7 @@ fn two_followers_given_the_same_slot_are_kept_apart() {
         );
     assert!(off.contains("min_separation_m = 0.0"));
     fs::write(s.path("off.toml"), off).unwrap();
-    let apart = min_distance(&s.path("off.toml"), &s.path("off"));
+    let apart = min_distance(&s.path("off.toml"), &s.path("off"), &[]);
     assert!(
         apart < min_sep / 2.0,
         "without keeping they come within {apart} m (kept: {kept} m)"

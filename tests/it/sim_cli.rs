@@ -4,7 +4,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use crate::common::shared;
+use crate::common::{shared, PAPERS_WORLD};
 
 fn shoal(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_shoal"))
@@ -36,7 +36,14 @@ impl Drop for Scratch {
 }
 
 fn sim(mission: &str, out: &Path) -> serde_json::Value {
-    let o = shoal(&["sim", mission, "--out", out.to_str().unwrap(), "--quiet"]);
+    sim_in(mission, out, &[])
+}
+
+/// [`sim`] with `--set` for each of `sets`.
+fn sim_in(mission: &str, out: &Path, sets: &[&str]) -> serde_json::Value {
+    let mut args = vec!["sim", mission, "--out", out.to_str().unwrap(), "--quiet"];
+    args.extend(sets.iter().flat_map(|s| ["--set", s]));
+    let o = shoal(&args);
     assert!(
         o.status.success(),
         "{mission}: {:?}\n{}",
@@ -536,7 +543,12 @@ fn a_mission_without_a_key_runs_untagged_and_says_so() {
 fn the_plan_predictor_beats_dead_reckoning_under_the_papers_constraints() {
     let _g = shared();
     let s = Scratch::new("plan");
-    let plan = sim("configs/beyond-paper/fig2-plan.toml", &s.path("plan"));
+    // Guidance compared in the paper's world, as the paper's own configs are.
+    let plan = sim_in(
+        "configs/beyond-paper/fig2-plan.toml",
+        &s.path("plan"),
+        &PAPERS_WORLD,
+    );
     let dr = sim("configs/paper/fig2-constrained.toml", &s.path("dr"));
     let ideal = sim("configs/paper/fig2-ideal.toml", &s.path("ideal"));
     let (p, d, i) = (
@@ -686,7 +698,9 @@ fn a_mission_given_in_latitude_and_longitude_runs() {
     let file = "configs/geo/lake-latlon.toml";
     let text = fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join(file)).unwrap();
     assert!(text.contains("[origin]") && text.contains("{ lat_deg = 46.4900, lon_deg = 6.6640 }"));
-    let sum = sim(file, &s.path("run"));
+    // Positions on the globe, in the paper's world (the formation's figures under
+    // navigation error are README "Navigation error"'s).
+    let sum = sim_in(file, &s.path("run"), &PAPERS_WORLD);
     for id in ["auv2", "auv3"] {
         let hf = sum["followers"][id]["heading_frame"]["rms_error_m"]
             .as_f64()
@@ -773,12 +787,13 @@ fn an_interrupted_run_leaves_the_earlier_run_untouched_and_its_record_in_partial
     for (f, b) in files.iter().zip(&before) {
         assert_eq!(&fs::read(out.join(f)).unwrap(), b, "{f} changed");
     }
-    // The partial trace: the header, then every vehicle's rows tick by tick from 0.
+    // The partial trace: the header (the survey's navigation is compass: its columns
+    // too), then every vehicle's rows tick by tick from 0.
     let trace = fs::read_to_string(&partial).unwrap();
     let mut lines = trace.lines();
     assert_eq!(
         lines.next(),
-        Some("t_s,id,e_m,n_m,heading_deg,speed_mps,ex_m,ey_m,estimate_age_s")
+        Some("t_s,id,e_m,n_m,heading_deg,speed_mps,ex_m,ey_m,estimate_age_s,nav_e_m,nav_n_m,nav_sd_m")
     );
     let first: Vec<&str> = lines.clone().take(32).collect();
     assert!(first.iter().all(|l| l.starts_with("0.000,")), "{first:?}");

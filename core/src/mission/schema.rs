@@ -626,6 +626,34 @@ impl Mission {
         (x, y)
     }
 
+    /// With navigation error, the agents keep `safety.min_separation_m` between where
+    /// their navigation puts them, and their true distance may be less by their errors
+    /// together; vehicles that far apart in depth are kept apart by depth alone (a
+    /// pressure sensor does not drift). The warning, when two vehicles of which one has
+    /// navigation error are closer than that in depth.
+    pub fn believed_separation_warning(&self) -> Option<String> {
+        let min = self.safety.min_separation_m;
+        let n = self.vehicles.len();
+        let imperfect = |i: usize| self.vehicles[i].navigation.kind != NavKind::Perfect;
+        if min <= 0.0 {
+            return None;
+        }
+        let (a, b) = (0..n)
+            .flat_map(|a| (a + 1..n).map(move |b| (a, b)))
+            .find(|&(a, b)| {
+                (imperfect(a) || imperfect(b)) && (self.depth(a) - self.depth(b)).abs() < min
+            })?;
+        let who = if imperfect(a) { a } else { b };
+        Some(format!(
+            "safety.min_separation_m ({min} m) is kept between where the vehicles' navigation puts them: with navigation error ({} has \"{}\") their true distance may be less by their navigation errors together; vehicles at least {min} m apart in depth are kept apart by depth alone ({} and {} are {} m apart)",
+            self.vehicles[who].id,
+            self.vehicles[who].navigation.kind.name(),
+            self.vehicles[a].id,
+            self.vehicles[b].id,
+            (self.depth(a) - self.depth(b)).abs()
+        ))
+    }
+
     /// The depth vehicle `i` holds (m): its top leader's `depth_m` plus the `z` offsets
     /// down its chain. Every vehicle reads it from the mission, so it commands the same
     /// depth whatever the link does.
@@ -661,10 +689,12 @@ impl Mission {
 
     /// Pairs of vehicles of one formation whose slots are closer than
     /// `safety.min_separation_m` (a warning: the agents keep them apart, but the plan
-    /// asks for the impossible).
+    /// asks for the impossible); and, with navigation error, that separation is kept
+    /// between believed positions unless depth keeps the vehicles apart
+    /// ([`Mission::believed_separation_warning`]).
     pub fn separation_warnings(&self) -> Vec<String> {
         let n = self.vehicles.len();
-        let mut out = Vec::new();
+        let mut out: Vec<String> = self.believed_separation_warning().into_iter().collect();
         for a in 0..n {
             for b in a + 1..n {
                 if self.top_leader(a) != self.top_leader(b) {

@@ -23,25 +23,27 @@ pub(super) fn within_codec_range(path: String, p: Point, errs: &mut Errors) {
 
 /// A top speed the codec's speed field holds.
 pub(super) fn codec_speed(path: String, v: f64, errs: &mut Errors) -> Option<f64> {
-    if v > MAX_SPEED_MPS {
-        errs.push(
-            path,
-            format!("at most {MAX_SPEED_MPS} m/s (the frame codec's speed field), found {v}"),
-        );
-        return None;
-    }
-    Some(v)
+    codec_field(path, v, MAX_SPEED_MPS, "m/s", "speed", errs)
 }
 
 /// A depth rating the codec's depth field holds.
 pub(super) fn codec_depth(path: String, v: f64, errs: &mut Errors) -> Option<f64> {
-    if v > crate::wire::MAX_DEPTH_M {
+    codec_field(path, v, crate::wire::MAX_DEPTH_M, "m", "depth", errs)
+}
+
+/// `v` if it is at most `max` (`unit`), the largest the codec's `field` field holds.
+fn codec_field(
+    path: String,
+    v: f64,
+    max: f64,
+    unit: &str,
+    field: &str,
+    errs: &mut Errors,
+) -> Option<f64> {
+    if v > max {
         errs.push(
             path,
-            format!(
-                "at most {} m (the frame codec's depth field), found {v}",
-                crate::wire::MAX_DEPTH_M
-            ),
+            format!("at most {max} {unit} (the frame codec's {field} field), found {v}"),
         );
         return None;
     }
