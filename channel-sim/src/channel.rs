@@ -191,9 +191,12 @@ impl Channel {
             // Draw for every slot whatever else happens, so the link's stream stays keyed
             // by slot index.
             let burst = self.links[src * self.n + dst].lost(frame.slot);
-            let dist = positions[src]
-                .distance(positions[dst])
-                .hypot(depths[src] - depths[dst]);
+            let (h, dz) = (
+                positions[src].distance(positions[dst]),
+                depths[src] - depths[dst],
+            );
+            // The slant range (a hypotenuse only where the depths differ: it is costly).
+            let dist = if dz == 0.0 { h } else { h.hypot(dz) };
             let drop = if self.cfg.outages.iter().any(|o| o.covers(t, src, dst)) {
                 Some(DropReason::Outage)
             } else if dist > self.cfg.range_m {

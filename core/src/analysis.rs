@@ -428,7 +428,8 @@ impl<'a> Analysis<'a> {
                     continue;
                 }
                 // In 3-D: the horizontal distance is never more.
-                let d = pa.distance(sb.pos).hypot(row[a].depth_m - sb.depth_m);
+                let (h, dz) = (pa.distance(sb.pos), row[a].depth_m - sb.depth_m);
+                let d = if dz == 0.0 { h } else { h.hypot(dz) };
                 if self.best.is_none_or(|(bd, ..)| d < bd) {
                     self.best = Some((d, a, b, k));
                 }
