@@ -29,8 +29,9 @@ fn repeat(seconds: f64, mut f: impl FnMut()) -> (u64, f64, f64) {
 }
 
 pub fn all(m: &Mission, codec: &Codec, seconds: f64) {
+    let mut last = None;
     let (runs, wall, best) = repeat(seconds, || {
-        black_box(sim::run(m, codec));
+        last = Some(black_box(sim::run(m, codec)));
     });
     println!(
         "sim     {}: {runs} runs of {} s in {wall:.3} s: {:.0} simulated s per wall s (mean), {:.0} (best run), {:.1} us per run",
@@ -40,6 +41,24 @@ pub fn all(m: &Mission, codec: &Codec, seconds: f64) {
         m.duration_s / best,
         wall / runs as f64 * 1e6
     );
+    // What the last timed run produced, analysed as `shoal sim` analyses its run: the
+    // same figures as its summary.json, so the bench cannot have skipped any work.
+    if let Some(log) = last {
+        let report = Analysis::new(m, None).and_then(|mut a| {
+            for row in log.samples.chunks(log.vehicles) {
+                a.push(row)?;
+            }
+            a.finish(&log.events)
+        });
+        if let Ok(r) = report {
+            for (id, f) in &r.summary.followers {
+                println!(
+                    "sim     {}: {id} rms_error_m {}, max_error_m {}, final_error_m {} (the last run's, as its summary.json has them)",
+                    m.name, f.rms_error_m, f.max_error_m, f.final_error_m
+                );
+            }
+        }
+    }
 
     let state = SharedState {
         src: 1,

@@ -643,7 +643,7 @@ fn units(fleet: &Fleet, h: &Host) -> Vec<FleetFile> {
                 "recorder",
                 "the vehicle's own record of the trial",
                 &format!(
-                    "{shoal} record {d}/mission.toml --vehicle {n} --connect {local} --out /var/lib/shoal/records/{n}-${{SHOAL_EPOCH}}"
+                    "{shoal} record {d}/mission.toml --vehicle {n} --connect {local} --epoch ${{SHOAL_EPOCH}} --records /var/lib/shoal/records"
                 ),
                 &format!("{env}StateDirectory=shoal\nSuccessExitStatus=130 143\n"),
             ));
@@ -917,7 +917,7 @@ mod tests {
         let rec = get("auv1-recorder.service");
         for part in [
             "\nExecStart=/usr/local/bin/shoal record /etc/shoal/mission.toml --vehicle auv1 \
-             --connect tcp/127.0.0.1:7447 --out /var/lib/shoal/records/auv1-${SHOAL_EPOCH}\n",
+             --connect tcp/127.0.0.1:7447 --epoch ${SHOAL_EPOCH} --records /var/lib/shoal/records\n",
             "\nEnvironmentFile=/etc/shoal/mission.env\n",
             "\nStateDirectory=shoal\n",
             "\nSuccessExitStatus=130 143\n",

@@ -51,8 +51,17 @@ pub struct RecordArgs {
     #[arg(long, value_name = "CONFIG")]
     pub zenoh: Option<PathBuf>,
     /// The record folder to write (default: runs/<mission name>-record/).
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", conflicts_with = "records")]
     pub out: Option<PathBuf>,
+    /// The run's epoch (Unix seconds of mission time 0), as its agents and gateways are
+    /// given it: with --records it names the record folder, one per trial.
+    #[arg(long, value_name = "UNIX_S")]
+    pub epoch: Option<String>,
+    /// Write the record into DIR/<ID>-<EPOCH>/ (with one --vehicle; otherwise
+    /// DIR/<mission name>-<EPOCH>/): a vehicle's recorder names each trial's folder
+    /// itself. Needs --epoch.
+    #[arg(long, value_name = "DIR", requires = "epoch")]
+    pub records: Option<PathBuf>,
     /// The run's time acceleration (mission seconds per wall second): a sample more than
     /// a wall second late is given up on.
     #[arg(long, default_value_t = 1.0, value_name = "W")]
@@ -93,6 +102,17 @@ pub fn merge_main(args: MergeArgs) -> i32 {
     }
 }
 
+/// A trial's record folder in `parent`: `<ID>-<EPOCH>` for the recorder of one vehicle
+/// (so that the folders copied ashore from every vehicle do not collide), else
+/// `<mission name>-<EPOCH>`, the epoch as it was given.
+fn record_folder(parent: &Path, m: &Mission, vehicles: &[String], epoch: &str) -> PathBuf {
+    let who = match vehicles {
+        [one] => one.as_str(),
+        _ => m.name.as_str(),
+    };
+    parent.join(format!("{who}-{epoch}"))
+}
+
 fn default_dir(m: &Mission, out: Option<&Path>, suffix: &str) -> PathBuf {
     match out {
         Some(o) => o.to_path_buf(),
@@ -106,6 +126,19 @@ async fn record(args: RecordArgs) -> Result<(), Failure> {
             "--warp: must be a positive number, found {}",
             args.warp
         )));
+    }
+    if let Some(e) = &args.epoch {
+        // A unit whose SHOAL_EPOCH is unset passes an empty one: say so, before anything.
+        let ok = e.parse::<f64>().is_ok_and(|x| x.is_finite() && x >= 0.0);
+        if e.trim().is_empty() {
+            return Err(Failure::BadInput(
+                "--epoch: empty (a unit's SHOAL_EPOCH not set in mission.env?): expected the run's Unix seconds".into(),
+            ));
+        } else if !ok {
+            return Err(Failure::BadInput(format!(
+                "--epoch: expected Unix seconds, found \"{e}\""
+            )));
+        }
     }
     if !args.idle_s.is_finite() || args.idle_s < 0.0 {
         return Err(Failure::BadInput(format!(
@@ -135,7 +168,15 @@ async fn record(args: RecordArgs) -> Result<(), Failure> {
         }
         Some(only)
     };
-    let dir = default_dir(m, args.out.as_deref(), "record");
+    let dir = match &args.records {
+        Some(parent) => record_folder(
+            parent,
+            m,
+            &args.vehicle,
+            args.epoch.as_deref().unwrap_or("0"),
+        ),
+        None => default_dir(m, args.out.as_deref(), "record"),
+    };
     check_run_dir(&dir).map_err(|e| Failure::BadInput(format!("{e:#}")))?;
     keep_earlier_partial(&dir)?;
     let work = fresh_partial(&dir)?;

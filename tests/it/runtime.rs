@@ -275,6 +275,41 @@ fn shoal_abort_refuses_bad_input_and_fails_without_a_router() {
 }
 
 #[test]
+fn a_recorder_refuses_an_empty_or_bad_epoch_before_it_touches_anything() {
+    let _g = shared();
+    let s = Scratch::new("record-epoch");
+    let records = s.path("records");
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let mission = "configs/paper/fig2-constrained.toml";
+    for (extra, want) in [
+        // What a recorder unit runs with SHOAL_EPOCH unset in mission.env.
+        (
+            vec!["--epoch", ""],
+            "--epoch: empty (a unit's SHOAL_EPOCH not set",
+        ),
+        (
+            vec!["--epoch", "soon"],
+            "--epoch: expected Unix seconds, found \"soon\"",
+        ),
+        (vec!["--epoch", "1e400"], "--epoch: expected Unix seconds"),
+        (vec![], "--epoch"),
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
+            .args(["record", mission, "--vehicle", "auv1", "--connect", &ep])
+            .args(&extra)
+            .arg("--records")
+            .arg(&records)
+            .current_dir(root())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{extra:?}: {err}");
+        assert!(err.contains(want), "{extra:?}: {err}");
+        assert!(!records.exists(), "{extra:?}: made {}", records.display());
+    }
+}
+
+#[test]
 fn a_hung_agents_vehicle_stops_when_its_last_setpoint_expires() {
     let _g = exclusive();
     let s = Scratch::new("hungagent");

@@ -809,3 +809,35 @@ fn an_interrupted_run_leaves_the_earlier_run_untouched_and_its_record_in_partial
     assert!(!out.join("partial").exists());
     assert_eq!(fs::read(out.join("trace.csv")).unwrap(), before[1]);
 }
+
+/// `shoal bench` times real work: the last timed run of each mission, analysed, has the
+/// figures `shoal sim` writes for the same mission.
+#[test]
+fn a_bench_runs_the_mission_shoal_sim_runs() {
+    let _g = shared();
+    let s = Scratch::new("bench-metrics");
+    for mission in [
+        "configs/paper/fig2-constrained.toml",
+        "configs/beyond-paper/fig2-constrained.toml",
+    ] {
+        let out = s.0.join(mission.replace('/', "-"));
+        let sum = sim(mission, &out);
+        let o = shoal(&["bench", mission, "--seconds", "0.1"]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let text = String::from_utf8_lossy(&o.stdout);
+        let line = text
+            .lines()
+            .find(|l| l.contains(": auv2 rms_error_m "))
+            .unwrap_or_else(|| panic!("{mission}: no metrics in\n{text}"));
+        let f = &sum["followers"]["auv2"];
+        for key in ["rms_error_m", "max_error_m", "final_error_m"] {
+            let got: f64 = line
+                .split(&format!("{key} "))
+                .nth(1)
+                .and_then(|r| r.split([',', ' ']).next())
+                .and_then(|x| x.parse().ok())
+                .unwrap_or_else(|| panic!("{mission}: no {key} in {line}"));
+            assert_eq!(Some(got), f[key].as_f64(), "{mission}: {key}: {line}");
+        }
+    }
+}
