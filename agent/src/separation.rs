@@ -35,7 +35,8 @@
 //! the depth it was heard at and the depth the mission has it hold (where its depth
 //! loop takes it); a neighbour at least `min_separation_m` above or below at every such
 //! depth is no limit at all, and a nearer one is kept at the horizontal distance that
-//! makes the 3-D one the margin.
+//! makes the 3-D one `min_separation_m`, plus the whole inflation (for the prediction's
+//! age and the stated uncertainties, which are horizontal).
 //!
 //! **Right of way.** The vehicle later in the mission's list gives way: it keeps the
 //! margin above from the vehicles before it. The one before it stands on: it keeps only
