@@ -12,7 +12,6 @@ use shoal_core::mission::EXAMPLE;
 use crate::error::Failure;
 use crate::link::{codec_for, load_mission};
 use crate::output::{check_run_dir, metrics_table, run_dir, sim_run_dir};
-use crate::set::{Base, Set};
 use crate::{bench, sweep};
 
 #[derive(Parser, Debug)]
@@ -250,26 +249,8 @@ fn run(cli: Cli) -> Result<(), Failure> {
             key,
             quiet,
         }) => {
-            let lm = if sets.is_empty() {
-                load_mission(&mission).map_err(Failure::BadInput)?
-            } else {
-                let sets: Vec<Set> = sets
-                    .iter()
-                    .map(|s| Set::parse(s))
-                    .collect::<Result<_, _>>()
-                    .map_err(Failure::BadInput)?;
-                let file = mission.display();
-                let given: Vec<String> = sets.iter().map(Set::shown).collect();
-                let label = format!("{file} with {}", given.join(" "));
-                let header = format!(
-                    "# The mission as run by shoal sim: {label}\n\
-                     # (link.key_file is relative to that file's folder)\n"
-                );
-                Base::read(&mission)
-                    .map_err(Failure::BadInput)?
-                    .with(&sets, &header, &label)
-                    .map_err(|e| Failure::BadInput(e.join("\nerror: ")))?
-            };
+            let lm = crate::set::load_with_sets(&mission, &sets, "shoal sim")
+                .map_err(Failure::BadInput)?;
             let m = &lm.mission;
             let (codec, key_warning) =
                 codec_for(&lm, key.as_deref(), 0).map_err(Failure::BadInput)?;

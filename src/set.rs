@@ -1,4 +1,4 @@
-//! `--set KEY=VALUE` (`shoal sim`, `shoal sweep`): a change to a mission's TOML
+//! `--set KEY=VALUE` (`shoal sim`, `shoal up`, `shoal sweep`): a change to a mission's TOML
 //! document, made before the mission is parsed and validated, so a changed mission is
 //! checked exactly as a file is.
 //!
@@ -23,7 +23,33 @@ use shoal_core::mission::{FieldError, MissionError};
 use shoal_core::Mission;
 use toml_edit::{DocumentMut, InlineTable, Item, TableLike, Value};
 
-use crate::link::LoadedMission;
+use crate::link::{load_mission, LoadedMission};
+
+/// The mission `command` (`shoal sim`, `shoal up`) runs: the file as it is without a
+/// set, else the file with `sets` applied, whose text (what `mission-as-run.toml`
+/// holds, and what keys the link) starts with a header naming the command and the sets.
+pub fn load_with_sets(
+    mission: &Path,
+    sets: &[String],
+    command: &str,
+) -> Result<LoadedMission, String> {
+    if sets.is_empty() {
+        return load_mission(mission);
+    }
+    let sets: Vec<Set> = sets
+        .iter()
+        .map(|s| Set::parse(s))
+        .collect::<Result<_, _>>()?;
+    let given: Vec<String> = sets.iter().map(Set::shown).collect();
+    let label = format!("{} with {}", mission.display(), given.join(" "));
+    let header = format!(
+        "# The mission as run by {command}: {label}\n\
+         # (link.key_file is relative to that file's folder)\n"
+    );
+    Base::read(mission)?
+        .with(&sets, &header, &label)
+        .map_err(|e| e.join("\nerror: "))
+}
 
 /// Where a set goes.
 #[derive(Debug, Clone, PartialEq, Eq)]

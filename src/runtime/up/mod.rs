@@ -27,15 +27,20 @@ use self::plan::{plan, LinkPlan, PlanOptions};
 use self::supervisor::{Action, Event, Supervisor};
 use super::recorder::Recorder;
 use super::{set, unix_now, Failure};
-use crate::link::{codec_for, load_mission};
+use crate::link::{codec_for, key_path};
 use crate::output::{
-    check_run_dir, fresh_partial, metrics_table, promote, run_dir, write_run_files,
+    check_run_dir, fresh_partial, metrics_table, promote, run_dir, write_run_files, MISSION_AS_RUN,
 };
 
 #[derive(Args, Debug, Clone)]
 pub struct UpArgs {
     /// The mission file (TOML).
     pub mission: PathBuf,
+    /// Change a field of the mission before it is validated (repeatable, applied in
+    /// order; keys and values as for `shoal sim --set`). Every process then reads the
+    /// mission as run, from DIR/mission-as-run.toml.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
     /// Time acceleration: mission seconds per wall second.
     #[arg(long, default_value_t = 1.0, value_name = "W")]
     pub warp: f64,
@@ -230,7 +235,8 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
             args.warp
         )));
     }
-    let lm = load_mission(&args.mission).map_err(Failure::BadInput)?;
+    let lm = crate::set::load_with_sets(&args.mission, &args.sets, "shoal up")
+        .map_err(Failure::BadInput)?;
     let m: &Mission = &lm.mission;
     codec_for(&lm, args.key.as_deref(), 0).map_err(Failure::BadInput)?;
     if let Some(l) = &args.listen {
@@ -340,13 +346,22 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
     // The agents' progress files: a restarted agent resumes from its own.
     let state = work.join("state");
     fs::create_dir_all(&state).with_context(|| format!("{}: cannot create", state.display()))?;
+    // With a set, every process reads the mission as run; the key stays the one the
+    // mission file names (relative to that file), unless --key names another.
+    let (mission_path, key) = if args.sets.is_empty() {
+        (lm.path.clone(), args.key.clone())
+    } else {
+        let p = work.join(MISSION_AS_RUN);
+        fs::write(&p, &lm.text).with_context(|| format!("{}: cannot write", p.display()))?;
+        (p, key_path(&lm, args.key.as_deref()))
+    };
     let specs = plan(&PlanOptions {
         vehicles: m.vehicles.iter().map(|v| v.id.clone()).collect(),
-        mission_path: lm.path.clone(),
+        mission_path,
         endpoint: endpoint.clone(),
         epoch,
         warp: args.warp,
-        key: args.key.clone(),
+        key,
         link,
         logs: logs.clone(),
         ttys: ttys.clone(),
