@@ -24,6 +24,24 @@ pub fn shared() -> RwLockReadGuard<'static, ()> {
     SERIAL.read().unwrap_or_else(|e| e.into_inner())
 }
 
+/// `f` on every item, on one thread per core (each typically waits on a `shoal sim`
+/// child), in no particular order; a panic in any fails the caller.
+pub fn in_parallel<T: Send>(items: Vec<T>, f: impl Fn(T) + Sync) {
+    let queue = Mutex::new(items.into_iter());
+    let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
+    std::thread::scope(|scope| {
+        for _ in 0..cores {
+            scope.spawn(|| loop {
+                let next = queue.lock().unwrap_or_else(|e| e.into_inner()).next();
+                match next {
+                    Some(item) => f(item),
+                    None => break,
+                }
+            });
+        }
+    });
+}
+
 pub fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
 }

@@ -14,13 +14,26 @@ use nix::sys::signal::Signal;
 
 const RUN_FILES: [&str; 4] = ["summary.json", "trace.csv", "events.jsonl", "run.mcap"];
 
-fn up_lockstep(mission: &str, out: &Path, port: u16) -> Child {
-    up_lockstep_with(mission, out, port, &[])
+/// A mission to 300 s (6,000 ticks), which `--set` gives `shoal sim` and `shoal up`
+/// alike: tdma-3's slot plan fifteen times over, chain-5's first lane and turn (its
+/// whole 1200 s is 24,000 ticks of eleven processes). `shoal sim`'s tests run the
+/// missions whole.
+const SHORT: &[&str] = &["duration_s=300"];
+
+fn up_lockstep(mission: &str, out: &Path, port: u16, sets: &[&str]) -> Child {
+    up_lockstep_with(mission, out, port, sets, &[])
 }
 
-fn up_lockstep_with(mission: &str, out: &Path, port: u16, env: &[(&str, &str)]) -> Child {
+fn up_lockstep_with(
+    mission: &str,
+    out: &Path,
+    port: u16,
+    sets: &[&str],
+    env: &[(&str, &str)],
+) -> Child {
     Command::new(env!("CARGO_BIN_EXE_shoal"))
         .args(["up", mission, "--lockstep", "--out", out.to_str().unwrap()])
+        .args(sets.iter().flat_map(|s| ["--set", s]))
         .envs(env.iter().copied())
         .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
         .current_dir(root())
@@ -40,18 +53,19 @@ fn same_files(a: &Path, b: &Path) -> Vec<&'static str> {
 #[test]
 fn lockstep_runs_write_shoal_sims_run_folder_byte_for_byte() {
     let _g = exclusive();
-    for (name, mission) in [
-        ("fig2", "configs/paper/fig2-constrained.toml"),
-        ("tdma3", "configs/tdma-3.toml"),
-        ("chain5", "configs/chain-5.toml"),
+    // The paper's mission whole, the others [`SHORT`].
+    for (name, mission, sets) in [
+        ("fig2", "configs/paper/fig2-constrained.toml", &[][..]),
+        ("tdma3", "configs/tdma-3.toml", SHORT),
+        ("chain5", "configs/chain-5.toml", SHORT),
         // Navigation error: the world's truth on its own key, before each nav.
-        ("mixed3", "configs/navigation/mixed-3.toml"),
+        ("mixed3", "configs/navigation/mixed-3.toml", SHORT),
     ] {
         let s = Scratch::new(&format!("lockstep-{name}"));
-        sim(mission, &s.path("sim"));
+        sim_set(mission, &s.path("sim"), sets);
         let port = free_port();
         let o = wait_up(
-            up_lockstep(mission, &s.path("up"), port),
+            up_lockstep(mission, &s.path("up"), port, sets),
             &s.path("up"),
             Duration::from_secs(900),
         );
@@ -77,9 +91,11 @@ fn a_gateway_killed_under_lockstep_is_restarted_and_the_run_completes() {
     let _g = exclusive();
     let s = Scratch::new("lockstep-kill");
     let mission = "configs/tdma-3.toml";
-    sim(mission, &s.path("sim"));
+    // To 400 s: the kill below, 8 s in, lands about half way (6,000 of 8,000 ticks).
+    let sets = &["duration_s=400"];
+    sim_set(mission, &s.path("sim"), sets);
     let port = free_port();
-    let child = up_lockstep(mission, &s.path("up"), port);
+    let child = up_lockstep(mission, &s.path("up"), port, sets);
     let pid = wait_for_pid(port, "gateway --vehicle auv2 ", Duration::from_secs(20));
     // Into the run: the agent has stepped a few hundred ticks.
     let log = s.path("up/logs/agent-auv2.log");
@@ -122,7 +138,7 @@ fn a_scheduled_abort_under_lockstep_writes_shoal_sims_run_folder_byte_for_byte()
     sim(&mission, &s.path("sim"));
     let port = free_port();
     let o = wait_up(
-        up_lockstep(&mission, &s.path("up"), port),
+        up_lockstep(&mission, &s.path("up"), port, &[]),
         &s.path("up"),
         Duration::from_secs(900),
     );
@@ -160,12 +176,13 @@ fn a_gateway_dead_right_after_releasing_a_status_tick_rejoins_without_stalling_t
     let _g = exclusive();
     let s = Scratch::new("lockstep-race");
     let mission = "configs/tdma-3.toml";
-    sim(mission, &s.path("sim"));
+    sim_set(mission, &s.path("sim"), SHORT);
     let port = free_port();
     let child = up_lockstep_with(
         mission,
         &s.path("up"),
         port,
+        SHORT,
         &[("SHOAL_GATEWAY_CRASH_AFTER_TICK", "auv2:2310")],
     );
     let o = wait_up(child, &s.path("up"), Duration::from_secs(600));
@@ -258,7 +275,7 @@ fn restart_stress_every_agent_and_gateway_killed_at_random_ticks_under_load_ever
     let (runs, seed) = (var("SHOAL_STRESS_RUNS", 1), var("SHOAL_STRESS_SEED", 24));
     let s = Scratch::new("lockstep-stress");
     let mission = "configs/tdma-3.toml";
-    sim(mission, &s.path("sim"));
+    sim_set(mission, &s.path("sim"), SHORT);
     let trace = fs::read_to_string(s.path("sim/trace.csv")).unwrap();
     let (rows, bytes) = (trace.lines().count(), trace.len() as u64);
     let victims: Vec<String> = ["auv1", "auv2", "auv3"]
@@ -283,7 +300,7 @@ fn restart_stress_every_agent_and_gateway_killed_at_random_ticks_under_load_ever
         let out = s.path(&format!("up-{run}"));
         let load = Load::start();
         let port = free_port();
-        let child = up_lockstep(mission, &out, port);
+        let child = up_lockstep(mission, &out, port, SHORT);
         let partial = out.join("partial/trace.csv");
         let mut killed = Vec::new();
         for (at, v) in &plan {

@@ -25,7 +25,7 @@ use serde_json::Value;
 
 const SHOAL: &str = env!("CARGO_BIN_EXE_shoal");
 const OPT_OUT: &str = "SHOAL_SKIP_NETNS";
-const WARP: f64 = 5.0;
+const WARP: f64 = 10.0;
 const DURATION_S: f64 = 400.0;
 /// The dive: the shore's link is down over these mission times.
 const DIVE: (f64, f64) = (60.0, 200.0);

@@ -106,11 +106,14 @@ fn up_reproduces_shoal_sim_and_serves_telemetry_to_an_outside_client() {
 fn a_chain_of_five_holds_its_formation_over_zenoh() {
     let _g = exclusive();
     let s = Scratch::new("chain");
-    sim("configs/chain-5.toml", &s.path("sim"));
+    // To 600 s: the first lane, the turn south and the chain settled on the second
+    // (every follower within 0.1 m in shoal sim); the whole 1200 s is `shoal sim`'s.
+    let sets = ["--set", "duration_s=600"];
+    sim_set("configs/chain-5.toml", &s.path("sim"), &["duration_s=600"]);
     let port = free_port();
     // Warp 10: eleven processes of a debug build on two cores.
     let o = wait_up(
-        up("configs/chain-5.toml", &s.path("up"), port, "10"),
+        up_with("configs/chain-5.toml", &s.path("up"), port, "10", &sets),
         &s.path("up"),
         Duration::from_secs(300),
     );
@@ -142,12 +145,14 @@ fn a_chain_of_five_holds_its_formation_over_zenoh() {
 fn shoal_abort_over_ip_puts_a_chain_of_five_in_on_end_within_two_periods() {
     let _g = exclusive();
     let s = Scratch::new("abort-ip");
-    // The abort scenario without its schedule: the abort comes from the operator.
+    // The abort scenario without its schedule: the abort comes from the operator. To
+    // 500 s: the abort comes after 200 s, and two periods after it are 40 s.
     let mission = abort_scenario(&s.0, |t| {
         let cut = t.find("[[safety.abort]]").unwrap();
         let rest = &t[cut..];
         let end = rest.find("[link]").unwrap();
         format!("{}{}", &t[..cut], &rest[end..])
+            .replace("duration_s = 1200.0", "duration_s = 500.0")
     });
     assert!(!fs::read_to_string(&mission)
         .unwrap()
@@ -193,7 +198,7 @@ fn shoal_abort_over_ip_puts_a_chain_of_five_in_on_end_within_two_periods() {
     let t0 = sf["aborted_at_s"]
         .as_f64()
         .unwrap_or_else(|| panic!("{sf}"));
-    assert!((200.0..1200.0).contains(&t0), "{sf}");
+    assert!((200.0..460.0).contains(&t0), "{sf}");
     let bar = t0 + 2.0 * 20.0;
     let events: Vec<serde_json::Value> = fs::read_to_string(s.path("up/events.jsonl"))
         .unwrap()
@@ -314,7 +319,15 @@ fn a_hung_agents_vehicle_stops_when_its_last_setpoint_expires() {
     let _g = exclusive();
     let s = Scratch::new("hungagent");
     let port = free_port();
-    let child = up("configs/chain-5.toml", &s.path("up"), port, "20");
+    // To 600 s (30 s of wall time): the hang at about 80 s, and the chain settled
+    // again on its second lane by the end.
+    let child = up_with(
+        "configs/chain-5.toml",
+        &s.path("up"),
+        port,
+        "20",
+        &["--set", "duration_s=600"],
+    );
     let pid = wait_for_pid(port, "agent --vehicle auv3 ", Duration::from_secs(10));
     // About 80 s into the mission the agent hangs for 2 s of wall time, 40 mission
     // seconds: its last track setpoint (valid 5 s) expires and the frontseat stops the
@@ -703,6 +716,29 @@ fn up_rejects_bad_input_before_starting_anything() {
             String::from_utf8_lossy(&o.stderr)
         );
         assert!(!out.exists());
+    }
+    // A set is checked as `shoal sim --set` checks it, the field it wrote named.
+    for (set, want) in [
+        (
+            "duration_s=200",
+            "configs/chain-5.toml with --set duration_s=200: metrics.settle_s: must be less than duration_s",
+        ),
+        (
+            "vehicle.auv9.speed_mps=2",
+            "--set vehicle.auv9.speed_mps=2",
+        ),
+        ("duration_s", "--set duration_s: expected KEY=VALUE"),
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
+            .args(["up", "configs/chain-5.toml", "--set", set, "--out"])
+            .arg(&out)
+            .current_dir(root())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{set}: {err}");
+        assert!(err.contains(want), "{set}: {err}");
+        assert!(!out.exists(), "{set}");
     }
     for bin in [env!("CARGO_BIN_EXE_agent"), env!("CARGO_BIN_EXE_gateway")] {
         let o = Command::new(bin)

@@ -320,12 +320,14 @@ fn every_committed_mission_keeps_its_min_separation() {
     missions(&root().join("configs"), &mut files);
     files.sort();
     assert!(files.len() >= 12, "{files:?}");
-    for (i, file) in files.iter().enumerate() {
+    // One `shoal sim` per core at a time: this test is often the only one running.
+    let jobs: Vec<(usize, &PathBuf)> = files.iter().enumerate().collect();
+    in_parallel(jobs, |(i, file)| {
         let rel = file.strip_prefix(root()).unwrap().to_str().unwrap();
         let min_sep = min_separation(rel);
         if min_sep <= 0.0 {
             // It asks for no separation (and says why in its comments).
-            continue;
+            return;
         }
         let text = fs::read_to_string(file).unwrap();
         let warned = Mission::parse(&text).unwrap().believed_separation_warning();
@@ -345,7 +347,7 @@ fn every_committed_mission_keeps_its_min_separation() {
                 "{rel} in the paper's world: two vehicles came within {d} m, closer than its min_separation_m ({min_sep} m)"
             );
         }
-    }
+    });
 }
 
 #[test]

@@ -119,7 +119,15 @@ fn a_vanishing_port_takes_the_link_down_and_up_without_a_restart() {
         &s.path("up"),
         port,
         "10",
-        &["--link", "emu", "--emu-vanish", "auv2:100:30"],
+        // To 250 s: up, down from 100 s to 130 s, and up again well before the end.
+        &[
+            "--link",
+            "emu",
+            "--emu-vanish",
+            "auv2:100:30",
+            "--set",
+            "duration_s=250",
+        ],
     );
     // Watch the gateway's status key, as a shore station would.
     let states: Vec<String> = runtime().block_on(async {

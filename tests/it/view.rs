@@ -393,7 +393,15 @@ fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
         &s.path("up"),
         port,
         "20",
-        &["--view", "--view-http", "127.0.0.1:0"],
+        // To 620 s: the first lane, the turn south, and the chain settled on its
+        // second lane (within 0.2 m in shoal sim from 560 s) when the picture is taken.
+        &[
+            "--view",
+            "--view-http",
+            "127.0.0.1:0",
+            "--set",
+            "duration_s=620",
+        ],
     );
     let url = wait_url(
         &s.path("up.stdout"),
@@ -518,11 +526,11 @@ fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
         };
         tokio::time::sleep(Duration::from_secs(4)).await;
         let second = cdp.snapshot().await;
-        // The picture for docs/ once the chain has taken its first turns.
+        // The picture for docs/ once the chain has turned and settled on its second lane.
         let t0 = Instant::now();
         let late = loop {
             let snap = cdp.snapshot().await;
-            if snap["t"].as_f64().unwrap_or(0.0) >= 450.0 || t0.elapsed() > Duration::from_secs(40)
+            if snap["t"].as_f64().unwrap_or(0.0) >= 560.0 || t0.elapsed() > Duration::from_secs(40)
             {
                 break snap;
             }
@@ -568,12 +576,22 @@ fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
             "{id}: its track grows"
         );
     }
-    // By the first turn every follower is drawn with the slot its agent steers for,
-    // and the page is on the live feed.
-    assert!(late["t"].as_f64() >= Some(450.0), "{late}");
+    // After the turn every follower is drawn with the slot its agent steers for, under
+    // way and holding it (a stalled run once drew them stopped, 48-136 m off), and the
+    // page is on the live feed.
+    assert!(late["t"].as_f64() >= Some(560.0), "{late}");
     assert_eq!(late["live"], true, "{late}");
     for id in ["auv2", "auv3", "auv4", "auv5"] {
-        assert_eq!(late["vehicles"][id]["slot"], true, "{id}: {late}");
+        let v = &late["vehicles"][id];
+        assert_eq!(v["slot"], true, "{id}: {late}");
+        assert!(
+            v["speed"].as_f64() > Some(1.0),
+            "{id} is not under way: {v}"
+        );
+        assert!(
+            v["slot_off_m"].as_f64() < Some(5.0),
+            "{id} is off its slot: {v}"
+        );
     }
     assert!(
         png.starts_with(b"\x89PNG") && png.len() > 10_000,
