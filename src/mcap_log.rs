@@ -528,6 +528,19 @@ pub struct McapLog<'a, W: Write + Seek> {
     /// the exchanges are drawn.
     track_t: Vec<f64>,
     track: Vec<Point>,
+    /// A real-time run's events written as heard (by their order keys, with how many
+    /// of each), so `finish` writes only the rest.
+    streamed: BTreeMap<EventKey, u32>,
+    /// The exchanges heard, by second, not drawn yet.
+    open: BTreeMap<i64, BTreeMap<(u16, u16), LinkEvent>>,
+    /// Seconds before this one are drawn.
+    drawn_to: i64,
+    /// A real-time run's record: a second's exchanges are drawn once the vehicles'
+    /// track is this many mission seconds (the recorder's wait for a late sample) and
+    /// one more past it, and a link heard later still gets an update of its own.
+    live_lag_s: Option<f64>,
+    /// The links drawn, by second (a real-time run's).
+    drawn: std::collections::BTreeSet<(i64, u16, u16)>,
     /// Control ticks per second (the location and scene channels' period).
     per_second: u64,
     tick: u64,
@@ -543,6 +556,17 @@ impl<'a> McapLog<'a, BufWriter<File>> {
             .with_context(|| format!("{}: cannot write", path.display()))
     }
 }
+
+/// An event's place in the canonical order ([`LinkEvent::order_key`]).
+type EventKey = (
+    i64,
+    u16,
+    u16,
+    shoal_core::record::FrameKind,
+    u32,
+    LinkEventKind,
+    u32,
+);
 
 fn io(e: mcap::McapError) -> std::io::Error {
     match e {
@@ -656,11 +680,24 @@ impl<'a, W: Write + Seek> McapLog<'a, W> {
             exchanges,
             track_t: Vec::new(),
             track: Vec::new(),
+            streamed: BTreeMap::new(),
+            open: BTreeMap::new(),
+            drawn_to: i64::MIN,
+            live_lag_s: None,
+            drawn: std::collections::BTreeSet::new(),
             per_second: (1.0 / mission.sim.control_period_s).round().max(1.0) as u64,
             tick: 0,
             seq: 0,
             buf: Vec::with_capacity(512),
         })
+    }
+
+    /// The record of a real-time run, whose events come as heard (see
+    /// [`TickSink::events`]) up to `lag_s` mission seconds after the samples of their
+    /// time.
+    pub fn live(mut self, lag_s: f64) -> Self {
+        self.live_lag_s = Some(lag_s.max(0.0));
+        self
     }
 
     fn put(&mut self, channel: u16, t_s: f64, v: &impl serde::Serialize) -> std::io::Result<()> {
@@ -684,6 +721,60 @@ impl<'a, W: Write + Seek> McapLog<'a, W> {
                 &self.buf,
             )
             .map_err(io)
+    }
+
+    /// Event `e` on `/shoal/link`.
+    fn put_event(&mut self, e: &LinkEvent) -> std::io::Result<()> {
+        let v = record_event_json(self.mission, e);
+        // At the microsecond events.jsonl gives (what `shoal up` has of it).
+        self.put(self.link, (e.t_s * 1e6).round() / 1e6, &v)
+    }
+
+    /// Keeps `e` for its second's exchanges if it is one: a frame received or lost
+    /// between two vehicles of the mission (a forged frame may name another), the last
+    /// of each directed link that second.
+    fn exchange(&mut self, e: &LinkEvent) -> std::io::Result<()> {
+        let n = self.mission.vehicles.len();
+        let known = (e.src as usize) < n && (e.dst as usize) < n;
+        if known && e.src != e.dst && matches!(e.kind, LinkEventKind::Rx | LinkEventKind::Drop(_)) {
+            let t = (e.t_s * 1e6).round() / 1e6;
+            let second = t.floor() as i64;
+            if second < self.drawn_to {
+                // Heard after its second was drawn: its own update, once per link.
+                if self.drawn.insert((second, e.src, e.dst)) {
+                    let update = self.exchange_update(std::iter::once(e));
+                    scene_json(&mut self.buf, &update);
+                    self.put_buf(self.exchanges, t)?;
+                }
+                return Ok(());
+            }
+            let links = self.open.entry(second).or_default();
+            let slot = links.entry((e.src, e.dst)).or_insert(*e);
+            if e.t_s >= slot.t_s {
+                *slot = *e;
+            }
+        }
+        Ok(())
+    }
+
+    /// Draws the kept exchanges of every second before `upto`, each at its last event.
+    fn draw_exchanges(&mut self, upto: i64) -> std::io::Result<()> {
+        while let Some(entry) = self.open.first_entry() {
+            if *entry.key() >= upto {
+                break;
+            }
+            let (second, links) = entry.remove_entry();
+            if self.live_lag_s.is_some() {
+                self.drawn
+                    .extend(links.keys().map(|&(src, dst)| (second, src, dst)));
+            }
+            let update = self.exchange_update(links.values());
+            let t = links.values().map(|e| e.t_s).fold(0.0, f64::max);
+            scene_json(&mut self.buf, &update);
+            self.put_buf(self.exchanges, (t * 1e6).round() / 1e6)?;
+        }
+        self.drawn_to = self.drawn_to.max(upto);
+        Ok(())
     }
 
     /// Where vehicle `i` was at `t_s`, between the scene's updates.
@@ -955,43 +1046,38 @@ impl<W: Write + Seek> TickSink for McapLog<'_, W> {
             self.put_buf(self.scene, t_s)?;
             self.track_t.push(t_s);
             self.track.extend(row.iter().map(|s| s.pos));
+            // A real-time run's exchanges, once no sample is waited for past them.
+            if let (Some(lag), false) = (self.live_lag_s, self.open.is_empty()) {
+                self.draw_exchanges((t_s - lag).floor() as i64 - 1)?;
+            }
         }
         self.tick += 1;
         Ok(())
     }
 
+    fn events(&mut self, events: &[LinkEvent]) -> std::io::Result<()> {
+        for e in events {
+            self.put_event(e)?;
+            *self.streamed.entry(e.order_key()).or_default() += 1;
+            self.exchange(e)?;
+        }
+        Ok(())
+    }
+
     fn finish(&mut self, events: &[LinkEvent]) -> std::io::Result<()> {
+        // Every event not written as heard (all of them, but in a real-time run), then
+        // the exchanges, second by second (of the times events.jsonl gives): the last
+        // event of each directed link that second, received or lost, each at its own
+        // time.
         for e in events {
-            let v = record_event_json(self.mission, e);
-            // At the microsecond events.jsonl gives (what `shoal up` has of it).
-            self.put(self.link, (e.t_s * 1e6).round() / 1e6, &v)?;
-        }
-        // The exchanges, second by second (of the times events.jsonl gives): the last
-        // event of each directed link that second, received or lost. Written after the
-        // rest (the events come at the end of a run), each at its own time.
-        let n = self.mission.vehicles.len();
-        let mut by_second: BTreeMap<i64, BTreeMap<(u16, u16), &LinkEvent>> = BTreeMap::new();
-        for e in events {
-            // Between two vehicles of the mission (a forged frame may name another).
-            let known = (e.src as usize) < n && (e.dst as usize) < n;
-            if known
-                && e.src != e.dst
-                && matches!(e.kind, LinkEventKind::Rx | LinkEventKind::Drop(_))
-            {
-                let t = (e.t_s * 1e6).round() / 1e6;
-                let links = by_second.entry(t.floor() as i64).or_default();
-                let slot = links.entry((e.src, e.dst)).or_insert(e);
-                if e.t_s >= slot.t_s {
-                    *slot = e;
-                }
+            if let Some(left) = self.streamed.get_mut(&e.order_key()).filter(|c| **c > 0) {
+                *left -= 1;
+                continue;
             }
+            self.put_event(e)?;
+            self.exchange(e)?;
         }
-        for links in by_second.values() {
-            let update = self.exchange_update(links.values().copied());
-            let t = links.values().map(|e| e.t_s).fold(0.0, f64::max);
-            scene_json(&mut self.buf, &update);
-            self.put_buf(self.exchanges, (t * 1e6).round() / 1e6)?;
-        }
+        self.draw_exchanges(i64::MAX)?;
         self.w.finish().map_err(io)?;
         Ok(())
     }

@@ -190,7 +190,11 @@ enum StreamMsg {
 }
 
 impl RunStream {
-    pub fn start(dir: &Path, mission: &Mission) -> Result<RunStream> {
+    /// With `live` (a real-time run's record, whose samples are waited for that many
+    /// mission seconds), `run.mcap` takes the link events as they come, so a record cut
+    /// off has them; otherwise (lockstep, a merge) at the end, as `shoal sim` writes
+    /// them, so the file is `shoal sim`'s byte for byte.
+    pub fn start(dir: &Path, mission: &Mission, live: Option<f64>) -> Result<RunStream> {
         let (tx, rx) = std::sync::mpsc::channel::<StreamMsg>();
         let m = mission.clone();
         let trace_p = dir.join("trace.csv");
@@ -205,7 +209,10 @@ impl RunStream {
             .name("run-record".into())
             .spawn(move || -> Result<Report> {
                 let n = m.vehicles.len();
-                let mcap = McapLog::new(BufWriter::new(mcap), &m)?;
+                let mut mcap = McapLog::new(BufWriter::new(mcap), &m)?;
+                if let Some(lag) = live {
+                    mcap = mcap.live(lag);
+                }
                 let mut a = Analysis::new(&m, Some(Box::new(trace)))
                     .with_context(|| format!("{}: cannot write", trace_p.display()))?
                     .with_sink(Box::new(mcap));
@@ -218,6 +225,9 @@ impl RunStream {
                             }
                         }
                         StreamMsg::Events(evs) => {
+                            if live.is_some() {
+                                a.events(&evs).map_err(|e| io(e, &mcap_p))?;
+                            }
                             for e in &evs {
                                 writeln!(
                                     events,

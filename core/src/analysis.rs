@@ -60,6 +60,12 @@ pub trait TickSink {
         errors: &[Option<(f64, f64)>],
         slots: &[Option<Point>],
     ) -> std::io::Result<()>;
+    /// Events as a real-time run's record hears them, before `finish` has them all (in
+    /// the order heard, `Sent` left out): a sink may write them now, so that a record
+    /// cut off by a kill has them too. By default they wait for `finish`.
+    fn events(&mut self, _events: &[LinkEvent]) -> std::io::Result<()> {
+        Ok(())
+    }
     fn finish(&mut self, events: &[LinkEvent]) -> std::io::Result<()>;
 }
 
@@ -515,6 +521,14 @@ impl<'a> Analysis<'a> {
         }
         self.ticks += 1;
         Ok(())
+    }
+
+    /// Events heard so far, for the sink (see [`TickSink::events`]).
+    pub fn events(&mut self, events: &[LinkEvent]) -> std::io::Result<()> {
+        match self.sink.as_mut() {
+            Some(sink) => sink.events(events),
+            None => Ok(()),
+        }
     }
 
     /// Puts the trace so far into its file.

@@ -383,7 +383,7 @@ fn merge(args: MergeArgs) -> Result<(), Failure> {
     let as_run = work.join(MISSION_AS_RUN);
     std::fs::write(&as_run, &lm.text)
         .with_context(|| format!("{}: cannot write", as_run.display()))?;
-    let out = RunStream::start(&work, m)?;
+    let out = RunStream::start(&work, m, None)?;
     out.rows(log.samples);
     let report = out
         .finish(log.events.clone())

@@ -355,7 +355,7 @@ impl Recorder {
     /// `lag_s` mission seconds older than the newest navigation, whichever is first;
     /// without, once complete.
     pub fn stream_into(&self, dir: &Path, fill: bool, lag_s: f64) -> anyhow::Result<()> {
-        let out = RunStream::start(dir, &self.mission)?;
+        let out = RunStream::start(dir, &self.mission, fill.then_some(lag_s))?;
         self.inner.lock().unwrap().stream = Some(Stream {
             out,
             fill,

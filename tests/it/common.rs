@@ -387,7 +387,8 @@ print(json.dumps({"complete": complete, "topics": topics}))
 /// with an origin a location fix per vehicle and second, as the scene has, and a line
 /// per directed link and second with a frame received or lost on the exchanges.
 /// A setpoint per trace row of each vehicle and a gateway status per second with
-/// `all_setpoints` (`shoal sim`, a lockstep run), at least 90 % of them otherwise (a
+/// `all_setpoints` (`shoal sim`, a lockstep run; a real-time run may also draw a late
+/// link in an update of its own), at least 90 % of them otherwise (a
 /// real-time run's ticks that were filled for lack of a late message have none).
 pub fn assert_mcap_matches_run(dir: &Path, has_origin: bool, all_setpoints: bool) {
     let r = read_mcap(dir);
@@ -533,11 +534,22 @@ pub fn assert_mcap_matches_run(dir: &Path, has_origin: bool, all_setpoints: bool
     assert!(!links.is_empty(), "{}: no exchange", dir.display());
     let ex = topic("/shoal/exchanges");
     assert_eq!(ex["schema"], "foxglove.SceneUpdate");
-    assert_eq!(
-        ex["count"],
-        seconds.len() as u64,
-        "an update per second with exchanges"
-    );
+    // A real-time run draws a second once no sample of it is waited for, and a link
+    // heard later still in an update of its own.
+    let updates = ex["count"].as_u64().unwrap();
+    if all_setpoints {
+        assert_eq!(
+            updates,
+            seconds.len() as u64,
+            "an update per second with exchanges"
+        );
+    } else {
+        assert!(
+            updates >= seconds.len() as u64,
+            "{updates} updates for {} seconds with exchanges",
+            seconds.len()
+        );
+    }
     assert_eq!(
         ex["entities"],
         links.len() as u64,

@@ -677,6 +677,21 @@ fn a_killed_shoal_up_leaves_its_record_so_far_and_the_earlier_run_untouched() {
         last_event >= 0.4 * 420.0 - 20.0,
         "the events end at {last_event} s"
     );
+    // And run.mcap has them too, written as they were heard: the link events and the
+    // exchanges drawn (up to the last chunk the kill let out).
+    let bytes = fs::read(out.join("partial/run.mcap")).unwrap();
+    let mut topics = std::collections::BTreeMap::<String, usize>::new();
+    let stream =
+        mcap::MessageStream::new_with_options(&bytes, mcap::read::Options::IgnoreEndMagic.into())
+            .unwrap();
+    for m in stream {
+        // The chunk the kill cut short ends it.
+        let Ok(m) = m else { break };
+        *topics.entry(m.channel.topic.clone()).or_default() += 1;
+    }
+    for topic in ["/shoal/auv2/nav", "/shoal/link", "/shoal/exchanges"] {
+        assert!(topics.get(topic) > Some(&0), "no {topic} in {topics:?}");
+    }
     assert!(out.join("partial/logs/agent-auv2.log").is_file());
 }
 
