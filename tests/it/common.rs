@@ -86,13 +86,13 @@ pub const PAPERS_WORLD: [&str; 3] = [
     "sim.model_mismatch=0.0",
 ];
 
-/// `shoal sim MISSION --set SET` for each `(SET, WANT)` of `cases`: each must exit 2
-/// with WANT in its message and make no run folder.
-pub fn assert_sim_refuses(mission: &str, s: &Scratch, cases: &[(&str, &str)]) {
+/// `shoal COMMAND MISSION --set SET` (`sim` or `up`) for each `(SET, WANT)` of
+/// `cases`: each must exit 2 with WANT in its message and make no run folder.
+pub fn assert_refuses(command: &str, mission: &str, s: &Scratch, cases: &[(&str, &str)]) {
     for (set, want) in cases {
         let out = s.path("never");
         let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
-            .args(["sim", mission, "-q", "--set", set, "--out"])
+            .args([command, mission, "--set", set, "--out"])
             .arg(&out)
             .current_dir(root())
             .output()

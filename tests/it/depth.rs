@@ -94,7 +94,8 @@ fn two_vehicles_on_one_horizontal_slot_ten_metres_apart_in_depth_need_no_separat
 fn a_depth_that_cannot_be_flown_is_refused_with_its_field_named_and_nothing_runs() {
     let _g = shared();
     let s = Scratch::new("depth-bad");
-    assert_sim_refuses(
+    assert_refuses(
+        "sim",
         LAKE,
         &s,
         &[

@@ -103,7 +103,8 @@ fn the_same_seed_gives_the_same_navigation_and_another_seed_another() {
 fn a_bad_navigation_field_is_named_and_nothing_runs() {
     let _g = shared();
     let s = Scratch::new("nav-bad");
-    assert_sim_refuses(
+    assert_refuses(
+        "sim",
         MIXED,
         &s,
         &[

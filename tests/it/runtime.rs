@@ -733,7 +733,11 @@ fn up_rejects_bad_input_before_starting_anything() {
         assert!(!out.exists());
     }
     // A set is checked as `shoal sim --set` checks it, the field it wrote named.
-    for (set, want) in [
+    assert_refuses(
+        "up",
+        "configs/chain-5.toml",
+        &s,
+        &[
         (
             "duration_s=200",
             "configs/chain-5.toml with --set duration_s=200: metrics.settle_s: must be less than duration_s",
@@ -743,18 +747,8 @@ fn up_rejects_bad_input_before_starting_anything() {
             "--set vehicle.auv9.speed_mps=2",
         ),
         ("duration_s", "--set duration_s: expected KEY=VALUE"),
-    ] {
-        let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
-            .args(["up", "configs/chain-5.toml", "--set", set, "--out"])
-            .arg(&out)
-            .current_dir(root())
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{set}: {err}");
-        assert!(err.contains(want), "{set}: {err}");
-        assert!(!out.exists(), "{set}");
-    }
+        ],
+    );
     for bin in [env!("CARGO_BIN_EXE_agent"), env!("CARGO_BIN_EXE_gateway")] {
         let o = Command::new(bin)
             .args(["--mission", "configs/chain-5.toml", "--vehicle", "auv9"])
