@@ -330,15 +330,21 @@ pub fn python_with_mcap() -> PathBuf {
 /// What Foxglove's Python reader finds in `run.mcap` of run folder `dir`: per topic, its
 /// schema name and encoding, its message encoding, its message count, the sum of
 /// `e_m` and of `n_m` over its messages (nav topics), and whether every message is
-/// JSON; and whether the file has its summary section (a complete file).
+/// JSON; whether the file has its summary section (a complete file), and whether every
+/// chunk with messages has its message indexes (Foxglove's indexed reader finds a chunk's messages of
+/// a topic through them). Chunk CRCs are checked as the file is read.
 pub fn read_mcap(dir: &Path) -> serde_json::Value {
     const SCRIPT: &str = r#"
 import json, sys
 from mcap.reader import make_reader
 topics = {}
 with open(sys.argv[1], "rb") as f:
-    r = make_reader(f)
-    complete = r.get_summary() is not None
+    r = make_reader(f, validate_crcs=True)
+    summary = r.get_summary()
+    complete = summary is not None
+    # The first chunk holds the schemas and channels only (no message, times 0).
+    indexed = complete and any(c.message_index_offsets for c in summary.chunk_indexes) and all(
+        c.message_index_offsets or c.message_end_time == 0 for c in summary.chunk_indexes)
     for schema, channel, message in r.iter_messages(log_time_order=False):
         t = topics.setdefault(channel.topic, {
             "schema": schema.name if schema else None,
@@ -365,7 +371,7 @@ with open(sys.argv[1], "rb") as f:
         for e in m.get("entities", []):
             t["entities"] += 1
             t["lines"] += sum(len(l["points"]) == 2 for l in e.get("lines", []))
-print(json.dumps({"complete": complete, "topics": topics}))
+print(json.dumps({"complete": complete, "indexed": indexed, "topics": topics}))
 "#;
     let o = Command::new(python_with_mcap())
         .args(["-c", SCRIPT])
@@ -393,6 +399,12 @@ print(json.dumps({"complete": complete, "topics": topics}))
 pub fn assert_mcap_matches_run(dir: &Path, has_origin: bool, all_setpoints: bool) {
     let r = read_mcap(dir);
     assert_eq!(r["complete"], true, "{}: no summary section", dir.display());
+    assert_eq!(
+        r["indexed"],
+        true,
+        "{}: a chunk without message indexes",
+        dir.display()
+    );
     let topics = r["topics"].as_object().unwrap();
     let topic = |name: &str| {
         topics
