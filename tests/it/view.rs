@@ -388,19 +388,29 @@ fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
     let browser = chromium();
     let s = Scratch::new("view-live");
     let port = free_port();
+    // chain-5 with shoal's methods in the paper's world (every vehicle knows where it
+    // is and flies its model), to 700 s: the first lane, the turn south, and the chain
+    // settled on its second lane when the picture is taken. In shoal sim every follower
+    // is within 6.4 m of its slot throughout on seeds 1-12, within 0.03 m at the end.
+    // The paper's own chain-5 is no test of the page: its dead-reckoning followers can
+    // overrun a leader that waits at the turn (seeds 4 and 7 of it in shoal sim have
+    // auv5 93-112 m off its slot after the turn, and a real-time run that started with
+    // a stall did the same).
     let up = up_with(
-        "configs/chain-5.toml",
+        "configs/beyond-paper/chain-5.toml",
         &s.path("up"),
         port,
         "20",
-        // To 700 s: the first lane, the turn south, and the chain settled on its
-        // second lane (within 0.1 m in shoal sim from 600 s) when the picture is taken.
         &[
             "--view",
             "--view-http",
             "127.0.0.1:0",
             "--set",
             "duration_s=700",
+            "--set",
+            "navigation.kind=perfect",
+            "--set",
+            "sim.model_mismatch=0",
         ],
     );
     let url = wait_url(
@@ -451,7 +461,7 @@ fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
             }
         }
     });
-    assert_eq!(hello["mission"], "chain-5");
+    assert_eq!(hello["mission"], "beyond-chain-5");
     assert!(nav["e"].is_number(), "{nav}");
     assert_eq!(outside.stop().code(), Some(130));
     let devtools = free_port();
@@ -555,7 +565,7 @@ fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
     drop(chrome);
     // What the page says it shows: the mission, its five vehicles in the table, and
     // every one moved on in those four wall seconds (80 mission seconds at warp 20).
-    assert_eq!(second["mission"], "chain-5", "{second}");
+    assert_eq!(second["mission"], "beyond-chain-5", "{second}");
     assert_eq!(second["rows"], 5, "{second}");
     assert!(second["connected"].as_bool().unwrap(), "{second}");
     assert!(
@@ -587,12 +597,20 @@ fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
             v["speed"].as_f64() > Some(1.0),
             "{id} is not under way: {v}"
         );
-        // How far off it is, the page computes; holding the slot is not asserted here:
-        // in real time two .ci/run runs of three had auv4 47 m and 138 m off it after the turn
-        // (shoal sim: 0.03 m), which is an open question, not the page's.
+        // And holding it: the page's distance from the vehicle to that slot (shoal sim:
+        // under 0.1 m from 600 s). The page draws the newest navigation and the newest
+        // report, each sent at most ten times a wall second (every 2 mission seconds at
+        // warp 20), so they may be of different times, and the slot moves on at the
+        // formation's 1.5 m/s in between.
+        let (off, t, slot_t) = (
+            v["slot_off_m"].as_f64().unwrap(),
+            v["t"].as_f64().unwrap(),
+            v["slot_t"].as_f64().unwrap(),
+        );
+        let allowed = 1.0 + 1.6 * (t - slot_t).abs();
         assert!(
-            v["slot_off_m"].as_f64().is_some_and(f64::is_finite),
-            "{id}: no distance to its slot: {v}"
+            off < allowed,
+            "{id} is {off} m off its slot (allowed {allowed} m): {v}"
         );
     }
     assert!(
