@@ -521,6 +521,9 @@ impl Agent {
         let dt = self.last_step_s.map_or(0.0, |t| (now - t).clamp(0.0, 1.0));
         self.last_step_s = Some(now);
         let me = self.index as usize;
+        // A leader's bearing to its waypoint, when it steers by it (its frame, too, for
+        // the `paper` frame: taken once).
+        let mut to_waypoint = None;
         let (heading, speed, formation, lost, mode) = match &mut self.kind {
             Kind::Leader {
                 tracker,
@@ -544,7 +547,11 @@ impl Agent {
                         let u = *speed_mps * p.speed_factor(ps);
                         (current.crab_heading(c, u), u)
                     }
-                    _ => (tracker.course(nav.pos), *speed_mps),
+                    _ => {
+                        let c = tracker.course(nav.pos);
+                        to_waypoint = Some(c);
+                        (c, *speed_mps)
+                    }
                 };
                 (h, u, None, false, SetpointMode::Track)
             }
@@ -695,7 +702,12 @@ impl Agent {
         };
         // A leader's frame from where it now is along its plan.
         if self.is_leader() {
-            self.frame_angle = self.leader_frame(nav.pos, nav.heading);
+            let by_waypoint = matches!(&self.kind, Kind::Leader { frame, path, .. }
+                if *frame != Frame::Heading && !(*frame == Frame::Path && path.is_some()));
+            self.frame_angle = match to_waypoint {
+                Some(c) if by_waypoint => c,
+                _ => self.leader_frame(nav.pos, nav.heading),
+            };
         }
         // A vehicle whose own navigation has gone stale is stopped: nothing it would
         // steer by can be trusted.

@@ -31,7 +31,9 @@ const CURRENT_TAU_S: f64 = 30.0;
 /// filtered.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CurrentEstimate {
-    last: Option<Nav>,
+    /// The last navigation, with the sine and cosine of its heading (each is taken
+    /// once: the next update needs them again).
+    last: Option<(Nav, (f64, f64))>,
     /// (m/s east, m/s north).
     pub c: (f64, f64),
 }
@@ -47,11 +49,11 @@ impl Default for CurrentEstimate {
 
 impl CurrentEstimate {
     pub fn update(&mut self, nav: &Nav) {
-        if let Some(l) = self.last {
+        let mut sc1 = None;
+        if let Some((l, (s0, c0))) = self.last {
             let dt = nav.t_s - l.t_s;
             if dt > 1e-6 && dt < 5.0 {
-                let (s0, c0) = l.heading.sin_cos();
-                let (s1, c1) = nav.heading.sin_cos();
+                let (s1, c1) = *sc1.get_or_insert_with(|| nav.heading.sin_cos());
                 let u = 0.5 * (l.speed_mps + nav.speed_mps);
                 let w = (0.5 * u * (s0 + s1), 0.5 * u * (c0 + c1));
                 let g = ((nav.pos.e - l.pos.e) / dt, (nav.pos.n - l.pos.n) / dt);
@@ -60,8 +62,8 @@ impl CurrentEstimate {
                 self.c.1 += a * (g.1 - w.1 - self.c.1);
             }
         }
-        if self.last.is_none_or(|l| nav.t_s > l.t_s) {
-            self.last = Some(*nav);
+        if self.last.is_none_or(|(l, _)| nav.t_s > l.t_s) {
+            self.last = Some((*nav, sc1.unwrap_or_else(|| nav.heading.sin_cos())));
         }
     }
 

@@ -83,8 +83,6 @@ pub struct Recorder {
     slots: VecDeque<Slot>,
     base: usize,
     rows: Rows,
-    /// The row [`Recorder::drain_complete`] hands on (kept: it runs every tick).
-    row: Vec<Sample>,
     events: Vec<LinkEvent>,
     /// How many of `events` [`Recorder::new_events`] has handed on.
     events_taken: usize,
@@ -93,6 +91,9 @@ pub struct Recorder {
     complete: usize,
     /// A truth came (`shoal/<id>/truth`).
     truth: bool,
+    /// A sample came since `complete` was last brought up to date: it is, once asked
+    /// for ([`Recorder::complete_ticks`], a drain), not at every message.
+    pending: bool,
 }
 
 impl Recorder {
@@ -112,12 +113,12 @@ impl Recorder {
             slots: VecDeque::new(),
             base: 0,
             rows: Rows::new(m),
-            row: Vec::with_capacity(n),
             events: Vec::new(),
             events_taken: 0,
             latest_t: f64::NEG_INFINITY,
             complete: 0,
             truth: false,
+            pending: false,
         }
     }
 
@@ -163,7 +164,7 @@ impl Recorder {
             slot.has_nav = true;
             self.latest_t = self.latest_t.max(msg.t_s);
         }
-        self.advance();
+        self.pending = true;
     }
 
     /// Vehicle `i`'s true navigation (`shoal/<id>/truth`, the simulated world's): where
@@ -197,7 +198,7 @@ impl Recorder {
                 slot.s.setpoint = Some(*msg);
             }
         }
-        self.advance();
+        self.pending = true;
     }
 
     /// Vehicle `i`'s gateway status (the first for its tick).
@@ -207,7 +208,7 @@ impl Recorder {
                 slot.s.link = Some(msg.into());
             }
         }
-        self.advance();
+        self.pending = true;
     }
 
     /// Follower `i`'s formation report.
@@ -236,7 +237,7 @@ impl Recorder {
             s.believed_error = r.error;
             slot.reported = true;
         }
-        self.advance();
+        self.pending = true;
     }
 
     /// Frame events (any order: the log is sorted canonically at the end).
@@ -245,6 +246,7 @@ impl Recorder {
     }
 
     fn advance(&mut self) {
+        self.pending = false;
         while self.complete < self.ticks {
             let from = (self.complete - self.base) * self.n;
             if from + self.n > self.slots.len() {
@@ -269,7 +271,10 @@ impl Recorder {
     /// How many ticks, from the start, have every sample: every vehicle's navigation and
     /// setpoint, every follower's report, and once a mission second every gateway's
     /// status (what `--lockstep` waits for).
-    pub fn complete_ticks(&self) -> usize {
+    pub fn complete_ticks(&mut self) -> usize {
+        if self.pending {
+            self.advance();
+        }
         self.complete
     }
 
@@ -297,6 +302,9 @@ impl Recorder {
         fill: bool,
         mut f: impl FnMut(&[Sample]),
     ) {
+        if self.pending {
+            self.advance();
+        }
         let n = self.n;
         let upto = if fill {
             self.complete.max(before.min(self.ticks))
@@ -307,13 +315,11 @@ impl Recorder {
             self.slots.resize((upto - self.base) * n, EMPTY);
         }
         while self.base < upto {
-            self.row.clear();
-            for i in 0..n {
-                let slot = self.slots.pop_front().expect("a row");
-                let s = self.rows.sample(m, self.base, i, &slot, fill);
-                self.row.push(s);
+            for (i, slot) in self.slots.range(..n).enumerate() {
+                self.rows.update(m, self.base, i, slot, fill);
             }
-            f(&self.row);
+            self.slots.drain(..n);
+            f(&self.rows.prev);
             self.base += 1;
         }
         if self.complete < self.base {
@@ -347,7 +353,7 @@ impl Recorder {
         self.slots.resize((self.ticks - self.base) * n, EMPTY);
         for (j, slot) in self.slots.iter().enumerate() {
             let (k, i) = (self.base + j / n, j % n);
-            log.samples.push(self.rows.sample(m, k, i, slot, fill));
+            log.samples.push(*self.rows.update(m, k, i, slot, fill));
         }
         let missing = self.rows.missing;
         log.events = self.events;
@@ -387,16 +393,18 @@ impl Rows {
         }
     }
 
-    /// Vehicle `i`'s sample at tick `k` from its slot (see [`Recorder::into_log`]).
-    fn sample(&mut self, m: &Mission, k: usize, i: usize, slot: &Slot, fill: bool) -> Sample {
+    /// Vehicle `i`'s sample at tick `k` from its slot (see [`Recorder::into_log`]),
+    /// made in place of its previous one (which it repeats for a tick without
+    /// navigation): `prev` is then the tick's row.
+    fn update(&mut self, m: &Mission, k: usize, i: usize, slot: &Slot, fill: bool) -> &Sample {
         let t = m.tick_time(k as u64);
-        let prev = self.prev[i];
-        let mut s = if slot.has_nav {
-            slot.s
+        let s = &mut self.prev[i];
+        let (prev_lost, prev_stale, prev_rejected) = (s.lost, s.nav_stale, s.rejected_states);
+        if slot.has_nav {
+            *s = slot.s;
         } else {
             self.missing += 1;
-            prev
-        };
+        }
         // A belief only beside a truth: without one (a real trial, or a truth that
         // never came) the position is the navigation itself, and no error can be told.
         if !slot.has_truth {
@@ -406,13 +414,13 @@ impl Rows {
         s.setpoint = slot.s.setpoint;
         s.link = slot.s.link;
         let reported = slot.reported;
-        s.lost = slot.s.lost || (fill && !reported && prev.lost);
-        s.nav_stale = slot.s.nav_stale || (fill && !reported && prev.nav_stale);
+        s.lost = slot.s.lost || (fill && !reported && prev_lost);
+        s.nav_stale = slot.s.nav_stale || (fill && !reported && prev_stale);
         // A running count: a tick without a report keeps the last one.
         s.rejected_states = if reported {
             slot.s.rejected_states
         } else {
-            prev.rejected_states
+            prev_rejected
         };
         s.believed_error = if reported {
             slot.s.believed_error
@@ -427,7 +435,6 @@ impl Rows {
         } else {
             None
         };
-        self.prev[i] = s;
         s
     }
 }
