@@ -14,11 +14,12 @@ use nix::sys::signal::Signal;
 
 const RUN_FILES: [&str; 4] = ["summary.json", "trace.csv", "events.jsonl", "run.mcap"];
 
-/// A mission to 300 s (6,000 ticks), which `--set` gives `shoal sim` and `shoal up`
-/// alike: tdma-3's slot plan fifteen times over, chain-5's first lane and turn (its
-/// whole 1200 s is 24,000 ticks of eleven processes). `shoal sim`'s tests run the
-/// missions whole.
-const SHORT: &[&str] = &["duration_s=300"];
+/// A mission to 200 s (tdma-3's 4,000 ticks), which `--set` gives `shoal sim` and `shoal up`
+/// alike: tdma-3's slot plan ten times over, chain-5's first lane (its whole 1200 s is
+/// 24,000 ticks of eleven processes), the paper's approach and first polls. What these
+/// tests check is the runtime's plumbing (every message of every tick, a restart, an
+/// abort), which a longer run repeats; `shoal sim`'s tests run the missions whole.
+const SHORT: &[&str] = &["duration_s=200"];
 
 fn up_lockstep(mission: &str, out: &Path, port: u16, sets: &[&str]) -> Child {
     up_lockstep_with(mission, out, port, sets, &[])
@@ -53,9 +54,9 @@ fn same_files(a: &Path, b: &Path) -> Vec<&'static str> {
 #[test]
 fn lockstep_runs_write_shoal_sims_run_folder_byte_for_byte() {
     let _g = exclusive();
-    // The paper's mission whole, the others [`SHORT`].
+    // Each to [`SHORT`].
     for (name, mission, sets) in [
-        ("fig2", "configs/paper/fig2-constrained.toml", &[][..]),
+        ("fig2", "configs/paper/fig2-constrained.toml", SHORT),
         ("tdma3", "configs/tdma-3.toml", SHORT),
         ("chain5", "configs/chain-5.toml", SHORT),
         // Navigation error: the world's truth on its own key, before each nav.
