@@ -294,8 +294,9 @@ pub struct MissionEstimator {
     d: f64,
     /// The time of the newest state fused.
     pub last_fix_s: Option<f64>,
-    /// The path at the progress last asked for.
-    here: Cell<Option<PathAt>>,
+    /// The path at the progress last asked for, and at the two either side of it that
+    /// a slot's velocity takes (every slot asked for at a step shares them).
+    here: Cell<[Option<PathAt>; 3]>,
 }
 
 /// The path at progress `s` under current `c`, as the slots need it: the sine and
@@ -330,7 +331,7 @@ impl MissionEstimator {
             t: 0.0,
             d: 0.0,
             last_fix_s: None,
-            here: Cell::new(None),
+            here: Cell::new([None; 3]),
         }
     }
 
@@ -358,11 +359,18 @@ impl MissionEstimator {
     /// What a slot needs of the path at `s` (see [`PathAt`]), kept for the progress
     /// of the step: every slot asked for at it shares one.
     fn path_at(&self, s: f64, current: &CurrentEstimate) -> PathAt {
-        if let Some(pa) = self.here.get().filter(|pa| pa.s == s && pa.c == current.c) {
+        self.path_at_kept(0, s, current)
+    }
+
+    /// [`MissionEstimator::path_at`], kept in place `k` of three.
+    fn path_at_kept(&self, k: usize, s: f64, current: &CurrentEstimate) -> PathAt {
+        let mut here = self.here.get();
+        if let Some(pa) = here[k].filter(|pa| pa.s == s && pa.c == current.c) {
             return pa;
         }
         let pa = self.path_at_once(s, current);
-        self.here.set(Some(pa));
+        here[k] = Some(pa);
+        self.here.set(here);
         pa
     }
 
@@ -503,8 +511,16 @@ impl MissionEstimator {
         let rate = (self.nominal_rate(s, current) + self.x[1]).max(0.0);
         let h = 0.5;
         let (a, b) = (
-            self.slot_pos_at(j, s - h, current),
-            self.slot_pos_at(j, s + h, current),
+            self.slot_pos(
+                &self.shape.at(j, s - h),
+                &self.path_at_kept(1, s - h, current),
+                current,
+            ),
+            self.slot_pos(
+                &self.shape.at(j, s + h),
+                &self.path_at_kept(2, s + h, current),
+                current,
+            ),
         );
         let ds = if s - h < 0.0 { s + h } else { 2.0 * h };
         let (pos, frame_angle) = self.slot_at(j, s, current);

@@ -224,10 +224,12 @@ impl World {
             v.frontseat(t);
         }
         let dt = self.dt;
+        // Fixed for the run: asked once a control period, not at every vehicle's step.
+        let uniform = self.sim.uniform_current();
         for _ in 0..self.steps {
             for (v, nv) in self.vehicles.iter_mut().zip(self.navigation.iter_mut()) {
                 let before = v.pos();
-                let current = if self.sim.uniform_current() {
+                let current = if uniform {
                     self.sim.current
                 } else {
                     self.sim.current_at(before)
