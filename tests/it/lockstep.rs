@@ -14,12 +14,14 @@ use nix::sys::signal::Signal;
 
 const RUN_FILES: [&str; 4] = ["summary.json", "trace.csv", "events.jsonl", "run.mcap"];
 
-/// A mission to 200 s (tdma-3's 4,000 ticks), which `--set` gives `shoal sim` and `shoal up`
-/// alike: tdma-3's slot plan ten times over, chain-5's first lane (its whole 1200 s is
-/// 24,000 ticks of eleven processes), the paper's approach and first polls. What these
-/// tests check is the runtime's plumbing (every message of every tick, a restart, an
-/// abort), which a longer run repeats; `shoal sim`'s tests run the missions whole.
-const SHORT: &[&str] = &["duration_s=200"];
+/// A mission to 250 s (2,500 ticks), which `--set` gives `shoal sim` and `shoal up`
+/// alike: tdma-3's slot plan twelve times over (and its status tick 2310, which the
+/// race drill below kills at), chain-5's first lane and 50 s after its `settle_s` (its
+/// whole 1200 s is 12,000 ticks of eleven processes), the paper's approach and first
+/// polls. What these tests check is the runtime's plumbing (every message of every
+/// tick, a restart, an abort), which a longer run repeats; `shoal sim`'s tests run the
+/// missions whole.
+const SHORT: &[&str] = &["duration_s=250"];
 
 fn up_lockstep(mission: &str, out: &Path, port: u16, sets: &[&str]) -> Child {
     up_lockstep_with(mission, out, port, sets, &[])
