@@ -8,8 +8,9 @@ use std::sync::{Mutex, RwLock, RwLockReadGuard, RwLockWriteGuard};
 use std::time::{Duration, Instant};
 
 /// Which tests may run together in the one test crate: a test that starts a whole system
-/// (processes on the mission clock, a browser, namespaces) runs alone, [`exclusive`];
-/// every other test takes [`shared`], so the simulations and sweeps that run beside
+/// on the mission clock (real-time processes, a browser, namespaces) runs alone,
+/// [`exclusive`]; every other test takes [`shared`], so the simulations, sweeps and
+/// `--lockstep` runs (which wait for their inputs, never for the clock) that run beside
 /// each other never load the two cores under a real-time run.
 static SERIAL: RwLock<()> = RwLock::new(());
 

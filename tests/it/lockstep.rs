@@ -1,7 +1,9 @@
 //! `shoal up --lockstep` from outside: real processes over a real Zenoh router, each
 //! tick run once its inputs are in, must write `shoal sim`'s run folder byte for byte;
 //! and a gateway killed mid-run is restarted, rejoins the barrier, and the run
-//! completes. Loopback only, a fresh port per run, one run at a time.
+//! completes. Loopback only, a fresh port per run. A lockstep run keeps no wall clock
+//! (each tick waits for its inputs however long they take), so these tests run beside
+//! the simulations ([`shared`]), never beside a real-time run.
 
 use std::fs;
 use std::fs::File;
@@ -55,7 +57,7 @@ fn same_files(a: &Path, b: &Path) -> Vec<&'static str> {
 
 #[test]
 fn lockstep_runs_write_shoal_sims_run_folder_byte_for_byte() {
-    let _g = exclusive();
+    let _g = shared();
     // Each to [`SHORT`].
     for (name, mission, sets) in [
         ("fig2", "configs/paper/fig2-constrained.toml", SHORT),
@@ -91,7 +93,7 @@ fn lockstep_runs_write_shoal_sims_run_folder_byte_for_byte() {
 
 #[test]
 fn a_gateway_killed_under_lockstep_is_restarted_and_the_run_completes() {
-    let _g = exclusive();
+    let _g = shared();
     let s = Scratch::new("lockstep-kill");
     let mission = "configs/tdma-3.toml";
     // To 400 s: the kill below, 8 s in, lands about half way (6,000 of 8,000 ticks).
@@ -131,7 +133,7 @@ fn a_gateway_killed_under_lockstep_is_restarted_and_the_run_completes() {
 
 #[test]
 fn a_scheduled_abort_under_lockstep_writes_shoal_sims_run_folder_byte_for_byte() {
-    let _g = exclusive();
+    let _g = shared();
     let s = Scratch::new("lockstep-abort");
     // The scenario to 400 s: the abort at 300 s and 100 s of holding (the whole 1200 s
     // is `shoal sim`'s test, tests/safety.rs).
@@ -176,7 +178,7 @@ fn a_scheduled_abort_under_lockstep_writes_shoal_sims_run_folder_byte_for_byte()
 /// two ticks later ("no tick completed", stuck at 231.0 s).
 #[test]
 fn a_gateway_dead_right_after_releasing_a_status_tick_rejoins_without_stalling_the_run() {
-    let _g = exclusive();
+    let _g = shared();
     let s = Scratch::new("lockstep-race");
     let mission = "configs/tdma-3.toml";
     sim_set(mission, &s.path("sim"), SHORT);
@@ -268,7 +270,7 @@ impl Drop for Load {
 /// `received` and its status once left the recorder waiting for that status forever.
 #[test]
 fn restart_stress_every_agent_and_gateway_killed_at_random_ticks_under_load_every_run_completes() {
-    let _g = exclusive();
+    let _g = shared();
     let var = |name: &str, default: u64| {
         std::env::var(name)
             .ok()
