@@ -601,13 +601,16 @@ fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
         // under 0.1 m from 600 s). The page draws the newest navigation and the newest
         // report, each sent at most ten times a wall second (every 2 mission seconds at
         // warp 20), so they may be of different times, and the slot moves on at the
-        // formation's 1.5 m/s in between.
+        // formation's 1.5 m/s in between. This is a debug build in real time beside a
+        // browser on two cores: its followers were 0.4-2.1 m off in four runs (late
+        // messages move them a little), where one that lost its slot was 47-138 m off.
+        // 3 m tells the two apart.
         let (off, t, slot_t) = (
             v["slot_off_m"].as_f64().unwrap(),
             v["t"].as_f64().unwrap(),
             v["slot_t"].as_f64().unwrap(),
         );
-        let allowed = 1.0 + 1.6 * (t - slot_t).abs();
+        let allowed = 3.0 + 1.6 * (t - slot_t).abs();
         assert!(
             off < allowed,
             "{id} is {off} m off its slot (allowed {allowed} m): {v}"
