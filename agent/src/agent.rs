@@ -251,14 +251,15 @@ impl Agent {
             aborted: None,
             preds: Vec::new(),
         };
-        a.frame_angle = a.leader_frame(v.start.pos, v.start.heading);
+        a.frame_angle = a.leader_frame(v.start.pos, v.start.heading, None);
         a
     }
 
     /// A leader's frame at `pos` heading `heading`: the bearing to its current waypoint
     /// (`paper`), its heading, or its planned path's tangent at its progress (`path`)
-    /// (the last frame, for a follower).
-    fn leader_frame(&self, pos: Point, heading: f64) -> f64 {
+    /// (the last frame, for a follower). `taken` is the bearing to the waypoint when the
+    /// caller has already taken it at `pos` (so it is taken once a step).
+    fn leader_frame(&self, pos: Point, heading: f64, taken: Option<f64>) -> f64 {
         match &self.kind {
             Kind::Leader {
                 frame: Frame::Path,
@@ -269,7 +270,7 @@ impl Agent {
                 frame: Frame::Heading,
                 ..
             } => heading,
-            Kind::Leader { tracker, .. } => tracker.course(pos),
+            Kind::Leader { tracker, .. } => taken.unwrap_or_else(|| tracker.course(pos)),
             Kind::Follower { .. } => self.frame_angle,
         }
     }
@@ -301,7 +302,7 @@ impl Agent {
             }
             _ => {}
         }
-        a.frame_angle = a.leader_frame(nav.pos, nav.heading);
+        a.frame_angle = a.leader_frame(nav.pos, nav.heading, None);
         a
     }
 
@@ -400,7 +401,7 @@ impl Agent {
                 .project(nav.pos, 0.5 * (from + to), 0.5 * (to - from) + 50.0)
                 .0;
         }
-        a.frame_angle = a.leader_frame(nav.pos, nav.heading);
+        a.frame_angle = a.leader_frame(nav.pos, nav.heading, None);
         Ok(a)
     }
 
@@ -702,12 +703,7 @@ impl Agent {
         };
         // A leader's frame from where it now is along its plan.
         if self.is_leader() {
-            let by_waypoint = matches!(&self.kind, Kind::Leader { frame, path, .. }
-                if *frame != Frame::Heading && !(*frame == Frame::Path && path.is_some()));
-            self.frame_angle = match to_waypoint {
-                Some(c) if by_waypoint => c,
-                _ => self.leader_frame(nav.pos, nav.heading),
-            };
+            self.frame_angle = self.leader_frame(nav.pos, nav.heading, to_waypoint);
         }
         // A vehicle whose own navigation has gone stale is stopped: nothing it would
         // steer by can be trusted.

@@ -415,6 +415,13 @@ impl MissionEstimator {
         self.slot_pos(&self.shape.at(j, s), &pa, current)
     }
 
+    /// [`MissionEstimator::slot_pos_at`] with the path kept in place `k` (see
+    /// [`MissionEstimator::path_at_kept`]): for the progress either side of the step's.
+    fn slot_pos_kept(&self, k: usize, j: usize, s: f64, current: &CurrentEstimate) -> Point {
+        let pa = self.path_at_kept(k, s, current);
+        self.slot_pos(&self.shape.at(j, s), &pa, current)
+    }
+
     fn slot_pos(&self, q: &[f64; 8], pa: &PathAt, current: &CurrentEstimate) -> Point {
         let u = pa.u.max(1e-3);
         let (ce, cn) = (current.c.0 / u, current.c.1 / u);
@@ -511,16 +518,8 @@ impl MissionEstimator {
         let rate = (self.nominal_rate(s, current) + self.x[1]).max(0.0);
         let h = 0.5;
         let (a, b) = (
-            self.slot_pos(
-                &self.shape.at(j, s - h),
-                &self.path_at_kept(1, s - h, current),
-                current,
-            ),
-            self.slot_pos(
-                &self.shape.at(j, s + h),
-                &self.path_at_kept(2, s + h, current),
-                current,
-            ),
+            self.slot_pos_kept(1, j, s - h, current),
+            self.slot_pos_kept(2, j, s + h, current),
         );
         let ds = if s - h < 0.0 { s + h } else { 2.0 * h };
         let (pos, frame_angle) = self.slot_at(j, s, current);

@@ -87,13 +87,12 @@ pub struct Recorder {
     /// How many of `events` [`Recorder::new_events`] has handed on.
     events_taken: usize,
     latest_t: f64,
-    /// Ticks `0..complete` have every vehicle's nav and every follower's report.
+    /// Ticks `0..complete` have every vehicle's nav and every follower's report. It is
+    /// brought up to date when asked for ([`Recorder::complete_ticks`], a drain), not at
+    /// every message.
     complete: usize,
     /// A truth came (`shoal/<id>/truth`).
     truth: bool,
-    /// A sample came since `complete` was last brought up to date: it is, once asked
-    /// for ([`Recorder::complete_ticks`], a drain), not at every message.
-    pending: bool,
 }
 
 impl Recorder {
@@ -118,7 +117,6 @@ impl Recorder {
             latest_t: f64::NEG_INFINITY,
             complete: 0,
             truth: false,
-            pending: false,
         }
     }
 
@@ -164,7 +162,6 @@ impl Recorder {
             slot.has_nav = true;
             self.latest_t = self.latest_t.max(msg.t_s);
         }
-        self.pending = true;
     }
 
     /// Vehicle `i`'s true navigation (`shoal/<id>/truth`, the simulated world's): where
@@ -198,7 +195,6 @@ impl Recorder {
                 slot.s.setpoint = Some(*msg);
             }
         }
-        self.pending = true;
     }
 
     /// Vehicle `i`'s gateway status (the first for its tick).
@@ -208,7 +204,6 @@ impl Recorder {
                 slot.s.link = Some(msg.into());
             }
         }
-        self.pending = true;
     }
 
     /// Follower `i`'s formation report.
@@ -237,7 +232,6 @@ impl Recorder {
             s.believed_error = r.error;
             slot.reported = true;
         }
-        self.pending = true;
     }
 
     /// Frame events (any order: the log is sorted canonically at the end).
@@ -246,7 +240,6 @@ impl Recorder {
     }
 
     fn advance(&mut self) {
-        self.pending = false;
         while self.complete < self.ticks {
             let from = (self.complete - self.base) * self.n;
             if from + self.n > self.slots.len() {
@@ -272,9 +265,7 @@ impl Recorder {
     /// setpoint, every follower's report, and once a mission second every gateway's
     /// status (what `--lockstep` waits for).
     pub fn complete_ticks(&mut self) -> usize {
-        if self.pending {
-            self.advance();
-        }
+        self.advance();
         self.complete
     }
 
@@ -302,9 +293,7 @@ impl Recorder {
         fill: bool,
         mut f: impl FnMut(&[Sample]),
     ) {
-        if self.pending {
-            self.advance();
-        }
+        self.advance();
         let n = self.n;
         let upto = if fill {
             self.complete.max(before.min(self.ticks))

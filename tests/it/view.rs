@@ -391,7 +391,8 @@ fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
     // chain-5 with shoal's methods in the paper's world (every vehicle knows where it
     // is and flies its model), to 700 s: the first lane, the turn south, and the chain
     // settled on its second lane when the picture is taken. In shoal sim every follower
-    // is within 6.4 m of its slot throughout on seeds 1-12, within 0.03 m at the end.
+    // is within 6.4 m of its slot from settle_s (200 s) on seeds 1-12 (6.31-6.34 m at
+    // most), within 0.07 m at the end.
     // The paper's own chain-5 is no test of the page: its dead-reckoning followers can
     // overrun a leader that waits at the turn (seeds 4 and 7 of it in shoal sim have
     // auv5 93-112 m off its slot after the turn, and a real-time run that started with
@@ -602,8 +603,9 @@ fn shoal_up_view_shows_a_chain_of_five_live_in_headless_chromium() {
         // report, each sent at most ten times a wall second (every 2 mission seconds at
         // warp 20), so they may be of different times, and the slot moves on at the
         // formation's 1.5 m/s in between. This is a debug build in real time beside a
-        // browser on two cores: its followers were 0.4-2.1 m off in four runs (late
-        // messages move them a little), where one that lost its slot was 47-138 m off.
+        // browser on two cores: its followers were 0.4-2.0 m off in three runs by hand
+        // and 2.1 m in a fresh-clone CI run (late messages move them a little), where
+        // one that lost its slot was 47-138 m off.
         // 3 m tells the two apart.
         let (off, t, slot_t) = (
             v["slot_off_m"].as_f64().unwrap(),
