@@ -425,7 +425,7 @@ impl Separation {
             )
         } else {
             let uncertainty = if self.own_sd_m > 0.0 || s.sd_m > 0.0 {
-                SD_95_1D * self.own_sd_m.hypot(s.sd_m)
+                SD_95_1D * (self.own_sd_m * self.own_sd_m + s.sd_m * s.sd_m).sqrt()
             } else {
                 0.0
             };

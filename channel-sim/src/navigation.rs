@@ -12,18 +12,25 @@
 //! - `gps`: a fix every `gps_period_s`, the truth off by a 2-D first-order Gauss-Markov
 //!   error; dead reckoning by compass between fixes.
 //!
-//! Every kind but `perfect` starts from a fix off by `start_fix_sd_m`. The stated
+//! Every kind but `perfect` starts from a fix off by `start_fix_sd_m`, and samples its
+//! sensors once a control period (a navigation system's 10 Hz): the compass, and the
+//! displacement the vehicle made through the water (over ground, with a DVL) since the
+//! last sample, turned by the compass's error and scaled by the log's. The stated
 //! uncertainty is one axis's standard deviation: the fix's, growing with the distance
-//! run since (by the spread of the heading and speed errors) and, for `compass` and for
-//! `gps` between fixes, with the time since (by `current_sd_mps`, the current it cannot
-//! see); a GPS fix resets it.
+//! run since and, for `compass` and for `gps` between fixes, with the time since (by
+//! `current_sd_mps`, the current it cannot see); a GPS fix resets it. The distance's
+//! share is the circle that holds 95 % of the error ellipse the heading spread (across
+//! the track) and the scale spread (along it) make ([`radius_95`]), stated as one axis:
+//! a DVL's error lies almost all across its track.
 //! Each vehicle's draws come from its own streams of the mission seed
 //! (`core::seed::link_stream`, keyed by its id), so runs reproduce exactly.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 use shoal_core::geometry::wrap_2pi;
 use shoal_core::mission::{NavKind, NavigationConfig};
+use shoal_core::record::RADIUS_95_SD;
 use shoal_core::seed::link_stream;
 use shoal_core::state::Nav;
 use shoal_core::Point;
@@ -70,16 +77,50 @@ pub struct Navigation {
     t_s: f64,
 }
 
-/// A standard normal draw (Box-Muller on two uniforms in (0, 1]).
+/// A standard normal draw (the ziggurat: one 64-bit draw and no logarithm or cosine
+/// but in its rare tail, where Box-Muller took both every time).
 fn normal(rng: &mut ChaCha8Rng) -> f64 {
-    let u1: f64 = 1.0 - rng.random::<f64>();
-    let u2: f64 = rng.random::<f64>();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    rng.sample(StandardNormal)
+}
+
+/// The radius that holds 95 % of a 2-D normal error whose axes have standard
+/// deviations `a` and `b` ([`RADIUS_95_SD`] times `a` when they are equal, 1.96 times
+/// the larger as the other goes to 0). The probability within `r` is the mean over an
+/// angle p of 1 - exp(-r^2 / (2 (a^2 cos^2 p + b^2 sin^2 p))) (the polar integral
+/// with the bearing scaled by the axes, smooth and periodic even for a line, so 32
+/// points give it to 1e-5 of the larger axis); the radius is found by bisection.
+pub fn radius_95(a: f64, b: f64) -> f64 {
+    let (a, b) = (a.abs().max(b.abs()), a.abs().min(b.abs()));
+    if a == 0.0 {
+        return 0.0;
+    }
+    const N: usize = 32;
+    let v: [f64; N] = std::array::from_fn(|k| {
+        let p = (k as f64 + 0.5) * std::f64::consts::TAU / N as f64;
+        (a * p.cos()).powi(2) + (b * p.sin()).powi(2)
+    });
+    let within = |r: f64| {
+        v.iter()
+            .map(|v| 1.0 - (-r * r / (2.0 * v)).exp())
+            .sum::<f64>()
+            / N as f64
+    };
+    let (mut lo, mut hi) = (1.95 * a, RADIUS_95_SD * a);
+    for _ in 0..32 {
+        let mid = 0.5 * (lo + hi);
+        if within(mid) < 0.95 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
 }
 
 impl Navigation {
     /// Vehicle `id`'s navigation, starting at true position `start` with true heading
-    /// `heading` at mission time 0, stepping every `dt` seconds.
+    /// `heading` at mission time 0, sampling its sensors every `dt` seconds (the
+    /// control period: a navigation system's 10 Hz).
     pub fn new(
         cfg: &NavigationConfig,
         seed: u64,
@@ -105,7 +146,9 @@ impl Navigation {
         let drift_sd_rad = cfg.heading_drift_sd_deg.to_radians();
         let gps_decay = (-cfg.gps_period_s / cfg.gps_tau_s).exp();
         // Spread per metre run: the heading's (bias and drift) across the track, the
-        // scale error's along it, as one axis of a circle.
+        // scale error's along it. Stated as one axis of a circle, the circle whose 95 %
+        // radius is that ellipse's (a DVL's error lies almost all across its track: a
+        // circle of the two spreads' mean square would hold only about 88 % of it).
         let heading_sd = cfg.heading_bias_sd_deg.to_radians().hypot(drift_sd_rad);
         let scale_sd = match cfg.kind {
             NavKind::Dvl => cfg.dvl_scale_sd,
@@ -114,7 +157,7 @@ impl Navigation {
         let per_m = if perfect {
             0.0
         } else {
-            ((heading_sd.powi(2) + scale_sd.powi(2)) / 2.0).sqrt()
+            radius_95(heading_sd, scale_sd) / RADIUS_95_SD
         };
         let per_s = match cfg.kind {
             NavKind::Compass | NavKind::Gps => cfg.current_sd_mps,
@@ -155,45 +198,55 @@ impl Navigation {
         self.kind == NavKind::Perfect
     }
 
-    /// One dynamics step of the vehicle, which moved at `speed_mps` through the water on
-    /// true heading `heading` (compass radians) and over ground by `ground` (m/s east,
-    /// north), and is now truly at `truth`: the navigation integrates what it measured.
-    pub fn step(&mut self, heading: f64, speed_mps: f64, ground: (f64, f64), truth: Point) {
+    /// One sample of its sensors, a control period (`dt`) after the last: the vehicle
+    /// moved by `water` through the water and by `ground` over ground (m east, north)
+    /// and now truly heads `heading` (compass radians) at `truth`. The navigation
+    /// integrates what it measured of that motion: the displacement through the water
+    /// (or, with a DVL, over ground) turned by the compass's error now and scaled by
+    /// its log's (or DVL's) error, with the sensors' white noise.
+    pub fn step(&mut self, heading: f64, water: (f64, f64), ground: (f64, f64), truth: Point) {
         self.t_s += self.dt;
         if self.kind == NavKind::Perfect {
             self.pos = truth;
             self.heading = heading;
             return;
         }
+        let dt = self.dt;
         let rng = &mut self.rng;
         self.drift = self.drift * self.drift_decay + self.drift_sd * normal(rng);
         let err = self.bias + self.drift + self.noise_heading * normal(rng);
         self.heading = wrap_2pi(heading + err);
-        let v = match self.kind {
+        // A bearing turned by the compass's error (clockwise by `err`).
+        let (s, c) = err.sin_cos();
+        let turn = |d: (f64, f64)| (d.0 * c + d.1 * s, d.1 * c - d.0 * s);
+        let through = (water.0 * water.0 + water.1 * water.1).sqrt();
+        // What it measured: the displacement, the scale error of the speed it reports,
+        // and the distance.
+        let (d, scale, run) = match self.kind {
             NavKind::Dvl => {
-                // Over ground, turned by the compass's error, scaled, with noise.
-                let (s, c) = err.sin_cos();
                 let k = 1.0 + self.dvl_scale;
-                (
-                    k * (ground.0 * c + ground.1 * s) + self.noise_dvl * normal(rng),
-                    k * (ground.1 * c - ground.0 * s) + self.noise_dvl * normal(rng),
-                )
+                let g = turn(ground);
+                let d = (
+                    k * g.0 + self.noise_dvl * dt * normal(rng),
+                    k * g.1 + self.noise_dvl * dt * normal(rng),
+                );
+                (d, self.dvl_scale, (d.0 * d.0 + d.1 * d.1).sqrt())
             }
             _ => {
-                let u = speed_mps * (1.0 + self.speed_scale) + self.noise_speed * normal(rng);
-                let (s, c) = self.heading.sin_cos();
-                (u * s, u * c)
+                // The log's distance, along the way the vehicle went as the compass
+                // has it (a vehicle that did not move logs nothing).
+                let logged =
+                    through * (1.0 + self.speed_scale) + self.noise_speed * dt * normal(rng);
+                let w = turn(water);
+                let f = if through > 0.0 { logged / through } else { 0.0 };
+                // A turn keeps a length: the distance is the log's.
+                ((w.0 * f, w.1 * f), self.speed_scale, (through * f).abs())
             }
         };
-        self.speed_mps = speed_mps
-            * (1.0
-                + match self.kind {
-                    NavKind::Dvl => self.dvl_scale,
-                    _ => self.speed_scale,
-                });
-        self.pos = Point::new(self.pos.e + v.0 * self.dt, self.pos.n + v.1 * self.dt);
-        self.run_m += v.0.hypot(v.1) * self.dt;
-        self.since_s += self.dt;
+        self.speed_mps = through / dt * (1.0 + scale);
+        self.pos = Point::new(self.pos.e + d.0, self.pos.n + d.1);
+        self.run_m += run;
+        self.since_s += dt;
         if self.kind == NavKind::Gps && self.t_s + 1e-9 >= self.next_fix_s {
             let rng = &mut self.rng;
             self.gps_err = (
@@ -273,5 +326,34 @@ impl Navigation {
             // A pressure sensor: centimetres, far below what matters here.
             depth_m: truth.depth_m,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_95_radius_of_an_ellipse_runs_from_the_1d_to_the_circles() {
+        // A circle: sqrt(-2 ln 0.05) = 2.4477 standard deviations.
+        assert!((radius_95(1.0, 1.0) - 2.4477).abs() < 1e-3);
+        // A line: the 1-D normal's 1.960.
+        assert!((radius_95(1.0, 0.0) - 1.960).abs() < 2e-3);
+        assert!((radius_95(0.0, 3.0) - 3.0 * 1.960).abs() < 6e-3);
+        // In between, and the same whichever axis is the larger; a Monte Carlo of
+        // (0.036, 0.01), a DVL's heading and scale spreads, holds 95 % within it.
+        let r = radius_95(0.036, 0.01);
+        assert_eq!(r, radius_95(0.01, 0.036));
+        assert!(r > 1.96 * 0.036 && r < 2.4477 * 0.036, "{r}");
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let n = 200_000;
+        let inside = (0..n)
+            .filter(|_| {
+                let (x, y) = (0.036 * normal(&mut rng), 0.01 * normal(&mut rng));
+                x.hypot(y) <= r
+            })
+            .count();
+        let f = inside as f64 / n as f64;
+        assert!((f - 0.95).abs() < 0.002, "{f}");
     }
 }

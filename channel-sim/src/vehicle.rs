@@ -136,8 +136,9 @@ impl Vehicle {
         self.cmd_speed = speed_mps.clamp(0.0, self.m.speed_max_mps);
     }
 
-    /// Advances the vehicle by one `dt` in a current of `(east, north)` m/s.
-    pub fn step(&mut self, current: (f64, f64)) {
+    /// Advances the vehicle by one `dt` in a current of `(east, north)` m/s, and returns
+    /// how far it moved through the water (m east, north).
+    pub fn step(&mut self, current: (f64, f64)) -> (f64, f64) {
         let dt = self.dt;
         // Heading PID on the wrapped error, derivative on the measured yaw rate.
         let err = wrap_pi(self.cmd_heading - self.heading);
@@ -158,6 +159,7 @@ impl Vehicle {
         let u = 0.5 * (self.speed + u_next);
         self.speed = u_next;
         let (s, c) = self.heading.sin_cos();
+        let water = (u * s * dt, u * c * dt);
         self.pos = Point::new(
             self.pos.e + (u * s + current.0) * dt,
             self.pos.n + (u * c + current.1) * dt,
@@ -166,6 +168,7 @@ impl Vehicle {
         let z_next = self.cmd_depth + (self.depth - self.cmd_depth) * self.depth_decay;
         let w = self.m.max_vertical_speed_mps * dt;
         self.depth = (self.depth + (z_next - self.depth).clamp(-w, w)).max(0.0);
+        water
     }
 
     pub fn nav(&self, t_s: f64) -> Nav {

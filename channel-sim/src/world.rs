@@ -35,7 +35,6 @@ pub struct World {
     depths: Vec<f64>,
     /// Each vehicle's true navigation at the last [`World::nav`].
     truth: Vec<Nav>,
-    dt: f64,
     steps: u64,
     sim: shoal_core::mission::SimConfig,
     duration_s: f64,
@@ -88,7 +87,7 @@ impl World {
                         &v.id,
                         v.start.pos,
                         v.start.heading,
-                        m.sim.dt_s,
+                        m.sim.control_period_s,
                     )
                 })
                 .collect(),
@@ -96,7 +95,6 @@ impl World {
             positions: m.vehicles.iter().map(|v| v.start.pos).collect(),
             depths: (0..m.vehicles.len()).map(|i| m.depth(i)).collect(),
             truth: Vec::with_capacity(m.vehicles.len()),
-            dt: m.sim.dt_s,
             steps: m.steps_per_control(),
             sim: m.sim.clone(),
             duration_s: m.duration_s,
@@ -223,28 +221,35 @@ impl World {
         for v in self.vehicles.iter_mut() {
             v.frontseat(t);
         }
-        let dt = self.dt;
         // Fixed for the run: asked once a control period, not at every vehicle's step.
         let uniform = self.sim.uniform_current();
-        for _ in 0..self.steps {
-            for (v, nv) in self.vehicles.iter_mut().zip(self.navigation.iter_mut()) {
-                let before = v.pos();
-                let current = if uniform {
-                    self.sim.current
-                } else {
-                    self.sim.current_at(before)
-                };
-                v.step(current);
-                if nv.is_perfect() {
-                    continue;
-                }
-                let after = v.nav(0.0);
-                let ground = ((after.pos.e - before.e) / dt, (after.pos.n - before.n) / dt);
-                // What it made through the water over the step (the mean surge speed
-                // the dynamics moved it by, not the speed at the step's end).
-                let through = (ground.0 - current.0).hypot(ground.1 - current.1);
-                nv.step(after.heading, through, ground, after.pos);
+        // Each vehicle by itself (none moves another): its dynamics over the period,
+        // then its navigation's sample of what it made through the water and over
+        // ground.
+        let sim = &self.sim;
+        let current = |p: Point| {
+            if uniform {
+                sim.current
+            } else {
+                sim.current_at(p)
             }
+        };
+        for (v, nv) in self.vehicles.iter_mut().zip(self.navigation.iter_mut()) {
+            if nv.is_perfect() {
+                for _ in 0..self.steps {
+                    v.step(current(v.pos()));
+                }
+                continue;
+            }
+            let start = v.pos();
+            let mut water = (0.0, 0.0);
+            for _ in 0..self.steps {
+                let w = v.step(current(v.pos()));
+                water = (water.0 + w.0, water.1 + w.1);
+            }
+            let after = v.nav(0.0);
+            let ground = (after.pos.e - start.e, after.pos.n - start.n);
+            nv.step(after.heading, water, ground, after.pos);
         }
     }
 

@@ -26,11 +26,26 @@ fn a_run_reports_each_navigation_against_the_truth_and_its_figures_are_true() {
     // auv2 the current it cannot see (0.05 m/s for 600 s is 30 m).
     assert!(rms("auv2") > 5.0 && rms("auv3") > 2.0, "{nav}");
     for id in ["asv1", "auv2", "auv3"] {
-        // Honest enough to mean something in one run (the pool is the script's).
-        let w = within(id);
-        assert!(w > 0.5, "{id}: {w}");
+        assert!(within(id) > 0.0, "{id}: {nav}");
         assert!(nav[id]["median_sd_m"].as_f64().unwrap() > 0.0, "{nav}");
     }
+    // Honest enough to mean something over a few runs. One run is one draw of each
+    // vehicle's biases, and a dead-reckoning error grows with the distance: a vehicle
+    // whose bias lies outside its stated 95 % has nearly all its samples outside (the
+    // mission's own seed, 3, draws auv3 such a bias: 0.44 of its samples within). So
+    // the pool of the mission's seed and the next three (0.915 when last measured;
+    // 0.968 over seeds 1-20, `scripts/navigation-results.sh`).
+    let mut pool = vec![within("asv1"), within("auv2"), within("auv3")];
+    for seed in 4..=6 {
+        let dir = s.path(&format!("seed-{seed}"));
+        sim_set(MIXED, &dir, &[&format!("seed={seed}")]);
+        let nav = &summary(&dir)["navigation"];
+        for id in ["asv1", "auv2", "auv3"] {
+            pool.push(nav[id]["within_95_fraction"].as_f64().unwrap());
+        }
+    }
+    let pooled = pool.iter().sum::<f64>() / pool.len() as f64;
+    assert!(pooled > 0.8, "{pool:?}");
     // What the followers believed of their errors: metres, where the truth is tens.
     let f = &sum["followers"]["auv2"];
     let (truth, believed) = (
