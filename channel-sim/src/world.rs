@@ -165,7 +165,8 @@ impl World {
     }
 
     /// Vehicle `i`'s navigation as its frontseat publishes it: with the mode it
-    /// executes and whether it stopped on an expired setpoint.
+    /// executes and whether it stopped on an expired setpoint. `nav` is its navigation's
+    /// report ([`World::nav`]), whose stated uncertainty it carries.
     pub fn nav_msg(&self, i: usize, nav: &Nav) -> NavMsg {
         let (mode, expired) = self.vehicles[i].autopilot();
         let navigation = &self.navigation[i];
@@ -176,7 +177,7 @@ impl World {
                 SetpointMode::Stop => ModeName::Stop,
             }),
             setpoint_expired: expired,
-            sd_m: (!navigation.is_perfect()).then(|| (navigation.sd_m() * 1e3).round() / 1e3),
+            sd_m: (!navigation.is_perfect()).then(|| (nav.sd_m * 1e3).round() / 1e3),
             ..NavMsg::located(nav, self.origin.as_ref())
         }
     }

@@ -35,14 +35,18 @@ fn a_run_reports_each_navigation_against_the_truth_and_its_figures_are_true() {
     // mission's own seed, 3, draws auv3 such a bias: 0.44 of its samples within). So
     // the pool of the mission's seed and the next three (0.915 when last measured;
     // 0.968 over seeds 1-20, `scripts/navigation-results.sh`).
-    let mut pool = vec![within("asv1"), within("auv2"), within("auv3")];
+    let all_within = |sum: &serde_json::Value| {
+        ["asv1", "auv2", "auv3"].map(|id| {
+            sum["navigation"][id]["within_95_fraction"]
+                .as_f64()
+                .unwrap()
+        })
+    };
+    let mut pool = all_within(&sum).to_vec();
     for seed in 4..=6 {
         let dir = s.path(&format!("seed-{seed}"));
         sim_set(MIXED, &dir, &[&format!("seed={seed}")]);
-        let nav = &summary(&dir)["navigation"];
-        for id in ["asv1", "auv2", "auv3"] {
-            pool.push(nav[id]["within_95_fraction"].as_f64().unwrap());
-        }
+        pool.extend(all_within(&summary(&dir)));
     }
     let pooled = pool.iter().sum::<f64>() / pool.len() as f64;
     assert!(pooled > 0.8, "{pool:?}");
