@@ -94,12 +94,12 @@ fn scene_schema() -> String {
 
 /// Nanoseconds of mission time `t_s` (never negative).
 fn nanos(t_s: f64) -> u64 {
-    (t_s.max(0.0) * 1e9).round() as u64
+    shoal_core::fixed::round(t_s.max(0.0) * 1e9) as u64
 }
 
 /// `x` to the nearest `1 / per`.
 fn round(x: f64, per: f64) -> f64 {
-    (x * per).round() / per
+    shoal_core::fixed::round(x * per) / per
 }
 
 /// The quaternion of a rotation by `yaw` (radians, counter-clockwise from east) about up.
@@ -685,7 +685,8 @@ impl<'a, W: Write + Seek> McapLog<'a, W> {
             drawn_to: i64::MIN,
             live_lag_s: None,
             drawn: std::collections::BTreeSet::new(),
-            per_second: (1.0 / mission.sim.control_period_s).round().max(1.0) as u64,
+            per_second: shoal_core::fixed::round(1.0 / mission.sim.control_period_s).max(1.0)
+                as u64,
             tick: 0,
             seq: 0,
             buf: Vec::with_capacity(512),
@@ -727,7 +728,7 @@ impl<'a, W: Write + Seek> McapLog<'a, W> {
     fn put_event(&mut self, e: &LinkEvent) -> std::io::Result<()> {
         let v = record_event_json(self.mission, e);
         // At the microsecond events.jsonl gives (what `shoal up` has of it).
-        self.put(self.link, (e.t_s * 1e6).round() / 1e6, &v)
+        self.put(self.link, shoal_core::fixed::round(e.t_s * 1e6) / 1e6, &v)
     }
 
     /// Keeps `e` for its second's exchanges if it is one: a frame received or lost
@@ -737,7 +738,7 @@ impl<'a, W: Write + Seek> McapLog<'a, W> {
         let n = self.mission.vehicles.len();
         let known = (e.src as usize) < n && (e.dst as usize) < n;
         if known && e.src != e.dst && matches!(e.kind, LinkEventKind::Rx | LinkEventKind::Drop(_)) {
-            let t = (e.t_s * 1e6).round() / 1e6;
+            let t = shoal_core::fixed::round(e.t_s * 1e6) / 1e6;
             let second = t.floor() as i64;
             if second < self.drawn_to {
                 // Heard after its second was drawn: its own update, once per link.
@@ -771,7 +772,7 @@ impl<'a, W: Write + Seek> McapLog<'a, W> {
             let update = self.exchange_update(links.values());
             let t = links.values().map(|e| e.t_s).fold(0.0, f64::max);
             scene_json(&mut self.buf, &update);
-            self.put_buf(self.exchanges, (t * 1e6).round() / 1e6)?;
+            self.put_buf(self.exchanges, shoal_core::fixed::round(t * 1e6) / 1e6)?;
         }
         self.drawn_to = self.drawn_to.max(upto);
         Ok(())
@@ -804,7 +805,7 @@ impl<'a, W: Write + Seek> McapLog<'a, W> {
             .map(|e| {
                 let (src, dst) = (e.src as usize, e.dst as usize);
                 // At the microsecond events.jsonl gives (what `shoal up` has of it).
-                let t_s = (e.t_s * 1e6).round() / 1e6;
+                let t_s = shoal_core::fixed::round(e.t_s * 1e6) / 1e6;
                 let at = |p: Point| Point3 {
                     x: round(p.e, 1e2),
                     y: round(p.n, 1e2),

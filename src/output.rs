@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use shoal_core::analysis::Analysis;
+use shoal_core::fixed::round;
 use shoal_core::mission::Role;
 use shoal_core::record::{
     events_jsonl, summary_json, FrameKind, LinkEvent, LinkEventKind, Report, Sample,
@@ -361,7 +362,7 @@ pub fn write_run_files(
 pub fn plot_marks(mission: &Mission, events: &[LinkEvent], tracks: &[Vec<(f64, f64)>]) -> Marks {
     let cp = mission.sim.control_period_s;
     let at = |track: &Vec<(f64, f64)>, t: f64| {
-        let k = (t / cp).round().max(0.0) as usize;
+        let k = round(t / cp).max(0.0) as usize;
         track.get(k.min(track.len().saturating_sub(1))).copied()
     };
     let mut marks = Marks::default();

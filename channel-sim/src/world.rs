@@ -11,6 +11,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use shoal_core::fixed::round;
 use shoal_core::geodesy::Origin;
 use shoal_core::mission::{Mission, VehicleModel};
 use shoal_core::record::LinkEvent;
@@ -177,7 +178,7 @@ impl World {
                 SetpointMode::Stop => ModeName::Stop,
             }),
             setpoint_expired: expired,
-            sd_m: (!navigation.is_perfect()).then(|| (nav.sd_m * 1e3).round() / 1e3),
+            sd_m: (!navigation.is_perfect()).then(|| round(nav.sd_m * 1e3) / 1e3),
             ..NavMsg::located(nav, self.origin.as_ref())
         }
     }

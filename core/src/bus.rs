@@ -23,6 +23,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::fixed::round;
 use crate::mission::{ChannelConfig, ChannelKind};
 
 /// How long a frame of `bytes` bytes keeps its modem busy: its airtime on the acoustic
@@ -53,7 +54,7 @@ impl<T> Batch<T> {
 /// The control tick of mission time `t_s` (every message on the bus is stamped with the
 /// time of its tick, so this recovers the tick exactly).
 pub fn tick_of(t_s: f64, control_period_s: f64) -> u64 {
-    (t_s / control_period_s).round().max(0.0) as u64
+    round(t_s / control_period_s).max(0.0) as u64
 }
 
 /// What `shoal up --lockstep`'s recorder says on `topics::RECORDED`: it has every sample

@@ -1,5 +1,5 @@
 //! Decimal text of a float to a fixed number of decimals, as `format!("{x:.N}")` writes it,
-//! for the trace's millions of numbers.
+//! for the trace's millions of numbers, and [`round`], `f64::round` without its call.
 //!
 //! The standard formatter finds the exact decimal expansion of every number; the scaled
 //! product rounded to an integer gives the same digits at a tenth of the cost, but for
@@ -41,6 +41,25 @@ pub fn push_fixed(out: &mut Vec<u8>, x: f64, decimals: usize) {
     }
     // Writing to a Vec cannot fail.
     let _ = write!(out, "{x:.decimals$}");
+}
+
+/// Exactly `x.round()` (half away from zero, the sign of zero kept), at a few
+/// instructions where `f64::round` is a call into the maths library (x86-64's baseline
+/// has no rounding instruction): every message's times, a tick's lookup and the
+/// navigation's stated spread round several times a vehicle and tick.
+///
+/// Below 2^52, adding the largest double under one half (with `x`'s sign) moves every
+/// fraction of one half or more past the next integer and none under it (a tie of the
+/// sum rounds to the even neighbour, which is that integer), and the cast truncates;
+/// from 2^52 on every double is an integer (and infinity is itself, a NaN a NaN).
+#[inline]
+pub fn round(x: f64) -> f64 {
+    const NEAR_HALF: f64 = 0.499_999_999_999_999_94;
+    if x.abs() < 4_503_599_627_370_496.0 {
+        ((x + NEAR_HALF.copysign(x)) as i64 as f64).copysign(x)
+    } else {
+        x
+    }
 }
 
 #[cfg(test)]
@@ -100,7 +119,52 @@ mod tests {
         }
     }
 
+    fn rounds_as_std(x: f64) {
+        // A NaN stays a NaN (std quiets a signalling one's bits).
+        if x.is_nan() {
+            assert!(round(x).is_nan());
+            return;
+        }
+        assert_eq!(round(x).to_bits(), x.round().to_bits(), "{x:e}");
+    }
+
+    #[test]
+    fn rounds_exactly_as_std_at_ties_and_edges() {
+        let up = |x: f64| f64::from_bits(x.to_bits() + 1);
+        let down = |x: f64| f64::from_bits(x.to_bits() - 1);
+        let mut xs = vec![
+            0.0,
+            f64::NAN,
+            f64::INFINITY,
+            f64::MAX,
+            f64::MIN_POSITIVE,
+            0.499_999_999_999_999_94,
+            4_503_599_627_370_496.0,
+            2_251_799_813_685_248.0,
+        ];
+        for k in 0..4000 {
+            let h = k as f64 * 0.5;
+            xs.extend([h, up(h), h * 1e3 + 0.5, 2f64.powi(k % 60) + 0.5]);
+            if h > 0.0 {
+                xs.push(down(h));
+            }
+        }
+        for x in xs.clone() {
+            xs.extend([up(x), down(x.max(f64::MIN_POSITIVE))]);
+        }
+        for x in xs {
+            rounds_as_std(x);
+            rounds_as_std(-x);
+        }
+    }
+
     proptest! {
+        #[test]
+        fn rounds_exactly_as_std(m in -1.0f64..1.0, e in -20i32..60, bits in any::<u64>()) {
+            rounds_as_std(m * 2f64.powi(e));
+            rounds_as_std(f64::from_bits(bits));
+        }
+
         #[test]
         fn writes_what_the_standard_formatter_writes(
             m in -0.5f64..0.5,

@@ -7,6 +7,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use crate::analysis::{Analysis, FleetErrors};
+use crate::fixed::round;
 use crate::geometry::{rad_to_compass_deg, Point};
 use crate::mission::{ChannelKind, MacKind, Mission, Role};
 use crate::topics::{GatewayStatusMsg, ModeName, SetpointMsg};
@@ -271,7 +272,7 @@ impl LinkEvent {
     /// `events.jsonl` never depends on which process reported an event first.
     pub fn order_key(&self) -> (i64, u16, u16, FrameKind, u32, LinkEventKind, u32) {
         (
-            (self.t_s * 1e6).round() as i64,
+            round(self.t_s * 1e6) as i64,
             self.src,
             self.dst,
             self.frame,
@@ -529,7 +530,7 @@ pub struct Report {
 }
 
 pub(crate) fn round4(x: f64) -> f64 {
-    (x * 1e4).round() / 1e4
+    round(x * 1e4) / 1e4
 }
 
 /// Computes every follower's true errors (against the true state of its leader, in the
@@ -677,7 +678,7 @@ fn count_requests(events: &[LinkEvent], src: u16, dst: u16) -> FrameCount {
 
 /// A compass heading in degrees rounded to 0.01, in [0, 360) after the rounding too.
 pub(crate) fn heading_2dp(h: f64) -> f64 {
-    let d = (rad_to_compass_deg(h) * 100.0).round() / 100.0;
+    let d = round(rad_to_compass_deg(h) * 100.0) / 100.0;
     if d >= 360.0 {
         0.0
     } else {
@@ -702,7 +703,7 @@ pub fn event_json(mission: &Mission, e: &LinkEvent) -> serde_json::Value {
         _ => Some(id(e.dst)),
     };
     let mut obj = serde_json::json!({
-        "t_s": (e.t_s * 1e6).round() / 1e6,
+        "t_s": round(e.t_s * 1e6) / 1e6,
         "event": event,
         "src": id(e.src),
         "dst": dst,
@@ -751,7 +752,7 @@ pub fn parse_event(mission: &Mission, v: &serde_json::Value) -> Option<LinkEvent
         }
         "clock-skew" => LinkEventKind::ClockSkew {
             reason: reason()?,
-            offset_ms: (v.get("offset_s")?.as_f64()? * 1e3).round() as i64,
+            offset_ms: round(v.get("offset_s")?.as_f64()? * 1e3) as i64,
         },
         _ => return None,
     };

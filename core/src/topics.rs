@@ -9,6 +9,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::fixed::round;
 use crate::geometry::{deg_to_rad, rad_to_compass_deg, Point};
 use crate::record::FrameKind;
 use crate::state::{Nav, Setpoint, SetpointMode, SharedState};
@@ -96,7 +97,7 @@ pub fn gateway_status(id: &str) -> String {
 /// Every how many control ticks a gateway puts its status (once a mission second):
 /// at the ticks `k` that are multiples of it.
 pub fn status_every(control_period_s: f64) -> u64 {
-    ((1.0 / control_period_s).round() as u64).max(1)
+    (round(1.0 / control_period_s) as u64).max(1)
 }
 /// `shoal/<id>/gateway/events`: what the gateway did with each frame (rx or drop).
 pub fn gateway_events(id: &str) -> String {
@@ -182,7 +183,7 @@ pub fn includes(pattern: &str, key: &str) -> bool {
 }
 
 fn r3(x: f64) -> f64 {
-    (x * 1e3).round() / 1e3
+    round(x * 1e3) / 1e3
 }
 
 /// `shoal/<id>/nav`. The first five fields are the interface's; a frontseat may also

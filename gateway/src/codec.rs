@@ -39,6 +39,7 @@
 use std::io::Cursor;
 
 use bitstream_io::{BigEndian, BitRead, BitReader, BitWrite, BitWriter};
+use shoal_core::fixed::round;
 use shoal_core::geometry::wrap_2pi;
 use shoal_core::state::SharedState;
 use shoal_core::Point;
@@ -99,7 +100,7 @@ pub enum DecodeError {
 }
 
 fn quant_time(t: f64) -> u32 {
-    (t / TIME_RES_S).round().clamp(0.0, TIME_MAX as f64) as u32
+    round(t / TIME_RES_S).clamp(0.0, TIME_MAX as f64) as u32
 }
 
 fn quant_pos(x: f64) -> i32 {
@@ -109,7 +110,7 @@ fn quant_pos(x: f64) -> i32 {
 }
 
 fn quant_angle(a: f64) -> u32 {
-    ((wrap_2pi(a) / ANGLE_RES_RAD).round() as u32) % ANGLE_STEPS
+    (round(wrap_2pi(a) / ANGLE_RES_RAD) as u32) % ANGLE_STEPS
 }
 
 /// What a frame's clear header says: its kind, source and (for a request) the leader
@@ -231,8 +232,7 @@ impl Codec {
         );
         put(&mut w, ANGLE_BITS, quant_angle(s.frame_angle));
         if self.extended {
-            let steps =
-                |v: f64, res: f64, max: u32| (v / res).round().clamp(0.0, max as f64) as u32;
+            let steps = |v: f64, res: f64, max: u32| round(v / res).clamp(0.0, max as f64) as u32;
             put(&mut w, DEPTH_BITS, steps(s.depth_m, DEPTH_RES_M, DEPTH_MAX));
             put(&mut w, SD_BITS, steps(s.sd_m, SD_RES_M, SD_MAX));
             put(&mut w, STATE_EXT_PAD_BITS, 0);
