@@ -10,7 +10,7 @@ use shoal_core::mission::Role;
 use shoal_core::record::{LinkEvent, RunLog, Sample};
 use shoal_core::recorder::{Recorder, Report};
 use shoal_core::state::{Nav, SharedState};
-use shoal_core::topics::SetpointMsg;
+use shoal_core::topics::{NavMsg, SetpointMsg};
 use shoal_core::Mission;
 use shoal_gateway::{Codec, GatewayNode};
 
@@ -97,9 +97,10 @@ pub fn run_with(
         seen.clear();
         for (i, nv) in navs.iter().enumerate() {
             // Its truth first (a vehicle whose navigation is not perfect), as the world
-            // process puts it.
+            // process puts it (but for the latitude and longitude, which the recorder
+            // does not read).
             if let Some(truth) = world.truth(i) {
-                rec.truth(i, &world.truth_msg(truth));
+                rec.truth(i, &NavMsg::from(truth));
             }
             let msg = world.nav_msg(i, nv);
             rec.nav(i, &msg);

@@ -15,7 +15,9 @@
 //! Every kind but `perfect` starts from a fix off by `start_fix_sd_m`, and samples its
 //! sensors once a control period (a navigation system's 10 Hz): the compass, and the
 //! displacement the vehicle made through the water (over ground, with a DVL) since the
-//! last sample, turned by the compass's error and scaled by the log's. The stated
+//! last sample, turned by the compass's error and scaled by the log's (the compass's
+//! slow drift, whose time constant is minutes, takes its innovation once a second). The
+//! stated
 //! uncertainty is one axis's standard deviation: the fix's, growing with the distance
 //! run since and, for `compass` and for `gps` between fixes, with the time since (by
 //! `current_sd_mps`, the current it cannot see); a GPS fix resets it. The distance's
@@ -25,9 +27,10 @@
 //! Each vehicle's draws come from its own streams of the mission seed
 //! (`core::seed::link_stream`, keyed by its id), so runs reproduce exactly.
 
-use rand::{Rng, SeedableRng};
+use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
+use rand_xoshiro::Xoshiro256PlusPlus;
 use shoal_core::geometry::wrap_2pi;
 use shoal_core::mission::{NavKind, NavigationConfig};
 use shoal_core::record::RADIUS_95_SD;
@@ -39,18 +42,23 @@ use shoal_core::Point;
 #[derive(Debug, Clone)]
 pub struct Navigation {
     kind: NavKind,
-    /// The draws of each step (noise, drift, GPS error).
-    rng: ChaCha8Rng,
+    /// The draws of each step (noise, drift, GPS error): xoshiro256++, a fifth of
+    /// ChaCha8's cost a draw, for a stream no one needs to be unpredictable.
+    rng: Xoshiro256PlusPlus,
     /// Where it believes it is.
     pos: Point,
     /// Per vehicle, drawn once: heading bias (rad), speed log and DVL scale errors.
     bias: f64,
     speed_scale: f64,
     dvl_scale: f64,
-    /// The heading drift now (rad), its decay per step and the innovation's spread.
+    /// The heading drift now (rad), its decay per update and the innovation's spread;
+    /// it is updated once every `drift_every` steps (a second: the drift's time
+    /// constant is minutes) and `drift_in` steps remain to the next update.
     drift: f64,
     drift_decay: f64,
     drift_sd: f64,
+    drift_every: u32,
+    drift_in: u32,
     /// The heading and the speed through the water measured at the last step.
     heading: f64,
     speed_mps: f64,
@@ -79,8 +87,25 @@ pub struct Navigation {
 
 /// A standard normal draw (the ziggurat: one 64-bit draw and no logarithm or cosine
 /// but in its rare tail, where Box-Muller took both every time).
-fn normal(rng: &mut ChaCha8Rng) -> f64 {
+fn normal(rng: &mut impl RngCore) -> f64 {
     rng.sample(StandardNormal)
+}
+
+/// `x.sin_cos()` for the small angle a compass is off by, without the maths library's
+/// range reduction: the Taylor series to the 11th and 10th powers, within 1e-14 of it
+/// below a quarter radian (14°; the library's beyond).
+fn sin_cos_small(x: f64) -> (f64, f64) {
+    if x.abs() >= 0.25 {
+        return x.sin_cos();
+    }
+    let x2 = x * x;
+    let s = x
+        * (1.0
+            - x2 / 6.0
+                * (1.0 - x2 / 20.0 * (1.0 - x2 / 42.0 * (1.0 - x2 / 72.0 * (1.0 - x2 / 110.0)))));
+    let c = 1.0
+        - x2 / 2.0 * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0 * (1.0 - x2 / 90.0))));
+    (s, c)
 }
 
 /// The radius that holds 95 % of a 2-D normal error whose axes have standard
@@ -130,7 +155,7 @@ impl Navigation {
         dt: f64,
     ) -> Self {
         let mut once = ChaCha8Rng::seed_from_u64(link_stream(seed, "nav-errors", id, id));
-        let rng = ChaCha8Rng::seed_from_u64(link_stream(seed, "nav-noise", id, id));
+        let rng = Xoshiro256PlusPlus::seed_from_u64(link_stream(seed, "nav-noise", id, id));
         let perfect = cfg.kind == NavKind::Perfect;
         // Drawn in one fixed order whatever the kind, so a kind's draws do not depend
         // on which others exist.
@@ -142,7 +167,9 @@ impl Navigation {
         let gps0 = (normal(&mut once), normal(&mut once));
         let fix_sd = if perfect { 0.0 } else { cfg.start_fix_sd_m };
         let pos = Point::new(start.e + fix.0 * fix_sd, start.n + fix.1 * fix_sd);
-        let drift_decay = (-dt / cfg.heading_drift_tau_s).exp();
+        // The drift changes once a second (at least once a step).
+        let drift_every = (1.0 / dt).round().max(1.0) as u32;
+        let drift_decay = (-dt * drift_every as f64 / cfg.heading_drift_tau_s).exp();
         let drift_sd_rad = cfg.heading_drift_sd_deg.to_radians();
         let gps_decay = (-cfg.gps_period_s / cfg.gps_tau_s).exp();
         // Spread per metre run: the heading's (bias and drift) across the track, the
@@ -173,6 +200,8 @@ impl Navigation {
             drift,
             drift_decay,
             drift_sd: drift_sd_rad * (1.0 - drift_decay * drift_decay).sqrt(),
+            drift_every,
+            drift_in: drift_every,
             heading: wrap_2pi(heading + bias + drift),
             speed_mps: 0.0,
             noise_heading: cfg.heading_noise_sd_deg.to_radians(),
@@ -213,11 +242,15 @@ impl Navigation {
         }
         let dt = self.dt;
         let rng = &mut self.rng;
-        self.drift = self.drift * self.drift_decay + self.drift_sd * normal(rng);
+        self.drift_in -= 1;
+        if self.drift_in == 0 {
+            self.drift = self.drift * self.drift_decay + self.drift_sd * normal(rng);
+            self.drift_in = self.drift_every;
+        }
         let err = self.bias + self.drift + self.noise_heading * normal(rng);
         self.heading = wrap_2pi(heading + err);
         // A bearing turned by the compass's error (clockwise by `err`).
-        let (s, c) = err.sin_cos();
+        let (s, c) = sin_cos_small(err);
         let turn = |d: (f64, f64)| (d.0 * c + d.1 * s, d.1 * c - d.0 * s);
         let through = (water.0 * water.0 + water.1 * water.1).sqrt();
         // What it measured: the displacement, the scale error of the speed it reports,
@@ -332,6 +365,19 @@ impl Navigation {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_small_angle_sine_and_cosine_are_the_librarys() {
+        for k in -3000..=3000 {
+            let x = k as f64 * 1e-4;
+            let (s, c) = sin_cos_small(x);
+            assert!(
+                (s - x.sin()).abs() < 1e-14 && (c - x.cos()).abs() < 1e-14,
+                "{x}"
+            );
+        }
+        assert_eq!(sin_cos_small(1.0), 1.0f64.sin_cos());
+    }
 
     #[test]
     fn the_95_radius_of_an_ellipse_runs_from_the_1d_to_the_circles() {

@@ -31,10 +31,10 @@ fn a_run_reports_each_navigation_against_the_truth_and_its_figures_are_true() {
     }
     // Honest enough to mean something over a few runs. One run is one draw of each
     // vehicle's biases, and a dead-reckoning error grows with the distance: a vehicle
-    // whose bias lies outside its stated 95 % has nearly all its samples outside (the
-    // mission's own seed, 3, draws auv3 such a bias: 0.44 of its samples within). So
-    // the pool of the mission's seed and the next three (0.915 when last measured;
-    // 0.968 over seeds 1-20, `scripts/navigation-results.sh`).
+    // whose heading error lies outside its stated 95 % has nearly all its samples
+    // outside (with an earlier noise stream the mission's own seed, 3, left auv3 0.44
+    // of its samples within). So the pool of the mission's seed and the next three
+    // (0.988 when last measured; 0.971 over seeds 1-20, `scripts/navigation-results.sh`).
     let all_within = |sum: &serde_json::Value| {
         ["asv1", "auv2", "auv3"].map(|id| {
             sum["navigation"][id]["within_95_fraction"]
