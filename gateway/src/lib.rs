@@ -11,6 +11,7 @@ pub mod key;
 pub mod mac;
 pub mod node;
 pub mod queue;
+pub mod ranging;
 pub mod receiver;
 
 pub use codec::{Codec, DecodeError, Message};
@@ -18,4 +19,5 @@ pub use key::{check_modem_key, FleetKey, KeyError, LinkKey, ModemKeyError};
 pub use mac::{Due, Mac};
 pub use node::{AbortNotice, GatewayNode, Heard, HeardOutput, SerialHealth, TxFrame};
 pub use queue::SendQueue;
+pub use ranging::{Range, Ranger};
 pub use receiver::Receiver;

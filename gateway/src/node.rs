@@ -30,6 +30,7 @@ use crate::codec::{self, Codec, Message};
 use crate::framer;
 use crate::mac::{Due, Mac};
 use crate::queue::SendQueue;
+use crate::ranging::{Range, Ranger};
 use crate::receiver::Receiver;
 
 /// A frame the gateway puts on the water at its tick (sent at the tick's time).
@@ -67,6 +68,9 @@ pub struct HeardOutput {
     /// The abort this gateway took, at every tick from then on (so an agent that
     /// restarted learns it again): its agent takes `safety.on_end`.
     pub abort: Option<AbortNotice>,
+    /// A range to the sender of each accepted state whose send instant is known (an
+    /// acoustic TDMA channel: see [`crate::ranging`]), in the order heard.
+    pub ranges: Vec<Range>,
 }
 
 /// An abort as the gateway took it.
@@ -125,6 +129,8 @@ pub struct GatewayNode {
     sent_event: Option<LinkEvent>,
     /// What the frames' times say of the clocks.
     clock: ClockWatch,
+    /// Ranges from the states heard (`None`: this mission's frames give none).
+    ranger: Option<Ranger>,
 }
 
 impl GatewayNode {
@@ -133,6 +139,7 @@ impl GatewayNode {
         let state_airtime_s = airtime_s(&mission.channel, codec.state_len());
         let request_airtime_s = airtime_s(&mission.channel, codec.request_len());
         let abort_airtime_s = airtime_s(&mission.channel, codec.abort_len());
+        let ranger = Ranger::new(mission, codec.state_len());
         let mut schedule: Vec<f64> = mission
             .safety
             .aborts
@@ -166,6 +173,7 @@ impl GatewayNode {
             sent_event: None,
             abort_airtime_s,
             clock: ClockWatch::new(mission),
+            ranger,
         }
     }
 
@@ -369,6 +377,9 @@ impl GatewayNode {
             let (judged, timing) = self.receiver.judge(now, &f.bytes);
             let kind = match judged {
                 Ok(Message::State(s)) => {
+                    if let Some(r) = self.ranger.as_ref().filter(|_| s.src != self.me) {
+                        out.ranges.extend(r.range(s.src, f.t_s, s.depth_m));
+                    }
                     out.accepted.push(s);
                     LinkEventKind::Rx
                 }

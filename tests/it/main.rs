@@ -15,6 +15,7 @@ mod lockstep;
 mod mcap;
 mod navigation;
 mod netns;
+mod ranging;
 mod runtime;
 mod safety;
 mod serial;
