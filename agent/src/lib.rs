@@ -6,6 +6,7 @@ pub mod agent;
 pub mod estimator;
 #[cfg(test)]
 mod fixtures;
+pub mod fusion;
 pub mod guidance;
 pub mod predictor;
 pub mod progress;
