@@ -7,7 +7,7 @@ use shoal_channel_sim::{Delivery, Frame};
 use shoal_core::state::SharedState;
 use shoal_core::topics::{AbortNoticeMsg, AcousticMsg, StateMsg};
 use shoal_core::Mission;
-use shoal_gateway::{AbortNotice, Heard, TxFrame};
+use shoal_gateway::{AbortNotice, Heard, HeardOutput, TxFrame};
 
 /// A frame that gateway `src` transmits at mission time `t`, as `acoustic/tx` carries it.
 pub fn tx_msg(m: &Mission, src: usize, t: f64, f: &TxFrame) -> AcousticMsg {
@@ -19,6 +19,7 @@ pub fn tx_msg(m: &Mission, src: usize, t: f64, f: &TxFrame) -> AcousticMsg {
         seq: f.seq,
         slot: f.slot,
         hex: hex::encode(&f.bytes),
+        toa_s: None,
     }
 }
 
@@ -50,6 +51,7 @@ pub fn rx_msg(m: &Mission, d: &Delivery) -> AcousticMsg {
         seq: d.frame.seq,
         slot: d.frame.slot,
         hex: hex::encode(&d.frame.bytes),
+        toa_s: (d.toa_s != d.t_arrive_s).then_some(d.toa_s),
     }
 }
 
@@ -61,7 +63,24 @@ pub fn heard_of(m: &Mission, msg: &AcousticMsg) -> Option<Heard> {
         kind: Some(msg.kind),
         seq: msg.seq,
         bytes: hex::decode(&msg.hex).ok()?,
+        toa_s: msg.toa_s,
     })
+}
+
+/// The states a gateway accepted at a tick as `received` carries them, each with the
+/// range its frame gave (the node's ranges follow its accepted states in order).
+pub fn received_items(m: &Mission, out: &HeardOutput) -> Vec<StateMsg> {
+    let mut ranges = out.ranges.iter().peekable();
+    out.accepted
+        .iter()
+        .map(|s| {
+            let mut msg = state_msg(m, s);
+            if let Some(r) = ranges.next_if(|r| (r.src, r.seq) == (s.src, s.seq)) {
+                (msg.range_m, msg.range_sd_m) = (Some(r.slant_m), Some(r.sd_m));
+            }
+            msg
+        })
+        .collect()
 }
 
 /// A state as `state` and `received` carry it.

@@ -15,11 +15,23 @@
 //! range corrects only along its line of sight: one partner on a straight leg leaves the
 //! cross-track error as it was, and the covariance says so.
 //!
-//! Not yet used by any agent: issue 22 wires it between the gateway's ranges and the
-//! mission estimator.
+//! Not yet used by the agent. Wired in (a follower steering by its corrected position,
+//! `configs/beyond-paper/lake-asv.toml`), it cut the followers' true RMS error from
+//! about 160 m to about 20 m with exact ranges, and ran away with the modem's 5 ms
+//! jitter: a follower 42 m from its leader, its estimate 30 m uncertain across the line
+//! of sight, was pushed back by each long range while it truly lay ahead of its leader,
+//! sped up, and got further ahead (the range cannot say on which side the error lies).
+//! The [`NEAR_SPREADS`] rule stops that, and then leaves almost no range in a formation
+//! that tight usable, so there is nothing yet to gain: the weave across the line of
+//! sight and a wider formation's geometry are what it needs next.
 
 use nalgebra::{Matrix2, Vector2};
+use shoal_core::record::{radius_95, RADIUS_95_SD};
 use shoal_core::Point;
+
+/// A range is used only when it is at least this many times the larger axis of the
+/// estimate's spread plus its partner's stated deviation.
+pub const NEAR_SPREADS: f64 = 3.0;
 
 /// What became of one range.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -27,45 +39,50 @@ pub enum RangeUse {
     Used,
     /// Its innovation lay beyond the gate.
     Outlier,
-    /// Before any navigation report, or from where this vehicle already is.
+    /// Before any navigation report, from where this vehicle already is, or too short
+    /// for both positions' spread (see [`NEAR_SPREADS`]).
     Unusable,
 }
 
-/// The filter.
+/// The filter. It keeps the correction to its navigation (east, north) rather than the
+/// position itself, so that until a range is used its estimate is the navigation's to
+/// the bit.
 #[derive(Debug, Clone)]
 pub struct OwnFix {
-    /// The estimate (m east, north) and its covariance (m^2).
-    x: Vector2<f64>,
+    /// The correction (m east, north) and the estimate's covariance (m^2).
+    delta: Vector2<f64>,
     p: Matrix2<f64>,
     /// The last navigation report: its position and stated deviation.
     last: Option<(Point, f64)>,
     /// An innovation beyond this many deviations is an outlier.
     gate: f64,
+    /// Whether a range has been used since the last fix.
+    corrected: bool,
 }
 
 impl OwnFix {
     /// A filter that rejects innovations beyond `gate` standard deviations.
     pub fn new(gate: f64) -> Self {
         OwnFix {
-            x: Vector2::zeros(),
+            delta: Vector2::zeros(),
             p: Matrix2::zeros(),
             last: None,
             gate,
+            corrected: false,
         }
     }
 
     /// A navigation report: its position and its stated deviation (one axis, m).
     pub fn navigation(&mut self, pos: Point, sd_m: f64) {
-        let nav = Vector2::new(pos.e, pos.n);
         match self.last {
-            Some((prev, prev_sd)) if sd_m >= prev_sd => {
-                self.x += nav - Vector2::new(prev.e, prev.n);
+            Some((_, prev_sd)) if sd_m >= prev_sd => {
                 self.p += Matrix2::identity() * (sd_m * sd_m - prev_sd * prev_sd);
             }
             // The first report, or a fix: the navigation knows better than before.
             _ => {
-                self.x = nav;
+                self.delta = Vector2::zeros();
                 self.p = Matrix2::identity() * (sd_m * sd_m);
+                self.corrected = false;
             }
         }
         self.last = Some((pos, sd_m));
@@ -74,12 +91,19 @@ impl OwnFix {
     /// A range of `range_m` (standard deviation `range_sd_m`) to a vehicle that said it
     /// was at `at`, with its own stated deviation `at_sd_m`.
     pub fn range(&mut self, range_m: f64, range_sd_m: f64, at: Point, at_sd_m: f64) -> RangeUse {
-        if self.last.is_none() {
+        let Some((nav, _)) = self.last else {
+            return RangeUse::Unusable;
+        };
+        let d = Vector2::new(nav.e, nav.n) + self.delta - Vector2::new(at.e, at.n);
+        let dist = d.norm();
+        if dist < 1e-6 || !range_m.is_finite() {
             return RangeUse::Unusable;
         }
-        let d = self.x - Vector2::new(at.e, at.n);
-        let dist = d.norm();
-        if dist < 1e-6 {
+        // A range shorter than a few times both positions' spread cannot say which way
+        // the error lies (the line of sight itself is uncertain, and the estimate may
+        // sit on the far side of its partner): its linearisation would push the
+        // estimate further the wrong way, and a follower that steers by it runs away.
+        if dist < NEAR_SPREADS * (self.axes_sd_m().0 + at_sd_m) {
             return RangeUse::Unusable;
         }
         let h = d / dist;
@@ -91,16 +115,35 @@ impl OwnFix {
             return RangeUse::Outlier;
         }
         let k = self.p * h / s;
-        self.x += k * innovation;
+        self.delta += k * innovation;
         // Joseph's form: symmetric and positive whatever the rounding.
         let a = Matrix2::identity() - k * h.transpose();
         self.p = a * self.p * a.transpose() + k * k.transpose() * r;
+        self.corrected = true;
         RangeUse::Used
     }
 
-    /// The estimate.
+    /// Where a navigation report at `pos` stating `sd_m` puts the vehicle and how sure
+    /// it is, corrected, before the filter takes the report in (a broadcast's): `None`
+    /// when no range has corrected it, or when the report is a fix.
+    pub fn peek(&self, pos: Point, sd_m: f64) -> Option<(Point, f64)> {
+        let (_, last_sd) = self.last?;
+        (self.corrected && sd_m >= last_sd).then(|| (self.at(pos), self.sd_m()))
+    }
+
+    /// Whether a range has corrected the navigation since its last fix.
+    pub fn corrected(&self) -> bool {
+        self.corrected
+    }
+
+    /// Where a navigation report at `pos` puts the vehicle, corrected.
+    pub fn at(&self, pos: Point) -> Point {
+        Point::new(pos.e + self.delta.x, pos.n + self.delta.y)
+    }
+
+    /// The estimate at the last navigation report.
     pub fn pos(&self) -> Point {
-        Point::new(self.x.x, self.x.y)
+        self.at(self.last.map_or(Point::new(0.0, 0.0), |(p, _)| p))
     }
 
     /// The estimate's standard deviations along its error ellipse's axes (m, larger
@@ -110,6 +153,13 @@ impl OwnFix {
         let mid = 0.5 * (a + b);
         let half = (0.25 * (a - b).powi(2) + c * c).sqrt();
         ((mid + half).max(0.0).sqrt(), (mid - half).max(0.0).sqrt())
+    }
+
+    /// Its uncertainty as one axis's deviation, as a navigation states it: the circle
+    /// that holds 95 % of its ellipse, in [`RADIUS_95_SD`] deviations.
+    pub fn sd_m(&self) -> f64 {
+        let (a, b) = self.axes_sd_m();
+        radius_95(a, b) / RADIUS_95_SD
     }
 
     /// The deviation along a unit direction (east, north).
@@ -243,7 +293,8 @@ mod tests {
                     f.range(r, 0.5, at, at_sd);
                 }
                 let e = f.pos().distance(truth);
-                let d = f.x - Vector2::new(truth.e, truth.n);
+                let p = f.pos();
+                let d = Vector2::new(p.e - truth.e, p.n - truth.n);
                 let nees = (d.transpose() * f.p.try_inverse().unwrap() * d)[(0, 0)];
                 if nees <= 5.991 {
                     inside += 1;

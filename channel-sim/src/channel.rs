@@ -37,6 +37,11 @@ pub struct Delivery {
     pub dst: u16,
     pub t_arrive_s: f64,
     pub frame: Frame,
+    /// The slant range the frame crossed (m; 0 on an ideal channel).
+    pub slant_m: f64,
+    /// When the receiver reads that it arrived, for its range: `t_arrive_s` here; the
+    /// world's [`crate::timing::Timing`] adds what the vehicles cannot know.
+    pub toa_s: f64,
 }
 
 /// Gilbert-Elliott burst loss on one directed link: a two-state Markov chain over the
@@ -106,6 +111,7 @@ struct Reception {
     dst: u16,
     start: f64,
     end: f64,
+    slant_m: f64,
     burst: bool,
     collided: bool,
     frame: Frame,
@@ -182,6 +188,7 @@ impl Channel {
                     dst: dst as u16,
                     start: t,
                     end: t,
+                    slant_m: 0.0,
                     burst: false,
                     collided: false,
                     frame: frame.clone(),
@@ -222,6 +229,7 @@ impl Channel {
                 dst: dst as u16,
                 start,
                 end,
+                slant_m: dist,
                 burst,
                 collided,
                 frame: frame.clone(),
@@ -300,6 +308,8 @@ impl Channel {
                         dst: r.dst,
                         t_arrive_s: r.end,
                         frame: r.frame,
+                        slant_m: r.slant_m,
+                        toa_s: r.end,
                     });
                 }
             }

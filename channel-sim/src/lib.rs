@@ -5,6 +5,7 @@
 pub mod channel;
 pub mod modem;
 pub mod navigation;
+pub mod timing;
 pub mod vehicle;
 pub mod world;
 

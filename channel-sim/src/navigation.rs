@@ -22,7 +22,7 @@
 //! run since and, for `compass` and for `gps` between fixes, with the time since (by
 //! `current_sd_mps`, the current it cannot see); a GPS fix resets it. The distance's
 //! share is the circle that holds 95 % of the error ellipse the heading spread (across
-//! the track) and the scale spread (along it) make ([`radius_95`]), stated as one axis:
+//! the track) and the scale spread (along it) make ([`shoal_core::record::radius_95`]), stated as one axis:
 //! a DVL's error lies almost all across its track.
 //! Each vehicle's draws come from its own streams of the mission seed
 //! (`core::seed::link_stream`, keyed by its id), so runs reproduce exactly.
@@ -33,7 +33,7 @@ use rand_distr::StandardNormal;
 use rand_xoshiro::Xoshiro256PlusPlus;
 use shoal_core::geometry::wrap_2pi;
 use shoal_core::mission::{NavKind, NavigationConfig};
-use shoal_core::record::RADIUS_95_SD;
+use shoal_core::record::{radius_95, RADIUS_95_SD};
 use shoal_core::seed::link_stream;
 use shoal_core::state::Nav;
 use shoal_core::Point;
@@ -106,40 +106,6 @@ fn sin_cos_small(x: f64) -> (f64, f64) {
     let c = 1.0
         - x2 / 2.0 * (1.0 - x2 / 12.0 * (1.0 - x2 / 30.0 * (1.0 - x2 / 56.0 * (1.0 - x2 / 90.0))));
     (s, c)
-}
-
-/// The radius that holds 95 % of a 2-D normal error whose axes have standard
-/// deviations `a` and `b` ([`RADIUS_95_SD`] times `a` when they are equal, 1.96 times
-/// the larger as the other goes to 0). The probability within `r` is the mean over an
-/// angle p of 1 - exp(-r^2 / (2 (a^2 cos^2 p + b^2 sin^2 p))) (the polar integral
-/// with the bearing scaled by the axes, smooth and periodic even for a line, so 32
-/// points give it to 1e-5 of the larger axis); the radius is found by bisection.
-pub fn radius_95(a: f64, b: f64) -> f64 {
-    let (a, b) = (a.abs().max(b.abs()), a.abs().min(b.abs()));
-    if a == 0.0 {
-        return 0.0;
-    }
-    const N: usize = 32;
-    let v: [f64; N] = std::array::from_fn(|k| {
-        let p = (k as f64 + 0.5) * std::f64::consts::TAU / N as f64;
-        (a * p.cos()).powi(2) + (b * p.sin()).powi(2)
-    });
-    let within = |r: f64| {
-        v.iter()
-            .map(|v| 1.0 - (-r * r / (2.0 * v)).exp())
-            .sum::<f64>()
-            / N as f64
-    };
-    let (mut lo, mut hi) = (1.95 * a, RADIUS_95_SD * a);
-    for _ in 0..32 {
-        let mid = 0.5 * (lo + hi);
-        if within(mid) < 0.95 {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    0.5 * (lo + hi)
 }
 
 impl Navigation {
@@ -377,29 +343,5 @@ mod tests {
             );
         }
         assert_eq!(sin_cos_small(1.0), 1.0f64.sin_cos());
-    }
-
-    #[test]
-    fn the_95_radius_of_an_ellipse_runs_from_the_1d_to_the_circles() {
-        // A circle: sqrt(-2 ln 0.05) = 2.4477 standard deviations.
-        assert!((radius_95(1.0, 1.0) - 2.4477).abs() < 1e-3);
-        // A line: the 1-D normal's 1.960.
-        assert!((radius_95(1.0, 0.0) - 1.960).abs() < 2e-3);
-        assert!((radius_95(0.0, 3.0) - 3.0 * 1.960).abs() < 6e-3);
-        // In between, and the same whichever axis is the larger; a Monte Carlo of
-        // (0.036, 0.01), a DVL's heading and scale spreads, holds 95 % within it.
-        let r = radius_95(0.036, 0.01);
-        assert_eq!(r, radius_95(0.01, 0.036));
-        assert!(r > 1.96 * 0.036 && r < 2.4477 * 0.036, "{r}");
-        let mut rng = ChaCha8Rng::seed_from_u64(7);
-        let n = 200_000;
-        let inside = (0..n)
-            .filter(|_| {
-                let (x, y) = (0.036 * normal(&mut rng), 0.01 * normal(&mut rng));
-                x.hypot(y) <= r
-            })
-            .count();
-        let f = inside as f64 / n as f64;
-        assert!((f - 0.95).abs() < 0.002, "{f}");
     }
 }

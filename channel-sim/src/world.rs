@@ -22,6 +22,7 @@ use shoal_core::Point;
 
 use crate::channel::{Channel, Delivery, Frame};
 use crate::navigation::Navigation;
+use crate::timing::Timing;
 use crate::vehicle::Vehicle;
 
 #[derive(Debug, Clone)]
@@ -43,6 +44,9 @@ pub struct World {
     offered: Vec<Frame>,
     /// The mission's `[origin]`: navigation then also says where it is on the globe.
     origin: Option<Origin>,
+    /// The clocks, the true sound speed and the modems' timing (acoustic ranging only).
+    timing: Option<Timing>,
+    channel_cfg: shoal_core::mission::ChannelConfig,
 }
 
 /// Frames offered ahead of their stamp wait at most this many (a real-time run's
@@ -101,7 +105,16 @@ impl World {
             duration_s: m.duration_s,
             offered: Vec::new(),
             origin: m.origin,
+            timing: (m.channel.kind == shoal_core::mission::ChannelKind::Acoustic
+                && m.channel.ranging.enabled)
+                .then(|| Timing::new(m)),
+            channel_cfg: m.channel.clone(),
         }
+    }
+
+    /// The world's clocks and timing (`None` without acoustic ranging).
+    pub fn timing(&self) -> Option<&Timing> {
+        self.timing.as_ref()
     }
 
     /// Phase 1: every vehicle's navigation at mission time `t` (in mission order), as
@@ -163,6 +176,18 @@ impl World {
         }
         out.clear();
         self.channel.deliver_until(t, out, events);
+        if let Some(timing) = &mut self.timing {
+            for d in out.iter_mut() {
+                let air = self.channel_cfg.airtime_s(d.frame.bytes.len());
+                d.toa_s = timing.time_of_arrival(
+                    d.frame.src as usize,
+                    d.dst as usize,
+                    d.frame.t_send_s,
+                    d.slant_m,
+                    air,
+                );
+            }
+        }
     }
 
     /// Vehicle `i`'s navigation as its frontseat publishes it: with the mode it

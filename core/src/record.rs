@@ -441,6 +441,40 @@ pub struct NavigationMetrics {
 /// The 2-D 95 % radius in standard deviations of one axis: sqrt(-2 ln 0.05).
 pub const RADIUS_95_SD: f64 = 2.4477;
 
+/// The radius that holds 95 % of a 2-D normal error whose axes have standard
+/// deviations `a` and `b` ([`RADIUS_95_SD`] times `a` when they are equal, 1.96 times
+/// the larger as the other goes to 0). The probability within `r` is the mean over an
+/// angle p of 1 - exp(-r^2 / (2 (a^2 cos^2 p + b^2 sin^2 p))) (the polar integral
+/// with the bearing scaled by the axes, smooth and periodic even for a line, so 32
+/// points give it to 1e-5 of the larger axis); the radius is found by bisection.
+pub fn radius_95(a: f64, b: f64) -> f64 {
+    let (a, b) = (a.abs().max(b.abs()), a.abs().min(b.abs()));
+    if a == 0.0 {
+        return 0.0;
+    }
+    const N: usize = 32;
+    let v: [f64; N] = std::array::from_fn(|k| {
+        let p = (k as f64 + 0.5) * std::f64::consts::TAU / N as f64;
+        (a * p.cos()).powi(2) + (b * p.sin()).powi(2)
+    });
+    let within = |r: f64| {
+        v.iter()
+            .map(|v| 1.0 - (-r * r / (2.0 * v)).exp())
+            .sum::<f64>()
+            / N as f64
+    };
+    let (mut lo, mut hi) = (1.95 * a, RADIUS_95_SD * a);
+    for _ in 0..32 {
+        let mid = 0.5 * (lo + hi);
+        if within(mid) < 0.95 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
 /// `summary.json`'s `faults` of one vehicle: frames its gateway refused, by reason
 /// (every reason of [`DropReason::is_rejection`], zero or not), states its agent
 /// rejected, and the mission seconds its agent found its own navigation stale. (A
@@ -787,6 +821,33 @@ pub fn summary_json(summary: &Summary) -> String {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_95_radius_of_an_ellipse_runs_from_the_1d_to_the_circles() {
+        // A circle: sqrt(-2 ln 0.05) = 2.4477 standard deviations.
+        assert!((radius_95(1.0, 1.0) - 2.4477).abs() < 1e-3);
+        // A line: the 1-D normal's 1.960.
+        assert!((radius_95(1.0, 0.0) - 1.960).abs() < 2e-3);
+        assert!((radius_95(0.0, 3.0) - 3.0 * 1.960).abs() < 6e-3);
+        // In between, and the same whichever axis is the larger; a Monte Carlo of
+        // (0.036, 0.01), a DVL's heading and scale spreads, holds 95 % within it.
+        let r = radius_95(0.036, 0.01);
+        assert_eq!(r, radius_95(0.01, 0.036));
+        assert!(r > 1.96 * 0.036 && r < 2.4477 * 0.036, "{r}");
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let normal =
+            |r: &mut rand_chacha::ChaCha8Rng| -> f64 { r.sample(rand_distr::StandardNormal) };
+        let n = 200_000;
+        let inside = (0..n)
+            .filter(|_| {
+                let (x, y) = (0.036 * normal(&mut rng), 0.01 * normal(&mut rng));
+                x.hypot(y) <= r
+            })
+            .count();
+        let f = inside as f64 / n as f64;
+        assert!((f - 0.95).abs() < 0.002, "{f}");
+    }
+
     use super::*;
 
     #[test]

@@ -277,6 +277,21 @@ impl<'a> Obj<'a> {
         self.f64(key, errs)
     }
 
+    /// An optional boolean.
+    pub fn bool(&self, key: &str, errs: &mut Errors) -> Option<bool> {
+        let v = self.table.get(key)?;
+        match v {
+            Value::Boolean(b) => Some(*b),
+            _ => {
+                errs.push_value(
+                    self.at(key),
+                    format!("expected true or false, found {}", type_name(v)),
+                );
+                None
+            }
+        }
+    }
+
     /// An optional non-negative integer.
     pub fn u64(&self, key: &str, errs: &mut Errors) -> Option<u64> {
         let v = self.table.get(key)?;

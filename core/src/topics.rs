@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::fixed::round;
 use crate::geometry::{deg_to_rad, rad_to_compass_deg, Point};
 use crate::record::FrameKind;
-use crate::state::{Nav, Setpoint, SetpointMode, SharedState};
+use crate::state::{HeardRange, Nav, Setpoint, SetpointMode, SharedState};
 
 // Every per-vehicle key is written once, as its wildcard form `shoal/*/...`: the
 // functions fill in a vehicle id, the shells subscribe to the wildcard itself, and
@@ -424,6 +424,12 @@ pub struct StateMsg {
     pub depth_m: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sd_m: Option<f64>,
+    /// On `received`: the slant range (m) its frame's travel time gave its receiver, and
+    /// the deviation the gateway states for it (absent: no range).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub range_m: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub range_sd_m: Option<f64>,
 }
 
 impl StateMsg {
@@ -439,7 +445,19 @@ impl StateMsg {
             frame_deg: s.frame_angle.to_degrees(),
             depth_m: depth_field(s.depth_m),
             sd_m: (s.sd_m != 0.0).then_some(s.sd_m),
+            range_m: None,
+            range_sd_m: None,
         }
+    }
+
+    /// The range that came with it on `received`, from vehicle `src`.
+    pub fn range(&self, src: u16) -> Option<HeardRange> {
+        Some(HeardRange {
+            src,
+            seq: self.seq,
+            slant_m: self.range_m?,
+            sd_m: self.range_sd_m?,
+        })
     }
 
     pub fn to_state(&self, src: u16) -> SharedState {
@@ -471,6 +489,11 @@ pub struct AcousticMsg {
     pub slot: u64,
     /// The frame's bytes, in hex.
     pub hex: String,
+    /// `rx` from channel-sim: when the receiving modem times the frame's arrival, for
+    /// its range (the simulated clocks', sound speed's and modem's errors in it);
+    /// absent where it is `t_s`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub toa_s: Option<f64>,
 }
 
 /// `shoal/<id>/gateway/status`.

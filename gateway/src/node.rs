@@ -55,6 +55,10 @@ pub struct Heard {
     pub kind: Option<FrameKind>,
     pub seq: u32,
     pub bytes: Vec<u8>,
+    /// When the receiving modem timed the frame's arrival, for its range, if it says
+    /// other than `t_s` (channel-sim's timing errors; a serial gateway times the frame
+    /// by `t_s` itself).
+    pub toa_s: Option<f64>,
 }
 
 /// What [`GatewayNode::hear`] produced at one tick.
@@ -378,7 +382,12 @@ impl GatewayNode {
             let kind = match judged {
                 Ok(Message::State(s)) => {
                     if let Some(r) = self.ranger.as_ref().filter(|_| s.src != self.me) {
-                        out.ranges.extend(r.range(s.src, f.t_s, s.depth_m));
+                        out.ranges.extend(r.range(
+                            s.src,
+                            s.seq,
+                            f.toa_s.unwrap_or(f.t_s),
+                            s.depth_m,
+                        ));
                     }
                     out.accepted.push(s);
                     LinkEventKind::Rx
@@ -572,6 +581,7 @@ offset = { x = -20.0, y = 0.0 }
             kind: Some(FrameKind::Request),
             seq: req.seq,
             bytes: req.bytes,
+            toa_s: None,
         };
         let out = leader.hear(2, 0.2, [heard]);
         assert_eq!(out.events.len(), 1);
@@ -588,6 +598,7 @@ offset = { x = -20.0, y = 0.0 }
             kind: Some(FrameKind::State),
             seq: 3,
             bytes,
+            toa_s: None,
         };
         let early = follower.hear(3, 0.3, [h(0.5, ans.bytes.clone())]);
         assert!(early.accepted.is_empty() && early.events.is_empty());

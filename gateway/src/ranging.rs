@@ -29,10 +29,13 @@ use crate::mac::Mac;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Range {
     pub src: u16,
+    /// The sequence number of the state it came with.
+    pub seq: u32,
     pub send_s: f64,
     pub arrival_s: f64,
-    /// The slant range (m).
+    /// The slant range (m) and the standard deviation the ranger states for it.
     pub slant_m: f64,
+    pub sd_m: f64,
     /// The sender's depth, as its state says (m).
     pub src_depth_m: f64,
 }
@@ -59,15 +62,25 @@ pub struct Ranger {
     airtime_s: f64,
     /// The longest travel time the channel carries (s): `range_m` at the sound speed.
     max_travel_s: f64,
+    /// The stated deviation's timing share (s^2 of variance: the modems' jitter and
+    /// delay error, both clocks' offsets), the clocks' drift (s per s, both), and the
+    /// sound speed's relative error.
+    timing_var_s2: f64,
+    drift_sd: f64,
+    sound_rel_sd: f64,
 }
 
 impl Ranger {
     /// The ranger of a mission whose frames give ranges (an acoustic TDMA channel), for
     /// state frames of `state_bytes` bytes; `None` for any other.
     pub fn new(m: &Mission, state_bytes: usize) -> Option<Self> {
-        if m.channel.kind != ChannelKind::Acoustic || m.mac.kind != MacKind::Tdma {
+        if m.channel.kind != ChannelKind::Acoustic
+            || m.mac.kind != MacKind::Tdma
+            || !m.channel.ranging.enabled
+        {
             return None;
         }
+        let (c, clock) = (&m.channel, &m.clock);
         let mac = Mac::new(m);
         Some(Ranger {
             offsets: (0..m.vehicles.len()).map(|i| mac.offset_ticks(i)).collect(),
@@ -77,6 +90,11 @@ impl Ranger {
             modem_delay_s: m.channel.modem_delay_s,
             airtime_s: airtime_s(&m.channel, state_bytes),
             max_travel_s: m.channel.range_m / m.channel.sound_speed_mps,
+            timing_var_s2: c.ranging.jitter_sd_s.powi(2)
+                + c.modem_delay_error_s.powi(2)
+                + 2.0 * clock.offset_sd_s.powi(2),
+            drift_sd: std::f64::consts::SQRT_2 * clock.drift_sd_ppm * 1e-6,
+            sound_rel_sd: c.sound_speed_error_mps.abs() / c.sound_speed_mps,
         })
     }
 
@@ -97,16 +115,29 @@ impl Ranger {
 
     /// The range to `src` of its state frame (its sender at `src_depth_m`) that ended
     /// arriving at `arrival_s`, if its send instant is known.
-    pub fn range(&self, src: u16, arrival_s: f64, src_depth_m: f64) -> Option<Range> {
+    pub fn range(&self, src: u16, seq: u32, arrival_s: f64, src_depth_m: f64) -> Option<Range> {
         let send_s = self.send_instant(src as usize, arrival_s)?;
         let travel = arrival_s - send_s - self.modem_delay_s - self.airtime_s;
+        let slant_m = travel.max(0.0) * self.sound_speed_mps;
         Some(Range {
             src,
+            seq,
             send_s,
             arrival_s,
-            slant_m: travel.max(0.0) * self.sound_speed_mps,
+            slant_m,
+            sd_m: self.sd_m(slant_m, arrival_s),
             src_depth_m,
         })
+    }
+
+    /// The standard deviation it states for a slant range of `slant_m` heard at mission
+    /// time `t_s`: the timing's share (the modems' jitter and delay error, both clocks'
+    /// offsets and their drift since synchronisation at time 0) times the sound speed,
+    /// and the sound speed's relative error times the range. Multipath outliers are not
+    /// in it: the fusion's gate is for them.
+    pub fn sd_m(&self, slant_m: f64, t_s: f64) -> f64 {
+        let timing = (self.timing_var_s2 + (self.drift_sd * t_s).powi(2)).sqrt();
+        (timing * self.sound_speed_mps).hypot(self.sound_rel_sd * slant_m)
     }
 }
 
@@ -115,7 +146,11 @@ mod tests {
     use super::*;
 
     fn mission(mac: &str, channel: &str) -> Mission {
-        let text = format!(
+        Mission::parse(&mission_text(mac, channel)).unwrap()
+    }
+
+    fn mission_text(mac: &str, channel: &str) -> String {
+        format!(
             r#"
 name = "t"
 duration_s = 1000.0
@@ -123,6 +158,7 @@ duration_s = 1000.0
 {channel}
 period_s = 20.0
 sound_speed_mps = 1500.0
+sound_speed_error_mps = 3.0
 modem_delay_s = 0.3
 [mac]
 kind = "{mac}"
@@ -139,8 +175,7 @@ leader = "auv1"
 start = {{ e = 0.0, n = -20.0, heading_deg = 0.0 }}
 offset = {{ x = -20.0, y = 0.0 }}
 "#
-        );
-        Mission::parse(&text).unwrap()
+        )
     }
 
     #[test]
@@ -151,7 +186,7 @@ offset = {{ x = -20.0, y = 0.0 }}
         // auv2's slot starts 10 s into each 20 s period; its frame of the period from
         // 40 s crosses 1200 m (0.8 s) and the modems' 0.3 s.
         let arrival = 50.0 + 0.3 + 1200.0 / 1500.0 + air;
-        let got = r.range(1, arrival, 10.0).unwrap();
+        let got = r.range(1, 7, arrival, 10.0).unwrap();
         assert_eq!(got.send_s, 50.0);
         assert!((got.slant_m - 1200.0).abs() < 1e-6, "{got:?}");
         // Both at 10 m: the slant range is the horizontal one; one at the surface takes
@@ -160,7 +195,7 @@ offset = {{ x = -20.0, y = 0.0 }}
         let h = got.horizontal_m(0.0);
         assert!((h - (1200.0f64.powi(2) - 100.0).sqrt()).abs() < 1e-6, "{h}");
         // The leader's slot starts each period.
-        let lead = r.range(0, 60.0 + 0.3 + 0.1 + air, 0.0).unwrap();
+        let lead = r.range(0, 8, 60.0 + 0.3 + 0.1 + air, 0.0).unwrap();
         assert_eq!(lead.send_s, 60.0);
         assert!((lead.slant_m - 150.0).abs() < 1e-6);
     }
@@ -170,7 +205,7 @@ offset = {{ x = -20.0, y = 0.0 }}
         let m = mission("tdma", "");
         let r = Ranger::new(&m, 23).unwrap();
         let air = airtime_s(&m.channel, 23);
-        // 8 s after auv2's slot start: farther than the channel's range (3 km, 2 s).
+        // 8 s after auv2's slot start: farther than the channel's range (1.2 km, 0.8 s).
         assert_eq!(r.send_instant(1, 58.0 + 0.3 + air), None);
         // Before auv2's first slot, and from no vehicle of the mission.
         assert_eq!(r.send_instant(1, 5.0), None);
@@ -181,8 +216,30 @@ offset = {{ x = -20.0, y = 0.0 }}
     }
 
     #[test]
-    fn poll_and_ideal_channels_give_no_ranges() {
+    fn poll_ideal_and_disabled_channels_give_no_ranges() {
         assert!(Ranger::new(&mission("poll", ""), 23).is_none());
         assert!(Ranger::new(&mission("tdma", "kind = \"ideal\""), 23).is_none());
+        let off = Mission::parse(&format!(
+            "{}\n[channel.ranging]\nenabled = false\n",
+            mission_text("tdma", "")
+        ))
+        .unwrap();
+        assert!(Ranger::new(&off, 23).is_none());
+    }
+
+    #[test]
+    fn the_stated_spread_adds_timing_drift_and_sound_speed() {
+        // The defaults: 5 ms jitter, 1 ms modem delay error, 1 ms clocks (two), 1 ppm
+        // drift (two), a sound speed 3 m/s off 1500.
+        let r = Ranger::new(&mission("tdma", ""), 23).unwrap();
+        let timing = (0.005f64.powi(2) + 0.001f64.powi(2) + 2.0 * 0.001f64.powi(2)).sqrt();
+        assert!((r.sd_m(0.0, 0.0) - 1500.0 * timing).abs() < 1e-9);
+        // 1000 m: 2 m of sound speed error beside it.
+        let at = r.sd_m(1000.0, 0.0);
+        assert!((at - (1500.0 * timing).hypot(2.0)).abs() < 1e-9, "{at}");
+        // Drift: after 5400 s both clocks are off by 5.4 ms each (one deviation).
+        let late = r.sd_m(0.0, 5400.0);
+        let drift = std::f64::consts::SQRT_2 * 5400.0e-6;
+        assert!((late - 1500.0 * (timing.powi(2) + drift.powi(2)).sqrt()).abs() < 1e-9);
     }
 }

@@ -70,6 +70,7 @@ fn heard(t_s: f64, bytes: Vec<u8>) -> Heard {
         kind: None,
         seq: 1,
         bytes,
+        toa_s: None,
     }
 }
 
@@ -210,6 +211,7 @@ fn run_gateways(mission: &Mission, ticks: u64, local: Option<(usize, u64)>) -> R
                         kind: Some(f.kind),
                         seq: f.seq,
                         bytes: f.bytes.clone(),
+                        toa_s: None,
                     },
                 ));
             }

@@ -305,6 +305,7 @@ async fn run(args: EmuArgs) -> Result<(), Failure> {
                 seq: modem.counters.packets_out as u32,
                 slot: (now / period).floor().max(0.0) as u64,
                 hex: hex::encode(&packet),
+                toa_s: None,
             };
             // Its tick is the first the world runs at or after the packet leaves.
             let tick = (now / m.sim.control_period_s - 1e-9).ceil().max(0.0) as u64;

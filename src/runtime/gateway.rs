@@ -20,7 +20,7 @@ use super::{
     load, open, sleep_until, subscribe_abort, subscribe_json, unix_now, until_stopped,
     vehicle_index, Bus, Common, Failure, Inbox, LOCKSTEP_RESEND,
 };
-use crate::bus::{abort_msg, heard_of, state_msg, state_of, tx_msg};
+use crate::bus::{abort_msg, heard_of, received_items, state_of, tx_msg};
 use crate::link::{check_real_modem_key, codec_for};
 
 /// What `--help` says this process is.
@@ -372,7 +372,7 @@ async fn run(args: GatewayArgs) -> Result<(), Failure> {
                 }
                 let rx = ReceivedMsg {
                     tick: k,
-                    items: out.accepted.iter().map(|s| state_msg(m, s)).collect(),
+                    items: received_items(m, &out),
                     abort: out.abort.map(|a| abort_msg(m, &a)),
                 };
                 let ev = Batch::new(k, events);
@@ -528,6 +528,7 @@ offset = { x = -20.0, y = 0.0 }
                 bytes: Codec::new(None)
                     .extended(m.extended_frames())
                     .encode_state(&s),
+                toa_s: None,
             };
             node.hear(p * 200, now, [heard]);
         }

@@ -211,6 +211,7 @@ fn drive(
                             seq: 0,
                             slot: 0,
                             hex: hex::encode(&frame),
+                            toa_s: None,
                         });
                     }
                     st.lock().unwrap().garbage = deframer.garbage;

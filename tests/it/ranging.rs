@@ -1,7 +1,8 @@
 //! Ranges from the frames heard: the world's channel carries each state frame from
-//! where its sender truly was, and the receiving gateway node turns its arrival into a
-//! range from its sender's TDMA slot, through the bus conversions `shoal sim` and
-//! `shoal up` use. Every range agrees with the truth.
+//! where its sender truly was, and the receiving gateway node turns its time of arrival
+//! into a range from its sender's TDMA slot, through the bus conversions `shoal sim`
+//! and `shoal up` use. With perfect timing every range is the truth; with the default
+//! errors they hold the spread the gateway states.
 
 use std::path::Path;
 
@@ -9,15 +10,18 @@ use shoal::bus::{frame_of, heard_of, rx_msg, tx_msg};
 use shoal::link::{codec_for, load_mission};
 use shoal_channel_sim::World;
 use shoal_core::state::{Nav, SharedState};
-use shoal_gateway::GatewayNode;
+use shoal_gateway::{GatewayNode, Range};
 
-#[test]
-fn every_tdma_state_heard_gives_its_senders_true_slant_range() {
-    // A GPS surface leader and three compass AUVs at 5, 10 and 15 m, TDMA 20 s, 3 %
-    // bursty loss: ranges between every depth, some frames lost. No agent steers: the
-    // vehicles hold their start, which is all a range needs.
+/// Every range lake-asv's gateways take in its first 200 s (a GPS surface leader and
+/// three compass AUVs at 5, 10 and 15 m, TDMA 20 s, 3 % bursty loss: ranges between
+/// every depth, some frames lost), with the receiver, its depth, and the true slant and
+/// horizontal distances at the send instant. No agent steers: the vehicles hold their
+/// start, which is all a range needs. `edit` changes the mission first.
+fn lake_ranges(edit: impl FnOnce(&mut shoal_core::Mission)) -> Vec<(usize, Range, f64, f64, f64)> {
     let loaded = load_mission(Path::new("configs/beyond-paper/lake-asv.toml")).unwrap();
-    let m = &loaded.mission;
+    let mut mission = loaded.mission.clone();
+    edit(&mut mission);
+    let m = &mission;
     let (codec, _) = codec_for(&loaded, None, 0).unwrap();
     let n = m.vehicles.len();
     let mut world = World::new(m);
@@ -64,20 +68,62 @@ fn every_tdma_state_heard_gives_its_senders_true_slant_range() {
         }
         world.set(t, &vec![None; n]);
     }
+    ranges
+        .into_iter()
+        .map(|(dst, r, depth)| {
+            let k = shoal_core::bus::tick_of(r.send_s, m.sim.control_period_s) as usize;
+            let ((ps, zs), (pd, zd)) = (truth[k][r.src as usize], truth[k][dst]);
+            (
+                dst,
+                r,
+                depth,
+                ps.distance(pd).hypot(zs - zd),
+                ps.distance(pd),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn with_perfect_timing_every_tdma_state_gives_its_senders_true_slant_range() {
+    // No clock, sound speed, modem delay or timing error: what is left is geometry.
+    let ranges = lake_ranges(|m| {
+        let c = &mut m.channel;
+        (c.sound_speed_error_mps, c.modem_delay_error_s) = (0.0, 0.0);
+        (c.ranging.jitter_sd_s, c.ranging.outlier_rate) = (0.0, 0.0);
+        (m.clock.offset_sd_s, m.clock.drift_sd_ppm) = (0.0, 0.0);
+    });
+    let n = 4;
     // Ten periods of four slots, less what was lost: every directed link ranged.
     assert!(ranges.len() > 80, "{}", ranges.len());
     let mut links = std::collections::BTreeSet::new();
-    for &(dst, r, depth) in &ranges {
+    for &(dst, r, depth, slant, horizontal) in &ranges {
         links.insert((r.src, dst));
-        let k = shoal_core::bus::tick_of(r.send_s, m.sim.control_period_s) as usize;
-        let ((ps, zs), (pd, zd)) = (truth[k][r.src as usize], truth[k][dst]);
-        let slant = ps.distance(pd).hypot(zs - zd);
         assert!((r.slant_m - slant).abs() < 1e-6, "{r:?}: true {slant} m");
         // The sender's depth as its frame carries it (to a tenth of a metre) moves the
         // horizontal range by that much at most, the depths' difference being far
         // less than the range.
         let h = r.horizontal_m(depth);
-        assert!((h - ps.distance(pd)).abs() < 0.1, "{r:?}: horizontal {h}");
+        assert!((h - horizontal).abs() < 0.1, "{r:?}: horizontal {h}");
     }
     assert_eq!(links.len(), n * (n - 1), "{links:?}");
+}
+
+#[test]
+fn with_the_default_timing_errors_ranges_hold_their_stated_spread_and_outliers_run_long() {
+    // 5 ms jitter, 1 ms clocks and modem delay, 1 ppm drift, a sound speed 3 m/s off,
+    // and 5 % multipath outliers up to 50 m long.
+    let ranges = lake_ranges(|_| {});
+    let z: Vec<f64> = ranges
+        .iter()
+        .map(|(_, r, _, slant, _)| (r.slant_m - slant) / r.sd_m)
+        .collect();
+    let within = z.iter().filter(|z| z.abs() <= 2.0).count() as f64 / z.len() as f64;
+    // Gaussian: 95 % within two deviations; the outliers take some of that.
+    assert!(within > 0.85 && within < 0.99, "{within}: {z:?}");
+    // Nothing much shorter than the truth (multipath only lengthens), some much longer.
+    assert!(z.iter().all(|&z| z > -4.0), "{z:?}");
+    assert!(z.iter().any(|&z| z > 4.0), "{z:?}");
+    // The stated spread: about 8 m (the 5 ms jitter is 7.3 m of sound).
+    assert!(ranges.iter().all(|(_, r, ..)| r.sd_m > 7.0 && r.sd_m < 9.0));
 }

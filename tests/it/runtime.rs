@@ -1358,6 +1358,7 @@ fn forged_and_faulty_inputs_are_counted_and_every_process_runs_on() {
             seq: s.seq,
             slot: 0,
             hex: hex::encode(codec.encode_state(s)),
+            toa_s: None,
         };
         let water = Batch::new(
             k,

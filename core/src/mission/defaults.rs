@@ -26,6 +26,21 @@ pub const CHANNEL_KIND: ChannelKind = ChannelKind::Acoustic;
 pub const WATER_TEMP_C: f64 = 15.0;
 pub const MODEM_DELAY_S: f64 = 0.0;
 pub const RANGE_M: f64 = 1200.0;
+/// The true sound speed off the mission's by 3 m/s (about 1 °C of water temperature,
+/// Marczak), and the true modem delay off by 1 ms: what a bench calibration leaves.
+pub const SOUND_SPEED_ERROR_MPS: f64 = 3.0;
+pub const MODEM_DELAY_ERROR_S: f64 = 0.001;
+pub const RANGING_ENABLED: bool = true;
+/// The UWM2000 reports no arrival time, so the gateway times the frame's first byte on
+/// the serial line: 5 ms (a modem with hardware time stamps: 0.1-0.3 ms).
+pub const RANGING_JITTER_SD_S: f64 = 0.005;
+/// Multipath: 5 % of ranges too long, by up to [`OUTLIER_MAX_M`].
+pub const RANGING_OUTLIER_RATE: f64 = 0.05;
+pub const OUTLIER_MAX_M: f64 = 50.0;
+/// GPS PPS before the dive: 1 ms; a TCXO drifts about 1 ppm (a chip-scale atomic clock
+/// about 0.001, a free-running crystal 20-50).
+pub const CLOCK_OFFSET_SD_S: f64 = 0.001;
+pub const CLOCK_DRIFT_SD_PPM: f64 = 1.0;
 /// The paper's measured ~3 % loss, in bursts.
 pub const LOSS_RATE: f64 = 0.03;
 pub const MEAN_BURST: f64 = 3.0;

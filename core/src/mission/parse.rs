@@ -143,6 +143,7 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
             "vehicle",
             "origin",
             "navigation",
+            "clock",
         ],
         errs,
     );
@@ -175,6 +176,7 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
     let channel = read_channel(o, &fleet, errs);
     let mac = read_mac(o, errs);
     let link = read_link(o, errs);
+    let clock = read_clock(o, errs);
     let origin = origin.as_ref().and_then(|o| o.as_ref());
     let safety = read_safety(o, &fleet, duration_s, origin, errs);
     let vehicles: Vec<Option<Vehicle>> = fleet
@@ -206,6 +208,7 @@ fn read_mission(o: &Obj, errs: &mut Errors) -> Option<Mission> {
         mac: mac?,
         link: link?,
         safety: safety?,
+        clock: clock?,
         vehicles: vehicles.into_iter().collect::<Option<_>>()?,
         origin: origin.copied(),
     };
@@ -529,6 +532,9 @@ fn read_channel(o: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<ChannelConf
             "preamble_s",
             "bit_error_rate",
             "outage",
+            "sound_speed_error_mps",
+            "modem_delay_error_s",
+            "ranging",
         ],
         errs,
     );
@@ -622,6 +628,31 @@ fn read_channel(o: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<ChannelConf
             format!("expected 0 to 0.5, found {ber}"),
         );
     }
+    let sound_error = c
+        .f64("sound_speed_error_mps", errs)
+        .unwrap_or(defaults::SOUND_SPEED_ERROR_MPS);
+    if let Some(s) = sound {
+        if sound_error.abs() >= 0.1 * s {
+            errs.push(
+                c.at("sound_speed_error_mps"),
+                format!("expected under a tenth of the sound speed ({s} m/s), found {sound_error}"),
+            );
+        }
+    }
+    let delay_error = c
+        .f64("modem_delay_error_s", errs)
+        .unwrap_or(defaults::MODEM_DELAY_ERROR_S);
+    if let Some(d) = modem_delay {
+        if d + delay_error < 0.0 {
+            errs.push(
+                c.at("modem_delay_error_s"),
+                format!(
+                    "makes the true modem delay negative (modem_delay_s {d}), found {delay_error}"
+                ),
+            );
+        }
+    }
+    let ranging = read_ranging(&c, errs);
     let mut outages = Vec::new();
     for t in c.tables("outage", errs) {
         t.allow_only(&["from_s", "to_s", "link"], errs);
@@ -682,6 +713,67 @@ fn read_channel(o: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<ChannelConf
         preamble_s: preamble?,
         bit_error_rate: ber,
         outages,
+        sound_speed_error_mps: sound_error,
+        modem_delay_error_s: delay_error,
+        ranging: ranging?,
+    })
+}
+
+fn read_ranging(c: &Obj, errs: &mut Errors) -> Option<RangingConfig> {
+    let empty = toml::Table::new();
+    let r = match c.table("ranging", errs) {
+        Some(r) => r,
+        None if c.has("ranging") => return None,
+        None => Obj::new(c.at("ranging"), &empty),
+    };
+    r.allow_only(&["enabled", "jitter_sd_s", "outlier_rate"], errs);
+    let enabled = r.bool("enabled", errs).unwrap_or(defaults::RANGING_ENABLED);
+    let jitter = non_negative(
+        r.at("jitter_sd_s"),
+        r.f64("jitter_sd_s", errs)
+            .or(Some(defaults::RANGING_JITTER_SD_S)),
+        errs,
+    );
+    let outliers = r
+        .f64("outlier_rate", errs)
+        .unwrap_or(defaults::RANGING_OUTLIER_RATE);
+    if !(0.0..=0.5).contains(&outliers) {
+        errs.push(
+            r.at("outlier_rate"),
+            format!("expected 0 to 0.5, found {outliers}"),
+        );
+        return None;
+    }
+    Some(RangingConfig {
+        enabled,
+        jitter_sd_s: jitter?,
+        outlier_rate: outliers,
+    })
+}
+
+fn read_clock(o: &Obj, errs: &mut Errors) -> Option<ClockConfig> {
+    let empty = toml::Table::new();
+    let c = match o.table("clock", errs) {
+        Some(c) => c,
+        None if o.has("clock") => return None,
+        None => Obj::new("clock", &empty),
+    };
+    c.allow_only(&["offset_sd_s", "drift_sd_ppm"], errs);
+    let offset = non_negative(
+        c.at("offset_sd_s"),
+        c.f64("offset_sd_s", errs)
+            .or(Some(defaults::CLOCK_OFFSET_SD_S)),
+        errs,
+    );
+    let drift = non_negative(
+        c.at("drift_sd_ppm"),
+        c.f64("drift_sd_ppm", errs)
+            .or(Some(defaults::CLOCK_DRIFT_SD_PPM)),
+        errs,
+    );
+    Some(ClockConfig {
+        offset_sd_s: offset?,
+        drift_sd_ppm: drift?,
     })
 }
 

@@ -58,6 +58,7 @@ pub struct Mission {
     pub mac: MacConfig,
     pub link: LinkConfig,
     pub safety: SafetyConfig,
+    pub clock: ClockConfig,
     pub vehicles: Vec<Vehicle>,
     /// `[origin]`: where `(0, 0)` is on the globe, when the mission says.
     pub origin: Option<crate::geodesy::Origin>,
@@ -288,6 +289,31 @@ pub struct ChannelConfig {
     /// Probability that each bit of a received frame is flipped.
     pub bit_error_rate: f64,
     pub outages: Vec<Outage>,
+    /// What the world knows and the vehicles do not: the true sound speed is
+    /// `sound_speed_mps` plus this (m/s), the true modem delay `modem_delay_s` plus
+    /// this (s). Only the ranges feel them (see `ranging`).
+    pub sound_speed_error_mps: f64,
+    pub modem_delay_error_s: f64,
+    pub ranging: RangingConfig,
+}
+
+/// `[channel.ranging]`: ranges from the travel time of every state frame heard.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RangingConfig {
+    pub enabled: bool,
+    /// The modem's timing jitter on a frame's time of arrival (s, one deviation).
+    pub jitter_sd_s: f64,
+    /// The share of ranges that multipath makes too long (by up to `OUTLIER_MAX_M`).
+    pub outlier_rate: f64,
+}
+
+/// `[clock]`: each vehicle's clock after synchronisation before the dive.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClockConfig {
+    /// The offset drawn per vehicle (s, one deviation).
+    pub offset_sd_s: f64,
+    /// The rate error drawn per vehicle (parts per million, one deviation).
+    pub drift_sd_ppm: f64,
 }
 
 impl ChannelConfig {
