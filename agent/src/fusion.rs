@@ -245,6 +245,23 @@ mod tests {
     }
 
     #[test]
+    fn a_range_too_short_for_the_spread_is_not_used() {
+        // 40 m to a partner, the estimate 15 m uncertain and the partner 2 m: under
+        // three times the 17 m of spread, so the line of sight cannot be trusted.
+        let mut f = OwnFix::new(3.0);
+        f.navigation(Point::new(0.0, 0.0), 15.0);
+        let at = Point::new(40.0, 0.0);
+        assert_eq!(f.range(45.0, 1.0, at, 2.0), RangeUse::Unusable);
+        assert!(!f.corrected());
+        // Farther out it is.
+        assert_eq!(
+            f.range(65.0, 1.0, Point::new(60.0, 0.0), 2.0),
+            RangeUse::Used
+        );
+        assert!(f.corrected());
+    }
+
+    #[test]
     fn a_multipath_range_is_rejected_and_changes_nothing() {
         let mut f = OwnFix::new(3.0);
         f.navigation(Point::new(0.0, 0.0), 2.0);

@@ -597,3 +597,51 @@ fn an_origin_places_the_mission_on_the_globe_and_takes_latitude_longitude_points
         "vehicle[0].waypoints[0]: expected { lat_deg, lon_deg }",
     );
 }
+
+#[test]
+fn ranging_and_clock_fields_have_their_defaults_and_are_validated() {
+    let m = Mission::parse(BASE).unwrap();
+    let c = &m.channel;
+    assert_eq!(
+        (c.sound_speed_error_mps, c.modem_delay_error_s),
+        (3.0, 0.001)
+    );
+    assert!(c.ranging.enabled);
+    assert_eq!(
+        (c.ranging.jitter_sd_s, c.ranging.outlier_rate),
+        (0.005, 0.05)
+    );
+    assert_eq!((m.clock.offset_sd_s, m.clock.drift_sd_ppm), (0.001, 1.0));
+    assert_error(
+        &format!("{BASE}[channel.ranging]\nenabled = \"yes\"\n"),
+        "channel.ranging.enabled: expected true or false, found a string",
+    );
+    assert_error(
+        &format!("{BASE}[channel.ranging]\njitter_sd_s = -0.1\n"),
+        "channel.ranging.jitter_sd_s: must be zero or more",
+    );
+    assert_error(
+        &format!("{BASE}[channel.ranging]\noutlier_rate = 0.9\n"),
+        "channel.ranging.outlier_rate: expected 0 to 0.5, found 0.9",
+    );
+    assert_error(
+        &format!("{BASE}[channel.ranging]\njiter_sd_s = 0.1\n"),
+        "channel.ranging.jiter_sd_s: unknown key",
+    );
+    assert_error(
+        &format!("{BASE}[channel]\nsound_speed_error_mps = 200.0\n"),
+        "channel.sound_speed_error_mps: expected under a tenth of the sound speed",
+    );
+    assert_error(
+        &format!("{BASE}[channel]\nmodem_delay_error_s = -0.5\n"),
+        "channel.modem_delay_error_s: makes the true modem delay negative",
+    );
+    assert_error(
+        &format!("{BASE}[clock]\ndrift_sd_ppm = -1\n"),
+        "clock.drift_sd_ppm: must be zero or more",
+    );
+    assert_error(
+        &format!("{BASE}[clock]\nofset_sd_s = 1\n"),
+        "clock.ofset_sd_s: unknown key",
+    );
+}
