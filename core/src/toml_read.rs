@@ -246,6 +246,18 @@ impl<'a> Obj<'a> {
         }
     }
 
+    /// An optional section: its table, an empty one where it is absent (so that each of
+    /// its fields takes its default), `None` where it is there but not a table (an
+    /// error says so).
+    pub fn section(&self, key: &str, errs: &mut Errors) -> Option<Obj<'a>> {
+        static EMPTY: std::sync::LazyLock<Table> = std::sync::LazyLock::new(Table::new);
+        match self.table(key, errs) {
+            Some(t) => Some(t),
+            None if self.has(key) => None,
+            None => Some(Obj::new(self.at(key), &EMPTY)),
+        }
+    }
+
     pub fn has(&self, key: &str) -> bool {
         self.table.contains_key(key)
     }

@@ -1,9 +1,10 @@
 //! Fields a valid mission sets that change nothing, for a warning (`shoal check`,
 //! `shoal sim`): a navigation spread of a kind no vehicle flies, a `leader_timeout_s`
-//! that the `mission` predictor never reads. They are not errors (a file may keep them
-//! for a kind it switches to), but a reader of the file would think they act.
+//! that the `mission` predictor never reads, ranging settings on a channel that gives
+//! no ranges. They are not errors (a file may keep them for a kind it switches to), but
+//! a reader of the file would think they act.
 
-use super::schema::{Mission, NavKind, PredictorKind, Role};
+use super::schema::{ChannelKind, MacKind, Mission, NavKind, PredictorKind, Role};
 
 /// The `navigation` fields that act with `kind` (`kind` itself always does).
 fn acts(kind: NavKind, field: &str) -> bool {
@@ -27,6 +28,30 @@ pub fn inert_fields(text: &str, m: &Mission) -> Vec<String> {
         return Vec::new();
     };
     let mut out = Vec::new();
+    // Ranges come only from an acoustic TDMA channel's state frames.
+    let ranging = doc
+        .get("channel")
+        .and_then(|c| c.as_table())
+        .and_then(|c| c.get("ranging"))
+        .and_then(|r| r.as_table());
+    if let Some(r) = ranging {
+        let why = if m.channel.kind == ChannelKind::Ideal {
+            Some("an ideal channel has no travel time")
+        } else if m.mac.kind == MacKind::Poll {
+            Some("poll answers leave at no fixed instant, so they give no ranges")
+        } else if !m.channel.ranging.enabled {
+            Some("channel.ranging.enabled is false")
+        } else {
+            None
+        };
+        if let Some(why) = why {
+            for field in r.keys().filter(|f| f.as_str() != "enabled") {
+                out.push(format!(
+                    "channel.ranging.{field} is set but has no effect: {why}"
+                ));
+            }
+        }
+    }
     let kinds: Vec<NavKind> = m.vehicles.iter().map(|v| v.navigation.kind).collect();
     let kind_names = |ks: &[NavKind]| {
         let mut names: Vec<&str> = ks.iter().map(|k| k.name()).collect();
@@ -116,6 +141,26 @@ TWO
             .replace("TWO", two);
         let m = Mission::parse(&text).unwrap();
         inert_fields(&text, &m)
+    }
+
+    #[test]
+    fn ranging_fields_on_a_channel_that_gives_no_ranges_are_named() {
+        let text = BASE
+            .replace("NAV", "")
+            .replace("ONE", "")
+            .replace("TWO", "");
+        let with = |extra: &str| {
+            let t = format!("{text}{extra}");
+            inert_fields(&t, &Mission::parse(&t).unwrap())
+        };
+        let poll = with("[mac]\nkind = \"poll\"\n[channel.ranging]\njitter_sd_s = 0.001\n");
+        assert_eq!(
+            poll,
+            ["channel.ranging.jitter_sd_s is set but has no effect: poll answers leave at no fixed instant, so they give no ranges"]
+        );
+        let off = with("[channel.ranging]\nenabled = false\noutlier_rate = 0.1\n");
+        assert_eq!(off, ["channel.ranging.outlier_rate is set but has no effect: channel.ranging.enabled is false"]);
+        assert!(with("[channel.ranging]\njitter_sd_s = 0.001\n").is_empty());
     }
 
     #[test]

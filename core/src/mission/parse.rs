@@ -4,7 +4,7 @@
 
 use crate::geodesy::Origin;
 use crate::geometry::{deg_to_rad, Point};
-use crate::toml_read::{join, line_col, value_f64, Errors, FieldError, Located, Obj};
+use crate::toml_read::{line_col, value_f64, Errors, FieldError, Located, Obj};
 
 use super::defaults::{self, marczak_sound_speed};
 use super::schema::*;
@@ -262,12 +262,7 @@ fn read_safety(
     origin: Option<&Origin>,
     errs: &mut Errors,
 ) -> Option<SafetyConfig> {
-    let empty = toml::Table::new();
-    let s = match o.table("safety", errs) {
-        Some(s) => s,
-        None if o.has("safety") => return None,
-        None => Obj::new("safety", &empty),
-    };
+    let s = o.section("safety", errs)?;
     let before = errs.len();
     s.allow_only(
         &[
@@ -354,12 +349,7 @@ fn read_safety(
 }
 
 fn read_mac(o: &Obj, errs: &mut Errors) -> Option<MacConfig> {
-    let empty = toml::Table::new();
-    let m = match o.table("mac", errs) {
-        Some(m) => m,
-        None if o.has("mac") => return None,
-        None => Obj::new("mac", &empty),
-    };
+    let m = o.section("mac", errs)?;
     m.allow_only(&["kind", "guard_s"], errs);
     let kind = pick(&m, "kind", &MacKind::NAMES, defaults::MAC, errs);
     let guard = non_negative(
@@ -374,12 +364,7 @@ fn read_mac(o: &Obj, errs: &mut Errors) -> Option<MacConfig> {
 }
 
 fn read_link(o: &Obj, errs: &mut Errors) -> Option<LinkConfig> {
-    let empty = toml::Table::new();
-    let l = match o.table("link", errs) {
-        Some(l) => l,
-        None if o.has("link") => return None,
-        None => Obj::new("link", &empty),
-    };
+    let l = o.section("link", errs)?;
     l.allow_only(&["key_file", "max_age_s", "clock_skew_s"], errs);
     let key_file = l.str("key_file", errs).map(str::to_string);
     if key_file.as_deref() == Some("") {
@@ -511,12 +496,7 @@ fn read_metrics(o: &Obj, errs: &mut Errors) -> Option<MetricsConfig> {
 }
 
 fn read_channel(o: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<ChannelConfig> {
-    let empty = toml::Table::new();
-    let c = match o.table("channel", errs) {
-        Some(c) => c,
-        None if o.has("channel") => return None,
-        None => Obj::new("channel", &empty),
-    };
+    let c = o.section("channel", errs)?;
     let before = errs.len();
     c.allow_only(
         &[
@@ -720,12 +700,7 @@ fn read_channel(o: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<ChannelConf
 }
 
 fn read_ranging(c: &Obj, errs: &mut Errors) -> Option<RangingConfig> {
-    let empty = toml::Table::new();
-    let r = match c.table("ranging", errs) {
-        Some(r) => r,
-        None if c.has("ranging") => return None,
-        None => Obj::new(c.at("ranging"), &empty),
-    };
+    let r = c.section("ranging", errs)?;
     r.allow_only(&["enabled", "jitter_sd_s", "outlier_rate"], errs);
     let enabled = r.bool("enabled", errs).unwrap_or(defaults::RANGING_ENABLED);
     let jitter = non_negative(
@@ -752,12 +727,7 @@ fn read_ranging(c: &Obj, errs: &mut Errors) -> Option<RangingConfig> {
 }
 
 fn read_clock(o: &Obj, errs: &mut Errors) -> Option<ClockConfig> {
-    let empty = toml::Table::new();
-    let c = match o.table("clock", errs) {
-        Some(c) => c,
-        None if o.has("clock") => return None,
-        None => Obj::new("clock", &empty),
-    };
+    let c = o.section("clock", errs)?;
     c.allow_only(&["offset_sd_s", "drift_sd_ppm"], errs);
     let offset = non_negative(
         c.at("offset_sd_s"),
@@ -1132,12 +1102,7 @@ fn read_follower(i: usize, v: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<
 }
 
 fn read_guidance(v: &Obj, errs: &mut Errors) -> Option<Guidance> {
-    let empty = toml::Table::new();
-    let g = match v.table("guidance", errs) {
-        Some(g) => g,
-        None if v.has("guidance") => return None,
-        None => Obj::new(join(&v.path, "guidance"), &empty),
-    };
+    let g = v.section("guidance", errs)?;
     let law = pick(&g, "law", &Law::NAMES, defaults::LAW, errs);
     let gain = non_negative(
         g.at("speed_gain"),
