@@ -14,7 +14,7 @@ use shoal_core::topics::{NavMsg, SetpointMsg};
 use shoal_core::Mission;
 use shoal_gateway::{Codec, GatewayNode};
 
-use crate::bus::{frame_of, heard_of, received_items, rx_msg, state_msg, state_of, tx_msg};
+use crate::bus::{frame_of, heard_of, rx_msg, state_msg, state_of, tx_msg};
 
 /// Runs `mission` to its end with frames encoded by `codec`, and returns what it
 /// recorded. The mission covers `[0, duration_s)`: ticks `0..N` with
@@ -127,19 +127,17 @@ pub fn run_with(
             let mine = arrived.iter().filter(|d| d.dst as usize == i);
             frames_in[i] += mine.clone().count() as u64;
             let heard = mine.filter_map(|d| heard_of(m, &rx_msg(m, d)));
-            let mut out = node.hear(k, t, heard);
-            events.append(&mut out.events);
+            let out = node.hear(k, t, heard);
+            events.extend(out.events);
             // The abort the gateway took, if any: its agent takes `on_end` at this step.
             if out.abort.is_some() {
                 agents[i].abort();
             }
-            // As `received` carries them (each with the range its frame gave, which no
-            // agent fuses yet).
             accepted[i].clear();
             accepted[i].extend(
-                received_items(m, &out)
+                out.accepted
                     .iter()
-                    .filter_map(|msg| state_of(m, msg)),
+                    .filter_map(|s| state_of(m, &state_msg(m, s))),
             );
             // Its status once a mission second, as the gateway process puts it.
             if k.is_multiple_of(status_every) {

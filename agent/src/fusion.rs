@@ -15,15 +15,13 @@
 //! range corrects only along its line of sight: one partner on a straight leg leaves the
 //! cross-track error as it was, and the covariance says so.
 //!
-//! Not yet used by the agent. Wired in (a follower steering by its corrected position,
-//! `configs/beyond-paper/lake-asv.toml`), it cut the followers' true RMS error from
-//! about 160 m to about 20 m with exact ranges, and ran away with the modem's 5 ms
-//! jitter: a follower 42 m from its leader, its estimate 30 m uncertain across the line
-//! of sight, was pushed back by each long range while it truly lay ahead of its leader,
-//! sped up, and got further ahead (the range cannot say on which side the error lies).
-//! The [`NEAR_SPREADS`] rule stops that, and then leaves almost no range in a formation
-//! that tight usable, so there is nothing yet to gain: the weave across the line of
-//! sight and a wider formation's geometry are what it needs next.
+//! Not yet used by the agent: steering a follower of a tight formation by it ran away
+//! once ranges carried the modem's jitter (a follower a few tens of metres from its
+//! leader, its estimate about as uncertain across the line of sight, was pushed back by
+//! each long range while it truly lay ahead, and sped up: the range cannot say on which
+//! side the error lies). The [`NEAR_SPREADS`] rule stops that, and then leaves almost no
+//! range in a formation that tight usable: the weave across the line of sight and a
+//! wider formation's geometry are what it needs next.
 
 use nalgebra::{Matrix2, Vector2};
 use shoal_core::record::{radius_95, RADIUS_95_SD};
@@ -121,14 +119,6 @@ impl OwnFix {
         self.p = a * self.p * a.transpose() + k * k.transpose() * r;
         self.corrected = true;
         RangeUse::Used
-    }
-
-    /// Where a navigation report at `pos` stating `sd_m` puts the vehicle and how sure
-    /// it is, corrected, before the filter takes the report in (a broadcast's): `None`
-    /// when no range has corrected it, or when the report is a fix.
-    pub fn peek(&self, pos: Point, sd_m: f64) -> Option<(Point, f64)> {
-        let (_, last_sd) = self.last?;
-        (self.corrected && sd_m >= last_sd).then(|| (self.at(pos), self.sd_m()))
     }
 
     /// Whether a range has corrected the navigation since its last fix.

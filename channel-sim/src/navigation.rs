@@ -17,13 +17,13 @@
 //! displacement the vehicle made through the water (over ground, with a DVL) since the
 //! last sample, turned by the compass's error and scaled by the log's (the compass's
 //! slow drift, whose time constant is minutes, takes its innovation once a second). The
-//! stated
-//! uncertainty is one axis's standard deviation: the fix's, growing with the distance
-//! run since and, for `compass` and for `gps` between fixes, with the time since (by
-//! `current_sd_mps`, the current it cannot see); a GPS fix resets it. The distance's
-//! share is the circle that holds 95 % of the error ellipse the heading spread (across
-//! the track) and the scale spread (along it) make ([`shoal_core::record::radius_95`]), stated as one axis:
-//! a DVL's error lies almost all across its track.
+//! stated uncertainty is one axis's standard deviation: the fix's, growing with the
+//! distance run since and, for `compass` and for `gps` between fixes, with the time
+//! since (by `current_sd_mps`, the current it cannot see); a GPS fix resets it. The
+//! distance's share is the circle that holds 95 % of the error ellipse the heading
+//! spread (across the track) and the scale spread (along it) make
+//! ([`shoal_core::record::radius_95`]), stated as one axis: a DVL's error lies almost
+//! all across its track.
 //! Each vehicle's draws come from its own streams of the mission seed
 //! (`core::seed::link_stream`, keyed by its id), so runs reproduce exactly.
 

@@ -77,11 +77,6 @@ impl Timing {
         }
     }
 
-    /// Vehicle `i`'s clock.
-    pub fn clock(&self, i: usize) -> Clock {
-        self.clocks[i]
-    }
-
     /// When the receiver `dst` reads that the frame from `src` arrived: sent when
     /// `src`'s clock read `t_send_s` (its tick), across `slant_m` of water at the true
     /// sound speed, after the true modem delay and `airtime_s`, timed on `dst`'s clock

@@ -44,9 +44,9 @@ pub struct World {
     offered: Vec<Frame>,
     /// The mission's `[origin]`: navigation then also says where it is on the globe.
     origin: Option<Origin>,
-    /// The clocks, the true sound speed and the modems' timing (acoustic ranging only).
+    /// The clocks, the true sound speed and the modems' timing (only where frames give
+    /// ranges).
     timing: Option<Timing>,
-    channel_cfg: shoal_core::mission::ChannelConfig,
 }
 
 /// Frames offered ahead of their stamp wait at most this many (a real-time run's
@@ -105,16 +105,8 @@ impl World {
             duration_s: m.duration_s,
             offered: Vec::new(),
             origin: m.origin,
-            timing: (m.channel.kind == shoal_core::mission::ChannelKind::Acoustic
-                && m.channel.ranging.enabled)
-                .then(|| Timing::new(m)),
-            channel_cfg: m.channel.clone(),
+            timing: m.gives_ranges().then(|| Timing::new(m)),
         }
-    }
-
-    /// The world's clocks and timing (`None` without acoustic ranging).
-    pub fn timing(&self) -> Option<&Timing> {
-        self.timing.as_ref()
     }
 
     /// Phase 1: every vehicle's navigation at mission time `t` (in mission order), as
@@ -178,7 +170,7 @@ impl World {
         self.channel.deliver_until(t, out, events);
         if let Some(timing) = &mut self.timing {
             for d in out.iter_mut() {
-                let air = self.channel_cfg.airtime_s(d.frame.bytes.len());
+                let air = self.channel.airtime_s(d.frame.bytes.len());
                 d.toa_s = timing.time_of_arrival(
                     d.frame.src as usize,
                     d.dst as usize,

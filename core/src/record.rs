@@ -821,6 +821,9 @@ pub fn summary_json(summary: &Summary) -> String {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
     #[test]
     fn the_95_radius_of_an_ellipse_runs_from_the_1d_to_the_circles() {
         // A circle: sqrt(-2 ln 0.05) = 2.4477 standard deviations.
@@ -833,7 +836,6 @@ mod tests {
         let r = radius_95(0.036, 0.01);
         assert_eq!(r, radius_95(0.01, 0.036));
         assert!(r > 1.96 * 0.036 && r < 2.4477 * 0.036, "{r}");
-        use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         let normal =
             |r: &mut rand_chacha::ChaCha8Rng| -> f64 { r.sample(rand_distr::StandardNormal) };
@@ -847,8 +849,6 @@ mod tests {
         let f = inside as f64 / n as f64;
         assert!((f - 0.95).abs() < 0.002, "{f}");
     }
-
-    use super::*;
 
     #[test]
     fn a_gateways_sent_events_stand_for_the_water_only_where_it_has_none() {

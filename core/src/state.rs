@@ -55,17 +55,6 @@ pub struct Setpoint {
     pub valid_until_s: f64,
 }
 
-/// A range heard with a state: to vehicle `src`, the slant range its frame's travel time
-/// gave (m) and the deviation its gateway states for it (m).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct HeardRange {
-    pub src: u16,
-    /// The sequence number of the state it came with.
-    pub seq: u32,
-    pub slant_m: f64,
-    pub sd_m: f64,
-}
-
 /// The state a vehicle broadcasts: what a follower needs to place its slot.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SharedState {

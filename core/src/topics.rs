@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::fixed::round;
 use crate::geometry::{deg_to_rad, rad_to_compass_deg, Point};
 use crate::record::FrameKind;
-use crate::state::{HeardRange, Nav, Setpoint, SetpointMode, SharedState};
+use crate::state::{Nav, Setpoint, SetpointMode, SharedState};
 
 // Every per-vehicle key is written once, as its wildcard form `shoal/*/...`: the
 // functions fill in a vehicle id, the shells subscribe to the wildcard itself, and
@@ -448,16 +448,6 @@ impl StateMsg {
             range_m: None,
             range_sd_m: None,
         }
-    }
-
-    /// The range that came with it on `received`, from vehicle `src`.
-    pub fn range(&self, src: u16) -> Option<HeardRange> {
-        Some(HeardRange {
-            src,
-            seq: self.seq,
-            slant_m: self.range_m?,
-            sd_m: self.range_sd_m?,
-        })
     }
 
     pub fn to_state(&self, src: u16) -> SharedState {

@@ -381,7 +381,7 @@ impl GatewayNode {
             let (judged, timing) = self.receiver.judge(now, &f.bytes);
             let kind = match judged {
                 Ok(Message::State(s)) => {
-                    if let Some(r) = self.ranger.as_ref().filter(|_| s.src != self.me) {
+                    if let Some(r) = &self.ranger {
                         out.ranges.extend(r.range(
                             s.src,
                             s.seq,

@@ -20,19 +20,18 @@
 //! takes both depths off it.
 
 use shoal_core::bus::airtime_s;
-use shoal_core::mission::{ChannelKind, MacKind, Mission};
+use shoal_core::mission::Mission;
 
 use crate::mac::Mac;
 
-/// One range: to vehicle `src` (its index), from the frame it sent at `send_s` and this
-/// vehicle heard at `arrival_s` (mission time).
+/// One range: to vehicle `src` (its index), from the frame it sent at `send_s` (mission
+/// time).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Range {
     pub src: u16,
     /// The sequence number of the state it came with.
     pub seq: u32,
     pub send_s: f64,
-    pub arrival_s: f64,
     /// The slant range (m) and the standard deviation the ranger states for it.
     pub slant_m: f64,
     pub sd_m: f64,
@@ -74,10 +73,7 @@ impl Ranger {
     /// The ranger of a mission whose frames give ranges (an acoustic TDMA channel), for
     /// state frames of `state_bytes` bytes; `None` for any other.
     pub fn new(m: &Mission, state_bytes: usize) -> Option<Self> {
-        if m.channel.kind != ChannelKind::Acoustic
-            || m.mac.kind != MacKind::Tdma
-            || !m.channel.ranging.enabled
-        {
+        if !m.gives_ranges() {
             return None;
         }
         let (c, clock) = (&m.channel, &m.clock);
@@ -123,7 +119,6 @@ impl Ranger {
             src,
             seq,
             send_s,
-            arrival_s,
             slant_m,
             sd_m: self.sd_m(slant_m, arrival_s),
             src_depth_m,

@@ -34,22 +34,18 @@ pub fn inert_fields(text: &str, m: &Mission) -> Vec<String> {
         .and_then(|c| c.as_table())
         .and_then(|c| c.get("ranging"))
         .and_then(|r| r.as_table());
-    if let Some(r) = ranging {
+    if let Some(r) = ranging.filter(|_| !m.gives_ranges()) {
         let why = if m.channel.kind == ChannelKind::Ideal {
-            Some("an ideal channel has no travel time")
+            "an ideal channel has no travel time"
         } else if m.mac.kind == MacKind::Poll {
-            Some("poll answers leave at no fixed instant, so they give no ranges")
-        } else if !m.channel.ranging.enabled {
-            Some("channel.ranging.enabled is false")
+            "poll answers leave at no fixed instant, so they give no ranges"
         } else {
-            None
+            "channel.ranging.enabled is false"
         };
-        if let Some(why) = why {
-            for field in r.keys().filter(|f| f.as_str() != "enabled") {
-                out.push(format!(
-                    "channel.ranging.{field} is set but has no effect: {why}"
-                ));
-            }
+        for field in r.keys().filter(|f| f.as_str() != "enabled") {
+            out.push(format!(
+                "channel.ranging.{field} is set but has no effect: {why}"
+            ));
         }
     }
     let kinds: Vec<NavKind> = m.vehicles.iter().map(|v| v.navigation.kind).collect();

@@ -702,6 +702,15 @@ impl Mission {
         (0..self.vehicles.len()).any(|i| self.depth(i) != 0.0)
     }
 
+    /// Whether its state frames give ranges to their senders: an acoustic TDMA channel
+    /// with `[channel.ranging] enabled` (a poll answer leaves at no fixed instant; an
+    /// ideal channel has no travel time).
+    pub fn gives_ranges(&self) -> bool {
+        self.channel.kind == ChannelKind::Acoustic
+            && self.mac.kind == MacKind::Tdma
+            && self.channel.ranging.enabled
+    }
+
     /// Whether state frames carry depth and the sender's stated uncertainty (the
     /// extended state frame): with depth, or with any navigation but `perfect`. The
     /// paper's world keeps its 23-byte frame.
