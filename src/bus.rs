@@ -3,9 +3,10 @@
 //! same functions and the payload types of `core::topics`, so the two runtimes see the
 //! same numbers bit for bit (JSON on Zenoh round-trips every f64 exactly).
 
+use shoal_agent::FusedRange;
 use shoal_channel_sim::{Delivery, Frame};
 use shoal_core::state::SharedState;
-use shoal_core::topics::{AbortNoticeMsg, AcousticMsg, StateMsg};
+use shoal_core::topics::{AbortNoticeMsg, AcousticMsg, RangeMsg, StateMsg};
 use shoal_core::Mission;
 use shoal_gateway::{AbortNotice, Heard, HeardOutput, TxFrame};
 
@@ -79,6 +80,20 @@ pub fn received_items(m: &Mission, out: &HeardOutput) -> Vec<StateMsg> {
                 (msg.range_m, msg.range_sd_m) = (Some(r.slant_m), Some(r.sd_m));
             }
             msg
+        })
+        .collect()
+}
+
+/// The ranges an agent's step took, as its `formation` report carries them.
+pub fn range_msgs(m: &Mission, fused: &[FusedRange]) -> Vec<RangeMsg> {
+    fused
+        .iter()
+        .map(|r| RangeMsg {
+            src: m.vehicles[r.src as usize].id.clone(),
+            seq: r.seq,
+            range_m: r.range_m,
+            sd_m: r.sd_m,
+            used: r.used,
         })
         .collect()
 }

@@ -3,7 +3,7 @@
 //! the phases of `core::bus` over an in-memory bus that carries the same messages, with
 //! the same conversions, as the runtime's Zenoh keys; the recorder is the runtime's.
 
-use shoal_agent::Agent;
+use shoal_agent::{Agent, HeardRange};
 use shoal_channel_sim::{Delivery, World};
 use shoal_core::analysis::Analysis;
 use shoal_core::mission::Role;
@@ -14,7 +14,7 @@ use shoal_core::topics::{NavMsg, SetpointMsg};
 use shoal_core::Mission;
 use shoal_gateway::{Codec, GatewayNode};
 
-use crate::bus::{frame_of, heard_of, rx_msg, state_msg, state_of, tx_msg};
+use crate::bus::{frame_of, heard_of, range_msgs, rx_msg, state_msg, state_of, tx_msg};
 
 /// Runs `mission` to its end with frames encoded by `codec`, and returns what it
 /// recorded. The mission covers `[0, duration_s)`: ticks `0..N` with
@@ -133,6 +133,14 @@ pub fn run_with(
             if out.abort.is_some() {
                 agents[i].abort();
             }
+            for r in &out.ranges {
+                agents[i].ranged(HeardRange {
+                    src: r.src,
+                    seq: r.seq,
+                    slant_m: r.slant_m,
+                    sd_m: r.sd_m,
+                });
+            }
             accepted[i].clear();
             accepted[i].extend(
                 out.accepted
@@ -147,6 +155,10 @@ pub fn run_with(
         // 6 step and 7 set.
         for i in 0..n {
             let out = agents[i].step(t, &seen[i], &accepted[i]);
+            if !agents[i].fused_ranges().is_empty() {
+                let msgs = range_msgs(m, agents[i].fused_ranges());
+                events.extend(shoal_core::record::range_events(m, i, t, &msgs));
+            }
             let sp = SetpointMsg::from(&out.setpoint);
             rec.setpoint(i, &sp);
             // A hold without its point holds where its navigation is (the world
@@ -162,6 +174,7 @@ pub fn run_with(
                         nav_stale: out.nav_stale,
                         rejected_states: out.rejected_states,
                         error: out.formation.map(|v| (v.ex, v.ey)),
+                        own: out.own,
                     },
                 );
             }

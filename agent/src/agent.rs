@@ -17,6 +17,7 @@ use shoal_core::waypoint::WaypointTracker;
 use shoal_core::Point;
 
 use crate::estimator::{CurrentEstimate, MissionEstimator, SlotEstimate, LOST_SD_M};
+use crate::fusion::{OwnFix, RangeUse};
 use crate::guidance::{self, ShoalIntegral};
 use crate::predictor::{predict, LeaderPlan};
 use crate::progress::{Fix, Progress, RoleProgress};
@@ -54,6 +55,9 @@ pub struct Output {
     pub rejected_states: u64,
     /// The mission was aborted: the setpoint is `safety.on_end`, for good.
     pub aborted: bool,
+    /// With ranging (see [`Agent::own_estimate`]): its own position as it steers by it,
+    /// the ranges fused, and that estimate's uncertainty (one axis, m).
+    pub own: Option<(Point, f64)>,
 }
 
 /// Navigation is stale when its feed has not moved on for at least this many control
@@ -171,6 +175,60 @@ pub struct Agent {
     aborted: Option<Setpoint>,
     /// The neighbours' predictions of a step (kept: a fleet's step would allocate them).
     preds: Vec<(usize, Point, (f64, f64))>,
+    /// Its own position from its navigation and the ranges it hears, on a mission whose
+    /// frames give ranges ([`Mission::gives_ranges`]) to a vehicle whose navigation is
+    /// not `perfect`; and the ranges its gateway gave with this tick's states, fused at
+    /// the next step.
+    fix: Option<OwnFix>,
+    ranges: Vec<HeardRange>,
+    /// What became of each range of the last step.
+    fused: Vec<FusedRange>,
+}
+
+/// A range an agent took at a step, and what became of it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FusedRange {
+    pub src: u16,
+    pub seq: u32,
+    /// The horizontal range (m; the slant range when the depths leave none) and the
+    /// deviation stated for it.
+    pub range_m: f64,
+    pub sd_m: f64,
+    pub used: RangeUse,
+}
+
+/// A range whose innovation lies beyond this many of its deviations is an outlier.
+pub const RANGE_GATE_SD: f64 = 3.0;
+
+/// Fuses the range `r` that came with the state `s` into `fix`, for a vehicle at
+/// `depth_m`: its horizontal share, and its deviation scaled as the slant's is.
+fn fuse_range(fix: &mut OwnFix, r: &HeardRange, s: &SharedState, depth_m: f64) -> FusedRange {
+    let dz = s.depth_m - depth_m;
+    let h2 = r.slant_m * r.slant_m - dz * dz;
+    let mut out = FusedRange {
+        src: r.src,
+        seq: r.seq,
+        range_m: r.slant_m,
+        sd_m: r.sd_m,
+        used: RangeUse::Unusable,
+    };
+    // Nearly above or below: the horizontal range says nothing of the direction.
+    if h2 > (0.5 * r.slant_m).powi(2) {
+        let h = h2.sqrt();
+        (out.range_m, out.sd_m) = (h, r.sd_m * r.slant_m / h);
+        out.used = fix.range(out.range_m, out.sd_m, s.pos, s.sd_m);
+    }
+    out
+}
+
+/// A range its gateway measured from a state frame: the state's sender and sequence
+/// number, the slant range (m) and its stated standard deviation (m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeardRange {
+    pub src: u16,
+    pub seq: u32,
+    pub slant_m: f64,
+    pub sd_m: f64,
 }
 
 /// Whether a received state's values are ones the codec can carry: finite, positions
@@ -250,6 +308,11 @@ impl Agent {
             abort_asked: false,
             aborted: None,
             preds: Vec::new(),
+            fix: mission
+                .fuses_ranges(index)
+                .then(|| OwnFix::new(&v.navigation, RANGE_GATE_SD)),
+            ranges: Vec::new(),
+            fused: Vec::new(),
         };
         a.frame_angle = a.leader_frame(v.start.pos, v.start.heading, None);
         a
@@ -467,6 +530,27 @@ impl Agent {
         taken
     }
 
+    /// Takes a range its gateway measured from the frame of a state it accepted this
+    /// tick, for the next [`Agent::step`] to fuse with that state (ignored without
+    /// ranging, see [`Agent::own_estimate`]).
+    pub fn ranged(&mut self, r: HeardRange) {
+        if self.fix.is_some() {
+            self.ranges.push(r);
+        }
+    }
+
+    /// With ranging: a navigation report corrected by the ranges fused so far, and the
+    /// estimate's uncertainty (one axis, m). `None` without ranging (its position is its
+    /// navigation's).
+    pub fn own_estimate(&self, nav: &Nav) -> Option<(Point, f64)> {
+        self.fix.as_ref().map(|f| f.correct(nav.pos, nav.sd_m))
+    }
+
+    /// The ranges its last step took, and what became of each.
+    pub fn fused_ranges(&self) -> &[FusedRange] {
+        &self.fused
+    }
+
     /// The newest state held from its leader (a follower's).
     fn leader_state(&self) -> Option<SharedState> {
         match &self.kind {
@@ -502,12 +586,14 @@ impl Agent {
     /// make every genuine state look old), older than `link.max_age_s`, or with values
     /// out of the codec's range is rejected and counted, never taken.
     pub fn step(&mut self, now: f64, nav: &Nav, accepted: &[SharedState]) -> Output {
+        let mut ranges = std::mem::take(&mut self.ranges);
         for s in accepted {
             let window = s.t_fix_s <= now + self.clock_skew_s && now - s.t_fix_s <= self.max_age_s;
             if window && in_range(s) {
                 self.receive(*s);
             } else {
                 self.rejected_states += 1;
+                ranges.retain(|r| (r.src, r.seq) != (s.src, s.seq));
             }
         }
         // A NaN time of fix is stale too.
@@ -517,7 +603,31 @@ impl Agent {
         let nav_stale = nav.t_s.is_nan() || now - self.nav_moved_at_s > self.nav_stale_after_s;
         let on_lost = self.on_lost;
         let last = self.leader_state();
+        // The current from its own navigation; everything else from its position as the
+        // ranges correct it.
         self.current.update(nav);
+        let fused;
+        let nav = match &mut self.fix {
+            Some(fix) => {
+                fix.navigation(nav.t_s, nav.pos, nav.sd_m);
+                self.fused.clear();
+                for r in &ranges {
+                    // Its state, as this step took it (one rejected took its range along).
+                    if let Some(s) = accepted.iter().find(|s| (s.src, s.seq) == (r.src, r.seq)) {
+                        self.fused.push(fuse_range(fix, r, s, nav.depth_m));
+                    }
+                }
+                fused = Nav {
+                    pos: fix.at(nav.pos),
+                    sd_m: fix.sd_m(),
+                    ..*nav
+                };
+                &fused
+            }
+            None => nav,
+        };
+        ranges.clear();
+        self.ranges = ranges;
         let current = self.current.clone();
         let dt = self.last_step_s.map_or(0.0, |t| (now - t).clamp(0.0, 1.0));
         self.last_step_s = Some(now);
@@ -785,6 +895,7 @@ impl Agent {
             nav_stale,
             rejected_states: self.rejected_states,
             aborted: self.aborted.is_some(),
+            own: self.fix.is_some().then_some((nav.pos, nav.sd_m)),
         }
     }
 
@@ -851,6 +962,14 @@ impl Agent {
     /// leader state (before its first fix, or lost) has no frame to give and sends
     /// nothing: `None`.
     pub fn broadcast(&self, tick: u64, now: f64, nav: &Nav) -> Option<SharedState> {
+        let fused;
+        let nav = match self.own_estimate(nav) {
+            Some((pos, sd_m)) => {
+                fused = Nav { pos, sd_m, ..*nav };
+                &fused
+            }
+            None => nav,
+        };
         let frame_angle = match &self.kind {
             Kind::Leader {
                 frame: Frame::Path,

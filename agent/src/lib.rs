@@ -12,5 +12,5 @@ pub mod predictor;
 pub mod progress;
 pub mod separation;
 
-pub use agent::{Agent, FormationView, Output};
+pub use agent::{Agent, FormationView, FusedRange, HeardRange, Output};
 pub use progress::{Progress, ProgressKeeper, RoleProgress, RunStamp, StartKind, Started};

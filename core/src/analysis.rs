@@ -187,8 +187,10 @@ pub struct Analysis<'a> {
     sink: Option<Box<dyn TickSink + 'a>>,
     /// This tick's slots in the top leader's frame, per vehicle (kept for the sink).
     slots: Vec<Option<Point>>,
-    /// Per vehicle whose navigation is not perfect: its errors against the truth.
+    /// Per vehicle whose navigation is not perfect: its errors against the truth; and
+    /// per vehicle whose agent fuses ranges, its estimate's.
     nav: Vec<Option<NavAcc>>,
+    est: Vec<Option<NavAcc>>,
     /// Some vehicle flies below the surface (`Mission::has_depth`).
     has_depth: bool,
 }
@@ -230,6 +232,7 @@ impl NavAcc {
             final_error_m: round4(self.last),
             within_95_fraction: round4(self.within as f64 / n),
             median_sd_m: round4(median),
+            ..Default::default()
         }
     }
 }
@@ -292,6 +295,9 @@ impl<'a> Analysis<'a> {
             .iter()
             .map(|v| (v.navigation.kind != NavKind::Perfect).then(NavAcc::default))
             .collect();
+        let est: Vec<Option<NavAcc>> = (0..n)
+            .map(|i| mission.fuses_ranges(i).then(NavAcc::default))
+            .collect();
         let mut trace = trace;
         if let Some(w) = trace.as_mut() {
             w.write_all(b"t_s,id,e_m,n_m,heading_deg,speed_mps,ex_m,ey_m,estimate_age_s")?;
@@ -307,6 +313,9 @@ impl<'a> Analysis<'a> {
                 } else {
                     b",nav_e_m,nav_n_m,nav_sd_m".as_slice()
                 })?;
+            }
+            if est.iter().any(Option::is_some) {
+                w.write_all(b",est_e_m,est_n_m,est_sd_m")?;
             }
             w.write_all(b"\n")?;
         }
@@ -343,6 +352,7 @@ impl<'a> Analysis<'a> {
             sink: None,
             slots: vec![None; n],
             nav,
+            est,
             has_depth: mission.has_depth(),
         })
     }
@@ -456,9 +466,14 @@ impl<'a> Analysis<'a> {
             self.tracks[a].push((s.pos.e, s.pos.n));
             if let (Some(acc), Some(b)) = (self.nav[a].as_mut(), s.belief.as_ref()) {
                 acc.push(s.pos, b);
+                // Judged only beside a truth, as the navigation is.
+                if let (Some(acc), Some(e)) = (self.est[a].as_mut(), s.estimate.as_ref()) {
+                    acc.push(s.pos, e);
+                }
             }
         }
         let beliefs = self.nav.iter().any(Option::is_some);
+        let estimates = self.est.iter().any(Option::is_some);
         let depth = self.has_depth;
         if let Some(w) = self.trace.as_mut() {
             let b = &mut self.line;
@@ -509,6 +524,17 @@ impl<'a> Analysis<'a> {
                             push_fixed(b, n.sd_m, 3);
                         }
                         None if depth => b.extend_from_slice(b",,,,"),
+                        None => b.extend_from_slice(b",,,"),
+                    }
+                }
+                if estimates {
+                    match &s.estimate {
+                        Some(e) => {
+                            for x in [e.pos.e, e.pos.n, e.sd_m] {
+                                b.push(b',');
+                                push_fixed(b, x, 3);
+                            }
+                        }
                         None => b.extend_from_slice(b",,,"),
                     }
                 }
@@ -655,12 +681,20 @@ impl<'a> Analysis<'a> {
                     .vehicles
                     .iter()
                     .zip(self.nav)
-                    .filter_map(|(v, acc)| {
+                    .zip(self.est)
+                    .filter_map(|((v, acc), est)| {
                         // None without a truth to judge it by (a real trial's record).
-                        let acc = acc.filter(|a| a.n > 0)?;
-                        Some((v.id.clone(), acc.metrics()))
+                        let mut metrics = acc.filter(|a| a.n > 0)?.metrics();
+                        if let Some(e) = est.filter(|a| a.n > 0).map(NavAcc::metrics) {
+                            metrics.est_rms_error_m = Some(e.rms_error_m);
+                            metrics.est_max_error_m = Some(e.max_error_m);
+                            metrics.est_within_95_fraction = Some(e.within_95_fraction);
+                            metrics.est_median_sd_m = Some(e.median_sd_m);
+                        }
+                        Some((v.id.clone(), metrics))
                     })
                     .collect(),
+                ranges: crate::record::account_ranges(m, events),
             },
             series,
             fleet: self.fleet,

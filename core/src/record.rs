@@ -27,6 +27,10 @@ pub struct Sample {
     /// A follower's errors `(ex, ey)` as its agent believed them (its formation
     /// report; `None` without a report or a leader state).
     pub believed_error: Option<(f64, f64)>,
+    /// With ranging, a follower's own position as its agent estimated it from its
+    /// navigation and the ranges it heard, and the uncertainty it stated (its formation
+    /// report; `None` without ranging or a report).
+    pub estimate: Option<Belief>,
     /// Compass radians.
     pub heading: f64,
     pub speed_mps: f64,
@@ -247,6 +251,14 @@ pub enum LinkEventKind {
     /// leaving; a record without the water's (a vehicle's own, a real lake) counts what
     /// was sent from these.
     Sent,
+    /// Not a frame: vehicle `dst`'s agent took a range to `src` from the state `seq` it
+    /// heard, at its step of `t_s`: the horizontal range and its stated deviation (cm)
+    /// and what became of it. `bytes` 0.
+    Range {
+        used: crate::state::RangeUse,
+        range_cm: u32,
+        sd_cm: u32,
+    },
 }
 
 /// A frame event on a directed link (`Tx` is logged once per transmission, with
@@ -421,6 +433,43 @@ pub struct Summary {
     /// vehicle's navigation is perfect.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub navigation: BTreeMap<String, NavigationMetrics>,
+    /// Every directed link that gave its receiver's agent ranges, by `"src->dst"`:
+    /// what became of them. Absent without ranges.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub ranges: BTreeMap<String, RangeCount>,
+}
+
+/// `summary.json`'s `ranges."src->dst"`: the ranges `dst`'s agent took from `src`'s
+/// states: fused, rejected as outliers, or unusable (see `shoal_agent::fusion`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct RangeCount {
+    pub used: u64,
+    pub outliers: u64,
+    pub unusable: u64,
+}
+
+/// Every range event's link, counted (see [`RangeCount`]).
+pub(crate) fn account_ranges(
+    mission: &Mission,
+    events: &[LinkEvent],
+) -> BTreeMap<String, RangeCount> {
+    let mut out = BTreeMap::new();
+    for e in events {
+        let LinkEventKind::Range { used, .. } = e.kind else {
+            continue;
+        };
+        let key = format!(
+            "{}->{}",
+            mission.vehicles[e.src as usize].id, mission.vehicles[e.dst as usize].id
+        );
+        let c: &mut RangeCount = out.entry(key).or_default();
+        match used {
+            crate::state::RangeUse::Used => c.used += 1,
+            crate::state::RangeUse::Outlier => c.outliers += 1,
+            crate::state::RangeUse::Unusable => c.unusable += 1,
+        }
+    }
+    out
 }
 
 /// `summary.json`'s `navigation.<id>`: the horizontal distance between where the
@@ -436,6 +485,16 @@ pub struct NavigationMetrics {
     pub within_95_fraction: f64,
     /// The median of the standard deviations it stated (m).
     pub median_sd_m: f64,
+    /// With ranging, the same of its agent's estimate of its own position (the
+    /// navigation corrected by the ranges; a follower's, from its formation reports).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub est_rms_error_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub est_max_error_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub est_within_95_fraction: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub est_median_sd_m: Option<f64>,
 }
 
 /// The 2-D 95 % radius in standard deviations of one axis: sqrt(-2 ln 0.05).
@@ -696,8 +755,8 @@ fn count_requests(events: &[LinkEvent], src: u16, dst: u16) -> FrameCount {
                 c.lost += 1;
                 *c.drops.entry(r.name()).or_default() += 1;
             }
-            LinkEventKind::Abort(_) => {}
-            LinkEventKind::ClockSkew { .. } => {}
+            LinkEventKind::Abort(_) | LinkEventKind::ClockSkew { .. } => {}
+            LinkEventKind::Range { .. } => {}
         }
     }
     account_unseen(
@@ -731,6 +790,7 @@ pub fn event_json(mission: &Mission, e: &LinkEvent) -> serde_json::Value {
         LinkEventKind::Drop(r) => ("drop", Some(r.name())),
         LinkEventKind::Abort(c) => ("abort", Some(c.name())),
         LinkEventKind::ClockSkew { reason, .. } => ("clock-skew", Some(reason.name())),
+        LinkEventKind::Range { used, .. } => ("range", Some(used.name())),
     };
     let dst = match e.kind {
         LinkEventKind::Tx | LinkEventKind::Sent if e.dst == e.src => None,
@@ -751,7 +811,59 @@ pub fn event_json(mission: &Mission, e: &LinkEvent) -> serde_json::Value {
     if let LinkEventKind::ClockSkew { offset_ms, .. } = e.kind {
         obj["offset_s"] = (offset_ms as f64 / 1e3).into();
     }
+    if let LinkEventKind::Range {
+        range_cm, sd_cm, ..
+    } = e.kind
+    {
+        obj["range_m"] = (range_cm as f64 / 100.0).into();
+        obj["sd_m"] = (sd_cm as f64 / 100.0).into();
+    }
     obj
+}
+
+/// The ranges of vehicle `dst`'s `formation` report of `t_s`, as its run's record keeps
+/// them (one from a sender the mission does not have is left out).
+pub fn range_events(
+    m: &Mission,
+    dst: usize,
+    t_s: f64,
+    ranges: &[crate::topics::RangeMsg],
+) -> Vec<LinkEvent> {
+    ranges
+        .iter()
+        .filter_map(|r| {
+            let src = m.vehicle_index(&r.src)? as u16;
+            Some(range_event(
+                t_s, src, dst as u16, r.seq, r.range_m, r.sd_m, r.used,
+            ))
+        })
+        .collect()
+}
+
+/// A range an agent took, as its run's record keeps it (see [`LinkEventKind::Range`]).
+pub fn range_event(
+    t_s: f64,
+    src: u16,
+    dst: u16,
+    seq: u32,
+    range_m: f64,
+    sd_m: f64,
+    used: crate::state::RangeUse,
+) -> LinkEvent {
+    let cm = |x: f64| round(x.clamp(0.0, 4e7) * 100.0) as u32;
+    LinkEvent {
+        t_s,
+        src,
+        dst,
+        seq,
+        bytes: 0,
+        frame: FrameKind::State,
+        kind: LinkEventKind::Range {
+            used,
+            range_cm: cm(range_m),
+            sd_cm: cm(sd_m),
+        },
+    }
 }
 
 /// One event as a run's record writes it (`events.jsonl`, `run.mcap`): a gateway's own
@@ -788,6 +900,14 @@ pub fn parse_event(mission: &Mission, v: &serde_json::Value) -> Option<LinkEvent
             reason: reason()?,
             offset_ms: round(v.get("offset_s")?.as_f64()? * 1e3) as i64,
         },
+        "range" => {
+            let r = v.get("reason")?.as_str()?;
+            LinkEventKind::Range {
+                used: *crate::state::RangeUse::ALL.iter().find(|u| u.name() == r)?,
+                range_cm: round(v.get("range_m")?.as_f64()? * 100.0) as u32,
+                sd_cm: round(v.get("sd_m")?.as_f64()? * 100.0) as u32,
+            }
+        }
         _ => return None,
     };
     Some(LinkEvent {
@@ -996,6 +1116,7 @@ mod tests {
             depth_m: 0.0,
             belief: None,
             believed_error: None,
+            estimate: None,
             heading: 0.0,
             speed_mps: 0.0,
             estimate_age_s: None,

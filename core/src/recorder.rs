@@ -11,6 +11,7 @@
 use std::collections::VecDeque;
 
 use crate::bus::tick_of;
+use crate::geometry::Point;
 use crate::mission::{Mission, Role};
 #[cfg(test)]
 use crate::record::DropReason;
@@ -39,6 +40,7 @@ const EMPTY: Slot = Slot {
         depth_m: 0.0,
         belief: None,
         believed_error: None,
+        estimate: None,
         heading: 0.0,
         speed_mps: 0.0,
         estimate_age_s: None,
@@ -66,6 +68,9 @@ pub struct Report {
     /// Its errors `(ex, ey)` as it believes them (its navigation against its estimate
     /// of its leader), when it has a leader state.
     pub error: Option<(f64, f64)>,
+    /// With ranging: its own position as its agent estimates it, and that estimate's
+    /// uncertainty (one axis, m).
+    pub own: Option<(Point, f64)>,
 }
 
 #[derive(Debug, Clone)]
@@ -206,8 +211,13 @@ impl Recorder {
         }
     }
 
-    /// Follower `i`'s formation report.
-    pub fn formation(&mut self, i: usize, msg: &FormationMsg) {
+    /// Follower `i`'s formation report: its ranges as events (once: a report put again
+    /// for its tick adds none), then the report.
+    pub fn formation(&mut self, m: &Mission, i: usize, msg: &FormationMsg) {
+        if !msg.ranges.is_empty() && self.slot(msg.t_s, i).is_some_and(|s| !s.reported) {
+            self.events
+                .extend(crate::record::range_events(m, i, msg.t_s, &msg.ranges));
+        }
         self.report(
             i,
             msg.t_s,
@@ -217,6 +227,10 @@ impl Recorder {
                 nav_stale: msg.nav_stale,
                 rejected_states: msg.rejected_states,
                 error: msg.ex_m.zip(msg.ey_m),
+                own: match (msg.est_e_m, msg.est_n_m, msg.est_sd_m) {
+                    (Some(e), Some(n), Some(sd)) => Some((Point::new(e, n), sd)),
+                    _ => None,
+                },
             },
         );
     }
@@ -230,6 +244,11 @@ impl Recorder {
             s.nav_stale = r.nav_stale;
             s.rejected_states = r.rejected_states;
             s.believed_error = r.error;
+            s.estimate = r.own.map(|(pos, sd_m)| Belief {
+                pos,
+                sd_m,
+                depth_m: s.depth_m,
+            });
             slot.reported = true;
         }
     }
@@ -411,10 +430,10 @@ impl Rows {
         } else {
             prev_rejected
         };
-        s.believed_error = if reported {
-            slot.s.believed_error
+        (s.believed_error, s.estimate) = if reported {
+            (slot.s.believed_error, slot.s.estimate)
         } else {
-            None
+            (None, None)
         };
         s.estimate_age_s = if reported {
             self.prev_age[i] = Some((t, slot.s.estimate_age_s));
@@ -515,6 +534,7 @@ offset = { x = -10.0, y = 0.0 }
                 nav_stale: (3..6).contains(&k),
                 rejected_states: k.min(2),
                 error: None,
+                own: None,
             };
             rec.report(1, t, r);
         }

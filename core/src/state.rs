@@ -3,6 +3,33 @@
 
 use crate::geometry::Point;
 
+/// What an agent made of one range: fused, rejected as an outlier, or not usable (see
+/// `shoal_agent::fusion`).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum RangeUse {
+    Used,
+    /// Its innovation lay beyond the gate.
+    Outlier,
+    /// Before any navigation report, from where this vehicle already is, from a partner
+    /// no better than itself, or with the sender nearly above or below.
+    Unusable,
+}
+
+impl RangeUse {
+    pub const ALL: [RangeUse; 3] = [RangeUse::Used, RangeUse::Outlier, RangeUse::Unusable];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            RangeUse::Used => "used",
+            RangeUse::Outlier => "outlier",
+            RangeUse::Unusable => "unusable",
+        }
+    }
+}
+
 /// A vehicle's navigation solution at `t_s` (from the simulated world or an autopilot).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Nav {

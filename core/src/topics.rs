@@ -381,6 +381,32 @@ pub struct FormationMsg {
     pub slot_e_m: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub slot_n_m: Option<f64>,
+    /// With ranging: its own position as the ranges correct its navigation (what it
+    /// steers by and broadcasts), and that estimate's uncertainty (one axis, m).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub est_e_m: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub est_n_m: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub est_sd_m: Option<f64>,
+    /// The ranges this step took, and what became of each (absent when none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub ranges: Vec<RangeMsg>,
+}
+
+/// A range an agent took with a state it heard (in `formation`'s `ranges`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RangeMsg {
+    /// The state's sender and sequence number.
+    pub src: String,
+    pub seq: u32,
+    /// The horizontal range (m; the slant range when the sender is nearly above or
+    /// below) and the standard deviation stated for it.
+    pub range_m: f64,
+    pub sd_m: f64,
+    /// `used`, `outlier` or `unusable`.
+    #[serde(rename = "use")]
+    pub used: crate::state::RangeUse,
 }
 
 /// `shoal/<id>/mission`: the mission's name and its file's text, byte for byte.
@@ -727,6 +753,10 @@ mod tests {
             leader_n_m: None,
             slot_e_m: None,
             slot_n_m: None,
+            est_e_m: None,
+            est_n_m: None,
+            est_sd_m: None,
+            ranges: Vec::new(),
         })
         .unwrap();
         assert_eq!(f["leader"], "auv1");

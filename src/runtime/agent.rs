@@ -11,7 +11,7 @@
 //! `safety.on_end` from that step to the end.
 
 use clap::Args;
-use shoal_agent::{Agent, ProgressKeeper, RunStamp, StartKind};
+use shoal_agent::{Agent, HeardRange, ProgressKeeper, RunStamp, StartKind};
 use shoal_core::bus::{tick_of, Batch};
 use shoal_core::mission::Role;
 use shoal_core::state::{Nav, SharedState};
@@ -22,7 +22,7 @@ use super::{
     load, open, sleep_until, subscribe_abort, subscribe_json, unix_now, until_stopped,
     vehicle_index, Bus, Common, Failure, Inbox, LOCKSTEP_RESEND,
 };
-use crate::bus::{state_msg, state_of};
+use crate::bus::{range_msgs, state_msg, state_of};
 
 /// What `--help` says this process is.
 pub const ABOUT: &str = "One vehicle's formation controller (the backseat): navigation in, heading and speed setpoints out, leader states through its gateway. It keeps its progress in --state-dir, so a restarted agent resumes the leg it was on. Exit status: 0 at the end of the mission, 2 for bad input, 1 for other failures, 128+N on signal N.";
@@ -98,14 +98,30 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
     })
     .await?;
     // (With them, whether its gateway has taken an abort.)
-    let (rx_tx, mut received) = Inbox::<(Vec<SharedState>, bool)>::new(1);
+    // (And the ranges their frames gave.)
+    type Received = (Vec<SharedState>, Vec<HeardRange>, bool);
+    let (rx_tx, mut received) = Inbox::<Received>::new(1);
     let mm = m.clone();
     subscribe_json(
         &bus.session,
         &topics::received(&id),
         move |_, b: ReceivedMsg| {
-            let states = b.items.iter().filter_map(|s| state_of(&mm, s)).collect();
-            let _ = rx_tx.send((b.tick, 0, (states, b.abort.is_some())));
+            let (mut states, mut ranges) = (Vec::new(), Vec::new());
+            for msg in &b.items {
+                let Some(s) = state_of(&mm, msg) else {
+                    continue;
+                };
+                if let (Some(slant_m), Some(sd_m)) = (msg.range_m, msg.range_sd_m) {
+                    ranges.push(HeardRange {
+                        src: s.src,
+                        seq: s.seq,
+                        slant_m,
+                        sd_m,
+                    });
+                }
+                states.push(s);
+            }
+            let _ = rx_tx.send((b.tick, 0, (states, ranges, b.abort.is_some())));
         },
     )
     .await?;
@@ -240,7 +256,7 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
             }
             last_state = Some(state);
             // Phase 6 in: the states its gateway accepted at tick k, and its abort.
-            let (accepted, gateway_aborted): (Vec<SharedState>, bool) = if lockstep {
+            let (accepted, ranges, gateway_aborted): Received = if lockstep {
                 loop {
                     let got = received.wait(k, &one, LOCKSTEP_RESEND).await;
                     match got {
@@ -249,17 +265,17 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
                     }
                 }
             } else {
-                let mut aborted = false;
-                let states = received
-                    .take_upto(k)
-                    .into_iter()
-                    .flat_map(|(_, _, (v, ab))| {
-                        aborted |= ab;
-                        v
-                    })
-                    .collect();
-                (states, aborted)
+                let (mut states, mut ranges, mut aborted) = (Vec::new(), Vec::new(), false);
+                for (_, _, (v, r, ab)) in received.take_upto(k) {
+                    states.extend(v);
+                    ranges.extend(r);
+                    aborted |= ab;
+                }
+                (states, ranges, aborted)
             };
+            for r in ranges {
+                a.ranged(r);
+            }
             let asked = local_abort.load(std::sync::atomic::Ordering::SeqCst);
             if (gateway_aborted || asked) && !a.is_aborted() {
                 tracing::warn!(
@@ -300,6 +316,10 @@ async fn run(args: AgentArgs) -> Result<(), Failure> {
                 leader_n_m: out.formation.map(|v| mm3(v.leader.n)),
                 slot_e_m: out.formation.map(|v| mm3(v.slot.e)),
                 slot_n_m: out.formation.map(|v| mm3(v.slot.n)),
+                est_e_m: out.own.map(|(p, _)| p.e),
+                est_n_m: out.own.map(|(p, _)| p.n),
+                est_sd_m: out.own.map(|(_, sd)| sd),
+                ranges: range_msgs(m, a.fused_ranges()),
             });
             // The report first: under --lockstep the world waits for the setpoint, and the
             // recorder for the report, so both are in before the next tick.

@@ -182,7 +182,7 @@ impl Rec {
         } else if key.ends_with("/formation") {
             match (vehicle, FormationMsg::deserialize(&payload)) {
                 (Some(i), Ok(msg)) => {
-                    self.core.formation(i, &msg);
+                    self.core.formation(m, i, &msg);
                     true
                 }
                 _ => false,

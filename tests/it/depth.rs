@@ -35,12 +35,13 @@ fn followers_hold_their_depth_slots_and_frames_carry_depth() {
         let link = &sum["links"][format!("asv1->{id}")];
         assert_eq!(link["frame_bytes"].as_u64(), Some(25), "{link}");
     }
-    // The trace: the truth's columns, then depth and the navigation beside them.
+    // The trace: the truth's columns, then depth, the navigation beside them and the
+    // followers' estimates from the ranges.
     let trace = fs::read_to_string(s.path("run/trace.csv")).unwrap();
     let mut lines = trace.lines();
     assert_eq!(
         lines.next().unwrap(),
-        "t_s,id,e_m,n_m,heading_deg,speed_mps,ex_m,ey_m,estimate_age_s,depth_m,nav_e_m,nav_n_m,nav_depth_m,nav_sd_m"
+        "t_s,id,e_m,n_m,heading_deg,speed_mps,ex_m,ey_m,estimate_age_s,depth_m,nav_e_m,nav_n_m,nav_depth_m,nav_sd_m,est_e_m,est_n_m,est_sd_m"
     );
     let last: Vec<&str> = trace.lines().rev().take(4).collect();
     for row in last {

@@ -65,7 +65,7 @@ fn a_run_reports_each_navigation_against_the_truth_and_its_figures_are_true() {
     let mut lines = trace.lines();
     assert_eq!(
         lines.next().unwrap(),
-        "t_s,id,e_m,n_m,heading_deg,speed_mps,ex_m,ey_m,estimate_age_s,nav_e_m,nav_n_m,nav_sd_m"
+        "t_s,id,e_m,n_m,heading_deg,speed_mps,ex_m,ey_m,estimate_age_s,nav_e_m,nav_n_m,nav_sd_m,est_e_m,est_n_m,est_sd_m"
     );
     let last: Vec<f64> = trace
         .lines()

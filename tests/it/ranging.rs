@@ -127,3 +127,112 @@ fn with_the_default_timing_errors_ranges_hold_their_stated_spread_and_outliers_r
     // The stated spread: about 8 m (the 5 ms jitter is 7.3 m of sound).
     assert!(ranges.iter().all(|(_, r, ..)| r.sd_m > 7.0 && r.sd_m < 9.0));
 }
+
+/// The followers' true heading-frame RMS errors (auv2, auv3, auv4) of a run folder.
+fn follower_rms(sum: &serde_json::Value) -> Vec<f64> {
+    ["auv2", "auv3", "auv4"]
+        .iter()
+        .map(|id| {
+            sum["followers"][id]["heading_frame"]["rms_error_m"]
+                .as_f64()
+                .unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn ranges_correct_the_followers_navigation_and_the_record_keeps_every_one() {
+    let _g = crate::common::shared();
+    let s = crate::common::Scratch::new("ranging-fused");
+    let lake = "configs/beyond-paper/lake-asv.toml";
+    // Two lanes and a half: the first turns make the compass bias visible.
+    crate::common::sim_set(lake, &s.path("on"), &["duration_s=1800.0"]);
+    crate::common::sim_set(
+        lake,
+        &s.path("off"),
+        &["duration_s=1800.0", "channel.ranging.enabled=false"],
+    );
+    let (on, off) = (
+        crate::common::summary(&s.path("on")),
+        crate::common::summary(&s.path("off")),
+    );
+    let (r_on, r_off) = (follower_rms(&on), follower_rms(&off));
+    // auv4 lies behind its GPS leader, whose ranges see its along-track error and,
+    // past the turns, its compass bias.
+    assert!(r_on[2] < 0.5 * r_off[2], "auv4 {r_on:?} against {r_off:?}");
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    assert!(
+        mean(&r_on) < 0.75 * mean(&r_off),
+        "{r_on:?} against {r_off:?}"
+    );
+    for id in ["auv3", "auv4"] {
+        let n = &on["navigation"][id];
+        let (est, nav) = (
+            n["est_rms_error_m"].as_f64().unwrap(),
+            n["rms_error_m"].as_f64().unwrap(),
+        );
+        assert!(
+            est < 0.5 * nav,
+            "{id}: estimate {est} m, navigation {nav} m"
+        );
+    }
+    // The GPS leader fuses nothing: no estimate of its own.
+    assert!(on["navigation"]["asv1"].get("est_rms_error_m").is_none());
+    // Every range is an event, and the summary counts them by link.
+    let events = std::fs::read_to_string(s.path("on/events.jsonl")).unwrap();
+    let mut counted = std::collections::BTreeMap::<String, [u64; 3]>::new();
+    for line in events.lines().filter(|l| l.contains("\"event\":\"range\"")) {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        let key = format!(
+            "{}->{}",
+            v["src"].as_str().unwrap(),
+            v["dst"].as_str().unwrap()
+        );
+        let at = ["used", "outlier", "unusable"]
+            .iter()
+            .position(|r| v["reason"] == *r)
+            .unwrap();
+        counted.entry(key).or_default()[at] += 1;
+        assert!(
+            v["range_m"].as_f64().unwrap() > 0.0 && v["sd_m"].as_f64().unwrap() > 1.0,
+            "{v}"
+        );
+    }
+    let ranges = on["ranges"].as_object().unwrap();
+    assert_eq!(ranges.len(), counted.len(), "{ranges:?}");
+    for (k, c) in &counted {
+        let want: Vec<u64> = ["used", "outliers", "unusable"]
+            .iter()
+            .map(|f| ranges[k][f].as_u64().unwrap())
+            .collect();
+        assert_eq!(&want[..], &c[..], "{k}");
+    }
+    // From the GPS leader nearly every range is used, a few are multipath outliers; a
+    // follower is no better a partner than another, so theirs are mostly unusable.
+    let lead = &ranges["asv1->auv4"];
+    assert!(lead["used"].as_u64().unwrap() > 60 && lead["outliers"].as_u64().unwrap() >= 1);
+    assert!(ranges["auv2->auv3"]["used"].as_u64().unwrap() < 10);
+    // The trace: the estimate's columns last, for the followers only.
+    let trace = std::fs::read_to_string(s.path("on/trace.csv")).unwrap();
+    assert!(trace
+        .lines()
+        .next()
+        .unwrap()
+        .ends_with(",nav_sd_m,est_e_m,est_n_m,est_sd_m"));
+    let last_row = |id: &str| -> Vec<String> {
+        let row = trace
+            .lines()
+            .rev()
+            .find(|l| l.contains(&format!(",{id},")))
+            .unwrap();
+        row.split(',').map(str::to_string).collect()
+    };
+    assert!(last_row("asv1")[14..].iter().all(String::is_empty));
+    assert!(last_row("auv4")[14..]
+        .iter()
+        .all(|x| x.parse::<f64>().is_ok()));
+    // Without ranging: no estimate, no ranges.
+    assert!(off.get("ranges").is_none());
+    let header = std::fs::read_to_string(s.path("off/trace.csv")).unwrap();
+    assert!(header.lines().next().unwrap().ends_with(",nav_sd_m"));
+}

@@ -711,6 +711,17 @@ impl Mission {
             && self.channel.ranging.enabled
     }
 
+    /// Whether vehicle `i`'s agent corrects its navigation by the ranges it hears: on a
+    /// mission whose frames give ranges, a vehicle that dead-reckons (`compass` or
+    /// `dvl`; a GPS fixes itself and a `perfect` navigation knows).
+    pub fn fuses_ranges(&self, i: usize) -> bool {
+        self.gives_ranges()
+            && matches!(
+                self.vehicles[i].navigation.kind,
+                NavKind::Compass | NavKind::Dvl
+            )
+    }
+
     /// Whether state frames carry depth and the sender's stated uncertainty (the
     /// extended state frame): with depth, or with any navigation but `perfect`. The
     /// paper's world keeps its 23-byte frame.
