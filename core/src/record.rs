@@ -534,6 +534,24 @@ pub fn radius_95(a: f64, b: f64) -> f64 {
     0.5 * (lo + hi)
 }
 
+/// [`radius_95`] from a table of it over the axes' ratio (129 points, linear between
+/// them: within 1e-4 of the larger axis), for a filter that states its spread at every
+/// step: [`radius_95`] takes about a thousand exponentials.
+pub fn radius_95_fast(a: f64, b: f64) -> f64 {
+    const POINTS: usize = 129;
+    static TABLE: std::sync::OnceLock<[f64; POINTS]> = std::sync::OnceLock::new();
+    let (a, b) = (a.abs().max(b.abs()), a.abs().min(b.abs()));
+    if a == 0.0 {
+        return 0.0;
+    }
+    let t = TABLE
+        .get_or_init(|| std::array::from_fn(|k| radius_95(1.0, k as f64 / (POINTS - 1) as f64)));
+    let x = b / a * (POINTS - 1) as f64;
+    let i = (x as usize).min(POINTS - 2);
+    let f = x - i as f64;
+    a * (t[i] + f * (t[i + 1] - t[i]))
+}
+
 /// `summary.json`'s `faults` of one vehicle: frames its gateway refused, by reason
 /// (every reason of [`DropReason::is_rejection`], zero or not), states its agent
 /// rejected, and the mission seconds its agent found its own navigation stale. (A
@@ -968,6 +986,14 @@ mod tests {
             .count();
         let f = inside as f64 / n as f64;
         assert!((f - 0.95).abs() < 0.002, "{f}");
+        // The table's: within 1e-4 of the larger axis everywhere, exact at its points.
+        for k in 0..=1000 {
+            let b = k as f64 / 1000.0;
+            let (fast, slow) = (radius_95_fast(3.0, 3.0 * b), radius_95(3.0, 3.0 * b));
+            assert!((fast - slow).abs() < 3e-4, "{b}: {fast} against {slow}");
+        }
+        assert_eq!(radius_95_fast(0.0, 0.0), 0.0);
+        assert_eq!(radius_95_fast(2.0, 1.0), radius_95_fast(1.0, 2.0));
     }
 
     #[test]
