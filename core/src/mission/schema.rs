@@ -711,15 +711,29 @@ impl Mission {
             && self.channel.ranging.enabled
     }
 
+    /// Whether vehicle `i`'s position is its own navigation's, independent of every
+    /// other vehicle's: a GPS or a `perfect` navigation (see [`Mission::fuses_ranges`]).
+    pub fn is_anchor(&self, i: usize) -> bool {
+        matches!(
+            self.vehicles[i].navigation.kind,
+            NavKind::Gps | NavKind::Perfect
+        )
+    }
+
     /// Whether vehicle `i`'s agent corrects its navigation by the ranges it hears: on a
     /// mission whose frames give ranges, a vehicle that dead-reckons (`compass` or
-    /// `dvl`; a GPS fixes itself and a `perfect` navigation knows).
+    /// `dvl`; a GPS fixes itself and a `perfect` navigation knows) in a fleet with an
+    /// anchor ([`Mission::is_anchor`]). Without one there is nothing absolute to
+    /// correct by: vehicles that dead-reckon and correct each other only come to share
+    /// their errors, and grow sure of them together (survey-32's all-compass fleet, so
+    /// fused, held only 0.76 of its estimates within their stated 95 % radius).
     pub fn fuses_ranges(&self, i: usize) -> bool {
         self.gives_ranges()
             && matches!(
                 self.vehicles[i].navigation.kind,
                 NavKind::Compass | NavKind::Dvl
             )
+            && (0..self.vehicles.len()).any(|j| j != i && self.is_anchor(j))
     }
 
     /// Whether state frames carry depth and the sender's stated uncertainty (the
