@@ -56,7 +56,8 @@ pub struct Output {
     /// The mission was aborted: the setpoint is `safety.on_end`, for good.
     pub aborted: bool,
     /// With ranging (see [`Agent::own_estimate`]): its own position as it steers by it,
-    /// the ranges fused, and that estimate's uncertainty (one axis, m).
+    /// its navigation corrected by the ranges fused, and that estimate's uncertainty
+    /// (one axis, m).
     pub own: Option<(Point, f64)>,
 }
 
@@ -175,10 +176,10 @@ pub struct Agent {
     aborted: Option<Setpoint>,
     /// The neighbours' predictions of a step (kept: a fleet's step would allocate them).
     preds: Vec<(usize, Point, (f64, f64))>,
-    /// Its own position from its navigation and the ranges it hears, on a mission whose
-    /// frames give ranges ([`Mission::gives_ranges`]) to a vehicle whose navigation is
-    /// not `perfect`; and the ranges its gateway gave with this tick's states, fused at
-    /// the next step.
+    /// Its own position from its navigation and the ranges it hears, for a vehicle whose
+    /// agent fuses them ([`Mission::fuses_ranges`]: it dead-reckons, the frames give
+    /// ranges, the fleet has an anchor); and the ranges its gateway gave with this
+    /// tick's states, fused at the next step.
     fix: Option<OwnFix>,
     ranges: Vec<HeardRange>,
     /// What became of each range of the last step.

@@ -36,7 +36,9 @@
 //! stated uncertainty is honest.
 //!
 //! Until a range is used the estimate is the navigation's, to the bit, with the
-//! navigation's stated uncertainty.
+//! navigation's stated uncertainty. Which vehicles run the filter at all is
+//! `Mission::fuses_ranges`: those that dead-reckon, in a fleet with a GPS or `perfect`
+//! vehicle to range to.
 
 use nalgebra::{SMatrix, SVector};
 use shoal_core::mission::{NavKind, NavigationConfig};
