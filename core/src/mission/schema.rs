@@ -726,7 +726,7 @@ impl Mission {
     /// anchor ([`Mission::is_anchor`]). Without one there is nothing absolute to
     /// correct by: vehicles that dead-reckon and correct each other only come to share
     /// their errors, and grow sure of them together (survey-32's all-compass fleet, so
-    /// fused, held only 0.76 of its estimates within their stated 95 % radius).
+    /// fused at c20fe4c, held only 0.76 of its estimates within their 95 % radius).
     pub fn fuses_ranges(&self, i: usize) -> bool {
         self.gives_ranges()
             && matches!(
