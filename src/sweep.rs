@@ -70,6 +70,14 @@ pub struct SweepArgs {
     /// (NNNN is the `run` column of sweep.csv).
     #[arg(long)]
     pub keep_runs: bool,
+    /// The metric sweep.svg plots: one of rms_error_m (the default), max_error_m,
+    /// heading_frame.rms_error_m, belief.rms_error_m.
+    #[arg(long, value_name = "METRIC", default_value = "rms_error_m")]
+    pub plot: String,
+    /// Pool the followers in sweep.svg: a line per combination of the other keys, its
+    /// mean and p5-p95 over every follower and seed (the tables stay per follower).
+    #[arg(long)]
+    pub pool_followers: bool,
     /// Print nothing but errors and warnings (and no progress bar).
     #[arg(long, short)]
     pub quiet: bool,
@@ -281,6 +289,13 @@ struct SummaryRow {
 
 pub fn run(a: SweepArgs) -> Result<(), Failure> {
     let dims = dims(&a.sets)?;
+    if !HEADLINE.contains(&a.plot.as_str()) {
+        return Err(bad(format!(
+            "--plot {}: expected one of {}",
+            a.plot,
+            HEADLINE.join(", ")
+        )));
+    }
     if a.seeds == 0 {
         return Err(bad("--seeds: must be at least 1"));
     }
@@ -553,14 +568,15 @@ pub fn run(a: SweepArgs) -> Result<(), Failure> {
         md.push('\n');
     }
 
-    // The plot: rms_error_m against the first key, a line per value of the others (and
-    // per follower when there are several).
-    let several = rows
-        .iter()
-        .map(|r| r.follower.as_str())
-        .collect::<BTreeSet<_>>()
-        .len()
-        > 1;
+    // The plot: the --plot metric against the first key, a line per value of the others
+    // (and per follower when there are several, unless they are pooled).
+    let several = !a.pool_followers
+        && rows
+            .iter()
+            .map(|r| r.follower.as_str())
+            .collect::<BTreeSet<_>>()
+            .len()
+            > 1;
     let first = dims.first();
     let x_labels: Vec<String> = match first {
         Some(d) => d.values.iter().map(Set::cell).collect(),
@@ -576,25 +592,54 @@ pub fn run(a: SweepArgs) -> Result<(), Failure> {
             })
             .collect()
     });
-    let mut lines: Vec<SweepLine> = Vec::new();
-    let rms = headline.iter().position(|h| *h == "rms_error_m");
-    for row in &rows {
-        let Some(k) = rms else { break };
-        let c = &combos[row.combo];
+    let label_of = |combo: usize, follower: &str| -> String {
         let mut label: Vec<String> = dims
             .iter()
-            .zip(c)
+            .zip(&combos[combo])
             .skip(1)
             // A key with one value is the same on every line.
             .filter(|(d, _)| d.values.len() > 1)
             .map(|(d, &v)| format!("{}={}", d.key, d.values[v].cell()))
             .collect();
-        if several || label.is_empty() {
-            label.push(row.follower.clone());
+        if several || (label.is_empty() && !a.pool_followers) {
+            label.push(follower.to_string());
         }
-        let label = label.join(", ");
-        let x = c.first().copied().unwrap_or(0);
-        let Some(s) = row.stats[k] else { continue };
+        if label.is_empty() {
+            label.push("every follower".to_string());
+        }
+        label.join(", ")
+    };
+    // (combination, label, statistics: mean, p5, p95) in row order.
+    type Plotted = (usize, String, Option<(f64, f64, f64)>);
+    let points: Vec<Plotted> = if a.pool_followers {
+        (0..combos.len())
+            .map(|ci| {
+                let mut v: Vec<f64> = all
+                    .iter()
+                    .zip(&results)
+                    .filter(|(j, _)| j.combo == ci)
+                    .flat_map(|(_, r)| &r.followers)
+                    .filter_map(|(_, _, m)| m.iter().find(|(k, _)| *k == a.plot).map(|(_, x)| *x))
+                    .collect();
+                (ci, label_of(ci, ""), stats(&mut v))
+            })
+            .collect()
+    } else {
+        let k = headline.iter().position(|h| *h == a.plot);
+        rows.iter()
+            .map(|row| {
+                (
+                    row.combo,
+                    label_of(row.combo, &row.follower),
+                    k.and_then(|k| row.stats[k]),
+                )
+            })
+            .collect()
+    };
+    let mut lines: Vec<SweepLine> = Vec::new();
+    for (combo, label, s) in points {
+        let x = combos[combo].first().copied().unwrap_or(0);
+        let Some(s) = s else { continue };
         match lines.iter_mut().find(|l| l.label == label) {
             Some(l) => l.points.push((x, s.0, s.1, s.2)),
             None => lines.push(SweepLine {
@@ -604,9 +649,15 @@ pub fn run(a: SweepArgs) -> Result<(), Failure> {
         }
     }
     let title = format!(
-        "{name}: rms_error_m, mean and p5-p95 over {} seed{}",
+        "{name}: {}, mean and p5-p95 over {} seed{}{}",
+        a.plot,
         a.seeds,
-        if a.seeds == 1 { "" } else { "s" }
+        if a.seeds == 1 { "" } else { "s" },
+        if a.pool_followers {
+            " and every follower"
+        } else {
+            ""
+        }
     );
     let x_desc = first.map_or(String::new(), |d| d.key.clone());
 
@@ -622,6 +673,7 @@ pub fn run(a: SweepArgs) -> Result<(), Failure> {
         "runs": all.len(),
         "headline": headline,
         "keep_runs": a.keep_runs,
+        "plot": { "metric": a.plot, "pool_followers": a.pool_followers },
     });
     let mut json = serde_json::to_string_pretty(&inputs).expect("serialises");
     json.push('\n');

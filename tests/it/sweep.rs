@@ -444,3 +444,75 @@ fn readme_sweep_table_matches_the_current_code() {
         assert!(readme.contains(line), "README lacks {line}");
     }
 }
+
+#[test]
+fn a_pooled_plot_draws_a_line_per_combination_over_every_follower() {
+    let _g = shared();
+    let s = Scratch::new("sweep-pooled");
+    let out = s.path("sweep");
+    let o = shoal(&[
+        "sweep",
+        "configs/beyond-paper/lake-asv.toml",
+        "--set",
+        "channel.ranging.jitter_sd_s=0.0003,0.02",
+        "--set",
+        "vehicle.*.predictor=dead-reckoning,mission",
+        "--set",
+        "duration_s=400",
+        "--seeds",
+        "2",
+        "--plot",
+        "heading_frame.rms_error_m",
+        "--pool-followers",
+        "-q",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The tables stay per follower: 4 combinations x 3 followers.
+    assert_eq!(csv(&out.join("summary.csv")).len(), 12);
+    let svg = fs::read_to_string(out.join("sweep.svg")).unwrap();
+    assert!(
+        svg.contains(
+            "lake-asv: heading_frame.rms_error_m, mean and p5-p95 over 2 seeds and every follower"
+        ),
+        "{svg}"
+    );
+    // A line per predictor, none per follower.
+    for label in [
+        "vehicle.*.predictor=dead-reckoning",
+        "vehicle.*.predictor=mission",
+    ] {
+        assert!(svg.contains(label), "{label}");
+    }
+    for id in ["auv2", "auv3", "auv4"] {
+        assert!(!svg.contains(id), "{id} has a line of its own");
+    }
+    let j: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    assert_eq!(
+        j["plot"],
+        serde_json::json!({"metric": "heading_frame.rms_error_m", "pool_followers": true})
+    );
+
+    // A metric the plot cannot draw is bad input, before any run.
+    let bad = s.path("bad");
+    let o = shoal(&[
+        "sweep",
+        MISSION,
+        "--seeds",
+        "1",
+        "--plot",
+        "rms_ex_m",
+        "-q",
+        "--out",
+        bad.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--plot rms_ex_m: expected one of rms_error_m, max_error_m, heading_frame.rms_error_m, belief.rms_error_m"),
+        "{err}"
+    );
+    assert!(!bad.exists());
+}
