@@ -285,8 +285,26 @@ impl Feed {
                 "sd": f("estimate_sd_m"), "lost": v.get("lost").and_then(Value::as_bool),
                 "leader": [f("leader_e_m"), f("leader_n_m")],
                 "slot": [f("slot_e_m"), f("slot_n_m")],
+                "est": estimate(f("est_e_m"), f("est_n_m"), f("est_sd_m")),
             });
-            return self.sample(i, 1, t, msg, now).into_iter().collect();
+            let mut out: Vec<Out> = self.sample(i, 1, t, msg, now).into_iter().collect();
+            // The ranges its step took, as the record's `range` events: every one is
+            // sent (like a frame event, each is news of its own).
+            let id = self.ids[i].clone();
+            for r in v
+                .get("ranges")
+                .and_then(Value::as_array)
+                .into_iter()
+                .flatten()
+            {
+                let e = json!({
+                    "event": "range", "t_s": t, "src": r.get("src"), "dst": id,
+                    "seq": r.get("seq"), "kind": "state", "reason": r.get("use"),
+                    "range_m": r.get("range_m"), "sd_m": r.get("sd_m"),
+                });
+                out.extend(self.event(&e));
+            }
+            return out;
         }
         if key.ends_with("/gateway/status") {
             let Some(i) = vehicle else { return vec![] };
@@ -325,6 +343,7 @@ impl Feed {
         let msg = json!({
             "type": "event", "event": kind, "t": e.get("t_s")?, "src": e.get("src")?,
             "dst": e.get("dst"), "kind": e.get("kind"), "reason": e.get("reason"),
+            "range_m": e.get("range_m"),
         });
         let msg: Arc<str> = msg.to_string().into();
         if kind != "tx" && kind != "sent" {
@@ -365,10 +384,19 @@ impl Feed {
             let rep = json!({
                 "type": "formation", "id": self.ids[i], "t": t,
                 "ex": num("ex_m"), "ey": num("ey_m"), "age": num("estimate_age_s"),
+                "est": estimate(num("est_e_m"), num("est_n_m"), num("est_sd_m")),
             });
             out.extend(self.sample(i, 1, t, rep, now));
         }
         out
+    }
+}
+
+/// A fused estimate of a vehicle's own position, `[e, n, sd]`, or null without one.
+fn estimate(e: Option<f64>, n: Option<f64>, sd: Option<f64>) -> Value {
+    match (e, n, sd) {
+        (Some(e), Some(n), Some(sd)) => json!([r3(e), r3(n), r3(sd)]),
+        _ => Value::Null,
     }
 }
 
@@ -762,6 +790,46 @@ offset = { x = -20.0, y = 0.0 }
             (v["slot"][0].as_f64(), v["leader"][1].as_f64()),
             (Some(-10.0), Some(1.0))
         );
+        assert!(v["est"].is_null(), "no fused estimate without ranging: {v}");
+    }
+
+    #[test]
+    fn a_report_with_ranges_sends_the_fused_estimate_and_each_range_as_an_event() {
+        let m = mission();
+        let mut f = Feed::new(&m, "live");
+        let t0 = Instant::now();
+        let rep = json!({"t_s": 40.0, "leader": "auv1", "ex_m": 0.5, "ey_m": -0.2, "estimate_age_s": 1.0,
+            "lost": false, "est_e_m": 12.3456, "est_n_m": -4.0, "est_sd_m": 2.5,
+            "ranges": [
+                {"src": "auv1", "seq": 7, "range_m": 20.25, "sd_m": 1.5, "use": "used"},
+                {"src": "auv1", "seq": 8, "range_m": 61.0, "sd_m": 1.5, "use": "outlier"},
+                {"src": "auv9", "seq": 1, "range_m": 5.0, "sd_m": 1.5, "use": "used"}]});
+        let out = f.bus("shoal/auv2/formation", &rep, t0);
+        let msgs: Vec<Value> = out
+            .iter()
+            .map(|o| serde_json::from_str(&o.msg).unwrap())
+            .collect();
+        // The report, then its two ranges from the mission's vehicles (not auv9's).
+        assert_eq!(msgs.len(), 3, "{msgs:?}");
+        assert_eq!(msgs[0]["est"], json!([12.346, -4.0, 2.5]));
+        for (m, (range, reason)) in msgs[1..].iter().zip([(20.25, "used"), (61.0, "outlier")]) {
+            assert_eq!(
+                (&m["type"], &m["event"], &m["src"], &m["dst"]),
+                (
+                    &json!("event"),
+                    &json!("range"),
+                    &json!("auv1"),
+                    &json!("auv2")
+                )
+            );
+            assert_eq!(
+                (m["range_m"].as_f64(), m["reason"].as_str()),
+                (Some(range), Some(reason))
+            );
+            assert!(out.iter().all(|o| o.live));
+        }
+        // Kept for a page that connects later, like every frame event.
+        assert_eq!(f.history().filter(|h| h.contains("\"range\"")).count(), 2);
     }
 
     #[test]
