@@ -186,7 +186,8 @@ enum Command {
 }
 
 /// What is worth a warning in a valid mission: no key, a slot plan whose slots may
-/// overlap, slots closer than the minimum separation, a field set that has no effect.
+/// overlap, slots closer than the minimum separation, ranges too uncertain for the
+/// spacing, a field set that has no effect.
 pub(crate) fn warnings(
     lm: &crate::link::LoadedMission,
     key_warning: Option<String>,
@@ -200,6 +201,7 @@ pub(crate) fn warnings(
         .chain(
             plan.into_iter()
                 .chain(m.separation_warnings())
+                .chain(m.ranging_warnings())
                 .chain(shoal_core::mission::inert_fields(&lm.text, m))
                 .map(|w| format!("{file}: {w}")),
         )

@@ -645,3 +645,38 @@ fn ranging_and_clock_fields_have_their_defaults_and_are_validated() {
         "clock.ofset_sd_s: unknown key",
     );
 }
+
+#[test]
+fn ranges_too_uncertain_for_the_spacing_are_warned_of_per_follower() {
+    let file = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../configs/beyond-paper/lake-asv.toml"
+    );
+    let text = std::fs::read_to_string(file).unwrap();
+    let with = |jitter: &str| {
+        let t = text.replace(
+            "[mac]",
+            &format!("[channel.ranging]\njitter_sd_s = {jitter}\n\n[mac]"),
+        );
+        Mission::parse(&t).unwrap().ranging_warnings()
+    };
+    // 5 ms (lake-asv's own) and 10 ms: no warning; 20 ms (29.4 m of range at lake-asv's
+    // sound speed) against the 42.4 m from asv1 of auv2 and auv3, but not auv4's 60 m.
+    assert!(Mission::parse(&text).unwrap().ranging_warnings().is_empty());
+    assert!(with("0.01").is_empty(), "{:?}", with("0.01"));
+    let w = with("0.02");
+    assert_eq!(w.len(), 2, "{w:?}");
+    assert!(
+        w[0].starts_with("auv2: its ranges' deviation (29.4 m, from channel.ranging.jitter_sd_s 0.02 s and the clocks) is more than half its planned 42.4 m to the nearest anchor"),
+        "{}",
+        w[0]
+    );
+    assert!(w[1].starts_with("auv3:"), "{}", w[1]);
+    assert_eq!(with("0.03").len(), 3, "auv4 too at 30 ms");
+    // With ranging off, nothing fuses and nothing is warned of.
+    let off = text.replace(
+        "[mac]",
+        "[channel.ranging]\nenabled = false\njitter_sd_s = 0.02\n\n[mac]",
+    );
+    assert!(Mission::parse(&off).unwrap().ranging_warnings().is_empty());
+}

@@ -752,6 +752,40 @@ impl Mission {
     /// asks for the impossible); and, with navigation error, that separation is kept
     /// between believed positions unless depth keeps the vehicles apart
     /// ([`Mission::believed_separation_warning`]).
+    /// A warning for each vehicle that fuses ranges whose ranges' timing deviation (the
+    /// modems' jitter and delay error and both clocks' offsets, at the sound speed) is
+    /// more than half its planned horizontal distance to the nearest anchor it ranges to:
+    /// on lake-asv, ranges that uncertain made the fused formation worse than none.
+    pub fn ranging_warnings(&self) -> Vec<String> {
+        let c = &self.channel;
+        let timing = (c.ranging.jitter_sd_s.powi(2)
+            + c.modem_delay_error_s.powi(2)
+            + 2.0 * self.clock.offset_sd_s.powi(2))
+        .sqrt();
+        let sd = timing * c.sound_speed_mps;
+        let n = self.vehicles.len();
+        let mut out = Vec::new();
+        for i in (0..n).filter(|&i| self.fuses_ranges(i)) {
+            let pi = self.slot_offset(i);
+            let nearest = (0..n)
+                .filter(|&j| {
+                    j != i && self.is_anchor(j) && self.top_leader(j) == self.top_leader(i)
+                })
+                .map(|j| {
+                    let pj = self.slot_offset(j);
+                    (pi.0 - pj.0).hypot(pi.1 - pj.1)
+                })
+                .min_by(f64::total_cmp);
+            if let Some(d) = nearest.filter(|&d| sd > 0.5 * d) {
+                out.push(format!(
+                    "{}: its ranges' deviation ({sd:.1} m, from channel.ranging.jitter_sd_s {} s and the clocks) is more than half its planned {d:.1} m to the nearest anchor: ranges that uncertain can make its fused position worse than none (README, \"What moves it\"); calibrate the modems or set channel.ranging.enabled = false",
+                    self.vehicles[i].id, c.ranging.jitter_sd_s
+                ));
+            }
+        }
+        out
+    }
+
     pub fn separation_warnings(&self) -> Vec<String> {
         let n = self.vehicles.len();
         let mut out: Vec<String> = self.believed_separation_warning().into_iter().collect();
