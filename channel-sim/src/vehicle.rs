@@ -35,10 +35,7 @@ pub struct Vehicle {
     expired: bool,
 }
 
-/// A holding vehicle loiters within this radius of its point (m)...
-pub const HOLD_RADIUS_M: f64 = 10.0;
-/// ...and goes back to it at this speed (m/s).
-pub const HOLD_SPEED_MPS: f64 = 1.0;
+pub use shoal_core::state::{HOLD_RADIUS_M, HOLD_SPEED_MPS};
 
 impl Vehicle {
     /// A vehicle at its start, stepping by `dt` seconds, holding its start heading and
@@ -112,13 +109,12 @@ impl Vehicle {
                 self.cmd_depth = 0.0;
             }
             SetpointMode::Hold(p) => {
-                let d = self.pos.distance(p);
-                if d > HOLD_RADIUS_M {
-                    self.cmd_heading = shoal_core::geometry::bearing(self.pos, p);
-                    self.cmd_speed = HOLD_SPEED_MPS.min(self.m.speed_max_mps);
-                } else {
-                    self.cmd_speed = 0.0;
+                let (heading, speed) =
+                    shoal_core::state::hold_command(self.pos, p, self.m.speed_max_mps);
+                if let Some(h) = heading {
+                    self.cmd_heading = h;
                 }
+                self.cmd_speed = speed;
             }
         }
         expired_now

@@ -58,6 +58,26 @@ pub enum SetpointMode {
     Stop,
 }
 
+/// A holding autopilot loiters within this radius of its point (m)...
+pub const HOLD_RADIUS_M: f64 = 10.0;
+/// ...and goes back to it at this speed (m/s, or the vehicle's top speed if less).
+pub const HOLD_SPEED_MPS: f64 = 1.0;
+
+/// What a holding autopilot at `pos` commands to loiter around `point`: the compass
+/// heading (rad) back to it and [`HOLD_SPEED_MPS`] (at most `speed_max_mps`) once it has
+/// drifted beyond [`HOLD_RADIUS_M`], else no thrust (`None` heading: keep the present
+/// one). The simulated frontseat and the autopilot bridges decide it here, once.
+pub fn hold_command(pos: Point, point: Point, speed_max_mps: f64) -> (Option<f64>, f64) {
+    if pos.distance(point) > HOLD_RADIUS_M {
+        (
+            Some(crate::geometry::bearing(pos, point)),
+            HOLD_SPEED_MPS.min(speed_max_mps),
+        )
+    } else {
+        (None, 0.0)
+    }
+}
+
 impl SetpointMode {
     pub fn name(self) -> &'static str {
         match self {
