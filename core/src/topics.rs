@@ -48,6 +48,8 @@ pub const ALL_EMU_COMMAND: &str = "shoal/*/emu/command";
 pub const ALL_EMU_STATUS: &str = "shoal/*/emu/status";
 /// Every vehicle's `abort`.
 pub const ALL_ABORT: &str = "shoal/*/abort";
+/// Every vehicle's `bridge/status`.
+pub const ALL_BRIDGE_STATUS: &str = "shoal/*/bridge/status";
 /// Every vehicle's `mission`.
 pub const ALL_MISSION: &str = "shoal/*/mission";
 
@@ -112,6 +114,12 @@ pub fn emu_status(id: &str) -> String {
     of_vehicle(ALL_EMU_STATUS, id)
 }
 
+/// `shoal/<id>/bridge/status`: the autopilot bridge's health (connected, how old its
+/// navigation and its setpoint are, what it executes), every mission second.
+pub fn bridge_status(id: &str) -> String {
+    of_vehicle(ALL_BRIDGE_STATUS, id)
+}
+
 /// `shoal/<id>/abort`: a put here asks the vehicle's gateway to abort the mission (its
 /// agent takes `safety.on_end`, its modem sends an abort frame at its next transmit
 /// opportunity). Vehicle-local; the shore's certificate may put it (see
@@ -140,7 +148,7 @@ pub const CHANNEL_EVENTS: &str = "shoal-sim/channel/events";
 pub const RECORDED: &str = "shoal-sim/recorder/recorded";
 
 /// Key expressions that may cross between hosts (shore, other vehicles).
-pub const TELEMETRY: [&str; 8] = [
+pub const TELEMETRY: [&str; 9] = [
     ALL_NAV,
     ALL_SETPOINT,
     ALL_FORMATION,
@@ -149,6 +157,7 @@ pub const TELEMETRY: [&str; 8] = [
     ALL_EMU_COMMAND,
     ALL_EMU_STATUS,
     ALL_MISSION,
+    ALL_BRIDGE_STATUS,
 ];
 /// Key expressions that must never leave a vehicle's host.
 pub const VEHICLE_LOCAL: [&str; 4] = [ALL_STATE, ALL_RECEIVED, ALL_ACOUSTIC, ALL_ABORT];
@@ -595,7 +604,7 @@ mod tests {
     /// Every key function of this module with its wildcard form. The source scan in
     /// `every_key_function_is_listed` keeps this table complete.
     type KeyFn = fn(&str) -> String;
-    const KEYS: [(&str, KeyFn, &str); 14] = [
+    const KEYS: [(&str, KeyFn, &str); 15] = [
         ("nav", nav, ALL_NAV),
         ("truth", truth, ALL_TRUTH),
         ("setpoint", setpoint, ALL_SETPOINT),
@@ -608,6 +617,7 @@ mod tests {
         ("gateway_events", gateway_events, ALL_GATEWAY_EVENTS),
         ("emu_command", emu_command, ALL_EMU_COMMAND),
         ("emu_status", emu_status, ALL_EMU_STATUS),
+        ("bridge_status", bridge_status, ALL_BRIDGE_STATUS),
         ("abort", abort, ALL_ABORT),
         ("mission", mission, ALL_MISSION),
     ];
