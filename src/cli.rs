@@ -183,6 +183,12 @@ enum Command {
     /// binary).
     #[command(name = "uwm2000-emu")]
     Uwm2000Emu(crate::runtime::emu::EmuArgs),
+    /// Bridge a vehicle's own autopilot to shoal's bus (the same as the `bridge`
+    /// binary): `shoal bridge moos` for a MOOSDB (MOOS-IvP).
+    Bridge {
+        #[command(subcommand)]
+        command: crate::bridge::BridgeCommand,
+    },
 }
 
 /// What is worth a warning in a valid mission: no key, a slot plan whose slots may
@@ -222,6 +228,7 @@ pub fn main() -> i32 {
         Some(Command::ChannelSim(a)) => return crate::runtime::channel_sim::main(a),
         Some(Command::Router(a)) => return crate::runtime::router::main(a),
         Some(Command::Uwm2000Emu(a)) => return crate::runtime::emu::main(a),
+        Some(Command::Bridge { command }) => return crate::bridge::main(command),
         Some(Command::Bus { command }) => return crate::runtime::bus_tool::main(command),
         Some(Command::Abort(a)) => return crate::runtime::abort::main(a),
         Some(Command::Record(a)) => return crate::runtime::record::record_main(a),
@@ -332,7 +339,8 @@ fn run(cli: Cli) -> Result<(), Failure> {
             | Command::Record(_)
             | Command::Merge(_)
             | Command::View(_)
-            | Command::Uwm2000Emu(_),
+            | Command::Uwm2000Emu(_)
+            | Command::Bridge { .. },
         ) => {
             unreachable!("dispatched in main")
         }

@@ -4,6 +4,7 @@
 //! the run-folder writer and its MCAP record.
 
 pub mod bench;
+pub mod bridge;
 pub mod bus;
 pub mod cli;
 pub mod error;

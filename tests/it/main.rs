@@ -7,6 +7,7 @@
 mod common;
 
 mod beyond_paper;
+mod bridge;
 mod check;
 mod depth;
 mod fleet;

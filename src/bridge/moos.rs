@@ -1,0 +1,361 @@
+//! `shoal bridge moos --mission FILE --vehicle ID --moosdb HOST:PORT [--moos-file FILE]`:
+//! one vehicle's MOOSDB on shoal's bus. The shell: a TCP socket to the MOOSDB (the
+//! v10 handshake, packets both ways, a timing message every wall second), the Zenoh
+//! session, the timers. What it makes of the mail and what it posts is
+//! `shoal_bridge::moos_bridge`'s.
+//!
+//! A lost MOOSDB (refused, closed, silent) is retried with a backoff of 1 s doubling to
+//! 30 s, said in the log each time; meanwhile nothing is posted and the status says
+//! `connected: false`, and once back its subscriptions are made again. A MOOSDB that
+//! refuses the client's name (another client has it) is bad input: exit 2.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::anyhow;
+use clap::Args;
+use shoal_bridge::moos::{self, decode_packet, encode_packet, packet_len, Msg, Poster};
+use shoal_bridge::moos_bridge::{check_moos_file, read_moos_file, BridgeConfig, MoosBridge};
+use shoal_core::topics::{self, SetpointMsg};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::TcpStream;
+use tokio::sync::mpsc;
+
+use crate::runtime::{
+    load, open, put_json, subscribe_json, unix_now, until_stopped, vehicle_index, Common, Failure,
+};
+
+/// What `--help` says this process is.
+pub const ABOUT: &str = "Bridge a vehicle's MOOSDB (MOOS-IvP) to shoal's bus: subscribes to NAV_LAT, NAV_LONG, NAV_HEADING, NAV_SPEED, NAV_DEPTH and publishes them as shoal/<ID>/nav in the mission's metres and time; posts DESIRED_HEADING, DESIRED_SPEED (and DESIRED_DEPTH) every control period while the agent's track setpoint is valid, and nothing once it has expired, so pMarinePID's own staleness stops the vehicle. Never takes the helm unless --take-control. Exit status: 2 for bad input (a refused client name included), 1 for other failures, 128+N on signal N.";
+
+#[derive(Args, Debug, Clone)]
+pub struct MoosArgs {
+    #[command(flatten)]
+    pub common: Common,
+    /// The vehicle this MOOS community is.
+    #[arg(long, value_name = "ID")]
+    pub vehicle: String,
+    /// The vehicle's MOOSDB.
+    #[arg(long, value_name = "HOST:PORT")]
+    pub moosdb: String,
+    /// The community's .moos file: its LatOrigin/LongOrigin must be the mission's
+    /// [origin] (within 1 m) and its MOOSTimeWarp the bridge's --warp.
+    #[arg(long, value_name = "FILE")]
+    pub moos_file: Option<PathBuf>,
+    /// The navigation variables' prefix.
+    #[arg(long, default_value = "NAV", value_name = "PREFIX")]
+    pub prefix: String,
+    /// Its client name on the MOOSDB (default shoal_bridge_<ID>).
+    #[arg(long, value_name = "NAME")]
+    pub name: Option<String>,
+    /// Post MOOS_MANUAL_OVERRIDE=false on connecting, handing the helm to shoal. Without
+    /// it the override stays the operator's.
+    #[arg(long)]
+    pub take_control: bool,
+}
+
+pub fn interface(id: &str) -> String {
+    format!(
+        "bridge moos {id}\n\
+         subscribes:\n  {}  {{t_s, heading_deg, speed_mps, mode, valid_until_s, hold_e_m, hold_n_m, depth_m}}: the agent's setpoint\n  \
+         MOOSDB: NAV_LAT, NAV_LONG, NAV_HEADING, NAV_SPEED, NAV_DEPTH (the prefix is --prefix); DESIRED_HEADING, DESIRED_SPEED, DESIRED_DEPTH (to spot another helm); MOOS_MANUAL_OVERRIDE\n\
+         publishes:\n  {}  {{t_s, e_m, n_m, heading_deg, speed_mps, lat_deg, lon_deg, depth_m, autopilot, setpoint_expired}} every control period, once the MOOSDB has given position, heading and speed\n  \
+         {}  {{t_s, connected, nav_age_s, setpoint_age_s, mode, expired, manual_override, other_helms}} every mission second\n  \
+         MOOSDB: DESIRED_HEADING, DESIRED_SPEED (and DESIRED_DEPTH with depth) every control period while a track setpoint is valid; MOOS_MANUAL_OVERRIDE=false with --take-control\n",
+        topics::setpoint(id),
+        topics::nav(id),
+        topics::bridge_status(id),
+    )
+}
+
+pub fn main(args: MoosArgs) -> i32 {
+    let iface = args.common.interface.then(|| interface(&args.vehicle));
+    crate::runtime::process_main("bridge moos", iface, run(args))
+}
+
+/// The longest wait between two attempts to reach the MOOSDB (s).
+const MAX_BACKOFF_S: f64 = 30.0;
+/// How long a handshake may take (s).
+const HANDSHAKE_S: u64 = 5;
+
+/// What the socket's reader hands the loop.
+enum Heard {
+    Mail(Vec<Msg>),
+    Lost(String),
+}
+
+async fn run(args: MoosArgs) -> Result<(), Failure> {
+    let (lm, clock) = load(&args.common)?;
+    let m = &lm.mission;
+    let me = vehicle_index(m, &lm.path, &args.vehicle)?;
+    if args.common.lockstep {
+        return Err(Failure::BadInput(
+            "--lockstep: a MOOS community keeps its own time; a bridge runs in real time".into(),
+        ));
+    }
+    let origin = m.origin.ok_or_else(|| {
+        Failure::BadInput(format!(
+            "{}: [origin]: needed by the MOOS bridge (positions come from NAV_LAT and NAV_LONG)",
+            lm.path.display()
+        ))
+    })?;
+    let addr = parse_addr(&args.moosdb).map_err(Failure::BadInput)?;
+    if args.prefix.is_empty()
+        || !args
+            .prefix
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_')
+    {
+        return Err(Failure::BadInput(format!(
+            "--prefix: \"{}\": letters, digits and '_'",
+            args.prefix
+        )));
+    }
+    if let Some(f) = &args.moos_file {
+        let text = std::fs::read_to_string(f)
+            .map_err(|e| Failure::BadInput(format!("--moos-file: {}: {e}", f.display())))?;
+        let mf = read_moos_file(&text)
+            .map_err(|e| Failure::BadInput(format!("--moos-file: {}: {e}", f.display())))?;
+        let errs = check_moos_file(&mf, origin, args.common.warp);
+        if !errs.is_empty() {
+            return Err(Failure::BadInput(format!(
+                "--moos-file: {}: {}",
+                f.display(),
+                errs.join("; ")
+            )));
+        }
+    }
+    let id = args.vehicle.clone();
+    let name = args
+        .name
+        .clone()
+        .unwrap_or_else(|| format!("shoal_bridge_{id}"));
+    let v = &m.vehicles[me];
+    let mut core = MoosBridge::new(
+        BridgeConfig {
+            prefix: args.prefix.clone(),
+            origin,
+            epoch_s: clock.epoch_unix_s,
+            warp: clock.warp,
+            setpoint_ttl_s: m.safety.setpoint_ttl_s,
+            depth_control: m.depth(me) != 0.0,
+            speed_max_mps: v.model.speed_max_mps,
+            take_control: args.take_control,
+        },
+        &name,
+    );
+
+    let session = open(&args.common).await.map_err(Failure::Other)?;
+    let (sp_tx, mut setpoints) = mpsc::unbounded_channel::<SetpointMsg>();
+    subscribe_json(
+        &session,
+        &topics::setpoint(&id),
+        move |_, sp: SetpointMsg| {
+            let _ = sp_tx.send(sp);
+        },
+    )
+    .await
+    .map_err(Failure::Other)?;
+    tracing::info!(
+        "bridge moos {id}: MOOSDB at {addr} as \"{name}\"; nav on {}",
+        topics::nav(&id)
+    );
+
+    let body = async {
+        let period = Duration::from_secs_f64(m.sim.control_period_s / clock.warp);
+        let mut control = tokio::time::interval(period);
+        control.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut status = tokio::time::interval(Duration::from_secs_f64(1.0 / clock.warp));
+        status.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut timing = tokio::time::interval(Duration::from_millis(900));
+        let mut poster = Poster::new(&name);
+        let mut writer: Option<tokio::net::tcp::OwnedWriteHalf> = None;
+        let (heard_tx, mut heard) = mpsc::unbounded_channel::<Heard>();
+        let mut backoff = 1.0f64;
+        let mut retry_at = tokio::time::Instant::now();
+        let mut last_nav_t = f64::NEG_INFINITY;
+        loop {
+            let now_t = clock.mission_time(unix_now());
+            if clock.mission_time(unix_now()) > m.duration_s {
+                tracing::info!(
+                    "bridge moos {id}: the mission is over at {:.1} s",
+                    m.duration_s
+                );
+                return Ok(());
+            }
+            tokio::select! {
+                _ = tokio::time::sleep_until(retry_at), if writer.is_none() => {
+                    match connect(&addr, &name, clock.mission_time(unix_now()) + clock.epoch_unix_s * clock.warp).await {
+                        Ok((stream, w)) => {
+                            tracing::info!(
+                                "bridge moos {id}: connected to {addr} (community \"{}\"{})",
+                                w.community,
+                                if w.asynchronous { "" } else { ", a DB without v10's asynchronous support" }
+                            );
+                            backoff = 1.0;
+                            let (mut rd, mut wr) = stream.into_split();
+                            let t = clock.mission_time(unix_now());
+                            let hello = core.on_connect(&mut poster, t + clock.epoch_unix_s * clock.warp);
+                            if let Err(e) = wr.write_all(&encode_packet(&hello)).await {
+                                tracing::warn!("bridge moos {id}: lost {addr} subscribing: {e}");
+                                retry_at = tokio::time::Instant::now() + Duration::from_secs_f64(backoff);
+                                continue;
+                            }
+                            writer = Some(wr);
+                            let tx = heard_tx.clone();
+                            tokio::spawn(async move {
+                                let why = loop {
+                                    match read_packet(&mut rd).await {
+                                        Ok(msgs) => {
+                                            if tx.send(Heard::Mail(msgs)).is_err() {
+                                                return;
+                                            }
+                                        }
+                                        Err(e) => break e,
+                                    }
+                                };
+                                let _ = tx.send(Heard::Lost(why));
+                            });
+                        }
+                        Err(ConnectError::Refused(why)) => {
+                            return Err(Failure::BadInput(format!(
+                                "--moosdb {addr}: the MOOSDB refused \"{name}\": {why} (another client has the name? give --name)"
+                            )));
+                        }
+                        Err(ConnectError::Other(e)) => {
+                            tracing::warn!("bridge moos {id}: cannot reach the MOOSDB at {addr}: {e}; retrying in {backoff:.0} s");
+                            retry_at = tokio::time::Instant::now() + Duration::from_secs_f64(backoff);
+                            backoff = (backoff * 2.0).min(MAX_BACKOFF_S);
+                        }
+                    }
+                }
+                Some(h) = heard.recv() => match h {
+                    Heard::Mail(msgs) => {
+                        for msg in &msgs {
+                            if let Some(w) = core.mail(msg) {
+                                tracing::warn!("bridge moos {id}: {w}");
+                            }
+                        }
+                    }
+                    Heard::Lost(why) => {
+                        tracing::warn!("bridge moos {id}: lost the MOOSDB at {addr}: {why}; retrying in {backoff:.0} s (nothing is posted meanwhile)");
+                        writer = None;
+                        retry_at = tokio::time::Instant::now() + Duration::from_secs_f64(backoff);
+                        backoff = (backoff * 2.0).min(MAX_BACKOFF_S);
+                    }
+                },
+                Some(sp) = setpoints.recv() => core.setpoint(&sp, now_t),
+                _ = control.tick() => {
+                    let t = clock.mission_time(unix_now());
+                    let was_expired = core.state(t).expired;
+                    let posts = core.control(t, &mut poster);
+                    if core.state(t).expired && !was_expired {
+                        tracing::warn!("bridge moos {id}: the track setpoint expired at {t:.1} s: posting nothing, so pMarinePID goes PID_STALE and stops the vehicle (redeploy once shoal's agent is back)");
+                    }
+                    if let (Some(w), false) = (writer.as_mut(), posts.is_empty()) {
+                        if let Err(e) = w.write_all(&encode_packet(&posts)).await {
+                            tracing::warn!("bridge moos {id}: writing to the MOOSDB: {e}");
+                        }
+                    }
+                    if let Some(nav) = core.nav() {
+                        if nav.t_s > last_nav_t {
+                            last_nav_t = nav.t_s;
+                            put_json(&session, &topics::nav(&id), &nav).await;
+                        }
+                    }
+                }
+                _ = timing.tick(), if writer.is_some() => {
+                    let local = unix_now() * clock.warp;
+                    if let Some(w) = writer.as_mut() {
+                        let _ = w.write_all(&encode_packet(&[poster.timing(local)])).await;
+                    }
+                }
+                _ = status.tick() => {
+                    let t = clock.mission_time(unix_now());
+                    let s = core.state(t);
+                    let msg = serde_json::json!({
+                        "t_s": (t * 1000.0).round() / 1000.0,
+                        "connected": writer.is_some(),
+                        "nav_age_s": s.nav_age_s,
+                        "setpoint_age_s": s.setpoint_age_s,
+                        "mode": s.mode,
+                        "expired": s.expired,
+                        "manual_override": s.manual_override,
+                        "other_helms": s.other_helms,
+                    });
+                    put_json(&session, &topics::bridge_status(&id), &msg).await;
+                }
+            }
+        }
+    };
+    until_stopped(
+        "bridge moos",
+        &session,
+        args.common.exit_with_parent,
+        body,
+        async {},
+    )
+    .await
+}
+
+/// `HOST:PORT` with a port, as the MOOSDB's address.
+fn parse_addr(s: &str) -> Result<String, String> {
+    match s.rsplit_once(':') {
+        Some((host, port)) if !host.is_empty() && port.parse::<u16>().is_ok_and(|p| p > 0) => {
+            Ok(s.to_string())
+        }
+        _ => Err(format!(
+            "--moosdb: \"{s}\": expected HOST:PORT, such as localhost:9000"
+        )),
+    }
+}
+
+enum ConnectError {
+    Refused(String),
+    Other(anyhow::Error),
+}
+
+/// Connects, shakes hands as `name` at MOOS time `moos_time`, and returns the stream
+/// and the DB's welcome.
+async fn connect(
+    addr: &str,
+    name: &str,
+    moos_time: f64,
+) -> Result<(TcpStream, moos::Welcome), ConnectError> {
+    let other = |e: anyhow::Error| ConnectError::Other(e);
+    let timeout = Duration::from_secs(HANDSHAKE_S);
+    let mut stream = tokio::time::timeout(timeout, TcpStream::connect(addr))
+        .await
+        .map_err(|_| other(anyhow!("no connection within {HANDSHAKE_S} s")))?
+        .map_err(|e| other(anyhow!("{e}")))?;
+    let _ = stream.set_nodelay(true);
+    stream
+        .write_all(&moos::handshake(name, moos_time))
+        .await
+        .map_err(|e| other(anyhow!("sending the handshake: {e}")))?;
+    let reply = tokio::time::timeout(timeout, read_packet(&mut stream))
+        .await
+        .map_err(|_| other(anyhow!("no welcome within {HANDSHAKE_S} s")))?
+        .map_err(|e| other(anyhow!("{e}")))?;
+    match moos::welcome(&reply) {
+        Ok(w) => Ok((stream, w)),
+        Err(moos::MoosError::Refused(why)) => Err(ConnectError::Refused(why)),
+        Err(e) => Err(other(anyhow!("{e}"))),
+    }
+}
+
+/// Reads one whole packet from the socket and decodes it.
+async fn read_packet<R: AsyncReadExt + Unpin>(r: &mut R) -> Result<Vec<Msg>, String> {
+    let mut buf = vec![0u8; 4];
+    r.read_exact(&mut buf)
+        .await
+        .map_err(|e| format!("reading: {e}"))?;
+    let len = packet_len(&buf)
+        .map_err(|e| e.to_string())?
+        .expect("4 bytes are there");
+    buf.resize(len, 0);
+    r.read_exact(&mut buf[4..])
+        .await
+        .map_err(|e| format!("reading: {e}"))?;
+    decode_packet(&buf).map_err(|e| e.to_string())
+}

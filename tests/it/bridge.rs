@@ -1,0 +1,467 @@
+//! `shoal bridge moos` against a scripted MOOSDB: a test thread that speaks MOOS v10
+//! with shoal's own codec (a script, not MOOS: the codec itself is cross-tested with
+//! pymoos2 in `bridge/src/moos.rs`). It checks the sequence: the handshake, the
+//! subscriptions, NAV_* in as `nav`, DESIRED_* out while a setpoint is valid and none
+//! after, another helm warned of, a lost MOOSDB retried, a refused name, bad input.
+
+use std::io::{Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use shoal_bridge::moos::{decode_packet, encode_packet, kind, packet_len, Msg};
+use shoal_core::geodesy::Origin;
+use shoal_core::Point;
+
+use crate::common::{client, free_port, root, runtime, shared, Scratch};
+
+const MISSION: &str = "configs/geo/lake-latlon.toml";
+const ORIGIN: Origin = Origin {
+    lat_deg: 46.50,
+    lon_deg: 6.63,
+};
+
+fn unix_now() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64()
+}
+
+fn read_packet(s: &mut TcpStream) -> std::io::Result<Vec<Msg>> {
+    let mut buf = vec![0u8; 4];
+    s.read_exact(&mut buf)?;
+    let len = packet_len(&buf).unwrap().unwrap();
+    buf.resize(len, 0);
+    s.read_exact(&mut buf[4..])?;
+    Ok(decode_packet(&buf).unwrap())
+}
+
+/// Accepts one client and shakes hands: its protocol string and name, then a welcome
+/// (or, with `refuse`, a poison). Returns the stream and the client's name.
+fn accept(l: &TcpListener, refuse: bool) -> (TcpStream, String) {
+    // Never forever: a bridge that does not come is a failure, not a hang.
+    l.set_nonblocking(true).unwrap();
+    let t0 = Instant::now();
+    let mut s = loop {
+        match l.accept() {
+            Ok((s, _)) => break s,
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                assert!(
+                    t0.elapsed() < Duration::from_secs(30),
+                    "no bridge connected"
+                );
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            Err(e) => panic!("{e}"),
+        }
+    };
+    s.set_nonblocking(false).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
+    let mut proto = [0u8; 32];
+    s.read_exact(&mut proto).unwrap();
+    assert_eq!(&proto[..23], b"ELKS CAN'T DANCE 2/8/10");
+    let hello = read_packet(&mut s).unwrap();
+    assert_eq!(
+        (hello[0].kind, hello[0].key.as_str()),
+        (kind::DATA, "asynchronous")
+    );
+    let name = hello[0].text().unwrap().to_string();
+    let reply = if refuse {
+        Msg::string(kind::POISON, "", "client name already in use", 0.0)
+    } else {
+        Msg {
+            community: "auv2".into(),
+            ..Msg::string(kind::WELCOME, "", "asynchronous", unix_now())
+        }
+    };
+    s.write_all(&encode_packet(&[reply])).unwrap();
+    (s, name)
+}
+
+/// One message of the client's mail, with the wall time it came.
+type Mail = (Instant, Msg);
+/// The client's mail, as it comes.
+type Log = Arc<Mutex<Vec<Mail>>>;
+
+fn collect(mut s: TcpStream, log: Log) {
+    std::thread::spawn(move || {
+        while let Ok(msgs) = read_packet(&mut s) {
+            let now = Instant::now();
+            log.lock()
+                .unwrap()
+                .extend(msgs.into_iter().map(|m| (now, m)));
+        }
+    });
+}
+
+/// NAV_* of a vehicle at `p` (local metres), as uSimMarine posts them, now.
+fn nav_mail(p: Point, heading: f64) -> Vec<Msg> {
+    let (lat, lon) = ORIGIN.to_lat_lon(p);
+    let t = unix_now();
+    [
+        ("NAV_LAT", lat),
+        ("NAV_LONG", lon),
+        ("NAV_HEADING", heading),
+        ("NAV_SPEED", 1.5),
+        ("NAV_DEPTH", 0.0),
+    ]
+    .iter()
+    .map(|(k, v)| Msg {
+        src: "uSimMarineV22".into(),
+        ..Msg::double(kind::NOTIFY, k, *v, t)
+    })
+    .collect()
+}
+
+struct Kid(Child);
+impl Drop for Kid {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn router(s: &Scratch, port: u16) -> Kid {
+    let cfg = s.path("router.json5");
+    std::fs::write(
+        &cfg,
+        format!(
+            "{{ mode: \"router\", listen: {{ endpoints: [\"tcp/127.0.0.1:{port}\"] }}, scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }} }}"
+        ),
+    )
+    .unwrap();
+    let kid = Kid(Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(["router", "--zenoh", cfg.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap());
+    // Listening before any bridge connects (a bridge without its router exits).
+    let t0 = Instant::now();
+    while TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "no router on {port}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    kid
+}
+
+fn bridge(s: &Scratch, port: u16, db: u16, epoch: f64, extra: &[&str]) -> Kid {
+    Kid(Command::new(env!("CARGO_BIN_EXE_bridge"))
+        .args(["moos", "--mission", MISSION, "--vehicle", "auv2"])
+        .args(["--moosdb", &format!("127.0.0.1:{db}")])
+        .args(["--connect", &format!("tcp/127.0.0.1:{port}")])
+        .args(["--epoch", &epoch.to_string()])
+        .args(extra)
+        .current_dir(root())
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(s.path("bridge.stderr")).unwrap())
+        .spawn()
+        .unwrap())
+}
+
+#[test]
+fn a_scripted_moosdb_gets_desired_while_the_setpoint_holds_and_nav_comes_back() {
+    let _g = shared();
+    let s = Scratch::new("bridge-moos");
+    let port = free_port();
+    let _router = router(&s, port);
+    let db = TcpListener::bind("127.0.0.1:0").unwrap();
+    let db_port = db.local_addr().unwrap().port();
+    let epoch = unix_now();
+    let mut kid = bridge(&s, port, db_port, epoch, &[]);
+
+    // The handshake and the subscriptions.
+    let (mut conn, name) = accept(&db, false);
+    assert_eq!(name, "shoal_bridge_auv2");
+    let log: Log = Arc::default();
+    collect(conn.try_clone().unwrap(), log.clone());
+    let wait_for = |what: &str, f: &dyn Fn(&[Mail]) -> bool| {
+        let t0 = Instant::now();
+        while !f(&log.lock().unwrap()) {
+            assert!(t0.elapsed() < Duration::from_secs(20), "no {what}");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    };
+    wait_for("subscriptions", &|l| {
+        l.iter().filter(|(_, m)| m.kind == kind::REGISTER).count() >= 9
+    });
+    let regs: Vec<String> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|(_, m)| m.kind == kind::REGISTER)
+        .map(|(_, m)| m.key.clone())
+        .collect();
+    for k in [
+        "NAV_LAT",
+        "NAV_LONG",
+        "NAV_HEADING",
+        "NAV_SPEED",
+        "NAV_DEPTH",
+        "DESIRED_HEADING",
+        "MOOS_MANUAL_OVERRIDE",
+    ] {
+        assert!(regs.contains(&k.to_string()), "{k} in {regs:?}");
+    }
+    assert!(
+        !log.lock()
+            .unwrap()
+            .iter()
+            .any(|(_, m)| m.key == "MOOS_MANUAL_OVERRIDE" && m.kind == kind::NOTIFY),
+        "the override is the operator's without --take-control"
+    );
+
+    // Navigation in, as nav in the mission's metres; a setpoint out, as DESIRED_*.
+    let rt = runtime();
+    let (nav, status) = rt.block_on(async {
+        let z = client(port).await;
+        let navs = z.declare_subscriber("shoal/auv2/nav").await.unwrap();
+        let stats = z.declare_subscriber("shoal/auv2/bridge/status").await.unwrap();
+        let here = Point::new(250.0, -120.0);
+        let mut nav = None;
+        let t0 = Instant::now();
+        while nav.is_none() {
+            assert!(t0.elapsed() < Duration::from_secs(20), "no nav");
+            conn.write_all(&encode_packet(&nav_mail(here, 93.0))).unwrap();
+            if let Ok(Ok(smp)) = tokio::time::timeout(Duration::from_millis(300), navs.recv_async()).await {
+                nav = Some(serde_json::from_slice::<serde_json::Value>(&smp.payload().to_bytes()).unwrap());
+            }
+        }
+        let status = loop {
+            let smp = tokio::time::timeout(Duration::from_secs(5), stats.recv_async()).await.unwrap().unwrap();
+            let v: serde_json::Value = serde_json::from_slice(&smp.payload().to_bytes()).unwrap();
+            if v["nav_age_s"].is_number() {
+                break v;
+            }
+        };
+        // A track setpoint valid for 1.5 mission seconds from now (warp 1).
+        let t = unix_now() - epoch;
+        let sp = serde_json::json!({"t_s": t, "heading_deg": 120.0, "speed_mps": 1.2, "mode": "track", "valid_until_s": t + 1.5});
+        z.put("shoal/auv2/setpoint", sp.to_string()).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(3000)).await;
+        // Another helm posts DESIRED_HEADING: the bridge warns of it.
+        let helm = Msg { src: "pHelmIvP".into(), ..Msg::double(kind::NOTIFY, "DESIRED_HEADING", 10.0, unix_now()) };
+        conn.write_all(&encode_packet(&[helm])).unwrap();
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let _ = z.close().await;
+        (nav.unwrap(), status)
+    });
+    assert!((nav["e_m"].as_f64().unwrap() - 250.0).abs() < 0.01, "{nav}");
+    assert!((nav["n_m"].as_f64().unwrap() + 120.0).abs() < 0.01, "{nav}");
+    assert_eq!(
+        (nav["heading_deg"].as_f64(), nav["speed_mps"].as_f64()),
+        (Some(93.0), Some(1.5))
+    );
+    assert!(nav["t_s"].as_f64().unwrap() >= 0.0, "{nav}");
+    assert_eq!(status["connected"], true, "{status}");
+    let posts: Vec<Mail> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|(_, m)| {
+            m.kind == kind::NOTIFY && m.key.starts_with("DESIRED_") && m.src == "shoal_bridge_auv2"
+        })
+        .cloned()
+        .collect();
+    let headings: Vec<&Mail> = posts
+        .iter()
+        .filter(|(_, m)| m.key == "DESIRED_HEADING")
+        .collect();
+    // At 10 Hz for about 1.5 s: a dozen or so, every one the setpoint's; none of depth
+    // (lake-latlon's vehicles are at the surface).
+    assert!(
+        headings.len() >= 8,
+        "{} DESIRED_HEADING posts",
+        headings.len()
+    );
+    let vals: Vec<f64> = headings.iter().map(|(_, m)| m.val).collect();
+    assert!(vals.iter().all(|v| (v - 120.0).abs() < 1e-9), "{vals:?}");
+    assert!(posts
+        .iter()
+        .any(|(_, m)| m.key == "DESIRED_SPEED" && m.val == 1.2));
+    assert!(!posts.iter().any(|(_, m)| m.key == "DESIRED_DEPTH"));
+    // Then nothing: the last post came well before the end (the setpoint expired).
+    let span = headings.last().unwrap().0 - headings[0].0;
+    assert!(span < Duration::from_millis(2200), "posted for {span:?}");
+    let err = std::fs::read_to_string(s.path("bridge.stderr")).unwrap();
+    assert!(err.contains("the track setpoint expired at"), "{err}");
+    assert!(
+        err.contains("pHelmIvP posts DESIRED_HEADING too: two clients must never both steer"),
+        "{err}"
+    );
+
+    // The MOOSDB goes away: the bridge says so and comes back, subscribing again.
+    conn.shutdown(std::net::Shutdown::Both).unwrap();
+    drop(conn);
+    let (conn2, _) = accept(&db, false);
+    let log2: Log = Arc::default();
+    collect(conn2, log2.clone());
+    let t0 = Instant::now();
+    while log2
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|(_, m)| m.kind == kind::REGISTER)
+        .count()
+        < 9
+    {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "no subscriptions after the reconnection"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let err = std::fs::read_to_string(s.path("bridge.stderr")).unwrap();
+    assert!(err.contains("lost the MOOSDB at 127.0.0.1:"), "{err}");
+    assert!(
+        kid.0.try_wait().unwrap().is_none(),
+        "it does not exit on a lost MOOSDB"
+    );
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(kid.0.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    )
+    .unwrap();
+    assert_eq!(kid.0.wait().unwrap().code(), Some(143));
+}
+
+#[test]
+fn a_refused_name_and_bad_input_exit_2_and_say_why() {
+    let _g = shared();
+    let s = Scratch::new("bridge-moos-bad");
+    let port = free_port();
+    let _router = router(&s, port);
+    let db = TcpListener::bind("127.0.0.1:0").unwrap();
+    let db_port = db.local_addr().unwrap().port();
+    let mut kid = bridge(&s, port, db_port, unix_now(), &[]);
+    let _conn = accept(&db, true);
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(st) = kid.0.try_wait().unwrap() {
+            break st;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "still running after a refusal"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert_eq!(status.code(), Some(2));
+    let err = std::fs::read_to_string(s.path("bridge.stderr")).unwrap();
+    assert!(
+        err.contains("the MOOSDB refused \"shoal_bridge_auv2\": client name already in use"),
+        "{err}"
+    );
+
+    // --interface says what it publishes and subscribes to, and starts nothing.
+    let o = Command::new(env!("CARGO_BIN_EXE_bridge"))
+        .args([
+            "moos",
+            "--mission",
+            MISSION,
+            "--vehicle",
+            "auv2",
+            "--moosdb",
+            "localhost:9000",
+            "--interface",
+        ])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let text = String::from_utf8_lossy(&o.stdout);
+    for k in [
+        "subscribes:",
+        "shoal/auv2/setpoint",
+        "publishes:",
+        "shoal/auv2/nav",
+        "shoal/auv2/bridge/status",
+        "DESIRED_HEADING",
+    ] {
+        assert!(text.contains(k), "{k}: {text}");
+    }
+
+    let moos_file = s.path("auv2.moos");
+    std::fs::write(
+        &moos_file,
+        "Community = auv2\nMOOSTimeWarp = 10\nLatOrigin = 46.5\nLongOrigin = 6.64\n",
+    )
+    .unwrap();
+    let cases: [(&[&str], &str); 5] = [
+        (
+            &[
+                "--mission",
+                MISSION,
+                "--vehicle",
+                "auv2",
+                "--moosdb",
+                "localhost",
+            ],
+            "--moosdb: \"localhost\": expected HOST:PORT",
+        ),
+        (
+            &[
+                "--mission",
+                MISSION,
+                "--vehicle",
+                "auv9",
+                "--moosdb",
+                "localhost:9000",
+            ],
+            "no vehicle \"auv9\"",
+        ),
+        (
+            &[
+                "--mission",
+                "configs/paper/fig2-constrained.toml",
+                "--vehicle",
+                "auv2",
+                "--moosdb",
+                "localhost:9000",
+            ],
+            "[origin]: needed by the MOOS bridge",
+        ),
+        (
+            &[
+                "--mission",
+                MISSION,
+                "--vehicle",
+                "auv2",
+                "--moosdb",
+                "localhost:9000",
+                "--moos-file",
+                moos_file.to_str().unwrap(),
+            ],
+            "from the mission's [origin]",
+        ),
+        (
+            &[
+                "--mission",
+                MISSION,
+                "--vehicle",
+                "auv2",
+                "--moosdb",
+                "localhost:9000",
+                "--moos-file",
+                moos_file.to_str().unwrap(),
+            ],
+            "MOOSTimeWarp 10 differs from --warp 1",
+        ),
+    ];
+    for (args, needle) in cases {
+        let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
+            .args(["bridge", "moos"])
+            .args(args)
+            .current_dir(root())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+}
