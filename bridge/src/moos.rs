@@ -434,9 +434,10 @@ pub fn welcome(reply: &[Msg]) -> Result<Welcome, MoosError> {
     match first.kind {
         kind::WELCOME => Ok(Welcome {
             community: first.community.clone(),
-            asynchronous: first
-                .text()
-                .is_some_and(|s| s.eq_ignore_ascii_case(ASYNCHRONOUS)),
+            // Its string, whatever its data type says: a real MOOSDB's welcome is a
+            // double (the skew) that carries the string too.
+            asynchronous: std::str::from_utf8(&first.sval)
+                .is_ok_and(|s| s.eq_ignore_ascii_case(ASYNCHRONOUS)),
             skew_s: first.val,
             db_host: first
                 .src_aux
@@ -848,6 +849,47 @@ mod tests {
             assert_eq!(bytes, encode_packet(ms), "packet {i}");
             assert_eq!(decode_packet(&bytes).unwrap(), *ms, "packet {i}");
         }
+    }
+
+    /// Bytes a real MOOSDB (core-moos V10, built from its public sources; nothing of it
+    /// is in this repository but what it sent) wrote to a client named `capture_client`
+    /// in community `auv2`: its welcome, its refusal of a second client of that name,
+    /// and the mail of a NAV_X = 12.5 the client posted and subscribed to.
+    #[test]
+    fn a_real_moosdbs_bytes_decode_and_encode_again_the_same() {
+        let welcome = include_bytes!("../testdata/moosdb/welcome.bin");
+        let msgs = decode_packet(welcome).unwrap();
+        let w = super::welcome(&msgs).unwrap();
+        assert_eq!((w.community.as_str(), w.asynchronous), ("auv2", true));
+        assert_eq!(w.db_host.as_deref(), Some("vm"));
+        assert_eq!(encode_packet(&msgs), welcome);
+
+        let poison = include_bytes!("../testdata/moosdb/poison.bin");
+        let msgs = decode_packet(poison).unwrap();
+        assert_eq!(
+            super::welcome(&msgs),
+            Err(MoosError::Refused(
+                "A client of this name (\"capture_client\") already exists".into()
+            ))
+        );
+        assert_eq!(encode_packet(&msgs), poison);
+
+        let mail = include_bytes!("../testdata/moosdb/mail-nav-x.bin");
+        let msgs = decode_packet(mail).unwrap();
+        assert_eq!(msgs.len(), 1);
+        let m = &msgs[0];
+        assert_eq!(
+            (
+                m.kind,
+                m.key.as_str(),
+                m.number(),
+                m.src.as_str(),
+                m.community.as_str()
+            ),
+            (kind::NOTIFY, "NAV_X", Some(12.5), "capture_client", "auv2")
+        );
+        assert_eq!((m.id, m.val2), (1, -1.0));
+        assert_eq!(encode_packet(&msgs), mail);
     }
 
     fn any_msg() -> impl Strategy<Value = Msg> {

@@ -71,9 +71,13 @@ fn accept(l: &TcpListener, refuse: bool) -> (TcpStream, String) {
     let reply = if refuse {
         Msg::string(kind::POISON, "", "client name already in use", 0.0)
     } else {
+        // As a real MOOSDB welcomes (bridge/testdata/moosdb/welcome.bin): a double (the
+        // client's skew) that carries "asynchronous" as its string too.
         Msg {
             community: "auv2".into(),
-            ..Msg::string(kind::WELCOME, "", "asynchronous", unix_now())
+            src_aux: "hostname=test".into(),
+            sval: b"asynchronous".to_vec(),
+            ..Msg::double(kind::WELCOME, "", 0.0, unix_now())
         }
     };
     s.write_all(&encode_packet(&[reply])).unwrap();
@@ -464,4 +468,112 @@ fn a_refused_name_and_bad_input_exit_2_and_say_why() {
         assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
         assert!(err.contains(needle), "{args:?}: {err}");
     }
+}
+
+/// Against a real MOOSDB, where one is installed: `SHOAL_MOOS_BIN=DIR` names a folder
+/// holding `MOOSDB` (built by hand from MOOS-IvP's or core-moos's public sources;
+/// nothing of it is in this repository). A client of the test's own posts NAV_* through
+/// the DB and reads back what the bridge posts; a second bridge of the same name is
+/// refused by the DB itself. Without the variable it says so and checks nothing.
+#[test]
+fn against_a_real_moosdb_where_one_is_installed() {
+    let Some(dir) = std::env::var_os("SHOAL_MOOS_BIN") else {
+        eprintln!("skipped: SHOAL_MOOS_BIN is not set (a folder with MOOSDB, built from MOOS-IvP's public sources: docs/bridges.md)");
+        return;
+    };
+    let _g = shared();
+    let s = Scratch::new("bridge-moosdb");
+    let port = free_port();
+    let _router = router(&s, port);
+    let db_port = free_port();
+    let _db = Kid(Command::new(std::path::Path::new(&dir).join("MOOSDB"))
+        .args([
+            format!("--moos_port={db_port}"),
+            "--moos_community=auv2".into(),
+        ])
+        .stdout(std::fs::File::create(s.path("moosdb.log")).unwrap())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("SHOAL_MOOS_BIN/MOOSDB runs"));
+    let t0 = Instant::now();
+    let mut nav = loop {
+        if let Ok(c) = TcpStream::connect(("127.0.0.1", db_port)) {
+            break c;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "no MOOSDB on {db_port}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    // The test's own client: what uSimMarine would be.
+    nav.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
+    nav.write_all(&shoal_bridge::moos::handshake("nav_source", unix_now()))
+        .unwrap();
+    let w = shoal_bridge::moos::welcome(&read_packet(&mut nav).unwrap()).unwrap();
+    assert_eq!((w.community.as_str(), w.asynchronous), ("auv2", true));
+    let mut poster = shoal_bridge::moos::Poster::new("nav_source");
+    let regs: Vec<Msg> = ["DESIRED_HEADING", "DESIRED_SPEED"]
+        .iter()
+        .map(|k| poster.register(k, 0.0, unix_now()))
+        .collect();
+    nav.write_all(&encode_packet(&regs)).unwrap();
+    let log: Log = Arc::default();
+    collect(nav.try_clone().unwrap(), log.clone());
+
+    let epoch = unix_now();
+    let _bridge = bridge(&s, port, db_port, epoch, &[]);
+    let rt = runtime();
+    let got = rt.block_on(async {
+        let z = client(port).await;
+        let navs = z.declare_subscriber("shoal/auv2/nav").await.unwrap();
+        let here = Point::new(-80.0, 40.0);
+        let mut got = None;
+        let t0 = Instant::now();
+        while got.is_none() {
+            assert!(t0.elapsed() < Duration::from_secs(30), "no nav through the MOOSDB");
+            let mail: Vec<Msg> = nav_mail(here, 10.0)
+                .into_iter()
+                .map(|m| poster.notify(&m.key, m.val, m.time))
+                .collect();
+            nav.write_all(&encode_packet(&mail)).unwrap();
+            if let Ok(Ok(smp)) = tokio::time::timeout(Duration::from_millis(300), navs.recv_async()).await {
+                got = Some(serde_json::from_slice::<serde_json::Value>(&smp.payload().to_bytes()).unwrap());
+            }
+        }
+        let t = unix_now() - epoch;
+        let sp = serde_json::json!({"t_s": t, "heading_deg": 200.0, "speed_mps": 1.1, "valid_until_s": t + 1.0});
+        z.put("shoal/auv2/setpoint", sp.to_string()).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(2500)).await;
+        let _ = z.close().await;
+        got.unwrap()
+    });
+    assert!((got["e_m"].as_f64().unwrap() + 80.0).abs() < 0.01, "{got}");
+    assert!((got["n_m"].as_f64().unwrap() - 40.0).abs() < 0.01, "{got}");
+    let headings: Vec<f64> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|(_, m)| {
+            m.kind == kind::NOTIFY && m.key == "DESIRED_HEADING" && m.src == "shoal_bridge_auv2"
+        })
+        .map(|(_, m)| m.val)
+        .collect();
+    assert!(headings.len() >= 5, "{headings:?}");
+    assert!(
+        headings.iter().all(|h| (h - 200.0).abs() < 1e-9),
+        "{headings:?}"
+    );
+
+    // A second bridge of the same name: the MOOSDB itself refuses it.
+    let o = Command::new(env!("CARGO_BIN_EXE_bridge"))
+        .args(["moos", "--mission", MISSION, "--vehicle", "auv2"])
+        .args(["--moosdb", &format!("127.0.0.1:{db_port}")])
+        .args(["--connect", &format!("tcp/127.0.0.1:{port}")])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("already exists"), "{err}");
 }
