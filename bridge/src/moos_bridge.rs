@@ -26,7 +26,7 @@ use std::collections::BTreeSet;
 use shoal_core::geodesy::Origin;
 use shoal_core::geometry::rad_to_compass_deg;
 use shoal_core::state::{hold_command, Setpoint, SetpointMode};
-use shoal_core::topics::{ModeName, NavMsg, SetpointMsg};
+use shoal_core::topics::{ModeName, NavMsg, SetpointMsg, StateMsg};
 use shoal_core::Point;
 
 use crate::moos::{data, kind, mission_time_s, Msg, Poster};
@@ -378,18 +378,34 @@ pub fn check_moos_file(f: &MoosFile, origin: Origin, warp: f64) -> Vec<String> {
 }
 
 /// A `NODE_REPORT` for pMarineViewer of a vehicle heard: `NAME`, `X`, `Y` (local
-/// metres), `LAT`, `LON`, `SPD`, `HDG`, `DEP`, `TIME` (MOOS time) and `TYPE`.
-pub fn node_report(name: &str, nav: &NavMsg, origin: Origin, moos_time: f64, uuv: bool) -> String {
-    let (lat, lon) = origin.to_lat_lon(Point::new(nav.e_m, nav.n_m));
+/// metres), `LAT`, `LON`, `SPD`, `HDG`, `DEP`, `TIME` (MOOS time of its fix) and
+/// `TYPE`.
+pub fn node_report(st: &StateMsg, origin: Origin, moos_time: f64) -> String {
+    let (lat, lon) = origin.to_lat_lon(Point::new(st.e_m, st.n_m));
+    let depth = st.depth_m.unwrap_or(0.0);
     format!(
-        "NAME={name},X={:.2},Y={:.2},LAT={lat:.7},LON={lon:.7},SPD={:.2},HDG={:.1},DEP={:.1},TIME={moos_time:.3},TYPE={}",
-        nav.e_m,
-        nav.n_m,
-        nav.speed_mps,
-        nav.heading_deg,
-        nav.depth_m.unwrap_or(0.0),
-        if uuv { "UUV" } else { "KAYAK" }
+        "NAME={},X={:.2},Y={:.2},LAT={lat:.7},LON={lon:.7},SPD={:.2},HDG={:.1},DEP={depth:.1},TIME={moos_time:.3},TYPE={}",
+        st.src,
+        st.e_m,
+        st.n_m,
+        st.speed_mps,
+        st.heading_deg,
+        if depth > 0.0 { "UUV" } else { "KAYAK" }
     )
+}
+
+impl MoosBridge {
+    /// The `NODE_REPORT`s of the states its vehicle's gateway accepted (the vehicles its
+    /// agent hears), so pMarineViewer draws the formation as the vehicle knows it.
+    pub fn heard(&self, states: &[StateMsg], poster: &mut Poster) -> Vec<Msg> {
+        states
+            .iter()
+            .map(|st| {
+                let time = self.moos_time(st.t_fix_s);
+                poster.notify_text("NODE_REPORT", &node_report(st, self.cfg.origin, time), time)
+            })
+            .collect()
+    }
 }
 
 #[cfg(test)]
@@ -681,28 +697,43 @@ mod tests {
     }
 
     #[test]
-    fn a_node_report_names_the_vehicle_where_it_is() {
-        let n = NavMsg {
-            t_s: 0.0,
+    fn a_node_report_names_each_vehicle_heard_where_it_said_it_was() {
+        let st = StateMsg {
+            src: "auv1".into(),
+            seq: 3,
+            t_fix_s: 40.0,
             e_m: 12.5,
             n_m: -3.0,
             heading_deg: 90.0,
             speed_mps: 1.5,
-            autopilot: None,
-            setpoint_expired: false,
-            lat_deg: None,
-            lon_deg: None,
-            sd_m: None,
+            frame_deg: 90.0,
             depth_m: Some(5.0),
+            sd_m: None,
+            range_m: None,
+            range_sd_m: None,
         };
-        let r = node_report("auv1", &n, ORIGIN, 1.0e10, true);
+        let b = bridge(true, false);
+        let mut p = Poster::new("shoal_bridge_auv2");
+        let out = b.heard(std::slice::from_ref(&st), &mut p);
+        assert_eq!(out.len(), 1);
+        let m = &out[0];
+        assert_eq!(
+            (m.key.as_str(), m.time),
+            ("NODE_REPORT", 40.0 + EPOCH * 10.0)
+        );
+        let r = m.text().unwrap();
         assert!(
             r.starts_with("NAME=auv1,X=12.50,Y=-3.00,LAT=46.44997"),
             "{r}"
         );
         assert!(
-            r.ends_with(",SPD=1.50,HDG=90.0,DEP=5.0,TIME=10000000000.000,TYPE=UUV"),
+            r.ends_with(",SPD=1.50,HDG=90.0,DEP=5.0,TIME=17663904040.000,TYPE=UUV"),
             "{r}"
         );
+        let surface = StateMsg {
+            depth_m: None,
+            ..st
+        };
+        assert!(node_report(&surface, ORIGIN, 0.0).ends_with("TYPE=KAYAK"));
     }
 }

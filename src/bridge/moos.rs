@@ -16,7 +16,7 @@ use anyhow::anyhow;
 use clap::Args;
 use shoal_bridge::moos::{self, decode_packet, encode_packet, packet_len, Msg, Poster};
 use shoal_bridge::moos_bridge::{check_moos_file, read_moos_file, BridgeConfig, MoosBridge};
-use shoal_core::topics::{self, SetpointMsg};
+use shoal_core::topics::{self, ReceivedMsg, SetpointMsg, StateMsg};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio::sync::mpsc;
@@ -58,11 +58,13 @@ pub fn interface(id: &str) -> String {
     format!(
         "bridge moos {id}\n\
          subscribes:\n  {}  {{t_s, heading_deg, speed_mps, mode, valid_until_s, hold_e_m, hold_n_m, depth_m}}: the agent's setpoint\n  \
+         {}  {{tick, items: [state]}}: the states its gateway accepted (each posted as a NODE_REPORT)\n  \
          MOOSDB: NAV_LAT, NAV_LONG, NAV_HEADING, NAV_SPEED, NAV_DEPTH (the prefix is --prefix); DESIRED_HEADING, DESIRED_SPEED, DESIRED_DEPTH (to spot another helm); MOOS_MANUAL_OVERRIDE\n\
          publishes:\n  {}  {{t_s, e_m, n_m, heading_deg, speed_mps, lat_deg, lon_deg, depth_m, autopilot, setpoint_expired}} every control period, once the MOOSDB has given position, heading and speed\n  \
          {}  {{t_s, connected, nav_age_s, setpoint_age_s, mode, expired, manual_override, other_helms}} every mission second\n  \
-         MOOSDB: DESIRED_HEADING, DESIRED_SPEED (and DESIRED_DEPTH with depth) every control period while a track setpoint is valid; MOOS_MANUAL_OVERRIDE=false with --take-control\n",
+         MOOSDB: DESIRED_HEADING, DESIRED_SPEED (and DESIRED_DEPTH with depth) every control period while a track setpoint is valid; MOOS_MANUAL_OVERRIDE=false with --take-control; a NODE_REPORT per state heard\n",
         topics::setpoint(id),
+        topics::received(id),
         topics::nav(id),
         topics::bridge_status(id),
     )
@@ -156,6 +158,19 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
     )
     .await
     .map_err(Failure::Other)?;
+    // The states its gateway accepted: the vehicles its agent hears, for NODE_REPORTs.
+    let (heard_tx, mut heard_states) = mpsc::unbounded_channel::<Vec<StateMsg>>();
+    subscribe_json(
+        &session,
+        &topics::received(&id),
+        move |_, r: ReceivedMsg| {
+            if !r.items.is_empty() {
+                let _ = heard_tx.send(r.items);
+            }
+        },
+    )
+    .await
+    .map_err(Failure::Other)?;
     tracing::info!(
         "bridge moos {id}: MOOSDB at {addr} as \"{name}\"; nav on {}",
         topics::nav(&id)
@@ -245,6 +260,14 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
                     }
                 },
                 Some(sp) = setpoints.recv() => core.setpoint(&sp, now_t),
+                Some(states) = heard_states.recv() => {
+                    if let Some(w) = writer.as_mut() {
+                        let reports = core.heard(&states, &mut poster);
+                        if let Err(e) = w.write_all(&encode_packet(&reports)).await {
+                            tracing::warn!("bridge moos {id}: writing to the MOOSDB: {e}");
+                        }
+                    }
+                }
                 _ = control.tick() => {
                     let t = clock.mission_time(unix_now());
                     let was_expired = core.state(t).expired;

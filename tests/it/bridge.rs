@@ -247,6 +247,10 @@ fn a_scripted_moosdb_gets_desired_while_the_setpoint_holds_and_nav_comes_back() 
         let t = unix_now() - epoch;
         let sp = serde_json::json!({"t_s": t, "heading_deg": 120.0, "speed_mps": 1.2, "mode": "track", "valid_until_s": t + 1.5});
         z.put("shoal/auv2/setpoint", sp.to_string()).await.unwrap();
+        // A state its gateway accepted from auv1: a NODE_REPORT for pMarineViewer.
+        let heard = serde_json::json!({"tick": 1, "items": [{"src": "auv1", "seq": 4, "t_fix_s": t, "e_m": 300.0,
+            "n_m": -100.0, "heading_deg": 90.0, "speed_mps": 1.5, "frame_deg": 90.0}]});
+        z.put("shoal/auv2/received", heard.to_string()).await.unwrap();
         tokio::time::sleep(Duration::from_millis(3000)).await;
         // Another helm posts DESIRED_HEADING: the bridge warns of it.
         let helm = Msg { src: "pHelmIvP".into(), ..Msg::double(kind::NOTIFY, "DESIRED_HEADING", 10.0, unix_now()) };
@@ -292,6 +296,24 @@ fn a_scripted_moosdb_gets_desired_while_the_setpoint_holds_and_nav_comes_back() 
     // Then nothing: the last post came well before the end (the setpoint expired).
     let span = headings.last().unwrap().0 - headings[0].0;
     assert!(span < Duration::from_millis(2200), "posted for {span:?}");
+    let reports: Vec<String> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|(_, m)| m.key == "NODE_REPORT")
+        .filter_map(|(_, m)| m.text().map(String::from))
+        .collect();
+    assert_eq!(reports.len(), 1, "{reports:?}");
+    assert!(
+        reports[0].starts_with("NAME=auv1,X=300.00,Y=-100.00,"),
+        "{}",
+        reports[0]
+    );
+    assert!(
+        reports[0].contains(",SPD=1.50,HDG=90.0,DEP=0.0,") && reports[0].ends_with("TYPE=KAYAK"),
+        "{}",
+        reports[0]
+    );
     let err = std::fs::read_to_string(s.path("bridge.stderr")).unwrap();
     assert!(err.contains("the track setpoint expired at"), "{err}");
     assert!(
