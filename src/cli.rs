@@ -126,10 +126,11 @@ enum Command {
     /// A standalone Zenoh router for multi-host runs (vehicle hosts, shore station).
     Router(crate::runtime::router::RouterArgs),
     /// A fleet's credentials and configuration: `shoal fleet init DIR --vehicle
-    /// ID=ADDR... --shore ADDR [--water ADDR]` writes a fleet CA, a certificate and key
-    /// per host, the acoustic fleet key, every host's Zenoh router config (TLS with
-    /// client certificates between hosts, access control by certificate name) and a
-    /// systemd unit per process.
+    /// ID=ADDR... --shore ADDR [--water ADDR] [--bridge moos [--moosdb HOST:PORT]]`
+    /// writes a fleet CA, a certificate and key per host, the acoustic fleet key, every
+    /// host's Zenoh router config (TLS with client certificates between hosts, access
+    /// control by certificate name) and a systemd unit per process (with --bridge moos,
+    /// the vehicles' MOOS bridges too).
     Fleet {
         #[command(subcommand)]
         command: crate::fleet::FleetCommand,

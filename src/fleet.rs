@@ -80,6 +80,13 @@ pub struct InitArgs {
     /// needs (put nav, read setpoint, acoustic keys) and their gateways use `--link sim`.
     #[arg(long, value_name = "ADDR")]
     pub water: Option<String>,
+    /// Also write a unit per vehicle for its autopilot bridge: `moos` (`shoal bridge
+    /// moos`, to the vehicle's MOOSDB at --moosdb). `mavlink` is not built yet.
+    #[arg(long, value_name = "KIND")]
+    pub bridge: Option<String>,
+    /// With --bridge moos: every vehicle's MOOSDB, as the vehicle host sees it.
+    #[arg(long, value_name = "HOST:PORT", default_value = "localhost:9000")]
+    pub moosdb: String,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -100,6 +107,8 @@ pub struct Host {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Fleet {
     pub hosts: Vec<Host>,
+    /// With `--bridge moos`: the vehicles' MOOSDB address, for their bridge units.
+    pub moosdb: Option<String>,
 }
 
 impl Fleet {
@@ -198,7 +207,33 @@ pub fn parse(args: &InitArgs) -> Result<Fleet, Failure> {
             return Err(bad(flag, format!("duplicate address {}", h.addr)));
         }
     }
-    Ok(Fleet { hosts })
+    let moosdb = match args.bridge.as_deref() {
+        None => None,
+        Some("moos") => {
+            let ok = args
+                .moosdb
+                .rsplit_once(':')
+                .is_some_and(|(h, p)| !h.is_empty() && p.parse::<u16>().is_ok_and(|p| p > 0));
+            if !ok {
+                return Err(bad(
+                    "--moosdb",
+                    format!(
+                        "\"{}\": expected HOST:PORT, such as localhost:9000",
+                        args.moosdb
+                    ),
+                ));
+            }
+            Some(args.moosdb.clone())
+        }
+        Some("mavlink") => {
+            return Err(bad(
+                "--bridge",
+                "mavlink: no MAVLink bridge is built yet (docs/bridges.md)".into(),
+            ))
+        }
+        Some(other) => return Err(bad("--bridge", format!("\"{other}\": expected moos"))),
+    };
+    Ok(Fleet { hosts, moosdb })
 }
 
 /// Whether `dir` may be written: absent, empty, or an earlier fleet folder. Returns the
@@ -647,6 +682,19 @@ fn units(fleet: &Fleet, h: &Host) -> Vec<FleetFile> {
                 ),
                 &format!("{env}StateDirectory=shoal\nSuccessExitStatus=130 143\n"),
             ));
+            // The vehicle's own autopilot, where the fleet has one: its MOOSDB's
+            // navigation in as nav, the agent's setpoints out (docs/bridges.md).
+            if let Some(db) = &fleet.moosdb {
+                out.push(unit(
+                    n,
+                    "bridge",
+                    "the autopilot bridge to the vehicle's MOOSDB",
+                    &format!(
+                        "{shoal} bridge moos --mission {d}/mission.toml --vehicle {n} --moosdb {db} --connect {local} --epoch ${{SHOAL_EPOCH}}"
+                    ),
+                    &env,
+                ));
+            }
         }
         Role::Water => out.push(unit(
             n,
@@ -783,6 +831,41 @@ mod tests {
             vehicles: vehicles.iter().map(|s| s.to_string()).collect(),
             shore: shore.into(),
             water: water.map(String::from),
+            bridge: None,
+            moosdb: "localhost:9000".into(),
+        }
+    }
+
+    #[test]
+    fn a_fleet_with_moos_bridges_gets_a_bridge_unit_per_vehicle() {
+        let mut a = args(&["auv1=192.0.2.11", "auv2=192.0.2.12"], "192.0.2.1", None);
+        assert!(parse(&a).unwrap().moosdb.is_none());
+        a.bridge = Some("moos".into());
+        a.moosdb = "127.0.0.1:9001".into();
+        let f = parse(&a).unwrap();
+        let out = files(&f, &fake_creds(&f));
+        let unit = out
+            .iter()
+            .find(|u| u.name == "auv2-bridge.service")
+            .unwrap();
+        assert!(
+            unit.contents.contains("ExecStart=/usr/local/bin/shoal bridge moos --mission /etc/shoal/mission.toml --vehicle auv2 --moosdb 127.0.0.1:9001 --connect tcp/127.0.0.1:7447 --epoch ${SHOAL_EPOCH}\n"),
+            "{}",
+            unit.contents
+        );
+        assert!(unit
+            .contents
+            .contains("EnvironmentFile=/etc/shoal/mission.env"));
+        assert!(out.iter().any(|u| u.name == "auv1-bridge.service"));
+        assert!(!out.iter().any(|u| u.name == "shore-bridge.service"));
+        for (kind, db, flag) in [
+            ("mavlink", "localhost:9000", "--bridge"),
+            ("ros", "localhost:9000", "--bridge"),
+            ("moos", "localhost", "--moosdb"),
+        ] {
+            a.bridge = Some(kind.into());
+            a.moosdb = db.into();
+            assert_eq!(flag_of(parse(&a)), flag, "{kind} {db}");
         }
     }
 
