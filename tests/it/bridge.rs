@@ -599,3 +599,208 @@ fn against_a_real_moosdb_where_one_is_installed() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("already exists"), "{err}");
 }
+
+/// The `.moos` file of one simulated MOOS-IvP vehicle at lake-latlon's origin: MOOSDB on
+/// `port`, uSimMarineV22 (alpha's model) and pMarinePIDV22 (alpha's gains, no depth
+/// control, helm and nav thresholds 2 s) at `warp`.
+fn moos_file(port: u16, warp: f64) -> String {
+    format!(
+        "ServerHost = localhost\nServerPort = {port}\nCommunity = auv2\nMOOSTimeWarp = {warp}\n\
+         LatOrigin = 46.50\nLongOrigin = 6.63\n\n\
+         ProcessConfig = uSimMarineV22\n{{\n  AppTick = 10\n  CommsTick = 10\n  start_pos = x=0, y=0, heading=0, speed=0\n  prefix = NAV\n  turn_rate = 95\n  thrust_map = 0:0, 20:1, 40:2, 60:3, 80:4, 100:5\n  turn_spd_loss = 0.4\n}}\n\n\
+         ProcessConfig = pMarinePIDV22\n{{\n  AppTick = 20\n  CommsTick = 20\n  depth_control = false\n  active_start = true\n  tardy_helm_threshold = 2.0\n  tardy_nav_threshold = 2.0\n  \
+         yaw_pid_kp = 0.9\n  yaw_pid_kd = 0.3\n  yaw_pid_ki = 0.3\n  yaw_pid_integral_limit = 0.07\n  speed_pid_kp = 1.0\n  speed_pid_kd = 0.0\n  speed_pid_ki = 0.0\n  speed_pid_integral_limit = 0.07\n  maxrudder = 100\n  maxthrust = 100\n  speed_factor = 20\n}}\n"
+    )
+}
+
+/// Against MOOS-IvP itself, where it is installed: `SHOAL_MOOS_BIN=DIR` holding
+/// `MOOSDB`, `uSimMarineV22` and `pMarinePIDV22` (built by hand from moos-ivp's public
+/// sources; nothing of it is in this repository). One vehicle: the bridge, with
+/// --take-control, steers uSimMarine through pMarinePID by the setpoints the test puts
+/// (as an agent would), and once they stop, the last expires, the bridge posts nothing,
+/// and pMarinePID declares PID_STALE and the vehicle slows to a stop. Without the
+/// variable (or without the two applications in DIR) it says so and checks nothing.
+#[test]
+fn against_moos_ivp_usimmarine_and_pmarinepid_where_installed() {
+    let Some(dir) = std::env::var_os("SHOAL_MOOS_BIN") else {
+        eprintln!("skipped: SHOAL_MOOS_BIN is not set (a folder with MOOSDB, uSimMarineV22 and pMarinePIDV22, built from MOOS-IvP's public sources: docs/bridges.md)");
+        return;
+    };
+    let dir = std::path::PathBuf::from(dir);
+    if !["uSimMarineV22", "pMarinePIDV22"]
+        .iter()
+        .all(|a| dir.join(a).is_file())
+    {
+        eprintln!("skipped: SHOAL_MOOS_BIN={} has no uSimMarineV22 and pMarinePIDV22 (MOOSDB alone runs the test above)", dir.display());
+        return;
+    }
+    let _g = shared();
+    let s = Scratch::new("bridge-moos-ivp");
+    let port = free_port();
+    let _router = router(&s, port);
+    let db_port = free_port();
+    let warp = 10.0;
+    let file = s.path("auv2.moos");
+    std::fs::write(&file, moos_file(db_port, warp)).unwrap();
+    let app = |name: &str, args: &[String]| {
+        Kid(Command::new(dir.join(name))
+            .args(args)
+            .stdout(std::fs::File::create(s.path(&format!("{name}.log"))).unwrap())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap())
+    };
+    let _db = app("MOOSDB", &[file.to_str().unwrap().into()]);
+    let t0 = Instant::now();
+    let mut watch = loop {
+        if let Ok(c) = TcpStream::connect(("127.0.0.1", db_port)) {
+            break c;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "no MOOSDB on {db_port}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    // The name as the second argument: run by its path, an application would take the
+    // path as its name and miss its ProcessConfig block.
+    let _sim = app(
+        "uSimMarineV22",
+        &[file.to_str().unwrap().into(), "uSimMarineV22".into()],
+    );
+    let _pid = app(
+        "pMarinePIDV22",
+        &[file.to_str().unwrap().into(), "pMarinePIDV22".into()],
+    );
+    // The test's own client watches what the vehicle does.
+    watch
+        .set_read_timeout(Some(Duration::from_secs(30)))
+        .unwrap();
+    watch
+        .write_all(&shoal_bridge::moos::handshake(
+            "shoal_test_watch",
+            unix_now() * warp,
+        ))
+        .unwrap();
+    shoal_bridge::moos::welcome(&read_packet(&mut watch).unwrap()).unwrap();
+    let mut poster = shoal_bridge::moos::Poster::new("shoal_test_watch");
+    let regs: Vec<Msg> = [
+        "PID_STALE",
+        "NAV_SPEED",
+        "NAV_HEADING",
+        "NAV_X",
+        "NAV_Y",
+        "DESIRED_THRUST",
+    ]
+    .iter()
+    .map(|k| poster.register(k, 0.0, unix_now() * warp))
+    .collect();
+    watch.write_all(&encode_packet(&regs)).unwrap();
+    let log: Log = Arc::default();
+    collect(watch.try_clone().unwrap(), log.clone());
+    // A client that says nothing is dropped by the MOOSDB as lazy: a timing message
+    // every half second, as an asynchronous client sends.
+    let mut ticker = watch.try_clone().unwrap();
+    std::thread::spawn(move || {
+        let p = shoal_bridge::moos::Poster::new("shoal_test_watch");
+        while ticker
+            .write_all(&encode_packet(&[p.timing(unix_now() * warp)]))
+            .is_ok()
+        {
+            std::thread::sleep(Duration::from_millis(500));
+        }
+    });
+
+    let epoch = unix_now();
+    let warp_s = warp.to_string();
+    let _bridge = bridge(
+        &s,
+        port,
+        db_port,
+        epoch,
+        &[
+            "--warp",
+            &warp_s,
+            "--moos-file",
+            file.to_str().unwrap(),
+            "--take-control",
+        ],
+    );
+    let rt = runtime();
+    let navs: Arc<Mutex<Vec<serde_json::Value>>> = Arc::default();
+    let steered = rt.block_on(async {
+        let z = client(port).await;
+        let seen = navs.clone();
+        let _sub = z
+            .declare_subscriber("shoal/auv2/nav")
+            .callback(move |smp| {
+                if let Ok(v) = serde_json::from_slice(&smp.payload().to_bytes()) {
+                    seen.lock().unwrap().push(v);
+                }
+            })
+            .await
+            .unwrap();
+        // Setpoints as an agent sends them, 6 wall s (60 mission s): east at 1.5 m/s.
+        let t_end = Instant::now() + Duration::from_secs(6);
+        while Instant::now() < t_end {
+            let t = (unix_now() - epoch) * warp;
+            let sp = serde_json::json!({"t_s": t, "heading_deg": 90.0, "speed_mps": 1.5, "valid_until_s": t + 3.0});
+            z.put("shoal/auv2/setpoint", sp.to_string()).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        let steered = navs.lock().unwrap().last().cloned().expect("nav from the bridge");
+        // Then silence: the setpoint expires, and pMarinePID's staleness stops the vehicle.
+        tokio::time::sleep(Duration::from_secs(5)).await;
+        let _ = z.close().await;
+        steered
+    });
+    let navs = navs.lock().unwrap().clone();
+    let heading = steered["heading_deg"].as_f64().unwrap();
+    let speed = steered["speed_mps"].as_f64().unwrap();
+    assert!(
+        (heading - 90.0).abs() < 10.0,
+        "steered to {heading}°: {steered}"
+    );
+    assert!(
+        (speed - 1.5).abs() < 0.4,
+        "steered at {speed} m/s: {steered}"
+    );
+    let last = navs.last().unwrap();
+    assert!(
+        last["speed_mps"].as_f64().unwrap() < 0.3,
+        "still under way after the expiry: {last}"
+    );
+    assert_eq!(last["setpoint_expired"], true, "{last}");
+    let stale: Vec<String> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|(_, m)| m.key == "PID_STALE")
+        .filter_map(|(_, m)| m.text().map(String::from))
+        .collect();
+    assert!(
+        stale
+            .iter()
+            .any(|s| s.starts_with("Stale DesHdg") || s.starts_with("Stale DesSpd")),
+        "no PID_STALE: {stale:?}"
+    );
+    // Where MOOS's own grid (NAV_X, NAV_Y) and shoal's metres from NAV_LAT/NAV_LONG put
+    // the vehicle, for the record (docs/bridges.md).
+    let newest = |k: &str| {
+        log.lock()
+            .unwrap()
+            .iter()
+            .rev()
+            .find(|(_, m)| m.key == k)
+            .map(|(_, m)| m.val)
+            .unwrap()
+    };
+    eprintln!(
+        "moos-ivp: steered {heading:.1}° at {speed:.2} m/s; at the end nav ({:.2}, {:.2}) m, NAV_X/NAV_Y ({:.2}, {:.2}) m; PID_STALE: {:?}",
+        last["e_m"].as_f64().unwrap(),
+        last["n_m"].as_f64().unwrap(),
+        newest("NAV_X"),
+        newest("NAV_Y"),
+        stale.first()
+    );
+}
