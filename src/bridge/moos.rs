@@ -4,6 +4,10 @@
 //! session, the timers. What it makes of the mail and what it posts is
 //! `shoal_bridge::moos_bridge`'s.
 //!
+//! It runs until it is stopped (SIGINT, SIGTERM), not to the mission's end: after the
+//! end the agent leaves the vehicle on `safety.on_end`, and a `hold` is the bridge's to
+//! steer for as long as the vehicle is in the water, as a frontseat would.
+//!
 //! A lost MOOSDB (refused, closed, silent) is retried with a backoff of 1 s doubling to
 //! 30 s, said in the log each time; meanwhile nothing is posted and the status says
 //! `connected: false`, and once back its subscriptions are made again. A MOOSDB that
@@ -191,13 +195,6 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
         let mut last_nav_t = f64::NEG_INFINITY;
         loop {
             let now_t = clock.mission_time(unix_now());
-            if clock.mission_time(unix_now()) > m.duration_s {
-                tracing::info!(
-                    "bridge moos {id}: the mission is over at {:.1} s",
-                    m.duration_s
-                );
-                return Ok(());
-            }
             tokio::select! {
                 _ = tokio::time::sleep_until(retry_at), if writer.is_none() => {
                     match connect(&addr, &name, clock.mission_time(unix_now()) + clock.epoch_unix_s * clock.warp).await {
