@@ -210,19 +210,7 @@ pub fn parse(args: &InitArgs) -> Result<Fleet, Failure> {
     let moosdb = match args.bridge.as_deref() {
         None => None,
         Some("moos") => {
-            let ok = args
-                .moosdb
-                .rsplit_once(':')
-                .is_some_and(|(h, p)| !h.is_empty() && p.parse::<u16>().is_ok_and(|p| p > 0));
-            if !ok {
-                return Err(bad(
-                    "--moosdb",
-                    format!(
-                        "\"{}\": expected HOST:PORT, such as localhost:9000",
-                        args.moosdb
-                    ),
-                ));
-            }
+            shoal_bridge::moos::check_db_addr(&args.moosdb).map_err(|e| bad("--moosdb", e))?;
             Some(args.moosdb.clone())
         }
         Some("mavlink") => {

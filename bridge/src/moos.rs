@@ -499,6 +499,19 @@ impl Poster {
     }
 }
 
+/// Whether `s` is a MOOSDB's address, `HOST:PORT` with a port above 0 (as `--moosdb`
+/// takes it); else why not.
+pub fn check_db_addr(s: &str) -> Result<(), String> {
+    match s.rsplit_once(':') {
+        Some((host, port)) if !host.is_empty() && port.parse::<u16>().is_ok_and(|p| p > 0) => {
+            Ok(())
+        }
+        _ => Err(format!(
+            "\"{s}\": expected HOST:PORT, such as localhost:9000"
+        )),
+    }
+}
+
 /// Mission time (s) of MOOS time `moos_time` in a community at `warp` whose mission began
 /// at Unix time `epoch_s`: MOOS time is Unix time times the warp.
 pub fn mission_time_s(moos_time: f64, epoch_s: f64, warp: f64) -> f64 {

@@ -26,7 +26,7 @@ use std::collections::BTreeSet;
 use shoal_core::geodesy::Origin;
 use shoal_core::geometry::rad_to_compass_deg;
 use shoal_core::state::{hold_command, Setpoint, SetpointMode};
-use shoal_core::topics::{ModeName, NavMsg, SetpointMsg, StateMsg};
+use shoal_core::topics::{BridgeStatusMsg, ModeName, NavMsg, SetpointMsg, StateMsg};
 use shoal_core::Point;
 
 use crate::moos::{data, kind, mission_time_s, Msg, Poster};
@@ -75,23 +75,8 @@ pub struct MoosBridge {
     manual_override: Option<bool>,
     /// Its own client name (its posts come back to it under it).
     name: String,
-}
-
-/// What its status reports (`shoal/<id>/bridge/status`, less `connected`, the shell's).
-#[derive(Debug, Clone, PartialEq)]
-pub struct BridgeState {
-    /// Mission seconds since the newest navigation variable, and since the setpoint
-    /// arrived; `None` before the first.
-    pub nav_age_s: Option<f64>,
-    pub setpoint_age_s: Option<f64>,
-    /// What it executes: `track`, `hold`, `stop`, or nothing yet.
-    pub mode: Option<ModeName>,
-    /// Its `track` setpoint expired: it posts nothing, and pMarinePID stops the vehicle.
-    pub expired: bool,
-    /// `MOOS_MANUAL_OVERRIDE` as the DB last said (true: the operator has the helm).
-    pub manual_override: Option<bool>,
-    /// Other clients that posted `DESIRED_*`.
-    pub other_helms: Vec<String>,
+    /// The mission time of the last `nav` it gave out ([`MoosBridge::fresh_nav`]).
+    nav_given_t: f64,
 }
 
 impl MoosBridge {
@@ -108,6 +93,7 @@ impl MoosBridge {
             warned: BTreeSet::new(),
             manual_override: None,
             name: client_name.to_string(),
+            nav_given_t: f64::NEG_INFINITY,
         }
     }
 
@@ -140,7 +126,8 @@ impl MoosBridge {
         out
     }
 
-    fn moos_time(&self, t_s: f64) -> f64 {
+    /// The MOOS time of mission time `t_s` (what its posts are stamped with).
+    pub fn moos_time(&self, t_s: f64) -> f64 {
         t_s + self.cfg.epoch_s * self.cfg.warp
     }
 
@@ -179,10 +166,6 @@ impl MoosBridge {
             }
             return None;
         }
-        let Some(x) = m.number() else {
-            return (m.key.starts_with(&self.cfg.prefix) && self.subscriptions().contains(&m.key))
-                .then(|| format!("{} from {} is not a number: ignored", m.key, m.src));
-        };
         let slot = match m
             .key
             .strip_prefix(&self.cfg.prefix)
@@ -194,6 +177,9 @@ impl MoosBridge {
             Some("SPEED") => &mut self.speed,
             Some("DEPTH") => &mut self.depth,
             _ => return None,
+        };
+        let Some(x) = m.number() else {
+            return Some(format!("{} from {} is not a number: ignored", m.key, m.src));
         };
         *slot = Some((x, t));
         None
@@ -227,6 +213,20 @@ impl MoosBridge {
             sd_m: None,
             depth_m: self.depth.map(|(d, _)| d).filter(|&d| d != 0.0),
         })
+    }
+
+    /// Its `nav` when a navigation variable newer than the last `nav` it gave out has
+    /// come (what it publishes each control period), else `None`: a frontseat that
+    /// falls silent shows as navigation that does not move on.
+    pub fn fresh_nav(&mut self) -> Option<NavMsg> {
+        let nav = self.nav().filter(|n| n.t_s > self.nav_given_t)?;
+        self.nav_given_t = nav.t_s;
+        Some(nav)
+    }
+
+    /// Whether its `track` setpoint has expired (it then posts nothing).
+    pub fn expired(&self) -> bool {
+        self.expired
     }
 
     /// A setpoint from the agent, arrived at mission time `t_s`.
@@ -276,14 +276,17 @@ impl MoosBridge {
         out
     }
 
-    /// Its state at mission time `t_s`.
-    pub fn state(&self, t_s: f64) -> BridgeState {
+    /// Its status at mission time `t_s` (`connected`: whether the shell has the
+    /// MOOSDB).
+    pub fn status(&self, t_s: f64, connected: bool) -> BridgeStatusMsg {
         let newest = [self.lat, self.lon, self.heading, self.speed, self.depth]
             .iter()
             .flatten()
             .map(|(_, t)| *t)
             .fold(None, |a: Option<f64>, t| Some(a.map_or(t, |a| a.max(t))));
-        BridgeState {
+        BridgeStatusMsg {
+            t_s: (t_s * 1000.0).round() / 1000.0,
+            connected,
             nav_age_s: newest.map(|t| t_s - t),
             setpoint_age_s: self.setpoint.as_ref().map(|(_, at)| t_s - at),
             mode: self.nav_mode(),
@@ -291,6 +294,18 @@ impl MoosBridge {
             manual_override: self.manual_override,
             other_helms: self.warned.iter().cloned().collect(),
         }
+    }
+
+    /// The `NODE_REPORT`s of the states its vehicle's gateway accepted (the vehicles its
+    /// agent hears), so pMarineViewer draws the formation as the vehicle knows it.
+    pub fn heard(&self, states: &[StateMsg], poster: &mut Poster) -> Vec<Msg> {
+        states
+            .iter()
+            .map(|st| {
+                let time = self.moos_time(st.t_fix_s);
+                poster.notify_text("NODE_REPORT", &node_report(st, self.cfg.origin, time), time)
+            })
+            .collect()
     }
 
     fn nav_mode(&self) -> Option<ModeName> {
@@ -392,20 +407,6 @@ pub fn node_report(st: &StateMsg, origin: Origin, moos_time: f64) -> String {
         st.heading_deg,
         if depth > 0.0 { "UUV" } else { "KAYAK" }
     )
-}
-
-impl MoosBridge {
-    /// The `NODE_REPORT`s of the states its vehicle's gateway accepted (the vehicles its
-    /// agent hears), so pMarineViewer draws the formation as the vehicle knows it.
-    pub fn heard(&self, states: &[StateMsg], poster: &mut Poster) -> Vec<Msg> {
-        states
-            .iter()
-            .map(|st| {
-                let time = self.moos_time(st.t_fix_s);
-                poster.notify_text("NODE_REPORT", &node_report(st, self.cfg.origin, time), time)
-            })
-            .collect()
-    }
 }
 
 #[cfg(test)]
@@ -554,7 +555,7 @@ mod tests {
             (n.autopilot, n.setpoint_expired),
             (Some(ModeName::Stop), true)
         );
-        assert!(b.state(12.1).expired);
+        assert!(b.status(12.1, true).expired);
         // A new setpoint: posted again.
         b.setpoint(&track(13.0, 80.0, 1.2), 13.0);
         assert_eq!(b.control(13.1, &mut p).len(), 3);
@@ -629,13 +630,13 @@ mod tests {
             "{w}"
         );
         assert_eq!(b.mail(&helm), None, "once per source");
-        assert_eq!(b.state(0.0).other_helms, ["pHelmIvP"]);
+        assert_eq!(b.status(0.0, true).other_helms, ["pHelmIvP"]);
         let on = Msg {
             src: "pMarineViewer".into(),
             ..Msg::string(kind::NOTIFY, OVERRIDE, "true", 0.0)
         };
         assert!(b.mail(&on).unwrap().contains("the operator has the helm"));
-        assert_eq!(b.state(0.0).manual_override, Some(true));
+        assert_eq!(b.status(0.0, true).manual_override, Some(true));
         assert_eq!(b.mail(&on), None, "said once per change");
         let text = Msg {
             src: "x".into(),
@@ -650,10 +651,10 @@ mod tests {
     #[test]
     fn its_state_reports_the_ages_of_nav_and_setpoint() {
         let mut b = bridge(true, false);
-        assert_eq!(b.state(1.0).nav_age_s, None);
+        assert_eq!(b.status(1.0, true).nav_age_s, None);
         feed(&mut b, Point::new(0.0, 0.0), 0.0, 1.0, 10.0);
         b.setpoint(&track(10.5, 0.0, 1.0), 10.5);
-        let s = b.state(11.0);
+        let s = b.status(11.0, true);
         assert_eq!(
             (s.nav_age_s, s.setpoint_age_s, s.mode),
             (Some(1.0), Some(0.5), Some(ModeName::Track))

@@ -521,6 +521,26 @@ pub struct AcousticMsg {
     pub toa_s: Option<f64>,
 }
 
+/// `shoal/<id>/bridge/status`: an autopilot bridge's health, every mission second.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BridgeStatusMsg {
+    pub t_s: f64,
+    /// Whether it has its autopilot (a MOOSDB).
+    pub connected: bool,
+    /// Mission seconds since the newest navigation variable, and since the setpoint
+    /// arrived; null before the first.
+    pub nav_age_s: Option<f64>,
+    pub setpoint_age_s: Option<f64>,
+    /// What it executes: `track`, `hold`, `stop`, or null before a setpoint.
+    pub mode: Option<ModeName>,
+    /// Its `track` setpoint expired: it posts nothing, and the autopilot stops.
+    pub expired: bool,
+    /// `MOOS_MANUAL_OVERRIDE` as last seen (true: the operator has the helm).
+    pub manual_override: Option<bool>,
+    /// Other clients seen posting the helm's variables.
+    pub other_helms: Vec<String>,
+}
+
 /// `shoal/<id>/gateway/status`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GatewayStatusMsg {

@@ -86,9 +86,7 @@ impl Ranger {
             modem_delay_s: m.channel.modem_delay_s,
             airtime_s: airtime_s(&m.channel, state_bytes),
             max_travel_s: m.channel.range_m / m.channel.sound_speed_mps,
-            timing_var_s2: c.ranging.jitter_sd_s.powi(2)
-                + c.modem_delay_error_s.powi(2)
-                + 2.0 * clock.offset_sd_s.powi(2),
+            timing_var_s2: m.range_timing_var_s2(),
             drift_sd: std::f64::consts::SQRT_2 * clock.drift_sd_ppm * 1e-6,
             sound_rel_sd: c.sound_speed_error_mps.abs() / c.sound_speed_mps,
         })

@@ -105,7 +105,8 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
             lm.path.display()
         ))
     })?;
-    let addr = parse_addr(&args.moosdb).map_err(Failure::BadInput)?;
+    moos::check_db_addr(&args.moosdb).map_err(|e| Failure::BadInput(format!("--moosdb: {e}")))?;
+    let addr = args.moosdb.clone();
     if args.prefix.is_empty()
         || !args
             .prefix
@@ -189,15 +190,14 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
         let mut timing = tokio::time::interval(Duration::from_millis(900));
         let mut poster = Poster::new(&name);
         let mut writer: Option<tokio::net::tcp::OwnedWriteHalf> = None;
-        let (heard_tx, mut heard) = mpsc::unbounded_channel::<Heard>();
+        let (mail_tx, mut heard) = mpsc::unbounded_channel::<Heard>();
         let mut backoff = 1.0f64;
         let mut retry_at = tokio::time::Instant::now();
-        let mut last_nav_t = f64::NEG_INFINITY;
         loop {
             let now_t = clock.mission_time(unix_now());
             tokio::select! {
                 _ = tokio::time::sleep_until(retry_at), if writer.is_none() => {
-                    match connect(&addr, &name, clock.mission_time(unix_now()) + clock.epoch_unix_s * clock.warp).await {
+                    match connect(&addr, &name, core.moos_time(clock.mission_time(unix_now()))).await {
                         Ok((stream, w)) => {
                             tracing::info!(
                                 "bridge moos {id}: connected to {addr} (community \"{}\"{})",
@@ -206,15 +206,14 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
                             );
                             backoff = 1.0;
                             let (mut rd, mut wr) = stream.into_split();
-                            let t = clock.mission_time(unix_now());
-                            let hello = core.on_connect(&mut poster, t + clock.epoch_unix_s * clock.warp);
+                            let hello = core.on_connect(&mut poster, core.moos_time(clock.mission_time(unix_now())));
                             if let Err(e) = wr.write_all(&encode_packet(&hello)).await {
                                 tracing::warn!("bridge moos {id}: lost {addr} subscribing: {e}");
                                 retry_at = tokio::time::Instant::now() + Duration::from_secs_f64(backoff);
                                 continue;
                             }
                             writer = Some(wr);
-                            let tx = heard_tx.clone();
+                            let tx = mail_tx.clone();
                             tokio::spawn(async move {
                                 let why = loop {
                                     match read_packet(&mut rd).await {
@@ -267,9 +266,9 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
                 }
                 _ = control.tick() => {
                     let t = clock.mission_time(unix_now());
-                    let was_expired = core.state(t).expired;
+                    let was_expired = core.expired();
                     let posts = core.control(t, &mut poster);
-                    if core.state(t).expired && !was_expired {
+                    if core.expired() && !was_expired {
                         tracing::warn!("bridge moos {id}: the track setpoint expired at {t:.1} s: posting nothing, so pMarinePID goes PID_STALE and stops the vehicle (redeploy once shoal's agent is back)");
                     }
                     if let (Some(w), false) = (writer.as_mut(), posts.is_empty()) {
@@ -277,32 +276,19 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
                             tracing::warn!("bridge moos {id}: writing to the MOOSDB: {e}");
                         }
                     }
-                    if let Some(nav) = core.nav() {
-                        if nav.t_s > last_nav_t {
-                            last_nav_t = nav.t_s;
-                            put_json(&session, &topics::nav(&id), &nav).await;
-                        }
+                    if let Some(nav) = core.fresh_nav() {
+                        put_json(&session, &topics::nav(&id), &nav).await;
                     }
                 }
                 _ = timing.tick(), if writer.is_some() => {
-                    let local = unix_now() * clock.warp;
+                    let local = core.moos_time(clock.mission_time(unix_now()));
                     if let Some(w) = writer.as_mut() {
                         let _ = w.write_all(&encode_packet(&[poster.timing(local)])).await;
                     }
                 }
                 _ = status.tick() => {
                     let t = clock.mission_time(unix_now());
-                    let s = core.state(t);
-                    let msg = serde_json::json!({
-                        "t_s": (t * 1000.0).round() / 1000.0,
-                        "connected": writer.is_some(),
-                        "nav_age_s": s.nav_age_s,
-                        "setpoint_age_s": s.setpoint_age_s,
-                        "mode": s.mode,
-                        "expired": s.expired,
-                        "manual_override": s.manual_override,
-                        "other_helms": s.other_helms,
-                    });
+                    let msg = core.status(t, writer.is_some());
                     put_json(&session, &topics::bridge_status(&id), &msg).await;
                 }
             }
@@ -316,18 +302,6 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
         async {},
     )
     .await
-}
-
-/// `HOST:PORT` with a port, as the MOOSDB's address.
-fn parse_addr(s: &str) -> Result<String, String> {
-    match s.rsplit_once(':') {
-        Some((host, port)) if !host.is_empty() && port.parse::<u16>().is_ok_and(|p| p > 0) => {
-            Ok(s.to_string())
-        }
-        _ => Err(format!(
-            "--moosdb: \"{s}\": expected HOST:PORT, such as localhost:9000"
-        )),
-    }
 }
 
 enum ConnectError {

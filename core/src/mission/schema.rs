@@ -711,6 +711,17 @@ impl Mission {
             && self.channel.ranging.enabled
     }
 
+    /// The variance (s^2) a range's travel time has from its timing alone, whatever its
+    /// length and age: the modems' jitter and delay error and both clocks' offsets. The
+    /// gateway states a range's deviation from it (`shoal_gateway::ranging`), and the
+    /// ranging warnings judge the spacing by it.
+    pub fn range_timing_var_s2(&self) -> f64 {
+        let c = &self.channel;
+        c.ranging.jitter_sd_s.powi(2)
+            + c.modem_delay_error_s.powi(2)
+            + 2.0 * self.clock.offset_sd_s.powi(2)
+    }
+
     /// Whether vehicle `i`'s position is its own navigation's, independent of every
     /// other vehicle's: a GPS or a `perfect` navigation (see [`Mission::fuses_ranges`]).
     pub fn is_anchor(&self, i: usize) -> bool {
@@ -747,22 +758,13 @@ impl Mission {
                 .any(|v| v.navigation.kind != NavKind::Perfect)
     }
 
-    /// Pairs of vehicles of one formation whose slots are closer than
-    /// `safety.min_separation_m` (a warning: the agents keep them apart, but the plan
-    /// asks for the impossible); and, with navigation error, that separation is kept
-    /// between believed positions unless depth keeps the vehicles apart
-    /// ([`Mission::believed_separation_warning`]).
     /// A warning for each vehicle that fuses ranges whose ranges' timing deviation (the
     /// modems' jitter and delay error and both clocks' offsets, at the sound speed) is
     /// more than half its planned horizontal distance to the nearest anchor it ranges to:
     /// on lake-asv, ranges that uncertain made the fused formation worse than none.
     pub fn ranging_warnings(&self) -> Vec<String> {
         let c = &self.channel;
-        let timing = (c.ranging.jitter_sd_s.powi(2)
-            + c.modem_delay_error_s.powi(2)
-            + 2.0 * self.clock.offset_sd_s.powi(2))
-        .sqrt();
-        let sd = timing * c.sound_speed_mps;
+        let sd = self.range_timing_var_s2().sqrt() * c.sound_speed_mps;
         let n = self.vehicles.len();
         let mut out = Vec::new();
         for i in (0..n).filter(|&i| self.fuses_ranges(i)) {
@@ -786,6 +788,11 @@ impl Mission {
         out
     }
 
+    /// Pairs of vehicles of one formation whose slots are closer than
+    /// `safety.min_separation_m` (a warning: the agents keep them apart, but the plan
+    /// asks for the impossible); and, with navigation error, that separation is kept
+    /// between believed positions unless depth keeps the vehicles apart
+    /// ([`Mission::believed_separation_warning`]).
     pub fn separation_warnings(&self) -> Vec<String> {
         let n = self.vehicles.len();
         let mut out: Vec<String> = self.believed_separation_warning().into_iter().collect();
