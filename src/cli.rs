@@ -261,6 +261,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         }) => {
             let lm = crate::set::load_with_sets(&mission, &sets, "shoal sim")
                 .map_err(Failure::BadInput)?;
+            crate::link::in_process(&lm, "shoal sim").map_err(Failure::BadInput)?;
             let m = &lm.mission;
             let (codec, key_warning) =
                 codec_for(&lm, key.as_deref(), 0).map_err(Failure::BadInput)?;
@@ -310,6 +311,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 })
             });
             let lm = load_mission(&mission).map_err(Failure::BadInput)?;
+            crate::link::in_process(&lm, "shoal bench").map_err(Failure::BadInput)?;
             for (flag, v) in [
                 ("--seconds", seconds),
                 ("--fleet-duration-s", fleet_duration_s),

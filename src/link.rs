@@ -26,6 +26,22 @@ pub fn load_mission(path: &Path) -> Result<LoadedMission, String> {
     })
 }
 
+/// A mission the in-process simulator (`shoal sim`, `sweep`, `bench`) can run: one
+/// without external vehicles, which no simulator of shoal's moves.
+pub fn in_process(m: &LoadedMission, command: &str) -> Result<(), String> {
+    let ext = m.mission.external_ids();
+    match ext.first() {
+        None => Ok(()),
+        Some(id) => Err(format!(
+            "{}: vehicle.{id}.external: {} external (moved by {} own autopilot, behind a bridge), which {command} cannot simulate: run the mission with `shoal up`, or remove `external` to simulate {}",
+            m.path.display(),
+            ext.join(", "),
+            if ext.len() == 1 { "its" } else { "their" },
+            if ext.len() == 1 { "it" } else { "them" },
+        )),
+    }
+}
+
 /// The key file in use: `--key` if given, else the mission's `link.key_file` resolved
 /// against the mission file's folder.
 pub fn key_path(m: &LoadedMission, key_override: Option<&Path>) -> Option<PathBuf> {

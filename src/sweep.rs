@@ -342,7 +342,10 @@ pub fn run(a: SweepArgs) -> Result<(), Failure> {
                  # (link.key_file is relative to that file's folder)\n",
                 named.iter().map(|n| format!("{n},")).collect::<String>()
             );
-            match base.with(&sets, &header, &label) {
+            match base.with(&sets, &header, &label).and_then(|lm| {
+                crate::link::in_process(&lm, "shoal sweep").map_err(|e| vec![e])?;
+                Ok(lm)
+            }) {
                 Ok(lm) => match codec_for(&lm, None, 0) {
                     Ok((codec, warn)) => {
                         let w = crate::cli::warnings(&lm, warn, &codec);

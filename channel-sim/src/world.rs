@@ -47,6 +47,9 @@ pub struct World {
     /// The clocks, the true sound speed and the modems' timing (only where frames give
     /// ranges).
     timing: Option<Timing>,
+    /// Per vehicle: `Some` for an external one (`external = true`), its newest `nav` as
+    /// [`World::place`] gave it (`None` inside before the first: where it starts).
+    external: Vec<Option<Option<Nav>>>,
 }
 
 /// Frames offered ahead of their stamp wait at most this many (a real-time run's
@@ -106,14 +109,43 @@ impl World {
             offered: Vec::new(),
             origin: m.origin,
             timing: m.gives_ranges().then(|| Timing::new(m)),
+            external: m
+                .vehicles
+                .iter()
+                .map(|v| v.external.then_some(None))
+                .collect(),
         }
+    }
+
+    /// Where external vehicle `i` is, as its own navigation (its bridge's `nav`) says:
+    /// the world moves it not, and takes this as its true state from the next
+    /// [`World::nav`] on (until the next). Ignored for a vehicle the world moves.
+    pub fn place(&mut self, i: usize, nav: Nav) {
+        if let Some(slot) = self.external.get_mut(i).and_then(Option::as_mut) {
+            *slot = Some(nav);
+        }
+    }
+
+    /// Whether vehicle `i` is external: the world neither moves it nor reports its
+    /// navigation (its bridge does).
+    pub fn is_external(&self, i: usize) -> bool {
+        self.external[i].is_some()
     }
 
     /// Phase 1: every vehicle's navigation at mission time `t` (in mission order), as
     /// its navigation system reports it; [`World::truth`] has where it truly is.
+    /// An external vehicle's is its newest placed `nav` (where it starts, before one).
     pub fn nav(&mut self, t: f64, out: &mut Vec<Nav>) {
         self.truth.clear();
-        self.truth.extend(self.vehicles.iter().map(|v| v.nav(t)));
+        self.truth.extend(
+            self.vehicles
+                .iter()
+                .zip(&self.external)
+                .map(|(v, x)| match x {
+                    Some(Some(placed)) => *placed,
+                    _ => v.nav(t),
+                }),
+        );
         for ((p, z), n) in self
             .positions
             .iter_mut()
@@ -128,15 +160,19 @@ impl World {
             self.navigation
                 .iter()
                 .zip(&self.truth)
-                .map(|(nv, truth)| nv.report(truth)),
+                .zip(&self.external)
+                .map(|((nv, truth), x)| match x {
+                    Some(_) => *truth,
+                    None => nv.report(truth),
+                }),
         );
     }
 
     /// Vehicle `i`'s true navigation at the last [`World::nav`], for the recorder (on
     /// `shoal/<id>/truth`); `None` when its navigation is `perfect` (its `nav` is the
-    /// truth).
+    /// truth) and for an external vehicle (the world knows no better than its `nav`).
     pub fn truth(&self, i: usize) -> Option<&Nav> {
-        (!self.navigation[i].is_perfect()).then(|| &self.truth[i])
+        (!self.navigation[i].is_perfect() && !self.is_external(i)).then(|| &self.truth[i])
     }
 
     /// Phase 3 (the world's side): a frame a gateway transmits. It goes on the water at
@@ -217,13 +253,14 @@ impl World {
     /// they do by themselves (see `Vehicle::frontseat`), then the dynamics advance one
     /// control period.
     pub fn set(&mut self, t: f64, setpoints: &[Option<Setpoint>]) {
-        for ((v, s), nv) in self
+        for (((v, s), nv), x) in self
             .vehicles
             .iter_mut()
             .zip(setpoints)
             .zip(&self.navigation)
+            .zip(&self.external)
         {
-            if let Some(s) = s {
+            if let (Some(s), None) = (s, x) {
                 // Its autopilot holds the heading as its compass reads it, and a hold
                 // point where its navigation puts it.
                 let mode = match s.mode {
@@ -237,7 +274,12 @@ impl World {
                 });
             }
         }
-        for v in self.vehicles.iter_mut() {
+        for (v, _) in self
+            .vehicles
+            .iter_mut()
+            .zip(&self.external)
+            .filter(|(_, x)| x.is_none())
+        {
             v.frontseat(t);
         }
         // Fixed for the run: asked once a control period, not at every vehicle's step.
@@ -253,7 +295,13 @@ impl World {
                 sim.current_at(p)
             }
         };
-        for (v, nv) in self.vehicles.iter_mut().zip(self.navigation.iter_mut()) {
+        for ((v, nv), _) in self
+            .vehicles
+            .iter_mut()
+            .zip(self.navigation.iter_mut())
+            .zip(&self.external)
+            .filter(|(_, x)| x.is_none())
+        {
             if nv.is_perfect() {
                 for _ in 0..self.steps {
                     v.step(current(v.pos()));
@@ -345,6 +393,99 @@ navigation = {{ {nav} }}
             world.set(t, &[Some(sp)]);
         }
         (out, world)
+    }
+
+    #[test]
+    fn an_external_vehicle_is_where_its_nav_says_moved_by_nothing_and_carries_sound_from_there() {
+        let m = Mission::parse(
+            r#"
+name = "t"
+duration_s = 100.0
+[channel]
+kind = "acoustic"
+loss_rate = 0.0
+[[vehicle]]
+id = "auv1"
+role = "leader"
+start = { e = 0.0, n = 0.0, heading_deg = 90.0, speed_mps = 1.5 }
+speed_mps = 1.5
+waypoints = [[10000.0, 0.0]]
+[[vehicle]]
+id = "auv2"
+role = "follower"
+external = true
+leader = "auv1"
+offset = { x = -50.0, y = 0.0 }
+start = { e = -50.0, n = 0.0, heading_deg = 90.0, speed_mps = 1.5 }
+navigation = { kind = "compass" }
+"#,
+        )
+        .unwrap();
+        let mut world = World::new(&m);
+        assert!(world.is_external(1) && !world.is_external(0));
+        let mut navs = Vec::new();
+        let track = |t: f64| Setpoint {
+            t_s: t,
+            heading: 90f64.to_radians(),
+            speed_mps: 1.5,
+            mode: SetpointMode::Track,
+            valid_until_s: t + 5.0,
+            depth_m: 0.0,
+        };
+        // Before its first nav it is where it starts.
+        world.nav(0.0, &mut navs);
+        assert_eq!(navs[1].pos, Point::new(-50.0, 0.0));
+        world.set(0.0, &[Some(track(0.0)), Some(track(0.0))]);
+        let placed = Nav {
+            t_s: 1.0,
+            pos: Point::new(0.0, 400.0),
+            heading: 0.3,
+            speed_mps: 0.7,
+            sd_m: 2.0,
+            depth_m: 0.0,
+        };
+        world.place(1, placed);
+        world.nav(1.0, &mut navs);
+        // Its nav is what its bridge said, not the world's report of a compass, and
+        // the world has no truth of it to publish.
+        assert_eq!(navs[1], placed);
+        assert!(world.truth(1).is_none());
+        assert!(
+            world.positions[0].e > 0.1,
+            "the simulated leader moves: {:?}",
+            world.positions[0]
+        );
+        // A frame from the leader crosses the distance to where the nav put it.
+        world.transmit(Frame {
+            src: 0,
+            dst: None,
+            kind: shoal_core::record::FrameKind::State,
+            seq: 1,
+            t_send_s: 1.0,
+            slot: 0,
+            bytes: vec![0; 8],
+        });
+        let (mut out, mut events) = (Vec::new(), Vec::new());
+        let mut heard = None;
+        for k in 1..200 {
+            let t = 1.0 + k as f64 * 0.1;
+            world.deliver(t, &mut out, &mut events);
+            if let Some(d) = out.iter().find(|d| d.dst == 1) {
+                heard = Some(d.slant_m);
+                break;
+            }
+        }
+        let slant =
+            heard.unwrap_or_else(|| panic!("the frame reached the external vehicle: {events:?}"));
+        let want = world.positions[0].distance(placed.pos);
+        assert!((slant - want).abs() < 1.0, "slant {slant} m, want {want} m");
+        // Setpoints move the simulated vehicle only.
+        for k in 1..50 {
+            let t = k as f64;
+            world.set(t, &[Some(track(t)), Some(track(t))]);
+        }
+        world.nav(50.0, &mut navs);
+        assert_eq!(navs[1], placed);
     }
 
     /// Only the named errors: every other spread 0.

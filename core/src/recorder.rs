@@ -353,7 +353,8 @@ impl Recorder {
     /// previous sample (its start before the first) and an age reported at an earlier
     /// tick grows with the time since: what a real-time run does with a late message.
     /// Without it (`shoal sim`, `--lockstep`) every sample must be there. Returns the
-    /// log and how many samples were missing.
+    /// log and how many samples were missing (an external vehicle's never are: it
+    /// reports at its autopilot's rate, and a tick between repeats its last report).
     pub fn into_log(mut self, m: &Mission, fill: bool) -> (RunLog, u64) {
         let n = self.n;
         let mut log = RunLog::new(n);
@@ -410,7 +411,9 @@ impl Rows {
         let (prev_lost, prev_stale, prev_rejected) = (s.lost, s.nav_stale, s.rejected_states);
         if slot.has_nav {
             *s = slot.s;
-        } else {
+        } else if !m.vehicles[i].external {
+            // (An external vehicle reports at its own autopilot's rate, often below the
+            // control rate: its tick without a report repeats what it last said.)
             self.missing += 1;
         }
         // A belief only beside a truth: without one (a real trial, or a truth that

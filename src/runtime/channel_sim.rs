@@ -1,7 +1,9 @@
 //! The `channel-sim` process: the simulated world, a transport around the pure
 //! `World` (every simulated vehicle's dynamics and autopilot, driven by its agent's
 //! latest setpoint and keeping it when the agent is silent, as a real autopilot does;
-//! and the acoustic channel between the gateways). Each control tick, on the mission
+//! and the acoustic channel between the gateways). An external vehicle (`external =
+//! true`: a real one, or another simulator's, behind its bridge) it moves not: it takes
+//! where it is from its bridge's `nav`, and carries its sound from there. Each control tick, on the mission
 //! clock or under `--lockstep` once the tick's inputs are in, it publishes every
 //! `shoal/<id>/nav`, puts the gateways' frames on the water, delivers what has arrived,
 //! publishes every frame event, and applies the setpoints.
@@ -20,7 +22,7 @@ use super::{
 use crate::bus::{frame_of, rx_msg};
 
 /// What `--help` says this process is.
-pub const ABOUT: &str = "The simulated world: every vehicle's dynamics and autopilot, and the acoustic channel between the gateways. Exit status: 0 at the end of the mission, 2 for bad input, 1 for other failures, 128+N on signal N.";
+pub const ABOUT: &str = "The simulated world: every vehicle's dynamics and autopilot (but an external vehicle's, which moves itself and reports where it is on its nav), and the acoustic channel between the gateways. Exit status: 0 at the end of the mission, 2 for bad input, 1 for other failures, 128+N on signal N.";
 
 #[derive(Args, Debug, Clone)]
 pub struct ChannelSimArgs {
@@ -33,9 +35,10 @@ pub fn interface() -> String {
         "channel-sim\n\
          subscribes:\n  shoal/*/setpoint  {{t_s, heading_deg, speed_mps}}: each vehicle's autopilot command\n  \
          shoal/*/acoustic/tx  {{tick, items: [frame]}}: frames the gateways put on the water\n  \
-         {}  {{tick}}: how far the recorder has recorded (--lockstep only)\n\
+         {}  {{tick}}: how far the recorder has recorded (--lockstep only)\n  \
+         shoal/<id>/nav  {{t_s, e_m, n_m, ...}} of each external vehicle (`external = true`): where its bridge says it is, where its sound leaves from and arrives\n\
          publishes (every control period):\n  shoal/<id>/truth  {{t_s, e_m, n_m, heading_deg, speed_mps}}: where a vehicle whose navigation is not perfect truly is, before its nav (for the recorder only)\n  \
-         shoal/<id>/nav  {{t_s, e_m, n_m, heading_deg, speed_mps[, sd_m]}} for every vehicle: what its navigation reports, and the uncertainty it states (sd_m, unless perfect)\n  \
+         shoal/<id>/nav  {{t_s, e_m, n_m, heading_deg, speed_mps[, sd_m]}} for every vehicle but the external ones: what its navigation reports, and the uncertainty it states (sd_m, unless perfect)\n  \
          shoal/<id>/acoustic/rx  {{tick, items: [frame]}}: frames delivered to each gateway after the channel's delay\n  \
          {}  {{tick, items: [event]}}: every frame event of the water (tx, and drops with their reason)\n",
         topics::RECORDED,
@@ -81,6 +84,15 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
     let m = &lm.mission;
     let lockstep = args.common.lockstep;
     let n = m.vehicles.len();
+    let external = m.external_ids();
+    if lockstep && !external.is_empty() {
+        return Err(Failure::BadInput(format!(
+            "--lockstep: {}: {} external (vehicle.{}.external): an external vehicle keeps its own time, so the world runs on the clock",
+            lm.path.display(),
+            external.join(", "),
+            external[0]
+        )));
+    }
     let bus = Bus {
         session: open(&args.common).await?,
         lockstep,
@@ -111,6 +123,17 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
         },
     )
     .await?;
+    // Each external vehicle's newest nav, from its bridge: where the world takes it to be.
+    let placed = std::sync::Arc::new(std::sync::Mutex::new(vec![None::<NavMsg>; n]));
+    for (i, v) in m.vehicles.iter().enumerate().filter(|(_, v)| v.external) {
+        let placed = placed.clone();
+        subscribe_json(&bus.session, &topics::nav(&v.id), move |_, msg: NavMsg| {
+            if msg.t_s.is_finite() && msg.e_m.is_finite() && msg.n_m.is_finite() {
+                placed.lock().unwrap()[i] = Some(msg);
+            }
+        })
+        .await?;
+    }
     // Under --lockstep the recorder is part of the barrier: the world runs at most two
     // ticks ahead of what it has recorded.
     let (rec_tx, mut recorded) = tokio::sync::watch::channel(-1i64);
@@ -130,6 +153,9 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
     }
 
     let mut world = World::new(m);
+    let mut placed_yet = vec![false; n];
+    // The vehicles the world moves, whose nav it publishes (not the external ones).
+    let simulated: Vec<usize> = (0..n).filter(|&i| !world.is_external(i)).collect();
     let ticks = m.control_ticks();
     let mut events = Vec::new();
     let mut navs = Vec::with_capacity(n);
@@ -157,7 +183,16 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
             };
             while k <= upto {
                 let t = m.tick_time(k);
-                // Phase 1: navigation.
+                // Phase 1: navigation (an external vehicle's is its bridge's newest).
+                for (i, msg) in placed.lock().unwrap().iter().enumerate() {
+                    if let Some(msg) = msg {
+                        if !placed_yet[i] {
+                            placed_yet[i] = true;
+                            tracing::info!("channel-sim: external {} reports itself at ({:.1}, {:.1}) m at {t:.1} s: the water carries its sound from where its nav says", m.vehicles[i].id, msg.e_m, msg.n_m);
+                        }
+                        world.place(i, msg.to_nav());
+                    }
+                }
                 world.nav(t, &mut navs);
                 let mut out = Outputs {
                     truth: m
@@ -169,10 +204,12 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
                             Some((topics::truth(&v.id), world.truth_msg(truth)))
                         })
                         .collect(),
+                    // An external vehicle's nav is its bridge's, not the world's.
                     nav: navs
                         .iter()
                         .zip(&m.vehicles)
                         .enumerate()
+                        .filter(|(i, _)| !world.is_external(*i))
                         .map(|(i, (nv, v))| (topics::nav(&v.id), world.nav_msg(i, nv)))
                         .collect(),
                     ..Default::default()
@@ -181,7 +218,7 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
                 for (key, msg) in &out.truth {
                     bus.put(key, msg).await;
                 }
-                for (i, (key, msg)) in out.nav.iter().enumerate() {
+                for (&i, (key, msg)) in simulated.iter().zip(&out.nav) {
                     if msg.setpoint_expired != expired[i] {
                         expired[i] = msg.setpoint_expired;
                         let id = &m.vehicles[i].id;

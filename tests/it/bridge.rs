@@ -14,7 +14,7 @@ use shoal_bridge::moos::{decode_packet, encode_packet, kind, packet_len, Msg};
 use shoal_core::geodesy::Origin;
 use shoal_core::Point;
 
-use crate::common::{client, free_port, root, runtime, shared, Scratch};
+use crate::common::{client, exclusive, free_port, root, runtime, shared, Scratch};
 
 const MISSION: &str = "configs/geo/lake-latlon.toml";
 const ORIGIN: Origin = Origin {
@@ -604,13 +604,78 @@ fn against_a_real_moosdb_where_one_is_installed() {
 /// `port`, uSimMarineV22 (alpha's model) and pMarinePIDV22 (alpha's gains, no depth
 /// control, helm and nav thresholds 2 s) at `warp`.
 fn moos_file(port: u16, warp: f64) -> String {
+    community_file(port, warp, "auv2", (46.50, 6.63), (0.0, 0.0, 0.0))
+}
+
+/// [`moos_file`] for community `name` at origin `(lat, lon)`, its vehicle starting at
+/// `(x, y, heading)` on MOOS's grid.
+fn community_file(
+    port: u16,
+    warp: f64,
+    name: &str,
+    origin: (f64, f64),
+    start: (f64, f64, f64),
+) -> String {
     format!(
-        "ServerHost = localhost\nServerPort = {port}\nCommunity = auv2\nMOOSTimeWarp = {warp}\n\
-         LatOrigin = 46.50\nLongOrigin = 6.63\n\n\
-         ProcessConfig = uSimMarineV22\n{{\n  AppTick = 10\n  CommsTick = 10\n  start_pos = x=0, y=0, heading=0, speed=0\n  prefix = NAV\n  turn_rate = 95\n  thrust_map = 0:0, 20:1, 40:2, 60:3, 80:4, 100:5\n  turn_spd_loss = 0.4\n}}\n\n\
+        "ServerHost = localhost\nServerPort = {port}\nCommunity = {name}\nMOOSTimeWarp = {warp}\n\
+         LatOrigin = {}\nLongOrigin = {}\n\n\
+         ProcessConfig = uSimMarineV22\n{{\n  AppTick = 10\n  CommsTick = 10\n  start_pos = x={}, y={}, heading={}, speed=0\n  prefix = NAV\n  turn_rate = 95\n  thrust_map = 0:0, 20:1, 40:2, 60:3, 80:4, 100:5\n  turn_spd_loss = 0.4\n}}\n\n\
          ProcessConfig = pMarinePIDV22\n{{\n  AppTick = 20\n  CommsTick = 20\n  depth_control = false\n  active_start = true\n  tardy_helm_threshold = 2.0\n  tardy_nav_threshold = 2.0\n  \
-         yaw_pid_kp = 0.9\n  yaw_pid_kd = 0.3\n  yaw_pid_ki = 0.3\n  yaw_pid_integral_limit = 0.07\n  speed_pid_kp = 1.0\n  speed_pid_kd = 0.0\n  speed_pid_ki = 0.0\n  speed_pid_integral_limit = 0.07\n  maxrudder = 100\n  maxthrust = 100\n  speed_factor = 20\n}}\n"
+         yaw_pid_kp = 0.9\n  yaw_pid_kd = 0.3\n  yaw_pid_ki = 0.3\n  yaw_pid_integral_limit = 0.07\n  speed_pid_kp = 1.0\n  speed_pid_kd = 0.0\n  speed_pid_ki = 0.0\n  speed_pid_integral_limit = 0.07\n  maxrudder = 100\n  maxthrust = 100\n  speed_factor = 20\n}}\n",
+        origin.0, origin.1, start.0, start.1, start.2
     )
+}
+
+/// The folder `SHOAL_MOOS_BIN` names, when it has MOOSDB, uSimMarineV22 and
+/// pMarinePIDV22; else `None`, having said why the caller skips.
+fn moos_ivp_bin() -> Option<std::path::PathBuf> {
+    let Some(dir) = std::env::var_os("SHOAL_MOOS_BIN") else {
+        eprintln!("skipped: SHOAL_MOOS_BIN is not set (a folder with MOOSDB, uSimMarineV22 and pMarinePIDV22, built from MOOS-IvP's public sources: docs/bridges.md)");
+        return None;
+    };
+    let dir = std::path::PathBuf::from(dir);
+    if !["MOOSDB", "uSimMarineV22", "pMarinePIDV22"]
+        .iter()
+        .all(|a| dir.join(a).is_file())
+    {
+        eprintln!(
+            "skipped: SHOAL_MOOS_BIN={} has no MOOSDB, uSimMarineV22 and pMarinePIDV22",
+            dir.display()
+        );
+        return None;
+    }
+    Some(dir)
+}
+
+/// One MOOS community from `bin`: its MOOSDB on `port` (waited for), then uSimMarineV22
+/// and pMarinePIDV22, all reading `file`, logging into `s` under `name`. Each is given
+/// its name as the second argument: run by its path, an application would take the
+/// path as its name and miss its ProcessConfig block.
+fn community(
+    bin: &std::path::Path,
+    s: &Scratch,
+    name: &str,
+    file: &std::path::Path,
+    port: u16,
+) -> Vec<Kid> {
+    let app = |exe: &str| {
+        Kid(Command::new(bin.join(exe))
+            .args([file.to_str().unwrap(), exe])
+            .stdout(std::fs::File::create(s.path(&format!("{name}-{exe}.log"))).unwrap())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap())
+    };
+    let db = app("MOOSDB");
+    let t0 = Instant::now();
+    while TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "no MOOSDB on {port}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    vec![db, app("uSimMarineV22"), app("pMarinePIDV22")]
 }
 
 /// Against MOOS-IvP itself, where it is installed: `SHOAL_MOOS_BIN=DIR` holding
@@ -622,18 +687,9 @@ fn moos_file(port: u16, warp: f64) -> String {
 /// variable (or without the two applications in DIR) it says so and checks nothing.
 #[test]
 fn against_moos_ivp_usimmarine_and_pmarinepid_where_installed() {
-    let Some(dir) = std::env::var_os("SHOAL_MOOS_BIN") else {
-        eprintln!("skipped: SHOAL_MOOS_BIN is not set (a folder with MOOSDB, uSimMarineV22 and pMarinePIDV22, built from MOOS-IvP's public sources: docs/bridges.md)");
+    let Some(dir) = moos_ivp_bin() else {
         return;
     };
-    let dir = std::path::PathBuf::from(dir);
-    if !["uSimMarineV22", "pMarinePIDV22"]
-        .iter()
-        .all(|a| dir.join(a).is_file())
-    {
-        eprintln!("skipped: SHOAL_MOOS_BIN={} has no uSimMarineV22 and pMarinePIDV22 (MOOSDB alone runs the test above)", dir.display());
-        return;
-    }
     let _g = shared();
     let s = Scratch::new("bridge-moos-ivp");
     let port = free_port();
@@ -642,36 +698,8 @@ fn against_moos_ivp_usimmarine_and_pmarinepid_where_installed() {
     let warp = 10.0;
     let file = s.path("auv2.moos");
     std::fs::write(&file, moos_file(db_port, warp)).unwrap();
-    let app = |name: &str, args: &[String]| {
-        Kid(Command::new(dir.join(name))
-            .args(args)
-            .stdout(std::fs::File::create(s.path(&format!("{name}.log"))).unwrap())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap())
-    };
-    let _db = app("MOOSDB", &[file.to_str().unwrap().into()]);
-    let t0 = Instant::now();
-    let mut watch = loop {
-        if let Ok(c) = TcpStream::connect(("127.0.0.1", db_port)) {
-            break c;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "no MOOSDB on {db_port}"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    // The name as the second argument: run by its path, an application would take the
-    // path as its name and miss its ProcessConfig block.
-    let _sim = app(
-        "uSimMarineV22",
-        &[file.to_str().unwrap().into(), "uSimMarineV22".into()],
-    );
-    let _pid = app(
-        "pMarinePIDV22",
-        &[file.to_str().unwrap().into(), "pMarinePIDV22".into()],
-    );
+    let _community = community(&dir, &s, "auv2", &file, db_port);
+    let mut watch = TcpStream::connect(("127.0.0.1", db_port)).unwrap();
     // The test's own client watches what the vehicle does.
     watch
         .set_read_timeout(Some(Duration::from_secs(30)))
@@ -803,4 +831,365 @@ fn against_moos_ivp_usimmarine_and_pmarinepid_where_installed() {
         newest("NAV_Y"),
         stale.first()
     );
+}
+
+/// A scripted frontseat behind a scripted MOOSDB (a script, not an autopilot): a
+/// kinematic vehicle that turns towards `DESIRED_HEADING` at up to 20°/s and takes
+/// `DESIRED_SPEED` with a 2 s lag, stops when they are 2 s old (as pMarinePID's
+/// staleness would), and posts NAV_* every 50 wall ms at MOOS time (Unix time times
+/// `warp`). It runs until the bridge hangs up, and returns the DESIRED_HEADING posts it
+/// took.
+fn scripted_frontseat(
+    l: TcpListener,
+    start: Point,
+    heading_deg: f64,
+    warp: f64,
+) -> std::thread::JoinHandle<usize> {
+    std::thread::spawn(move || {
+        let (mut conn, _) = accept(&l, false);
+        conn.set_read_timeout(Some(Duration::from_millis(5)))
+            .unwrap();
+        let (mut p, mut hdg, mut spd) = (start, heading_deg, 0.0f64);
+        let (mut want_hdg, mut want_spd, mut heard_t) = (heading_deg, 0.0, f64::NEG_INFINITY);
+        let mut posts = 0;
+        let mut last = Instant::now();
+        let mut pending: Vec<u8> = Vec::new();
+        loop {
+            // Mail from the bridge (whole packets only).
+            let mut buf = [0u8; 4096];
+            match conn.read(&mut buf) {
+                Ok(0) => return posts,
+                Ok(n) => pending.extend_from_slice(&buf[..n]),
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) => {}
+                Err(_) => return posts,
+            }
+            while let Ok(Some(len)) = packet_len(&pending) {
+                if pending.len() < len {
+                    break;
+                }
+                let packet: Vec<u8> = pending.drain(..len).collect();
+                for m in decode_packet(&packet).unwrap() {
+                    if m.kind != kind::NOTIFY {
+                        continue;
+                    }
+                    match m.key.as_str() {
+                        "DESIRED_HEADING" => {
+                            want_hdg = m.val;
+                            heard_t = unix_now() * warp;
+                            posts += 1;
+                        }
+                        "DESIRED_SPEED" => want_spd = m.val,
+                        _ => {}
+                    }
+                }
+            }
+            let dt_wall = last.elapsed().as_secs_f64();
+            if dt_wall < 0.05 {
+                continue;
+            }
+            last = Instant::now();
+            let dt = dt_wall * warp;
+            let now = unix_now() * warp;
+            let (goal_hdg, goal_spd) = if now - heard_t > 2.0 {
+                (hdg, 0.0)
+            } else {
+                (want_hdg, want_spd)
+            };
+            let turn = ((goal_hdg - hdg + 540.0) % 360.0) - 180.0;
+            hdg = (hdg + turn.clamp(-20.0 * dt, 20.0 * dt) + 360.0) % 360.0;
+            spd += (goal_spd - spd) * (dt / 2.0).min(1.0);
+            let h = hdg.to_radians();
+            p = Point::new(p.e + spd * h.sin() * dt, p.n + spd * h.cos() * dt);
+            let mut mail = nav_mail(p, hdg);
+            for m in &mut mail {
+                m.time = now;
+                if m.key == "NAV_SPEED" {
+                    m.val = spd;
+                }
+            }
+            if conn.write_all(&encode_packet(&mail)).is_err() {
+                return posts;
+            }
+        }
+    })
+}
+
+/// `shoal up --bridge`: fig2-constrained (shoal's methods) at the test origin with its
+/// follower behind a bridge to a scripted frontseat. The world moves auv2 not: it is
+/// where the script's NAV_LAT/NAV_LONG put it, its sound leaves from there, and the
+/// agent steers it through the bridge, holding its slot; the run folder is written as
+/// for any run, and the bridge is stopped at the end.
+#[test]
+fn shoal_up_bridge_runs_a_formation_whose_follower_is_an_external_vehicle() {
+    let _g = shared();
+    let s = Scratch::new("up-bridge");
+    let db = TcpListener::bind("127.0.0.1:0").unwrap();
+    let db_addr = format!("127.0.0.1:{}", db.local_addr().unwrap().port());
+    let warp = 10.0;
+    // auv2's start in the mission: 40 m west of the leader, heading east.
+    let front = scripted_frontseat(db, Point::new(-40.0, 0.0), 90.0, warp);
+    let out = s.path("up");
+    let bridge_flag = format!("auv2=moos:{db_addr}");
+    let mut up = crate::common::up_with(
+        "configs/beyond-paper/fig2-constrained.toml",
+        &out,
+        free_port(),
+        "10",
+        &[
+            "--set",
+            "duration_s=150",
+            // The leader knows where it is, as the script does: the error is the
+            // formation's alone.
+            "--set",
+            "navigation.kind=perfect",
+            "--set",
+            "origin.lat_deg=46.5",
+            "--set",
+            "origin.lon_deg=6.63",
+            "--bridge",
+            &bridge_flag,
+        ],
+    );
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(st) = up.try_wait().unwrap() {
+            break st;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(120),
+            "shoal up --bridge did not end"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let err = std::fs::read_to_string(out.with_extension("stderr")).unwrap();
+    assert!(status.success(), "{status}: {err}");
+    let posts = front.join().unwrap();
+    // The agent steered it: the bridge posted every control period of the run (150
+    // mission s at 10 Hz is 1,500; the script reads at its own pace).
+    assert!(posts > 500, "{posts} DESIRED_HEADING posts");
+    // The mission as run says so; the world took it from its nav.
+    let as_run = std::fs::read_to_string(out.join("mission-as-run.toml")).unwrap();
+    assert!(as_run.contains("external"), "{as_run}");
+    let world = std::fs::read_to_string(out.join("logs/channel-sim.log")).unwrap();
+    assert!(world.contains("external auv2 reports itself at"), "{world}");
+    let bridge_log = std::fs::read_to_string(out.join("logs/bridge-auv2.log")).unwrap();
+    assert!(
+        bridge_log.contains("connected to 127.0.0.1:"),
+        "{bridge_log}"
+    );
+    // The follower moved with its leader and held its slot after settle_s: the script
+    // is not the mission's model (shoal sim: 0.27 m; a run here 0.37 m).
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let f = &summary["followers"]["auv2"];
+    let rms = f["heading_frame"]["rms_error_m"].as_f64().unwrap();
+    eprintln!("up --bridge: auv2 (scripted frontseat) heading-frame rms {rms:.2} m: {f}");
+    assert!(rms < 2.0, "{f}");
+    let trace = std::fs::read_to_string(out.join("trace.csv")).unwrap();
+    let last_e: f64 = trace
+        .lines()
+        .rev()
+        .find(|l| l.split(',').nth(1) == Some("auv2"))
+        .and_then(|l| l.split(',').nth(2))
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(last_e > 100.0, "auv2 ended at e = {last_e} m");
+}
+
+/// `shoal up --bridge` refuses what it cannot run, with exit 2, before anything starts;
+/// `shoal sim` refuses a mission with an external vehicle, which it cannot simulate.
+#[test]
+fn a_bridge_up_refuses_bad_input_and_sim_refuses_an_external_vehicle() {
+    let s = Scratch::new("up-bridge-bad");
+    let fig2 = "configs/beyond-paper/fig2-constrained.toml";
+    let origin = [
+        "--set",
+        "origin.lat_deg=46.5",
+        "--set",
+        "origin.lon_deg=6.63",
+    ];
+    for (extra, says) in [
+        (
+            vec!["--bridge", "auv9=moos:127.0.0.1:9000"],
+            "--bridge auv9=moos:127.0.0.1:9000: no vehicle \"auv9\"",
+        ),
+        (
+            vec!["--bridge", "auv2=mavlink:udpin:0.0.0.0:14550"],
+            "the MAVLink bridge is not built yet",
+        ),
+        (
+            vec!["--bridge", "auv2=moos:127.0.0.1"],
+            "expected HOST:PORT",
+        ),
+        (
+            vec![
+                "--bridge",
+                "auv2=moos:127.0.0.1:9000",
+                "--bridge",
+                "auv2=moos:127.0.0.1:9001",
+            ],
+            "auv2 has a bridge already",
+        ),
+        (
+            vec!["--bridge", "auv2=moos:127.0.0.1:9000", "--lockstep"],
+            "--lockstep: not with --bridge",
+        ),
+    ] {
+        let out = s.path("up");
+        let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
+            .args(["up", fig2, "--out", out.to_str().unwrap()])
+            .args(origin)
+            .args(&extra)
+            .current_dir(root())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{extra:?}: {err}");
+        assert!(err.contains(says), "{extra:?}: {err}");
+        assert!(!out.exists(), "{extra:?}: a run folder was made");
+    }
+    // Without [origin]: a MOOS vehicle's position is latitude and longitude.
+    let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(["up", fig2, "--bridge", "auv2=moos:127.0.0.1:9000"])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("[origin]: needed by a bridge"), "{err}");
+    // shoal sim (and sweep, bench) cannot move an external vehicle.
+    let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(["sim", fig2, "--set", "vehicle.auv2.external=true"])
+        .args(["--out", s.path("sim").to_str().unwrap()])
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("vehicle.auv2.external: auv2 external") && err.contains("shoal up"),
+        "{err}"
+    );
+}
+
+/// The vehicle model fitted to uSimMarineV22 steered by pMarinePIDV22 with
+/// [`community_file`]'s settings, from their equations at 1.5 m/s (docs/bridges.md
+/// derives it): `--set`s for every vehicle.
+const USIMMARINE_MODEL: [&str; 8] = [
+    "vehicle.*.model.nomoto_k_per_s=0.855",
+    "vehicle.*.model.nomoto_t_s=0.1",
+    "vehicle.*.model.rudder_max_deg=20",
+    "vehicle.*.model.heading_kp=0.18",
+    "vehicle.*.model.heading_kd=0.06",
+    "vehicle.*.model.heading_ki=0.0",
+    "vehicle.*.model.surge_tau_s=0.1",
+    "vehicle.*.model.speed_max_mps=5.0",
+];
+
+/// A formation of MOOS vehicles, where MOOS-IvP is installed (`SHOAL_MOOS_BIN`): each
+/// vehicle of `mission` its own MOOS community (MOOSDB, uSimMarineV22, pMarinePIDV22 at
+/// `MOOSTimeWarp` 10) behind `shoal up --bridge`, the water channel-sim's. Returns the
+/// follower's heading-frame RMS error from the run, and `shoal sim`'s of the same
+/// mission with the vehicle model fitted to uSimMarine's.
+fn moos_formation(mission: &str, tag: &str) -> Option<(f64, f64)> {
+    let dir = moos_ivp_bin()?;
+    let s = Scratch::new(tag);
+    let warp = 10.0;
+    // On UTM's central meridian (9° E), where MOOS's grid is true east-north, so that
+    // uSimMarine's start_pos is the mission's start.
+    let origin = (46.5, 9.0);
+    let starts = [("auv1", 0.0, 0.0), ("auv2", -40.0, 0.0)];
+    let mut kids = Vec::new();
+    let mut flags: Vec<String> = Vec::new();
+    for (id, x, y) in starts {
+        let port = free_port();
+        let file = s.path(&format!("{id}.moos"));
+        std::fs::write(&file, community_file(port, warp, id, origin, (x, y, 90.0))).unwrap();
+        kids.extend(community(&dir, &s, id, &file, port));
+        flags.extend(["--bridge".into(), format!("{id}=moos:127.0.0.1:{port}")]);
+    }
+    // What both runs share: the origin, every vehicle knowing where it is (as
+    // uSimMarine's do) and starting at rest (as uSimMarine's do).
+    let mut sets: Vec<String> = vec![
+        "origin.lat_deg=46.5".into(),
+        "origin.lon_deg=9.0".into(),
+        "navigation.kind=perfect".into(),
+        "vehicle.*.start.speed_mps=0".into(),
+    ];
+    sets.extend(USIMMARINE_MODEL.iter().map(|m| m.to_string()));
+    let set_args: Vec<String> = sets
+        .iter()
+        .flat_map(|s| ["--set".to_string(), s.clone()])
+        .collect();
+    let out = s.path("up");
+    let mut args: Vec<&str> = set_args.iter().map(String::as_str).collect();
+    args.extend(flags.iter().map(String::as_str));
+    args.push("--take-control");
+    let mut up = crate::common::up_with(mission, &out, free_port(), "10", &args);
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(st) = up.try_wait().unwrap() {
+            break st;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(180),
+            "shoal up did not end"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let err = std::fs::read_to_string(out.with_extension("stderr")).unwrap();
+    assert!(status.success(), "{status}: {err}");
+    drop(kids);
+    let rms = |dir: &std::path::Path| {
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
+                .unwrap();
+        v["followers"]["auv2"]["heading_frame"]["rms_error_m"]
+            .as_f64()
+            .unwrap()
+    };
+    let sim_out = s.path("sim");
+    let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args([
+            "sim",
+            mission,
+            "--quiet",
+            "--out",
+            sim_out.to_str().unwrap(),
+        ])
+        .args(&set_args)
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    Some((rms(&out), rms(&sim_out)))
+}
+
+/// fig2-constrained, the paper's and shoal's, with MOOS-IvP vehicles: the follower's
+/// error within 20 % or 2 m (the larger) of shoal sim's on the fitted model.
+#[test]
+fn a_formation_of_moos_ivp_vehicles_where_installed_is_within_20_percent_of_shoal_sim() {
+    let _g = exclusive();
+    for (mission, tag) in [
+        ("configs/paper/fig2-constrained.toml", "moos-fig2-paper"),
+        (
+            "configs/beyond-paper/fig2-constrained.toml",
+            "moos-fig2-beyond",
+        ),
+    ] {
+        let Some((moos, sim)) = moos_formation(mission, tag) else {
+            return;
+        };
+        eprintln!("moos-ivp formation: {mission}: auv2 heading-frame rms {moos:.2} m with MOOS-IvP vehicles, {sim:.2} m in shoal sim");
+        let tol = (0.2 * sim).max(2.0);
+        assert!(
+            (moos - sim).abs() <= tol,
+            "{mission}: {moos:.2} m with MOOS-IvP, {sim:.2} m in shoal sim (tolerance {tol:.2} m)"
+        );
+    }
 }

@@ -826,6 +826,7 @@ fn read_vehicle(
         "model",
         "slot_offset_s",
         "navigation",
+        "external",
     ];
     let leader_keys = [
         "speed_mps",
@@ -890,6 +891,7 @@ fn read_vehicle(
     }
     let model = read_model(v, errs);
     let slot_offset_s = v.f64("slot_offset_s", errs);
+    let external = v.bool("external", errs).unwrap_or(false);
     // Over the mission's `[navigation]` (when that is bad, it is reported there).
     let navigation = navigation.and_then(|base| read_navigation(v, base, errs));
 
@@ -913,6 +915,7 @@ fn read_vehicle(
         role: role?,
         slot_offset_s,
         navigation: navigation?,
+        external,
     })
 }
 

@@ -377,6 +377,10 @@ pub struct Vehicle {
     /// Its navigation system in simulation (the mission's `[navigation]` with the
     /// vehicle's own `navigation` fields over it).
     pub navigation: NavigationConfig,
+    /// Its motion and navigation are its own (a real vehicle, or another simulator's,
+    /// behind an autopilot bridge): the world moves it not and takes where it is from
+    /// its `nav`. Only the multi-process runtime runs such a mission.
+    pub external: bool,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -638,6 +642,16 @@ impl Mission {
 
     pub fn is_leader(&self, i: usize) -> bool {
         matches!(self.vehicles[i].role, Role::Leader(_))
+    }
+
+    /// The ids of the vehicles marked `external` (their motion and navigation their
+    /// own), in mission order.
+    pub fn external_ids(&self) -> Vec<&str> {
+        self.vehicles
+            .iter()
+            .filter(|v| v.external)
+            .map(|v| v.id.as_str())
+            .collect()
     }
 
     /// Each vehicle's slot relative to its top leader, (x ahead, y to starboard) in the

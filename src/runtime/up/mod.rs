@@ -82,6 +82,16 @@ pub struct UpArgs {
     /// its address.
     #[arg(long)]
     pub view: bool,
+    /// Vehicle ID is external for this run, whatever the mission says: moved by its own
+    /// autopilot behind a bridge that `shoal up` starts (repeatable, one per vehicle):
+    /// `ID=moos:HOST:PORT` for its MOOSDB (MOOS-IvP). The world then moves it not and
+    /// carries its sound from where its `nav` says. Not with --lockstep.
+    #[arg(long = "bridge", value_name = "ID=moos:HOST:PORT")]
+    pub bridges: Vec<String>,
+    /// With --bridge: each bridge takes the helm on connecting
+    /// (MOOS_MANUAL_OVERRIDE=false); without it the override stays the operator's.
+    #[arg(long, requires = "bridges")]
+    pub take_control: bool,
     /// Where --view serves its page (ADDR:PORT; port 0 for a free one).
     #[arg(long, default_value = crate::runtime::view::DEFAULT_HTTP, value_name = "ADDR", requires = "view")]
     pub view_http: String,
@@ -235,9 +245,62 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
             args.warp
         )));
     }
-    let lm = crate::set::load_with_sets(&args.mission, &args.sets, "shoal up")
+    // A bridged vehicle is external for the run: a set of the mission, so that every
+    // process reads it so from the mission as run.
+    let given = crate::set::load_with_sets(&args.mission, &args.sets, "shoal up")
         .map_err(Failure::BadInput)?;
+    let bridges = {
+        let ids: Vec<&str> = given
+            .mission
+            .vehicles
+            .iter()
+            .map(|v| v.id.as_str())
+            .collect();
+        let mut out: Vec<plan::BridgePlan> = Vec::new();
+        for spec in &args.bridges {
+            let b = plan::parse_bridge(spec, &ids).map_err(Failure::BadInput)?;
+            if out.iter().any(|o| o.vehicle == b.vehicle) {
+                return Err(Failure::BadInput(format!(
+                    "--bridge {spec}: {} has a bridge already",
+                    b.vehicle
+                )));
+            }
+            out.push(b);
+        }
+        out
+    };
+    if args.lockstep && !bridges.is_empty() {
+        return Err(Failure::BadInput(
+            "--lockstep: not with --bridge (an external vehicle keeps its own time)".into(),
+        ));
+    }
+    let mut sets = args.sets.clone();
+    sets.extend(
+        bridges
+            .iter()
+            .map(|b| format!("vehicle.{}.external=true", b.vehicle)),
+    );
+    let lm = if bridges.is_empty() {
+        given
+    } else {
+        crate::set::load_with_sets(&args.mission, &sets, "shoal up").map_err(Failure::BadInput)?
+    };
     let m: &Mission = &lm.mission;
+    if let (Some(b), None) = (bridges.first(), m.origin) {
+        return Err(Failure::BadInput(format!(
+            "--bridge {}=moos:{}: {}: [origin]: needed by a bridge (a MOOS vehicle's position comes from NAV_LAT and NAV_LONG)",
+            b.vehicle,
+            b.moosdb,
+            args.mission.display()
+        )));
+    }
+    if args.lockstep && !m.external_ids().is_empty() {
+        return Err(Failure::BadInput(format!(
+            "--lockstep: {}: {} external: an external vehicle keeps its own time",
+            lm.path.display(),
+            m.external_ids().join(", ")
+        )));
+    }
     codec_for(&lm, args.key.as_deref(), 0).map_err(Failure::BadInput)?;
     if let Some(l) = &args.listen {
         if !l.starts_with("tcp/") {
@@ -348,7 +411,7 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
     fs::create_dir_all(&state).with_context(|| format!("{}: cannot create", state.display()))?;
     // With a set, every process reads the mission as run; the key stays the one the
     // mission file names (relative to that file), unless --key names another.
-    let (mission_path, key) = if args.sets.is_empty() {
+    let (mission_path, key) = if sets.is_empty() {
         (lm.path.clone(), args.key.clone())
     } else {
         let p = work.join(MISSION_AS_RUN);
@@ -368,6 +431,8 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
         state,
         lockstep: args.lockstep,
         vehicle_records: args.record_vehicles.then(|| work.join("vehicles")),
+        bridges,
+        take_control: args.take_control,
     });
     let mut children = Children(Vec::new());
     let procs = &mut children.0;
@@ -475,7 +540,11 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
         if let Some(a) = stop {
             break a;
         }
-        let running = procs.iter().filter(|p| !p.reported).count();
+        // A bridge runs until it is stopped: the run does not wait for it.
+        let running = procs
+            .iter()
+            .filter(|p| !p.reported && !p.name.starts_with(plan::BRIDGE))
+            .count();
         match sup.on(Event::Poll { running, wall_s }) {
             Action::KeepGoing => {}
             a => break a,
@@ -488,8 +557,10 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
                     "processes still running {} s after the mission ended; stopping them",
                     supervisor::GRACE_S
                 );
-                stop_all(procs, Duration::from_secs(2));
             }
+            // (The bridges, at least: they leave their vehicles on what the agents
+            // left them, safety.on_end, as a frontseat would when its backseat stops.)
+            stop_all(procs, Duration::from_secs(2));
         }
         failed => {
             if let Some(b) = &bar {

@@ -21,6 +21,48 @@ pub enum LinkPlan {
     },
 }
 
+/// A vehicle's autopilot bridge (`shoal up --bridge ID=KIND:ADDR`): that vehicle is
+/// external for the run, moved by its own autopilot, and the bridge connects the two.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BridgePlan {
+    pub vehicle: String,
+    /// Its MOOSDB (HOST:PORT).
+    pub moosdb: String,
+}
+
+/// The `--bridge` flag's parse: `ID=moos:HOST:PORT` for a vehicle of `ids`. A MAVLink
+/// bridge (`ID=mavlink:ADDR`) is not built yet, and says so.
+pub fn parse_bridge(spec: &str, ids: &[&str]) -> Result<BridgePlan, String> {
+    let bad = |why: String| format!("--bridge {spec}: {why}");
+    let (id, rest) = spec
+        .split_once('=')
+        .ok_or_else(|| bad("expected ID=moos:HOST:PORT".into()))?;
+    if !ids.contains(&id) {
+        return Err(bad(format!(
+            "no vehicle \"{id}\" (the mission has {})",
+            ids.join(", ")
+        )));
+    }
+    let (kind, addr) = rest.split_once(':').unwrap_or((rest, ""));
+    match kind {
+        "moos" => {
+            shoal_bridge::moos::check_db_addr(addr).map_err(|e| bad(format!("the MOOSDB: {e}")))?;
+            Ok(BridgePlan {
+                vehicle: id.to_string(),
+                moosdb: addr.to_string(),
+            })
+        }
+        "mavlink" => Err(bad(
+            "the MAVLink bridge is not built yet (only moos:HOST:PORT)".into(),
+        )),
+        _ => Err(bad(format!("\"{kind}\": expected moos:HOST:PORT"))),
+    }
+}
+
+/// The name prefix of a vehicle's bridge: it runs until it is stopped (a frontseat's
+/// link does not end with the mission), so the run stops it at the end.
+pub const BRIDGE: &str = "bridge-";
+
 /// What the plan of a run depends on, already checked. One struct rather than
 /// positional parameters so that a new flag is one new field.
 #[derive(Debug, Clone)]
@@ -48,6 +90,10 @@ pub struct PlanOptions {
     /// Where each vehicle's own recorder writes (`--record-vehicles`): one `shoal
     /// record --vehicle ID` per vehicle into `<this>/ID/`; `None` for none.
     pub vehicle_records: Option<PathBuf>,
+    /// The vehicles behind an autopilot bridge, each with its bridge process.
+    pub bridges: Vec<BridgePlan>,
+    /// The bridges take the helm (`--take-control`).
+    pub take_control: bool,
 }
 
 /// The name prefix of a vehicle's recorder: its death does not stop the run, and it is
@@ -66,7 +112,7 @@ pub struct ProcSpec {
 }
 
 /// The processes of a run, in start order: the world first, then per vehicle its
-/// emulator (with `--link emu`), gateway and agent.
+/// emulator (with `--link emu`), gateway and agent (and its bridge, its recorder).
 pub fn plan(o: &PlanOptions) -> Vec<ProcSpec> {
     let spec = |name: String, args: Vec<String>| ProcSpec {
         log: o.logs.join(format!("{name}.log")),
@@ -106,6 +152,15 @@ pub fn plan(o: &PlanOptions) -> Vec<ProcSpec> {
         let mut a = common(o, "agent", Some(id));
         a.extend(["--state-dir".into(), path_arg(&o.state)]);
         procs.push(spec(format!("agent-{id}"), a));
+        if let Some(b) = o.bridges.iter().find(|b| &b.vehicle == id) {
+            let mut args = vec!["bridge".to_string()];
+            args.extend(common(o, "moos", Some(id)));
+            args.extend(["--moosdb".into(), b.moosdb.clone()]);
+            if o.take_control {
+                args.push("--take-control".into());
+            }
+            procs.push(spec(format!("{BRIDGE}{id}"), args));
+        }
         if let Some(dir) = &o.vehicle_records {
             let r = vec![
                 "record".into(),
@@ -173,6 +228,8 @@ mod tests {
             state: "run/state".into(),
             lockstep: false,
             vehicle_records: None,
+            bridges: vec![],
+            take_control: false,
         }
     }
 
@@ -234,6 +291,63 @@ mod tests {
         assert_eq!(has(&plan(&o)), 0);
         o.lockstep = true;
         assert_eq!(has(&plan(&o)), 5);
+    }
+
+    #[test]
+    fn a_bridge_comes_after_its_vehicles_agent_with_the_common_flags_and_its_moosdb() {
+        let mut o = options(LinkPlan::Sim, None);
+        o.bridges = vec![BridgePlan {
+            vehicle: "auv2".into(),
+            moosdb: "127.0.0.1:9001".into(),
+        }];
+        let p = plan(&o);
+        assert_eq!(
+            names(&p),
+            [
+                "channel-sim",
+                "gateway-auv1",
+                "agent-auv1",
+                "gateway-auv2",
+                "agent-auv2",
+                "bridge-auv2"
+            ]
+        );
+        let b = find(&p, "bridge-auv2");
+        assert_eq!(&b.args[..4], ["bridge", "moos", "--vehicle", "auv2"]);
+        assert_eq!(flag(b, "--moosdb"), Some("127.0.0.1:9001"));
+        assert_eq!(flag(b, "--epoch"), Some("1000.500000"));
+        assert!(!b.args.contains(&"--take-control".to_string()));
+        o.take_control = true;
+        assert!(find(&plan(&o), "bridge-auv2")
+            .args
+            .contains(&"--take-control".to_string()));
+    }
+
+    #[test]
+    fn a_bridge_flag_names_a_vehicle_and_a_moosdb_and_refuses_anything_else() {
+        let ids = ["auv1", "auv2"];
+        assert_eq!(
+            parse_bridge("auv2=moos:localhost:9000", &ids),
+            Ok(BridgePlan {
+                vehicle: "auv2".into(),
+                moosdb: "localhost:9000".into()
+            })
+        );
+        for (spec, says) in [
+            ("auv2", "expected ID=moos:HOST:PORT"),
+            (
+                "auv9=moos:localhost:9000",
+                "no vehicle \"auv9\" (the mission has auv1, auv2)",
+            ),
+            ("auv2=moos:localhost", "expected HOST:PORT"),
+            ("auv2=moos:localhost:0", "expected HOST:PORT"),
+            ("auv2=mavlink:udpin:0.0.0.0:14550", "not built yet"),
+            ("auv2=ros:x", "\"ros\": expected moos:HOST:PORT"),
+        ] {
+            let e = parse_bridge(spec, &ids).unwrap_err();
+            assert!(e.starts_with(&format!("--bridge {spec}: ")), "{e}");
+            assert!(e.contains(says), "{spec}: {e}");
+        }
     }
 
     #[test]
