@@ -887,3 +887,166 @@ fn a_fleet_in_network_namespaces_dives_and_keeps_attackers_out() {
         "{link}"
     );
 }
+
+/// A vehicle's autopilot bridge connects with a credential of its own (`shoal fleet
+/// init --bridge moos`): TLS to its router on loopback with the bridge's certificate,
+/// granted its vehicle's `nav` and `bridge/status` out and `setpoint` and `received`
+/// in, and nothing else. In one namespace: what the bridge's credential puts reaches
+/// the vehicle's own processes (on loopback TCP) only on its two keys, and of what they
+/// put, it is sent only its two.
+#[test]
+fn a_bridge_credential_is_granted_its_vehicles_nav_and_setpoint_and_nothing_else() {
+    let _g = exclusive();
+    if let Err(why) = available() {
+        if std::env::var(OPT_OUT).as_deref() == Ok("1") {
+            eprintln!(
+                "!!! SKIPPED: network namespaces are unavailable ({why}); {OPT_OUT}=1 is set"
+            );
+            return;
+        }
+        panic!("network namespaces are unavailable ({why}): run as root, or set {OPT_OUT}=1 to skip this test knowingly");
+    }
+    let scratch = Scratch::new("netns-bridge");
+    let fleet = scratch.path("fleet");
+    let logs = scratch.path("logs");
+    fs::create_dir_all(&logs).unwrap();
+    fleet_init(
+        &fleet,
+        &[
+            "--vehicle",
+            "auv2=192.0.2.12",
+            "--shore",
+            "192.0.2.1",
+            "--bridge",
+            "moos",
+        ],
+    );
+    let mut net = Net::new(logs.clone()).unwrap();
+    net.host(0, "auv2", "192.0.2.12").unwrap();
+    let router = unit_command(&fleet, &logs, "auv2-router.service", unix_now());
+    net.spawn("auv2", "auv2-router", &router);
+    let log = logs.join("auv2-router.log");
+    let t0 = Instant::now();
+    while !fs::read_to_string(&log)
+        .unwrap_or_default()
+        .contains("running")
+    {
+        assert!(t0.elapsed() < Duration::from_secs(20), "no router");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    // The bridge's flags as its unit gives them.
+    let unit = fs::read_to_string(fleet.join("auv2-bridge.service")).unwrap();
+    assert!(
+        unit.contains("--zenoh /etc/shoal/auv2-bridge.json5"),
+        "{unit}"
+    );
+    let bridge_cfg = fleet.join("auv2-bridge.json5").display().to_string();
+    let local = ["--connect", "tcp/127.0.0.1:7447"];
+    let keys = [
+        "shoal/auv2/nav",
+        "shoal/auv2/bridge/status",
+        "shoal/auv2/setpoint",
+        "shoal/auv2/received",
+        "shoal/auv2/state",
+        "shoal/auv2/acoustic/tx",
+        "shoal/auv2/abort",
+        "shoal/auv2/formation",
+        "shoal/auv1/nav",
+    ];
+    // Each key subscribed to by name, as the agent and the bridge do (a router grants
+    // a subscription only within the keys granted); on board, nav and bridge/status
+    // by wildcard, as a recorder does, with no agent to subscribe by name.
+    let mut board_keys: Vec<&str> = keys[2..].to_vec();
+    board_keys.extend(["shoal/*/nav", "shoal/*/bridge/status"]);
+    let on_board = Listener::start(&mut net, "auv2", "on-board", &local, &board_keys);
+    let bridge = Listener::start(
+        &mut net,
+        "auv2",
+        "bridge-listen",
+        &["--zenoh", &bridge_cfg],
+        &keys,
+    );
+    // Both sessions open (each listener says so on stderr).
+    for name in ["on-board", "bridge-listen"] {
+        let t0 = Instant::now();
+        while !fs::read_to_string(logs.join(format!("{name}.err")))
+            .unwrap_or_default()
+            .contains("listening as")
+        {
+            assert!(
+                t0.elapsed() < Duration::from_secs(20),
+                "{name}: no session: {}",
+                fs::read_to_string(logs.join(format!("{name}.err"))).unwrap_or_default()
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+    std::thread::sleep(Duration::from_secs(1));
+    std::thread::scope(|sc| {
+        let net = &net;
+        let bridge_cfg = bridge_cfg.as_str();
+        let mut puts = Vec::new();
+        for key in keys {
+            puts.push(sc.spawn(move || {
+                let from_bridge = net.shoal(
+                    "auv2",
+                    &[
+                        "bus",
+                        "put",
+                        "--zenoh",
+                        bridge_cfg,
+                        "--repeat",
+                        "5",
+                        key,
+                        r#"{"from":"bridge"}"#,
+                    ],
+                );
+                let on_board = net.shoal(
+                    "auv2",
+                    &[
+                        "bus",
+                        "put",
+                        "--connect",
+                        "tcp/127.0.0.1:7447",
+                        "--repeat",
+                        "5",
+                        key,
+                        r#"{"from":"on-board"}"#,
+                    ],
+                );
+                (key, from_bridge, on_board)
+            }));
+        }
+        for p in puts {
+            let (key, a, b) = p.join().unwrap();
+            for o in [a, b] {
+                assert!(
+                    o.status.success(),
+                    "{key}: {}",
+                    String::from_utf8_lossy(&o.stderr)
+                );
+            }
+        }
+    });
+    std::thread::sleep(Duration::from_secs(2));
+    let heard = |l: &Listener, from: &str| -> BTreeSet<String> {
+        l.snapshot()
+            .iter()
+            .filter(|(_, v)| v["payload"]["from"] == from)
+            .map(|(_, v)| v["key"].as_str().unwrap().to_string())
+            .collect()
+    };
+    let set = |ks: &[&str]| -> BTreeSet<String> { ks.iter().map(|k| k.to_string()).collect() };
+    // Of the bridge's puts, the vehicle has only its nav and its health.
+    assert_eq!(
+        heard(&on_board, "bridge"),
+        set(&["shoal/auv2/bridge/status", "shoal/auv2/nav"])
+    );
+    // Of the vehicle's, the bridge gets only its setpoints and the states heard (and
+    // the positive control: the on-board listener has every key).
+    assert_eq!(heard(&on_board, "on-board"), set(&keys));
+    assert_eq!(
+        heard(&bridge, "on-board"),
+        set(&["shoal/auv2/received", "shoal/auv2/setpoint"])
+    );
+}
