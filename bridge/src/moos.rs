@@ -723,55 +723,10 @@ mod tests {
         assert_eq!(decode_packet(&long), Err(MoosError::Trailing(1)));
     }
 
-    /// A Python that imports pymoos2 (PyPI, 0.1.0, pure Python): the system's if it has
-    /// it, else a copy pip installs once into the temporary directory. Its absence is a
-    /// failure, not a skip: pip fetches it from the registry as cargo fetches crates.
+    /// A Python that imports pymoos2 (PyPI, 0.1.0, pure Python; see
+    /// [`crate::pytest::python_with`]).
     fn pymoos2() -> Option<std::path::PathBuf> {
-        use std::process::Command;
-        let has = |path: Option<&std::path::Path>| {
-            let mut c = Command::new("python3");
-            c.args(["-c", "import pymoos2.core.MOOSCommPkt"]);
-            if let Some(p) = path {
-                c.env("PYTHONPATH", p);
-            }
-            c.output().is_ok_and(|o| o.status.success())
-        };
-        if has(None) {
-            return None;
-        }
-        let dir = std::env::temp_dir().join("shoal-pymoos2-0.1.0");
-        if !has(Some(&dir)) {
-            let tmp = std::env::temp_dir().join(format!("shoal-pymoos2-{}", std::process::id()));
-            let o = Command::new("python3")
-                .args([
-                    "-m",
-                    "pip",
-                    "install",
-                    "--quiet",
-                    "--disable-pip-version-check",
-                    "--no-deps",
-                    "--target",
-                ])
-                .arg(&tmp)
-                .arg("pymoos2==0.1.0")
-                .output()
-                .expect("python3 runs (the MOOS codec's cross-test needs Python 3.8 or later)");
-            assert!(
-                o.status.success(),
-                "pip install pymoos2==0.1.0 (for the MOOS codec's cross-test) failed: {}",
-                String::from_utf8_lossy(&o.stderr)
-            );
-            // Another test process may have won the race: either copy is the same.
-            if std::fs::rename(&tmp, &dir).is_err() {
-                let _ = std::fs::remove_dir_all(&tmp);
-            }
-        }
-        assert!(
-            has(Some(&dir)),
-            "pymoos2 installed in {} does not import",
-            dir.display()
-        );
-        Some(dir)
+        crate::pytest::python_with("pymoos2==0.1.0", "pymoos2.core.MOOSCommPkt", false)
     }
 
     fn to_json(m: &Msg) -> serde_json::Value {

@@ -293,6 +293,10 @@ impl MoosBridge {
             expired: self.expired,
             manual_override: self.manual_override,
             other_helms: self.warned.iter().cloned().collect(),
+            autopilot_mode: None,
+            armed: None,
+            ekf_position: None,
+            not_steering: None,
         }
     }
 

@@ -539,6 +539,17 @@ pub struct BridgeStatusMsg {
     pub manual_override: Option<bool>,
     /// Other clients seen posting the helm's variables.
     pub other_helms: Vec<String>,
+    /// A MAVLink autopilot's flight mode (`ALT_HOLD`, `GUIDED`, ...) and arming as its
+    /// heartbeat says, whether its EKF has an absolute horizontal position, and why the
+    /// bridge does not steer when it does not; absent from a MOOS bridge's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub autopilot_mode: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub armed: Option<bool>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ekf_position: Option<bool>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub not_steering: Option<String>,
 }
 
 /// `shoal/<id>/gateway/status`.
