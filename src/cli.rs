@@ -185,7 +185,8 @@ enum Command {
     #[command(name = "uwm2000-emu")]
     Uwm2000Emu(crate::runtime::emu::EmuArgs),
     /// Bridge a vehicle's own autopilot to shoal's bus (the same as the `bridge`
-    /// binary): `shoal bridge moos` for a MOOSDB (MOOS-IvP).
+    /// binary): `shoal bridge moos` for a MOOSDB (MOOS-IvP), `shoal bridge mavlink` for
+    /// an ArduPilot autopilot (ArduSub, ArduRover).
     Bridge {
         #[command(subcommand)]
         command: crate::bridge::BridgeCommand,

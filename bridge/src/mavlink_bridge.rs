@@ -55,6 +55,23 @@ pub enum SteerMode {
 }
 
 impl SteerMode {
+    /// Without `--mode`: `alt-hold` for a vehicle that dives (ArduSub's usual pilot
+    /// mode, which needs no position estimate), `guided` for one at the surface (a boat).
+    pub fn default_for(dives: bool) -> SteerMode {
+        if dives {
+            SteerMode::AltHold
+        } else {
+            SteerMode::Guided
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            SteerMode::AltHold => "alt-hold",
+            SteerMode::Guided => "guided",
+        }
+    }
+
     pub fn parse(s: &str) -> Result<SteerMode, String> {
         match s {
             "alt-hold" => Ok(SteerMode::AltHold),

@@ -25,9 +25,55 @@ impl MissionClock {
     }
 }
 
+/// The wait before another attempt at a lost link (a serial port, a MOOSDB, an
+/// autopilot): `first_s`, doubling after each failure up to `max_s`, and `first_s`
+/// again once the link is back. Every shell that retries a link waits by it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Backoff {
+    first_s: f64,
+    max_s: f64,
+    next_s: f64,
+}
+
+impl Backoff {
+    pub fn new(first_s: f64, max_s: f64) -> Self {
+        Backoff {
+            first_s,
+            max_s,
+            next_s: first_s,
+        }
+    }
+
+    /// The wait after a failure (seconds); the one after the next failure doubles.
+    pub fn fail(&mut self) -> f64 {
+        let wait = self.next_s;
+        self.next_s = (self.next_s * 2.0).min(self.max_s);
+        wait
+    }
+
+    /// The wait the next failure would give, without failing.
+    pub fn peek(&self) -> f64 {
+        self.next_s
+    }
+
+    /// The link is back: the next failure waits `first_s` again.
+    pub fn reset(&mut self) {
+        self.next_s = self.first_s;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn backoff_doubles_to_its_bound_and_starts_again_once_reset() {
+        let mut b = Backoff::new(1.0, 30.0);
+        let waits: Vec<f64> = (0..7).map(|_| b.fail()).collect();
+        assert_eq!(waits, [1.0, 2.0, 4.0, 8.0, 16.0, 30.0, 30.0]);
+        b.reset();
+        assert_eq!((b.peek(), b.fail(), b.peek()), (1.0, 1.0, 2.0));
+    }
 
     #[test]
     fn warp_scales_elapsed_time() {

@@ -6,7 +6,7 @@ use clap::Parser;
 #[command(
     name = "bridge",
     version,
-    about = "Bridge a vehicle's own autopilot to shoal's bus: `bridge moos` for a MOOSDB (MOOS-IvP)."
+    about = "Bridge a vehicle's own autopilot to shoal's bus: `bridge moos` for a MOOSDB (MOOS-IvP), `bridge mavlink` for an ArduPilot autopilot (ArduSub, ArduRover)."
 )]
 struct Cli {
     #[command(subcommand)]

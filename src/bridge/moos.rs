@@ -191,7 +191,7 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
         let mut poster = Poster::new(&name);
         let mut writer: Option<tokio::net::tcp::OwnedWriteHalf> = None;
         let (mail_tx, mut heard) = mpsc::unbounded_channel::<Heard>();
-        let mut backoff = 1.0f64;
+        let mut backoff = shoal_core::time::Backoff::new(1.0, MAX_BACKOFF_S);
         let mut retry_at = tokio::time::Instant::now();
         loop {
             let now_t = clock.mission_time(unix_now());
@@ -204,12 +204,12 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
                                 w.community,
                                 if w.asynchronous { "" } else { ", a DB without v10's asynchronous support" }
                             );
-                            backoff = 1.0;
+                            backoff.reset();
                             let (mut rd, mut wr) = stream.into_split();
                             let hello = core.on_connect(&mut poster, core.moos_time(clock.mission_time(unix_now())));
                             if let Err(e) = wr.write_all(&encode_packet(&hello)).await {
                                 tracing::warn!("bridge moos {id}: lost {addr} subscribing: {e}");
-                                retry_at = tokio::time::Instant::now() + Duration::from_secs_f64(backoff);
+                                retry_at = tokio::time::Instant::now() + Duration::from_secs_f64(backoff.fail());
                                 continue;
                             }
                             writer = Some(wr);
@@ -234,9 +234,9 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
                             )));
                         }
                         Err(ConnectError::Other(e)) => {
-                            tracing::warn!("bridge moos {id}: cannot reach the MOOSDB at {addr}: {e}; retrying in {backoff:.0} s");
-                            retry_at = tokio::time::Instant::now() + Duration::from_secs_f64(backoff);
-                            backoff = (backoff * 2.0).min(MAX_BACKOFF_S);
+                            let wait = backoff.fail();
+                            tracing::warn!("bridge moos {id}: cannot reach the MOOSDB at {addr}: {e}; retrying in {wait:.0} s");
+                            retry_at = tokio::time::Instant::now() + Duration::from_secs_f64(wait);
                         }
                     }
                 }
@@ -249,10 +249,10 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
                         }
                     }
                     Heard::Lost(why) => {
-                        tracing::warn!("bridge moos {id}: lost the MOOSDB at {addr}: {why}; retrying in {backoff:.0} s (nothing is posted meanwhile)");
+                        let wait = backoff.fail();
+                        tracing::warn!("bridge moos {id}: lost the MOOSDB at {addr}: {why}; retrying in {wait:.0} s (nothing is posted meanwhile)");
                         writer = None;
-                        retry_at = tokio::time::Instant::now() + Duration::from_secs_f64(backoff);
-                        backoff = (backoff * 2.0).min(MAX_BACKOFF_S);
+                        retry_at = tokio::time::Instant::now() + Duration::from_secs_f64(wait);
                     }
                 },
                 Some(sp) = setpoints.recv() => core.setpoint(&sp, now_t),

@@ -121,7 +121,7 @@ fn drive(
     in_tx: mpsc::UnboundedSender<AcousticMsg>,
     st: Arc<Mutex<LinkState>>,
 ) {
-    let mut backoff = Duration::from_millis(100);
+    let mut backoff = shoal_core::time::Backoff::new(0.1, 2.0);
     let mut deframer = Deframer::default();
     let mut buf = [0u8; 512];
     // The gateway dropping its sender ends the thread.
@@ -151,8 +151,7 @@ fn drive(
                 while out_rx.try_recv().is_ok() {
                     st.lock().unwrap().unsent += 1;
                 }
-                std::thread::sleep(backoff);
-                backoff = (backoff * 2).min(Duration::from_secs(2));
+                std::thread::sleep(Duration::from_secs_f64(backoff.fail()));
                 continue;
             }
         };
@@ -226,10 +225,9 @@ fn drive(
         // A port that opens and fails at once must not spin: back off, and forgive only
         // a link that stayed up a while.
         if up_since.elapsed() > Duration::from_secs(3) {
-            backoff = Duration::from_millis(100);
+            backoff.reset();
         }
-        std::thread::sleep(backoff);
-        backoff = (backoff * 2).min(Duration::from_secs(2));
+        std::thread::sleep(Duration::from_secs_f64(backoff.fail()));
     }
 }
 

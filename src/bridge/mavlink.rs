@@ -1,0 +1,361 @@
+//! `shoal bridge mavlink --mission FILE --vehicle ID --connect ADDR`: one vehicle's
+//! MAVLink autopilot (ArduSub, ArduRover) on shoal's bus. The shell: the MAVLink
+//! connection (the `mavlink` crate's UDP or TCP transport), the Zenoh session, the
+//! timers. What it makes of the autopilot's messages and what it sends is
+//! `shoal_bridge::mavlink_bridge`'s.
+//!
+//! It runs until it is stopped (SIGINT, SIGTERM), as the MOOS bridge does. A TCP link
+//! that is refused or lost is retried with a backoff of 1 s doubling to 30 s, said in
+//! the log each time; an autopilot that falls silent (no heartbeat for 3 s, on either
+//! transport) is one it does not steer. Meanwhile nothing is sent but its own heartbeat,
+//! so the autopilot's own time-outs stop the vehicle, and a setpoint that expired
+//! meanwhile is never sent once the link is back.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use clap::Args;
+use mavlink::dialects::ardupilotmega::MavMessage;
+use mavlink::error::MessageReadError;
+use mavlink::{AsyncMavConnection, MavHeader, MavlinkVersion};
+use shoal_bridge::mavlink_bridge::{
+    companion_heartbeat, MavBridge, MavConfig, SteerMode, ThrustTable, DEFAULT_THRUST_TABLE,
+};
+use shoal_core::time::Backoff;
+use shoal_core::topics::{self, SetpointMsg};
+use tokio::sync::mpsc;
+
+use crate::runtime::{
+    load, open, put_json, subscribe_json, unix_now, until_stopped, vehicle_index, Common, Failure,
+};
+
+/// What `--help` says this process is.
+pub const ABOUT: &str = "Bridge a vehicle's MAVLink autopilot (ArduSub on a BlueROV2, ArduRover on a boat) to shoal's bus: GLOBAL_POSITION_INT, ATTITUDE and VFR_HUD in as shoal/<ID>/nav in the mission's metres; while the agent's track setpoint is valid and the autopilot is armed in the bridge's mode, every control period: in alt-hold SET_ATTITUDE_TARGET, MANUAL_CONTROL (and a depth target), in guided SET_POSITION_TARGET_LOCAL_NED; nothing once it has expired, so the autopilot's own time-outs stop the vehicle. Never arms, disarms or changes mode unless --take-control. Exit status: 2 for bad input, 1 for other failures, 128+N on signal N.";
+
+#[derive(Args, Debug, Clone)]
+pub struct MavlinkArgs {
+    /// The mission file (TOML); it needs an [origin].
+    #[arg(long, value_name = "FILE")]
+    pub mission: PathBuf,
+    /// The vehicle this autopilot is.
+    #[arg(long, value_name = "ID")]
+    pub vehicle: String,
+    /// The autopilot's MAVLink address: udpin:ADDR:PORT (listen: ArduSub's and
+    /// mavlink-router's usual), udpout:HOST:PORT, tcpout:HOST:PORT (ArduPilot SITL's
+    /// tcp:5760) or tcpin:ADDR:PORT. A serial autopilot goes through mavlink-router.
+    #[arg(long, value_name = "ADDR")]
+    pub connect: String,
+    /// How it steers: `alt-hold` (ArduSub ALT_HOLD: attitude target, MANUAL_CONTROL
+    /// thrust, depth target) or `guided` (ArduSub or ArduRover GUIDED: velocity and yaw;
+    /// needs a position estimate). Default: alt-hold for a vehicle that dives, guided
+    /// for one at the surface.
+    #[arg(long, value_name = "MODE", value_parser = ["alt-hold", "guided"])]
+    pub mode: Option<String>,
+    /// Speed (m/s) to MANUAL_CONTROL's forward axis (per mille), in alt-hold:
+    /// SPEED:THRUST,... from speed 0, linear between points (docs/bridges.md says how to
+    /// calibrate it).
+    #[arg(long, value_name = "TABLE", default_value = DEFAULT_THRUST_TABLE)]
+    pub thrust_table: String,
+    /// Its MAVLink system id. ArduSub takes MANUAL_CONTROL only from its ground
+    /// station's (SYSID_MYGCS, 255 by default): in alt-hold this must be that id, and no
+    /// joystick may send from it meanwhile.
+    #[arg(long, default_value_t = 255, value_name = "N")]
+    pub sysid: u8,
+    /// Its MAVLink component id (191: an onboard computer).
+    #[arg(long, default_value_t = 191, value_name = "N")]
+    pub compid: u8,
+    /// Set the autopilot's mode to the bridge's and arm it (asked every 2 s until both
+    /// hold). Without it the mode and arming stay the operator's.
+    #[arg(long)]
+    pub take_control: bool,
+    /// A Zenoh JSON5 config file for the bus (a fleet's ID-bridge.json5).
+    #[arg(long, value_name = "CONFIG", conflicts_with = "bus")]
+    pub zenoh: Option<PathBuf>,
+    /// Connect to the bus as a client of this Zenoh endpoint (default: a peer of
+    /// tcp/127.0.0.1:7447).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub bus: Option<String>,
+    /// Wall time of mission time 0, in Unix seconds (default: now).
+    #[arg(long, value_name = "UNIX_S")]
+    pub epoch: Option<f64>,
+    /// Time acceleration: mission seconds per wall second (ArduPilot SITL's --speedup).
+    #[arg(long, default_value_t = 1.0, value_name = "W")]
+    pub warp: f64,
+    /// Print the keys and messages it takes and gives, and exit.
+    #[arg(long)]
+    pub interface: bool,
+    #[arg(long, hide = true)]
+    pub exit_with_parent: bool,
+}
+
+impl MavlinkArgs {
+    fn common(&self) -> Common {
+        Common {
+            mission: self.mission.clone(),
+            zenoh: self.zenoh.clone(),
+            connect: self.bus.clone(),
+            epoch: self.epoch,
+            warp: self.warp,
+            interface: self.interface,
+            lockstep: false,
+            exit_with_parent: self.exit_with_parent,
+        }
+    }
+}
+
+pub fn interface(id: &str) -> String {
+    format!(
+        "bridge mavlink {id}\n\
+         subscribes:\n  {}  {{t_s, heading_deg, speed_mps, mode, valid_until_s, hold_e_m, hold_n_m, depth_m}}: the agent's setpoint\n  \
+         MAVLink: HEARTBEAT (the autopilot's mode and arming), GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD, EKF_STATUS_REPORT, GPS_GLOBAL_ORIGIN\n\
+         publishes:\n  {}  {{t_s, e_m, n_m, heading_deg, speed_mps, lat_deg, lon_deg, depth_m, autopilot, setpoint_expired}} every control period, once the autopilot has given position, attitude and speed\n  \
+         {}  {{t_s, connected, nav_age_s, setpoint_age_s, mode, expired, autopilot_mode, armed, ekf_position, not_steering}} every mission second\n  \
+         MAVLink: HEARTBEAT (a companion computer) at 1 Hz; on hearing the autopilot, COMMAND_LONG SET_MESSAGE_INTERVAL (the messages above) and REQUEST_MESSAGE (the EKF origin); every control period while a track setpoint is valid and the autopilot is armed in the bridge's mode: alt-hold SET_ATTITUDE_TARGET, MANUAL_CONTROL (and SET_POSITION_TARGET_GLOBAL_INT for depth), guided SET_POSITION_TARGET_LOCAL_NED (SET_POSITION_TARGET_GLOBAL_INT for a hold); with --take-control COMMAND_LONG DO_SET_MODE and COMPONENT_ARM_DISARM\n",
+        topics::setpoint(id),
+        topics::nav(id),
+        topics::bridge_status(id),
+    )
+}
+
+pub fn main(args: MavlinkArgs) -> i32 {
+    let iface = args.interface.then(|| interface(&args.vehicle));
+    crate::runtime::process_main("bridge mavlink", iface, run(args))
+}
+
+/// The longest wait between two attempts at a TCP autopilot (s).
+const MAX_BACKOFF_S: f64 = 30.0;
+
+/// The transports it speaks, checked before anything starts.
+fn check_addr(addr: &str) -> Result<(), String> {
+    let (proto, rest) = addr.split_once(':').unwrap_or((addr, ""));
+    if !matches!(proto, "udpin" | "udpout" | "udpbcast" | "tcpin" | "tcpout") {
+        return Err(format!(
+            "\"{addr}\": expected udpin:, udpout:, udpbcast:, tcpin: or tcpout: and HOST:PORT (a serial autopilot goes through mavlink-router)"
+        ));
+    }
+    match rest.rsplit_once(':') {
+        Some((host, port)) if !host.is_empty() && port.parse::<u16>().is_ok_and(|p| p > 0) => {
+            Ok(())
+        }
+        _ => Err(format!("\"{addr}\": expected {proto}:HOST:PORT")),
+    }
+}
+
+/// What the connection's reader hands the loop.
+enum Heard {
+    Msg(MavHeader, Box<MavMessage>),
+    Lost(String),
+}
+
+type Conn = Arc<mavlink::AsyncConnection<MavMessage>>;
+
+async fn run(args: MavlinkArgs) -> Result<(), Failure> {
+    let common = args.common();
+    let (lm, clock) = load(&common)?;
+    let m = &lm.mission;
+    let me = vehicle_index(m, &lm.path, &args.vehicle)?;
+    let origin = m.origin.ok_or_else(|| {
+        Failure::BadInput(format!(
+            "{}: [origin]: needed by the MAVLink bridge (positions come from latitude and longitude)",
+            lm.path.display()
+        ))
+    })?;
+    check_addr(&args.connect).map_err(|e| Failure::BadInput(format!("--connect: {e}")))?;
+    let thrust = ThrustTable::parse(&args.thrust_table)
+        .map_err(|e| Failure::BadInput(format!("--thrust-table: {e}")))?;
+    let dives = m.depth(me) != 0.0;
+    let mode = match args.mode.as_deref() {
+        Some(s) => SteerMode::parse(s).map_err(|e| Failure::BadInput(format!("--mode: {e}")))?,
+        None => SteerMode::default_for(dives),
+    };
+    let v = &m.vehicles[me];
+    if mode == SteerMode::AltHold && thrust.top_speed() < v.model.speed_max_mps {
+        tracing::warn!(
+            "bridge mavlink {}: --thrust-table reaches {} m/s, below the vehicle's speed_max_mps ({} m/s): faster setpoints get the table's last thrust",
+            args.vehicle,
+            thrust.top_speed(),
+            v.model.speed_max_mps
+        );
+    }
+    let id = args.vehicle.clone();
+    let mut core = MavBridge::new(MavConfig {
+        origin,
+        setpoint_ttl_s: m.safety.setpoint_ttl_s,
+        depth_control: dives,
+        speed_max_mps: v.model.speed_max_mps,
+        mode,
+        thrust,
+        take_control: args.take_control,
+    });
+    let session = open(&common).await.map_err(Failure::Other)?;
+    let (sp_tx, mut setpoints) = mpsc::unbounded_channel::<SetpointMsg>();
+    subscribe_json(
+        &session,
+        &topics::setpoint(&id),
+        move |_, sp: SetpointMsg| {
+            let _ = sp_tx.send(sp);
+        },
+    )
+    .await
+    .map_err(Failure::Other)?;
+    let addr = args.connect.clone();
+    tracing::info!(
+        "bridge mavlink {id}: autopilot at {addr}, mode {}, as system {} component {}; nav on {}",
+        mode.name(),
+        args.sysid,
+        args.compid,
+        topics::nav(&id)
+    );
+    let header = MavHeader {
+        system_id: args.sysid as u32,
+        component_id: args.compid,
+        sequence: 0,
+    };
+    let started = Instant::now();
+    let boot_ms = move || started.elapsed().as_millis() as u32;
+
+    let body = async {
+        let period = Duration::from_secs_f64(m.sim.control_period_s / clock.warp);
+        let mut control = tokio::time::interval(period);
+        control.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut status = tokio::time::interval(Duration::from_secs_f64(1.0 / clock.warp));
+        status.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut beat = tokio::time::interval(Duration::from_secs(1));
+        let mut conn: Option<Conn> = None;
+        let (mail_tx, mut heard) = mpsc::unbounded_channel::<Heard>();
+        let mut backoff = Backoff::new(1.0, MAX_BACKOFF_S);
+        let mut retry_at = tokio::time::Instant::now();
+        let mut had_autopilot = false;
+        loop {
+            tokio::select! {
+                _ = tokio::time::sleep_until(retry_at), if conn.is_none() => {
+                    match mavlink::connect_async::<MavMessage>(&addr).await {
+                        Ok(mut c) => {
+                            c.set_protocol_version(MavlinkVersion::V2);
+                            c.set_allow_recv_any_version(true);
+                            let c: Conn = Arc::new(c);
+                            tracing::info!("bridge mavlink {id}: link to {addr} open");
+                            backoff.reset();
+                            had_autopilot = false;
+                            let rx = c.clone();
+                            let tx = mail_tx.clone();
+                            tokio::spawn(async move {
+                                loop {
+                                    match rx.recv().await {
+                                        Ok((h, msg)) => {
+                                            if tx.send(Heard::Msg(h, Box::new(msg))).is_err() {
+                                                return;
+                                            }
+                                        }
+                                        // A message of another dialect, or a bad checksum: skip.
+                                        Err(MessageReadError::Parse(_)) => {}
+                                        Err(e) => {
+                                            let _ = tx.send(Heard::Lost(e.to_string()));
+                                            return;
+                                        }
+                                    }
+                                }
+                            });
+                            conn = Some(c);
+                        }
+                        Err(e) => {
+                            let wait = backoff.fail();
+                            tracing::warn!("bridge mavlink {id}: cannot reach the autopilot at {addr}: {e}; retrying in {wait:.0} s (nothing is sent meanwhile)");
+                            retry_at = tokio::time::Instant::now() + Duration::from_secs_f64(wait);
+                        }
+                    }
+                }
+                Some(h) = heard.recv() => match h {
+                    Heard::Msg(hdr, msg) => {
+                        let t = clock.mission_time(unix_now());
+                        if let Some(note) = core.mail(&hdr, &msg, t) {
+                            tracing::info!("bridge mavlink {id}: {note}");
+                        }
+                        if core.has_autopilot() && !had_autopilot {
+                            had_autopilot = true;
+                            if let Some(c) = &conn {
+                                for out in core.on_autopilot() {
+                                    let _ = c.send(&header, &out).await;
+                                }
+                            }
+                        }
+                    }
+                    Heard::Lost(why) => {
+                        let wait = backoff.fail();
+                        tracing::warn!("bridge mavlink {id}: lost the link to {addr}: {why}; retrying in {wait:.0} s (nothing is sent meanwhile)");
+                        conn = None;
+                        retry_at = tokio::time::Instant::now() + Duration::from_secs_f64(wait);
+                    }
+                },
+                Some(sp) = setpoints.recv() => core.setpoint(&sp, clock.mission_time(unix_now())),
+                _ = control.tick() => {
+                    let t = clock.mission_time(unix_now());
+                    let was_expired = core.expired();
+                    let (out, note) = core.control(t, boot_ms());
+                    if let Some(note) = note {
+                        tracing::warn!("bridge mavlink {id}: {note}");
+                    }
+                    if core.expired() && !was_expired {
+                        tracing::warn!("bridge mavlink {id}: the track setpoint expired at {t:.1} s: sending nothing, so the autopilot's own time-outs stop the vehicle");
+                    }
+                    if let Some(c) = &conn {
+                        for msg in &out {
+                            if let Err(e) = c.send(&header, msg).await {
+                                tracing::warn!("bridge mavlink {id}: sending to {addr}: {e}");
+                                break;
+                            }
+                        }
+                    }
+                    if let Some(nav) = core.fresh_nav() {
+                        put_json(&session, &topics::nav(&id), &nav).await;
+                    }
+                }
+                _ = beat.tick() => {
+                    if let Some(c) = &conn {
+                        let _ = c.send(&header, &companion_heartbeat()).await;
+                    }
+                }
+                _ = status.tick() => {
+                    let t = clock.mission_time(unix_now());
+                    put_json(&session, &topics::bridge_status(&id), &core.status(t, conn.is_some())).await;
+                }
+            }
+        }
+    };
+    until_stopped(
+        "bridge mavlink",
+        &session,
+        args.exit_with_parent,
+        body,
+        async {},
+    )
+    .await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_udp_and_tcp_addresses_with_a_port_pass() {
+        for ok in [
+            "udpin:0.0.0.0:14550",
+            "udpout:192.168.2.1:14550",
+            "tcpout:127.0.0.1:5760",
+            "tcpin:0.0.0.0:5760",
+        ] {
+            assert_eq!(check_addr(ok), Ok(()), "{ok}");
+        }
+        for bad in [
+            "serial:/dev/ttyACM0:115200",
+            "udp:1.2.3.4:5",
+            "udpin:0.0.0.0",
+            "tcpout::5760",
+            "tcpout:host:0",
+            "14550",
+        ] {
+            assert!(check_addr(bad).is_err(), "{bad}");
+        }
+    }
+}
