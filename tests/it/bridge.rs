@@ -1193,3 +1193,315 @@ fn a_formation_of_moos_ivp_vehicles_where_installed_is_within_20_percent_of_shoa
         );
     }
 }
+
+mod mavlink_peer {
+    //! `shoal bridge mavlink` against a **scripted** ArduSub: a test thread that speaks
+    //! MAVLink 2 over UDP with the `mavlink` crate (a script, not an autopilot: the
+    //! messages themselves are cross-tested with pymavlink in
+    //! `bridge/src/mavlink_bridge.rs`). It checks the sequence: the companion heartbeat,
+    //! the telemetry requests, nav in, nothing while the autopilot is not armed in
+    //! ALT_HOLD, attitude and thrust targets while the setpoint is valid and none after,
+    //! a refused TCP link retried.
+
+    use super::*;
+    use mavlink::dialects::ardupilotmega::{
+        MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavState, MavType, ATTITUDE_DATA,
+        GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA, VFR_HUD_DATA,
+    };
+    use mavlink::MavHeader;
+    use shoal_bridge::mavlink_bridge::{decode_all, encode};
+    use std::net::UdpSocket;
+
+    fn mav_bridge(s: &Scratch, port: u16, connect: &str, epoch: f64, extra: &[&str]) -> Kid {
+        Kid(Command::new(env!("CARGO_BIN_EXE_bridge"))
+            .args(["mavlink", "--mission", MISSION, "--vehicle", "auv2"])
+            .args(["--connect", connect])
+            .args(["--bus", &format!("tcp/127.0.0.1:{port}")])
+            .args(["--epoch", &epoch.to_string()])
+            .args(extra)
+            .current_dir(root())
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(s.path("bridge.stderr")).unwrap())
+            .spawn()
+            .unwrap())
+    }
+
+    fn beat(custom_mode: u32, armed: bool) -> MavMessage {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode,
+            mavtype: MavType::MAV_TYPE_SUBMARINE,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode: if armed {
+                MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
+                    | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            } else {
+                MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            },
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        })
+    }
+
+    /// The telemetry of a sub at local `p`, heading east at 0.5 m/s, 2 m down.
+    fn telemetry(p: Point) -> Vec<MavMessage> {
+        let (lat, lon) = ORIGIN.to_lat_lon(p);
+        vec![
+            MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+                lat: (lat * 1e7).round() as i32,
+                lon: (lon * 1e7).round() as i32,
+                relative_alt: -2000,
+                ..GLOBAL_POSITION_INT_DATA::DEFAULT
+            }),
+            MavMessage::ATTITUDE(ATTITUDE_DATA {
+                yaw: std::f32::consts::FRAC_PI_2,
+                ..ATTITUDE_DATA::DEFAULT
+            }),
+            MavMessage::VFR_HUD(VFR_HUD_DATA {
+                groundspeed: 0.5,
+                ..VFR_HUD_DATA::DEFAULT
+            }),
+        ]
+    }
+
+    /// What the scripted autopilot got, with when.
+    type Got = Arc<Mutex<Vec<(Instant, MavHeader, MavMessage)>>>;
+
+    #[test]
+    fn a_scripted_ardusub_is_steered_only_armed_in_alt_hold_and_only_while_the_setpoint_holds() {
+        let _g = shared();
+        let s = Scratch::new("bridge-mavlink");
+        let port = free_port();
+        let _router = router(&s, port);
+        let bridge_port = free_port();
+        let epoch = unix_now();
+        let mut kid = mav_bridge(
+            &s,
+            port,
+            &format!("udpin:127.0.0.1:{bridge_port}"),
+            epoch,
+            // (lake-latlon's vehicles are at the surface: guided by default.)
+            &["--mode", "alt-hold"],
+        );
+        let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+        sock.set_read_timeout(Some(Duration::from_millis(20)))
+            .unwrap();
+        let got: Got = Arc::default();
+        // The autopilot's mode: MANUAL (19) disarmed, then ALT_HOLD (2) armed.
+        let mode = Arc::new(Mutex::new((19u32, false)));
+        let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let script = {
+            let (got, mode, stop) = (got.clone(), mode.clone(), stop.clone());
+            std::thread::spawn(move || {
+                let to = format!("127.0.0.1:{bridge_port}");
+                let hdr = MavHeader {
+                    system_id: 1,
+                    component_id: 1,
+                    sequence: 0,
+                };
+                let mut last = Instant::now() - Duration::from_secs(1);
+                let mut buf = [0u8; 2048];
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    if last.elapsed() > Duration::from_millis(100) {
+                        last = Instant::now();
+                        let (m, armed) = *mode.lock().unwrap();
+                        let mut out = vec![beat(m, armed)];
+                        out.extend(telemetry(Point::new(80.0, -40.0)));
+                        for msg in out {
+                            let _ = sock.send_to(&encode(hdr, &msg), &to);
+                        }
+                    }
+                    if let Ok((n, _)) = sock.recv_from(&mut buf) {
+                        let now = Instant::now();
+                        got.lock()
+                            .unwrap()
+                            .extend(decode_all(&buf[..n]).into_iter().map(|(h, m)| (now, h, m)));
+                    }
+                }
+            })
+        };
+        let count = |f: &dyn Fn(&MavMessage) -> bool| {
+            got.lock().unwrap().iter().filter(|(_, _, m)| f(m)).count()
+        };
+        let wait = |what: &str, f: &dyn Fn() -> bool| {
+            let t0 = Instant::now();
+            while !f() {
+                assert!(t0.elapsed() < Duration::from_secs(20), "no {what}");
+                std::thread::sleep(Duration::from_millis(50));
+            }
+        };
+        // Its heartbeat (a companion, as system 255 component 191) and its requests.
+        wait("companion heartbeat", &|| {
+            count(
+                &|m| matches!(m, MavMessage::HEARTBEAT(h) if h.mavtype == MavType::MAV_TYPE_ONBOARD_CONTROLLER),
+            ) >= 1
+        });
+        wait("telemetry requests", &|| {
+            count(
+                &|m| matches!(m, MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL),
+            ) >= 4
+        });
+        assert!(got
+            .lock()
+            .unwrap()
+            .iter()
+            .all(|(_, h, _)| (h.system_id, h.component_id) == (255, 191)));
+        let rt = runtime();
+        let (nav, blocked) = rt.block_on(async {
+            let z = client(port).await;
+            let navs = z.declare_subscriber("shoal/auv2/nav").await.unwrap();
+            let stats = z.declare_subscriber("shoal/auv2/bridge/status").await.unwrap();
+            let nav: serde_json::Value = {
+                let smp = tokio::time::timeout(Duration::from_secs(10), navs.recv_async())
+                    .await
+                    .expect("a nav")
+                    .unwrap();
+                serde_json::from_slice(&smp.payload().to_bytes()).unwrap()
+            };
+            // Setpoints while the autopilot is the operator's (MANUAL, disarmed).
+            let put_sp = |valid_s: f64| {
+                let t = unix_now() - epoch;
+                serde_json::json!({"t_s": t, "heading_deg": 120.0, "speed_mps": 0.5, "mode": "track", "valid_until_s": t + valid_s}).to_string()
+            };
+            z.put("shoal/auv2/setpoint", put_sp(1.0)).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(700)).await;
+            let blocked = loop {
+                let smp = tokio::time::timeout(Duration::from_secs(5), stats.recv_async())
+                    .await
+                    .unwrap()
+                    .unwrap();
+                let v: serde_json::Value = serde_json::from_slice(&smp.payload().to_bytes()).unwrap();
+                if v["not_steering"].is_string() && v["setpoint_age_s"].is_number() {
+                    break v;
+                }
+            };
+            // Now armed in ALT_HOLD: a setpoint valid for 1.5 s, then silence.
+            *mode.lock().unwrap() = (2, true);
+            tokio::time::sleep(Duration::from_millis(400)).await;
+            z.put("shoal/auv2/setpoint", put_sp(1.5)).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(3000)).await;
+            let _ = z.close().await;
+            (nav, blocked)
+        });
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        script.join().unwrap();
+        let e = nav["e_m"].as_f64().unwrap();
+        let n = nav["n_m"].as_f64().unwrap();
+        assert!((e - 80.0).abs() < 0.02 && (n + 40.0).abs() < 0.02, "{nav}");
+        // (f32 yaw: 90° within its precision.)
+        assert!(
+            (nav["heading_deg"].as_f64().unwrap() - 90.0).abs() < 1e-4,
+            "{nav}"
+        );
+        assert_eq!(
+            (nav["speed_mps"].as_f64(), nav["depth_m"].as_f64()),
+            (Some(0.5), Some(2.0)),
+            "{nav}"
+        );
+        assert_eq!(blocked["autopilot_mode"], "MANUAL", "{blocked}");
+        assert_eq!(blocked["armed"], false, "{blocked}");
+        let log = got.lock().unwrap().clone();
+        let thrusts: Vec<(Instant, i16)> = log
+            .iter()
+            .filter_map(|(t, _, m)| match m {
+                MavMessage::MANUAL_CONTROL(c) => Some((*t, c.x)),
+                _ => None,
+            })
+            .collect();
+        // At 10 Hz for 1.5 s (the first setpoint, made while MANUAL, gave none): every
+        // one the thrust table's for 0.5 m/s, and none after the expiry.
+        assert!(thrusts.len() >= 8, "{} MANUAL_CONTROL", thrusts.len());
+        assert!(thrusts.iter().all(|(_, x)| *x == 320), "{thrusts:?}");
+        let span = thrusts.last().unwrap().0 - thrusts[0].0;
+        assert!(span < Duration::from_millis(2000), "thrust for {span:?}");
+        let yaws: Vec<f64> = log
+            .iter()
+            .filter_map(|(_, _, m)| match m {
+                MavMessage::SET_ATTITUDE_TARGET(a) => {
+                    Some((2.0 * (a.q[3] as f64).atan2(a.q[0] as f64)).to_degrees())
+                }
+                _ => None,
+            })
+            .collect();
+        assert!(
+            yaws.len() >= 8 && yaws.iter().all(|y| (y - 120.0).abs() < 1e-3),
+            "{yaws:?}"
+        );
+        // The mode and arming stay the operator's; the surface vehicle gets no depth.
+        assert!(!log
+            .iter()
+            .any(|(_, _, m)| matches!(m, MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_))));
+        assert!(!log.iter().any(|(_, _, m)| matches!(m, MavMessage::COMMAND_LONG(c)
+            if matches!(c.command, MavCmd::MAV_CMD_DO_SET_MODE | MavCmd::MAV_CMD_COMPONENT_ARM_DISARM))));
+        let beats = log
+            .iter()
+            .filter(|(_, _, m)| matches!(m, MavMessage::HEARTBEAT(_)))
+            .count();
+        assert!((3..=12).contains(&beats), "{beats} heartbeats");
+        let err = std::fs::read_to_string(s.path("bridge.stderr")).unwrap();
+        assert!(
+            err.contains("not steering: the autopilot is in MANUAL"),
+            "{err}"
+        );
+        assert!(
+            err.contains("steering: the autopilot is armed in the bridge's mode"),
+            "{err}"
+        );
+        assert!(err.contains("the track setpoint expired at"), "{err}");
+        nix::sys::signal::kill(
+            nix::unistd::Pid::from_raw(kid.0.id() as i32),
+            nix::sys::signal::Signal::SIGTERM,
+        )
+        .unwrap();
+        assert_eq!(kid.0.wait().unwrap().code(), Some(143));
+    }
+
+    #[test]
+    fn a_refused_tcp_autopilot_is_retried_until_it_listens() {
+        let _g = shared();
+        let s = Scratch::new("bridge-mavlink-tcp");
+        let port = free_port();
+        let _router = router(&s, port);
+        let ap = free_port();
+        let mut kid = mav_bridge(&s, port, &format!("tcpout:127.0.0.1:{ap}"), unix_now(), &[]);
+        let t0 = Instant::now();
+        while !std::fs::read_to_string(s.path("bridge.stderr"))
+            .unwrap_or_default()
+            .contains("cannot reach the autopilot at tcpout:127.0.0.1:")
+        {
+            assert!(t0.elapsed() < Duration::from_secs(20), "no retry logged");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        assert!(kid.0.try_wait().unwrap().is_none(), "it does not exit");
+        // The autopilot comes up: the bridge connects and sends its heartbeat.
+        let l = TcpListener::bind(("127.0.0.1", ap)).unwrap();
+        l.set_nonblocking(true).unwrap();
+        let mut conn = loop {
+            match l.accept() {
+                Ok((c, _)) => break c,
+                Err(_) => {
+                    assert!(t0.elapsed() < Duration::from_secs(40), "no reconnection");
+                    std::thread::sleep(Duration::from_millis(50));
+                }
+            }
+        };
+        conn.set_nonblocking(false).unwrap();
+        conn.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        let mut buf = vec![0u8; 512];
+        let mut seen = Vec::new();
+        let t1 = Instant::now();
+        while !decode_all(&seen)
+            .iter()
+            .any(|(_, m)| matches!(m, MavMessage::HEARTBEAT(_)))
+        {
+            assert!(
+                t1.elapsed() < Duration::from_secs(5),
+                "no heartbeat over TCP"
+            );
+            if let Ok(n) = conn.read(&mut buf) {
+                seen.extend_from_slice(&buf[..n]);
+            }
+        }
+        let err = std::fs::read_to_string(s.path("bridge.stderr")).unwrap();
+        assert!(err.contains("link to tcpout:127.0.0.1:"), "{err}");
+    }
+}
