@@ -816,6 +816,23 @@ fn velocity_target(
     })
 }
 
+/// A MAVLink address the bridge's transports speak (`udpin:`, `udpout:`, `udpbcast:`,
+/// `tcpin:`, `tcpout:` and HOST:PORT), checked before anything starts.
+pub fn check_addr(addr: &str) -> Result<(), String> {
+    let (proto, rest) = addr.split_once(':').unwrap_or((addr, ""));
+    if !matches!(proto, "udpin" | "udpout" | "udpbcast" | "tcpin" | "tcpout") {
+        return Err(format!(
+            "\"{addr}\": expected udpin:, udpout:, udpbcast:, tcpin: or tcpout: and HOST:PORT (a serial autopilot goes through mavlink-router)"
+        ));
+    }
+    match rest.rsplit_once(':') {
+        Some((host, port)) if !host.is_empty() && port.parse::<u16>().is_ok_and(|p| p > 0) => {
+            Ok(())
+        }
+        _ => Err(format!("\"{addr}\": expected {proto}:HOST:PORT")),
+    }
+}
+
 /// MAVLink 2 bytes of `msg` from `header`'s system (for the tests and the shell's log).
 pub fn encode(header: MavHeader, msg: &MavMessage) -> Vec<u8> {
     let mut buf = Vec::new();
@@ -1457,6 +1474,28 @@ json.dump(out, sys.stdout)
             .filter_map(|(h, m)| again.mail(h, m, 10.0))
             .collect();
         assert!(!notes.iter().any(|n| n.contains("EKF origin")), "{notes:?}");
+    }
+
+    #[test]
+    fn only_udp_and_tcp_addresses_with_a_port_pass() {
+        for ok in [
+            "udpin:0.0.0.0:14550",
+            "udpout:192.168.2.1:14550",
+            "tcpout:127.0.0.1:5760",
+            "tcpin:0.0.0.0:5760",
+        ] {
+            assert_eq!(check_addr(ok), Ok(()), "{ok}");
+        }
+        for bad in [
+            "serial:/dev/ttyACM0:115200",
+            "udp:1.2.3.4:5",
+            "udpin:0.0.0.0",
+            "tcpout::5760",
+            "tcpout:host:0",
+            "14550",
+        ] {
+            assert!(check_addr(bad).is_err(), "{bad}");
+        }
     }
 
     #[test]

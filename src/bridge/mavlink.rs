@@ -20,7 +20,8 @@ use mavlink::dialects::ardupilotmega::MavMessage;
 use mavlink::error::MessageReadError;
 use mavlink::{AsyncMavConnection, MavHeader, MavlinkVersion};
 use shoal_bridge::mavlink_bridge::{
-    companion_heartbeat, MavBridge, MavConfig, SteerMode, ThrustTable, DEFAULT_THRUST_TABLE,
+    check_addr, companion_heartbeat, MavBridge, MavConfig, SteerMode, ThrustTable,
+    DEFAULT_THRUST_TABLE,
 };
 use shoal_core::time::Backoff;
 use shoal_core::topics::{self, SetpointMsg};
@@ -125,22 +126,6 @@ pub fn main(args: MavlinkArgs) -> i32 {
 
 /// The longest wait between two attempts at a TCP autopilot (s).
 const MAX_BACKOFF_S: f64 = 30.0;
-
-/// The transports it speaks, checked before anything starts.
-fn check_addr(addr: &str) -> Result<(), String> {
-    let (proto, rest) = addr.split_once(':').unwrap_or((addr, ""));
-    if !matches!(proto, "udpin" | "udpout" | "udpbcast" | "tcpin" | "tcpout") {
-        return Err(format!(
-            "\"{addr}\": expected udpin:, udpout:, udpbcast:, tcpin: or tcpout: and HOST:PORT (a serial autopilot goes through mavlink-router)"
-        ));
-    }
-    match rest.rsplit_once(':') {
-        Some((host, port)) if !host.is_empty() && port.parse::<u16>().is_ok_and(|p| p > 0) => {
-            Ok(())
-        }
-        _ => Err(format!("\"{addr}\": expected {proto}:HOST:PORT")),
-    }
-}
 
 /// What the connection's reader hands the loop.
 enum Heard {
@@ -331,31 +316,4 @@ async fn run(args: MavlinkArgs) -> Result<(), Failure> {
         async {},
     )
     .await
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn only_udp_and_tcp_addresses_with_a_port_pass() {
-        for ok in [
-            "udpin:0.0.0.0:14550",
-            "udpout:192.168.2.1:14550",
-            "tcpout:127.0.0.1:5760",
-            "tcpin:0.0.0.0:5760",
-        ] {
-            assert_eq!(check_addr(ok), Ok(()), "{ok}");
-        }
-        for bad in [
-            "serial:/dev/ttyACM0:115200",
-            "udp:1.2.3.4:5",
-            "udpin:0.0.0.0",
-            "tcpout::5760",
-            "tcpout:host:0",
-            "14550",
-        ] {
-            assert!(check_addr(bad).is_err(), "{bad}");
-        }
-    }
 }

@@ -1019,8 +1019,8 @@ fn a_bridge_up_refuses_bad_input_and_sim_refuses_an_external_vehicle() {
             "--bridge auv9=moos:127.0.0.1:9000: no vehicle \"auv9\"",
         ),
         (
-            vec!["--bridge", "auv2=mavlink:udpin:0.0.0.0:14550"],
-            "the MAVLink bridge is not built yet",
+            vec!["--bridge", "auv2=mavlink:serial:/dev/ttyACM0:115200"],
+            "a serial autopilot goes through mavlink-router",
         ),
         (
             vec!["--bridge", "auv2=moos:127.0.0.1"],
@@ -1504,4 +1504,167 @@ mod mavlink_peer {
         let err = std::fs::read_to_string(s.path("bridge.stderr")).unwrap();
         assert!(err.contains("link to tcpout:127.0.0.1:"), "{err}");
     }
+}
+
+/// A scripted ArduRover boat (a script, not an autopilot) on UDP: heartbeats as
+/// armed in GUIDED with an EKF position, telemetry every 50 wall ms at `warp`; it takes
+/// `SET_POSITION_TARGET_LOCAL_NED` velocities with a 1 s lag and stops a target older
+/// than 3 s, as ArduPilot does. It sends to the bridge at `to` and runs until `stop`;
+/// returns the velocity targets it took.
+fn scripted_boat(
+    to: String,
+    start: Point,
+    warp: f64,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+) -> std::thread::JoinHandle<usize> {
+    use mavlink::dialects::ardupilotmega::{
+        EkfStatusFlags, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, ATTITUDE_DATA,
+        EKF_STATUS_REPORT_DATA, GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA, VFR_HUD_DATA,
+    };
+    use shoal_bridge::mavlink_bridge::{decode_all, encode};
+    std::thread::spawn(move || {
+        let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        sock.set_read_timeout(Some(Duration::from_millis(5)))
+            .unwrap();
+        let hdr = mavlink::MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 0,
+        };
+        let (mut p, mut v, mut heading) = (start, (0.0f64, 0.0f64), std::f64::consts::FRAC_PI_2);
+        let (mut want, mut heard) = ((0.0f64, 0.0f64), f64::NEG_INFINITY);
+        let mut taken = 0;
+        let mut last = Instant::now();
+        let mut buf = [0u8; 2048];
+        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            if let Ok((n, _)) = sock.recv_from(&mut buf) {
+                for (_, m) in decode_all(&buf[..n]) {
+                    if let MavMessage::SET_POSITION_TARGET_LOCAL_NED(t) = m {
+                        // NED: x north, y east.
+                        want = (t.vy as f64, t.vx as f64);
+                        heard = unix_now() * warp;
+                        taken += 1;
+                    }
+                }
+            }
+            let dt_wall = last.elapsed().as_secs_f64();
+            if dt_wall < 0.05 {
+                continue;
+            }
+            last = Instant::now();
+            let dt = dt_wall * warp;
+            let goal = if unix_now() * warp - heard > 3.0 {
+                (0.0, 0.0)
+            } else {
+                want
+            };
+            let k = (dt / 1.0).min(1.0);
+            v = (v.0 + (goal.0 - v.0) * k, v.1 + (goal.1 - v.1) * k);
+            p = Point::new(p.e + v.0 * dt, p.n + v.1 * dt);
+            let speed = v.0.hypot(v.1);
+            if speed > 0.05 {
+                heading = v.0.atan2(v.1);
+            }
+            let (lat, lon) = ORIGIN.to_lat_lon(p);
+            let msgs = [
+                MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                    custom_mode: 15,
+                    mavtype: MavType::MAV_TYPE_SURFACE_BOAT,
+                    autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+                    base_mode: MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
+                        | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                    system_status: MavState::MAV_STATE_ACTIVE,
+                    mavlink_version: 3,
+                }),
+                MavMessage::EKF_STATUS_REPORT(EKF_STATUS_REPORT_DATA {
+                    flags: EkfStatusFlags::EKF_ATTITUDE | EkfStatusFlags::EKF_POS_HORIZ_ABS,
+                    ..EKF_STATUS_REPORT_DATA::DEFAULT
+                }),
+                MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+                    lat: (lat * 1e7).round() as i32,
+                    lon: (lon * 1e7).round() as i32,
+                    ..GLOBAL_POSITION_INT_DATA::DEFAULT
+                }),
+                MavMessage::ATTITUDE(ATTITUDE_DATA {
+                    yaw: heading as f32,
+                    ..ATTITUDE_DATA::DEFAULT
+                }),
+                MavMessage::VFR_HUD(VFR_HUD_DATA {
+                    groundspeed: speed as f32,
+                    ..VFR_HUD_DATA::DEFAULT
+                }),
+            ];
+            for m in msgs {
+                let _ = sock.send_to(&encode(hdr, &m), &to);
+            }
+        }
+        taken
+    })
+}
+
+/// `shoal up --bridge ID=mavlink:ADDR`: fig2-constrained (shoal's methods, every vehicle
+/// knowing where it is) with its follower a scripted boat behind the MAVLink bridge in
+/// guided: the world takes the boat's position from its nav, the agent steers it by
+/// velocity targets, and it holds its slot.
+#[test]
+fn shoal_up_bridge_mavlink_runs_a_formation_whose_follower_is_a_scripted_boat() {
+    let _g = shared();
+    let s = Scratch::new("up-bridge-mavlink");
+    let bridge_port = free_port();
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let boat = scripted_boat(
+        format!("127.0.0.1:{bridge_port}"),
+        Point::new(-40.0, 0.0),
+        10.0,
+        stop.clone(),
+    );
+    let out = s.path("up");
+    let flag = format!("auv2=mavlink:udpin:127.0.0.1:{bridge_port}");
+    let mut up = crate::common::up_with(
+        "configs/beyond-paper/fig2-constrained.toml",
+        &out,
+        free_port(),
+        "10",
+        &[
+            "--set",
+            "duration_s=150",
+            "--set",
+            "navigation.kind=perfect",
+            "--set",
+            "origin.lat_deg=46.5",
+            "--set",
+            "origin.lon_deg=6.63",
+            "--bridge",
+            &flag,
+        ],
+    );
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(st) = up.try_wait().unwrap() {
+            break st;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(120),
+            "shoal up did not end"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let taken = boat.join().unwrap();
+    let err = std::fs::read_to_string(out.with_extension("stderr")).unwrap();
+    assert!(status.success(), "{status}: {err}");
+    assert!(taken > 500, "{taken} velocity targets");
+    let log = std::fs::read_to_string(out.join("logs/bridge-auv2.log")).unwrap();
+    assert!(
+        log.contains("steering: the autopilot is armed in the bridge's mode"),
+        "{log}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let f = &summary["followers"]["auv2"];
+    let rms = f["heading_frame"]["rms_error_m"].as_f64().unwrap();
+    eprintln!(
+        "up --bridge mavlink: auv2 (scripted boat, guided) heading-frame rms {rms:.2} m: {f}"
+    );
+    assert!(rms < 2.0, "{f}");
 }

@@ -84,12 +84,14 @@ pub struct UpArgs {
     pub view: bool,
     /// Vehicle ID is external for this run, whatever the mission says: moved by its own
     /// autopilot behind a bridge that `shoal up` starts (repeatable, one per vehicle):
-    /// `ID=moos:HOST:PORT` for its MOOSDB (MOOS-IvP). The world then moves it not and
-    /// carries its sound from where its `nav` says. Not with --lockstep.
-    #[arg(long = "bridge", value_name = "ID=moos:HOST:PORT")]
+    /// `ID=moos:HOST:PORT` for its MOOSDB (MOOS-IvP), `ID=mavlink:ADDR` for its ArduPilot
+    /// autopilot (`shoal bridge mavlink --connect ADDR`, its default mode). The world then
+    /// moves it not and carries its sound from where its `nav` says. Not with --lockstep.
+    #[arg(long = "bridge", value_name = "ID=moos:HOST:PORT|ID=mavlink:ADDR")]
     pub bridges: Vec<String>,
-    /// With --bridge: each bridge takes the helm on connecting
-    /// (MOOS_MANUAL_OVERRIDE=false); without it the override stays the operator's.
+    /// With --bridge: each bridge takes the helm (a MOOS bridge posts
+    /// MOOS_MANUAL_OVERRIDE=false; a MAVLink bridge sets its mode and arms); without it
+    /// the helm, the mode and the arming stay the operator's.
     #[arg(long, requires = "bridges")]
     pub take_control: bool,
     /// Where --view serves its page (ADDR:PORT; port 0 for a free one).
@@ -288,9 +290,8 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
     let m: &Mission = &lm.mission;
     if let (Some(b), None) = (bridges.first(), m.origin) {
         return Err(Failure::BadInput(format!(
-            "--bridge {}=moos:{}: {}: [origin]: needed by a bridge (a MOOS vehicle's position comes from NAV_LAT and NAV_LONG)",
+            "--bridge {}: {}: [origin]: needed by a bridge (an autopilot's position is latitude and longitude)",
             b.vehicle,
-            b.moosdb,
             args.mission.display()
         )));
     }

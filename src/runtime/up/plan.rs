@@ -26,17 +26,25 @@ pub enum LinkPlan {
 #[derive(Debug, Clone, PartialEq)]
 pub struct BridgePlan {
     pub vehicle: String,
-    /// Its MOOSDB (HOST:PORT).
-    pub moosdb: String,
+    pub kind: BridgeKind,
 }
 
-/// The `--bridge` flag's parse: `ID=moos:HOST:PORT` for a vehicle of `ids`. A MAVLink
-/// bridge (`ID=mavlink:ADDR`) is not built yet, and says so.
+/// Which autopilot a bridge talks to, and where.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BridgeKind {
+    /// A MOOSDB (HOST:PORT).
+    Moos(String),
+    /// A MAVLink autopilot (the `mavlink` crate's address: `udpin:HOST:PORT`, ...).
+    Mavlink(String),
+}
+
+/// The `--bridge` flag's parse: `ID=moos:HOST:PORT` or `ID=mavlink:ADDR` for a vehicle
+/// of `ids`.
 pub fn parse_bridge(spec: &str, ids: &[&str]) -> Result<BridgePlan, String> {
     let bad = |why: String| format!("--bridge {spec}: {why}");
     let (id, rest) = spec
         .split_once('=')
-        .ok_or_else(|| bad("expected ID=moos:HOST:PORT".into()))?;
+        .ok_or_else(|| bad("expected ID=moos:HOST:PORT or ID=mavlink:ADDR".into()))?;
     if !ids.contains(&id) {
         return Err(bad(format!(
             "no vehicle \"{id}\" (the mission has {})",
@@ -49,13 +57,20 @@ pub fn parse_bridge(spec: &str, ids: &[&str]) -> Result<BridgePlan, String> {
             shoal_bridge::moos::check_db_addr(addr).map_err(|e| bad(format!("the MOOSDB: {e}")))?;
             Ok(BridgePlan {
                 vehicle: id.to_string(),
-                moosdb: addr.to_string(),
+                kind: BridgeKind::Moos(addr.to_string()),
             })
         }
-        "mavlink" => Err(bad(
-            "the MAVLink bridge is not built yet (only moos:HOST:PORT)".into(),
-        )),
-        _ => Err(bad(format!("\"{kind}\": expected moos:HOST:PORT"))),
+        "mavlink" => {
+            shoal_bridge::mavlink_bridge::check_addr(addr)
+                .map_err(|e| bad(format!("the autopilot: {e}")))?;
+            Ok(BridgePlan {
+                vehicle: id.to_string(),
+                kind: BridgeKind::Mavlink(addr.to_string()),
+            })
+        }
+        _ => Err(bad(format!(
+            "\"{kind}\": expected moos:HOST:PORT or mavlink:ADDR"
+        ))),
     }
 }
 
@@ -154,8 +169,23 @@ pub fn plan(o: &PlanOptions) -> Vec<ProcSpec> {
         procs.push(spec(format!("agent-{id}"), a));
         if let Some(b) = o.bridges.iter().find(|b| &b.vehicle == id) {
             let mut args = vec!["bridge".to_string()];
-            args.extend(common(o, "moos", Some(id)));
-            args.extend(["--moosdb".into(), b.moosdb.clone()]);
+            match &b.kind {
+                BridgeKind::Moos(db) => {
+                    args.extend(common(o, "moos", Some(id)));
+                    args.extend(["--moosdb".into(), db.clone()]);
+                }
+                BridgeKind::Mavlink(addr) => {
+                    // Its --connect is the autopilot's; the bus is --bus.
+                    args.extend(common(o, "mavlink", Some(id)).into_iter().map(|a| {
+                        if a == "--connect" {
+                            "--bus".into()
+                        } else {
+                            a
+                        }
+                    }));
+                    args.extend(["--connect".into(), addr.clone()]);
+                }
+            }
             if o.take_control {
                 args.push("--take-control".into());
             }
@@ -296,10 +326,16 @@ mod tests {
     #[test]
     fn a_bridge_comes_after_its_vehicles_agent_with_the_common_flags_and_its_moosdb() {
         let mut o = options(LinkPlan::Sim, None);
-        o.bridges = vec![BridgePlan {
-            vehicle: "auv2".into(),
-            moosdb: "127.0.0.1:9001".into(),
-        }];
+        o.bridges = vec![
+            BridgePlan {
+                vehicle: "auv2".into(),
+                kind: BridgeKind::Moos("127.0.0.1:9001".into()),
+            },
+            BridgePlan {
+                vehicle: "auv1".into(),
+                kind: BridgeKind::Mavlink("udpin:0.0.0.0:14551".into()),
+            },
+        ];
         let p = plan(&o);
         assert_eq!(
             names(&p),
@@ -307,11 +343,16 @@ mod tests {
                 "channel-sim",
                 "gateway-auv1",
                 "agent-auv1",
+                "bridge-auv1",
                 "gateway-auv2",
                 "agent-auv2",
                 "bridge-auv2"
             ]
         );
+        let mav = find(&p, "bridge-auv1");
+        assert_eq!(&mav.args[..4], ["bridge", "mavlink", "--vehicle", "auv1"]);
+        assert_eq!(flag(mav, "--connect"), Some("udpin:0.0.0.0:14551"));
+        assert_eq!(flag(mav, "--bus"), Some("tcp/127.0.0.1:7000"));
         let b = find(&p, "bridge-auv2");
         assert_eq!(&b.args[..4], ["bridge", "moos", "--vehicle", "auv2"]);
         assert_eq!(flag(b, "--moosdb"), Some("127.0.0.1:9001"));
@@ -330,19 +371,29 @@ mod tests {
             parse_bridge("auv2=moos:localhost:9000", &ids),
             Ok(BridgePlan {
                 vehicle: "auv2".into(),
-                moosdb: "localhost:9000".into()
+                kind: BridgeKind::Moos("localhost:9000".into())
+            })
+        );
+        assert_eq!(
+            parse_bridge("auv1=mavlink:udpin:0.0.0.0:14550", &ids),
+            Ok(BridgePlan {
+                vehicle: "auv1".into(),
+                kind: BridgeKind::Mavlink("udpin:0.0.0.0:14550".into())
             })
         );
         for (spec, says) in [
-            ("auv2", "expected ID=moos:HOST:PORT"),
+            ("auv2", "expected ID=moos:HOST:PORT or ID=mavlink:ADDR"),
             (
                 "auv9=moos:localhost:9000",
                 "no vehicle \"auv9\" (the mission has auv1, auv2)",
             ),
             ("auv2=moos:localhost", "expected HOST:PORT"),
             ("auv2=moos:localhost:0", "expected HOST:PORT"),
-            ("auv2=mavlink:udpin:0.0.0.0:14550", "not built yet"),
-            ("auv2=ros:x", "\"ros\": expected moos:HOST:PORT"),
+            ("auv2=mavlink:serial:/dev/ttyACM0:115200", "mavlink-router"),
+            (
+                "auv2=ros:x",
+                "\"ros\": expected moos:HOST:PORT or mavlink:ADDR",
+            ),
         ] {
             let e = parse_bridge(spec, &ids).unwrap_err();
             assert!(e.starts_with(&format!("--bridge {spec}: ")), "{e}");
