@@ -87,13 +87,28 @@ pub struct InitArgs {
     /// needs (put nav, read setpoint, acoustic keys) and their gateways use `--link sim`.
     #[arg(long, value_name = "ADDR")]
     pub water: Option<String>,
-    /// Also write a unit per vehicle for its autopilot bridge: `moos` (`shoal bridge
-    /// moos`, to the vehicle's MOOSDB at --moosdb). `mavlink` is not built yet.
+    /// Also write a unit per vehicle for its autopilot bridge, and the bridge's own
+    /// credential: `moos` (`shoal bridge moos`, to the vehicle's MOOSDB at --moosdb) or
+    /// `mavlink` (`shoal bridge mavlink`, to its ArduPilot autopilot at --autopilot).
     #[arg(long, value_name = "KIND")]
     pub bridge: Option<String>,
     /// With --bridge moos: every vehicle's MOOSDB, as the vehicle host sees it.
     #[arg(long, value_name = "HOST:PORT", default_value = "localhost:9000")]
     pub moosdb: String,
+    /// With --bridge mavlink: every vehicle's autopilot as the vehicle host reaches it
+    /// (a mavlink-router endpoint: BlueOS's, say, sending to 127.0.0.1:14551).
+    #[arg(long, value_name = "ADDR", default_value = "udpin:127.0.0.1:14551")]
+    pub autopilot: String,
+}
+
+/// A fleet's autopilot bridges (`--bridge`), one per vehicle, and where each reaches
+/// its autopilot.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum FleetBridge {
+    /// Its MOOSDB (HOST:PORT).
+    Moos(String),
+    /// Its MAVLink autopilot (`udpin:HOST:PORT`, ...).
+    Mavlink(String),
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -114,8 +129,8 @@ pub struct Host {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Fleet {
     pub hosts: Vec<Host>,
-    /// With `--bridge moos`: the vehicles' MOOSDB address, for their bridge units.
-    pub moosdb: Option<String>,
+    /// With `--bridge`: the vehicles' autopilot bridges, for their units.
+    pub bridge: Option<FleetBridge>,
 }
 
 impl Fleet {
@@ -217,21 +232,25 @@ pub fn parse(args: &InitArgs) -> Result<Fleet, Failure> {
             return Err(bad(flag, format!("duplicate address {}", h.addr)));
         }
     }
-    let moosdb = match args.bridge.as_deref() {
+    let bridge = match args.bridge.as_deref() {
         None => None,
         Some("moos") => {
             shoal_bridge::moos::check_db_addr(&args.moosdb).map_err(|e| bad("--moosdb", e))?;
-            Some(args.moosdb.clone())
+            Some(FleetBridge::Moos(args.moosdb.clone()))
         }
         Some("mavlink") => {
+            shoal_bridge::mavlink_bridge::check_addr(&args.autopilot)
+                .map_err(|e| bad("--autopilot", e))?;
+            Some(FleetBridge::Mavlink(args.autopilot.clone()))
+        }
+        Some(other) => {
             return Err(bad(
                 "--bridge",
-                "mavlink: no MAVLink bridge is built yet (docs/bridges.md)".into(),
+                format!("\"{other}\": expected moos or mavlink"),
             ))
         }
-        Some(other) => return Err(bad("--bridge", format!("\"{other}\": expected moos"))),
     };
-    Ok(Fleet { hosts, moosdb })
+    Ok(Fleet { hosts, bridge })
 }
 
 /// Whether `dir` may be written: absent, empty, or an earlier fleet folder. Returns the
@@ -329,7 +348,7 @@ pub fn generate(fleet: &Fleet) -> anyhow::Result<Credentials> {
     // router grants it its few keys and nothing else.
     let mut bridges = Vec::new();
     for h in &fleet.hosts {
-        if fleet.moosdb.is_none() || h.role != Role::Vehicle {
+        if fleet.bridge.is_none() || h.role != Role::Vehicle {
             bridges.push(None);
             continue;
         }
@@ -499,7 +518,7 @@ fn vehicle_config(fleet: &Fleet, h: &Host) -> String {
         quic = endpoint("quic", h.addr),
         w = if water.is_some() { ", water" } else { "" },
         // The bridge's own way in (its certificate, its few keys).
-        bridge = if fleet.moosdb.is_some() {
+        bridge = if fleet.bridge.is_some() {
             format!(", \"tls/127.0.0.1:{BRIDGE_PORT}\"")
         } else {
             String::new()
@@ -555,7 +574,7 @@ fn vehicle_config(fleet: &Fleet, h: &Host) -> String {
             &WORLD_TO_VEHICLE,
         );
     }
-    let bridged = fleet.moosdb.is_some();
+    let bridged = fleet.bridge.is_some();
     if bridged {
         // The autopilot bridge puts the vehicle's navigation and its own health, and
         // takes the agent's setpoints and the states heard; the router declares its
@@ -795,17 +814,27 @@ fn units(fleet: &Fleet, h: &Host) -> Vec<FleetFile> {
             ));
             // The vehicle's own autopilot, where the fleet has one: its MOOSDB's
             // navigation in as nav, the agent's setpoints out (docs/bridges.md).
-            if let Some(db) = &fleet.moosdb {
-                out.push(unit(
+            let b = bridge_name(n);
+            match &fleet.bridge {
+                Some(FleetBridge::Moos(db)) => out.push(unit(
                     n,
                     "bridge",
                     "the autopilot bridge to the vehicle's MOOSDB",
                     &format!(
-                        "{shoal} bridge moos --mission {d}/mission.toml --vehicle {n} --moosdb {db} --zenoh {d}/{b}.json5 --epoch ${{SHOAL_EPOCH}}",
-                        b = bridge_name(n)
+                        "{shoal} bridge moos --mission {d}/mission.toml --vehicle {n} --moosdb {db} --zenoh {d}/{b}.json5 --epoch ${{SHOAL_EPOCH}}"
                     ),
                     &env,
-                ));
+                )),
+                Some(FleetBridge::Mavlink(addr)) => out.push(unit(
+                    n,
+                    "bridge",
+                    "the autopilot bridge to the vehicle's MAVLink autopilot",
+                    &format!(
+                        "{shoal} bridge mavlink --mission {d}/mission.toml --vehicle {n} --connect {addr} --zenoh {d}/{b}.json5 --epoch ${{SHOAL_EPOCH}}"
+                    ),
+                    &env,
+                )),
+                None => {}
             }
         }
         Role::Water => out.push(unit(
@@ -964,13 +993,14 @@ mod tests {
             water: water.map(String::from),
             bridge: None,
             moosdb: "localhost:9000".into(),
+            autopilot: "udpin:127.0.0.1:14551".into(),
         }
     }
 
     #[test]
     fn a_fleet_with_moos_bridges_gets_a_bridge_unit_per_vehicle() {
         let mut a = args(&["auv1=192.0.2.11", "auv2=192.0.2.12"], "192.0.2.1", None);
-        assert!(parse(&a).unwrap().moosdb.is_none());
+        assert!(parse(&a).unwrap().bridge.is_none());
         a.bridge = Some("moos".into());
         a.moosdb = "127.0.0.1:9001".into();
         let f = parse(&a).unwrap();
@@ -1084,7 +1114,6 @@ mod tests {
         assert!(out.iter().any(|u| u.name == "auv1-bridge.service"));
         assert!(!out.iter().any(|u| u.name == "shore-bridge.service"));
         for (kind, db, flag) in [
-            ("mavlink", "localhost:9000", "--bridge"),
             ("ros", "localhost:9000", "--bridge"),
             ("moos", "localhost", "--moosdb"),
         ] {
@@ -1092,6 +1121,23 @@ mod tests {
             a.moosdb = db.into();
             assert_eq!(flag_of(parse(&a)), flag, "{kind} {db}");
         }
+        // A MAVLink fleet: the same credential, the autopilot's address in the unit.
+        a.bridge = Some("mavlink".into());
+        a.autopilot = "serial:/dev/ttyACM0:115200".into();
+        assert_eq!(flag_of(parse(&a)), "--autopilot");
+        a.autopilot = "udpin:127.0.0.1:14551".into();
+        let f = parse(&a).unwrap();
+        let out = files(&f, &fake_creds(&f));
+        let unit = out
+            .iter()
+            .find(|u| u.name == "auv2-bridge.service")
+            .unwrap();
+        assert!(
+            unit.contents.contains("ExecStart=/usr/local/bin/shoal bridge mavlink --mission /etc/shoal/mission.toml --vehicle auv2 --connect udpin:127.0.0.1:14551 --zenoh /etc/shoal/auv2-bridge.json5 --epoch ${SHOAL_EPOCH}\n"),
+            "{}",
+            unit.contents
+        );
+        assert!(out.iter().any(|f| f.name == "auv2-bridge.key" && f.secret));
     }
 
     fn fake_creds(f: &Fleet) -> Credentials {
@@ -1109,7 +1155,7 @@ mod tests {
                 .hosts
                 .iter()
                 .map(|h| {
-                    (f.moosdb.is_some() && h.role == Role::Vehicle).then(|| HostCredentials {
+                    (f.bridge.is_some() && h.role == Role::Vehicle).then(|| HostCredentials {
                         cert_pem: format!("CERT {}-bridge", h.name),
                         key_pem: format!("KEY {}-bridge", h.name),
                     })
