@@ -952,6 +952,7 @@ fn shoal_up_bridge_runs_a_formation_whose_follower_is_an_external_vehicle() {
             "origin.lon_deg=6.63",
             "--bridge",
             &bridge_flag,
+            "--record-vehicles",
         ],
     );
     let t0 = Instant::now();
@@ -999,6 +1000,29 @@ fn shoal_up_bridge_runs_a_formation_whose_follower_is_an_external_vehicle() {
         .parse()
         .unwrap();
     assert!(last_e > 100.0, "auv2 ended at e = {last_e} m");
+    // Each vehicle's own record merges as for any run (the external one's recorder has
+    // its bridge's nav), to the run's figures.
+    let merged = s.path("merged");
+    let o = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .arg("merge")
+        .arg(out.join("vehicles/auv1"))
+        .arg(out.join("vehicles/auv2"))
+        .arg("--out")
+        .arg(&merged)
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(merged.join("summary.json")).unwrap())
+            .unwrap();
+    let merged_rms = m["followers"]["auv2"]["heading_frame"]["rms_error_m"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        (merged_rms - rms).abs() < 0.05 * rms.max(1.0),
+        "merged {merged_rms} m, run {rms} m"
+    );
 }
 
 /// `shoal up --bridge` refuses what it cannot run, with exit 2, before anything starts;
