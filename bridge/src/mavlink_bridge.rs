@@ -18,17 +18,32 @@
 //!   table (its loss is ArduSub's pilot-input failsafe, `FS_PILOT_INPUT`, after
 //!   `FS_PILOT_TIMEOUT`, 3 s by default), and with depth control the depth by
 //!   `SET_POSITION_TARGET_GLOBAL_INT`;
-//! - `guided` (ArduSub or ArduRover `GUIDED`): velocity east-north and yaw by
+//! - `guided` (ArduSub or ArduRover `GUIDED`): a velocity by
 //!   `SET_POSITION_TARGET_LOCAL_NED` (ArduPilot zeroes a velocity target after 3 s and
-//!   an attitude after 1 s), with depth control the depth as its `z`; never without an
-//!   absolute position estimate.
+//!   an attitude after 1 s): north, east and down, the down one steering the depth with
+//!   depth control (ArduPilot takes a target's position or velocity group only whole, so
+//!   depth cannot ride as a `z` beside a velocity); the heading as its yaw on ArduSub,
+//!   and on ArduRover the velocity's own direction (a rover given a yaw with a velocity
+//!   pointing the other way reverses); never without an absolute position estimate.
 //!
-//! After a `track` setpoint expires it sends nothing, so the autopilot's own time-outs
-//! stop the vehicle. `stop`: zero thrust (alt-hold) or zero velocity (guided), and the
-//! surface with depth control; `hold`: alt-hold steers back to the point as shoal's
-//! simulated frontseat does ([`shoal_core::state::hold_command`]), guided sends the point
-//! itself (`SET_POSITION_TARGET_GLOBAL_INT`, which ArduPilot holds). It never arms,
-//! disarms or changes mode unless told to take control.
+//! When a `track` setpoint expires it sends a neutral command (zero thrust, or zero
+//! velocity) for [`NEUTRAL_S`], so that no autopilot keeps the last thrust until its
+//! own failsafe (ArduSub holds `MANUAL_CONTROL`'s last value until `FS_PILOT_TIMEOUT`,
+//! and forever without the failsafe), then nothing. `stop`: zero thrust (alt-hold) or
+//! zero velocity (guided), and the surface with depth control; `hold`: alt-hold steers
+//! back to the point as shoal's simulated frontseat does
+//! ([`shoal_core::state::hold_command`]), guided sends the point itself
+//! (`SET_POSITION_TARGET_GLOBAL_INT`, position whole, which ArduPilot holds).
+//!
+//! **Its position** is the autopilot's only while the EKF says it has an absolute
+//! horizontal position (`GLOBAL_POSITION_INT` is sent without one, stale or at 0, 0):
+//! without it there is no `nav`, and a hold gets no thrust. It steers the first
+//! autopilot it hears, and warns of any other.
+//!
+//! It never arms, disarms or changes mode unless told to take control, and then only
+//! until the autopilot is first armed in the bridge's mode, only while a track setpoint
+//! is valid, and never out of ArduSub's SURFACE (a failsafe's). An operator who disarms
+//! or switches mode afterwards keeps the vehicle.
 
 use std::fmt;
 
@@ -213,6 +228,8 @@ pub struct MavConfig {
     pub thrust: ThrustTable,
     /// Whether it sets the mode and arms (`--take-control`).
     pub take_control: bool,
+    /// The vehicle's `max_vertical_speed_mps`: guided depth's vertical velocity bound.
+    pub max_vertical_speed_mps: f64,
 }
 
 /// Why the bridge does not steer, when it does not.
@@ -246,6 +263,15 @@ impl fmt::Display for Blocked {
 
 /// A heartbeat older than this (mission s) is an autopilot gone.
 pub const HEARTBEAT_TIMEOUT_S: f64 = 3.0;
+/// How long after a track setpoint's expiry it sends a neutral command (mission s).
+pub const NEUTRAL_S: f64 = 1.0;
+/// A position older than this (mission s) while the heartbeat is fresh: the telemetry
+/// is asked for again (an autopilot that rebooted forgets the rates it was given).
+pub const TELEMETRY_STALE_S: f64 = 3.0;
+/// Guided depth: the vertical velocity per metre of depth error (1/s).
+pub const DEPTH_GAIN_PER_S: f64 = 0.5;
+/// ArduSub's SURFACE mode (its failsafes' way up): never taken out of it.
+const SUB_SURFACE: u32 = 9;
 /// An EKF origin further than this from `[origin]` (m) is warned of.
 pub const ORIGIN_TOLERANCE_M: f64 = 1.0;
 /// `MANUAL_CONTROL`'s vertical axis at rest (ArduSub: 0..1000, 500 holds the depth).
@@ -284,6 +310,14 @@ pub struct MavBridge {
     blocked: Option<Blocked>,
     /// When it last asked for the mode and arming (with take_control).
     asked_t: f64,
+    /// The autopilot has been armed in the bridge's mode once: take_control is done.
+    took_control: bool,
+    /// After an expiry: the neutral command is sent until then.
+    neutral_until: f64,
+    /// When it last asked for the telemetry (`NEG_INFINITY`: to ask at once).
+    requested_t: f64,
+    /// Other autopilots' system ids, warned of once each.
+    others: std::collections::BTreeSet<u32>,
 }
 
 impl MavBridge {
@@ -302,6 +336,10 @@ impl MavBridge {
             nav_given_t: f64::NEG_INFINITY,
             blocked: Some(Blocked::NoAutopilot),
             asked_t: f64::NEG_INFINITY,
+            took_control: false,
+            neutral_until: f64::NEG_INFINITY,
+            requested_t: f64::NEG_INFINITY,
+            others: std::collections::BTreeSet::new(),
         }
     }
 
@@ -321,6 +359,16 @@ impl MavBridge {
             let Ok(sys) = u8::try_from(header.system_id) else {
                 return None;
             };
+            // The first autopilot heard is the one it steers.
+            if let Some((mine, _)) = self.target {
+                if mine != sys {
+                    return self.others.insert(header.system_id).then(|| {
+                        format!(
+                            "another autopilot (system {sys}) is on the link: ignored, the bridge steers system {mine}"
+                        )
+                    });
+                }
+            }
             let first = self.target.is_none();
             self.target = Some((sys, header.component_id));
             let beat = Beat {
@@ -407,15 +455,27 @@ impl MavBridge {
         self.beat.map_or(Frame::Other, |b| b.frame)
     }
 
-    /// The vehicle's `nav` as of its newest message, once it has position, yaw and
-    /// speed; `None` before.
+    /// Where the autopilot is, when its EKF has an absolute horizontal position (a
+    /// `GLOBAL_POSITION_INT` without one is stale, or at 0, 0): local metres, depth and
+    /// the position's time.
+    fn position(&self) -> Option<(Point, f64, f64)> {
+        let (lat, lon, depth, t) = self.pos?;
+        if self.ekf_position != Some(true) || (lat == 0.0 && lon == 0.0) {
+            return None;
+        }
+        Some((self.cfg.origin.to_local(lat, lon), depth, t))
+    }
+
+    /// The vehicle's `nav` as of its newest position (stamped with the position's
+    /// time, so a position that stops coming shows as navigation that does not move
+    /// on), once it has a position the EKF stands by, yaw and speed; `None` before.
     pub fn nav(&self) -> Option<NavMsg> {
-        let (lat, lon, depth, tp) = self.pos?;
-        let (yaw, ty) = self.yaw?;
-        let (spd, ts) = self.speed?;
-        let p = self.cfg.origin.to_local(lat, lon);
+        let (p, depth, tp) = self.position()?;
+        let (lat, lon, _, _) = self.pos?;
+        let (yaw, _) = self.yaw?;
+        let (spd, _) = self.speed?;
         Some(NavMsg {
-            t_s: tp.max(ty).max(ts),
+            t_s: tp,
             e_m: p.e,
             n_m: p.n,
             heading_deg: rad_to_compass_deg(yaw),
@@ -442,11 +502,10 @@ impl MavBridge {
 
     /// A setpoint from the agent, arrived at mission time `t_s`.
     pub fn setpoint(&mut self, msg: &SetpointMsg, t_s: f64) {
-        let here = self.pos.map_or(Point::new(0.0, 0.0), |(la, lo, _, _)| {
-            self.cfg.origin.to_local(la, lo)
-        });
-        self.setpoint = Some((msg.to_setpoint(self.cfg.setpoint_ttl_s, here), t_s));
+        let here = self.position().map(|(p, _, _)| p);
+        self.setpoint = Some((msg.to_setpoint_or_stop(self.cfg.setpoint_ttl_s, here), t_s));
         self.expired = false;
+        self.neutral_until = f64::NEG_INFINITY;
     }
 
     /// Why it would not steer now, at mission time `t_s` (`None`: it steers).
@@ -479,7 +538,7 @@ impl MavBridge {
     /// targets' time stamp, the bridge's own milliseconds), and a line for the log when
     /// whether it steers has changed.
     pub fn control(&mut self, t_s: f64, boot_ms: u32) -> (Vec<MavMessage>, Option<String>) {
-        let mut out = Vec::new();
+        let mut out = self.requests(t_s);
         let blocked = self.blocked(t_s);
         let mut note = None;
         if blocked != self.blocked {
@@ -498,6 +557,11 @@ impl MavBridge {
         if sp.mode == SetpointMode::Track && t_s > sp.valid_until_s + 1e-9 {
             if !self.expired {
                 self.expired = true;
+                self.neutral_until = t_s + NEUTRAL_S;
+            }
+            // A neutral command for a moment, then nothing: no stale thrust lingers.
+            if blocked.is_none() && t_s <= self.neutral_until + 1e-9 {
+                out.extend(self.neutral(boot_ms));
             }
             return (out, note);
         }
@@ -505,9 +569,7 @@ impl MavBridge {
             return (out, note);
         }
         let (sys, comp) = self.target.expect("an autopilot, as it steers");
-        let here = self
-            .pos
-            .map(|(la, lo, _, _)| self.cfg.origin.to_local(la, lo));
+        let here = self.position();
         let now_yaw = self.yaw.map(|(y, _)| y);
         let depth = |d: f64| self.cfg.depth_control.then_some(d);
         match (self.cfg.mode, sp.mode) {
@@ -516,62 +578,118 @@ impl MavBridge {
                     SetpointMode::Track => (Some(sp.heading), sp.speed_mps, depth(sp.depth_m)),
                     SetpointMode::Stop => (now_yaw, 0.0, depth(0.0)),
                     SetpointMode::Hold(p) => match here {
-                        Some(pos) => {
+                        Some((pos, _, _)) => {
                             let (h, v) = hold_command(pos, p, self.cfg.speed_max_mps);
                             (h.or(now_yaw), v, depth(sp.depth_m))
                         }
+                        // Nowhere to hold from: no thrust until the EKF knows again.
                         None => (now_yaw, 0.0, depth(sp.depth_m)),
                     },
                 };
                 if let Some(h) = heading {
                     out.push(attitude_target(boot_ms, h, sys, comp));
                 }
-                out.push(MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
-                    x: self.cfg.thrust.thrust(speed),
-                    y: 0,
-                    z: Z_NEUTRAL,
-                    r: 0,
-                    buttons: 0,
-                    target: sys,
-                }));
+                out.push(manual_control(self.cfg.thrust.thrust(speed), sys));
                 if let Some(d) = z {
                     out.push(depth_target(boot_ms, d, sys, comp));
                 }
             }
             (SteerMode::Guided, SetpointMode::Hold(p)) => {
                 let (lat, lon) = self.cfg.origin.to_lat_lon(p);
-                out.push(position_target(
-                    boot_ms,
-                    lat,
-                    lon,
-                    depth(sp.depth_m),
-                    sys,
-                    comp,
-                ));
+                let d = depth(sp.depth_m).unwrap_or(0.0);
+                out.push(position_target(boot_ms, lat, lon, d, sys, comp));
             }
             (SteerMode::Guided, mode) => {
                 let (heading, speed, z) = match mode {
                     SetpointMode::Track => (Some(sp.heading), sp.speed_mps, depth(sp.depth_m)),
                     _ => (now_yaw, 0.0, depth(0.0)),
                 };
-                out.push(velocity_target(boot_ms, heading, speed, z, sys, comp));
+                let vd = match (z, here) {
+                    (Some(want), Some((_, d, _))) => self.depth_rate(want, d),
+                    _ => 0.0,
+                };
+                // A rover is given no yaw: its velocity's direction is its heading.
+                let yaw = heading.filter(|_| self.frame() != Frame::Rover);
+                let h = heading.unwrap_or(0.0);
+                let (vn, ve) = (speed * h.cos(), speed * h.sin());
+                out.push(velocity_target(boot_ms, vn, ve, vd, yaw, sys, comp));
             }
         }
         (out, note)
     }
 
-    /// With `take_control`: ask for the configured mode and arming, every 2 s until
-    /// both hold (nothing once they do, and nothing for a mode the firmware lacks).
+    /// Guided depth: the vertical velocity (down positive) towards depth `want` from
+    /// `now`, bounded by the vehicle's vertical speed.
+    fn depth_rate(&self, want: f64, now: f64) -> f64 {
+        let v = self.cfg.max_vertical_speed_mps;
+        (DEPTH_GAIN_PER_S * (want - now)).clamp(-v, v)
+    }
+
+    /// The neutral command of its mode: zero thrust at rest vertically (alt-hold), or
+    /// zero velocity (guided).
+    fn neutral(&self, boot_ms: u32) -> Vec<MavMessage> {
+        let Some((sys, comp)) = self.target else {
+            return vec![];
+        };
+        match self.cfg.mode {
+            SteerMode::AltHold => vec![manual_control(0, sys)],
+            SteerMode::Guided => vec![velocity_target(boot_ms, 0.0, 0.0, 0.0, None, sys, comp)],
+        }
+    }
+
+    /// What to send as it is stopped (SIGTERM) while it steers: the neutral command, so
+    /// the autopilot does not keep the last thrust; nothing when it does not steer.
+    pub fn shutdown(&self, t_s: f64, boot_ms: u32) -> Vec<MavMessage> {
+        let steering = self.blocked(t_s).is_none()
+            && self.setpoint.is_some_and(|(sp, _)| {
+                sp.mode != SetpointMode::Track || !self.expired || t_s <= self.neutral_until
+            });
+        if steering {
+            self.neutral(boot_ms)
+        } else {
+            vec![]
+        }
+    }
+
+    /// The telemetry requests, when they are due: on first hearing the autopilot, when
+    /// it comes back after falling silent, and every 5 s while its position is stale
+    /// although its heartbeat is not.
+    fn requests(&mut self, t_s: f64) -> Vec<MavMessage> {
+        let fresh = self.beat.is_some_and(|b| t_s - b.t <= HEARTBEAT_TIMEOUT_S);
+        if !fresh {
+            self.requested_t = f64::NEG_INFINITY;
+            return vec![];
+        }
+        let stale = self.pos.is_none_or(|p| t_s - p.3 > TELEMETRY_STALE_S);
+        if self.requested_t == f64::NEG_INFINITY || (stale && t_s - self.requested_t >= 5.0) {
+            self.requested_t = t_s;
+            return self.on_autopilot();
+        }
+        vec![]
+    }
+
+    /// With `take_control`: ask for the configured mode and arming, every 2 s, until
+    /// the autopilot is first armed in it, and only while a track setpoint is valid;
+    /// never out of ArduSub's SURFACE, and never again once it held (an operator who
+    /// disarms or switches mode then keeps the vehicle).
     fn take_control(&mut self, t_s: f64) -> Vec<MavMessage> {
         let (Some(b), Some((sys, comp))) = (self.beat, self.target) else {
             return vec![];
         };
-        if t_s - self.asked_t < 2.0 {
-            return vec![];
-        }
         let Some(want) = b.frame.custom_mode(self.cfg.mode) else {
             return vec![];
         };
+        if self.took_control || (b.custom_mode == want && b.armed) {
+            self.took_control = true;
+            return vec![];
+        }
+        let wanted = self
+            .setpoint
+            .is_some_and(|(sp, _)| sp.mode == SetpointMode::Track && t_s <= sp.valid_until_s);
+        let surfacing = b.frame == Frame::Sub && b.custom_mode == SUB_SURFACE;
+        if !wanted || surfacing || t_s - self.asked_t < 2.0 {
+            return vec![];
+        }
         let mut out = Vec::new();
         if b.custom_mode != want {
             out.push(command(
@@ -597,9 +715,7 @@ impl MavBridge {
                 comp,
             ));
         }
-        if !out.is_empty() {
-            self.asked_t = t_s;
-        }
+        self.asked_t = t_s;
         out
     }
 
@@ -708,6 +824,19 @@ pub fn yaw_quaternion(h: f64) -> [f32; 4] {
     [c as f32, 0.0, 0.0, s as f32]
 }
 
+/// ArduSub's pilot input: forward axis `x` (per mille), the rest at rest (z = 500
+/// holds the depth).
+fn manual_control(x: i16, sys: u8) -> MavMessage {
+    MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
+        x,
+        y: 0,
+        z: Z_NEUTRAL,
+        r: 0,
+        buttons: 0,
+        target: sys,
+    })
+}
+
 fn attitude_target(boot_ms: u32, heading: f64, sys: u8, comp: u8) -> MavMessage {
     MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
         time_boot_ms: boot_ms,
@@ -754,25 +883,25 @@ fn depth_target(boot_ms: u32, depth_m: f64, sys: u8, comp: u8) -> MavMessage {
     })
 }
 
-/// A position to hold (guided): latitude and longitude, and the depth with depth control.
+/// A position to hold (guided): latitude, longitude and depth, the position group
+/// whole (ArduPilot drops a target whose position group is partly ignored; a rover
+/// ignores the altitude).
 fn position_target(
     boot_ms: u32,
     lat: f64,
     lon: f64,
-    depth_m: Option<f64>,
+    depth_m: f64,
     sys: u8,
     comp: u8,
 ) -> MavMessage {
-    let mut keep = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_X_IGNORE
-        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Y_IGNORE;
-    if depth_m.is_some() {
-        keep |= PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Z_IGNORE;
-    }
+    let keep = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_X_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Y_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Z_IGNORE;
     MavMessage::SET_POSITION_TARGET_GLOBAL_INT(SET_POSITION_TARGET_GLOBAL_INT_DATA {
         time_boot_ms: boot_ms,
         lat_int: (lat * 1e7).round() as i32,
         lon_int: (lon * 1e7).round() as i32,
-        alt: -depth_m.unwrap_or(0.0) as f32,
+        alt: -depth_m as f32,
         type_mask: ignore_all_but(keep),
         target_system: sys,
         target_component: comp,
@@ -781,33 +910,29 @@ fn position_target(
     })
 }
 
-/// A velocity east-north at `speed` along compass `heading` (rad) with that yaw (the
-/// present one, `None`: yaw ignored), and the depth as `z` with depth control.
+/// A velocity north, east and down (m/s), the velocity group whole, with `yaw`
+/// (compass rad) or none (yaw ignored).
 fn velocity_target(
     boot_ms: u32,
-    heading: Option<f64>,
-    speed: f64,
-    depth_m: Option<f64>,
+    vn: f64,
+    ve: f64,
+    vd: f64,
+    yaw: Option<f64>,
     sys: u8,
     comp: u8,
 ) -> MavMessage {
     let mut keep = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VX_IGNORE
-        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VY_IGNORE;
-    if heading.is_some() {
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VY_IGNORE
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VZ_IGNORE;
+    if yaw.is_some() {
         keep |= PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE;
     }
-    if depth_m.is_some() {
-        keep |= PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Z_IGNORE;
-    } else {
-        keep |= PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VZ_IGNORE;
-    }
-    let h = heading.unwrap_or(0.0);
     MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
         time_boot_ms: boot_ms,
-        z: depth_m.unwrap_or(0.0) as f32,
-        vx: (speed * h.cos()) as f32,
-        vy: (speed * h.sin()) as f32,
-        yaw: h as f32,
+        vx: vn as f32,
+        vy: ve as f32,
+        vz: vd as f32,
+        yaw: yaw.unwrap_or(0.0) as f32,
         type_mask: ignore_all_but(keep),
         target_system: sys,
         target_component: comp,
@@ -873,6 +998,7 @@ mod tests {
             mode,
             thrust: ThrustTable::parse(DEFAULT_THRUST_TABLE).unwrap(),
             take_control: false,
+            max_vertical_speed_mps: 0.5,
         }
     }
 
@@ -977,6 +1103,9 @@ mod tests {
         );
         assert!(note.unwrap().contains("ALT_HOLD, armed"));
         feed_nav(&mut b, 120.0, -35.0, 4.5, 270.0, 2.0);
+        // No position until the EKF stands by one.
+        assert!(b.nav().is_none());
+        ekf(&mut b, true, 2.0);
         // Another system's position is ignored.
         b.mail(
             &hdr(2, 1),
@@ -992,8 +1121,20 @@ mod tests {
         assert!((n.speed_mps - 0.8).abs() < 1e-6);
         assert_eq!(n.depth_m, Some(4.5));
         assert_eq!(n.t_s, 2.0);
-        // Nothing new: no fresh nav.
+        // Nothing new: no fresh nav; fresh attitude with the same position is no fresher.
         assert!(b.fresh_nav().is_none());
+        b.mail(
+            &hdr(1, 1),
+            &MavMessage::ATTITUDE(ATTITUDE_DATA::DEFAULT),
+            3.0,
+        );
+        assert!(
+            b.fresh_nav().is_none(),
+            "a stalled position is not a fresh nav"
+        );
+        // The EKF loses its position: no nav at all.
+        ekf(&mut b, false, 3.0);
+        assert!(b.nav().is_none());
     }
 
     #[test]
@@ -1005,8 +1146,9 @@ mod tests {
             0.0,
         );
         feed_nav(&mut b, 0.0, 0.0, 2.0, 0.0, 0.0);
+        ekf(&mut b, true, 0.0);
         b.setpoint(&track(0.0, 90.0, 0.5, 5.0), 0.0);
-        let (out, note) = b.control(0.5, 500);
+        let (out, note) = ctl(&mut b, 0.5, 500);
         assert_eq!(
             note.as_deref(),
             Some("steering: the autopilot is armed in the bridge's mode")
@@ -1038,23 +1180,31 @@ mod tests {
         assert!(d
             .type_mask
             .contains(PositionTargetTypemask::POSITION_TARGET_TYPEMASK_X_IGNORE));
-        // Past valid_until_s (2.0): nothing, and the nav says it expired.
+        // Past valid_until_s (2.0): a neutral command for a second, then nothing; the
+        // nav says it expired.
         b.mail(
             &hdr(1, 1),
             &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 2, true),
             2.0,
         );
-        let (out, _) = b.control(2.05, 2050);
-        assert!(out.is_empty(), "{out:?}");
+        let (out, _) = ctl(&mut b, 2.05, 2050);
+        assert!(
+            matches!(out.as_slice(), [MavMessage::MANUAL_CONTROL(m)] if m.x == 0 && m.z == 500),
+            "{out:?}"
+        );
         assert!(b.expired());
         assert!(b.nav().unwrap().setpoint_expired);
+        let (out, _) = ctl(&mut b, 3.0, 3000);
+        assert_eq!(out.len(), 1, "{out:?}");
+        let (out, _) = ctl(&mut b, 3.1, 3100);
+        assert!(out.is_empty(), "{out:?}");
         // A stop: zero thrust, the present heading, the surface.
         let stop: SetpointMsg = serde_json::from_value(
             serde_json::json!({"t_s": 2.1, "heading_deg": 0.0, "speed_mps": 0.0, "mode": "stop"}),
         )
         .unwrap();
         b.setpoint(&stop, 2.1);
-        let (out, _) = b.control(2.2, 2200);
+        let (out, _) = ctl(&mut b, 2.2, 2200);
         let MavMessage::MANUAL_CONTROL(m) = &out[1] else {
             panic!("{out:?}")
         };
@@ -1069,7 +1219,7 @@ mod tests {
     fn it_steers_only_an_armed_autopilot_in_its_mode_and_guided_only_with_a_position() {
         let mut b = MavBridge::new(cfg(SteerMode::Guided, false));
         b.setpoint(&track(0.0, 45.0, 1.0, 0.0), 0.0);
-        assert_eq!(b.control(0.1, 100).0, vec![]);
+        assert_eq!(ctl(&mut b, 0.1, 100).0, vec![]);
         assert_eq!(b.blocked(0.1), Some(Blocked::NoAutopilot));
         // The operator's MANUAL: hands off.
         b.mail(
@@ -1078,7 +1228,7 @@ mod tests {
             0.2,
         );
         feed_nav(&mut b, 0.0, 0.0, 0.0, 45.0, 0.2);
-        let (out, note) = b.control(0.3, 300);
+        let (out, note) = ctl(&mut b, 0.3, 300);
         assert!(out.is_empty());
         assert_eq!(
             note.as_deref(),
@@ -1096,11 +1246,11 @@ mod tests {
             0.5,
         );
         assert_eq!(b.blocked(0.5), Some(Blocked::NoPosition));
-        assert!(b.control(0.5, 500).0.is_empty());
+        assert!(ctl(&mut b, 0.5, 500).0.is_empty());
         assert!(ekf(&mut b, true, 0.6)
             .unwrap()
             .contains("absolute horizontal position"));
-        let (out, _) = b.control(0.7, 700);
+        let (out, _) = ctl(&mut b, 0.7, 700);
         let [MavMessage::SET_POSITION_TARGET_LOCAL_NED(v)] = out.as_slice() else {
             panic!("{out:?}")
         };
@@ -1110,6 +1260,7 @@ mod tests {
         assert_eq!(v.coordinate_frame, MavFrame::MAV_FRAME_LOCAL_NED);
         let keep = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VX_IGNORE
             | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VY_IGNORE
+            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VZ_IGNORE
             | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE;
         assert_eq!(v.type_mask & keep, PositionTargetTypemask::empty());
         assert!(v
@@ -1117,7 +1268,7 @@ mod tests {
             .contains(PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Z_IGNORE));
         // The EKF loses its position: nothing again.
         ekf(&mut b, false, 0.8);
-        assert!(b.control(0.8, 800).0.is_empty());
+        assert!(ctl(&mut b, 0.8, 800).0.is_empty());
         // A silent autopilot is gone after 3 s.
         ekf(&mut b, true, 0.9);
         assert_eq!(b.blocked(3.6), Some(Blocked::NoAutopilot));
@@ -1147,14 +1298,14 @@ mod tests {
         feed_nav(&mut g, 0.0, 0.0, 0.0, 0.0, 0.0);
         g.setpoint(&hold, 0.0);
         // Holds never expire.
-        let (out, _) = g.control(100.0 - 0.1, 0);
+        let (out, _) = ctl(&mut g, 100.0 - 0.1, 0);
         assert!(out.is_empty(), "the heartbeat is 100 s old: {out:?}");
         g.mail(
             &hdr(1, 1),
             &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 4, true),
             100.0,
         );
-        let (out, _) = g.control(100.0, 0);
+        let (out, _) = ctl(&mut g, 100.0, 0);
         let [MavMessage::SET_POSITION_TARGET_GLOBAL_INT(p)] = out.as_slice() else {
             panic!("{out:?}")
         };
@@ -1170,8 +1321,9 @@ mod tests {
             0.0,
         );
         feed_nav(&mut a, 0.0, 0.0, 0.0, 0.0, 0.0);
+        ekf(&mut a, true, 0.0);
         a.setpoint(&hold, 0.0);
-        let (out, _) = a.control(0.1, 100);
+        let (out, _) = ctl(&mut a, 0.1, 100);
         let MavMessage::SET_ATTITUDE_TARGET(t) = &out[0] else {
             panic!("{out:?}")
         };
@@ -1186,55 +1338,256 @@ mod tests {
         assert!(m.x > 0);
     }
 
+    /// [`MavBridge::control`] without the telemetry requests (their own test has them).
+    fn ctl(b: &mut MavBridge, t: f64, ms: u32) -> (Vec<MavMessage>, Option<String>) {
+        let (out, note) = b.control(t, ms);
+        let out = out
+            .into_iter()
+            .filter(|m| {
+                !matches!(m, MavMessage::COMMAND_LONG(c) if matches!(c.command,
+                    MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL | MavCmd::MAV_CMD_REQUEST_MESSAGE))
+            })
+            .collect();
+        (out, note)
+    }
+
+    fn commands(out: &[MavMessage]) -> Vec<(MavCmd, f32, f32)> {
+        out.iter()
+            .filter_map(|m| match m {
+                MavMessage::COMMAND_LONG(c)
+                    if c.command != MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL
+                        && c.command != MavCmd::MAV_CMD_REQUEST_MESSAGE =>
+                {
+                    Some((c.command, c.param1, c.param2))
+                }
+                _ => None,
+            })
+            .collect()
+    }
+
     #[test]
-    fn take_control_asks_for_the_mode_and_arming_every_2_s_until_they_hold() {
+    fn take_control_asks_once_while_a_setpoint_is_valid_and_never_again_once_it_held() {
         let mut c = cfg(SteerMode::AltHold, false);
         c.take_control = true;
-        let mut b = MavBridge::new(c);
+        let mut b = MavBridge::new(c.clone());
         b.mail(
             &hdr(1, 1),
             &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 19, false),
             0.0,
         );
-        let (out, _) = b.control(0.0, 0);
-        let cmds: Vec<(MavCmd, f32, f32)> = out
-            .iter()
-            .filter_map(|m| match m {
-                MavMessage::COMMAND_LONG(c) => Some((c.command, c.param1, c.param2)),
-                _ => None,
-            })
-            .collect();
+        // No setpoint: nothing asked.
+        assert_eq!(commands(&b.control(0.0, 0).0), vec![]);
+        b.setpoint(&track(0.0, 90.0, 0.5, 0.0), 0.0);
         assert_eq!(
-            cmds,
+            commands(&b.control(0.1, 0).0),
             [
                 (MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 2.0),
                 (MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0)
             ]
         );
-        assert!(b.control(1.0, 0).0.is_empty());
+        assert_eq!(commands(&b.control(1.0, 0).0), vec![]);
         b.mail(
             &hdr(1, 1),
             &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 2, false),
             1.5,
         );
-        let (out, _) = b.control(2.0, 0);
-        assert!(
-            matches!(out.as_slice(), [MavMessage::COMMAND_LONG(c)] if c.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM)
+        assert_eq!(
+            commands(&b.control(2.1, 0).0),
+            vec![],
+            "the setpoint expired at 2.0: not asked"
+        );
+        b.setpoint(&track(2.2, 90.0, 0.5, 0.0), 2.2);
+        assert_eq!(
+            commands(&b.control(2.3, 0).0),
+            [(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0)]
         );
         b.mail(
             &hdr(1, 1),
             &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 2, true),
             3.0,
         );
-        assert!(b.control(4.5, 0).0.is_empty());
-        // Without the flag it never does.
+        assert_eq!(commands(&b.control(3.1, 0).0), vec![]);
+        // The operator disarms and takes MANUAL: the bridge leaves it so.
+        b.mail(
+            &hdr(1, 1),
+            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 19, false),
+            4.0,
+        );
+        b.setpoint(&track(4.0, 90.0, 0.5, 0.0), 4.0);
+        for t in [4.1, 5.0, 6.5] {
+            assert_eq!(commands(&b.control(t, 0).0), vec![], "at {t}");
+        }
+        // A failsafe's SURFACE is never left.
+        let mut s = MavBridge::new(c);
+        s.mail(
+            &hdr(1, 1),
+            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 9, true),
+            0.0,
+        );
+        s.setpoint(&track(0.0, 90.0, 0.5, 0.0), 0.0);
+        assert_eq!(commands(&s.control(0.1, 0).0), vec![]);
+        // Without the flag it never asks.
         let mut quiet = MavBridge::new(cfg(SteerMode::AltHold, false));
         quiet.mail(
             &hdr(1, 1),
             &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 19, false),
             0.0,
         );
-        assert!(quiet.control(0.0, 0).0.is_empty());
+        quiet.setpoint(&track(0.0, 90.0, 0.5, 0.0), 0.0);
+        assert_eq!(commands(&quiet.control(0.1, 0).0), vec![]);
+    }
+
+    /// Whether ArduPilot acts on a position target: its handlers take the position
+    /// group (x, y, z) and the velocity group (vx, vy, vz) each as ignored when any bit
+    /// of it is set, and drop a target with both ignored.
+    fn ardupilot_acts_on(mask: PositionTargetTypemask) -> bool {
+        use PositionTargetTypemask as M;
+        let pos = M::POSITION_TARGET_TYPEMASK_X_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_Y_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_Z_IGNORE;
+        let vel = M::POSITION_TARGET_TYPEMASK_VX_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_VY_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_VZ_IGNORE;
+        let whole = |g: M| mask.intersection(g).is_empty() || mask.contains(g);
+        whole(pos) && whole(vel) && !(mask.contains(pos) && mask.contains(vel))
+    }
+
+    #[test]
+    fn every_guided_target_is_one_ardupilot_acts_on_and_a_rover_gets_no_yaw() {
+        let southwest = track(0.0, 225.0, 1.0, 6.0);
+        let hold: SetpointMsg =
+            serde_json::from_value(serde_json::json!({"t_s": 0.0, "heading_deg": 0.0,
+            "speed_mps": 0.0, "mode": "hold", "hold_e_m": 5.0, "hold_n_m": 5.0}))
+            .unwrap();
+        let stop: SetpointMsg = serde_json::from_value(
+            serde_json::json!({"t_s": 0.0, "heading_deg": 0.0, "speed_mps": 0.0, "mode": "stop"}),
+        )
+        .unwrap();
+        for (mavtype, mode) in [
+            (MavType::MAV_TYPE_SUBMARINE, 4),
+            (MavType::MAV_TYPE_SURFACE_BOAT, 15),
+        ] {
+            for depth in [false, true] {
+                for sp in [&southwest, &hold, &stop] {
+                    let mut b = MavBridge::new(cfg(SteerMode::Guided, depth));
+                    b.mail(&hdr(1, 1), &autopilot_beat(mavtype, mode, true), 0.0);
+                    ekf(&mut b, true, 0.0);
+                    feed_nav(&mut b, 0.0, 0.0, 2.0, 0.0, 0.0);
+                    b.setpoint(sp, 0.0);
+                    let (out, _) = ctl(&mut b, 0.1, 100);
+                    let targets: Vec<&MavMessage> = out
+                        .iter()
+                        .filter(|m| !matches!(m, MavMessage::COMMAND_LONG(_)))
+                        .collect();
+                    assert_eq!(targets.len(), 1, "{mavtype:?} {depth} {sp:?}: {out:?}");
+                    let mask = match targets[0] {
+                        MavMessage::SET_POSITION_TARGET_LOCAL_NED(v) => {
+                            if mavtype == MavType::MAV_TYPE_SURFACE_BOAT {
+                                assert!(v.type_mask.contains(
+                                    PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+                                ));
+                            }
+                            if sp.mode == ModeName::Track {
+                                // South-west: north and east both negative, the speed's.
+                                assert!(v.vx < -0.7 && v.vy < -0.7, "{v:?}");
+                                if depth {
+                                    // 2 m down, 6 m wanted: down at the vertical bound.
+                                    assert_eq!(v.vz, 0.5);
+                                }
+                            }
+                            v.type_mask
+                        }
+                        MavMessage::SET_POSITION_TARGET_GLOBAL_INT(p) => p.type_mask,
+                        m => panic!("{m:?}"),
+                    };
+                    assert!(
+                        ardupilot_acts_on(mask),
+                        "{mavtype:?} {depth} {sp:?}: {mask:?}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn it_steers_the_first_autopilot_and_asks_for_telemetry_again_when_it_comes_back() {
+        let mut b = MavBridge::new(cfg(SteerMode::AltHold, false));
+        b.mail(
+            &hdr(1, 1),
+            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 2, true),
+            0.0,
+        );
+        let w = b.mail(
+            &hdr(7, 1),
+            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 19, false),
+            0.1,
+        );
+        assert!(w.unwrap().contains("another autopilot (system 7)"));
+        assert!(b
+            .mail(
+                &hdr(7, 1),
+                &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 19, false),
+                0.2
+            )
+            .is_none());
+        assert_eq!(
+            b.status(0.2, true).autopilot_mode.as_deref(),
+            Some("ALT_HOLD")
+        );
+        let asks = |out: &[MavMessage]| {
+            out.iter()
+                .filter(|m| matches!(m, MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL))
+                .count()
+        };
+        assert_eq!(asks(&b.control(0.3, 0).0), 4);
+        feed_nav(&mut b, 0.0, 0.0, 0.0, 0.0, 0.3);
+        assert_eq!(asks(&b.control(1.0, 0).0), 0);
+        // Silent, then back (a reboot): asked again at once.
+        assert_eq!(asks(&b.control(4.0, 0).0), 0);
+        b.mail(
+            &hdr(1, 1),
+            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 2, true),
+            10.0,
+        );
+        assert_eq!(asks(&b.control(10.1, 0).0), 4);
+        // Its heartbeat but no position: asked every 5 s.
+        b.mail(
+            &hdr(1, 1),
+            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 2, true),
+            15.0,
+        );
+        assert_eq!(asks(&b.control(15.1, 0).0), 4);
+        assert_eq!(asks(&b.control(16.0, 0).0), 0);
+    }
+
+    #[test]
+    fn a_hold_without_a_point_or_a_position_is_a_stop_and_shutdown_sends_neutral() {
+        let bare_hold: SetpointMsg = serde_json::from_value(
+            serde_json::json!({"t_s": 0.0, "heading_deg": 0.0, "speed_mps": 0.0, "mode": "hold"}),
+        )
+        .unwrap();
+        let mut g = MavBridge::new(cfg(SteerMode::Guided, false));
+        g.mail(
+            &hdr(1, 1),
+            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 4, true),
+            0.0,
+        );
+        g.setpoint(&bare_hold, 0.0);
+        assert_eq!(g.nav_mode(), Some(ModeName::Stop));
+        // Steering (armed in its mode, EKF good): SIGTERM sends the neutral command.
+        ekf(&mut g, true, 0.0);
+        let out = g.shutdown(0.5, 500);
+        assert!(
+            matches!(out.as_slice(), [MavMessage::SET_POSITION_TARGET_LOCAL_NED(v)] if v.vx == 0.0 && v.vy == 0.0 && v.vz == 0.0),
+            "{out:?}"
+        );
+        // Not steering (disarmed): nothing.
+        g.mail(
+            &hdr(1, 1),
+            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 4, false),
+            1.0,
+        );
+        assert!(g.shutdown(1.0, 1000).is_empty());
     }
 
     #[test]
@@ -1311,11 +1664,19 @@ mod tests {
                 }),
             ),
             (h, depth_target(2000, 7.25, 1, 1)),
+            (h, position_target(3000, 46.5012345, 6.6312345, 3.5, 1, 1)),
             (
                 h,
-                position_target(3000, 46.5012345, 6.6312345, Some(3.5), 1, 1),
+                velocity_target(
+                    4000,
+                    0.75 * 4f64.cos(),
+                    0.75 * 4f64.sin(),
+                    0.25,
+                    Some(4.0),
+                    1,
+                    1,
+                ),
             ),
-            (h, velocity_target(4000, Some(4.0), 0.75, Some(2.0), 1, 1)),
             (
                 h,
                 command(
@@ -1428,7 +1789,8 @@ json.dump(out, sys.stdout)
             (f(5, "vx") - 0.75 * 4f64.cos()).abs() < 1e-6
                 && (f(5, "vy") - 0.75 * 4f64.sin()).abs() < 1e-6
         );
-        assert_eq!((f(5, "z"), f(5, "coordinate_frame")), (2.0, 1.0));
+        assert_eq!((f(5, "vz"), f(5, "coordinate_frame")), (0.25, 1.0));
+        assert_eq!((f(4, "type_mask"), f(5, "type_mask")), (3576.0, 2503.0));
         assert_eq!(read[6]["type"], "COMMAND_LONG");
         assert_eq!(
             (f(6, "command"), f(6, "param1"), f(6, "param2")),

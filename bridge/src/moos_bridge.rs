@@ -231,8 +231,8 @@ impl MoosBridge {
 
     /// A setpoint from the agent, arrived at mission time `t_s`.
     pub fn setpoint(&mut self, msg: &SetpointMsg, t_s: f64) {
-        let here = self.fix().map_or(Point::new(0.0, 0.0), |(_, p, _, _)| p);
-        self.setpoint = Some((msg.to_setpoint(self.cfg.setpoint_ttl_s, here), t_s));
+        let here = self.fix().map(|(_, p, _, _)| p);
+        self.setpoint = Some((msg.to_setpoint_or_stop(self.cfg.setpoint_ttl_s, here), t_s));
         self.expired = false;
     }
 

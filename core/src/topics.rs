@@ -335,6 +335,20 @@ impl SetpointMsg {
     }
 }
 
+impl SetpointMsg {
+    /// [`SetpointMsg::to_setpoint`] by an autopilot bridge that may not know where its
+    /// vehicle is (`here`: `None`): a `hold` without its own point is then a `stop`, not
+    /// a loiter around a point it made up.
+    pub fn to_setpoint_or_stop(&self, ttl_s: f64, here: Option<Point>) -> Setpoint {
+        let mut s = self.to_setpoint(ttl_s, here.unwrap_or(Point::new(0.0, 0.0)));
+        let own_point = self.hold_e_m.is_some() && self.hold_n_m.is_some();
+        if matches!(s.mode, SetpointMode::Hold(_)) && !own_point && here.is_none() {
+            s.mode = SetpointMode::Stop;
+        }
+        s
+    }
+}
+
 impl From<&Setpoint> for SetpointMsg {
     fn from(s: &Setpoint) -> Self {
         let (mode, hold) = match s.mode {

@@ -4,12 +4,15 @@
 //! timers. What it makes of the autopilot's messages and what it sends is
 //! `shoal_bridge::mavlink_bridge`'s.
 //!
-//! It runs until it is stopped (SIGINT, SIGTERM), as the MOOS bridge does. A TCP link
-//! that is refused or lost is retried with a backoff of 1 s doubling to 30 s, said in
-//! the log each time; an autopilot that falls silent (no heartbeat for 3 s, on either
-//! transport) is one it does not steer. Meanwhile nothing is sent but its own heartbeat,
-//! so the autopilot's own time-outs stop the vehicle, and a setpoint that expired
-//! meanwhile is never sent once the link is back.
+//! It runs until it is stopped (SIGINT, SIGTERM), as the MOOS bridge does; stopped
+//! while it steers, it first sends the core's neutral command. A TCP link that is
+//! refused, lost, or does not take a send within a second is retried with a backoff of
+//! 1 s doubling to 30 s (forgiven only a link that stayed up 3 s), said in the log each
+//! time; connecting runs in a task of its own, so the status goes on meanwhile. An
+//! autopilot that falls silent (no heartbeat for 3 s, on either transport) is one it
+//! does not steer. Meanwhile nothing is sent but its own heartbeat, so the autopilot's
+//! own time-outs stop the vehicle, and a setpoint that expired meanwhile is never sent
+//! once the link is back.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -21,7 +24,7 @@ use mavlink::error::MessageReadError;
 use mavlink::{AsyncMavConnection, MavHeader, MavlinkVersion};
 use shoal_bridge::mavlink_bridge::{
     check_addr, companion_heartbeat, MavBridge, MavConfig, SteerMode, ThrustTable,
-    DEFAULT_THRUST_TABLE,
+    DEFAULT_THRUST_TABLE, NEUTRAL_S,
 };
 use shoal_core::time::Backoff;
 use shoal_core::topics::{self, SetpointMsg};
@@ -126,9 +129,14 @@ pub fn main(args: MavlinkArgs) -> i32 {
 
 /// The longest wait between two attempts at a TCP autopilot (s).
 const MAX_BACKOFF_S: f64 = 30.0;
+/// How long a connection attempt may take (but a `tcpin:`'s, which waits for its peer).
+const CONNECT_TIMEOUT: Duration = Duration::from_secs(10);
+/// How long a send may take before the link counts as lost.
+const SEND_TIMEOUT: Duration = Duration::from_secs(1);
 
-/// What the connection's reader hands the loop.
+/// What the connection's tasks hand the loop.
 enum Heard {
+    Connected(Result<Conn, String>),
     Msg(MavHeader, Box<MavMessage>),
     Lost(String),
 }
@@ -172,6 +180,7 @@ async fn run(args: MavlinkArgs) -> Result<(), Failure> {
         mode,
         thrust,
         take_control: args.take_control,
+        max_vertical_speed_mps: v.model.max_vertical_speed_mps,
     });
     let session = open(&common).await.map_err(Failure::Other)?;
     let (sp_tx, mut setpoints) = mpsc::unbounded_channel::<SetpointMsg>();
@@ -200,78 +209,122 @@ async fn run(args: MavlinkArgs) -> Result<(), Failure> {
     let started = Instant::now();
     let boot_ms = move || started.elapsed().as_millis() as u32;
 
+    // What a stop (SIGTERM) sends: the core's neutral command for the state it is in,
+    // on the link as it is, refreshed every control period.
+    let farewell_state: Arc<std::sync::Mutex<(Option<Conn>, Vec<MavMessage>)>> = Arc::default();
+    let farewell = {
+        let state = farewell_state.clone();
+        let id = id.clone();
+        async move {
+            let (conn, msgs) = state.lock().unwrap().clone();
+            if let (Some(c), false) = (conn, msgs.is_empty()) {
+                tracing::info!("bridge mavlink {id}: stopping: a neutral command to the autopilot");
+                for _ in 0..3 {
+                    for m in &msgs {
+                        let _ = tokio::time::timeout(SEND_TIMEOUT, c.send(&header, m)).await;
+                    }
+                    tokio::time::sleep(Duration::from_millis(100)).await;
+                }
+            }
+        }
+    };
+
     let body = async {
         let period = Duration::from_secs_f64(m.sim.control_period_s / clock.warp);
         let mut control = tokio::time::interval(period);
         control.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-        let mut status = tokio::time::interval(Duration::from_secs_f64(1.0 / clock.warp));
+        let mission_second = Duration::from_secs_f64(1.0 / clock.warp);
+        let mut status = tokio::time::interval(mission_second);
         status.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-        let mut beat = tokio::time::interval(Duration::from_secs(1));
+        // Once a mission second: an autopilot's heartbeat failsafe counts in its own
+        // (simulated, under SITL's --speedup) seconds.
+        let mut beat = tokio::time::interval(mission_second);
+        beat.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         let mut conn: Option<Conn> = None;
+        let mut connecting = false;
+        let mut up_since = Instant::now();
         let (mail_tx, mut heard) = mpsc::unbounded_channel::<Heard>();
         let mut backoff = Backoff::new(1.0, MAX_BACKOFF_S);
         let mut retry_at = tokio::time::Instant::now();
-        let mut had_autopilot = false;
+        // A lost link: nothing is sent until it is back; a link that failed at once
+        // is not forgiven its backoff.
+        let lose = |why: String,
+                    conn: &mut Option<Conn>,
+                    backoff: &mut Backoff,
+                    up_since: Instant,
+                    retry_at: &mut tokio::time::Instant| {
+            if up_since.elapsed() > Duration::from_secs(3) {
+                backoff.reset();
+            }
+            let wait = backoff.fail();
+            tracing::warn!("bridge mavlink {id}: lost the link to {addr}: {why}; retrying in {wait:.0} s (nothing is sent meanwhile)");
+            *conn = None;
+            *retry_at = tokio::time::Instant::now() + Duration::from_secs_f64(wait);
+        };
         loop {
             tokio::select! {
-                _ = tokio::time::sleep_until(retry_at), if conn.is_none() => {
-                    match mavlink::connect_async::<MavMessage>(&addr).await {
-                        Ok(mut c) => {
+                _ = tokio::time::sleep_until(retry_at), if conn.is_none() && !connecting => {
+                    // In a task of its own: a TCP connect may wait minutes, a tcpin for
+                    // its peer, and the loop keeps publishing its status meanwhile.
+                    connecting = true;
+                    let tx = mail_tx.clone();
+                    let a = addr.clone();
+                    tokio::spawn(async move {
+                        let attempt = mavlink::connect_async::<MavMessage>(&a);
+                        let r = if a.starts_with("tcpin:") {
+                            attempt.await.map_err(|e| e.to_string())
+                        } else {
+                            match tokio::time::timeout(CONNECT_TIMEOUT, attempt).await {
+                                Ok(r) => r.map_err(|e| e.to_string()),
+                                Err(_) => Err(format!("no connection within {} s", CONNECT_TIMEOUT.as_secs())),
+                            }
+                        };
+                        let _ = tx.send(Heard::Connected(r.map(|mut c| {
                             c.set_protocol_version(MavlinkVersion::V2);
                             c.set_allow_recv_any_version(true);
-                            let c: Conn = Arc::new(c);
-                            tracing::info!("bridge mavlink {id}: link to {addr} open");
-                            backoff.reset();
-                            had_autopilot = false;
-                            let rx = c.clone();
-                            let tx = mail_tx.clone();
-                            tokio::spawn(async move {
-                                loop {
-                                    match rx.recv().await {
-                                        Ok((h, msg)) => {
-                                            if tx.send(Heard::Msg(h, Box::new(msg))).is_err() {
-                                                return;
-                                            }
-                                        }
-                                        // A message of another dialect, or a bad checksum: skip.
-                                        Err(MessageReadError::Parse(_)) => {}
-                                        Err(e) => {
-                                            let _ = tx.send(Heard::Lost(e.to_string()));
+                            Arc::new(c)
+                        })));
+                    });
+                }
+                Some(h) = heard.recv() => match h {
+                    Heard::Connected(Ok(c)) => {
+                        connecting = false;
+                        tracing::info!("bridge mavlink {id}: link to {addr} open");
+                        up_since = Instant::now();
+                        let rx = c.clone();
+                        let tx = mail_tx.clone();
+                        tokio::spawn(async move {
+                            loop {
+                                match rx.recv().await {
+                                    Ok((h, msg)) => {
+                                        if tx.send(Heard::Msg(h, Box::new(msg))).is_err() {
                                             return;
                                         }
                                     }
+                                    // A message of another dialect, or a bad checksum: skip.
+                                    Err(MessageReadError::Parse(_)) => {}
+                                    Err(e) => {
+                                        let _ = tx.send(Heard::Lost(e.to_string()));
+                                        return;
+                                    }
                                 }
-                            });
-                            conn = Some(c);
-                        }
-                        Err(e) => {
-                            let wait = backoff.fail();
-                            tracing::warn!("bridge mavlink {id}: cannot reach the autopilot at {addr}: {e}; retrying in {wait:.0} s (nothing is sent meanwhile)");
-                            retry_at = tokio::time::Instant::now() + Duration::from_secs_f64(wait);
-                        }
+                            }
+                        });
+                        conn = Some(c);
                     }
-                }
-                Some(h) = heard.recv() => match h {
+                    Heard::Connected(Err(e)) => {
+                        connecting = false;
+                        let wait = backoff.fail();
+                        tracing::warn!("bridge mavlink {id}: cannot reach the autopilot at {addr}: {e}; retrying in {wait:.0} s (nothing is sent meanwhile)");
+                        retry_at = tokio::time::Instant::now() + Duration::from_secs_f64(wait);
+                    }
                     Heard::Msg(hdr, msg) => {
                         let t = clock.mission_time(unix_now());
                         if let Some(note) = core.mail(&hdr, &msg, t) {
                             tracing::info!("bridge mavlink {id}: {note}");
                         }
-                        if core.has_autopilot() && !had_autopilot {
-                            had_autopilot = true;
-                            if let Some(c) = &conn {
-                                for out in core.on_autopilot() {
-                                    let _ = c.send(&header, &out).await;
-                                }
-                            }
-                        }
                     }
-                    Heard::Lost(why) => {
-                        let wait = backoff.fail();
-                        tracing::warn!("bridge mavlink {id}: lost the link to {addr}: {why}; retrying in {wait:.0} s (nothing is sent meanwhile)");
-                        conn = None;
-                        retry_at = tokio::time::Instant::now() + Duration::from_secs_f64(wait);
-                    }
+                    Heard::Lost(why) => lose(why, &mut conn, &mut backoff, up_since, &mut retry_at),
                 },
                 Some(sp) = setpoints.recv() => core.setpoint(&sp, clock.mission_time(unix_now())),
                 _ = control.tick() => {
@@ -282,23 +335,33 @@ async fn run(args: MavlinkArgs) -> Result<(), Failure> {
                         tracing::warn!("bridge mavlink {id}: {note}");
                     }
                     if core.expired() && !was_expired {
-                        tracing::warn!("bridge mavlink {id}: the track setpoint expired at {t:.1} s: sending nothing, so the autopilot's own time-outs stop the vehicle");
+                        tracing::warn!("bridge mavlink {id}: the track setpoint expired at {t:.1} s: a neutral command for {NEUTRAL_S} s, then nothing, so the autopilot's own time-outs hold the vehicle stopped");
                     }
-                    if let Some(c) = &conn {
+                    if let Some(c) = conn.clone() {
                         for msg in &out {
-                            if let Err(e) = c.send(&header, msg).await {
-                                tracing::warn!("bridge mavlink {id}: sending to {addr}: {e}");
-                                break;
+                            // Never late: a send that cannot go out within its time is a
+                            // lost link, not a queue of stale targets.
+                            match tokio::time::timeout(SEND_TIMEOUT, c.send(&header, msg)).await {
+                                Ok(Ok(_)) => {}
+                                Ok(Err(e)) => {
+                                    lose(format!("sending: {e}"), &mut conn, &mut backoff, up_since, &mut retry_at);
+                                    break;
+                                }
+                                Err(_) => {
+                                    lose("a send did not go out within 1 s".into(), &mut conn, &mut backoff, up_since, &mut retry_at);
+                                    break;
+                                }
                             }
                         }
                     }
+                    *farewell_state.lock().unwrap() = (conn.clone(), core.shutdown(t, boot_ms()));
                     if let Some(nav) = core.fresh_nav() {
                         put_json(&session, &topics::nav(&id), &nav).await;
                     }
                 }
                 _ = beat.tick() => {
                     if let Some(c) = &conn {
-                        let _ = c.send(&header, &companion_heartbeat()).await;
+                        let _ = tokio::time::timeout(SEND_TIMEOUT, c.send(&header, &companion_heartbeat())).await;
                     }
                 }
                 _ = status.tick() => {
@@ -313,7 +376,7 @@ async fn run(args: MavlinkArgs) -> Result<(), Failure> {
         &session,
         args.exit_with_parent,
         body,
-        async {},
+        farewell,
     )
     .await
 }

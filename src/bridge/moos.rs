@@ -9,7 +9,7 @@
 //! steer for as long as the vehicle is in the water, as a frontseat would.
 //!
 //! A lost MOOSDB (refused, closed, silent) is retried with a backoff of 1 s doubling to
-//! 30 s, said in the log each time; meanwhile nothing is posted and the status says
+//! 30 s (forgiven only a link that stayed up 3 s), said in the log each time; meanwhile nothing is posted and the status says
 //! `connected: false`, and once back its subscriptions are made again. A MOOSDB that
 //! refuses the client's name (another client has it) is bad input: exit 2.
 
@@ -192,6 +192,9 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
         let mut writer: Option<tokio::net::tcp::OwnedWriteHalf> = None;
         let (mail_tx, mut heard) = mpsc::unbounded_channel::<Heard>();
         let mut backoff = shoal_core::time::Backoff::new(1.0, MAX_BACKOFF_S);
+        // A MOOSDB that takes the client and drops it at once is not forgiven its
+        // backoff: only a link that stayed up 3 s is.
+        let mut up_since = std::time::Instant::now();
         let mut retry_at = tokio::time::Instant::now();
         loop {
             let now_t = clock.mission_time(unix_now());
@@ -204,7 +207,7 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
                                 w.community,
                                 if w.asynchronous { "" } else { ", a DB without v10's asynchronous support" }
                             );
-                            backoff.reset();
+                            up_since = std::time::Instant::now();
                             let (mut rd, mut wr) = stream.into_split();
                             let hello = core.on_connect(&mut poster, core.moos_time(clock.mission_time(unix_now())));
                             if let Err(e) = wr.write_all(&encode_packet(&hello)).await {
@@ -249,6 +252,9 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
                         }
                     }
                     Heard::Lost(why) => {
+                        if up_since.elapsed() > Duration::from_secs(3) {
+                            backoff.reset();
+                        }
                         let wait = backoff.fail();
                         tracing::warn!("bridge moos {id}: lost the MOOSDB at {addr}: {why}; retrying in {wait:.0} s (nothing is posted meanwhile)");
                         writer = None;

@@ -1266,10 +1266,17 @@ mod mavlink_peer {
         })
     }
 
-    /// The telemetry of a sub at local `p`, heading east at 0.5 m/s, 2 m down.
+    /// The telemetry of a sub at local `p`, heading east at 0.5 m/s, 2 m down, its EKF
+    /// with an absolute position.
     fn telemetry(p: Point) -> Vec<MavMessage> {
         let (lat, lon) = ORIGIN.to_lat_lon(p);
         vec![
+            MavMessage::EKF_STATUS_REPORT(
+                mavlink::dialects::ardupilotmega::EKF_STATUS_REPORT_DATA {
+                    flags: mavlink::dialects::ardupilotmega::EkfStatusFlags::EKF_POS_HORIZ_ABS,
+                    ..mavlink::dialects::ardupilotmega::EKF_STATUS_REPORT_DATA::DEFAULT
+                },
+            ),
             MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
                 lat: (lat * 1e7).round() as i32,
                 lon: (lon * 1e7).round() as i32,
@@ -1382,11 +1389,12 @@ mod mavlink_peer {
                 serde_json::from_slice(&smp.payload().to_bytes()).unwrap()
             };
             // Setpoints while the autopilot is the operator's (MANUAL, disarmed).
-            let put_sp = |valid_s: f64| {
+            let put_sp = |heading: f64, valid_s: f64| {
                 let t = unix_now() - epoch;
-                serde_json::json!({"t_s": t, "heading_deg": 120.0, "speed_mps": 0.5, "mode": "track", "valid_until_s": t + valid_s}).to_string()
+                serde_json::json!({"t_s": t, "heading_deg": heading, "speed_mps": 0.5, "mode": "track", "valid_until_s": t + valid_s}).to_string()
             };
-            z.put("shoal/auv2/setpoint", put_sp(1.0)).await.unwrap();
+            // (Its own heading, 200°, which no target may carry.)
+            z.put("shoal/auv2/setpoint", put_sp(200.0, 1.0)).await.unwrap();
             tokio::time::sleep(Duration::from_millis(700)).await;
             let blocked = loop {
                 let smp = tokio::time::timeout(Duration::from_secs(5), stats.recv_async())
@@ -1401,7 +1409,7 @@ mod mavlink_peer {
             // Now armed in ALT_HOLD: a setpoint valid for 1.5 s, then silence.
             *mode.lock().unwrap() = (2, true);
             tokio::time::sleep(Duration::from_millis(400)).await;
-            z.put("shoal/auv2/setpoint", put_sp(1.5)).await.unwrap();
+            z.put("shoal/auv2/setpoint", put_sp(120.0, 1.5)).await.unwrap();
             tokio::time::sleep(Duration::from_millis(3000)).await;
             let _ = z.close().await;
             (nav, blocked)
@@ -1432,11 +1440,36 @@ mod mavlink_peer {
             })
             .collect();
         // At 10 Hz for 1.5 s (the first setpoint, made while MANUAL, gave none): every
-        // one the thrust table's for 0.5 m/s, and none after the expiry.
-        assert!(thrusts.len() >= 8, "{} MANUAL_CONTROL", thrusts.len());
-        assert!(thrusts.iter().all(|(_, x)| *x == 320), "{thrusts:?}");
-        let span = thrusts.last().unwrap().0 - thrusts[0].0;
-        assert!(span < Duration::from_millis(2000), "thrust for {span:?}");
+        // one the thrust table's for 0.5 m/s; then a neutral command (x = 0) for about a
+        // second of the expiry, and nothing after.
+        let steering: Vec<Instant> = thrusts
+            .iter()
+            .filter(|(_, x)| *x != 0)
+            .map(|(t, _)| *t)
+            .collect();
+        assert!(steering.len() >= 8, "{} MANUAL_CONTROL", steering.len());
+        assert!(
+            thrusts.iter().all(|(_, x)| *x == 320 || *x == 0),
+            "{thrusts:?}"
+        );
+        let span = *steering.last().unwrap() - steering[0];
+        assert!(span < Duration::from_millis(1800), "thrust for {span:?}");
+        let neutral: Vec<Instant> = thrusts
+            .iter()
+            .filter(|(t, x)| *x == 0 && *t > *steering.last().unwrap())
+            .map(|(t, _)| *t)
+            .collect();
+        assert!(neutral.len() >= 5, "{} neutral commands", neutral.len());
+        let tail = *neutral.last().unwrap() - *steering.last().unwrap();
+        assert!(tail < Duration::from_millis(1500), "neutral for {tail:?}");
+        // (The first setpoint's expiry may fall after the switch to ALT_HOLD: its
+        // neutral command then comes before the steering, never inside it.)
+        assert!(
+            thrusts
+                .iter()
+                .all(|(t, x)| *x != 0 || *t <= steering[0] || *t >= *steering.last().unwrap()),
+            "a neutral command while steering: {thrusts:?}"
+        );
         let yaws: Vec<f64> = log
             .iter()
             .filter_map(|(_, _, m)| match m {
@@ -1448,7 +1481,7 @@ mod mavlink_peer {
             .collect();
         assert!(
             yaws.len() >= 8 && yaws.iter().all(|y| (y - 120.0).abs() < 1e-3),
-            "{yaws:?}"
+            "{yaws:?} (200°: steered while the autopilot was the operator's)"
         );
         // The mode and arming stay the operator's; the surface vehicle gets no depth.
         assert!(!log

@@ -559,8 +559,9 @@ async fn run(args: UpArgs) -> Result<(), Failure> {
                     supervisor::GRACE_S
                 );
             }
-            // (The bridges, at least: they leave their vehicles on what the agents
-            // left them, safety.on_end, as a frontseat would when its backseat stops.)
+            // (The bridges, at least. A stopped MOOS bridge posts nothing, and pMarinePID
+            // goes PID_STALE; a stopped MAVLink bridge sends its neutral command: either
+            // way the vehicle is left stopped, not on a hold the bridge was steering.)
             stop_all(procs, Duration::from_secs(2));
         }
         failed => {
