@@ -1394,6 +1394,7 @@ mod mavlink_peer {
                 serde_json::json!({"t_s": t, "heading_deg": heading, "speed_mps": 0.5, "mode": "track", "valid_until_s": t + valid_s}).to_string()
             };
             // (Its own heading, 200°, which no target may carry.)
+            let first_put = tokio::time::Instant::now();
             z.put("shoal/auv2/setpoint", put_sp(200.0, 1.0)).await.unwrap();
             tokio::time::sleep(Duration::from_millis(700)).await;
             let blocked = loop {
@@ -1406,7 +1407,9 @@ mod mavlink_peer {
                     break v;
                 }
             };
-            // Now armed in ALT_HOLD: a setpoint valid for 1.5 s, then silence.
+            // Now armed in ALT_HOLD, once that setpoint has expired (however slow the
+            // machine, none of it is steered): a setpoint valid for 1.5 s, then silence.
+            tokio::time::sleep_until(first_put + Duration::from_millis(1500)).await;
             *mode.lock().unwrap() = (2, true);
             tokio::time::sleep(Duration::from_millis(400)).await;
             z.put("shoal/auv2/setpoint", put_sp(120.0, 1.5)).await.unwrap();
