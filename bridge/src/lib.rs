@@ -15,6 +15,33 @@ pub mod mavlink_bridge;
 pub mod moos;
 pub mod moos_bridge;
 
+use shoal_core::topics::NavMsg;
+
+/// The `nav` a bridge gives out at a control period: only one newer than the last it
+/// gave, so that a frontseat that falls silent shows as navigation that does not move
+/// on (both bridges decide it here).
+#[derive(Debug, Clone)]
+pub struct FreshNav {
+    given_t: f64,
+}
+
+impl Default for FreshNav {
+    fn default() -> Self {
+        FreshNav {
+            given_t: f64::NEG_INFINITY,
+        }
+    }
+}
+
+impl FreshNav {
+    /// `nav` if it is newer than the last one taken (which it then is), else `None`.
+    pub fn take(&mut self, nav: Option<NavMsg>) -> Option<NavMsg> {
+        let nav = nav.filter(|n| n.t_s > self.given_t)?;
+        self.given_t = nav.t_s;
+        Some(nav)
+    }
+}
+
 /// Python packages from PyPI for the codecs' cross-tests (pymoos2, pymavlink): the
 /// system's Python if it imports the package, else a copy pip installs once into the
 /// temporary directory. Its absence is a failure, not a skip: pip fetches it from the

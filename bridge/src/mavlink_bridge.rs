@@ -60,6 +60,8 @@ use shoal_core::state::{hold_command, Setpoint, SetpointMode};
 use shoal_core::topics::{BridgeStatusMsg, ModeName, NavMsg, SetpointMsg};
 use shoal_core::Point;
 
+use crate::FreshNav;
+
 /// How the bridge steers the autopilot.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SteerMode {
@@ -305,7 +307,7 @@ pub struct MavBridge {
     origin_off_m: Option<f64>,
     setpoint: Option<(Setpoint, f64)>,
     expired: bool,
-    nav_given_t: f64,
+    nav_given: FreshNav,
     /// The last reason it did not steer (for the log, once per change).
     blocked: Option<Blocked>,
     /// When it last asked for the mode and arming (with take_control).
@@ -333,7 +335,7 @@ impl MavBridge {
             origin_off_m: None,
             setpoint: None,
             expired: false,
-            nav_given_t: f64::NEG_INFINITY,
+            nav_given: FreshNav::default(),
             blocked: Some(Blocked::NoAutopilot),
             asked_t: f64::NEG_INFINITY,
             took_control: false,
@@ -491,9 +493,8 @@ impl MavBridge {
 
     /// Its `nav` when a message newer than the last `nav` it gave out has come.
     pub fn fresh_nav(&mut self) -> Option<NavMsg> {
-        let nav = self.nav().filter(|n| n.t_s > self.nav_given_t)?;
-        self.nav_given_t = nav.t_s;
-        Some(nav)
+        let nav = self.nav();
+        self.nav_given.take(nav)
     }
 
     pub fn expired(&self) -> bool {
@@ -781,13 +782,27 @@ impl MavBridge {
     }
 
     fn nav_mode(&self) -> Option<ModeName> {
-        self.setpoint.as_ref().map(|(s, _)| match s.mode {
-            _ if self.expired => ModeName::Stop,
-            SetpointMode::Track => ModeName::Track,
-            SetpointMode::Hold(_) => ModeName::Hold,
-            SetpointMode::Stop => ModeName::Stop,
-        })
+        self.setpoint
+            .as_ref()
+            .map(|(s, _)| ModeName::executing(s, self.expired))
     }
+}
+
+/// An ArduPilot autopilot's heartbeat as the bridge reads it: its vehicle type, custom
+/// mode and arming (what the scripted autopilots of the tests send).
+pub fn ardupilot_heartbeat(mavtype: MavType, custom_mode: u32, armed: bool) -> MavMessage {
+    let mut base_mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+    if armed {
+        base_mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+    }
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode,
+        mavtype,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+        base_mode,
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
 }
 
 /// The bridge's own heartbeat (1 Hz): a companion computer, no autopilot of its own.
@@ -1011,19 +1026,7 @@ mod tests {
     }
 
     fn autopilot_beat(mavtype: MavType, custom_mode: u32, armed: bool) -> MavMessage {
-        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode,
-            mavtype,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-            base_mode: if armed {
-                MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
-                    | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-            } else {
-                MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-            },
-            system_status: MavState::MAV_STATE_ACTIVE,
-            mavlink_version: 3,
-        })
+        ardupilot_heartbeat(mavtype, custom_mode, armed)
     }
 
     /// A sub at local (e, n), `depth` m down, heading `hdg_deg`, at 0.8 m/s, at `t`.

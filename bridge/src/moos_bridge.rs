@@ -30,6 +30,7 @@ use shoal_core::topics::{BridgeStatusMsg, ModeName, NavMsg, SetpointMsg, StateMs
 use shoal_core::Point;
 
 use crate::moos::{data, kind, mission_time_s, Msg, Poster};
+use crate::FreshNav;
 
 /// The keys it posts as the vehicle's helm.
 pub const DESIRED: [&str; 3] = ["DESIRED_HEADING", "DESIRED_SPEED", "DESIRED_DEPTH"];
@@ -75,8 +76,8 @@ pub struct MoosBridge {
     manual_override: Option<bool>,
     /// Its own client name (its posts come back to it under it).
     name: String,
-    /// The mission time of the last `nav` it gave out ([`MoosBridge::fresh_nav`]).
-    nav_given_t: f64,
+    /// The last `nav` it gave out ([`MoosBridge::fresh_nav`]).
+    nav_given: FreshNav,
 }
 
 impl MoosBridge {
@@ -93,7 +94,7 @@ impl MoosBridge {
             warned: BTreeSet::new(),
             manual_override: None,
             name: client_name.to_string(),
-            nav_given_t: f64::NEG_INFINITY,
+            nav_given: FreshNav::default(),
         }
     }
 
@@ -219,9 +220,8 @@ impl MoosBridge {
     /// come (what it publishes each control period), else `None`: a frontseat that
     /// falls silent shows as navigation that does not move on.
     pub fn fresh_nav(&mut self) -> Option<NavMsg> {
-        let nav = self.nav().filter(|n| n.t_s > self.nav_given_t)?;
-        self.nav_given_t = nav.t_s;
-        Some(nav)
+        let nav = self.nav();
+        self.nav_given.take(nav)
     }
 
     /// Whether its `track` setpoint has expired (it then posts nothing).
@@ -313,12 +313,9 @@ impl MoosBridge {
     }
 
     fn nav_mode(&self) -> Option<ModeName> {
-        self.setpoint.as_ref().map(|(s, _)| match s.mode {
-            _ if self.expired => ModeName::Stop,
-            SetpointMode::Track => ModeName::Track,
-            SetpointMode::Hold(_) => ModeName::Hold,
-            SetpointMode::Stop => ModeName::Stop,
-        })
+        self.setpoint
+            .as_ref()
+            .map(|(s, _)| ModeName::executing(s, self.expired))
     }
 }
 

@@ -17,7 +17,7 @@ use shoal_core::mission::{Mission, VehicleModel};
 use shoal_core::record::LinkEvent;
 use shoal_core::seed::link_stream;
 use shoal_core::state::{Nav, Setpoint, SetpointMode};
-use shoal_core::topics::{ModeName, NavMsg};
+use shoal_core::topics::NavMsg;
 use shoal_core::Point;
 
 use crate::channel::{Channel, Delivery, Frame};
@@ -225,11 +225,7 @@ impl World {
         let (mode, expired) = self.vehicles[i].autopilot();
         let navigation = &self.navigation[i];
         NavMsg {
-            autopilot: Some(match mode {
-                SetpointMode::Track => ModeName::Track,
-                SetpointMode::Hold(_) => ModeName::Hold,
-                SetpointMode::Stop => ModeName::Stop,
-            }),
+            autopilot: Some(mode.into()),
             setpoint_expired: expired,
             sd_m: (!navigation.is_perfect()).then(|| round(nav.sd_m * 1e3) / 1e3),
             ..NavMsg::located(nav, self.origin.as_ref())

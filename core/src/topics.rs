@@ -308,6 +308,28 @@ pub enum ModeName {
     Stop,
 }
 
+impl From<SetpointMode> for ModeName {
+    fn from(m: SetpointMode) -> Self {
+        match m {
+            SetpointMode::Track => ModeName::Track,
+            SetpointMode::Hold(_) => ModeName::Hold,
+            SetpointMode::Stop => ModeName::Stop,
+        }
+    }
+}
+
+impl ModeName {
+    /// What an autopilot executes of setpoint `s`: its mode, or `stop` once a `track`
+    /// setpoint has `expired` (the frontseat, simulated or behind a bridge, stops).
+    pub fn executing(s: &Setpoint, expired: bool) -> ModeName {
+        if expired {
+            ModeName::Stop
+        } else {
+            s.mode.into()
+        }
+    }
+}
+
 impl SetpointMsg {
     /// The setpoint as the autopilot takes it (the world applies exactly this). A
     /// `track` setpoint without `valid_until_s` expires `ttl_s` after it was sent; a
@@ -352,9 +374,8 @@ impl SetpointMsg {
 impl From<&Setpoint> for SetpointMsg {
     fn from(s: &Setpoint) -> Self {
         let (mode, hold) = match s.mode {
-            SetpointMode::Track => (ModeName::Track, None),
-            SetpointMode::Hold(p) => (ModeName::Hold, Some(p)),
-            SetpointMode::Stop => (ModeName::Stop, None),
+            SetpointMode::Hold(p) => (s.mode.into(), Some(p)),
+            m => (m.into(), None),
         };
         SetpointMsg {
             t_s: r3(s.t_s),

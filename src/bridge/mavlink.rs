@@ -31,7 +31,8 @@ use shoal_core::topics::{self, SetpointMsg};
 use tokio::sync::mpsc;
 
 use crate::runtime::{
-    load, open, put_json, subscribe_json, unix_now, until_stopped, vehicle_index, Common, Failure,
+    load, open, put_json, subscribe_channel, unix_now, until_stopped, vehicle_index, Common,
+    Failure,
 };
 
 /// What `--help` says this process is.
@@ -183,16 +184,9 @@ async fn run(args: MavlinkArgs) -> Result<(), Failure> {
         max_vertical_speed_mps: v.model.max_vertical_speed_mps,
     });
     let session = open(&common).await.map_err(Failure::Other)?;
-    let (sp_tx, mut setpoints) = mpsc::unbounded_channel::<SetpointMsg>();
-    subscribe_json(
-        &session,
-        &topics::setpoint(&id),
-        move |_, sp: SetpointMsg| {
-            let _ = sp_tx.send(sp);
-        },
-    )
-    .await
-    .map_err(Failure::Other)?;
+    let mut setpoints = subscribe_channel::<SetpointMsg>(&session, &topics::setpoint(&id))
+        .await
+        .map_err(Failure::Other)?;
     let addr = args.connect.clone();
     tracing::info!(
         "bridge mavlink {id}: autopilot at {addr}, mode {}, as system {} component {}; nav on {}",

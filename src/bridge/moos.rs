@@ -20,13 +20,14 @@ use anyhow::anyhow;
 use clap::Args;
 use shoal_bridge::moos::{self, decode_packet, encode_packet, packet_len, Msg, Poster};
 use shoal_bridge::moos_bridge::{check_moos_file, read_moos_file, BridgeConfig, MoosBridge};
-use shoal_core::topics::{self, ReceivedMsg, SetpointMsg, StateMsg};
+use shoal_core::topics::{self, ReceivedMsg, SetpointMsg};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio::sync::mpsc;
 
 use crate::runtime::{
-    load, open, put_json, subscribe_json, unix_now, until_stopped, vehicle_index, Common, Failure,
+    load, open, put_json, subscribe_channel, unix_now, until_stopped, vehicle_index, Common,
+    Failure,
 };
 
 /// What `--help` says this process is.
@@ -153,29 +154,13 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
     );
 
     let session = open(&args.common).await.map_err(Failure::Other)?;
-    let (sp_tx, mut setpoints) = mpsc::unbounded_channel::<SetpointMsg>();
-    subscribe_json(
-        &session,
-        &topics::setpoint(&id),
-        move |_, sp: SetpointMsg| {
-            let _ = sp_tx.send(sp);
-        },
-    )
-    .await
-    .map_err(Failure::Other)?;
+    let mut setpoints = subscribe_channel::<SetpointMsg>(&session, &topics::setpoint(&id))
+        .await
+        .map_err(Failure::Other)?;
     // The states its gateway accepted: the vehicles its agent hears, for NODE_REPORTs.
-    let (heard_tx, mut heard_states) = mpsc::unbounded_channel::<Vec<StateMsg>>();
-    subscribe_json(
-        &session,
-        &topics::received(&id),
-        move |_, r: ReceivedMsg| {
-            if !r.items.is_empty() {
-                let _ = heard_tx.send(r.items);
-            }
-        },
-    )
-    .await
-    .map_err(Failure::Other)?;
+    let mut heard_states = subscribe_channel::<ReceivedMsg>(&session, &topics::received(&id))
+        .await
+        .map_err(Failure::Other)?;
     tracing::info!(
         "bridge moos {id}: MOOSDB at {addr} as \"{name}\"; nav on {}",
         topics::nav(&id)
@@ -262,9 +247,9 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
                     }
                 },
                 Some(sp) = setpoints.recv() => core.setpoint(&sp, now_t),
-                Some(states) = heard_states.recv() => {
-                    if let Some(w) = writer.as_mut() {
-                        let reports = core.heard(&states, &mut poster);
+                Some(r) = heard_states.recv() => {
+                    if let (Some(w), false) = (writer.as_mut(), r.items.is_empty()) {
+                        let reports = core.heard(&r.items, &mut poster);
                         if let Err(e) = w.write_all(&encode_packet(&reports)).await {
                             tracing::warn!("bridge moos {id}: writing to the MOOSDB: {e}");
                         }

@@ -185,27 +185,30 @@ async fn run(args: ChannelSimArgs) -> Result<(), Failure> {
             while k <= upto {
                 let t = m.tick_time(k);
                 // Phase 1: navigation (an external vehicle's is its bridge's newest).
-                for (i, msg) in placed.lock().unwrap().iter().enumerate() {
-                    if let Some(msg) = msg {
-                        // A bridge that falls silent leaves its vehicle where it last
-                        // said: the log says so, once per silence.
-                        let old = t - msg.t_s > m.safety.setpoint_ttl_s;
-                        if old != stale[i] {
-                            stale[i] = old;
-                            let id = &m.vehicles[i].id;
-                            if old {
-                                tracing::warn!("channel-sim: external {id}'s nav is {:.1} s old at {t:.1} s: the water carries its sound from where it last said", t - msg.t_s);
-                            } else {
-                                tracing::info!(
-                                    "channel-sim: external {id} reports itself again at {t:.1} s"
-                                );
+                // (Nothing to place, and no lock to take, in a world of its own vehicles.)
+                if !external.is_empty() {
+                    for (i, msg) in placed.lock().unwrap().iter().enumerate() {
+                        if let Some(msg) = msg {
+                            // A bridge that falls silent leaves its vehicle where it last
+                            // said: the log says so, once per silence.
+                            let old = t - msg.t_s > m.safety.setpoint_ttl_s;
+                            if old != stale[i] {
+                                stale[i] = old;
+                                let id = &m.vehicles[i].id;
+                                if old {
+                                    tracing::warn!("channel-sim: external {id}'s nav is {:.1} s old at {t:.1} s: the water carries its sound from where it last said", t - msg.t_s);
+                                } else {
+                                    tracing::info!(
+                                        "channel-sim: external {id} reports itself again at {t:.1} s"
+                                    );
+                                }
                             }
+                            if !placed_yet[i] {
+                                placed_yet[i] = true;
+                                tracing::info!("channel-sim: external {} reports itself at ({:.1}, {:.1}) m at {t:.1} s: the water carries its sound from where its nav says", m.vehicles[i].id, msg.e_m, msg.n_m);
+                            }
+                            world.place(i, msg.to_nav());
                         }
-                        if !placed_yet[i] {
-                            placed_yet[i] = true;
-                            tracing::info!("channel-sim: external {} reports itself at ({:.1}, {:.1}) m at {t:.1} s: the water carries its sound from where its nav says", m.vehicles[i].id, msg.e_m, msg.n_m);
-                        }
-                        world.place(i, msg.to_nav());
                     }
                 }
                 world.nav(t, &mut navs);

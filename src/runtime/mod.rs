@@ -430,6 +430,23 @@ impl<T> Inbox<T> {
 /// Subscribes to `key` for the rest of the session, handing each sample's key and its
 /// JSON payload, parsed as `T`, to `f`. Payloads that are not a `T` are skipped (and
 /// logged at debug level): a stray message must not stop a process.
+/// [`subscribe_json`] into a channel: each payload of `key` that parses, in order, for
+/// a loop that `select!`s on it.
+pub async fn subscribe_channel<T>(
+    session: &zenoh::Session,
+    key: &str,
+) -> Result<tokio::sync::mpsc::UnboundedReceiver<T>>
+where
+    T: serde::de::DeserializeOwned + Send + 'static,
+{
+    let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+    subscribe_json(session, key, move |_, v: T| {
+        let _ = tx.send(v);
+    })
+    .await?;
+    Ok(rx)
+}
+
 pub async fn subscribe_json<T, F>(session: &zenoh::Session, key: &str, f: F) -> Result<()>
 where
     T: serde::de::DeserializeOwned,

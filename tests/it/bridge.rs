@@ -14,7 +14,9 @@ use shoal_bridge::moos::{decode_packet, encode_packet, kind, packet_len, Msg};
 use shoal_core::geodesy::Origin;
 use shoal_core::Point;
 
-use crate::common::{client, exclusive, free_port, root, runtime, shared, Scratch};
+use crate::common::{
+    client, exclusive, free_port, root, runtime, shared, summary, wait_up, Scratch,
+};
 
 const MISSION: &str = "configs/geo/lake-latlon.toml";
 const ORIGIN: Origin = Origin {
@@ -918,6 +920,40 @@ fn scripted_frontseat(
     })
 }
 
+/// `shoal up --bridge BRIDGE` on beyond-paper fig2-constrained to 150 s at warp 10, at
+/// the test origin, every vehicle knowing where it is (as the scripts do: the error is
+/// the formation's alone), with `extra` flags; waits for it and asserts that it
+/// succeeded.
+fn up_bridged(out: &std::path::Path, bridge: &str, extra: &[&str]) {
+    let mut args = vec![
+        "--set",
+        "duration_s=150",
+        "--set",
+        "navigation.kind=perfect",
+        "--set",
+        "origin.lat_deg=46.5",
+        "--set",
+        "origin.lon_deg=6.63",
+        "--bridge",
+        bridge,
+    ];
+    args.extend(extra);
+    let up = crate::common::up_with(
+        "configs/beyond-paper/fig2-constrained.toml",
+        out,
+        free_port(),
+        "10",
+        &args,
+    );
+    let o = wait_up(up, out, Duration::from_secs(120));
+    assert!(
+        o.status.success(),
+        "{}: {}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
 /// `shoal up --bridge`: fig2-constrained (shoal's methods) at the test origin with its
 /// follower behind a bridge to a scripted frontseat. The world moves auv2 not: it is
 /// where the script's NAV_LAT/NAV_LONG put it, its sound leaves from there, and the
@@ -933,41 +969,11 @@ fn shoal_up_bridge_runs_a_formation_whose_follower_is_an_external_vehicle() {
     // auv2's start in the mission: 40 m west of the leader, heading east.
     let front = scripted_frontseat(db, Point::new(-40.0, 0.0), 90.0, warp);
     let out = s.path("up");
-    let bridge_flag = format!("auv2=moos:{db_addr}");
-    let mut up = crate::common::up_with(
-        "configs/beyond-paper/fig2-constrained.toml",
+    up_bridged(
         &out,
-        free_port(),
-        "10",
-        &[
-            "--set",
-            "duration_s=150",
-            // The leader knows where it is, as the script does: the error is the
-            // formation's alone.
-            "--set",
-            "navigation.kind=perfect",
-            "--set",
-            "origin.lat_deg=46.5",
-            "--set",
-            "origin.lon_deg=6.63",
-            "--bridge",
-            &bridge_flag,
-            "--record-vehicles",
-        ],
+        &format!("auv2=moos:{db_addr}"),
+        &["--record-vehicles"],
     );
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(st) = up.try_wait().unwrap() {
-            break st;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(120),
-            "shoal up --bridge did not end"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    };
-    let err = std::fs::read_to_string(out.with_extension("stderr")).unwrap();
-    assert!(status.success(), "{status}: {err}");
     let posts = front.join().unwrap();
     // The agent steered it: the bridge posted every control period of the run (150
     // mission s at 10 Hz is 1,500; the script reads at its own pace).
@@ -984,9 +990,8 @@ fn shoal_up_bridge_runs_a_formation_whose_follower_is_an_external_vehicle() {
     );
     // The follower moved with its leader and held its slot after settle_s: the script
     // is not the mission's model (shoal sim: 0.27 m; a run here 0.37 m).
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-    let f = &summary["followers"]["auv2"];
+    let sum = summary(&out);
+    let f = &sum["followers"]["auv2"];
     let rms = f["heading_frame"]["rms_error_m"].as_f64().unwrap();
     eprintln!("up --bridge: auv2 (scripted frontseat) heading-frame rms {rms:.2} m: {f}");
     assert!(rms < 2.0, "{f}");
@@ -1013,10 +1018,7 @@ fn shoal_up_bridge_runs_a_formation_whose_follower_is_an_external_vehicle() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let m: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(merged.join("summary.json")).unwrap())
-            .unwrap();
-    let merged_rms = m["followers"]["auv2"]["heading_frame"]["rms_error_m"]
+    let merged_rms = summary(&merged)["followers"]["auv2"]["heading_frame"]["rms_error_m"]
         .as_f64()
         .unwrap();
     assert!(
@@ -1154,26 +1156,17 @@ fn moos_formation(mission: &str, tag: &str) -> Option<(f64, f64)> {
     let mut args: Vec<&str> = set_args.iter().map(String::as_str).collect();
     args.extend(flags.iter().map(String::as_str));
     args.push("--take-control");
-    let mut up = crate::common::up_with(mission, &out, free_port(), "10", &args);
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(st) = up.try_wait().unwrap() {
-            break st;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(180),
-            "shoal up did not end"
-        );
-        std::thread::sleep(Duration::from_millis(200));
-    };
-    let err = std::fs::read_to_string(out.with_extension("stderr")).unwrap();
-    assert!(status.success(), "{status}: {err}");
+    let up = crate::common::up_with(mission, &out, free_port(), "10", &args);
+    let o = wait_up(up, &out, Duration::from_secs(180));
+    assert!(
+        o.status.success(),
+        "{}: {}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
     drop(kids);
     let rms = |dir: &std::path::Path| {
-        let v: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
-                .unwrap();
-        v["followers"]["auv2"]["heading_frame"]["rms_error_m"]
+        summary(dir)["followers"]["auv2"]["heading_frame"]["rms_error_m"]
             .as_f64()
             .unwrap()
     };
@@ -1229,11 +1222,10 @@ mod mavlink_peer {
 
     use super::*;
     use mavlink::dialects::ardupilotmega::{
-        MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavState, MavType, ATTITUDE_DATA,
-        GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA, VFR_HUD_DATA,
+        MavCmd, MavMessage, MavType, ATTITUDE_DATA, GLOBAL_POSITION_INT_DATA, VFR_HUD_DATA,
     };
     use mavlink::MavHeader;
-    use shoal_bridge::mavlink_bridge::{decode_all, encode};
+    use shoal_bridge::mavlink_bridge::{ardupilot_heartbeat, decode_all, encode};
     use std::net::UdpSocket;
 
     fn mav_bridge(s: &Scratch, port: u16, connect: &str, epoch: f64, extra: &[&str]) -> Kid {
@@ -1251,19 +1243,7 @@ mod mavlink_peer {
     }
 
     fn beat(custom_mode: u32, armed: bool) -> MavMessage {
-        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode,
-            mavtype: MavType::MAV_TYPE_SUBMARINE,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-            base_mode: if armed {
-                MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
-                    | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-            } else {
-                MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-            },
-            system_status: MavState::MAV_STATE_ACTIVE,
-            mavlink_version: 3,
-        })
+        ardupilot_heartbeat(MavType::MAV_TYPE_SUBMARINE, custom_mode, armed)
     }
 
     /// The telemetry of a sub at local `p`, heading east at 0.5 m/s, 2 m down, its EKF
@@ -1578,10 +1558,10 @@ fn scripted_boat(
     stop: Arc<std::sync::atomic::AtomicBool>,
 ) -> std::thread::JoinHandle<usize> {
     use mavlink::dialects::ardupilotmega::{
-        EkfStatusFlags, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType, ATTITUDE_DATA,
-        EKF_STATUS_REPORT_DATA, GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA, VFR_HUD_DATA,
+        EkfStatusFlags, MavMessage, MavType, ATTITUDE_DATA, EKF_STATUS_REPORT_DATA,
+        GLOBAL_POSITION_INT_DATA, VFR_HUD_DATA,
     };
-    use shoal_bridge::mavlink_bridge::{decode_all, encode};
+    use shoal_bridge::mavlink_bridge::{ardupilot_heartbeat, decode_all, encode};
     std::thread::spawn(move || {
         let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
         sock.set_read_timeout(Some(Duration::from_millis(5)))
@@ -1627,15 +1607,7 @@ fn scripted_boat(
             }
             let (lat, lon) = ORIGIN.to_lat_lon(p);
             let msgs = [
-                MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                    custom_mode: 15,
-                    mavtype: MavType::MAV_TYPE_SURFACE_BOAT,
-                    autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-                    base_mode: MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
-                        | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                    system_status: MavState::MAV_STATE_ACTIVE,
-                    mavlink_version: 3,
-                }),
+                ardupilot_heartbeat(MavType::MAV_TYPE_SURFACE_BOAT, 15, true),
                 MavMessage::EKF_STATUS_REPORT(EKF_STATUS_REPORT_DATA {
                     flags: EkfStatusFlags::EKF_ATTITUDE | EkfStatusFlags::EKF_POS_HORIZ_ABS,
                     ..EKF_STATUS_REPORT_DATA::DEFAULT
@@ -1679,49 +1651,27 @@ fn shoal_up_bridge_mavlink_runs_a_formation_whose_follower_is_a_scripted_boat() 
         stop.clone(),
     );
     let out = s.path("up");
-    let flag = format!("auv2=mavlink:udpin:127.0.0.1:{bridge_port}");
-    let mut up = crate::common::up_with(
-        "configs/beyond-paper/fig2-constrained.toml",
-        &out,
-        free_port(),
-        "10",
-        &[
-            "--set",
-            "duration_s=150",
-            "--set",
-            "navigation.kind=perfect",
-            "--set",
-            "origin.lat_deg=46.5",
-            "--set",
-            "origin.lon_deg=6.63",
-            "--bridge",
-            &flag,
-        ],
-    );
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(st) = up.try_wait().unwrap() {
-            break st;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(120),
-            "shoal up did not end"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    // (The boat stops whether the run succeeded or not.)
+    let ran = std::panic::catch_unwind(|| {
+        up_bridged(
+            &out,
+            &format!("auv2=mavlink:udpin:127.0.0.1:{bridge_port}"),
+            &[],
+        )
+    });
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     let taken = boat.join().unwrap();
-    let err = std::fs::read_to_string(out.with_extension("stderr")).unwrap();
-    assert!(status.success(), "{status}: {err}");
+    if let Err(e) = ran {
+        std::panic::resume_unwind(e);
+    }
     assert!(taken > 500, "{taken} velocity targets");
     let log = std::fs::read_to_string(out.join("logs/bridge-auv2.log")).unwrap();
     assert!(
         log.contains("steering: the autopilot is armed in the bridge's mode"),
         "{log}"
     );
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-    let f = &summary["followers"]["auv2"];
+    let sum = summary(&out);
+    let f = &sum["followers"]["auv2"];
     let rms = f["heading_frame"]["rms_error_m"].as_f64().unwrap();
     eprintln!(
         "up --bridge mavlink: auv2 (scripted boat, guided) heading-frame rms {rms:.2} m: {f}"
