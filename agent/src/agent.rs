@@ -9,7 +9,9 @@ use shoal_core::geometry::{
     bearing, formation_error, from_leader_frame, inside_polygon, nearest_on_boundary,
 };
 use shoal_core::mission::SafetyAction;
-use shoal_core::mission::{FollowerSpec, Frame, Guidance, Mission, PredictorKind, Role, Turns};
+use shoal_core::mission::{
+    FollowerSpec, Frame, Guidance, Mission, PredictorKind, Role, Turns, Weave,
+};
 use shoal_core::path::{leader_path, Path};
 use shoal_core::record::RADIUS_95_SD;
 use shoal_core::state::{Nav, Setpoint, SetpointMode, SharedState};
@@ -752,12 +754,23 @@ impl Agent {
                         // A slot beyond the fence (or nearer its edge than a turn) is
                         // steered for at the nearest point a turn inside, sliding along
                         // the edge as the formation goes on: never out and back.
+                        // Its planned weave moves the slot it steers for, not the one
+                        // its figures (and its own view of its error) are against.
+                        let steer = spec
+                            .weave
+                            .map_or(spec.offset, |w| w.offset_at(spec.offset, now));
+                        let slot = match spec.weave {
+                            Some(w) => weave_slot(&slot, leader.frame_angle, spec.offset, w, now),
+                            None => slot,
+                        };
                         let slot = match fence {
                             Some((f, c, margin)) => slot_inside(f, c, &slot, margin),
                             None => slot,
                         };
                         let (ex, ey) =
                             formation_error(leader.pos, leader.frame_angle, spec.offset, nav.pos);
+                        let (sx, sy) =
+                            formation_error(leader.pos, leader.frame_angle, steer, nav.pos);
                         let (h, u) = match spec.guidance {
                             Guidance::Shoal {
                                 kp,
@@ -776,8 +789,8 @@ impl Agent {
                                 &spec.guidance,
                                 leader.frame_angle,
                                 leader.speed_mps,
-                                ex,
-                                ey,
+                                sx,
+                                sy,
                             ),
                         };
                         self.frame_angle = leader.frame_angle;
@@ -1001,6 +1014,29 @@ impl Agent {
             depth_m: nav.depth_m,
             sd_m: nav.sd_m,
         })
+    }
+}
+
+/// The slot a follower with a planned weave `w` steers for at `now`: `slot` (its
+/// planned `offset` in its leader's frame, whose angle is `frame_angle`) moved by the
+/// weave, and the weave's own velocity added to the slot's, so the guidance feeds it
+/// forward instead of lagging a moving target.
+pub fn weave_slot(
+    slot: &SlotEstimate,
+    frame_angle: f64,
+    offset: (f64, f64),
+    w: Weave,
+    now: f64,
+) -> SlotEstimate {
+    let o = Point::new(0.0, 0.0);
+    let (x, y) = w.offset_at(offset, now);
+    let d = from_leader_frame(o, frame_angle, x - offset.0, y - offset.1);
+    let (vx, vy) = w.velocity_at(offset, now);
+    let v = from_leader_frame(o, frame_angle, vx, vy);
+    SlotEstimate {
+        pos: Point::new(slot.pos.e + d.e, slot.pos.n + d.n),
+        vel: (slot.vel.0 + v.e, slot.vel.1 + v.n),
+        ..*slot
     }
 }
 

@@ -680,3 +680,52 @@ fn ranges_too_uncertain_for_the_spacing_are_warned_of_per_follower() {
     );
     assert!(Mission::parse(&off).unwrap().ranging_warnings().is_empty());
 }
+
+#[test]
+fn a_weave_needs_a_positive_amplitude_and_period_and_moves_the_slot_across_its_line() {
+    let with = |w: &str| {
+        BASE.replace(
+            "offset = { x = -20.0, y = -30.0 }",
+            &format!("offset = {{ x = -20.0, y = -30.0 }}\nweave = {w}"),
+        )
+    };
+    let m = Mission::parse(&with("{ amplitude_m = 10.0, period_s = 90.0 }")).unwrap();
+    let Role::Follower(f) = &m.vehicles[1].role else {
+        panic!("auv2 follows")
+    };
+    let w = f.weave.expect("a weave");
+    assert_eq!((w.amplitude_m, w.period_s), (10.0, 90.0));
+    // A quarter period in: the whole amplitude, at right angles to the offset, so the
+    // distance to the leader is about the same and the bearing turns.
+    let (x, y) = w.offset_at(f.offset, 22.5);
+    let moved = (x - f.offset.0, y - f.offset.1);
+    assert!((moved.0.hypot(moved.1) - 10.0).abs() < 1e-9, "{moved:?}");
+    assert!(
+        (moved.0 * f.offset.0 + moved.1 * f.offset.1).abs() < 1e-9,
+        "{moved:?}"
+    );
+    // Whole periods: back on the planned slot, moving at its fastest, 2 pi A / P.
+    let (x, y) = w.offset_at(f.offset, 90.0);
+    assert!((x - f.offset.0).abs() < 1e-9 && (y - f.offset.1).abs() < 1e-9);
+    let (vx, vy) = w.velocity_at(f.offset, 90.0);
+    assert!((vx.hypot(vy) - std::f64::consts::TAU * 10.0 / 90.0).abs() < 1e-9);
+    // Without one, none.
+    let Role::Follower(f) = &Mission::parse(BASE).unwrap().vehicles[1].role else {
+        panic!("auv2 follows")
+    };
+    assert!(f.weave.is_none());
+    assert_error(
+        &with("{ amplitude_m = 0.0, period_s = 90.0 }"),
+        "vehicle[1].weave.amplitude_m: must be positive",
+    );
+    assert_error(
+        &with("{ amplitude_m = 10.0, period_s = -1.0 }"),
+        "vehicle[1].weave.period_s: must be positive",
+    );
+    assert_error(&with("{ amplitude_m = 10.0 }"), "vehicle[1].weave.period_s");
+    assert_error(
+        &with("{ amplitude_m = 10.0, period_s = 90.0, phase = 1.0 }"),
+        "vehicle[1].weave.phase",
+    );
+    assert_error(&with("3.0"), "vehicle[1].weave");
+}

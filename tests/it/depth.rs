@@ -11,11 +11,14 @@ const LAKE: &str = "configs/beyond-paper/lake-asv.toml";
 
 /// The lake mission shortened to two lanes, with perfect navigation and the vehicles
 /// their model: what is left is the guidance, the depth loop and the separation.
-const CALM: [&str; 4] = [
+const CALM: [&str; 5] = [
     "duration_s=1800.0",
     "navigation.kind=\"perfect\"",
     "vehicle.asv1.navigation={ kind = \"perfect\" }",
     "sim.model_mismatch=0.0",
+    // No weave to speak of: lake-asv's makes its ranges see across their line, and a
+    // perfect navigation needs none (a 1 cm weave turns nothing).
+    "vehicle.*.weave={ amplitude_m = 0.01, period_s = 90.0 }",
 ];
 
 #[test]

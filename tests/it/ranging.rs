@@ -236,3 +236,67 @@ fn ranges_correct_the_followers_navigation_and_the_record_keeps_every_one() {
     let header = std::fs::read_to_string(s.path("off/trace.csv")).unwrap();
     assert!(header.lines().next().unwrap().ends_with(",nav_sd_m"));
 }
+
+#[test]
+fn a_weave_lets_the_ranges_see_across_their_line_of_sight() {
+    // lake-asv's followers weave 10 m every 90 s. With a weave too small to turn the
+    // line (1 cm), a range from the leader, whose frame turns with the follower, never
+    // sees the compass bias or log scale error across it; with lake-asv's own, the
+    // estimate and the formation are both truer, though the weave itself costs its
+    // amplitude over the square root of two.
+    let _g = crate::common::shared();
+    let s = crate::common::Scratch::new("ranging-weave");
+    let lake = "configs/beyond-paper/lake-asv.toml";
+    crate::common::sim_set(lake, &s.path("weave"), &["duration_s=1800.0"]);
+    crate::common::sim_set(
+        lake,
+        &s.path("flat"),
+        &[
+            "duration_s=1800.0",
+            "vehicle.*.weave={amplitude_m=0.01,period_s=90.0}",
+        ],
+    );
+    let (weave, flat) = (
+        crate::common::summary(&s.path("weave")),
+        crate::common::summary(&s.path("flat")),
+    );
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (r_weave, r_flat) = (follower_rms(&weave), follower_rms(&flat));
+    assert!(
+        mean(&r_weave) < 0.6 * mean(&r_flat),
+        "{r_weave:?} against {r_flat:?}"
+    );
+    let est = |sum: &serde_json::Value| -> f64 {
+        let v: Vec<f64> = ["auv2", "auv3", "auv4"]
+            .iter()
+            .map(|id| sum["navigation"][id]["est_rms_error_m"].as_f64().unwrap())
+            .collect();
+        mean(&v)
+    };
+    assert!(
+        est(&weave) < 0.6 * est(&flat),
+        "estimates {} against {} m",
+        est(&weave),
+        est(&flat)
+    );
+    // It weaves, and the other does not: auv4's true error to starboard (its offset is
+    // straight astern, so the weave is across the track, to port first) holds a sine
+    // of the weave's period and amplitude, which the drift hardly projects on over
+    // twenty periods.
+    let sine = |run: &str| -> f64 {
+        let trace = std::fs::read_to_string(s.path(&format!("{run}/trace.csv"))).unwrap();
+        let (mut sum, mut n) = (0.0, 0usize);
+        for l in trace.lines().filter(|l| l.contains(",auv4,")) {
+            let f: Vec<&str> = l.split(',').collect();
+            let (Ok(t), Ok(ey)) = (f[0].parse::<f64>(), f[7].parse::<f64>()) else {
+                continue;
+            };
+            sum += ey * (std::f64::consts::TAU * t / 90.0).sin();
+            n += 1;
+        }
+        2.0 * sum / n as f64
+    };
+    let (a_weave, a_flat) = (sine("weave"), sine("flat"));
+    assert!(a_weave < -7.0 && a_weave > -14.0, "{a_weave}");
+    assert!(a_flat.abs() < 2.0, "{a_flat}");
+}

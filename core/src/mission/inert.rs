@@ -91,6 +91,12 @@ pub fn inert_fields(text: &str, m: &Mission) -> Vec<String> {
                     v.id
                 ));
             }
+            if f.weave.is_some() && !m.fuses_ranges(i) {
+                out.push(format!(
+                    "vehicle[{i}].weave is set but has no effect on {}'s navigation: it fuses no ranges (it needs a compass or DVL navigation, ranges on the channel and a GPS or perfect vehicle to range to), so the weave only costs formation error",
+                    v.id
+                ));
+            }
         }
     }
     out
@@ -196,5 +202,26 @@ TWO
             "vehicle[1].leader_timeout_s is set but has no effect with the \"mission\" predictor"
         ));
         assert!(warn("", "", "leader_timeout_s = 60.0\npredictor = \"hold\"").is_empty());
+    }
+
+    #[test]
+    fn a_weave_without_ranges_to_see_it_is_named() {
+        let weave = "weave = { amplitude_m = 10.0, period_s = 90.0 }";
+        // Perfect navigation: nothing to correct.
+        let w = warn("", "", weave);
+        assert_eq!(w.len(), 1, "{w:?}");
+        assert!(
+            w[0].starts_with("vehicle[1].weave is set but has no effect on auv2's navigation"),
+            "{w:?}"
+        );
+        // A compass follower ranging to a GPS leader over an acoustic TDMA channel.
+        let fused = "[navigation]\nkind = \"compass\"\n[channel]\nkind = \"acoustic\"\n[mac]\nkind = \"tdma\"";
+        let one = "navigation = { kind = \"gps\" }";
+        assert!(
+            warn(fused, one, weave).is_empty(),
+            "{:?}",
+            warn(fused, one, weave)
+        );
+        assert_eq!(warn(fused, one, "").len(), 0);
     }
 }

@@ -842,6 +842,7 @@ fn read_vehicle(
         "guidance",
         "predictor",
         "leader_timeout_s",
+        "weave",
     ];
     let allowed: Vec<&str> = match role {
         Some(RoleKind::Leader) => common.iter().chain(leader_keys.iter()).copied().collect(),
@@ -1092,6 +1093,7 @@ fn read_follower(i: usize, v: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<
         defaults::LEADER_TIMEOUT_LIMIT_S,
         errs,
     );
+    let weave = read_weave(v, errs);
     let (leader, leader_index) = leader?;
     Some(FollowerSpec {
         leader,
@@ -1101,7 +1103,23 @@ fn read_follower(i: usize, v: &Obj, fleet: &Fleet, errs: &mut Errors) -> Option<
         guidance: guidance?,
         predictor: predictor?,
         leader_timeout_s: timeout?,
+        weave: weave?,
     })
+}
+
+/// `weave = { amplitude_m, period_s }`: both needed, both positive; none without it.
+fn read_weave(v: &Obj, errs: &mut Errors) -> Option<Option<Weave>> {
+    if !v.has("weave") {
+        return Some(None);
+    }
+    let w = v.req_table("weave", errs)?;
+    w.allow_only(&["amplitude_m", "period_s"], errs);
+    let a = positive(w.at("amplitude_m"), w.req_f64("amplitude_m", errs), errs);
+    let p = positive(w.at("period_s"), w.req_f64("period_s", errs), errs);
+    Some(Some(Weave {
+        amplitude_m: a?,
+        period_s: p?,
+    }))
 }
 
 fn read_guidance(v: &Obj, errs: &mut Errors) -> Option<Guidance> {

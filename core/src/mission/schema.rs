@@ -499,6 +499,56 @@ pub struct FollowerSpec {
     pub guidance: Guidance,
     pub predictor: PredictorKind,
     pub leader_timeout_s: f64,
+    /// Its planned weave across its line of sight to its leader, if any.
+    pub weave: Option<Weave>,
+}
+
+/// A follower's planned weave (`[[vehicle]] weave`): its slot moved to and fro along the
+/// circle around its leader, `amplitude_m * sin(2 pi t / period_s)` at mission time
+/// `t`, at right angles to its offset in the leader's frame. A range from a leader
+/// whose frame turns with it sees only the follower's error along their line of sight,
+/// and a compass bias or speed-log scale error across that line never shows (it turns
+/// with the vehicle, as the line does): the weave turns the line within the vehicle's
+/// own frame, so ranges see both components. It costs about `amplitude_m / sqrt(2)` of
+/// formation error (RMS), which the figures count: they are against the slot as
+/// planned, without the weave.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Weave {
+    pub amplitude_m: f64,
+    pub period_s: f64,
+}
+
+impl Weave {
+    /// The slot's offset (x ahead, y to starboard) at mission time `t_s` for the
+    /// planned `offset`: moved at right angles to it (to starboard of a slot ahead; to
+    /// starboard for a slot at the leader itself).
+    pub fn offset_at(&self, offset: (f64, f64), t_s: f64) -> (f64, f64) {
+        let (ux, uy) = Self::across(offset);
+        let w = self.amplitude_m * (self.omega() * t_s).sin();
+        (offset.0 + ux * w, offset.1 + uy * w)
+    }
+
+    /// How fast [`Weave::offset_at`] moves at `t_s`, in the leader's frame (m/s ahead,
+    /// to starboard): what the guidance feeds forward.
+    pub fn velocity_at(&self, offset: (f64, f64), t_s: f64) -> (f64, f64) {
+        let (ux, uy) = Self::across(offset);
+        let w = self.amplitude_m * self.omega() * (self.omega() * t_s).cos();
+        (ux * w, uy * w)
+    }
+
+    fn omega(&self) -> f64 {
+        std::f64::consts::TAU / self.period_s
+    }
+
+    /// The unit vector at right angles to `offset`, a quarter turn clockwise.
+    fn across((x, y): (f64, f64)) -> (f64, f64) {
+        let r = x.hypot(y);
+        if r > 1e-9 {
+            (-y / r, x / r)
+        } else {
+            (0.0, 1.0)
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
