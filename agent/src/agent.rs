@@ -180,9 +180,12 @@ pub struct Agent {
     preds: Vec<(usize, Point, (f64, f64))>,
     /// Its own position from its navigation and the ranges it hears, for a vehicle whose
     /// agent fuses them ([`Mission::fuses_ranges`]: it dead-reckons, the frames give
-    /// ranges, the fleet has an anchor); and the ranges its gateway gave with this
-    /// tick's states, fused at the next step.
+    /// ranges, and the fleet has an anchor or it follows a top leader); and the ranges
+    /// its gateway gave with this tick's states, fused at the next step.
     fix: Option<OwnFix>,
+    /// In a fleet without an anchor, its top leader, whose navigation is its
+    /// formation's frame ([`Mission::formation_frame`]).
+    frame_of: Option<u16>,
     ranges: Vec<HeardRange>,
     /// What became of each range of the last step.
     fused: Vec<FusedRange>,
@@ -202,6 +205,12 @@ pub struct FusedRange {
 
 /// A range whose innovation lies beyond this many of its deviations is an outlier.
 pub const RANGE_GATE_SD: f64 = 3.0;
+
+/// The deviation a fusing follower gives the position its top leader states in a fleet
+/// without an anchor (m): exact in the formation's frame but for the navigation's white
+/// noise between its reports (`Mission::formation_frame`; 0.3 m and 3 m gave chain-5
+/// the same figures within 1 m).
+pub const FRAME_SD_M: f64 = 1.0;
 
 /// Fuses the range `r` that came with the state `s` into `fix`, for a vehicle at
 /// `depth_m`: its horizontal share, and its deviation scaled as the slant's is.
@@ -311,11 +320,16 @@ impl Agent {
             abort_asked: false,
             aborted: None,
             preds: Vec::new(),
-            fix: mission
-                .fuses_ranges(index)
-                .then(|| OwnFix::new(&v.navigation, RANGE_GATE_SD)),
+            fix: mission.fuses_ranges(index).then(|| {
+                if mission.formation_frame(index).is_some() {
+                    OwnFix::in_formation_frame(&v.navigation, RANGE_GATE_SD)
+                } else {
+                    OwnFix::new(&v.navigation, RANGE_GATE_SD)
+                }
+            }),
             ranges: Vec::new(),
             fused: Vec::new(),
+            frame_of: mission.formation_frame(index).map(|t| t as u16),
         };
         a.frame_angle = a.leader_frame(v.start.pos, v.start.heading, None);
         a
@@ -609,6 +623,11 @@ impl Agent {
         // The current from its own navigation; everything else from its position as the
         // ranges correct it.
         self.current.update(nav);
+        // What its position may be off by against the truth, for the fence: in its
+        // formation's frame (no anchor) the fused deviation is relative to its top
+        // leader, whose own drift it shares, so the navigation's own deviation (which
+        // states an absolute error like the top leader's) keeps the margin.
+        let raw_sd_m = nav.sd_m;
         let fused;
         let nav = match &mut self.fix {
             Some(fix) => {
@@ -617,6 +636,19 @@ impl Agent {
                 for r in &ranges {
                     // Its state, as this step took it (one rejected took its range along).
                     if let Some(s) = accepted.iter().find(|s| (s.src, s.seq) == (r.src, r.seq)) {
+                        // Its formation's frame is exact in itself (see
+                        // `Mission::formation_frame`), whatever it states of the truth.
+                        let framed;
+                        let s = match self.frame_of {
+                            Some(top) if top == s.src => {
+                                framed = SharedState {
+                                    sd_m: FRAME_SD_M,
+                                    ..*s
+                                };
+                                &framed
+                            }
+                            _ => s,
+                        };
                         self.fused.push(fuse_range(fix, r, s, nav.depth_m));
                     }
                 }
@@ -628,6 +660,10 @@ impl Agent {
                 &fused
             }
             None => nav,
+        };
+        let fence_sd_m = match self.frame_of {
+            Some(_) => raw_sd_m.max(nav.sd_m),
+            None => nav.sd_m,
         };
         ranges.clear();
         self.ranges = ranges;
@@ -745,7 +781,7 @@ impl Agent {
                     (
                         f.as_slice(),
                         *c,
-                        self.fence_margin_m + RADIUS_95_SD * nav.sd_m,
+                        self.fence_margin_m + RADIUS_95_SD * fence_sd_m,
                     )
                 });
                 match target {
@@ -873,7 +909,7 @@ impl Agent {
             }
             _ => (heading, speed),
         };
-        let heading = self.keep_inside(nav, heading);
+        let heading = self.keep_inside(nav, fence_sd_m, heading);
         let mut setpoint = Setpoint {
             t_s: now,
             heading,
@@ -916,15 +952,16 @@ impl Agent {
     /// The heading to steer instead of `heading` so that the vehicle stays in its
     /// operating area: outside it (a current, a bad fix), or with the point
     /// `FENCE_LOOKAHEAD_M` ahead outside it, it heads for the fence's centroid (inward
-    /// for a convex fence). Without a fence, `heading` as it is.
-    fn keep_inside(&self, nav: &Nav, heading: f64) -> f64 {
+    /// for a convex fence), its position off by a deviation of `sd_m` against the
+    /// truth. Without a fence, `heading` as it is.
+    fn keep_inside(&self, nav: &Nav, sd_m: f64, heading: f64) -> f64 {
         let Some((fence, centroid)) = &self.fence else {
             return heading;
         };
         let ahead = nav.pos.advance(heading, FENCE_LOOKAHEAD_M);
-        // Inside with room for what its navigation may be off by (the 2-D 95 % radius
-        // of the uncertainty it states; none for a navigation that states none).
-        let room = RADIUS_95_SD * nav.sd_m;
+        // Inside with room for what its position may be off by, `sd_m` (the 2-D 95 %
+        // radius of that deviation; none for a navigation that states none).
+        let room = RADIUS_95_SD * sd_m;
         let inside = |p: Point| {
             inside_polygon(fence, p)
                 && (room <= 0.0

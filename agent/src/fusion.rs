@@ -38,7 +38,10 @@
 //! Until a range is used the estimate is the navigation's, to the bit, with the
 //! navigation's stated uncertainty. Which vehicles run the filter at all is
 //! `Mission::fuses_ranges`: those that dead-reckon, in a fleet with a GPS or `perfect`
-//! vehicle to range to.
+//! vehicle to range to, where the filter corrects against the truth ([`OwnFix::new`]);
+//! or followers in a fleet without one, where it corrects in the formation's frame, its
+//! top leader's navigation ([`OwnFix::in_formation_frame`]; the agent gives that
+//! leader's stated position the deviation `FRAME_SD_M`).
 
 use nalgebra::{SMatrix, SVector};
 use shoal_core::mission::{NavKind, NavigationConfig};
@@ -131,6 +134,26 @@ impl OwnFix {
                 + (nav.speed_noise_sd_mps / 1.5).powi(2))
                 * 0.1,
         };
+        f.reset();
+        f
+    }
+
+    /// The filter of a follower in a fleet without an anchor, correcting its position in
+    /// its formation's frame, its top leader's navigation
+    /// (`shoal_core::mission::Mission::formation_frame`): what it corrects is its own
+    /// navigation's error less the top leader's, which flies the same headings at the
+    /// same speed, so the heading bias, scale error and drift are the differences of
+    /// two vehicles' (their spreads times the square root of two), and the current,
+    /// which carries both alike and which neither sees, is no error in that frame.
+    pub fn in_formation_frame(nav: &NavigationConfig, gate: f64) -> Self {
+        let mut f = Self::new(nav, gate);
+        let r2 = std::f64::consts::SQRT_2;
+        f.heading_sd *= r2;
+        f.drift_sd *= r2;
+        f.scale_sd *= r2;
+        f.walk_per_m *= 2.0;
+        f.current_sd = 0.0;
+        f.current_q = 0.0;
         f.reset();
         f
     }
@@ -378,6 +401,23 @@ mod tests {
         let at = Point::new(7.0, 8.0);
         assert_eq!(f.correct(at, 9.0), (at, 9.0));
         assert!(!f.corrected());
+    }
+
+    #[test]
+    fn in_its_formations_frame_it_doubts_two_vehicles_errors_and_no_current() {
+        let cfg = compass(2.0);
+        let (abs, rel) = (
+            OwnFix::new(&cfg, 3.0),
+            OwnFix::in_formation_frame(&cfg, 3.0),
+        );
+        // The heading bias, the scale and the drift: the difference of two vehicles'.
+        for i in [2, 3, 6] {
+            assert!((rel.p[(i, i)] - 2.0 * abs.p[(i, i)]).abs() < 1e-15, "{i}");
+        }
+        // The water carries both alike.
+        assert!(abs.p[(4, 4)] > 0.0 && rel.p[(4, 4)] == 0.0 && rel.p[(5, 5)] == 0.0);
+        // Its start is its own.
+        assert_eq!(rel.p[(0, 0)], abs.p[(0, 0)]);
     }
 
     #[test]

@@ -191,6 +191,9 @@ pub struct Analysis<'a> {
     /// per vehicle whose agent fuses ranges, its estimate's.
     nav: Vec<Option<NavAcc>>,
     est: Vec<Option<NavAcc>>,
+    /// Per vehicle, the top leader whose navigation is its frame
+    /// (`Mission::formation_frame`).
+    est_frame: Vec<Option<usize>>,
     /// Some vehicle flies below the surface (`Mission::has_depth`).
     has_depth: bool,
 }
@@ -353,6 +356,7 @@ impl<'a> Analysis<'a> {
             slots: vec![None; n],
             nav,
             est,
+            est_frame: (0..n).map(|i| mission.formation_frame(i)).collect(),
             has_depth: mission.has_depth(),
         })
     }
@@ -466,9 +470,20 @@ impl<'a> Analysis<'a> {
             self.tracks[a].push((s.pos.e, s.pos.n));
             if let (Some(acc), Some(b)) = (self.nav[a].as_mut(), s.belief.as_ref()) {
                 acc.push(s.pos, b);
-                // Judged only beside a truth, as the navigation is.
-                if let (Some(acc), Some(e)) = (self.est[a].as_mut(), s.estimate.as_ref()) {
-                    acc.push(s.pos, e);
+                // Judged only beside a truth, as the navigation is; in a fleet without
+                // an anchor, in the formation's frame (`Mission::formation_frame`):
+                // the truth moved by the top leader's navigation error.
+                let truth = match self.est_frame[a] {
+                    Some(top) => row[top].belief.as_ref().map(|tb| {
+                        let t = &row[top].pos;
+                        Point::new(s.pos.e + tb.pos.e - t.e, s.pos.n + tb.pos.n - t.n)
+                    }),
+                    None => Some(s.pos),
+                };
+                if let (Some(acc), Some(e), Some(truth)) =
+                    (self.est[a].as_mut(), s.estimate.as_ref(), truth)
+                {
+                    acc.push(truth, e);
                 }
             }
         }

@@ -729,3 +729,37 @@ fn a_weave_needs_a_positive_amplitude_and_period_and_moves_the_slot_across_its_l
     );
     assert_error(&with("3.0"), "vehicle[1].weave");
 }
+
+#[test]
+fn without_an_anchor_a_follower_fuses_in_its_top_leaders_frame() {
+    // Compass vehicles on an acoustic TDMA channel: ranges, and nothing that knows
+    // where it truly is. A chain of three: both followers' frame is auv1's.
+    let chain = BASE.to_string()
+        + "[[vehicle]]\nid = \"auv3\"\nrole = \"follower\"\nleader = \"auv2\"\nstart = { e = -80.0, n = 0.0, heading_deg = 90.0 }\noffset = { x = -20.0, y = 30.0 }\n"
+        + "[navigation]\nkind = \"compass\"\n[channel]\nkind = \"acoustic\"\n[mac]\nkind = \"tdma\"\n";
+    let m = Mission::parse(&chain).unwrap();
+    assert!(!m.has_anchor());
+    assert_eq!(m.formation_frame(0), None, "the top leader is the frame");
+    assert_eq!(
+        (m.formation_frame(1), m.formation_frame(2)),
+        (Some(0), Some(0))
+    );
+    assert!(!m.fuses_ranges(0) && m.fuses_ranges(1) && m.fuses_ranges(2));
+    // A GPS on any vehicle is an anchor: the truth is the frame.
+    let anchored = Mission::parse(&chain.replacen(
+        "speed_mps = 1.5",
+        "speed_mps = 1.5\nnavigation = { kind = \"gps\" }",
+        1,
+    ))
+    .unwrap();
+    assert!(anchored.has_anchor());
+    assert_eq!(anchored.formation_frame(1), None);
+    assert!(anchored.fuses_ranges(1) && anchored.fuses_ranges(2) && !anchored.fuses_ranges(0));
+    // No ranges, no fusion, frame or not.
+    let off = Mission::parse(&chain.replace(
+        "kind = \"tdma\"",
+        "kind = \"tdma\"\n[channel.ranging]\nenabled = false",
+    ))
+    .unwrap();
+    assert!(!off.fuses_ranges(1));
+}

@@ -300,3 +300,52 @@ fn a_weave_lets_the_ranges_see_across_their_line_of_sight() {
     assert!(a_weave < -7.0 && a_weave > -14.0, "{a_weave}");
     assert!(a_flat.abs() < 2.0, "{a_flat}");
 }
+
+#[test]
+fn without_an_anchor_followers_correct_their_position_in_their_top_leaders_frame() {
+    // chain-5: five compass vehicles, no GPS. Nothing knows where it truly is, but the
+    // formation is held relative to its top leader, whose position as its own
+    // navigation has it is exact in that frame: each follower ranges to it (and to the
+    // others as they grow sure), and its estimate is judged in that frame.
+    let _g = crate::common::shared();
+    let s = crate::common::Scratch::new("ranging-frame");
+    let chain = "configs/beyond-paper/chain-5.toml";
+    crate::common::sim_set(chain, &s.path("on"), &[]);
+    crate::common::sim_set(chain, &s.path("off"), &["channel.ranging.enabled=false"]);
+    let (on, off) = (
+        crate::common::summary(&s.path("on")),
+        crate::common::summary(&s.path("off")),
+    );
+    let ids = ["auv2", "auv3", "auv4", "auv5"];
+    let rms = |sum: &serde_json::Value| -> Vec<f64> {
+        ids.iter()
+            .map(|id| {
+                sum["followers"][id]["heading_frame"]["rms_error_m"]
+                    .as_f64()
+                    .unwrap()
+            })
+            .collect()
+    };
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (r_on, r_off) = (rms(&on), rms(&off));
+    assert!(
+        mean(&r_on) < 0.6 * mean(&r_off),
+        "{r_on:?} against {r_off:?}"
+    );
+    // Every follower fuses and is judged in the frame, and states its uncertainty
+    // about honestly there (seed 1: 0.69-0.99 of its samples within its 95 % radius);
+    // the top leader is the frame and fuses nothing; its ranges are used.
+    let within: Vec<f64> = ids
+        .iter()
+        .map(|id| {
+            on["navigation"][id]["est_within_95_fraction"]
+                .as_f64()
+                .unwrap()
+        })
+        .collect();
+    assert!(mean(&within) > 0.75, "{within:?}");
+    assert!(on["navigation"]["auv1"].get("est_rms_error_m").is_none());
+    let used = on["ranges"]["auv1->auv2"]["used"].as_u64().unwrap();
+    assert!(used > 30, "{}", on["ranges"]);
+    assert!(off.get("ranges").is_none());
+}

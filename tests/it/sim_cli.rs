@@ -788,12 +788,13 @@ fn an_interrupted_run_leaves_the_earlier_run_untouched_and_its_record_in_partial
         assert_eq!(&fs::read(out.join(f)).unwrap(), b, "{f} changed");
     }
     // The partial trace: the header (the survey's navigation is compass: its columns
-    // too), then every vehicle's rows tick by tick from 0.
+    // too; its followers fuse ranges in their formation's frame: the estimate's), then
+    // every vehicle's rows tick by tick from 0.
     let trace = fs::read_to_string(&partial).unwrap();
     let mut lines = trace.lines();
     assert_eq!(
         lines.next(),
-        Some("t_s,id,e_m,n_m,heading_deg,speed_mps,ex_m,ey_m,estimate_age_s,nav_e_m,nav_n_m,nav_sd_m")
+        Some("t_s,id,e_m,n_m,heading_deg,speed_mps,ex_m,ey_m,estimate_age_s,nav_e_m,nav_n_m,nav_sd_m,est_e_m,est_n_m,est_sd_m")
     );
     let first: Vec<&str> = lines.clone().take(32).collect();
     assert!(first.iter().all(|l| l.starts_with("0.000,")), "{first:?}");

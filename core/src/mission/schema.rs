@@ -797,18 +797,40 @@ impl Mission {
 
     /// Whether vehicle `i`'s agent corrects its navigation by the ranges it hears: on a
     /// mission whose frames give ranges, a vehicle that dead-reckons (`compass` or
-    /// `dvl`; a GPS fixes itself and a `perfect` navigation knows) in a fleet with an
-    /// anchor ([`Mission::is_anchor`]). Without one there is nothing absolute to
-    /// correct by: vehicles that dead-reckon and correct each other only come to share
-    /// their errors, and grow sure of them together (survey-32's all-compass fleet, so
-    /// fused at c20fe4c, held only 0.76 of its estimates within their 95 % radius).
+    /// `dvl`; a GPS fixes itself and a `perfect` navigation knows), either in a fleet
+    /// with an anchor ([`Mission::is_anchor`]), against the truth, or as a follower in
+    /// a fleet without one, in its formation's frame ([`Mission::formation_frame`]).
     pub fn fuses_ranges(&self, i: usize) -> bool {
         self.gives_ranges()
             && matches!(
                 self.vehicles[i].navigation.kind,
                 NavKind::Compass | NavKind::Dvl
             )
-            && (0..self.vehicles.len()).any(|j| j != i && self.is_anchor(j))
+            && (self.has_anchor() || self.formation_frame(i).is_some())
+    }
+
+    /// Whether any vehicle knows where it truly is (a GPS or `perfect` navigation).
+    pub fn has_anchor(&self) -> bool {
+        (0..self.vehicles.len()).any(|j| self.is_anchor(j))
+    }
+
+    /// In a fleet without an anchor, the vehicle whose navigation is follower `i`'s
+    /// frame: its top leader. Nothing absolute is there to correct by, and vehicles
+    /// that dead-reckon and correct each other as if it were would only come to share
+    /// their errors and grow sure of them together (survey-32's all-compass fleet, so
+    /// fused at c20fe4c, held only 0.76 of its estimates within their 95 % radius).
+    /// But a formation is held relative to its top leader, whose position as its own
+    /// navigation has it is exact in that frame: the frame drifts with the top
+    /// leader's navigation (and with the water, which carries every vehicle alike),
+    /// and each follower corrects its position in it. Its estimate is then of where it
+    /// is relative to that frame, and the record judges it so. `None` for a leader and in
+    /// a fleet with an anchor.
+    pub fn formation_frame(&self, i: usize) -> Option<usize> {
+        if self.has_anchor() || !matches!(self.vehicles[i].role, Role::Follower(_)) {
+            return None;
+        }
+        let top = self.top_leader(i);
+        (top != i).then_some(top)
     }
 
     /// Whether state frames carry depth and the sender's stated uncertainty (the
@@ -824,8 +846,8 @@ impl Mission {
 
     /// A warning for each vehicle that fuses ranges whose ranges' timing deviation (the
     /// modems' jitter and delay error and both clocks' offsets, at the sound speed) is
-    /// more than half its planned horizontal distance to the nearest anchor it ranges to:
-    /// on lake-asv, ranges that uncertain made the fused formation worse than none.
+    /// more than half its planned horizontal distance to the nearest anchor it ranges to
+    /// (or, without one, to its top leader, its formation's frame): on lake-asv, ranges that uncertain made the fused formation worse than none.
     pub fn ranging_warnings(&self) -> Vec<String> {
         let c = &self.channel;
         let sd = self.range_timing_var_s2().sqrt() * c.sound_speed_mps;
@@ -835,7 +857,9 @@ impl Mission {
             let pi = self.slot_offset(i);
             let nearest = (0..n)
                 .filter(|&j| {
-                    j != i && self.is_anchor(j) && self.top_leader(j) == self.top_leader(i)
+                    j != i
+                        && (self.is_anchor(j) || self.formation_frame(i) == Some(j))
+                        && self.top_leader(j) == self.top_leader(i)
                 })
                 .map(|j| {
                     let pj = self.slot_offset(j);
