@@ -93,7 +93,7 @@ pub fn inert_fields(text: &str, m: &Mission) -> Vec<String> {
             }
             if f.weave.is_some() && !m.fuses_ranges(i) {
                 out.push(format!(
-                    "vehicle[{i}].weave is set but has no effect on {}'s navigation: it fuses no ranges (it needs a compass or DVL navigation, ranges on the channel and a GPS or perfect vehicle to range to), so the weave only costs formation error",
+                    "vehicle[{i}].weave is set but has no effect on {}'s navigation: it fuses no ranges (it needs a compass or DVL navigation, ranges on the channel, and a GPS or perfect vehicle or else a top leader to range to), so the weave only costs formation error",
                     v.id
                 ));
             }
@@ -207,13 +207,16 @@ TWO
     #[test]
     fn a_weave_without_ranges_to_see_it_is_named() {
         let weave = "weave = { amplitude_m = 10.0, period_s = 90.0 }";
-        // Perfect navigation: nothing to correct.
-        let w = warn("", "", weave);
+        // An ideal channel: no travel time, no ranges to see it by.
+        let w = warn("[channel]\nkind = \"ideal\"", "", weave);
         assert_eq!(w.len(), 1, "{w:?}");
         assert!(
             w[0].starts_with("vehicle[1].weave is set but has no effect on auv2's navigation"),
             "{w:?}"
         );
+        // Perfect navigation: nothing to correct.
+        let w = warn("[navigation]\nkind = \"perfect\"", "", weave);
+        assert_eq!(w.len(), 1, "{w:?}");
         // A compass follower ranging to a GPS leader over an acoustic TDMA channel.
         let fused = "[navigation]\nkind = \"compass\"\n[channel]\nkind = \"acoustic\"\n[mac]\nkind = \"tdma\"";
         let one = "navigation = { kind = \"gps\" }";
