@@ -208,8 +208,9 @@ pub const RANGE_GATE_SD: f64 = 3.0;
 
 /// The deviation a fusing follower gives the position its top leader states in a fleet
 /// without an anchor (m): exact in the formation's frame but for the navigation's white
-/// noise between its reports (`Mission::formation_frame`; 0.3 m and 3 m gave chain-5
-/// the same figures within 1 m).
+/// noise between its reports (`Mission::formation_frame`). chain-5's heading-frame
+/// error, seeds 1-20, median / p90: 19.1 / 58.6 m at 0.3 m, 19.1 / 59.1 m at 1 m,
+/// 20.7 / 77.1 m at 3 m.
 pub const FRAME_SD_M: f64 = 1.0;
 
 /// Fuses the range `r` that came with the state `s` into `fix`, for a vehicle at
@@ -261,6 +262,7 @@ impl Agent {
     /// The agent of vehicle `index` at the start of the mission.
     pub fn new(mission: &Mission, index: usize) -> Agent {
         let v = &mission.vehicles[index];
+        let frame_of = mission.formation_frame(index);
         let kind = match &v.role {
             Role::Leader(spec) => Kind::Leader {
                 tracker: WaypointTracker::new(spec, v.start.pos),
@@ -321,7 +323,7 @@ impl Agent {
             aborted: None,
             preds: Vec::new(),
             fix: mission.fuses_ranges(index).then(|| {
-                if mission.formation_frame(index).is_some() {
+                if frame_of.is_some() {
                     OwnFix::in_formation_frame(&v.navigation, RANGE_GATE_SD)
                 } else {
                     OwnFix::new(&v.navigation, RANGE_GATE_SD)
@@ -329,7 +331,7 @@ impl Agent {
             }),
             ranges: Vec::new(),
             fused: Vec::new(),
-            frame_of: mission.formation_frame(index).map(|t| t as u16),
+            frame_of: frame_of.map(|t| t as u16),
         };
         a.frame_angle = a.leader_frame(v.start.pos, v.start.heading, None);
         a

@@ -1029,6 +1029,16 @@ mod tests {
         ardupilot_heartbeat(mavtype, custom_mode, armed)
     }
 
+    /// The submarine autopilot's (system 1) heartbeat in custom mode `mode`, heard by
+    /// `b` at `t`: what `b` makes of it.
+    fn sub_beat(b: &mut MavBridge, mode: u32, armed: bool, t: f64) -> Option<String> {
+        b.mail(
+            &hdr(1, 1),
+            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, mode, armed),
+            t,
+        )
+    }
+
     /// A sub at local (e, n), `depth` m down, heading `hdg_deg`, at 0.8 m/s, at `t`.
     fn feed_nav(b: &mut MavBridge, e: f64, n: f64, depth: f64, hdg_deg: f64, t: f64) {
         let (lat, lon) = ORIGIN.to_lat_lon(Point::new(e, n));
@@ -1099,11 +1109,7 @@ mod tests {
             ..HEARTBEAT_DATA::DEFAULT
         });
         assert!(b.mail(&hdr(255, 190), &gcs, 1.0).is_none());
-        let note = b.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 2, true),
-            1.0,
-        );
+        let note = sub_beat(&mut b, 2, true, 1.0);
         assert!(note.unwrap().contains("ALT_HOLD, armed"));
         feed_nav(&mut b, 120.0, -35.0, 4.5, 270.0, 2.0);
         // No position until the EKF stands by one.
@@ -1143,11 +1149,7 @@ mod tests {
     #[test]
     fn alt_hold_sends_attitude_thrust_and_depth_while_valid_and_nothing_after() {
         let mut b = MavBridge::new(cfg(SteerMode::AltHold, true));
-        b.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 2, true),
-            0.0,
-        );
+        sub_beat(&mut b, 2, true, 0.0);
         feed_nav(&mut b, 0.0, 0.0, 2.0, 0.0, 0.0);
         ekf(&mut b, true, 0.0);
         b.setpoint(&track(0.0, 90.0, 0.5, 5.0), 0.0);
@@ -1185,11 +1187,7 @@ mod tests {
             .contains(PositionTargetTypemask::POSITION_TARGET_TYPEMASK_X_IGNORE));
         // Past valid_until_s (2.0): a neutral command for a second, then nothing; the
         // nav says it expired.
-        b.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 2, true),
-            2.0,
-        );
+        sub_beat(&mut b, 2, true, 2.0);
         let (out, _) = ctl(&mut b, 2.05, 2050);
         assert!(
             matches!(out.as_slice(), [MavMessage::MANUAL_CONTROL(m)] if m.x == 0 && m.z == 500),
@@ -1225,11 +1223,7 @@ mod tests {
         assert_eq!(ctl(&mut b, 0.1, 100).0, vec![]);
         assert_eq!(b.blocked(0.1), Some(Blocked::NoAutopilot));
         // The operator's MANUAL: hands off.
-        b.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 19, true),
-            0.2,
-        );
+        sub_beat(&mut b, 19, true, 0.2);
         feed_nav(&mut b, 0.0, 0.0, 0.0, 45.0, 0.2);
         let (out, note) = ctl(&mut b, 0.3, 300);
         assert!(out.is_empty());
@@ -1237,17 +1231,9 @@ mod tests {
             note.as_deref(),
             Some("not steering: the autopilot is in MANUAL, not the bridge's mode")
         );
-        b.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 4, false),
-            0.4,
-        );
+        sub_beat(&mut b, 4, false, 0.4);
         assert_eq!(b.blocked(0.4), Some(Blocked::Disarmed));
-        b.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 4, true),
-            0.5,
-        );
+        sub_beat(&mut b, 4, true, 0.5);
         assert_eq!(b.blocked(0.5), Some(Blocked::NoPosition));
         assert!(ctl(&mut b, 0.5, 500).0.is_empty());
         assert!(ekf(&mut b, true, 0.6)
@@ -1292,22 +1278,14 @@ mod tests {
             "speed_mps": 0.0, "mode": "hold", "hold_e_m": 50.0, "hold_n_m": 0.0}))
             .unwrap();
         let mut g = MavBridge::new(cfg(SteerMode::Guided, false));
-        g.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 4, true),
-            0.0,
-        );
+        sub_beat(&mut g, 4, true, 0.0);
         ekf(&mut g, true, 0.0);
         feed_nav(&mut g, 0.0, 0.0, 0.0, 0.0, 0.0);
         g.setpoint(&hold, 0.0);
         // Holds never expire.
         let (out, _) = ctl(&mut g, 100.0 - 0.1, 0);
         assert!(out.is_empty(), "the heartbeat is 100 s old: {out:?}");
-        g.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 4, true),
-            100.0,
-        );
+        sub_beat(&mut g, 4, true, 100.0);
         let (out, _) = ctl(&mut g, 100.0, 0);
         let [MavMessage::SET_POSITION_TARGET_GLOBAL_INT(p)] = out.as_slice() else {
             panic!("{out:?}")
@@ -1318,11 +1296,7 @@ mod tests {
             "{back:?}"
         );
         let mut a = MavBridge::new(cfg(SteerMode::AltHold, false));
-        a.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 2, true),
-            0.0,
-        );
+        sub_beat(&mut a, 2, true, 0.0);
         feed_nav(&mut a, 0.0, 0.0, 0.0, 0.0, 0.0);
         ekf(&mut a, true, 0.0);
         a.setpoint(&hold, 0.0);
@@ -1373,11 +1347,7 @@ mod tests {
         let mut c = cfg(SteerMode::AltHold, false);
         c.take_control = true;
         let mut b = MavBridge::new(c.clone());
-        b.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 19, false),
-            0.0,
-        );
+        sub_beat(&mut b, 19, false, 0.0);
         // No setpoint: nothing asked.
         assert_eq!(commands(&b.control(0.0, 0).0), vec![]);
         b.setpoint(&track(0.0, 90.0, 0.5, 0.0), 0.0);
@@ -1389,11 +1359,7 @@ mod tests {
             ]
         );
         assert_eq!(commands(&b.control(1.0, 0).0), vec![]);
-        b.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 2, false),
-            1.5,
-        );
+        sub_beat(&mut b, 2, false, 1.5);
         assert_eq!(
             commands(&b.control(2.1, 0).0),
             vec![],
@@ -1404,38 +1370,22 @@ mod tests {
             commands(&b.control(2.3, 0).0),
             [(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0)]
         );
-        b.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 2, true),
-            3.0,
-        );
+        sub_beat(&mut b, 2, true, 3.0);
         assert_eq!(commands(&b.control(3.1, 0).0), vec![]);
         // The operator disarms and takes MANUAL: the bridge leaves it so.
-        b.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 19, false),
-            4.0,
-        );
+        sub_beat(&mut b, 19, false, 4.0);
         b.setpoint(&track(4.0, 90.0, 0.5, 0.0), 4.0);
         for t in [4.1, 5.0, 6.5] {
             assert_eq!(commands(&b.control(t, 0).0), vec![], "at {t}");
         }
         // A failsafe's SURFACE is never left.
         let mut s = MavBridge::new(c);
-        s.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 9, true),
-            0.0,
-        );
+        sub_beat(&mut s, 9, true, 0.0);
         s.setpoint(&track(0.0, 90.0, 0.5, 0.0), 0.0);
         assert_eq!(commands(&s.control(0.1, 0).0), vec![]);
         // Without the flag it never asks.
         let mut quiet = MavBridge::new(cfg(SteerMode::AltHold, false));
-        quiet.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 19, false),
-            0.0,
-        );
+        sub_beat(&mut quiet, 19, false, 0.0);
         quiet.setpoint(&track(0.0, 90.0, 0.5, 0.0), 0.0);
         assert_eq!(commands(&quiet.control(0.1, 0).0), vec![]);
     }
@@ -1515,11 +1465,7 @@ mod tests {
     #[test]
     fn it_steers_the_first_autopilot_and_asks_for_telemetry_again_when_it_comes_back() {
         let mut b = MavBridge::new(cfg(SteerMode::AltHold, false));
-        b.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 2, true),
-            0.0,
-        );
+        sub_beat(&mut b, 2, true, 0.0);
         let w = b.mail(
             &hdr(7, 1),
             &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 19, false),
@@ -1547,18 +1493,10 @@ mod tests {
         assert_eq!(asks(&b.control(1.0, 0).0), 0);
         // Silent, then back (a reboot): asked again at once.
         assert_eq!(asks(&b.control(4.0, 0).0), 0);
-        b.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 2, true),
-            10.0,
-        );
+        sub_beat(&mut b, 2, true, 10.0);
         assert_eq!(asks(&b.control(10.1, 0).0), 4);
         // Its heartbeat but no position: asked every 5 s.
-        b.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 2, true),
-            15.0,
-        );
+        sub_beat(&mut b, 2, true, 15.0);
         assert_eq!(asks(&b.control(15.1, 0).0), 4);
         assert_eq!(asks(&b.control(16.0, 0).0), 0);
     }
@@ -1570,11 +1508,7 @@ mod tests {
         )
         .unwrap();
         let mut g = MavBridge::new(cfg(SteerMode::Guided, false));
-        g.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 4, true),
-            0.0,
-        );
+        sub_beat(&mut g, 4, true, 0.0);
         g.setpoint(&bare_hold, 0.0);
         assert_eq!(g.nav_mode(), Some(ModeName::Stop));
         // Steering (armed in its mode, EKF good): SIGTERM sends the neutral command.
@@ -1585,22 +1519,14 @@ mod tests {
             "{out:?}"
         );
         // Not steering (disarmed): nothing.
-        g.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 4, false),
-            1.0,
-        );
+        sub_beat(&mut g, 4, false, 1.0);
         assert!(g.shutdown(1.0, 1000).is_empty());
     }
 
     #[test]
     fn an_ekf_origin_off_the_missions_is_warned_of_once() {
         let mut b = MavBridge::new(cfg(SteerMode::Guided, false));
-        b.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 4, true),
-            0.0,
-        );
+        sub_beat(&mut b, 4, true, 0.0);
         let o = |lat: f64| {
             MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
                 latitude: (lat * 1e7).round() as i32,
@@ -1610,11 +1536,7 @@ mod tests {
         };
         assert!(b.mail(&hdr(1, 1), &o(46.5), 0.0).is_none());
         let mut far = MavBridge::new(cfg(SteerMode::Guided, false));
-        far.mail(
-            &hdr(1, 1),
-            &autopilot_beat(MavType::MAV_TYPE_SUBMARINE, 4, true),
-            0.0,
-        );
+        sub_beat(&mut far, 4, true, 0.0);
         let w = far.mail(&hdr(1, 1), &o(46.501), 0.0).unwrap();
         assert!(
             w.starts_with("the EKF origin is 111 m from the mission's [origin]"),

@@ -60,7 +60,21 @@ impl Backoff {
     pub fn reset(&mut self) {
         self.next_s = self.first_s;
     }
+
+    /// The wait after losing a link that was up for `up_s` seconds: a link that stayed
+    /// up [`FORGIVEN_AFTER_S`] is forgiven its earlier failures (the wait starts at
+    /// `first_s` again); one that failed at once (a peer that takes the connection and
+    /// drops it) is not, so it is not hammered every `first_s`.
+    pub fn lost(&mut self, up_s: f64) -> f64 {
+        if up_s > FORGIVEN_AFTER_S {
+            self.reset();
+        }
+        self.fail()
+    }
 }
+
+/// A link up this long (s) was a good one: [`Backoff::lost`] forgives it.
+pub const FORGIVEN_AFTER_S: f64 = 3.0;
 
 #[cfg(test)]
 mod tests {
@@ -73,6 +87,10 @@ mod tests {
         assert_eq!(waits, [1.0, 2.0, 4.0, 8.0, 16.0, 30.0, 30.0]);
         b.reset();
         assert_eq!((b.peek(), b.fail(), b.peek()), (1.0, 1.0, 2.0));
+        // Lost at once: still doubling; lost after a good spell: from the start.
+        assert_eq!(b.lost(0.5), 2.0);
+        assert_eq!(b.lost(1.0), 4.0);
+        assert_eq!((b.lost(10.0), b.peek()), (1.0, 2.0));
     }
 
     #[test]

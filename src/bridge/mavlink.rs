@@ -247,10 +247,7 @@ async fn run(args: MavlinkArgs) -> Result<(), Failure> {
                     backoff: &mut Backoff,
                     up_since: Instant,
                     retry_at: &mut tokio::time::Instant| {
-            if up_since.elapsed() > Duration::from_secs(3) {
-                backoff.reset();
-            }
-            let wait = backoff.fail();
+            let wait = backoff.lost(up_since.elapsed().as_secs_f64());
             tracing::warn!("bridge mavlink {id}: lost the link to {addr}: {why}; retrying in {wait:.0} s (nothing is sent meanwhile)");
             *conn = None;
             *retry_at = tokio::time::Instant::now() + Duration::from_secs_f64(wait);

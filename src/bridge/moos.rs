@@ -178,7 +178,7 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
         let (mail_tx, mut heard) = mpsc::unbounded_channel::<Heard>();
         let mut backoff = shoal_core::time::Backoff::new(1.0, MAX_BACKOFF_S);
         // A MOOSDB that takes the client and drops it at once is not forgiven its
-        // backoff: only a link that stayed up 3 s is.
+        // backoff (`Backoff::lost`).
         let mut up_since = std::time::Instant::now();
         let mut retry_at = tokio::time::Instant::now();
         loop {
@@ -237,10 +237,7 @@ async fn run(args: MoosArgs) -> Result<(), Failure> {
                         }
                     }
                     Heard::Lost(why) => {
-                        if up_since.elapsed() > Duration::from_secs(3) {
-                            backoff.reset();
-                        }
-                        let wait = backoff.fail();
+                        let wait = backoff.lost(up_since.elapsed().as_secs_f64());
                         tracing::warn!("bridge moos {id}: lost the MOOSDB at {addr}: {why}; retrying in {wait:.0} s (nothing is posted meanwhile)");
                         writer = None;
                         retry_at = tokio::time::Instant::now() + Duration::from_secs_f64(wait);

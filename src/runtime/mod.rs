@@ -427,9 +427,6 @@ impl<T> Inbox<T> {
     }
 }
 
-/// Subscribes to `key` for the rest of the session, handing each sample's key and its
-/// JSON payload, parsed as `T`, to `f`. Payloads that are not a `T` are skipped (and
-/// logged at debug level): a stray message must not stop a process.
 /// [`subscribe_json`] into a channel: each payload of `key` that parses, in order, for
 /// a loop that `select!`s on it.
 pub async fn subscribe_channel<T>(
@@ -447,6 +444,9 @@ where
     Ok(rx)
 }
 
+/// Subscribes to `key` for the rest of the session, handing each sample's key and its
+/// JSON payload, parsed as `T`, to `f`. Payloads that are not a `T` are skipped (and
+/// logged at debug level): a stray message must not stop a process.
 pub async fn subscribe_json<T, F>(session: &zenoh::Session, key: &str, f: F) -> Result<()>
 where
     T: serde::de::DeserializeOwned,

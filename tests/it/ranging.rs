@@ -128,10 +128,12 @@ fn with_the_default_timing_errors_ranges_hold_their_stated_spread_and_outliers_r
     assert!(ranges.iter().all(|(_, r, ..)| r.sd_m > 7.0 && r.sd_m < 9.0));
 }
 
-/// The followers' true heading-frame RMS errors (auv2, auv3, auv4) of a run folder.
-fn follower_rms(sum: &serde_json::Value) -> Vec<f64> {
-    ["auv2", "auv3", "auv4"]
-        .iter()
+/// lake-asv's followers.
+const LAKE_FOLLOWERS: [&str; 3] = ["auv2", "auv3", "auv4"];
+
+/// The true heading-frame RMS errors of followers `ids` in a run's summary.
+fn follower_rms(sum: &serde_json::Value, ids: &[&str]) -> Vec<f64> {
+    ids.iter()
         .map(|id| {
             sum["followers"][id]["heading_frame"]["rms_error_m"]
                 .as_f64()
@@ -140,27 +142,47 @@ fn follower_rms(sum: &serde_json::Value) -> Vec<f64> {
         .collect()
 }
 
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
+/// `shoal sim` of `mission` once per `(name, sets)`, into `s`'s folder `name` with
+/// those `--set`s, and each run's summary, in order.
+fn sim_runs<const N: usize>(
+    s: &crate::common::Scratch,
+    mission: &str,
+    runs: [(&str, &[&str]); N],
+) -> [serde_json::Value; N] {
+    runs.map(|(name, sets)| {
+        crate::common::sim_set(mission, &s.path(name), sets);
+        crate::common::summary(&s.path(name))
+    })
+}
+
 #[test]
 fn ranges_correct_the_followers_navigation_and_the_record_keeps_every_one() {
     let _g = crate::common::shared();
     let s = crate::common::Scratch::new("ranging-fused");
     let lake = "configs/beyond-paper/lake-asv.toml";
     // Two lanes and a half: the first turns make the compass bias visible.
-    crate::common::sim_set(lake, &s.path("on"), &["duration_s=1800.0"]);
-    crate::common::sim_set(
+    let [on, off] = sim_runs(
+        &s,
         lake,
-        &s.path("off"),
-        &["duration_s=1800.0", "channel.ranging.enabled=false"],
+        [
+            ("on", &["duration_s=1800.0"]),
+            (
+                "off",
+                &["duration_s=1800.0", "channel.ranging.enabled=false"],
+            ),
+        ],
     );
-    let (on, off) = (
-        crate::common::summary(&s.path("on")),
-        crate::common::summary(&s.path("off")),
+    let (r_on, r_off) = (
+        follower_rms(&on, &LAKE_FOLLOWERS),
+        follower_rms(&off, &LAKE_FOLLOWERS),
     );
-    let (r_on, r_off) = (follower_rms(&on), follower_rms(&off));
     // auv4 lies behind its GPS leader, whose ranges see its along-track error and,
     // past the turns, its compass bias.
     assert!(r_on[2] < 0.5 * r_off[2], "auv4 {r_on:?} against {r_off:?}");
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     assert!(
         mean(&r_on) < 0.75 * mean(&r_off),
         "{r_on:?} against {r_off:?}"
@@ -247,27 +269,30 @@ fn a_weave_lets_the_ranges_see_across_their_line_of_sight() {
     let _g = crate::common::shared();
     let s = crate::common::Scratch::new("ranging-weave");
     let lake = "configs/beyond-paper/lake-asv.toml";
-    crate::common::sim_set(lake, &s.path("weave"), &["duration_s=1800.0"]);
-    crate::common::sim_set(
+    let [weave, flat] = sim_runs(
+        &s,
         lake,
-        &s.path("flat"),
-        &[
-            "duration_s=1800.0",
-            "vehicle.*.weave={amplitude_m=0.01,period_s=90.0}",
+        [
+            ("weave", &["duration_s=1800.0"]),
+            (
+                "flat",
+                &[
+                    "duration_s=1800.0",
+                    "vehicle.*.weave={amplitude_m=0.01,period_s=90.0}",
+                ],
+            ),
         ],
     );
-    let (weave, flat) = (
-        crate::common::summary(&s.path("weave")),
-        crate::common::summary(&s.path("flat")),
+    let (r_weave, r_flat) = (
+        follower_rms(&weave, &LAKE_FOLLOWERS),
+        follower_rms(&flat, &LAKE_FOLLOWERS),
     );
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
-    let (r_weave, r_flat) = (follower_rms(&weave), follower_rms(&flat));
     assert!(
         mean(&r_weave) < 0.6 * mean(&r_flat),
         "{r_weave:?} against {r_flat:?}"
     );
     let est = |sum: &serde_json::Value| -> f64 {
-        let v: Vec<f64> = ["auv2", "auv3", "auv4"]
+        let v: Vec<f64> = LAKE_FOLLOWERS
             .iter()
             .map(|id| sum["navigation"][id]["est_rms_error_m"].as_f64().unwrap())
             .collect();
@@ -310,24 +335,13 @@ fn without_an_anchor_followers_correct_their_position_in_their_top_leaders_frame
     let _g = crate::common::shared();
     let s = crate::common::Scratch::new("ranging-frame");
     let chain = "configs/beyond-paper/chain-5.toml";
-    crate::common::sim_set(chain, &s.path("on"), &[]);
-    crate::common::sim_set(chain, &s.path("off"), &["channel.ranging.enabled=false"]);
-    let (on, off) = (
-        crate::common::summary(&s.path("on")),
-        crate::common::summary(&s.path("off")),
+    let [on, off] = sim_runs(
+        &s,
+        chain,
+        [("on", &[]), ("off", &["channel.ranging.enabled=false"])],
     );
     let ids = ["auv2", "auv3", "auv4", "auv5"];
-    let rms = |sum: &serde_json::Value| -> Vec<f64> {
-        ids.iter()
-            .map(|id| {
-                sum["followers"][id]["heading_frame"]["rms_error_m"]
-                    .as_f64()
-                    .unwrap()
-            })
-            .collect()
-    };
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
-    let (r_on, r_off) = (rms(&on), rms(&off));
+    let (r_on, r_off) = (follower_rms(&on, &ids), follower_rms(&off, &ids));
     assert!(
         mean(&r_on) < 0.6 * mean(&r_off),
         "{r_on:?} against {r_off:?}"
